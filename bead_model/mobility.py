@@ -1,0 +1,538 @@
+"""Hydrodynamic mobility of a bead model: Oseen (unbounded) and Blake (no-slip plane walls).
+
+Units are the bead model's own (the paper's: eta = 1, lengths in the units of d = 60). All
+positions are in the paper frame: flow along y, walls normal to x.
+
+The mobility maps bead forces to bead velocities, ``u_i = sum_j M_ij F_j`` with ``M_ij`` a 3x3
+block. Two implementations of every mobility exist and are compared by the tests:
+
+* :meth:`Mobility.velocities` -- a matrix-free Warp kernel, one thread per target bead ``i`` looping
+  over all source beads ``j`` (O(N^2) work, O(N) memory), on the device of the arrays it gets;
+* :meth:`Mobility.dense` -- a pure numpy reference that assembles the full ``(3N, 3N)`` float64
+  matrix from the index formulas (for tests and small N).
+
+Oseen (Dhont 1996, eq. in Sec. 2 of the paper)::
+
+    M_ii = delta_ab / (6 pi eta a)
+    M_ij = 1/(8 pi eta r) (delta_ab + r_a r_b / r^2),    r = r_i - r_j,  i != j
+
+Blake (1971), derived here for a wall at local coordinate ``xl = 0`` with the fluid at ``xl > 0``
+(``n`` = wall-normal index, i.e. x; ``s_b = 1 - 2 delta_bn``: +1 for force components parallel
+to the wall, -1 for the normal one). Source bead ``j`` at height ``h = xl_j > 0``, its image at
+``xl = -h``, ``R = r_i - r_j_image`` (so ``R_n = xl_i + h > 0``). Blake's paper form is::
+
+    u_a = F_b/(8 pi eta) [ G_ab(r) - G_ab(R)
+                           + 2h (d_bg d_gk - d_bn d_nk) d/dR_k { h R_a/R^3 - (d_an/R + R_a R_n/R^3) } ]
+
+with ``G_ab(r) = d_ab/r + r_a r_b/r^3``, g summed over the two wall-parallel directions, so that
+``(d_bg d_gk - d_bn d_nk) = s_b d_bk``. Carrying out the derivative::
+
+    8 pi eta M_ab = G_ab(r) - G_ab(R)
+        + 2 h^2 s_b (d_ab/R^3 - 3 R_a R_b/R^5)                                   (Stokes doublet)
+        - 2 h   s_b (d_ab R_n - d_an R_b + d_bn R_a - 3 R_a R_b R_n/R^2) / R^3    (source doublet)
+
+For ``i = j`` the Oseen part ``G(r)/(8 pi eta)`` is replaced by the self term ``d_ab/(6 pi eta a)``
+and the wall part is evaluated at ``R = 2h e_n``; this gives the Faxen/Lorentz leading-order
+self-mobilities ``(1 - 9/16 a/h)/(6 pi eta a)`` parallel and ``(1 - 9/8 a/h)/(6 pi eta a)`` normal.
+
+Errors in the paper's printed Blake tensor (DESIGN.md section 2.1), and the test that catches each:
+
+* the sign factor is printed ``(1 - 2 delta_{beta y})`` and the source doublet uses ``r^y``, the
+  *flow* index; the correct index is the wall-normal one, x. With y the flow field of a point force
+  does not vanish on the wall plane: ``test_mobility.py::test_blake_no_slip_on_wall`` (and the
+  self-mobility limits, ``test_blake_self_mobility_leading_order``).
+* the image is printed at ``x_j + 2 h_j`` for every wall; it is at ``x_j - 2 h_j`` for a wall at
+  ``x = -d`` below the bead and ``x_j + 2 h_j`` for the wall at ``x = +d``. A wrong image point breaks
+  no-slip and reciprocity (``test_blake_no_slip_on_wall``, ``test_blake_reciprocity``).
+* ``h_j`` is the distance of the *source* bead j from *that* wall (per wall, not a global height);
+  using the target's height breaks reciprocity (``test_blake_reciprocity``).
+
+Real walls are mapped to the local frame: a wall at ``x = x_w`` with the fluid on side ``sigma``
+(+1: fluid at ``x > x_w``; -1: fluid at ``x < x_w``) has ``xl = sigma (x - x_w)``. For ``sigma = -1``
+(e.g. the wall at ``x = +d``) the x components of forces and velocities flip, so the blocks
+``M_xy, M_yx, M_xz, M_zx`` change sign: ``M = P M_local P`` with ``P = diag(sigma, 1, 1)``.
+
+Several walls (the channel, walls at ``x = -d`` and ``x = +d``) are treated, as in the paper, by
+superposing the single-wall corrections::
+
+    M = M_Oseen + sum_w (M_Blake,w - M_Oseen)
+
+This is an approximation (the exact two-wall Green's function is not a superposition of images;
+Jones 2004 finds it reasonable when the channel is more than about five particle sizes wide).
+An unbounded :class:`Oseen` mobility never evaluates any wall code.
+"""
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+import warp as wp
+
+__all__ = [
+    "Wall",
+    "lower_wall",
+    "upper_wall",
+    "channel_walls",
+    "Mobility",
+    "Oseen",
+    "Blake",
+]
+
+
+# --------------------------------------------------------------------------------------------
+# Walls
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Wall:
+    """A no-slip plane wall normal to x (paper frame).
+
+    Attributes:
+        position: x coordinate of the wall plane (bead-model length units), float.
+        fluid_side: +1 if the fluid (and the beads) are at ``x > position``, -1 if at ``x < position``.
+    """
+
+    position: float
+    fluid_side: int = 1
+
+    def __post_init__(self):
+        if not math.isfinite(float(self.position)):
+            raise ValueError(f"Wall: position must be finite, got {self.position!r}")
+        if self.fluid_side not in (1, -1):
+            raise ValueError(f"Wall: fluid_side must be +1 or -1, got {self.fluid_side!r}")
+
+    def heights(self, x: np.ndarray) -> np.ndarray:
+        """Distance ``h = fluid_side (x - position)`` of points from the wall; shape of ``x``."""
+        return self.fluid_side * (np.asarray(x, dtype=np.float64) - float(self.position))
+
+
+def lower_wall(d: float) -> Wall:
+    """The wall at ``x = -d`` with the fluid above it (``x > -d``)."""
+    _check_positive("d", d)
+    return Wall(position=-float(d), fluid_side=1)
+
+
+def upper_wall(d: float) -> Wall:
+    """The wall at ``x = +d`` with the fluid below it (``x < +d``)."""
+    _check_positive("d", d)
+    return Wall(position=float(d), fluid_side=-1)
+
+
+def channel_walls(d: float) -> list[Wall]:
+    """The two walls of the paper's channel, at ``x = -d`` and ``x = +d``."""
+    return [lower_wall(d), upper_wall(d)]
+
+
+def _check_positive(name: str, value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
+    if not (math.isfinite(v) and v > 0.0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return v
+
+
+# --------------------------------------------------------------------------------------------
+# Warp functions and kernels (matrix-free)
+# --------------------------------------------------------------------------------------------
+@wp.func
+def _stokeslet_apply(r: Any, f: Any):
+    """(I/|r| + r r^T/|r|^3) f, the Oseen tensor times 8 pi eta applied to f."""
+    inv_r = type(r[0])(1.0) / wp.length(r)
+    return (f + r * (wp.dot(r, f) * inv_r * inv_r)) * inv_r
+
+
+@wp.func
+def _blake_correction_apply(R: Any, h: Any, f: Any):
+    """8 pi eta (M_Blake - M_Oseen) f in the local wall frame (wall-normal component 0).
+
+    R = r_i - image of r_j (R[0] = xl_i + h > 0), h = height of the source bead, f the local force.
+    """
+    one = type(h)(1.0)
+    two = type(h)(2.0)
+    three = type(h)(3.0)
+    inv_R = one / wp.length(R)
+    inv_R2 = inv_R * inv_R
+    inv_R3 = inv_R2 * inv_R
+    # f with its wall-normal component negated: s_b f_b
+    fs = type(f)(-f[0], f[1], f[2])
+    Rfs = wp.dot(R, fs)
+    Rn = R[0]
+    en = type(f)(one, type(h)(0.0), type(h)(0.0))
+    image = -_stokeslet_apply(R, f)
+    doublet = (fs - R * (three * Rfs * inv_R2)) * (two * h * h * inv_R3)
+    source = (fs * Rn - en * Rfs + R * fs[0] - R * (three * Rfs * Rn * inv_R2)) * (two * h * inv_R3)
+    return image + doublet - source
+
+
+@wp.kernel
+def _oseen_kernel(
+    x: wp.array(dtype=Any),
+    f: wp.array(dtype=Any),
+    mu_self: Any,
+    c_pair: Any,
+    out: wp.array(dtype=Any),
+):
+    i = wp.tid()
+    xi = x[i]
+    acc = f[i] * type(c_pair)(0.0)
+    for j in range(x.shape[0]):
+        if j != i:
+            acc = acc + _stokeslet_apply(xi - x[j], f[j])
+    out[i] = f[i] * mu_self + acc * c_pair
+
+
+@wp.kernel
+def _blake_kernel(
+    x: wp.array(dtype=Any),
+    f: wp.array(dtype=Any),
+    wall_pos: wp.array(dtype=Any),
+    wall_side: wp.array(dtype=Any),
+    mu_self: Any,
+    c_pair: Any,
+    out: wp.array(dtype=Any),
+):
+    i = wp.tid()
+    xi = x[i]
+    acc = f[i] * type(c_pair)(0.0)
+    for j in range(x.shape[0]):
+        fj = f[j]
+        xj = x[j]
+        if j != i:
+            acc = acc + _stokeslet_apply(xi - xj, fj)
+        for w in range(wall_pos.shape[0]):
+            sig = wall_side[w]
+            xw = wall_pos[w]
+            h = sig * (xj[0] - xw)
+            # local frame: x components scaled by sig (P = diag(sig, 1, 1))
+            R = type(xi)(sig * (xi[0] - xw) + h, xi[1] - xj[1], xi[2] - xj[2])
+            fl = type(fj)(sig * fj[0], fj[1], fj[2])
+            ul = _blake_correction_apply(R, h, fl)
+            acc = acc + type(ul)(sig * ul[0], ul[1], ul[2])
+    out[i] = f[i] * mu_self + acc * c_pair
+
+
+_VEC_SCALAR = {wp.vec3d: wp.float64, wp.vec3f: wp.float32}
+
+
+def _scalar_type(arr: wp.array):
+    return _VEC_SCALAR[arr.dtype]
+
+
+def _check_arrays(positions: wp.array, forces: wp.array, out: wp.array):
+    for name, arr in (("positions", positions), ("forces", forces), ("out", out)):
+        if not isinstance(arr, wp.array):
+            raise ValueError(f"{name} must be a wp.array of vec3, got {type(arr).__name__}")
+        if arr.dtype not in _VEC_SCALAR or arr.ndim != 1:
+            raise ValueError(
+                f"{name} must be a 1-d wp.array of wp.vec3d or wp.vec3f, got dtype {arr.dtype} ndim {arr.ndim}"
+            )
+    if forces.shape != positions.shape or out.shape != positions.shape:
+        raise ValueError(
+            f"positions, forces and out must have the same shape, got {positions.shape}, "
+            f"{forces.shape}, {out.shape}"
+        )
+    if not (forces.dtype == positions.dtype == out.dtype):
+        raise ValueError(
+            f"positions, forces and out must share a dtype, got {positions.dtype}, {forces.dtype}, {out.dtype}"
+        )
+    if forces.device != positions.device or out.device != positions.device:
+        raise ValueError(
+            f"positions, forces and out must be on one device, got {positions.device}, "
+            f"{forces.device}, {out.device}"
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# Mobility objects
+# --------------------------------------------------------------------------------------------
+class Mobility(ABC):
+    """Common interface of the bead mobilities (inert parameter holder, no device state).
+
+    Attributes:
+        a: bead (hydrodynamic) radius, bead-model length units, float > 0.
+        eta: dynamic viscosity, bead-model units, float > 0.
+        walls: tuple of :class:`Wall` (empty for the unbounded Oseen mobility).
+    """
+
+    walls: tuple = ()
+
+    def __init__(self, a: float, eta: float = 1.0):
+        self.a = _check_positive("a", a)
+        self.eta = _check_positive("eta", eta)
+
+    @property
+    def self_mobility(self) -> float:
+        """Bulk self-mobility ``1/(6 pi eta a)`` (velocity per force)."""
+        return 1.0 / (6.0 * math.pi * self.eta * self.a)
+
+    @abstractmethod
+    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array) -> None:
+        """Bead velocities from bead forces, ``out_i = sum_j M_ij F_j`` (overwrites ``out``).
+
+        Args:
+            positions: ``(N,)`` wp.array of ``wp.vec3d`` (or ``wp.vec3f``), paper frame.
+            forces: ``(N,)`` array, same dtype and device, force on each bead.
+            out: ``(N,)`` array, same dtype and device; overwritten with the velocities.
+
+        Runs on ``positions.device``; no host synchronisation. Beads must lie in the fluid
+        (checked by :meth:`check_positions` on the host, not inside this call).
+        """
+
+    @abstractmethod
+    def dense(self, positions: np.ndarray) -> np.ndarray:
+        """The full mobility matrix, ``(3N, 3N)`` float64, row ``3 i + a``, column ``3 j + b``.
+
+        Pure numpy reference, written from the index formulas independently of the kernels.
+        ``positions`` is an ``(N, 3)`` array (paper frame).
+        """
+
+    def check_positions(self, positions: np.ndarray) -> None:
+        """Raise ValueError if any bead is not strictly inside the fluid (host-side check)."""
+        p = np.asarray(positions, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise ValueError(f"positions must have shape (N, 3), got {p.shape}")
+        if not np.all(np.isfinite(p)):
+            raise ValueError("positions contain non-finite values")
+        for w in self.walls:
+            h = w.heights(p[:, 0])
+            if np.any(h <= 0.0):
+                k = int(np.argmin(h))
+                raise ValueError(
+                    f"bead {k} at x = {p[k, 0]!r} is not in the fluid of the wall at x = {w.position} "
+                    f"(fluid_side {w.fluid_side})"
+                )
+
+    def _coefficients(self, dtype):
+        return dtype(self.self_mobility), dtype(1.0 / (8.0 * math.pi * self.eta))
+
+    def field(self, targets: np.ndarray, sources: np.ndarray) -> np.ndarray:
+        """Flow of point forces: ``(T, 3, S, 3)`` float64 tensor ``K[t, a, s, b]``, the velocity
+        component ``a`` at target point ``t`` per unit force component ``b`` at source ``s``.
+
+        No self term: every target must differ from every source. Targets may lie anywhere in the
+        fluid or on a wall plane; sources must be strictly inside the fluid. Numpy reference.
+        ``targets`` ``(T, 3)``, ``sources`` ``(S, 3)``, paper frame.
+        """
+        t = _as_positions(targets)
+        src = _as_positions(sources)
+        self.check_positions(src)
+        K = self._oseen_pairs(t, src)
+        for w in self.walls:
+            K += self.wall_correction(t, src, w)
+        return K
+
+    def _oseen_pairs(self, t: np.ndarray, src: np.ndarray) -> np.ndarray:
+        eye = np.eye(3)
+        K = np.zeros((t.shape[0], 3, src.shape[0], 3))
+        c = 1.0 / (8.0 * math.pi * self.eta)
+        for i in range(t.shape[0]):
+            for j in range(src.shape[0]):
+                r = t[i] - src[j]
+                rn = np.linalg.norm(r)
+                if rn == 0.0:
+                    raise ValueError(f"target {i} coincides with source {j} at {t[i].tolist()}")
+                K[i, :, j, :] = c / rn * (eye + np.outer(r, r) / rn**2)
+        return K
+
+    def _dense_unbounded(self, p: np.ndarray) -> np.ndarray:
+        """Oseen blocks off the diagonal, the self term on it; ``(N, 3, N, 3)``."""
+        n = p.shape[0]
+        M = np.zeros((n, 3, n, 3))
+        eye = np.eye(3)
+        for i in range(n):
+            M[i, :, i, :] = eye * self.self_mobility
+            others = [j for j in range(n) if j != i]
+            if others:
+                M[i, :, others, :] = np.moveaxis(self._oseen_pairs(p[i : i + 1], p[others])[0], 1, 0)
+        return M
+
+
+class Oseen(Mobility):
+    """Unbounded mobility: self term ``delta/(6 pi eta a)``, Oseen tensor between beads.
+
+    ``M_ij = 1/(8 pi eta r) (I + r r^T / r^2)``, ``r = r_i - r_j``. See the module docstring.
+
+    Args:
+        a: bead radius (> 0).
+        eta: viscosity (> 0), default 1.
+    """
+
+    def __repr__(self):
+        return f"Oseen(a={self.a}, eta={self.eta})"
+
+    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array) -> None:
+        """Overwrite ``out`` with the Oseen velocities; see :meth:`Mobility.velocities`."""
+        eval_oseen_velocities(self, positions, forces, out)
+
+    def dense(self, positions: np.ndarray) -> np.ndarray:
+        """Full ``(3N, 3N)`` float64 Oseen matrix; see :meth:`Mobility.dense`."""
+        p = _as_positions(positions)
+        n = p.shape[0]
+        return self._dense_unbounded(p).reshape(3 * n, 3 * n)
+
+
+class Blake(Mobility):
+    """Mobility near no-slip plane walls normal to x: Oseen plus the Blake (1971) image system
+    of each wall, superposed for several walls (an approximation for a channel; Jones 2004).
+
+    The formulas, the mapping of each wall to its local frame and the printed errata are in the
+    module docstring.
+
+    Args:
+        a: bead radius (> 0).
+        eta: viscosity (> 0).
+        walls: one :class:`Wall` or a non-empty sequence of them. The constructors
+            :meth:`one_wall` (default: the wall at ``x = -d``) and :meth:`channel` (walls at
+            ``x = -d`` and ``x = +d``) build the paper's cases.
+    """
+
+    def __init__(self, a: float, eta: float = 1.0, walls: Wall | Sequence[Wall] = ()):
+        super().__init__(a, eta)
+        if isinstance(walls, Wall):
+            walls = (walls,)
+        walls = tuple(walls)
+        if len(walls) == 0:
+            raise ValueError("Blake: walls must contain at least one Wall (use Oseen for no walls), got ()")
+        for w in walls:
+            if not isinstance(w, Wall):
+                raise ValueError(f"Blake: walls must be Wall objects, got {w!r}")
+        self.walls = walls
+        self._wall_arrays = {}
+
+    @classmethod
+    def one_wall(cls, a: float, eta: float = 1.0, d: float = 60.0, side: str = "lower") -> "Blake":
+        """One wall: ``side="lower"`` puts it at ``x = -d`` (fluid above), ``"upper"`` at ``x = +d``."""
+        if side == "lower":
+            return cls(a, eta, lower_wall(d))
+        if side == "upper":
+            return cls(a, eta, upper_wall(d))
+        raise ValueError(f"Blake.one_wall: side must be 'lower' or 'upper', got {side!r}")
+
+    @classmethod
+    def channel(cls, a: float, eta: float = 1.0, d: float = 60.0) -> "Blake":
+        """Two walls at ``x = -d`` and ``x = +d`` (superposition of the two single-wall corrections)."""
+        return cls(a, eta, channel_walls(d))
+
+    def __repr__(self):
+        return f"Blake(a={self.a}, eta={self.eta}, walls={list(self.walls)})"
+
+    def wall_arrays(self, dtype, device):
+        """Wall positions and fluid sides as ``(n_walls,)`` Warp arrays of ``dtype`` on ``device``
+        (cached per dtype and device)."""
+        key = (dtype, str(device))
+        if key not in self._wall_arrays:
+            pos = wp.array([w.position for w in self.walls], dtype=dtype, device=device)
+            side = wp.array([float(w.fluid_side) for w in self.walls], dtype=dtype, device=device)
+            self._wall_arrays[key] = (pos, side)
+        return self._wall_arrays[key]
+
+    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array) -> None:
+        """Overwrite ``out`` with the wall-bounded velocities; see :meth:`Mobility.velocities`."""
+        eval_blake_velocities(self, positions, forces, out)
+
+    def dense(self, positions: np.ndarray) -> np.ndarray:
+        """Full ``(3N, 3N)`` float64 matrix ``M_Oseen + sum_w (M_Blake,w - M_Oseen)``.
+
+        Raises ValueError if a bead is not strictly inside the fluid of every wall.
+        """
+        p = _as_positions(positions)
+        self.check_positions(p)
+        n = p.shape[0]
+        M = self._dense_unbounded(p)
+        for w in self.walls:
+            M += self.wall_correction(p, p, w)
+        return M.reshape(3 * n, 3 * n)
+
+    def wall_correction(self, targets: np.ndarray, sources: np.ndarray, wall: Wall) -> np.ndarray:
+        """``M_Blake,w - M_Oseen`` of one wall as a ``(T, 3, S, 3)`` float64 array (numpy reference),
+        targets ``(T, 3)``, sources ``(S, 3)`` (a target may equal a source: the image is elsewhere).
+
+        Built component by component from
+        ``8 pi eta dM_ab = -G_ab(R) + 2h^2 s_b (d_ab/R^3 - 3R_aR_b/R^5)
+        - 2h s_b (d_ab R_n - d_an R_b + d_bn R_a - 3R_aR_bR_n/R^2)/R^3`` in the local frame,
+        then ``P dM P`` with ``P = diag(fluid_side, 1, 1)``.
+        """
+        tl = _as_positions(targets).copy()
+        xl = _as_positions(sources).copy()
+        sig = float(wall.fluid_side)
+        P = np.diag([sig, 1.0, 1.0])
+        # local coordinates, wall at xl = 0, fluid at xl > 0
+        tl[:, 0] = sig * (tl[:, 0] - wall.position)
+        xl[:, 0] = sig * (xl[:, 0] - wall.position)
+        d = np.eye(3)
+        nrm = 0  # wall-normal index
+        s = np.array([1.0 - 2.0 * d[b, nrm] for b in range(3)])
+        c = 1.0 / (8.0 * math.pi * self.eta)
+        out = np.zeros((tl.shape[0], 3, xl.shape[0], 3))
+        for j in range(xl.shape[0]):
+            h = xl[j, 0]
+            image = xl[j].copy()
+            image[0] = -h
+            for i in range(tl.shape[0]):
+                R = tl[i] - image
+                Rm = np.linalg.norm(R)
+                blk = np.zeros((3, 3))
+                for a_ in range(3):
+                    for b in range(3):
+                        G = d[a_, b] / Rm + R[a_] * R[b] / Rm**3
+                        D = 2.0 * h * h * s[b] * (d[a_, b] / Rm**3 - 3.0 * R[a_] * R[b] / Rm**5)
+                        SD = 2.0 * h * s[b] * (
+                            d[a_, b] * R[nrm] - d[a_, nrm] * R[b] + d[b, nrm] * R[a_]
+                            - 3.0 * R[a_] * R[b] * R[nrm] / Rm**2
+                        ) / Rm**3
+                        blk[a_, b] = -G + D - SD
+                out[i, :, j, :] = c * (P @ blk @ P)
+        return out
+
+
+def _as_positions(positions) -> np.ndarray:
+    p = np.asarray(positions, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"positions must have shape (N, 3), got {p.shape}")
+    return p
+
+
+# --------------------------------------------------------------------------------------------
+# Launchers
+# --------------------------------------------------------------------------------------------
+def eval_oseen_velocities(mobility: Mobility, positions: wp.array, forces: wp.array, out: wp.array) -> None:
+    """Launch the Oseen kernel: overwrite ``out`` (N,) with ``sum_j M^Oseen_ij F_j``.
+
+    One thread per target bead, on ``positions.device``; returns at once for N = 0.
+    """
+    _check_arrays(positions, forces, out)
+    n = positions.shape[0]
+    if n == 0:
+        return
+    st = _scalar_type(positions)
+    mu_self, c_pair = mobility._coefficients(st)
+    wp.launch(
+        _oseen_kernel,
+        dim=n,
+        inputs=[positions, forces, mu_self, c_pair],
+        outputs=[out],
+        device=positions.device,
+    )
+
+
+def eval_blake_velocities(mobility: Blake, positions: wp.array, forces: wp.array, out: wp.array) -> None:
+    """Launch the Blake kernel: overwrite ``out`` (N,) with the wall-bounded velocities
+    (Oseen + every wall's image correction), on ``positions.device``; returns at once for N = 0."""
+    _check_arrays(positions, forces, out)
+    n = positions.shape[0]
+    if n == 0:
+        return
+    st = _scalar_type(positions)
+    mu_self, c_pair = mobility._coefficients(st)
+    wall_pos, wall_side = mobility.wall_arrays(st, positions.device)
+    wp.launch(
+        _blake_kernel,
+        dim=n,
+        inputs=[positions, forces, wall_pos, wall_side, mu_self, c_pair],
+        outputs=[out],
+        device=positions.device,
+    )
