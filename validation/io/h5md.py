@@ -1,0 +1,149 @@
+"""HDF5 output in the H5MD 1.1 layout (de Buyl, Colberg & Höfling, Comput. Phys. Commun. 185, 1546
+(2014); https://www.nongnu.org/h5md/).
+
+Layout written here::
+
+    /h5md                       version = [1, 1]; author/, creator/ (name, version)
+    /particles/<name>/box       attrs dimension = 3, boundary = ("none"|"periodic",)*3; edges
+    /particles/<name>/position  step (int64, T), time (float64, T), value (T, N, 3), attr unit
+    /particles/<name>/velocity  (optional, same layout)
+    /particles/<name>/force     (optional, same layout)
+    /connectivity/<name>        (F, 3) int32 triangles or (N, 2) bonds, attr particles_group
+    /observables/<name>         step, time, value (T, ...) with attr unit
+    /parameters                 scene (JSON of the resolved scene), effects (list of str), attrs
+
+The file is built under a temporary name and renamed to its final name by :meth:`H5MDWriter.close`
+(atomic), so a killed run leaves no truncated file under the final name.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from .atomic import temporary_sibling
+
+_STR = h5py.string_dtype()
+
+
+class H5MDWriter:
+    """Append-only H5MD writer for one run.
+
+    Parameters
+    ----------
+    path : final file name (``.h5``); written to a hidden sibling until :meth:`close`.
+    scene : resolved scene (JSON-serialisable dict) stored under ``/parameters/scene``.
+    effects : the list of active effects stored under ``/parameters/effects``.
+    units : unit names, keys "system", "length", "time", "velocity", "force" (stored as attributes
+        of ``/parameters`` and as the ``unit`` attribute of every dataset they apply to).
+    """
+
+    def __init__(self, path, scene: dict | None = None, effects: list[str] | None = None,
+                 units: dict | None = None, creator: str = "softmigration", version: str = "0.1.0"):
+        self.units = {"system": "", "length": "", "time": "", "velocity": "", "force": ""}
+        self.units.update(units or {})
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = temporary_sibling(self.path)
+        self.file = h5py.File(self._tmp, "w")
+        h = self.file.create_group("h5md")
+        h.attrs["version"] = np.array([1, 1], dtype=np.int32)
+        h.create_group("author").attrs["name"] = "softmigration user"
+        c = h.create_group("creator")
+        c.attrs["name"] = creator
+        c.attrs["version"] = version
+        par = self.file.create_group("parameters")
+        for key, val in self.units.items():
+            par.attrs[f"unit_{key}"] = val
+        par.attrs["frame"] = "paper: flow along y, walls normal to x at x = -d and x = +d"
+        if scene is not None:
+            par.create_dataset("scene", data=json.dumps(scene, sort_keys=True), dtype=_STR)
+        if effects is not None:
+            par.create_dataset("effects", data=np.array(effects, dtype=object), dtype=_STR)
+
+    # ----------------------------------------------------------------------------------------------
+    def _element(self, group: h5py.Group, name: str, value: np.ndarray, unit: str) -> h5py.Group:
+        if name in group:
+            return group[name]
+        g = group.create_group(name)
+        g.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(256,))
+        g.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(256,))
+        chunk = (1,) + value.shape if value.size > 256 else (64,) + value.shape
+        v = g.create_dataset("value", shape=(0,) + value.shape, maxshape=(None,) + value.shape,
+                             dtype=value.dtype, chunks=chunk)
+        v.attrs["unit"] = unit
+        g["time"].attrs["unit"] = self.units["time"]
+        return g
+
+    @staticmethod
+    def _append(g: h5py.Group, step: int, time: float, value: np.ndarray) -> None:
+        n = g["step"].shape[0]
+        if g["value"].shape[1:] != value.shape:
+            raise ValueError(f"{g.name}: value shape {value.shape} differs from {g['value'].shape[1:]}")
+        for ds in ("step", "time", "value"):
+            g[ds].resize(n + 1, axis=0)
+        g["step"][n] = step
+        g["time"][n] = time
+        g["value"][n] = value
+
+    def set_box(self, name: str, edges, boundary) -> None:
+        """``/particles/<name>/box``: ``edges`` (3,) box lengths [length] (NaN along an unbounded
+        axis), ``boundary`` 3 strings "periodic" or "none"."""
+        box = self.file.require_group(f"particles/{name}").require_group("box")
+        box.attrs["dimension"] = 3
+        box.attrs.create("boundary", np.array(list(boundary), dtype=object), dtype=_STR)
+        if "edges" not in box:
+            box.create_dataset("edges", data=np.asarray(edges, dtype=np.float64))
+
+    def append_particles(self, name: str, step: int, time: float, position,
+                         velocity=None, force=None) -> None:
+        """Append one frame of particle data: ``position`` (N, 3) float64 [length], optionally
+        ``velocity`` (N, 3) [length/time] and ``force`` (N, 3) [force]."""
+        grp = self.file.require_group(f"particles/{name}")
+        u = self.units
+        for key, arr, unit in (("position", position, u["length"]), ("velocity", velocity, u["velocity"]),
+                               ("force", force, u["force"])):
+            if arr is None:
+                continue
+            arr = np.asarray(arr)
+            self._append(self._element(grp, key, arr, unit), step, time, arr)
+
+    def set_connectivity(self, name: str, cells, particles_group: str) -> None:
+        """``/connectivity/<name>``: static (F, 3) triangles or (B, 2) bonds of ``particles_group``."""
+        con = self.file.require_group("connectivity")
+        ds = con.create_dataset(name, data=np.asarray(cells, dtype=np.int32))
+        ds.attrs["particles_group"] = particles_group
+
+    def append_observable(self, name: str, step: int, time: float, value, unit: str = "") -> None:
+        """Append one sample of ``/observables/<name>`` (scalar or array of fixed shape)."""
+        value = np.asarray(value)
+        grp = self.file.require_group("observables")
+        self._append(self._element(grp, name, value, unit), step, time, value)
+
+    def flush(self) -> None:
+        self.file.flush()
+
+    def close(self) -> Path:
+        """Close the file and rename it to its final name (atomic). Returns the final path."""
+        if self.file:
+            self.file.close()
+            self._tmp.replace(self.path)
+        return self.path
+
+    def abort(self) -> None:
+        """Close and delete the temporary file; no final file is created."""
+        if self.file:
+            self.file.close()
+        if self._tmp.exists():
+            self._tmp.unlink()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()

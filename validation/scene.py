@@ -1,0 +1,475 @@
+"""Declarative scenes: one TOML file describes one simulation.
+
+A scene is validated completely before anything runs. Validation has two passes, and each reports
+*all* of its problems at once, every one naming its dotted key and the offending value:
+
+1. structure (pydantic): unknown keys, wrong types, out-of-range values of single keys;
+2. consistency (:func:`_consistency_errors`): relations between keys (a capsule that does not fit
+   between the walls, a lattice speed over :data:`MAX_LATTICE_SPEED`, Blake mobility without walls...).
+
+A validated :class:`Scene` resolves to the list of **effects** it needs (:meth:`Scene.effects`).
+Solvers are assembled from that list only (``validation.assemble``), and the list is recorded with
+every run.
+
+Units. Everything is in the paper frame (flow along y, walls normal to x at x = -d and x = +d, the
+third axis z). For ``solver.kind = "lbm"`` lengths, times and forces are lattice units (dx = dt = 1,
+rho = 1 by default); for ``solver.kind = "bead"`` they are the bead model's units (the paper's:
+eta = 1, d = 60, ...). See ``docs/user_guide.md`` for every key, its unit and its default.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+#: Largest lattice speed |u| (lattice units) a scene may ask of the LBM: the D3Q19 equilibrium is a
+#: second-order expansion in u/c_s, so compressibility errors grow as (u/c_s)^2; 0.1 keeps Ma < 0.18.
+MAX_LATTICE_SPEED = 0.1
+
+
+class SceneError(ValueError):
+    """A scene failed validation.
+
+    Attributes
+    ----------
+    problems : list[tuple[str, Any, str]]
+        ``(dotted key, offending value, reason)`` for every problem found.
+    """
+
+    def __init__(self, problems: list[tuple[str, Any, str]], source: str = "scene"):
+        self.problems = problems
+        lines = [f"{source}: {len(problems)} problem(s)"]
+        lines += [f"  {key} = {value!r}: {reason}" for key, value, reason in problems]
+        super().__init__("\n".join(lines))
+
+
+class _Strict(BaseModel):
+    """Base of every scene section: unknown keys are errors, no silent type coercion of strings."""
+
+    model_config = ConfigDict(extra="forbid", strict=False, frozen=True)
+
+
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]  # (x, y, z), paper frame
+
+
+class Meta(_Strict):
+    """``[meta]``: a name (used for the output directory) and a free description."""
+
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")] = "scene"
+    description: str = ""
+
+
+class Domain(_Strict):
+    """``[domain]``: walls and extents.
+
+    ``walls``: "none" (unbounded; for the LBM x is periodic), "one" (no-slip wall at x = -d; the LBM
+    closes the box with a free-slip plane at x = +d) or "two" (no-slip walls at x = -d and x = +d).
+    ``d``: half-width of the channel [length]; also the length scale of the Poiseuille profile when
+    the flow is unbounded. ``length_x`` (LBM only, walls = "none"): periodic extent along x.
+    ``length_y``, ``length_z`` (LBM only): periodic extents along y and z [lattice units].
+    ``periodic``: the periodic axes; y and z always, x exactly when there are no walls.
+    """
+
+    walls: Literal["none", "one", "two"] = "two"
+    d: Annotated[float, Field(gt=0)] = 60.0
+    length_x: Annotated[int, Field(gt=0)] | None = None
+    length_y: Annotated[int, Field(gt=0)] = 100
+    length_z: Annotated[int, Field(gt=0)] = 100
+    periodic: list[Literal["x", "y", "z"]] | None = None
+
+    def periodic_axes(self) -> list[str]:
+        """The periodic axes, resolved from ``walls`` when not given."""
+        if self.periodic is not None:
+            return sorted(set(self.periodic))
+        return ["x", "y", "z"] if self.walls == "none" else ["y", "z"]
+
+
+class Flow(_Strict):
+    """``[flow]``: the imposed (undisturbed) flow, paper frame.
+
+    ``kind``: "none", "poiseuille" (u0 (1 - x^2/d^2) e_y, ``u0`` signed centreline speed) or "shear"
+    (gammadot x e_y, ``gammadot`` signed shear rate). ``drive`` (LBM only): how the fluid is driven,
+    "body_force" (Poiseuille: uniform force density 2 eta u0 / d^2) or "walls" (shear: walls moving at
+    +-gammadot d along y). The bead model imposes the profile directly and ignores ``drive``.
+    """
+
+    kind: Literal["none", "poiseuille", "shear"] = "none"
+    u0: float | None = None
+    gammadot: float | None = None
+    drive: Literal["body_force", "walls"] | None = None
+
+    def resolved_drive(self) -> str | None:
+        """The LBM drive: the given one, else "body_force" for Poiseuille and "walls" for shear."""
+        if self.drive is not None or self.kind == "none":
+            return self.drive
+        return "body_force" if self.kind == "poiseuille" else "walls"
+
+
+class Ring(_Strict):
+    """``[particle]`` with ``kind = "ring"``: bead-spring ring polymer (paper §2).
+
+    ``n_beads`` N, ``bond_length`` b, ``spring_k`` k of V = k/2 sum (b - r)^2, ``bending`` kappa of
+    V = -kappa/2 sum ln(1 + cos beta) (``None``/absent: no bending term), ``bead_radius`` a (bead
+    model's Stokes radius), ``center`` initial centre of mass [length].
+    """
+
+    kind: Literal["ring"]
+    n_beads: Annotated[int, Field(ge=3)] = 16
+    bond_length: Annotated[float, Field(gt=0)] = 2.5
+    spring_k: Annotated[float, Field(gt=0)] = 0.175
+    bending: Annotated[float, Field(gt=0)] | None = 6.0
+    bead_radius: Annotated[float, Field(gt=0)] = 0.5
+    center: Vec3 = [0.0, 0.0, 0.0]
+
+    def radius(self) -> float:
+        """Circumradius of the regular N-gon of chord b [length]."""
+        return self.bond_length / (2.0 * math.sin(math.pi / self.n_beads))
+
+
+class Capsule(_Strict):
+    """``[particle]`` with ``kind = "capsule"``: triangulated elastic capsule (paper §2).
+
+    ``n_vertices``: an icosphere size (12, 42, 162, 642, 2562, 10242); ``edge_length`` b: mean edge of
+    the reference mesh, the radius follows from R = b sqrt((N - 2) sqrt(3) / (8 pi)) (R = 6.64 for
+    N = 642, b = 1). ``shear_modulus`` G (Neo-Hookean, surface modulus [force/length]),
+    ``bending`` kappa (dihedral, [energy]), ``volume_modulus`` k_v, ``area_modulus`` k_a: each
+    absent/None means the term is not built. ``bead_radius`` a: Stokes radius of a vertex in the bead
+    model. ``center``: initial centre of mass [length].
+    """
+
+    kind: Literal["capsule"]
+    n_vertices: Literal[12, 42, 162, 642, 2562, 10242] = 642
+    edge_length: Annotated[float, Field(gt=0)] = 1.0
+    shear_modulus: Annotated[float, Field(gt=0)] | None = 0.1
+    bending: Annotated[float, Field(gt=0)] | None = 0.1
+    volume_modulus: Annotated[float, Field(gt=0)] | None = 3.0
+    area_modulus: Annotated[float, Field(gt=0)] | None = None
+    bead_radius: Annotated[float, Field(gt=0)] = 0.4
+    center: Vec3 = [0.0, 0.0, 0.0]
+
+    def radius(self) -> float:
+        """Reference radius R = b sqrt((N - 2) sqrt(3) / (8 pi)) [length]."""
+        return self.edge_length * math.sqrt((self.n_vertices - 2) * math.sqrt(3.0) / (8.0 * math.pi))
+
+
+Particle = Annotated[Union[Ring, Capsule], Field(discriminator="kind")]
+
+
+class ExternalForce(_Strict):
+    """``[external_force]``: the buoyancy/gravity force F_g e_y on the particle.
+
+    ``F_g``: the **total** force [force], signed (F_g < 0 points down). ``apply``: "surface" (F_g/N
+    on each vertex/bead) or "interior" (LBM only: F_g spread evenly over the fluid nodes enclosed by
+    the membrane, i.e. F_g/V per unit volume).
+    """
+
+    F_g: float
+    apply: Literal["surface", "interior"] = "surface"
+
+
+class BeadSolver(_Strict):
+    """``[solver]`` with ``kind = "bead"``: Stokesian dynamics of the beads.
+
+    ``mobility``: "oseen" (unbounded) or "blake" (no-slip walls, two walls by superposition);
+    ``eta`` viscosity; ``integrator`` "euler" or "heun" (2nd order); ``dt`` time step [time].
+    """
+
+    kind: Literal["bead"]
+    mobility: Literal["oseen", "blake"] | None = None
+    eta: Annotated[float, Field(gt=0)] = 1.0
+    integrator: Literal["euler", "heun"] = "euler"
+    dt: Annotated[float, Field(gt=0)] = 0.1
+
+
+class LBMSolver(_Strict):
+    """``[solver]`` with ``kind = "lbm"``: D3Q19 lattice Boltzmann + immersed boundary.
+
+    ``tau`` relaxation time (> 1/2; nu = (tau - 1/2)/3), ``collision`` "bgk" or "trt", ``magic``
+    TRT's Lambda, ``delta`` IBM kernel "2pt" (trilinear), "3pt" (Roma), "4pt" (Peskin),
+    ``precision`` of the populations, ``init`` "rest" or "equilibrium" (with the analytic profile),
+    ``rho0`` reference density.
+    """
+
+    kind: Literal["lbm"]
+    tau: Annotated[float, Field(gt=0.5)] = 1.0  # nu = (tau - 1/2)/3 > 0
+    collision: Literal["bgk", "trt"] = "bgk"
+    magic: Annotated[float, Field(gt=0)] = 3.0 / 16.0
+    delta: Literal["2pt", "3pt", "4pt"] = "4pt"
+    precision: Literal["float32", "float64"] = "float32"
+    init: Literal["rest", "equilibrium"] = "equilibrium"
+    rho0: Annotated[float, Field(gt=0)] = 1.0
+
+    def viscosity(self) -> float:
+        """Dynamic viscosity eta = rho0 (tau - 1/2)/3 [lattice units]."""
+        return self.rho0 * (self.tau - 0.5) / 3.0
+
+
+Solver = Annotated[Union[BeadSolver, LBMSolver], Field(discriminator="kind")]
+
+
+class Run(_Strict):
+    """``[run]``: ``steps`` number of time steps; ``check_every`` cadence of the finiteness check
+    (a diverging run stops there with the last good state saved; defaults to the output cadence)."""
+
+    steps: Annotated[int, Field(gt=0)]
+    check_every: Annotated[int, Field(gt=0)] | None = None
+
+
+class Output(_Strict):
+    """``[output]``: ``every`` cadence of particle output [steps]; ``fields_every`` cadence of LBM
+    field output (absent: fields only at the end of an LBM run); ``formats`` any of "hdf5", "vtk";
+    ``directory`` where outputs go ("{name}" is replaced by ``meta.name``)."""
+
+    every: Annotated[int, Field(gt=0)] = 100
+    fields_every: Annotated[int, Field(gt=0)] | None = None
+    formats: list[Literal["hdf5", "vtk"]] = ["hdf5", "vtk"]
+    directory: str = "out/{name}"
+
+
+class Scene(_Strict):
+    """A whole validated scene. Build it with :func:`load_scene` or :func:`scene_from_dict`."""
+
+    meta: Meta = Meta()
+    domain: Domain = Domain()
+    flow: Flow = Flow()
+    particle: Particle
+    external_force: ExternalForce | None = None
+    solver: Solver
+    run: Run
+    output: Output = Output()
+    device: Annotated[str, Field(pattern=r"^(auto|cpu|cuda(:\d+)?)$")] = "auto"
+
+    # ----------------------------------------------------------------------------------------------
+    def effects(self) -> list[str]:
+        """The effects this scene declares, in a fixed order. Nothing else is built or launched.
+
+        Returns a list of strings ``"<family>:<variant>"``, e.g. ``["solver:lbm", "fluid:bgk",
+        "walls:two", "flow:poiseuille", "drive:body_force", "particle:capsule",
+        "membrane:neo_hookean", "bending:dihedral", "volume", "external_force:surface",
+        "ibm:4pt", "fluid_force_field"]``.
+        """
+        eff: list[str] = [f"solver:{self.solver.kind}"]
+        lbm = self.solver.kind == "lbm"
+        if lbm:
+            eff.append(f"fluid:{self.solver.collision}")
+        if self.domain.walls != "none":
+            eff.append(f"walls:{self.domain.walls}")
+        if self.flow.kind != "none":
+            eff.append(f"flow:{self.flow.kind}")
+            if lbm:
+                eff.append(f"drive:{self.flow.resolved_drive()}")
+        p = self.particle
+        eff.append(f"particle:{p.kind}")
+        if p.kind == "ring":
+            eff.append("springs")
+            if p.bending is not None:
+                eff.append("bending:ring")
+        else:
+            if p.shear_modulus is not None:
+                eff.append("membrane:neo_hookean")
+            if p.bending is not None:
+                eff.append("bending:dihedral")
+            if p.volume_modulus is not None:
+                eff.append("volume")
+            if p.area_modulus is not None:
+                eff.append("area")
+        if self.external_force is not None:
+            eff.append(f"external_force:{self.external_force.apply}")
+        if lbm:
+            eff.append(f"ibm:{self.solver.delta}")
+            eff.append("fluid_force_field")
+        else:
+            eff.append(f"mobility:{self.resolved_mobility()}")
+        return eff
+
+    def resolved_mobility(self) -> str | None:
+        """Bead mobility: the given one, else "blake" with walls and "oseen" without."""
+        if self.solver.kind != "bead":
+            return None
+        if self.solver.mobility is not None:
+            return self.solver.mobility
+        return "oseen" if self.domain.walls == "none" else "blake"
+
+    def resolved(self) -> dict:
+        """The scene with every default and derived value filled in (JSON-serialisable dict)."""
+        out = self.model_dump(mode="json")
+        out["domain"]["periodic"] = self.domain.periodic_axes()
+        out["flow"]["drive"] = self.flow.resolved_drive() if self.solver.kind == "lbm" else None
+        if self.solver.kind == "bead":
+            out["solver"]["mobility"] = self.resolved_mobility()
+        out["output"]["directory"] = self.output_directory()
+        out["run"]["check_every"] = self.check_every()
+        out["derived"] = {"particle_radius": self.particle.radius(), "effects": self.effects()}
+        if self.solver.kind == "lbm":
+            out["derived"]["eta"] = self.solver.viscosity()
+            out["derived"]["lattice_shape"] = list(self.lattice_shape())
+        return out
+
+    def output_directory(self) -> str:
+        """``output.directory`` with ``{name}`` replaced by ``meta.name``."""
+        return self.output.directory.replace("{name}", self.meta.name)
+
+    def check_every(self) -> int:
+        """Cadence of the finiteness check [steps]."""
+        return self.run.check_every or self.output.every
+
+    def lattice_shape(self) -> tuple[int, int, int]:
+        """(nx, ny, nz) of the LBM lattice: nx = 2 d with walls, ``length_x`` without."""
+        nx = int(round(2 * self.domain.d)) if self.domain.walls != "none" else int(self.domain.length_x)
+        return nx, self.domain.length_y, self.domain.length_z
+
+
+# --------------------------------------------------------------------------------------------------
+def _consistency_errors(s: Scene) -> list[tuple[str, Any, str]]:
+    """Relations between keys that single-key validation cannot see. Returns all problems found."""
+    errs: list[tuple[str, Any, str]] = []
+    dom, flow, p, sol = s.domain, s.flow, s.particle, s.solver
+    lbm = sol.kind == "lbm"
+    R = p.radius()
+
+    # periodic axes
+    per = dom.periodic_axes()
+    if "y" not in per or "z" not in per:
+        errs.append(("domain.periodic", dom.periodic, "y and z must be periodic (the only closure built)"))
+    if ("x" in per) != (dom.walls == "none"):
+        errs.append(("domain.periodic", dom.periodic,
+                     f"x is periodic exactly when walls = 'none' (walls = {dom.walls!r})"))
+
+    # flow parameters
+    if flow.kind == "poiseuille":
+        if flow.u0 is None:
+            errs.append(("flow.u0", None, "required for flow.kind = 'poiseuille'"))
+        if flow.gammadot is not None:
+            errs.append(("flow.gammadot", flow.gammadot, "only for flow.kind = 'shear'"))
+    elif flow.kind == "shear":
+        if flow.gammadot is None:
+            errs.append(("flow.gammadot", None, "required for flow.kind = 'shear'"))
+        if flow.u0 is not None:
+            errs.append(("flow.u0", flow.u0, "only for flow.kind = 'poiseuille'"))
+    else:
+        for key in ("u0", "gammadot", "drive"):
+            if getattr(flow, key) is not None:
+                errs.append((f"flow.{key}", getattr(flow, key), "given but flow.kind = 'none'"))
+
+    # particle must fit
+    cx = p.center[0]
+    if dom.walls == "two" and abs(cx) + R >= dom.d:
+        errs.append(("particle.center", list(p.center),
+                     f"particle of radius {R:.4g} at x = {cx:.4g} does not fit between the walls at x = +-{dom.d:.4g}"))
+    if dom.walls == "one" and cx - R <= -dom.d:
+        errs.append(("particle.center", list(p.center),
+                     f"particle of radius {R:.4g} at x = {cx:.4g} crosses the wall at x = {-dom.d:.4g}"))
+
+    if s.external_force is not None and s.external_force.apply == "interior":
+        if not lbm:
+            errs.append(("external_force.apply", "interior", "the interior force exists only for solver.kind = 'lbm'"))
+        if p.kind != "capsule":
+            errs.append(("external_force.apply", "interior", "the interior force needs a closed capsule"))
+
+    if lbm:
+        errs += _lbm_errors(s, R)
+    else:
+        errs += _bead_errors(s)
+    return errs
+
+
+def _lbm_errors(s: Scene, R: float) -> list[tuple[str, Any, str]]:
+    dom, flow, p, sol = s.domain, s.flow, s.particle, s.solver
+    errs: list[tuple[str, Any, str]] = []
+    if p.kind != "capsule":
+        errs.append(("particle.kind", p.kind, "the IBM coupling of solver.kind = 'lbm' takes a capsule"))
+    if dom.walls != "none":
+        if abs(2 * dom.d - round(2 * dom.d)) > 1e-12:
+            errs.append(("domain.d", dom.d, "2 d must be an integer number of lattice nodes"))
+        if dom.length_x is not None:
+            errs.append(("domain.length_x", dom.length_x, "only for walls = 'none' (nx = 2 d otherwise)"))
+    elif dom.length_x is None:
+        errs.append(("domain.length_x", None, "required for an LBM box without walls"))
+    if flow.kind == "poiseuille":
+        if dom.walls != "two":
+            errs.append(("domain.walls", dom.walls, "an LBM Poiseuille flow needs walls = 'two'"))
+        if flow.resolved_drive() != "body_force":
+            errs.append(("flow.drive", flow.drive, "an LBM Poiseuille flow is driven by 'body_force'"))
+        if flow.u0 is not None and abs(flow.u0) > MAX_LATTICE_SPEED:
+            errs.append(("flow.u0", flow.u0, f"lattice speed over {MAX_LATTICE_SPEED}"))
+    if flow.kind == "shear":
+        if dom.walls != "two":
+            errs.append(("domain.walls", dom.walls, "an LBM shear flow needs walls = 'two'"))
+        if flow.resolved_drive() != "walls":
+            errs.append(("flow.drive", flow.drive, "an LBM shear flow is driven by moving 'walls'"))
+        if flow.gammadot is not None and abs(flow.gammadot) * dom.d > MAX_LATTICE_SPEED:
+            errs.append(("flow.gammadot", flow.gammadot,
+                         f"wall speed |gammadot| d = {abs(flow.gammadot) * dom.d:.4g} over {MAX_LATTICE_SPEED}"))
+    # the particle (plus the delta kernel's support) must fit in the periodic extents
+    support = {"2pt": 1.0, "3pt": 1.5, "4pt": 2.0}[sol.delta]
+    for axis, length in (("y", dom.length_y), ("z", dom.length_z)):
+        if 2 * (R + support) >= length:
+            errs.append((f"domain.length_{axis}", length,
+                         f"shorter than the particle diameter plus the IBM support ({2 * (R + support):.4g})"))
+    if dom.walls == "none" and dom.length_x is not None and 2 * (R + support) >= dom.length_x:
+        errs.append(("domain.length_x", dom.length_x,
+                     f"shorter than the particle diameter plus the IBM support ({2 * (R + support):.4g})"))
+    return errs
+
+
+def _bead_errors(s: Scene) -> list[tuple[str, Any, str]]:
+    dom, sol = s.domain, s.solver
+    errs: list[tuple[str, Any, str]] = []
+    mob = s.resolved_mobility()
+    if mob == "blake" and dom.walls == "none":
+        errs.append(("solver.mobility", "blake", "Blake mobility needs walls ('one' or 'two')"))
+    if mob == "oseen" and dom.walls != "none":
+        errs.append(("solver.mobility", "oseen",
+                     f"walls = {dom.walls!r} are declared but Oseen mobility ignores them; use 'blake' or walls = 'none'"))
+    for key in ("length_x", "periodic"):
+        if getattr(dom, key) is not None:
+            errs.append((f"domain.{key}", getattr(dom, key), "only for solver.kind = 'lbm'"))
+    if s.flow.drive is not None:
+        errs.append(("flow.drive", s.flow.drive, "only for solver.kind = 'lbm' (the bead model imposes the profile)"))
+    a, p = s.particle.bead_radius, s.particle
+    spacing = p.bond_length if p.kind == "ring" else p.edge_length
+    if 2 * a > spacing:
+        errs.append(("particle.bead_radius", a,
+                     f"beads overlap (2 a > bead spacing {spacing:.4g}); the Oseen tensor is not positive there"))
+    return errs
+
+
+# --------------------------------------------------------------------------------------------------
+def _loc(err: dict) -> str:
+    """Dotted key of a pydantic error, without the discriminator tags of the unions."""
+    parts = [str(x) for x in err["loc"] if x not in ("ring", "capsule", "bead", "lbm")]
+    return ".".join(parts) if parts else "(scene)"
+
+
+def scene_from_dict(data: dict, source: str = "scene") -> Scene:
+    """Validate a scene given as a nested dict (the TOML's content).
+
+    Raises :class:`SceneError` listing every problem, each with its dotted key and value.
+    """
+    try:
+        scene = Scene.model_validate(data)
+    except ValidationError as exc:
+        problems = []
+        for e in exc.errors():
+            value = e.get("input")
+            if e["type"] == "missing":
+                value = None
+            problems.append((_loc(e), value, e["msg"]))
+        raise SceneError(problems, source) from None
+    problems = _consistency_errors(scene)
+    if problems:
+        raise SceneError(problems, source)
+    return scene
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a TOML scene file. Raises :class:`SceneError` (every problem at once)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError([("(file)", str(path), f"not valid TOML: {exc}")], str(path)) from None
+    return scene_from_dict(data, source=str(path))
