@@ -1,0 +1,128 @@
+"""ParticleModel (static description of one ring or capsule) and the builders a scene maps onto.
+
+A builder takes one keyword per physical parameter; an optional term is built only when its
+parameter is not None, so ``ParticleModel.terms`` lists exactly the declared terms and no kernel of
+an undeclared term is ever launched.
+"""
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ._common import NP_TYPES, VEC_TYPES, check_dtype, positive
+from .external import UniformForce
+from .ring import RingBending, RingSpring, ring_reference
+
+
+class ParticleModel:
+    """Static data of one particle: reference geometry, connectivity and the list of force terms.
+
+    Attributes:
+        kind: ``"ring"`` or ``"capsule"``.
+        n_vertices: number of beads / mesh vertices N.
+        reference_positions: numpy (N, 3) float64, the stress-free shape centred at the origin.
+        radius: float, radius of the reference shape (ring circumradius, capsule sphere radius).
+        terms: list of force terms (each with ``.name``, ``.eval_forces``, ``.energy``), only those
+            declared at build time, in a fixed order.
+        dtype: ``wp.float32`` or ``wp.float64``; ``vec_type``: ``wp.vec3f`` or ``wp.vec3d``.
+        device: the Warp device every term's arrays live on.
+        bonds / bonds_np: ring bonds, wp.array(dtype=wp.vec2i) (N,) / numpy (N, 2) int32; None for a capsule.
+        triangles / triangles_np: capsule faces, wp.array(dtype=wp.vec3i) (F,) / numpy (F, 3) int32,
+            outward oriented (counter-clockwise seen from outside); None for a ring.
+        parameters: dict of the builder's keyword arguments (as given, after validation).
+    """
+
+    def __init__(self, kind, reference_positions, radius, terms, dtype, device, bonds=None, triangles=None,
+                 parameters=None):
+        if kind not in ("ring", "capsule"):
+            raise ValueError(f"kind must be 'ring' or 'capsule', got kind={kind!r}")
+        self.kind = kind
+        self.dtype = check_dtype(dtype)
+        self.vec_type = VEC_TYPES[self.dtype]
+        self.device = wp.get_device(device)
+        self.reference_positions = np.ascontiguousarray(reference_positions, dtype=np.float64)
+        self.n_vertices = len(self.reference_positions)
+        self.radius = float(radius)
+        self.terms = list(terms)
+        self.parameters = dict(parameters or {})
+        self.bonds_np = None if bonds is None else np.ascontiguousarray(bonds, dtype=np.int32)
+        self.bonds = None if bonds is None else wp.array(self.bonds_np, dtype=wp.vec2i, device=self.device)
+        self.triangles_np = None if triangles is None else np.ascontiguousarray(triangles, dtype=np.int32)
+        self.triangles = (None if triangles is None
+                          else wp.array(self.triangles_np, dtype=wp.vec3i, device=self.device))
+
+    @property
+    def term_names(self) -> list[str]:
+        """Names of the built terms, in evaluation order."""
+        return [t.name for t in self.terms]
+
+    def term(self, name: str):
+        """The term called ``name``; ``KeyError`` if it was not built."""
+        for t in self.terms:
+            if t.name == name:
+                return t
+        raise KeyError(f"term {name!r} not built; this particle has {self.term_names}")
+
+    def positions_array(self, positions=None, offset=(0.0, 0.0, 0.0)) -> wp.array:
+        """A Warp array (dtype ``vec_type``, shape (N,), on ``device``) of ``positions + offset``.
+
+        ``positions`` defaults to ``reference_positions``; numpy (N, 3) in the paper frame.
+        """
+        x = self.reference_positions if positions is None else np.asarray(positions, dtype=np.float64)
+        if x.shape != (self.n_vertices, 3):
+            raise ValueError(f"positions must have shape ({self.n_vertices}, 3), got shape {x.shape}")
+        x = x + np.asarray(offset, dtype=np.float64)
+        return wp.array(x.astype(NP_TYPES[self.dtype]), dtype=self.vec_type, device=self.device)
+
+    def zeros_forces(self) -> wp.array:
+        """A zeroed force array (dtype ``vec_type``, shape (N,), on ``device``)."""
+        return wp.zeros(self.n_vertices, dtype=self.vec_type, device=self.device)
+
+    def compute_forces(self, positions: wp.array, forces: wp.array) -> None:
+        """Zero ``forces`` and accumulate every term's force (``-grad`` of its energy) into it.
+
+        Args:
+            positions: wp.array(dtype=vec_type), shape (N,), on ``device`` (paper frame).
+            forces: same type and shape; overwritten.
+        No host synchronisation; safe inside a solver's step loop and CUDA graphs.
+        """
+        forces.zero_()
+        for t in self.terms:
+            t.eval_forces(positions, forces)
+
+    def energy(self, positions) -> float:
+        """Total energy (host float64) of all terms at ``positions`` (Warp array or numpy (N, 3))."""
+        return float(sum(t.energy(positions) for t in self.terms))
+
+
+def build_ring(n_beads: int = 16, bond_length: float = 2.5, spring_k=None, bending=None, external_force=None,
+               dtype=wp.float64, device="cpu") -> ParticleModel:
+    """Ring polymer of ``n_beads`` beads (paper: N = 16, b = 2.5, k = 0.175, kappa = 6.0).
+
+    Reference shape: regular N-gon of chord ``bond_length`` in the x-y plane, radius
+    ``b / (2 sin(pi/N))`` (6.407 for the paper's values; see :func:`ring.ring_reference`).
+
+    Args:
+        n_beads: N >= 3.
+        bond_length: spring rest length b > 0.
+        spring_k: spring constant k > 0, or None (no springs).
+        bending: kappa > 0 of ``-kappa/2 sum ln(1 + cos beta)``, or None (no bending).
+        external_force: total force (Fx, Fy, Fz) split equally over the beads, or None.
+        dtype: wp.float32 or wp.float64. device: Warp device.
+    Terms, in order: ``ring_spring``, ``ring_bending``, ``external_force`` (those not None).
+    """
+    if isinstance(n_beads, bool) or not isinstance(n_beads, (int, np.integer)) or n_beads < 3:
+        raise ValueError(f"n_beads must be an integer >= 3, got n_beads={n_beads!r}")
+    check_dtype(dtype)
+    b = positive("bond_length", bond_length)
+    positions, bonds, radius = ring_reference(int(n_beads), b)
+    n = int(n_beads)
+    terms = []
+    if spring_k is not None:
+        terms.append(RingSpring(bonds, n, spring_k, b, dtype, device))
+    if bending is not None:
+        terms.append(RingBending(n, bending, dtype, device))
+    if external_force is not None:
+        terms.append(UniformForce(n, external_force, dtype, device))
+    params = dict(n_beads=n, bond_length=b, spring_k=spring_k, bending=bending, external_force=external_force)
+    return ParticleModel("ring", positions, radius, terms, dtype, device, bonds=bonds, parameters=params)
