@@ -6,7 +6,7 @@ Every test that takes a ``device`` argument runs once per Warp device: always on
 import pytest
 import warp as wp
 
-wp.config.quiet = True
+wp.config.log_level = wp.LOG_WARNING  # no module-load chatter
 wp.init()
 
 

@@ -1,0 +1,108 @@
+"""Command line: ``lbib run SCENE``, ``lbib check SCENE``, ``lbib info``, ``lbib bench fluid|bead``.
+
+Also reachable as ``python3 -m validation ...`` (no console-script shim needed).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def _cmd_check(args) -> int:
+    from .scene import SceneError, load_scene
+
+    try:
+        scene = load_scene(args.scene)
+    except SceneError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    print(json.dumps(scene.resolved(), indent=2, sort_keys=True))
+    print("effects: " + ", ".join(scene.effects()))
+    return 0
+
+
+def _cmd_run(args) -> int:
+    from .runner import SimulationDiverged, run_scene
+    from .scene import SceneError, load_scene
+
+    try:
+        scene = load_scene(args.scene)
+    except SceneError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_INFO if args.verbose else wp.LOG_WARNING
+    try:
+        res = run_scene(scene, out_dir=args.out, device=args.device, steps=args.steps,
+                        progress=not args.no_progress)
+    except SimulationDiverged as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 3
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{res.steps} steps in {res.wall_seconds:.1f} s; effects: {', '.join(res.effects)}")
+    for name, value in res.observables.items():
+        print(f"  {name} = {value}")
+    print(f"outputs in {res.directory}" + (f" (HDF5 {res.h5.name}" if res.h5 else "")
+          + (f", ParaView {res.pvd.relative_to(res.directory)})" if res.pvd else ")"))
+    return 0
+
+
+def _cmd_info(args) -> int:
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    wp.init()
+    print(f"warp {wp.__version__}")
+    for d in wp.get_devices():
+        extra = ""
+        if d.is_cuda:
+            extra = f" ({d.name}, sm_{d.arch}, {d.total_memory / 2**30:.1f} GiB)"
+        print(f"  device {d.alias}{extra}")
+    print(f"cuda available: {wp.is_cuda_available()}")
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    argv = ["--device", args.device] + (["--quick"] if args.quick else [])
+    if args.what == "fluid":
+        from lbib.bench import main
+    else:
+        from bead_model.bench import main
+    return int(main(argv) or 0)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="lbib", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run one scene and write its outputs")
+    r.add_argument("scene", help="scene TOML file")
+    r.add_argument("--out", help="output directory (default: the scene's output.directory)")
+    r.add_argument("--device", help="cpu, cuda:0 or auto (default: the scene's device)")
+    r.add_argument("--steps", type=int, help="override run.steps")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--verbose", action="store_true", help="show Warp's module messages")
+    r.set_defaults(func=_cmd_run)
+    c = sub.add_parser("check", help="validate a scene; print it resolved, with its effects")
+    c.add_argument("scene")
+    c.set_defaults(func=_cmd_check)
+    i = sub.add_parser("info", help="Warp version and devices")
+    i.set_defaults(func=_cmd_info)
+    b = sub.add_parser("bench", help="benchmarks: fluid (MLUPS, roofline) or bead (step time)")
+    b.add_argument("what", choices=["fluid", "bead"])
+    b.add_argument("--device", default="cpu")
+    b.add_argument("--quick", action="store_true", help="small sizes only")
+    b.set_defaults(func=_cmd_bench)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
