@@ -47,7 +47,8 @@ def _cmd_run(args) -> int:
     for name, value in res.observables.items():
         print(f"  {name} = {value}")
     print(f"outputs in {res.directory}" + (f" (HDF5 {res.h5.name}" if res.h5 else "")
-          + (f", ParaView {res.pvd.relative_to(res.directory)})" if res.pvd else ")"))
+          + (f", ParaView {res.pvd.relative_to(res.directory)}" if res.pvd else "")
+          + (f", figure {res.figure.name})" if res.figure else ")"))
     return 0
 
 

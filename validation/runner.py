@@ -5,6 +5,7 @@ The loop is written out in order (HOOMD-style): ``advance`` the simulation to th
 or check step) without host reads, then on the host: finiteness check -> outputs. Outputs:
 
 - ``<dir>/run.h5``: H5MD file (trajectory, observables, resolved scene, effects, units);
+- ``<dir>/trajectory.png``: centre-of-mass trajectory (with HDF5 output);
 - ``<dir>/vtk/``: ``particle_<step>.vtp`` (+ ``fluid_<step>.vti`` for the LBM) and ``series.pvd``
   listing both series on one time axis (ParaView opens it);
 - on divergence: ``<dir>/last_good_state.npz`` and :class:`SimulationDiverged` naming the step and
@@ -33,12 +34,13 @@ class SimulationDiverged(RuntimeError):
 
 @dataclass
 class RunResult:
-    """What a finished run produced: output paths, the number of steps, wall time [s], and the
-    last observables (name -> value)."""
+    """What a finished run produced: output paths (H5MD file, ParaView collection, trajectory
+    figure), the number of steps, wall time [s], and the last observables (name -> value)."""
 
     directory: Path
     h5: Path | None
     pvd: Path | None
+    figure: Path | None
     steps: int
     wall_seconds: float
     effects: list[str]
@@ -137,17 +139,19 @@ def run_scene(scene: Scene, out_dir: str | Path | None = None, device: str | Non
             sim.advance(target - sim.step)
             if bar is not None:
                 bar.update(sim.step - before)
-            if sim.step % check == 0 or sim.step == n_steps:
+            last = sim.step == n_steps
+            want_fields = sim.has_fields and (
+                (fields_every is not None and sim.step % fields_every == 0) or last)
+            want_output = sim.step % every == 0 or last or want_fields
+            # check before any output, so that no non-finite value is ever written
+            if want_output or sim.step % check == 0:
                 ok, cause = sim.check()
                 if not ok:
                     saved = out / "last_good_state.npz"
                     np.savez(saved, **good)
                     raise SimulationDiverged(sim.step, cause, saved)
                 good = sim.snapshot()
-            last = sim.step == n_steps
-            want_fields = sim.has_fields and (
-                (fields_every is not None and sim.step % fields_every == 0) or last)
-            if sim.step % every == 0 or last or want_fields:
+            if want_output:
                 obs = write_outputs(with_fields=want_fields)
     except SimulationDiverged:
         if h5 is not None:
@@ -161,5 +165,10 @@ def run_scene(scene: Scene, out_dir: str | Path | None = None, device: str | Non
         if bar is not None:
             bar.close()
     h5_path = h5.close() if h5 is not None else None
-    return RunResult(out, h5_path, pvd.path if pvd else None, sim.step, _time.perf_counter() - t0,
-                     effects, {k: v for k, (v, _) in obs.items()})
+    figure = None
+    if h5_path is not None:
+        from .figures import plot_trajectory
+
+        figure = plot_trajectory(h5_path, out / "trajectory.png")
+    return RunResult(out, h5_path, pvd.path if pvd else None, figure, sim.step,
+                     _time.perf_counter() - t0, effects, {k: v for k, (v, _) in obs.items()})

@@ -1,0 +1,86 @@
+"""End to end: a scene runs through the CLI, writes readable outputs with the resolved scene and
+its effects, builds exactly the declared effects, and a diverging run stops with the last good
+state saved instead of writing NaN."""
+import copy
+import json
+
+import h5py
+import numpy as np
+import pytest
+import pyvista as pv
+
+from validation.assemble import assemble, built_effects
+from validation.cli import main
+from validation.runner import SimulationDiverged, run_scene
+from validation.scene import scene_from_dict
+
+RING = {
+    "meta": {"name": "ring_test"},
+    "domain": {"walls": "none", "d": 60.0},
+    "flow": {"kind": "poiseuille", "u0": 0.5},
+    "particle": {"kind": "ring", "center": [30.0, 0.0, 0.0]},
+    "external_force": {"F_g": -0.01},
+    "solver": {"kind": "bead", "dt": 0.1, "integrator": "heun"},
+    "run": {"steps": 60},
+    "output": {"every": 20},
+    "device": "cpu",
+}
+
+
+def test_cli_check_and_run_write_outputs(tmp_path, capsys):
+    scene = tmp_path / "s.toml"
+    scene.write_text(
+        'device = "cpu"\n[meta]\nname = "cli"\n[domain]\nwalls = "two"\nd = 20.0\n'
+        '[flow]\nkind = "shear"\ngammadot = 0.01\n[particle]\nkind = "ring"\ncenter = [5.0, 0.0, 0.0]\n'
+        '[solver]\nkind = "bead"\ndt = 0.1\n[run]\nsteps = 40\n[output]\nevery = 20\n')
+    assert main(["check", str(scene)]) == 0
+    printed = capsys.readouterr().out
+    assert "effects: solver:bead, walls:two, flow:shear, particle:ring, springs, bending:ring, mobility:blake" in printed
+    assert main(["run", str(scene), "--out", str(tmp_path / "o"), "--no-progress"]) == 0
+    with h5py.File(tmp_path / "o" / "run.h5") as f:
+        pos = f["particles/particle/position"]
+        assert list(pos["step"][:]) == [0, 20, 40]
+        assert pos["value"].shape == (3, 16, 3)
+        assert [e.decode() for e in f["parameters/effects"][:]][-1] == "mobility:blake"
+        assert json.loads(f["parameters/scene"][()])["flow"]["gammadot"] == 0.01
+        assert f["connectivity/particle_bonds"].shape == (16, 2)
+    series = pv.get_reader(str(tmp_path / "o" / "vtk" / "series.pvd"))
+    assert len(series.time_values) == 3
+    assert (tmp_path / "o" / "trajectory.png").stat().st_size > 1000
+
+
+def test_cli_refuses_bad_scene_before_running(tmp_path, capsys):
+    scene = tmp_path / "bad.toml"
+    scene.write_text('[particle]\nkind = "ring"\n[solver]\nkind = "bead"\ndt = -1\n[run]\nsteps = 5\n')
+    assert main(["run", str(scene), "--out", str(tmp_path / "o")]) == 2
+    assert "solver.dt = -1" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("data", [
+    RING,
+    {**RING, "domain": {"walls": "one", "d": 60.0}, "flow": {"kind": "none"}, "external_force": None},
+])
+def test_assembled_bead_solver_has_exactly_the_declared_effects(data):
+    data = {k: v for k, v in data.items() if v is not None}
+    scene = scene_from_dict(data)
+    sim = assemble(scene, "cpu")
+    assert built_effects(sim) == scene.effects()
+
+
+def test_diverging_run_stops_with_last_good_state(tmp_path):
+    data = copy.deepcopy(RING)
+    data["particle"]["spring_k"] = 1e3  # explicit Euler far beyond its stability limit
+    data["solver"] = {"kind": "bead", "dt": 5.0, "integrator": "euler"}
+    data["run"] = {"steps": 400, "check_every": 10}
+    data["output"] = {"every": 10}
+    scene = scene_from_dict(data)
+    with pytest.raises(SimulationDiverged) as exc:
+        run_scene(scene, out_dir=tmp_path, progress=False)
+    err = exc.value
+    assert 0 < err.step <= 400 and err.step % 10 == 0
+    good = np.load(err.saved)
+    assert np.all(np.isfinite(good["positions"])) and int(good["step"]) == err.step - 10
+    with h5py.File(tmp_path / "run.h5") as f:  # the trajectory up to the last good output, no NaN
+        v = f["particles/particle/position/value"][:]
+        assert np.all(np.isfinite(v)) and f["particles/particle/position/step"][-1] < err.step

@@ -1,0 +1,157 @@
+"""Assemble a solver from a validated scene's **effects**, and nothing else.
+
+Each effect string of :meth:`validation.scene.Scene.effects` maps to one constructed part (a force
+term, the walls of a mobility, an imposed flow, a fluid drive, the IBM, ...). A part whose effect is
+absent is never constructed, so none of its kernels can be launched. :func:`built_effects` reads
+the effects back off the constructed objects, and the tests check that it equals the scene's list.
+
+The returned simulation object is what :func:`validation.runner.run_scene` drives: ``advance(n)``
+(no host reads), ``positions()``, ``observables()``, ``fields()``, ``check()``, ``snapshot()``.
+"""
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from .scene import Scene
+
+#: particle force-term name -> effect string
+TERM_EFFECTS = {
+    "ring_spring": "springs",
+    "ring_bending": "bending:ring",
+    "neo_hookean": "membrane:neo_hookean",
+    "dihedral_bending": "bending:dihedral",
+    "volume": "volume",
+    "area": "area",
+    "external_force": "external_force:surface",
+}
+
+
+def build_particle(scene: Scene, device: str, dtype=wp.float64, with_external_force: bool = True):
+    """The :class:`bead_model.particles.ParticleModel` of ``scene.particle`` with exactly the declared
+    terms. The surface external force F_g e_y (total) is a term when declared with
+    ``apply = "surface"`` (and ``with_external_force``); the interior variant is the fluid's."""
+    from bead_model.particles import build_capsule, build_ring
+
+    p, ef = scene.particle, scene.external_force
+    fext = None
+    if with_external_force and ef is not None and ef.apply == "surface":
+        fext = (0.0, float(ef.F_g), 0.0)
+    if p.kind == "ring":
+        return build_ring(n_beads=p.n_beads, bond_length=p.bond_length, spring_k=p.spring_k,
+                          bending=p.bending, external_force=fext, dtype=dtype, device=device)
+    return build_capsule(n_vertices=p.n_vertices, edge_length=p.edge_length, shear_modulus=p.shear_modulus,
+                         bending=p.bending, volume_modulus=p.volume_modulus, area_modulus=p.area_modulus,
+                         external_force=fext, dtype=dtype, device=device)
+
+
+class BeadSimulation:
+    """A bead-model run of one scene: :class:`bead_model.solver.BeadSolver` + two states."""
+
+    particle_name = "particle"
+    has_fields = False
+    units = {"system": "bead model (paper units: eta, d as given)", "length": "bead length unit",
+             "time": "bead time unit", "velocity": "bead length unit / bead time unit",
+             "force": "bead force unit"}
+
+    def __init__(self, scene: Scene, device: str):
+        from bead_model.flows import PoiseuilleFlow, ShearFlow
+        from bead_model.mobility import Blake, Oseen, channel_walls, lower_wall
+        from bead_model.solver import BeadSolver
+
+        self.scene = scene
+        dom, sol, flow = scene.domain, scene.solver, scene.flow
+        self.particle = build_particle(scene, device)
+        a = scene.particle.bead_radius
+        mob = scene.resolved_mobility()
+        if mob == "oseen":
+            mobility = Oseen(a=a, eta=sol.eta)
+        else:
+            walls = channel_walls(dom.d) if dom.walls == "two" else [lower_wall(dom.d)]
+            mobility = Blake(a=a, eta=sol.eta, walls=walls)
+        imposed = None
+        if flow.kind == "poiseuille":
+            imposed = PoiseuilleFlow(u0=flow.u0, d=dom.d)
+        elif flow.kind == "shear":
+            imposed = ShearFlow(gammadot=flow.gammadot)
+        self.solver = BeadSolver(self.particle, mobility, imposed, integrator=sol.integrator, device=device)
+        self.dt = sol.dt
+        self.a = self.solver.new_state(offset=scene.particle.center)
+        self.b = self.solver.new_state(offset=scene.particle.center)
+
+    # --- what the runner uses ---------------------------------------------------------------------
+    @property
+    def step(self) -> int:
+        return self.a.step
+
+    @property
+    def time(self) -> float:
+        return self.a.time
+
+    def advance(self, n: int) -> None:
+        """``n`` steps of ``solver.dt``; no host reads."""
+        for _ in range(n):
+            self.solver.step(self.a, self.b, self.dt)
+            self.a, self.b = self.b, self.a
+
+    def positions(self) -> np.ndarray:
+        """(N, 3) float64 bead positions, paper frame."""
+        return self.a.positions_numpy()
+
+    def connectivity(self) -> np.ndarray:
+        p = self.particle
+        return p.triangles_np if p.triangles_np is not None else p.bonds_np
+
+    def box(self):
+        return [np.nan] * 3, ["none"] * 3
+
+    def observables(self) -> dict:
+        obs = self.solver.observables(self.a)
+        return {"center_of_mass": (obs["center_of_mass"], self.units["length"]),
+                "taylor_deformation": (obs["taylor_deformation"], ""),
+                "inclination_angle": (obs["inclination_angle"], "rad")}
+
+    def point_data(self) -> dict:
+        self.particle.compute_forces(self.a.positions, self.solver.forces)
+        return {"force": self.solver.forces.numpy()}
+
+    def fields(self):
+        return None
+
+    def check(self) -> tuple[bool, str]:
+        x = self.positions()
+        if not np.all(np.isfinite(x)):
+            return False, f"non-finite bead positions ({int((~np.isfinite(x)).any(axis=1).sum())} beads)"
+        try:
+            self.solver.mobility.check_positions(x)
+        except ValueError as exc:
+            return False, str(exc)
+        return True, ""
+
+    def snapshot(self) -> dict:
+        return {"step": np.int64(self.step), "time": np.float64(self.time), "positions": self.positions()}
+
+
+def built_effects(sim) -> list[str]:
+    """The effects read back off a constructed simulation (for the "only declared effects" test)."""
+    eff = [f"solver:{sim.scene.solver.kind}"]
+    if isinstance(sim, BeadSimulation):
+        walls = sim.solver.mobility.walls
+        if walls:
+            eff.append("walls:two" if len(walls) == 2 else "walls:one")
+        if sim.solver.flow is not None:
+            eff.append(f"flow:{sim.solver.flow.name}")
+        eff.append(f"particle:{sim.particle.kind}")
+        eff += [TERM_EFFECTS[n] for n in sim.particle.term_names]
+        eff.append("mobility:blake" if walls else "mobility:oseen")
+        return eff
+    return sim.built_effects()
+
+
+def assemble(scene: Scene, device: str):
+    """The simulation object for ``scene`` on ``device`` ("cpu" or "cuda:0")."""
+    if scene.solver.kind == "bead":
+        return BeadSimulation(scene, device)
+    from .lbm_simulation import LBMSimulation
+
+    return LBMSimulation(scene, device)

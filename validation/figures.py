@@ -1,0 +1,48 @@
+"""Figures (matplotlib, Agg backend): written atomically as PNG."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from .io.atomic import atomic_path
+
+
+def plot_trajectory(h5_path: str | Path, png_path: str | Path) -> Path:
+    """Plot a run's centre-of-mass trajectory from its H5MD file.
+
+    Left: lateral position x_c(t) (paper frame, x wall-normal) with the walls when present; right:
+    x_c against y_c (the trajectory in the flow plane, as in the paper's Fig. 1 and 6(a)).
+    Reads ``/observables/center_of_mass`` (T, 3) and ``/parameters/scene``. Returns the PNG path.
+    """
+    import json
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with h5py.File(h5_path, "r") as f:
+        com = f["observables/center_of_mass"]
+        t, x = com["time"][:], com["value"][:]
+        scene = json.loads(f["parameters/scene"][()])
+        lu = f["parameters"].attrs.get("unit_length", "")
+        tu = f["parameters"].attrs.get("unit_time", "")
+    d, walls = scene["domain"]["d"], scene["domain"]["walls"]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.6), constrained_layout=True)
+    a.plot(t, x[:, 0], color="C3")
+    a.set_xlabel(f"t [{tu}]")
+    a.set_ylabel(f"x_c [{lu}]")
+    b.plot(x[:, 0] / d, x[:, 1], color="C3")
+    b.set_xlabel("x_c / d")
+    b.set_ylabel(f"y_c [{lu}]")
+    if walls != "none":
+        for xw in ([-d, d] if walls == "two" else [-d]):
+            a.axhline(xw, color="k", lw=2)
+            b.axvline(xw / d, color="k", lw=2)
+    fig.suptitle(f"{scene['meta']['name']}: {scene['meta']['description']}", fontsize=9)
+    with atomic_path(png_path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
+    return Path(png_path)
