@@ -1,0 +1,219 @@
+"""Stokesian dynamics of one bead-model particle (ring or capsule), paper eq. (beaddynamics):
+
+    dr_i/dt = u0(r_i) + sum_j M_ij F_j,     F_j = -grad_j V + F_g / N
+
+with ``M`` an :class:`~bead_model.mobility.Oseen` or :class:`~bead_model.mobility.Blake`
+mobility, ``u0`` an optional imposed flow (:mod:`bead_model.flows`) and the forces (elastic terms
+and the external force F_g split over the beads, :class:`bead_model.particles.UniformForce`)
+from a :class:`bead_model.particles.ParticleModel`. Overdamped, non-Brownian; fixed time step.
+
+One velocity evaluation is, in order: forces -> mobility -> imposed flow. The integrator
+(:mod:`bead_model.integrators`) combines one or more evaluations into a step. Units are the bead
+model's own (eta = 1, d = 60, ...); positions are float64 always (DESIGN.md section 4), in the paper
+frame.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from .flows import ImposedFlow
+from .integrators import Integrator, make_integrator
+from .mobility import Mobility
+from .particles import center_of_mass, inclination_angle, taylor_deformation
+
+__all__ = ["BeadState", "BeadSolver", "Trajectory"]
+
+
+class BeadState:
+    """Per-step data of the bead solver.
+
+    Attributes:
+        positions: ``wp.array(dtype=wp.vec3d)``, shape ``(N,)``, bead positions (paper frame).
+        time: simulated time (bead-model units), float.
+        step: number of steps taken, int.
+    """
+
+    def __init__(self, positions: wp.array, time: float = 0.0, step: int = 0):
+        if not isinstance(positions, wp.array) or positions.dtype != wp.vec3d or positions.ndim != 1:
+            raise ValueError(f"positions must be a 1-d wp.array of wp.vec3d, got {positions!r}")
+        self.positions = positions
+        self.time = float(time)
+        self.step = int(step)
+
+    def positions_numpy(self) -> np.ndarray:
+        """Host copy of the positions, ``(N, 3)`` float64 (a device-to-host transfer)."""
+        return self.positions.numpy().astype(np.float64)
+
+
+@dataclass
+class Trajectory:
+    """Observables recorded on the output cadence by :meth:`BeadSolver.run`.
+
+    Attributes (M = number of records):
+        time: ``(M,)`` float64.  step: ``(M,)`` int64.
+        center_of_mass: ``(M, 3)`` float64.
+        taylor_deformation: ``(M,)`` float64 (D = (L - B)/(L + B) in the x-y plane).
+        inclination_angle: ``(M,)`` float64, radians, major axis to +y in the x-y plane.
+        positions: ``(M, N, 3)`` float64, all bead positions (only if recorded).
+    """
+
+    time: list = field(default_factory=list)
+    step: list = field(default_factory=list)
+    center_of_mass: list = field(default_factory=list)
+    taylor_deformation: list = field(default_factory=list)
+    inclination_angle: list = field(default_factory=list)
+    positions: list = field(default_factory=list)
+
+    def append(self, obs: dict, positions: np.ndarray | None) -> None:
+        """Append one record (an :meth:`BeadSolver.observables` dict and optionally positions)."""
+        self.time.append(obs["time"])
+        self.step.append(obs["step"])
+        self.center_of_mass.append(obs["center_of_mass"])
+        self.taylor_deformation.append(obs["taylor_deformation"])
+        self.inclination_angle.append(obs["inclination_angle"])
+        if positions is not None:
+            self.positions.append(positions)
+
+    def as_arrays(self) -> dict:
+        """The records as numpy arrays (see the attribute shapes), ready for the HDF5/VTK writers."""
+        out = {
+            "time": np.asarray(self.time, dtype=np.float64),
+            "step": np.asarray(self.step, dtype=np.int64),
+            "center_of_mass": np.asarray(self.center_of_mass, dtype=np.float64).reshape(-1, 3),
+            "taylor_deformation": np.asarray(self.taylor_deformation, dtype=np.float64),
+            "inclination_angle": np.asarray(self.inclination_angle, dtype=np.float64),
+        }
+        if self.positions:
+            out["positions"] = np.asarray(self.positions, dtype=np.float64)
+        return out
+
+
+class BeadSolver:
+    """Advance a bead-model particle through ``dr/dt = u0(r) + M F``.
+
+    Args:
+        particle: a :class:`bead_model.particles.ParticleModel` built with ``dtype=wp.float64``
+            (its terms give the forces, the external force included when declared).
+        mobility: :class:`~bead_model.mobility.Oseen` (no walls) or
+            :class:`~bead_model.mobility.Blake` (one or two walls).
+        flow: an :class:`~bead_model.flows.ImposedFlow` or None (quiescent fluid: nothing launched).
+        integrator: an :class:`~bead_model.integrators.Integrator` or its name (``"euler"``,
+            ``"heun"``); default Heun.
+        device: Warp device; default the particle's. Must equal the particle's device.
+    """
+
+    def __init__(self, particle, mobility: Mobility, flow: ImposedFlow | None = None,
+                 integrator: Integrator | str = "heun", device=None):
+        if getattr(particle, "dtype", None) != wp.float64:
+            raise ValueError(
+                f"particle must be built with dtype=wp.float64 (positions are float64), got "
+                f"{getattr(particle, 'dtype', None)!r}"
+            )
+        if not isinstance(mobility, Mobility):
+            raise ValueError(f"mobility must be an Oseen or Blake object, got {mobility!r}")
+        if flow is not None and not isinstance(flow, ImposedFlow):
+            raise ValueError(f"flow must be an ImposedFlow or None, got {flow!r}")
+        self.device = wp.get_device(device if device is not None else particle.device)
+        if self.device != wp.get_device(particle.device):
+            raise ValueError(f"device {self.device} differs from the particle's device {particle.device}")
+        self.particle = particle
+        self.mobility = mobility
+        self.flow = flow
+        self.integrator = make_integrator(integrator) if isinstance(integrator, str) else integrator
+        if not isinstance(self.integrator, Integrator):
+            raise ValueError(f"integrator must be an Integrator or a name, got {integrator!r}")
+        self.n = int(particle.n_vertices)
+        self.forces = wp.zeros(self.n, dtype=wp.vec3d, device=self.device)
+
+    def effects(self) -> list[str]:
+        """Names of the active effects: force terms, walls, imposed flow (for run metadata)."""
+        eff = list(self.particle.term_names)
+        eff.append(f"walls:{len(self.mobility.walls)}")
+        if self.flow is not None:
+            eff.append(f"flow:{self.flow.name}")
+        return eff
+
+    # ------------------------------------------------------------------------------------------
+    def new_state(self, positions: np.ndarray | None = None, offset=(0.0, 0.0, 0.0)) -> BeadState:
+        """A state at ``positions`` (numpy ``(N, 3)``, default the particle's reference shape)
+        shifted by ``offset`` (3,), e.g. ``(x_c, 0, 0)`` to place the particle at lateral x_c.
+        Raises ValueError if a bead is outside the fluid."""
+        x = self.particle.reference_positions if positions is None else np.asarray(positions, dtype=np.float64)
+        if x.shape != (self.n, 3):
+            raise ValueError(f"positions must have shape ({self.n}, 3), got {x.shape}")
+        x = x + np.asarray(offset, dtype=np.float64).reshape(1, 3)
+        self.mobility.check_positions(x)
+        return BeadState(wp.array(x, dtype=wp.vec3d, device=self.device))
+
+    def velocity(self, positions: wp.array, out: wp.array) -> None:
+        """Bead velocities at ``positions`` into ``out`` (both ``(N,)`` vec3d on the device):
+        forces (all particle terms) -> mobility (overwrites ``out``) -> imposed flow (adds)."""
+        self.particle.compute_forces(positions, self.forces)
+        self.mobility.velocities(positions, self.forces, out)
+        if self.flow is not None:
+            self.flow.add_velocities(positions, out)
+
+    def step(self, state_in: BeadState, state_out: BeadState, dt: float) -> None:
+        """Advance ``state_in`` by ``dt`` into ``state_out`` (distinct states; the caller swaps).
+        No host reads."""
+        if state_in.positions is state_out.positions:
+            raise ValueError("state_in and state_out must hold distinct position arrays")
+        self.integrator.step(self.velocity, state_in.positions, state_out.positions, dt)
+        state_out.time = state_in.time + float(dt)
+        state_out.step = state_in.step + 1
+
+    # ------------------------------------------------------------------------------------------
+    def observables(self, state: BeadState) -> dict:
+        """Host-side observables of ``state``: ``time``, ``step``, ``center_of_mass`` ((3,) float64),
+        ``taylor_deformation`` and ``inclination_angle`` (flow plane x-y, radians; from
+        :mod:`bead_model.particles` geometry helpers). A device-to-host copy; call on the output
+        cadence only."""
+        x = state.positions_numpy()
+        return {
+            "time": state.time,
+            "step": state.step,
+            "center_of_mass": center_of_mass(x),
+            "taylor_deformation": float(taylor_deformation(x)),
+            "inclination_angle": float(inclination_angle(x)),
+        }
+
+    def run(self, state: BeadState, n_steps: int, dt: float, output_every: int = 0,
+            record_positions: bool = False, callback=None) -> tuple[BeadState, Trajectory]:
+        """Take ``n_steps`` steps of ``dt`` from ``state``; record observables every ``output_every``
+        steps (and at the start and the end; 0 = start and end only).
+
+        ``callback(solver, state, observables)`` is called at every record (e.g. a writer).
+        At every record the beads are checked to be inside the fluid (ValueError otherwise).
+        The input ``state`` is not modified (a copy is advanced). Returns the final state and
+        the :class:`Trajectory`. Between records the loop does no host reads.
+        """
+        n_steps = _nonneg_int("n_steps", n_steps)
+        output_every = _nonneg_int("output_every", output_every)
+        a = BeadState(wp.clone(state.positions), state.time, state.step)
+        b = BeadState(wp.empty_like(state.positions), state.time, state.step)
+        traj = Trajectory()
+
+        def record(s):
+            obs = self.observables(s)
+            xs = s.positions_numpy()
+            self.mobility.check_positions(xs)
+            traj.append(obs, xs if record_positions else None)
+            if callback is not None:
+                callback(self, s, obs)
+
+        record(a)
+        for k in range(1, n_steps + 1):
+            self.step(a, b, dt)
+            a, b = b, a
+            if (output_every and k % output_every == 0) or k == n_steps:
+                record(a)
+        return a, traj
+
+
+def _nonneg_int(name: str, v) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+        raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+    return int(v)
