@@ -99,6 +99,7 @@ def test_lbm_rejections_name_key_and_value(changes, key, value):
      "particle.center", [-58.0, 0.0, 0.0]),
     ({"flow__kind": "shear", "flow__u0": ...}, "flow.gammadot", None),
     ({"flow__kind": "none"}, "flow.u0", 0.5),
+    ({"particle": ...}, "particle", None),
 ])
 def test_bead_rejections_name_key_and_value(changes, key, value):
     probs, msg = problems(with_(BEAD, **changes))
@@ -147,6 +148,14 @@ def test_effects_are_exactly_the_declared_ones():
                                "external_force:surface", "mobility:blake"]
     resolved = walls.resolved()
     assert resolved["solver"]["mobility"] == "blake" and resolved["derived"]["effects"] == walls.effects()
+
+
+def test_fluid_only_lbm_scene_builds_no_particle_effects():
+    fluid = with_(LBM, particle=..., external_force=...)
+    assert scene_from_dict(fluid).effects() == ["solver:lbm", "fluid:bgk", "walls:two", "flow:poiseuille",
+                                                "drive:body_force"]
+    probs, _ = problems(with_(LBM, particle=...))  # a force on nothing
+    assert [k for k, _, _ in probs] == ["external_force"]
 
 
 def test_load_scene_reports_bad_toml_and_file_keys(tmp_path):

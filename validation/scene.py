@@ -235,7 +235,7 @@ class Scene(_Strict):
     meta: Meta = Meta()
     domain: Domain = Domain()
     flow: Flow = Flow()
-    particle: Particle
+    particle: Particle | None = None  # absent: a fluid-only LBM run
     external_force: ExternalForce | None = None
     solver: Solver
     run: Run
@@ -262,6 +262,8 @@ class Scene(_Strict):
             if lbm:
                 eff.append(f"drive:{self.flow.resolved_drive()}")
         p = self.particle
+        if p is None:
+            return eff
         eff.append(f"particle:{p.kind}")
         if p.kind == "ring":
             eff.append("springs")
@@ -302,7 +304,8 @@ class Scene(_Strict):
             out["solver"]["mobility"] = self.resolved_mobility()
         out["output"]["directory"] = self.output_directory()
         out["run"]["check_every"] = self.check_every()
-        out["derived"] = {"particle_radius": self.particle.radius(), "effects": self.effects()}
+        out["derived"] = {"particle_radius": self.particle.radius() if self.particle else None,
+                          "effects": self.effects()}
         if self.solver.kind == "lbm":
             out["derived"]["eta"] = self.solver.viscosity()
             out["derived"]["lattice_shape"] = list(self.lattice_shape())
@@ -328,7 +331,6 @@ def _consistency_errors(s: Scene) -> list[tuple[str, Any, str]]:
     errs: list[tuple[str, Any, str]] = []
     dom, flow, p, sol = s.domain, s.flow, s.particle, s.solver
     lbm = sol.kind == "lbm"
-    R = p.radius()
 
     # periodic axes
     per = dom.periodic_axes()
@@ -354,32 +356,43 @@ def _consistency_errors(s: Scene) -> list[tuple[str, Any, str]]:
             if getattr(flow, key) is not None:
                 errs.append((f"flow.{key}", getattr(flow, key), "given but flow.kind = 'none'"))
 
-    # particle must fit
-    cx = p.center[0]
+    if p is None:
+        if not lbm:
+            errs.append(("particle", None, "the bead model needs a particle"))
+        if s.external_force is not None:
+            errs.append(("external_force", s.external_force.model_dump(), "an external force needs a particle"))
+    else:
+        errs += _particle_errors(s)
+    if lbm:
+        errs += _lbm_errors(s)
+    elif p is not None:
+        errs += _bead_errors(s)
+    return errs
+
+
+def _particle_errors(s: Scene) -> list[tuple[str, Any, str]]:
+    """The particle must fit in the domain; the interior force needs a capsule in the LBM."""
+    dom, p = s.domain, s.particle
+    errs: list[tuple[str, Any, str]] = []
+    R, cx = p.radius(), p.center[0]
     if dom.walls == "two" and abs(cx) + R >= dom.d:
         errs.append(("particle.center", list(p.center),
                      f"particle of radius {R:.4g} at x = {cx:.4g} does not fit between the walls at x = +-{dom.d:.4g}"))
     if dom.walls == "one" and cx - R <= -dom.d:
         errs.append(("particle.center", list(p.center),
                      f"particle of radius {R:.4g} at x = {cx:.4g} crosses the wall at x = {-dom.d:.4g}"))
-
     if s.external_force is not None and s.external_force.apply == "interior":
-        if not lbm:
+        if s.solver.kind != "lbm":
             errs.append(("external_force.apply", "interior", "the interior force exists only for solver.kind = 'lbm'"))
         if p.kind != "capsule":
             errs.append(("external_force.apply", "interior", "the interior force needs a closed capsule"))
-
-    if lbm:
-        errs += _lbm_errors(s, R)
-    else:
-        errs += _bead_errors(s)
     return errs
 
 
-def _lbm_errors(s: Scene, R: float) -> list[tuple[str, Any, str]]:
+def _lbm_errors(s: Scene) -> list[tuple[str, Any, str]]:
     dom, flow, p, sol = s.domain, s.flow, s.particle, s.solver
     errs: list[tuple[str, Any, str]] = []
-    if p.kind != "capsule":
+    if p is not None and p.kind != "capsule":
         errs.append(("particle.kind", p.kind, "the IBM coupling of solver.kind = 'lbm' takes a capsule"))
     if dom.walls != "none":
         if abs(2 * dom.d - round(2 * dom.d)) > 1e-12:
@@ -403,7 +416,10 @@ def _lbm_errors(s: Scene, R: float) -> list[tuple[str, Any, str]]:
         if flow.gammadot is not None and abs(flow.gammadot) * dom.d > MAX_LATTICE_SPEED:
             errs.append(("flow.gammadot", flow.gammadot,
                          f"wall speed |gammadot| d = {abs(flow.gammadot) * dom.d:.4g} over {MAX_LATTICE_SPEED}"))
+    if p is None:
+        return errs
     # the particle (plus the delta kernel's support) must fit in the periodic extents
+    R = p.radius()
     support = {"2pt": 1.0, "3pt": 1.5, "4pt": 2.0}[sol.delta]
     for axis, length in (("y", dom.length_y), ("z", dom.length_z)):
         if 2 * (R + support) >= length:
