@@ -1,0 +1,178 @@
+"""Collision operators (BGK, TRT) with Guo forcing, as Warp functions a stepper fuses into its kernel.
+
+Each operator is a class holding static ``@wp.func`` members with one shared signature, so the
+stepper picks one with ``wp.static(op.collide)`` and never branches at run time:
+
+- ``collide(fl, drho, u, om_p, om_m) -> vec19``: no force on the fluid.
+- ``collide_forced(fl, drho, u, F, om_p, om_m) -> vec19``: with Guo's forcing term.
+
+Arguments (lattice units): ``fl`` the 19 pre-collision populations of one node, shifted by their
+weights (f_q - w_q, see :mod:`lbib.lattice`); ``drho = rho - 1``; ``u`` the *physical* velocity
+(with the half-force correction, u = (sum_q c_q f_q + F/2) / rho); ``F`` the force density
+(vec3); ``om_p``, ``om_m`` the relaxation rates of the even and odd parts. The result is the
+shifted post-collision populations.
+
+Guo forcing (Guo, Zheng & Shi, Phys. Rev. E 65, 046308, 2002), source term
+
+    S_q = w_q [3 (c_q - u) . F + 9 (c_q . u)(c_q . F)],
+
+whose even part S_q^+ = w_q [9 (c_q . u)(c_q . F) - 3 u . F] and odd part S_q^- = 3 w_q c_q . F are
+relaxed with their own rates (Ginzburg's consistent TRT forcing; with om_p = om_m it is Guo's BGK
+scheme):
+
+    f_q* = f_q - om_p (f_q^+ - f_q^eq+) - om_m (f_q^- - f_q^eq-)
+               + (1 - om_p/2) S_q^+ + (1 - om_m/2) S_q^-,
+
+with f_q^± = (f_q ± f_{opp q}) / 2. Mass is conserved exactly (sum_q S_q = 0) and the collision
+adds exactly F to the momentum: sum_q c_q f_q* = sum_q c_q f_q + F.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import warp as wp
+
+from .lattice import CX, CY, CZ, W_DEN, c_dot, equilibrium
+
+DEFAULT_MAGIC = 3.0 / 16.0
+"""Default TRT magic parameter Lambda = (tau+ - 1/2)(tau- - 1/2): with halfway bounce-back it puts
+the wall of a Poiseuille flow exactly halfway between nodes (Ginzburg & d'Humieres 2003)."""
+
+
+def _check_tau(tau: float) -> float:
+    if not isinstance(tau, (int, float)) or isinstance(tau, bool) or not math.isfinite(tau):
+        raise ValueError(f"tau must be a finite number, got tau={tau!r}")
+    if tau <= 0.5:
+        raise ValueError(f"tau must be > 1/2 (positive viscosity nu = (tau - 1/2)/3), got tau={tau!r}")
+    return float(tau)
+
+
+# ----------------------------------------------------------------------------------------------
+# BGK
+# ----------------------------------------------------------------------------------------------
+@wp.func
+def _bgk_collide(fl: Any, drho: Any, u: Any, om_p: Any, om_m: Any):
+    feq = equilibrium(drho, u)
+    out = fl
+    for q in range(wp.static(19)):
+        out[q] = fl[q] - om_p * (fl[q] - feq[q])
+    return out
+
+
+@wp.func
+def _bgk_collide_forced(fl: Any, drho: Any, u: Any, F: Any, om_p: Any, om_m: Any):
+    one = type(drho)(1.0)
+    feq = equilibrium(drho, u)
+    pref = one - type(drho)(0.5) * om_p
+    uF = wp.dot(u, F)
+    out = fl
+    for q in range(wp.static(19)):
+        w = one / type(drho)(wp.static(W_DEN[q]))
+        cu = c_dot(wp.static(CX[q]), wp.static(CY[q]), wp.static(CZ[q]), u)
+        cF = c_dot(wp.static(CX[q]), wp.static(CY[q]), wp.static(CZ[q]), F)
+        s = w * (type(drho)(3.0) * (cF - uF) + type(drho)(9.0) * cu * cF)
+        out[q] = fl[q] - om_p * (fl[q] - feq[q]) + pref * s
+    return out
+
+
+class BGK:
+    """Single-relaxation-time (Bhatnagar-Gross-Krook) collision, f* = f - (f - f^eq)/tau + (1 - 1/(2 tau)) S.
+
+    Kinematic viscosity nu = (tau - 1/2) / 3 (lattice units). With halfway bounce-back the
+    Poiseuille wall position depends on tau (Lambda = (tau - 1/2)^2), which gives a slip error of
+    second order in the resolution.
+    """
+
+    name = "bgk"
+    collide = _bgk_collide
+    collide_forced = _bgk_collide_forced
+
+    @staticmethod
+    def relaxation_rates(tau: float, magic: float | None = None) -> tuple[float, float]:
+        """(omega+, omega-) = (1/tau, 1/tau); ``magic`` is ignored (BGK has one rate)."""
+        tau = _check_tau(tau)
+        return 1.0 / tau, 1.0 / tau
+
+
+# ----------------------------------------------------------------------------------------------
+# TRT
+# ----------------------------------------------------------------------------------------------
+@wp.func
+def _trt_collide(fl: Any, drho: Any, u: Any, om_p: Any, om_m: Any):
+    half = type(drho)(0.5)
+    feq = equilibrium(drho, u)
+    out = fl
+    out[0] = fl[0] - om_p * (fl[0] - feq[0])
+    for p in range(wp.static(9)):
+        q = wp.static(2 * p + 1)
+        o = wp.static(2 * p + 2)
+        sym = om_p * (half * (fl[q] + fl[o]) - half * (feq[q] + feq[o]))
+        asym = om_m * (half * (fl[q] - fl[o]) - half * (feq[q] - feq[o]))
+        out[q] = fl[q] - sym - asym
+        out[o] = fl[o] - sym + asym
+    return out
+
+
+@wp.func
+def _trt_collide_forced(fl: Any, drho: Any, u: Any, F: Any, om_p: Any, om_m: Any):
+    one = type(drho)(1.0)
+    half = type(drho)(0.5)
+    feq = equilibrium(drho, u)
+    pref_p = one - half * om_p
+    pref_m = one - half * om_m
+    uF3 = type(drho)(3.0) * wp.dot(u, F)
+    out = fl
+    # rest population: even part only, S_0 = -3 w_0 u.F
+    out[0] = fl[0] - om_p * (fl[0] - feq[0]) - pref_p * uF3 / type(drho)(3.0)
+    for p in range(wp.static(9)):
+        q = wp.static(2 * p + 1)
+        o = wp.static(2 * p + 2)
+        w = one / type(drho)(wp.static(W_DEN[q]))
+        cu = c_dot(wp.static(CX[q]), wp.static(CY[q]), wp.static(CZ[q]), u)
+        cF = c_dot(wp.static(CX[q]), wp.static(CY[q]), wp.static(CZ[q]), F)
+        s_p = w * (type(drho)(9.0) * cu * cF - uF3)
+        s_m = w * type(drho)(3.0) * cF
+        sym = om_p * (half * (fl[q] + fl[o]) - half * (feq[q] + feq[o])) - pref_p * s_p
+        asym = om_m * (half * (fl[q] - fl[o]) - half * (feq[q] - feq[o])) - pref_m * s_m
+        out[q] = fl[q] - sym - asym
+        out[o] = fl[o] - sym + asym
+    return out
+
+
+class TRT:
+    """Two-relaxation-time collision (Ginzburg 2005): even and odd parts relax with
+    omega+ = 1/tau+ and omega- = 1/tau-, linked by the magic parameter
+
+        Lambda = (tau+ - 1/2)(tau- - 1/2),   tau- = 1/2 + Lambda / (tau+ - 1/2).
+
+    Viscosity nu = (tau+ - 1/2) / 3. The steady solutions depend on tau+ and Lambda only; with
+    Lambda = 3/16 and halfway bounce-back, Poiseuille flow is exact (the parabola is recovered to
+    round-off, Ginzburg & d'Humieres, Phys. Rev. E 68, 066614, 2003).
+    """
+
+    name = "trt"
+    collide = _trt_collide
+    collide_forced = _trt_collide_forced
+
+    @staticmethod
+    def relaxation_rates(tau: float, magic: float | None = None) -> tuple[float, float]:
+        """(omega+, omega-) from tau (= tau+) and ``magic`` (Lambda, default 3/16)."""
+        tau = _check_tau(tau)
+        lam = DEFAULT_MAGIC if magic is None else magic
+        if not isinstance(lam, (int, float)) or isinstance(lam, bool) or not math.isfinite(lam) or lam <= 0.0:
+            raise ValueError(f"magic (TRT Lambda) must be a finite number > 0, got magic={magic!r}")
+        tau_m = 0.5 + lam / (tau - 0.5)
+        return 1.0 / tau, 1.0 / tau_m
+
+
+COLLISIONS = {"bgk": BGK, "trt": TRT}
+"""Collision operators by name."""
+
+
+def get_collision(name: str):
+    """The collision operator class called ``name`` ("bgk" or "trt"); ValueError otherwise."""
+    try:
+        return COLLISIONS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"collision must be one of {sorted(COLLISIONS)}, got collision={name!r}") from None

@@ -1,0 +1,658 @@
+"""D3Q19 lattice Boltzmann fluid: model, state and a fused pull stream-collide solver in Warp.
+
+Lattice units throughout (dx = dt = 1, c_s^2 = 1/3, nu = (tau - 1/2)/3, reference density 1).
+
+Geometry (see docs/architecture.md): ``nx * ny * nz`` nodes, node (i, j, k) at the paper-frame
+position ``origin + (i, j, k)``; flat cell index ``c = (i * ny + j) * nz + k`` (z fastest).
+
+- ``walls="two"``: no-slip halfway bounce-back walls at x = -d and x = +d, ``nx = 2 d``,
+  ``origin_x = -d + 1/2``. Each wall may move along y (``wall_velocity = (u_lo, u_hi)``): Ladd's
+  moving bounce-back f_q(x_b, t+1) = f*_{opp q}(x_b, t) + 6 w_q rho_w c_q . u_w (rho_w = 1).
+- ``walls="one"``: the no-slip wall at x = -d as above; a free-slip (specular) wall at x = +d, where
+  a population leaving through the wall comes back with its x-velocity reversed.
+- ``walls="none"``: x periodic, ``origin_x = -nx/2 + 1/2``.
+- y and z are always periodic, ``origin_y = origin_z = 1/2``; sizes down to 1 work.
+
+Storage: ``f`` is a ``wp.array2d`` of shape (19, ncell) (structure of arrays) holding the
+*post-collision* populations of the last step, shifted by their weights (f_q - w_q, see
+:mod:`lbib.lattice`). One step is a single pass: every node pulls f_q from node x - c_q (or the
+bounce-back/specular partner where x - c_q lies beyond a wall), computes rho and the
+half-force-corrected velocity
+
+    rho = sum_q f_q,    u = (sum_q c_q f_q + F/2) / rho,    F = g + force(x),
+
+collides (BGK or TRT with Guo forcing, :mod:`lbib.collision`) and writes f_q*. Per node it reads 19
+and writes 19 populations, plus the force field when the model has one and rho, u only when asked.
+
+Because the collision adds exactly F to the momentum, the same fields follow from the stored
+post-collision populations: u = (sum_q c_q f_q* - F/2) / rho, which is what
+:meth:`FluidSolver.macroscopic` evaluates (with the force that the last step used).
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field as dc_field
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from .collision import get_collision
+from .lattice import CX, CY, CZ, MIRROR_X, OPP, Q, W, W_DEN, C, density_shift, equilibrium, momentum
+
+MAX_LATTICE_SPEED = 0.1
+"""Largest fluid speed (lattice units, Mach ~ 0.17) that a model accepts: wall speeds and the
+steady speed implied by the body force must stay below it (the scene validator imports it)."""
+
+WALLS = ("two", "one", "none")
+"""Wall configurations along x."""
+
+_DTYPES = {"float32": wp.float32, "float64": wp.float64}
+_VEC3 = {wp.float32: wp.vec3f, wp.float64: wp.vec3d}
+_NP = {wp.float32: np.float32, wp.float64: np.float64}
+
+
+def _resolve_dtype(dtype) -> Any:
+    if isinstance(dtype, str) and dtype in _DTYPES:
+        return _DTYPES[dtype]
+    if dtype in (wp.float32, wp.float64):
+        return dtype
+    if dtype in (np.float32, np.float64):
+        return _DTYPES[np.dtype(dtype).name]
+    raise ValueError(f"dtype must be float32 or float64 (wp.float32, wp.float64 or a string), got dtype={dtype!r}")
+
+
+def _finite_vector(name: str, value, length: int) -> tuple[float, ...]:
+    try:
+        arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {length} finite numbers, got {name}={value!r}") from None
+    if arr.shape != (length,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be {length} finite numbers, got {name}={value!r}")
+    return tuple(float(a) for a in arr)
+
+
+class FluidModel:
+    """Static description of a D3Q19 fluid; validates every parameter on construction.
+
+    Args:
+        nx, ny, nz: number of nodes along x (wall-normal), y (flow), z; ints >= 1; with walls nx must
+            be even (nx = 2 d) and >= 2.
+        tau: relaxation time (tau+ for TRT), > 1/2; nu = (tau - 1/2)/3.
+        collision: "trt" (default) or "bgk".
+        magic: TRT magic parameter Lambda (> 0), default 3/16; ignored by BGK.
+        walls: "two", "one" or "none" (see module docstring).
+        wall_velocity: (u_lo, u_hi), y-velocities of the walls at x = -d and x = +d (lattice units);
+            u_hi must be 0 for walls="one" and both 0 for walls="none".
+        body_force: uniform force density g (3 components, paper frame, lattice units: force per
+            node per step).
+        force_field: allocate a per-node force density field (IBM, interior force) that every step
+            adds to g.
+        dtype: wp.float32 or wp.float64 (populations, fields and arithmetic).
+        device: Warp device for every array of the states.
+
+    Attributes:
+        ncell (int): nx * ny * nz.  d (float): half-width (nx/2; the x half-extent when walls="none").
+        origin (tuple[float, float, float]): paper-frame position of node (0, 0, 0).
+        nu (float): kinematic viscosity (tau - 1/2)/3.  eta (float): dynamic viscosity (rho = 1).
+        omega_plus, omega_minus (float): relaxation rates of the even and odd parts.
+        forcing (bool): whether Guo forcing is compiled in (nonzero g or a force field).
+        vec3: wp.vec3f or wp.vec3d matching dtype.
+    """
+
+    def __init__(
+        self,
+        nx: int,
+        ny: int,
+        nz: int,
+        tau: float,
+        collision: str = "trt",
+        magic: float | None = None,
+        walls: str = "two",
+        wall_velocity=(0.0, 0.0),
+        body_force=(0.0, 0.0, 0.0),
+        force_field: bool = False,
+        dtype=wp.float64,
+        device="cpu",
+    ):
+        for name, n in (("nx", nx), ("ny", ny), ("nz", nz)):
+            if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {name}={n!r}")
+        nx, ny, nz = int(nx), int(ny), int(nz)
+        if walls not in WALLS:
+            raise ValueError(f"walls must be one of {WALLS}, got walls={walls!r}")
+        if walls != "none" and (nx < 2 or nx % 2):
+            raise ValueError(f"nx must be even and >= 2 with walls (nx = 2 d), got nx={nx!r}")
+        self.collision = get_collision(collision).name
+        self.omega_plus, self.omega_minus = get_collision(collision).relaxation_rates(tau, magic)
+        self.tau = float(tau)
+        self.magic = None if self.collision == "bgk" else (3.0 / 16.0 if magic is None else float(magic))
+        self.dtype = _resolve_dtype(dtype)
+        self.vec3 = _VEC3[self.dtype]
+        self.device = str(wp.get_device(device))
+        if not isinstance(force_field, (bool, np.bool_)):
+            raise ValueError(f"force_field must be True or False, got force_field={force_field!r}")
+        self.force_field = bool(force_field)
+
+        self.nx, self.ny, self.nz, self.walls = nx, ny, nz, walls
+        self.ncell = nx * ny * nz
+        itemsize = 4 if self.dtype == wp.float32 else 8
+        if self.ncell * itemsize * 3 >= 2**31:  # Warp array strides are int32 (in bytes)
+            raise ValueError(f"domain too large for int32 array strides: nx*ny*nz={self.ncell}")
+        self.nu = (self.tau - 0.5) / 3.0
+        self.eta = self.nu
+        self.d = nx / 2.0
+        self.origin = (-nx / 2.0 + 0.5, 0.5, 0.5)
+
+        uw = _finite_vector("wall_velocity", wall_velocity, 2)
+        if walls == "one" and uw[1] != 0.0:
+            raise ValueError(f"walls='one': the free-slip wall at x=+d cannot move, got wall_velocity={wall_velocity!r}")
+        if walls == "none" and uw != (0.0, 0.0):
+            raise ValueError(f"walls='none' has no wall to move, got wall_velocity={wall_velocity!r}")
+        if max(abs(uw[0]), abs(uw[1])) > MAX_LATTICE_SPEED:
+            raise ValueError(
+                f"wall_velocity exceeds MAX_LATTICE_SPEED={MAX_LATTICE_SPEED}: wall_velocity={wall_velocity!r}"
+            )
+        self.wall_velocity = uw
+        g = _finite_vector("body_force", body_force, 3)
+        self.body_force = g
+        g_t = math.hypot(g[1], g[2])  # tangential part drives a flow; g_x only builds pressure
+        if walls == "two":
+            implied = g_t * self.d**2 / (2.0 * self.nu)
+        elif walls == "one":
+            implied = 2.0 * g_t * self.d**2 / self.nu
+        else:
+            implied = 0.0  # periodic: a uniform force must be balanced by the scene (e.g. a particle)
+        if implied + max(abs(uw[0]), abs(uw[1])) > MAX_LATTICE_SPEED:
+            raise ValueError(
+                f"body_force drives a steady speed {implied:.4g} (+ wall speed {max(map(abs, uw)):.3g}) above "
+                f"MAX_LATTICE_SPEED={MAX_LATTICE_SPEED}: body_force={body_force!r} (nu={self.nu:.4g}, d={self.d})"
+            )
+        self.forcing = self.force_field or any(v != 0.0 for v in g)
+
+    # -- geometry ------------------------------------------------------------------------------
+    def x_coordinates(self) -> np.ndarray:
+        """Paper-frame x of the node planes, numpy float64 of shape (nx,) (lattice units)."""
+        return self.origin[0] + np.arange(self.nx, dtype=np.float64)
+
+    def node_positions(self) -> np.ndarray:
+        """Paper-frame positions of all nodes, numpy float64 of shape (nx, ny, nz, 3)."""
+        i, j, k = np.meshgrid(np.arange(self.nx), np.arange(self.ny), np.arange(self.nz), indexing="ij")
+        return np.stack([i, j, k], axis=-1).astype(np.float64) + np.asarray(self.origin)
+
+    # -- states --------------------------------------------------------------------------------
+    def state(self, force: wp.array | None = None) -> FluidState:
+        """A new state with populations at rest (f_q = w_q, stored shift 0).
+
+        Args:
+            force: the force density field to use, wp.array of vec3 (model precision), shape (ncell,);
+                only when the model has ``force_field``. None allocates a zero field. Pass the field
+                of another state to share it (see :meth:`FluidSolver.state_pair`).
+        """
+        f = wp.zeros((Q, self.ncell), dtype=self.dtype, device=self.device)
+        if self.force_field:
+            if force is None:
+                force = wp.zeros(self.ncell, dtype=self.vec3, device=self.device)
+            elif force.dtype != self.vec3 or force.shape != (self.ncell,) or str(force.device) != self.device:
+                raise ValueError(
+                    f"force must be a ({self.ncell},) array of {self.vec3.__name__} on {self.device}, "
+                    f"got force with shape {force.shape}, dtype {force.dtype}, device {force.device}"
+                )
+        elif force is not None:
+            raise ValueError("force: this model has force_field=False, so a state holds no force field")
+        return FluidState(f=f, force=force)
+
+
+@dataclass
+class FluidState:
+    """Per-step fluid data (lattice units).
+
+    Attributes:
+        f: post-collision populations shifted by their weights, f_q - w_q; wp.array2d of the model
+            dtype, shape (19, ncell).
+        force: force density field (per node, added to the uniform g), wp.array of vec3, shape
+            (ncell,), or None when the model has no force field. The step reads ``state_in.force``;
+            the two states of :meth:`FluidSolver.state_pair` share one array.
+        rho: density, wp.array (ncell,), allocated by :meth:`FluidSolver.macroscopic` or a step with
+            ``macroscopic=True``; None before.
+        u: velocity (half-force corrected), wp.array of vec3 (ncell,), allocated likewise.
+        step: number of steps taken to reach this state (host int).
+    """
+
+    f: wp.array
+    force: wp.array | None = None
+    rho: wp.array | None = None
+    u: wp.array | None = None
+    step: int = dc_field(default=0)
+
+
+# ----------------------------------------------------------------------------------------------
+# Kernels (built per static configuration; every one is generic over float32/float64)
+# ----------------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=None)
+def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: bool, write_macro: bool):
+    """The fused pull stream-collide kernel for one static configuration."""
+    op = get_collision(collision)
+    collide_fn = op.collide_forced if forcing else op.collide
+    lo_wall = walls != "none"
+    hi_bounce = walls == "two"
+    hi_mirror = walls == "one"
+    x_periodic = walls == "none"
+
+    def stream_collide(
+        f_in: wp.array2d(dtype=Any),
+        f_out: wp.array2d(dtype=Any),
+        force: wp.array(dtype=Any),
+        rho_out: wp.array(dtype=Any),
+        u_out: wp.array(dtype=Any),
+        nx: int,
+        ny: int,
+        nz: int,
+        om_p: Any,
+        om_m: Any,
+        g: Any,
+        uw_lo: Any,
+        uw_hi: Any,
+    ):
+        c = wp.tid()
+        k = c % nz
+        t = c // nz
+        j = t % ny
+        i = t // ny
+        syz = ny * nz
+        # offsets c(source) - c of the pull x - c_q along each axis, periodic wrap without '%'
+        oz_p = wp.where(k == 0, nz - 1, -1)  # cz = +1: source k - 1
+        oz_m = wp.where(k == nz - 1, 1 - nz, 1)  # cz = -1: source k + 1
+        oy_p = wp.where(j == 0, syz - nz, -nz)
+        oy_m = wp.where(j == ny - 1, nz - syz, nz)
+        ox_p = -syz
+        ox_m = syz
+        if wp.static(x_periodic):
+            ox_p = wp.where(i == 0, (nx - 1) * syz, -syz)
+            ox_m = wp.where(i == nx - 1, (1 - nx) * syz, syz)
+        at_lo = i == 0
+        at_hi = i == nx - 1
+
+        fl = wp.vector(length=19, dtype=f_in.dtype)
+        for q in range(wp.static(19)):
+            off_yz = 0
+            if wp.static(CY[q] == 1):
+                off_yz = off_yz + oy_p
+            if wp.static(CY[q] == -1):
+                off_yz = off_yz + oy_m
+            if wp.static(CZ[q] == 1):
+                off_yz = off_yz + oz_p
+            if wp.static(CZ[q] == -1):
+                off_yz = off_yz + oz_m
+            if wp.static(CX[q] == 1 and lo_wall):
+                # beyond x = -d: bounce-back of the partner at this node (+ moving-wall term)
+                qs = wp.where(at_lo, wp.static(OPP[q]), q)
+                src = wp.where(at_lo, c, c + ox_p + off_yz)
+                val = f_in[qs, src]
+                if wp.static(CY[q] != 0):
+                    mw = type(om_p)(wp.static(6.0 * CY[q])) / type(om_p)(wp.static(W_DEN[q])) * uw_lo
+                    val = val + wp.where(at_lo, mw, type(om_p)(0.0))
+                fl[q] = val
+            elif wp.static(CX[q] == -1 and hi_bounce):
+                qs = wp.where(at_hi, wp.static(OPP[q]), q)
+                src = wp.where(at_hi, c, c + ox_m + off_yz)
+                val = f_in[qs, src]
+                if wp.static(CY[q] != 0):
+                    mw = type(om_p)(wp.static(6.0 * CY[q])) / type(om_p)(wp.static(W_DEN[q])) * uw_hi
+                    val = val + wp.where(at_hi, mw, type(om_p)(0.0))
+                fl[q] = val
+            elif wp.static(CX[q] == -1 and hi_mirror):
+                # beyond x = +d: specular reflection, the partner with cx = +1 from (i, j - cy, k - cz)
+                qs = wp.where(at_hi, wp.static(MIRROR_X[q]), q)
+                src = wp.where(at_hi, c + off_yz, c + ox_m + off_yz)
+                fl[q] = f_in[qs, src]
+            else:
+                off = off_yz
+                if wp.static(CX[q] == 1):
+                    off = off + ox_p
+                if wp.static(CX[q] == -1):
+                    off = off + ox_m
+                fl[q] = f_in[q, c + off]
+
+        drho = density_shift(fl)
+        rho = type(om_p)(1.0) + drho
+        inv_rho = type(om_p)(1.0) / rho
+        mom = momentum(fl)
+        if wp.static(forcing):
+            F = g
+            if wp.static(has_field):
+                F = F + force[c]
+            u = (mom + type(om_p)(0.5) * F) * inv_rho
+            post = wp.static(collide_fn)(fl, drho, u, F, om_p, om_m)
+        else:
+            u = mom * inv_rho
+            post = wp.static(collide_fn)(fl, drho, u, om_p, om_m)
+        for q in range(wp.static(19)):
+            f_out[q, c] = post[q]
+        if wp.static(write_macro):
+            rho_out[c] = rho
+            u_out[c] = u
+
+    return wp.kernel(stream_collide, enable_backward=False, module="unique")
+
+
+@functools.lru_cache(maxsize=None)
+def _macroscopic_kernel(forcing: bool, has_field: bool):
+    """rho, u from stored post-collision populations: u = (sum c f* - F/2) / rho."""
+
+    def macroscopic(
+        f: wp.array2d(dtype=Any),
+        force: wp.array(dtype=Any),
+        g: Any,
+        rho_out: wp.array(dtype=Any),
+        u_out: wp.array(dtype=Any),
+    ):
+        c = wp.tid()
+        fl = wp.vector(length=19, dtype=f.dtype)
+        for q in range(wp.static(19)):
+            fl[q] = f[q, c]
+        rho = type(g[0])(1.0) + density_shift(fl)
+        mom = momentum(fl)
+        if wp.static(forcing):
+            F = g
+            if wp.static(has_field):
+                F = F + force[c]
+            mom = mom - type(g[0])(0.5) * F
+        rho_out[c] = rho
+        u_out[c] = mom / rho
+
+    return wp.kernel(macroscopic, enable_backward=False, module="unique")
+
+
+@functools.lru_cache(maxsize=None)
+def _init_kernel(has_field: bool):
+    """Post-collision populations of a fluid at equilibrium with (rho, u) under the force F:
+    f* - w = f^eq(rho, u) - w + (3/2) w c.F (so that the first moment is rho u + F/2)."""
+
+    def init_equilibrium(
+        rho: wp.array(dtype=Any),
+        u: wp.array(dtype=Any),
+        force: wp.array(dtype=Any),
+        g: Any,
+        f: wp.array2d(dtype=Any),
+    ):
+        c = wp.tid()
+        F = g
+        if wp.static(has_field):
+            F = F + force[c]
+        feq = equilibrium(rho[c] - type(g[0])(1.0), u[c])
+        for q in range(wp.static(19)):
+            cF = type(g[0])(0.0)
+            if wp.static(CX[q] != 0):
+                cF = cF + type(g[0])(wp.static(float(CX[q]))) * F[0]
+            if wp.static(CY[q] != 0):
+                cF = cF + type(g[0])(wp.static(float(CY[q]))) * F[1]
+            if wp.static(CZ[q] != 0):
+                cF = cF + type(g[0])(wp.static(float(CZ[q]))) * F[2]
+            f[q, c] = feq[q] + type(g[0])(1.5) / type(g[0])(wp.static(W_DEN[q])) * cF
+
+    return wp.kernel(init_equilibrium, enable_backward=False, module="unique")
+
+
+# ----------------------------------------------------------------------------------------------
+# Launchers
+# ----------------------------------------------------------------------------------------------
+def _empty_vec(model: FluidModel) -> wp.array:
+    # placeholder for an argument a kernel variant never reads (kept per model: no per-step allocation)
+    if getattr(model, "_empty_vec", None) is None:
+        model._empty_vec = wp.empty(0, dtype=model.vec3, device=model.device)
+    return model._empty_vec
+
+
+def _empty_scalar(model: FluidModel) -> wp.array:
+    if getattr(model, "_empty_scalar", None) is None:
+        model._empty_scalar = wp.empty(0, dtype=model.dtype, device=model.device)
+    return model._empty_scalar
+
+
+def _ensure_macro_arrays(model: FluidModel, state: FluidState) -> None:
+    if state.rho is None:
+        state.rho = wp.empty(model.ncell, dtype=model.dtype, device=model.device)
+    if state.u is None:
+        state.u = wp.empty(model.ncell, dtype=model.vec3, device=model.device)
+
+
+def eval_stream_collide(
+    model: FluidModel, state_in: FluidState, state_out: FluidState, write_macro: bool = False, record_cmd: bool = False
+):
+    """One fused pull stream-collide step from ``state_in.f`` to ``state_out.f`` (and, with
+    ``write_macro``, rho and u of the collided populations into ``state_out.rho``/``state_out.u``).
+
+    With ``record_cmd`` nothing runs and the recorded ``wp.Launch`` is returned for fast replay
+    (the generic-overload resolution of ``wp.launch`` costs far more than a small lattice step)."""
+    if model.ncell == 0:
+        return None
+    T = model.dtype
+    kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, bool(write_macro))
+    if write_macro:
+        _ensure_macro_arrays(model, state_out)
+        rho_out, u_out = state_out.rho, state_out.u
+    else:
+        rho_out, u_out = _empty_scalar(model), _empty_vec(model)
+    force = state_in.force if model.force_field else _empty_vec(model)
+    return wp.launch(
+        kernel,
+        dim=model.ncell,
+        inputs=[
+            state_in.f,
+            state_out.f,
+            force,
+            rho_out,
+            u_out,
+            model.nx,
+            model.ny,
+            model.nz,
+            T(model.omega_plus),
+            T(model.omega_minus),
+            model.vec3(*model.body_force),
+            T(model.wall_velocity[0]),
+            T(model.wall_velocity[1]),
+        ],
+        device=model.device,
+        record_cmd=record_cmd,
+    )
+
+
+def eval_macroscopic(model: FluidModel, state: FluidState) -> None:
+    """Fill ``state.rho`` and ``state.u`` (allocated if None) from ``state.f`` and the force
+    (g + ``state.force``) that produced it: rho = sum f, u = (sum c f* - F/2)/rho."""
+    if model.ncell == 0:
+        return
+    _ensure_macro_arrays(model, state)
+    kernel = _macroscopic_kernel(model.forcing, model.force_field)
+    force = state.force if model.force_field else _empty_vec(model)
+    wp.launch(
+        kernel,
+        dim=model.ncell,
+        inputs=[state.f, force, model.vec3(*model.body_force), state.rho, state.u],
+        device=model.device,
+    )
+
+
+def eval_init_equilibrium(model: FluidModel, state: FluidState, rho: wp.array, u: wp.array) -> None:
+    """Set ``state.f`` to the post-collision populations of equilibrium at (rho, u) under the
+    current force; rho: (ncell,) model dtype, u: (ncell,) vec3."""
+    if model.ncell == 0:
+        return
+    kernel = _init_kernel(model.force_field)
+    force = state.force if model.force_field else _empty_vec(model)
+    wp.launch(
+        kernel,
+        dim=model.ncell,
+        inputs=[rho, u, force, model.vec3(*model.body_force), state.f],
+        device=model.device,
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# Solver
+# ----------------------------------------------------------------------------------------------
+class FluidSolver:
+    """Advances a :class:`FluidModel`'s states; holds no per-step data itself.
+
+    Typical loop (dt = 1 lattice time unit)::
+
+        solver = FluidSolver(model)
+        s0, s1 = solver.state_pair()
+        solver.init_equilibrium(s0, u=profile)      # or leave at rest
+        for n in range(steps):
+            solver.step(s0, s1)
+            s0, s1 = s1, s0
+    """
+
+    def __init__(self, model: FluidModel):
+        if not isinstance(model, FluidModel):
+            raise ValueError(f"model must be a FluidModel, got model={model!r}")
+        self.model = model
+        self._launches: dict[tuple, Any] = {}  # recorded stream-collide launches per array set
+
+    def state_pair(self) -> tuple[FluidState, FluidState]:
+        """Two states at rest for ping-pong stepping; they share one force field (if any), so the
+        force set before a step is the one :meth:`macroscopic` of either state uses afterwards."""
+        a = self.model.state()
+        b = self.model.state(force=a.force)
+        return a, b
+
+    def step(self, state_in: FluidState, state_out: FluidState, dt: float = 1.0, macroscopic: bool = False) -> None:
+        """One lattice Boltzmann step: pull-stream from ``state_in.f`` with the wall conditions,
+        collide with force g + ``state_in.force``, write ``state_out.f``.
+
+        Args:
+            dt: must be 1 (lattice units); any other value raises ValueError.
+            macroscopic: also write rho and the half-force-corrected u of this step's collision
+                into ``state_out.rho`` / ``state_out.u`` (for the IBM, which needs u every step).
+        """
+        if dt != 1.0:
+            raise ValueError(f"dt must be 1 in lattice units, got dt={dt!r}")
+        if state_in is state_out or state_in.f.ptr == state_out.f.ptr:
+            raise ValueError("state_out must hold a different population array than state_in (pull scheme)")
+        macroscopic = bool(macroscopic)
+        if macroscopic:
+            _ensure_macro_arrays(self.model, state_out)
+        key = (
+            state_in.f.ptr,
+            state_out.f.ptr,
+            macroscopic,
+            state_out.rho.ptr if macroscopic else 0,
+            state_out.u.ptr if macroscopic else 0,
+            state_in.force.ptr if state_in.force is not None else 0,
+        )
+        cmd = self._launches.get(key)
+        if cmd is None:
+            if len(self._launches) >= 8:  # states were replaced: forget stale recordings
+                self._launches.clear()
+            cmd = eval_stream_collide(self.model, state_in, state_out, write_macro=macroscopic, record_cmd=True)
+            self._launches[key] = cmd
+        if cmd is not None:
+            cmd.launch()
+        state_out.step = state_in.step + 1
+
+    def macroscopic(self, state: FluidState) -> None:
+        """Fill ``state.rho`` (ncell,) and ``state.u`` (ncell,) vec3 with u = (sum f c + F/2)/rho of
+        the last collision (computed from the stored post-collision populations and the current
+        force g + ``state.force``, which must be the force that step used)."""
+        eval_macroscopic(self.model, state)
+
+    # -- initialisation -------------------------------------------------------------------------
+    def init_rest(self, state: FluidState, rho: float = 1.0) -> None:
+        """Uniform density ``rho`` at rest (equilibrium with u = 0 under the current force)."""
+        self.init_equilibrium(state, rho=rho, u=None)
+
+    def init_equilibrium(self, state: FluidState, rho=None, u=None) -> None:
+        """Equilibrium populations for a given density and velocity field (paper frame).
+
+        Args:
+            rho: None (1), a scalar, or an array of shape (nx, ny, nz).
+            u: None (rest), shape (3,) uniform, (nx, 3) profile along x, or (nx, ny, nz, 3); lattice units.
+        """
+        m = self.model
+        npdt = _NP[m.dtype]
+        rho_np = np.ones((m.nx, m.ny, m.nz)) if rho is None else np.asarray(rho, dtype=np.float64)
+        try:
+            rho_np = np.broadcast_to(rho_np, (m.nx, m.ny, m.nz))
+        except ValueError:
+            raise ValueError(f"rho must be a scalar or of shape {(m.nx, m.ny, m.nz)}, got shape {rho_np.shape}") from None
+        if not np.all(np.isfinite(rho_np)) or np.any(rho_np <= 0.0):
+            raise ValueError("rho must be finite and > 0 everywhere")
+        u_np = np.zeros(3) if u is None else np.asarray(u, dtype=np.float64)
+        if u_np.shape == (m.nx, 3):
+            u_np = u_np[:, None, None, :]
+        try:
+            u_np = np.broadcast_to(u_np, (m.nx, m.ny, m.nz, 3))
+        except ValueError:
+            raise ValueError(f"u must have shape (3,), ({m.nx}, 3) or {(m.nx, m.ny, m.nz, 3)}, got shape {u_np.shape}") from None
+        speed = np.sqrt((u_np**2).sum(axis=-1)).max() if u_np.size else 0.0
+        if not np.isfinite(speed) or speed > MAX_LATTICE_SPEED:
+            raise ValueError(f"u: largest speed {speed:.4g} exceeds MAX_LATTICE_SPEED={MAX_LATTICE_SPEED}")
+        rho_wp = wp.array(rho_np.reshape(-1).astype(npdt), dtype=m.dtype, device=m.device)
+        u_wp = wp.array(np.ascontiguousarray(u_np.reshape(-1, 3)).astype(npdt), dtype=m.vec3, device=m.device)
+        eval_init_equilibrium(m, state, rho_wp, u_wp)
+
+    # -- diagnostics and output (host side; not for the inner loop) ------------------------------
+    def fields(self, state: FluidState) -> dict[str, np.ndarray]:
+        """Macroscopic fields for the writers, numpy arrays in the model precision, index (i, j, k):
+
+        - "rho": (nx, ny, nz); "u": (nx, ny, nz, 3) paper-frame components (half-force corrected);
+        - "force": (nx, ny, nz, 3) force density field, only when the model has one;
+        - "origin": (3,) float64, position of node (0, 0, 0); "spacing": (3,) float64, ones.
+        """
+        m = self.model
+        self.macroscopic(state)
+        out = {
+            "rho": state.rho.numpy().reshape(m.nx, m.ny, m.nz),
+            "u": state.u.numpy().reshape(m.nx, m.ny, m.nz, 3),
+            "origin": np.asarray(m.origin, dtype=np.float64),
+            "spacing": np.ones(3, dtype=np.float64),
+        }
+        if m.force_field:
+            out["force"] = state.force.numpy().reshape(m.nx, m.ny, m.nz, 3)
+        return out
+
+    def populations(self, state: FluidState) -> np.ndarray:
+        """Unshifted post-collision populations f_q, numpy float64 of shape (19, nx, ny, nz)."""
+        m = self.model
+        return state.f.numpy().astype(np.float64).reshape(Q, m.nx, m.ny, m.nz) + W[:, None, None, None]
+
+    def total_mass(self, state: FluidState) -> float:
+        """Total mass sum over nodes of rho (lattice units), accumulated in float64 on the host."""
+        f = state.f.numpy().astype(np.float64)
+        return float(self.model.ncell + f.sum(dtype=np.float64))
+
+    def wall_forces(self, state: FluidState) -> dict[str, np.ndarray]:
+        """Force exerted by the fluid on each wall during the next step, by momentum exchange.
+
+        For a no-slip wall at x = -d the populations f*_q with c_qx = -1 at the first node plane
+        enter the wall and return as f_{opp q} = f*_q - 6 w_q c_q . u_w, so the wall receives
+        sum_links c_q (2 f*_q - 6 w_q c_q . u_w); likewise at x = +d with c_qx = +1. A specular wall
+        receives only the normal part, sum_links 2 c_qx f*_q e_x. Includes the rest pressure
+        (1/3 per unit area, along the outward normal).
+
+        Returns:
+            {"lo": (3,), "hi": (3,)} numpy float64 force vectors (lattice units), for the walls
+            present (walls="none" gives an empty dict).
+        """
+        m = self.model
+        if m.walls == "none":
+            return {}
+        nyz = m.ny * m.nz
+        out = {}
+        planes = {"lo": (slice(0, nyz), -1, m.wall_velocity[0]), "hi": (slice(m.ncell - nyz, m.ncell), 1, m.wall_velocity[1])}
+        f = state.f
+        for name, (sl, sx, uw) in planes.items():
+            plane = f[:, sl.start : sl.stop].numpy().astype(np.float64) + W[:, None]
+            qs = [q for q in range(Q) if CX[q] == sx]
+            total = np.zeros(3)
+            for q in qs:
+                fq = plane[q].sum(dtype=np.float64)
+                if name == "hi" and m.walls == "one":
+                    total[0] += 2.0 * CX[q] * fq
+                else:
+                    total += C[q] * (2.0 * fq - 6.0 * W[q] * CY[q] * uw * nyz)
+            out[name] = total
+        return out

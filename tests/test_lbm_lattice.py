@@ -1,0 +1,84 @@
+"""D3Q19 velocity set and equilibrium: the moment identities every LBM result rests on."""
+import numpy as np
+import pytest
+import warp as wp
+
+from lbib import lattice as L
+
+
+def test_velocity_set_moments_are_isotropic():
+    """sum w = 1, sum w c = 0, sum w c_a c_b = c_s^2 delta_ab, odd moments vanish and
+    sum w c_a c_b c_c c_d = c_s^4 (d_ab d_cd + d_ac d_bd + d_ad d_bc): the conditions for
+    Navier-Stokes behaviour (Krueger et al. 2017, sec. 3.4)."""
+    c = L.C.astype(np.float64)
+    w = L.W
+    assert w.sum() == pytest.approx(1.0, abs=1e-15)
+    np.testing.assert_allclose(np.einsum("q,qa->a", w, c), 0.0, atol=1e-16)
+    np.testing.assert_allclose(np.einsum("q,qa,qb->ab", w, c, c), L.CS2 * np.eye(3), atol=1e-16)
+    np.testing.assert_allclose(np.einsum("q,qa,qb,qc->abc", w, c, c, c), 0.0, atol=1e-16)
+    d = np.eye(3)
+    iso = np.einsum("ab,cd->abcd", d, d) + np.einsum("ac,bd->abcd", d, d) + np.einsum("ad,bc->abcd", d, d)
+    np.testing.assert_allclose(np.einsum("q,qa,qb,qc,qd->abcd", w, c, c, c, c), L.CS2**2 * iso, atol=1e-16)
+
+
+def test_opposite_and_mirror_tables():
+    """c[OPP[q]] = -c[q] (bounce-back partner), c[MIRROR_X[q]] = (-cx, cy, cz) (specular partner),
+    both are involutions, the opposite of odd q is q + 1 (used by the TRT pair loop), and the 19
+    velocities are distinct with 1 rest, 6 axis and 12 diagonal directions."""
+    c = L.C
+    np.testing.assert_array_equal(c[L.OPP_NP], -c)
+    np.testing.assert_array_equal(c[L.MIRROR_X_NP], c * np.array([-1, 1, 1]))
+    np.testing.assert_array_equal(L.OPP_NP[L.OPP_NP], np.arange(19))
+    np.testing.assert_array_equal(L.MIRROR_X_NP[L.MIRROR_X_NP], np.arange(19))
+    for q in range(1, 19, 2):
+        assert L.OPP[q] == q + 1
+    assert len({tuple(v) for v in c}) == 19
+    np.testing.assert_array_equal(np.bincount((c**2).sum(axis=1)), [1, 6, 12])
+    np.testing.assert_allclose(L.W, np.array([1 / 3, 1 / 18, 1 / 36])[(c**2).sum(axis=1)], rtol=1e-15)
+
+
+def test_numpy_equilibrium_moments():
+    """The equilibrium reproduces rho, rho u and Pi = rho c_s^2 I + rho u u exactly."""
+    rng = np.random.default_rng(1)
+    rho = 1.0 + 0.1 * rng.standard_normal(7)
+    u = 0.05 * rng.standard_normal((7, 3))
+    feq = L.equilibrium_np(rho, u)
+    c = L.C.astype(np.float64)
+    np.testing.assert_allclose(feq.sum(axis=0), rho, rtol=1e-14)
+    np.testing.assert_allclose(np.einsum("qa,qn->na", c, feq), rho[:, None] * u, atol=1e-15)
+    pi = np.einsum("qa,qb,qn->nab", c, c, feq)
+    expect = rho[:, None, None] * (L.CS2 * np.eye(3) + np.einsum("na,nb->nab", u, u))
+    np.testing.assert_allclose(pi, expect, atol=1e-15)
+
+
+@wp.kernel(enable_backward=False)
+def _eq_kernel(rho: wp.array(dtype=float), u: wp.array(dtype=wp.vec3), f: wp.array2d(dtype=float)):
+    n = wp.tid()
+    feq = L.equilibrium(rho[n] - 1.0, u[n])
+    for q in range(wp.static(19)):
+        f[q, n] = feq[q]
+
+
+@wp.kernel(enable_backward=False)
+def _eq_kernel64(rho: wp.array(dtype=wp.float64), u: wp.array(dtype=wp.vec3d), f: wp.array2d(dtype=wp.float64)):
+    n = wp.tid()
+    feq = L.equilibrium(rho[n] - wp.float64(1.0), u[n])
+    for q in range(wp.static(19)):
+        f[q, n] = feq[q]
+
+
+def test_warp_equilibrium_matches_reference(device):
+    """The Warp (shifted) equilibrium equals the numpy reference minus the weights, in float64 to
+    round-off (so no weight passes through a float32 literal) and in float32 to float32 accuracy."""
+    rng = np.random.default_rng(2)
+    n = 11
+    rho = 1.0 + 0.05 * rng.standard_normal(n)
+    u = 0.08 * rng.uniform(-1, 1, (n, 3))
+    ref = L.equilibrium_np(rho, u) - L.W[:, None]
+    for kern, fdt, vdt, tol in ((_eq_kernel64, wp.float64, wp.vec3d, 1e-16), (_eq_kernel, wp.float32, wp.vec3, 3e-8)):
+        npdt = np.float64 if fdt == wp.float64 else np.float32
+        r = wp.array(rho.astype(npdt), dtype=fdt, device=device)
+        v = wp.array(u.astype(npdt), dtype=vdt, device=device)
+        f = wp.zeros((19, n), dtype=fdt, device=device)
+        wp.launch(kern, dim=n, inputs=[r, v, f], device=device)
+        np.testing.assert_allclose(f.numpy().astype(np.float64), ref, rtol=0, atol=tol)
