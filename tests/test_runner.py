@@ -84,3 +84,45 @@ def test_diverging_run_stops_with_last_good_state(tmp_path):
     with h5py.File(tmp_path / "run.h5") as f:  # the trajectory up to the last good output, no NaN
         v = f["particles/particle/position/value"][:]
         assert np.all(np.isfinite(v)) and f["particles/particle/position/step"][-1] < err.step
+
+
+LBM_FLUID = {
+    "meta": {"name": "lbm_fluid"},
+    "domain": {"walls": "two", "d": 6, "length_y": 2, "length_z": 2},
+    "flow": {"kind": "poiseuille", "u0": 0.02},
+    "solver": {"kind": "lbm", "tau": 0.9, "collision": "trt", "precision": "float64", "init": "equilibrium"},
+    "run": {"steps": 6000},
+    "output": {"every": 2000, "fields_every": 2000},
+    "device": "cpu",
+}
+
+
+def test_fluid_only_lbm_scene_keeps_the_exact_parabola_and_writes_fields(tmp_path):
+    res = run_scene(scene_from_dict(LBM_FLUID), out_dir=tmp_path, progress=False)
+    assert res.effects == ["solver:lbm", "fluid:trt", "walls:two", "flow:poiseuille", "drive:body_force"]
+    with h5py.File(res.h5) as f:
+        u = f["observables/fluid/u/value"]
+        assert list(f["observables/fluid/u/step"][:]) == [0, 2000, 4000, 6000]
+        x = -5.5 + np.arange(12)
+        # TRT with Lambda = 3/16 and halfway bounce-back: the steady state is the parabola to round-off
+        # (the equilibrium start lacks the non-equilibrium part; its transient decays ~ exp(-t nu/d^2))
+        np.testing.assert_allclose(u[-1][:, 0, 0, 1], 0.02 * (1 - x**2 / 36), rtol=0, atol=1e-13)
+        assert "particles" not in f
+    g = pv.read(tmp_path / "vtk" / "fluid_00006000.vti")
+    np.testing.assert_allclose(g.origin, (-5.5, 0.5, 0.5))
+    assert not (tmp_path / "trajectory.png").exists()
+
+
+@pytest.mark.parametrize("apply", ["surface", "interior"])
+def test_assembled_lbm_solver_has_exactly_the_declared_effects(apply):
+    data = {
+        "domain": {"walls": "two", "d": 6, "length_y": 12, "length_z": 12},
+        "flow": {"kind": "shear", "gammadot": 0.001},
+        "particle": {"kind": "capsule", "n_vertices": 42, "edge_length": 1.0, "bending": None,
+                     "center": [0.0, 6.0, 6.0]},
+        "external_force": {"F_g": -1e-5, "apply": apply},
+        "solver": {"kind": "lbm", "delta": "3pt"},
+        "run": {"steps": 1},
+    }
+    scene = scene_from_dict(data)
+    assert built_effects(assemble(scene, "cpu")) == scene.effects()

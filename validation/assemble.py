@@ -6,7 +6,8 @@ absent is never constructed, so none of its kernels can be launched. :func:`buil
 the effects back off the constructed objects, and the tests check that it equals the scene's list.
 
 The returned simulation object is what :func:`validation.runner.run_scene` drives: ``advance(n)``
-(no host reads), ``positions()``, ``observables()``, ``fields()``, ``check()``, ``snapshot()``.
+(no host reads), ``positions()``, ``observables()``, ``fields()``, ``check()``, ``mark_good()``,
+``save_last_good(path)``.
 """
 from __future__ import annotations
 
@@ -49,6 +50,7 @@ class BeadSimulation:
     """A bead-model run of one scene: :class:`bead_model.solver.BeadSolver` + two states."""
 
     particle_name = "particle"
+    has_particle = True
     has_fields = False
     units = {"system": "bead model (paper units: eta, d as given)", "length": "bead length unit",
              "time": "bead time unit", "velocity": "bead length unit / bead time unit",
@@ -128,8 +130,14 @@ class BeadSimulation:
             return False, str(exc)
         return True, ""
 
-    def snapshot(self) -> dict:
-        return {"step": np.int64(self.step), "time": np.float64(self.time), "positions": self.positions()}
+    def mark_good(self) -> None:
+        """Remember the current state as the last good one (host copy: N x 3 floats)."""
+        self._good = {"step": np.int64(self.step), "time": np.float64(self.time), "positions": self.positions()}
+
+    def save_last_good(self, path):
+        """Write the last good state to ``path`` (``.npz``: step, time, positions). Returns the path."""
+        np.savez(path, **self._good)
+        return path
 
 
 def built_effects(sim) -> list[str]:

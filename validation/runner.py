@@ -17,8 +17,6 @@ import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from .io import H5MDWriter, PVDCollection, write_membrane_vtp, write_ring_vtp, write_vti
 from .scene import Scene
 
@@ -85,26 +83,28 @@ def run_scene(scene: Scene, out_dir: str | Path | None = None, device: str | Non
     fmts = set(scene.output.formats)
     every, check, fields_every = scene.output.every, scene.check_every(), scene.output.fields_every
 
+    cells = sim.connectivity()  # (F, 3) triangles or (N, 2) bonds
     h5 = None
     if "hdf5" in fmts:
         h5 = H5MDWriter(out / "run.h5", scene=scene.resolved() | {"device": dev}, effects=effects,
                         units=sim.units)
-        edges, boundary = sim.box()
-        h5.set_box(sim.particle_name, edges, boundary)
-        cells = sim.connectivity()
-        h5.set_connectivity(f"{sim.particle_name}_{'triangles' if cells.shape[1] == 3 else 'bonds'}",
-                            cells, f"/particles/{sim.particle_name}")
+        if sim.has_particle:
+            edges, boundary = sim.box()
+            h5.set_box(sim.particle_name, edges, boundary)
+            h5.set_connectivity(f"{sim.particle_name}_{'triangles' if cells.shape[1] == 3 else 'bonds'}",
+                                cells, f"/particles/{sim.particle_name}")
     pvd = PVDCollection(out / "vtk" / "series.pvd") if "vtk" in fmts else None
 
     def write_outputs(with_fields: bool):
-        pos = sim.positions()
         obs = sim.observables()
+        pos = sim.positions() if sim.has_particle else None
         if h5 is not None:
-            h5.append_particles(sim.particle_name, sim.step, sim.time, pos)
+            if pos is not None:
+                h5.append_particles(sim.particle_name, sim.step, sim.time, pos)
             for name, (value, unit) in obs.items():
                 h5.append_observable(name, sim.step, sim.time, value, unit)
             h5.flush()
-        if pvd is not None:
+        if pvd is not None and pos is not None:
             path = out / "vtk" / f"particle_{sim.step:08d}.vtp"
             if cells.shape[1] == 3:
                 write_membrane_vtp(path, pos, cells, sim.point_data())
@@ -123,7 +123,6 @@ def run_scene(scene: Scene, out_dir: str | Path | None = None, device: str | Non
                         h5.append_observable(f"fluid/{name}", sim.step, sim.time, arr, fl["units"].get(name, ""))
         return obs
 
-    cells = sim.connectivity()
     t0 = _time.perf_counter()
     bar = None
     if progress:
@@ -132,7 +131,7 @@ def run_scene(scene: Scene, out_dir: str | Path | None = None, device: str | Non
         bar = tqdm(total=n_steps, desc=scene.meta.name, unit="step", dynamic_ncols=True)
     try:
         obs = write_outputs(with_fields=sim.has_fields and fields_every is not None)
-        good = sim.snapshot()
+        sim.mark_good()
         while sim.step < n_steps:
             target = _next_event(sim.step, [every, check, fields_every or 0], n_steps)
             before = sim.step
@@ -147,10 +146,9 @@ def run_scene(scene: Scene, out_dir: str | Path | None = None, device: str | Non
             if want_output or sim.step % check == 0:
                 ok, cause = sim.check()
                 if not ok:
-                    saved = out / "last_good_state.npz"
-                    np.savez(saved, **good)
+                    saved = sim.save_last_good(out / "last_good_state.npz")
                     raise SimulationDiverged(sim.step, cause, saved)
-                good = sim.snapshot()
+                sim.mark_good()
             if want_output:
                 obs = write_outputs(with_fields=want_fields)
     except SimulationDiverged:
@@ -166,7 +164,7 @@ def run_scene(scene: Scene, out_dir: str | Path | None = None, device: str | Non
             bar.close()
     h5_path = h5.close() if h5 is not None else None
     figure = None
-    if h5_path is not None:
+    if h5_path is not None and sim.has_particle:
         from .figures import plot_trajectory
 
         figure = plot_trajectory(h5_path, out / "trajectory.png")
