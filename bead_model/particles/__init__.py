@@ -8,8 +8,10 @@ Public API:
     UniformForce                                         external force F/N per vertex
     center_of_mass, volume, surface_area, triangle_areas, gyration_tensor, inertia_tensor,
     principal_axes, taylor_deformation, inclination_angle   host-side geometry (numpy float64)
-    ring_radius, ring_reference, capsule_radius, icosphere_reference   reference geometries
+    ring_radius, ring_reference, capsule_radius, icosphere_reference, edge_hinges,
+    dihedral_angles                                      reference geometries and connectivity
 """
+from .bending import DihedralBending, dihedral_angles
 from .external import UniformForce
 from .geometry import (
     center_of_mass,
@@ -22,12 +24,24 @@ from .geometry import (
     triangle_areas,
     volume,
 )
-from .model import ParticleModel, build_ring
+from .membrane import NeoHookeanMembrane
+from .mesh import capsule_radius, edge_hinges, icosphere_reference
+from .model import ParticleModel, build_capsule, build_ring
 from .ring import RingBending, RingSpring, ring_radius, ring_reference
+from .conservation import AreaConservation, VolumeConservation
 
 __all__ = [
     "ParticleModel",
     "build_ring",
+    "build_capsule",
+    "NeoHookeanMembrane",
+    "DihedralBending",
+    "VolumeConservation",
+    "AreaConservation",
+    "dihedral_angles",
+    "capsule_radius",
+    "icosphere_reference",
+    "edge_hinges",
     "RingSpring",
     "RingBending",
     "UniformForce",

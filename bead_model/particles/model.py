@@ -10,8 +10,12 @@ import numpy as np
 import warp as wp
 
 from ._common import NP_TYPES, VEC_TYPES, check_dtype, positive
+from .bending import DihedralBending
 from .external import UniformForce
+from .membrane import NeoHookeanMembrane
+from .mesh import icosphere_reference
 from .ring import RingBending, RingSpring, ring_reference
+from .conservation import AreaConservation, VolumeConservation
 
 
 class ParticleModel:
@@ -126,3 +130,44 @@ def build_ring(n_beads: int = 16, bond_length: float = 2.5, spring_k=None, bendi
         terms.append(UniformForce(n, external_force, dtype, device))
     params = dict(n_beads=n, bond_length=b, spring_k=spring_k, bending=bending, external_force=external_force)
     return ParticleModel("ring", positions, radius, terms, dtype, device, bonds=bonds, parameters=params)
+
+
+def build_capsule(n_vertices: int = 642, edge_length: float = 1.0, shear_modulus=None, bending=None,
+                  volume_modulus=None, area_modulus=None, external_force=None, dtype=wp.float64,
+                  device="cpu") -> ParticleModel:
+    """Spherical capsule (paper: N = 642, b = 1, G = 0.1, kappa = 0.1, k_v = 3.0).
+
+    Reference shape: trimesh icosphere of ``n_vertices`` vertices scaled to
+    ``R = b sqrt((N - 2) sqrt(3) / (8 pi))`` (6.641 for N = 642, b = 1), stored as the stress-free
+    geometry of every term (:func:`mesh.icosphere_reference`).
+
+    Args:
+        n_vertices: 42, 162, 642, 2562 or 10242.
+        edge_length: b > 0 (sets R).
+        shear_modulus: G of the neo-Hookean membrane (:class:`NeoHookeanMembrane`), or None.
+        bending: kappa of ``kappa sum (1 - cos(theta - theta0))`` (:class:`DihedralBending`), or None.
+        volume_modulus: k_v of ``k_v (V - V0)^2 / (2 V0)`` (:class:`VolumeConservation`), or None.
+        area_modulus: k_a of ``k_a (A - A0)^2 / (2 A0)`` (:class:`AreaConservation`), or None.
+        external_force: total force (Fx, Fy, Fz) split equally over the vertices, or None.
+        dtype: wp.float32 or wp.float64. device: Warp device.
+    Terms, in order: ``neo_hookean``, ``dihedral_bending``, ``volume``, ``area``,
+    ``external_force`` (those not None).
+    """
+    check_dtype(dtype)
+    positions, triangles, radius = icosphere_reference(n_vertices, edge_length)
+    n = len(positions)
+    terms = []
+    if shear_modulus is not None:
+        terms.append(NeoHookeanMembrane(positions, triangles, shear_modulus, dtype, device))
+    if bending is not None:
+        terms.append(DihedralBending(positions, triangles, bending, dtype, device))
+    if volume_modulus is not None:
+        terms.append(VolumeConservation(positions, triangles, volume_modulus, dtype, device))
+    if area_modulus is not None:
+        terms.append(AreaConservation(positions, triangles, area_modulus, dtype, device))
+    if external_force is not None:
+        terms.append(UniformForce(n, external_force, dtype, device))
+    params = dict(n_vertices=n, edge_length=float(edge_length), shear_modulus=shear_modulus, bending=bending,
+                  volume_modulus=volume_modulus, area_modulus=area_modulus, external_force=external_force)
+    return ParticleModel("capsule", positions, radius, terms, dtype, device, triangles=triangles,
+                         parameters=params)

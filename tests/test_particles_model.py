@@ -1,0 +1,84 @@
+"""ParticleModel and builders: exactly the declared terms are built and act; contract of the arrays."""
+import itertools
+
+import numpy as np
+import pytest
+import warp as wp
+
+from bead_model.particles import build_capsule, build_ring, volume
+from bead_model.particles.checks import forces_numpy
+
+CAPSULE_TERMS = [("shear_modulus", 0.1, "neo_hookean"), ("bending", 0.1, "dihedral_bending"),
+                 ("volume_modulus", 3.0, "volume"), ("area_modulus", 0.5, "area"),
+                 ("external_force", (0.0, -0.01, 0.0), "external_force")]
+RING_TERMS = [("spring_k", 0.175, "ring_spring"), ("bending", 6.0, "ring_bending"),
+              ("external_force", (0.0, -0.01, 0.0), "external_force")]
+
+
+@pytest.mark.parametrize("builder,table,size", [(build_capsule, CAPSULE_TERMS, dict(n_vertices=42)),
+                                                 (build_ring, RING_TERMS, dict(n_beads=8))])
+def test_builders_carry_exactly_the_declared_terms(builder, table, size):
+    for mask in itertools.product([False, True], repeat=len(table)):
+        kwargs = {key: (value if on else None) for (key, value, _), on in zip(table, mask)}
+        m = builder(**size, **kwargs)
+        assert m.term_names == [name for (_, _, name), on in zip(table, mask) if on]
+        for (key, value, _), on in zip(table, mask):
+            assert m.parameters[key] == (value if on else None)
+
+
+def test_undeclared_terms_do_not_act(device):
+    m = build_capsule(162, 1.0, volume_modulus=3.0, device=device)
+    # a volume-preserving affine stretch: no force without the membrane ...
+    x = m.reference_positions * np.array([1.2, 1 / 1.2, 1.0])
+    assert volume(x, m.triangles_np) == pytest.approx(volume(m.reference_positions, m.triangles_np), rel=1e-12)
+    assert np.abs(forces_numpy(m, x)).max() < 1e-12
+    # ... but a clear one with it
+    m2 = build_capsule(162, 1.0, shear_modulus=0.1, volume_modulus=3.0, device=device)
+    assert np.abs(forces_numpy(m2, x)).max() > 1e-2
+    # only the external force: exactly F/N on every vertex of any shape
+    m3 = build_capsule(162, 1.0, external_force=(0.0, -0.01, 0.0), device=device)
+    f = forces_numpy(m3, 1.3 * x + 5.0)
+    np.testing.assert_array_equal(f, np.tile(forces_numpy(m3, m3.reference_positions)[0], (162, 1)))
+    assert f[0] == pytest.approx([0.0, -0.01 / 162, 0.0], rel=1e-14)
+    # no term at all: zero force, zero energy
+    m4 = build_ring(n_beads=8, bond_length=1.0, device=device)
+    assert m4.terms == [] and np.all(forces_numpy(m4, 2.0 * m4.reference_positions) == 0.0)
+    assert m4.energy(m4.reference_positions) == 0.0
+
+
+def test_compute_forces_overwrites_and_checks_arrays(device):
+    m = build_ring(n_beads=8, bond_length=1.0, spring_k=1.0, device=device)
+    x = m.positions_array(1.1 * m.reference_positions)
+    f = m.zeros_forces()
+    m.compute_forces(x, f)
+    first = f.numpy().copy()
+    m.compute_forces(x, f)  # zeroes first, does not accumulate across calls
+    np.testing.assert_array_equal(f.numpy(), first)
+    assert x.dtype is wp.vec3d and x.device == wp.get_device(device)
+    bad = wp.zeros(8, dtype=wp.vec3f, device=device)
+    with pytest.raises(ValueError, match="vec3d"):
+        m.compute_forces(x, bad)
+    with pytest.raises(ValueError, match="shape"):
+        m.compute_forces(x, wp.zeros(7, dtype=wp.vec3d, device=device))
+
+
+def test_connectivity_exposed_for_ibm():
+    c = build_capsule(162, 1.0, dtype=wp.float32)
+    assert c.triangles_np.dtype == np.int32 and c.triangles_np.shape == (320, 3)
+    assert c.triangles.dtype is wp.vec3i and c.bonds is None and c.vec_type is wp.vec3f
+    assert volume(c.reference_positions, c.triangles_np) > 0  # outward winding
+    r = build_ring(n_beads=16, bond_length=2.5)
+    np.testing.assert_array_equal(r.bonds_np, np.stack([np.arange(16), (np.arange(16) + 1) % 16], axis=1))
+    assert r.bonds.dtype is wp.vec2i and r.triangles is None
+
+
+@pytest.mark.parametrize("kwargs,bad", [
+    (dict(n_vertices=600), "n_vertices"), (dict(n_vertices=True), "n_vertices"),
+    (dict(edge_length=0.0), "edge_length"), (dict(shear_modulus=-0.1), "shear_modulus"),
+    (dict(bending="0.1"), "bending"), (dict(volume_modulus=float("inf")), "volume_modulus"),
+    (dict(area_modulus=0), "area_modulus"), (dict(external_force=(0, "a", 0)), "external_force"),
+    (dict(dtype=float), "dtype"),
+])
+def test_capsule_bad_parameters_raise(kwargs, bad):
+    with pytest.raises(ValueError, match=bad):
+        build_capsule(**kwargs)
