@@ -82,3 +82,32 @@ def test_connectivity_exposed_for_ibm():
 def test_capsule_bad_parameters_raise(kwargs, bad):
     with pytest.raises(ValueError, match=bad):
         build_capsule(**kwargs)
+
+
+@pytest.mark.parametrize("kind", ["ring", "capsule"])
+def test_reference_is_a_stable_equilibrium(kind):
+    """A sheared and stretched particle relaxes back to its reference shape (x += dt F, overdamped):
+    the energy decreases monotonically to its reference value and the Taylor deformation goes to 0."""
+    from bead_model.particles import taylor_deformation
+
+    rng = np.random.default_rng(21)
+    if kind == "ring":
+        m = build_ring(n_beads=16, bond_length=2.5, spring_k=0.175, bending=6.0)
+        dt, steps = 0.1, 2500
+    else:
+        m = build_capsule(162, 1.0, shear_modulus=0.1, bending=0.1, volume_modulus=3.0)
+        dt, steps = 0.2, 1500
+    x = m.reference_positions * np.array([1.2, 1 / 1.2, 1.0]) + 0.1 * rng.standard_normal((m.n_vertices, 3))
+    x[:, 1] += 0.2 * x[:, 0]
+    d0, e_ref = taylor_deformation(x), m.energy(m.reference_positions)
+    energies = []
+    for _ in range(steps):
+        x = x + dt * forces_numpy(m, x)
+        energies.append(m.energy(x))
+    assert d0 > 0.15 and taylor_deformation(x) < d0 / 30
+    assert np.all(np.diff(energies) <= 1e-13)
+    # the reference is the minimum: approached from above, never undershot
+    assert -1e-12 < energies[-1] - e_ref < 2e-3 * (energies[0] - e_ref)
+    # back to the reference radius (up to a rigid motion)
+    r = np.linalg.norm(x - x.mean(axis=0), axis=1)
+    assert r.mean() == pytest.approx(m.radius, rel=1e-3)
