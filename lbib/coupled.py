@@ -1,0 +1,298 @@
+"""The capsule (or ring) in the lattice Boltzmann fluid: immersed boundary coupling, written out once.
+
+One coupled step, dt = 1 lattice time unit (:meth:`IBMSolver.step`)::
+
+    1. forces      F_v = particle.compute_forces(X^n)        membrane terms (+ surface F_g / N)
+    2. spread      f(x) = sum_v F_v delta_h(x - X_v^n)        into the fluid's force field, zeroed first
+                   [+ interior:  F_g / n_inside on the nodes enclosed by the membrane at X^n]
+                   [+ periodic box: -F_total / n_cell on every node (Hasimoto's counter force)]
+    3. fluid       f_q^{n+1} = collide-stream(f_q^n) with Guo forcing by f(x)
+    4. velocity    u^{n+1} = (sum_q c_q f_q^{n+1} + f / 2) / rho  (half-force corrected, the velocity
+                   consistent with the forcing; FluidSolver.macroscopic)
+    5. interpolate U_v = sum_x u^{n+1}(x) delta_h(x - X_v^n)
+    6. move        X_v^{n+1} = X_v^n + dt U_v                 (or Adams-Bashforth 2 with U of step n-1)
+
+No step reads anything back to the host: launch sizes and kernel arguments are fixed at
+construction, the number of enclosed nodes stays on the device, so on CUDA a pair of steps
+(A -> B -> A, which restores the buffer roles) is captured once into a CUDA graph and replayed
+(:meth:`IBMSolver.run`). Host reads happen only in :meth:`IBMSolver.check` and the output helpers.
+
+Delta kernels and the wall treatment: see :mod:`lbib.ibm.delta` (nodes beyond a wall are dropped
+and the weights renormalised). Units: lattice units (dx = dt = 1, eta = rho (tau - 1/2) / 3).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from .ibm.delta import KERNEL_IDS, kernel_id
+from .ibm.geometry import LatticeGeometry
+from .ibm.inside import InteriorMarker
+from .ibm.interpolate import advect_vertices, interpolate_velocity
+from .ibm.spread import add_uniform_force, spread_forces
+
+_FORCE_MODES = ("surface", "interior")
+_ADVECTION = ("euler", "ab2")
+
+
+@wp.kernel(enable_backward=False)
+def _copy_positions_kernel(src: wp.array(dtype=wp.vec3d), dst: wp.array(dtype=Any)):
+    # float64 master positions -> the particle model's precision (float32 models)
+    i = wp.tid()
+    dst[i] = dst.dtype(src[i])
+
+
+def _copy_positions(src: wp.array, dst: wp.array) -> None:
+    """Convert ``(N,)`` ``wp.vec3d`` positions into ``dst`` (``wp.vec3f`` or ``wp.vec3d``)."""
+    n = src.shape[0]
+    if n == 0:
+        return
+    wp.launch(_copy_positions_kernel, dim=n, inputs=[src, dst], device=src.device)
+
+
+@dataclass
+class IBMState:
+    """Per-step data of the coupled system.
+
+    Attributes:
+        fluid: the :class:`lbib.fluid.FluidState` (populations, force field, rho/u buffers).
+        positions: ``(N,)`` ``wp.vec3d`` vertex positions, unwrapped paper frame, lattice units.
+        velocities: ``(N,)`` ``wp.vec3d`` interpolated vertex velocities of the last step.
+        step: number of coupled steps done (host int; time = step in lattice units).
+    """
+
+    fluid: Any
+    positions: wp.array
+    velocities: wp.array
+    step: int = 0
+
+    @property
+    def time(self) -> float:
+        """Lattice time (dt = 1)."""
+        return float(self.step)
+
+
+class IBMSolver:
+    """Couples one particle of :mod:`bead_model.particles` to a :class:`lbib.fluid.FluidSolver`.
+
+    Args:
+        fluid: the fluid solver; its model must have a force field (``FluidModel`` built with the
+            per-node Guo force; every state's ``force`` is ``(ncell,)`` vec3 of the fluid dtype).
+        particle: a ``ParticleModel`` (ring or capsule) on the same device. A surface external
+            force is its ``UniformForce`` term (name ``"external_force"``), F_g / N per vertex.
+        delta: ``"trilinear"`` (2-point), ``"roma"`` (3-point) or ``"peskin"`` (4-point).
+        interior_force: total force F_g (3 floats, lattice units) applied to the fluid nodes enclosed
+            by the membrane (capsules only), or None. A particle that also has an ``external_force``
+            term would get F_g twice: rejected.
+        counter_force: subtract the total external force uniformly from the fluid,
+            ``-F_total / n_cell`` per node, so that the total momentum of a fully periodic box stays
+            bounded (Hasimoto's periodic array). Default: True when ``walls == "none"``.
+        advection: ``"euler"`` (X += U) or ``"ab2"`` (X += 3/2 U^n - 1/2 U^{n-1}).
+        max_extent: largest extent (lattice units) the capsule may reach, sizing the interior
+            marking box (default 3 R + 4).
+        use_graph: on CUDA, :meth:`run` captures a pair of steps in a CUDA graph (default True).
+
+    Raises:
+        ValueError: a parameter is out of range; the message names it and its value.
+    """
+
+    def __init__(self, fluid, particle, delta="peskin", interior_force=None, counter_force=None,
+                 advection="euler", max_extent=None, use_graph=True):
+        self.fluid = fluid
+        self.particle = particle
+        self.geometry = LatticeGeometry.from_fluid_model(fluid.model)
+        self.device = wp.get_device(particle.device)
+        if str(wp.get_device(fluid.model.device)) != str(self.device):
+            raise ValueError(f"IBMSolver: particle device {self.device} differs from the fluid's "
+                             f"{fluid.model.device}")
+        self.kernel = kernel_id(delta)
+        #: canonical kernel name ("trilinear" | "roma" | "peskin")
+        self.delta = {v: k for k, v in KERNEL_IDS.items()}[self.kernel]
+        if advection not in _ADVECTION:
+            raise ValueError(f"IBMSolver: advection must be one of {_ADVECTION}, got {advection!r}")
+        self.advection = advection
+        self.use_graph = bool(use_graph)
+
+        surface = None
+        if "external_force" in particle.term_names:
+            surface = np.asarray(particle.term("external_force").total_force, dtype=np.float64)
+        self.surface_force = surface
+        self.interior_force = None
+        self.marker = None
+        if interior_force is not None:
+            f = np.asarray(interior_force, dtype=np.float64)
+            if f.shape != (3,) or not np.all(np.isfinite(f)):
+                raise ValueError(f"IBMSolver: interior_force must be 3 finite numbers, got {interior_force!r}")
+            if particle.kind != "capsule":
+                raise ValueError(f"IBMSolver: interior_force needs a closed membrane (capsule), "
+                                 f"got particle kind {particle.kind!r}")
+            if surface is not None:
+                raise ValueError("IBMSolver: interior_force given and the particle has an "
+                                 "'external_force' term: F_g would be applied twice")
+            self.interior_force = f
+            ext = float(max_extent) if max_extent is not None else 3.0 * particle.radius + 4.0
+            self.marker = InteriorMarker(self.geometry, particle.triangles_np, ext, self.device)
+        total = np.zeros(3)
+        for f in (surface, self.interior_force):
+            if f is not None:
+                total = total + f
+        self.total_external_force = total
+        if counter_force is None:
+            counter_force = self.geometry.walls == "none" and bool(np.any(total != 0))
+        self.counter_force = bool(counter_force)
+        self._counter = -total / self.geometry.ncell
+
+        n = particle.n_vertices
+        self._forces = particle.zeros_forces()
+        self._pos_model = None
+        if particle.vec_type is not wp.vec3d:
+            self._pos_model = particle.zeros_forces()  # float32 copy of the positions
+        self._vel_prev = wp.zeros(n, dtype=wp.vec3d, device=self.device) if advection == "ab2" else None
+        self._graphs = {}
+
+    # ---- states ------------------------------------------------------------------------------
+    def state_pair(self, positions) -> tuple[IBMState, IBMState]:
+        """Two coupled states for ping-pong stepping, fluid at rest (``FluidSolver.state_pair``: the
+        two fluid states share one force field), both with vertex positions ``positions``.
+
+        Args:
+            positions: numpy ``(N, 3)`` unwrapped paper-frame positions (lattice units).
+        Initialise the fluid afterwards if needed (``solver.fluid.init_equilibrium(a.fluid, u=...)``).
+        """
+        fa, fb = self.fluid.state_pair()
+        return self.new_state(fa, positions), self.new_state(fb, positions)
+
+    def new_state(self, fluid_state, positions) -> IBMState:
+        """A state from a fluid state and vertex positions (numpy ``(N, 3)``, paper frame)."""
+        x = np.asarray(positions, dtype=np.float64)
+        if x.shape != (self.particle.n_vertices, 3) or not np.all(np.isfinite(x)):
+            raise ValueError(f"IBMSolver.new_state: positions must be finite with shape "
+                             f"({self.particle.n_vertices}, 3), got shape {x.shape}")
+        if fluid_state.force is None:
+            raise ValueError("IBMSolver.new_state: the fluid state has no force field "
+                             "(build the FluidModel with force_field=True)")
+        return IBMState(fluid=fluid_state,
+                        positions=wp.array(x, dtype=wp.vec3d, device=self.device),
+                        velocities=wp.zeros(len(x), dtype=wp.vec3d, device=self.device))
+
+    # ---- the coupled step, in order ------------------------------------------------------------
+    def step(self, state_in: IBMState, state_out: IBMState, dt: float = 1.0) -> None:
+        """Advance one lattice time step (see the module docstring for the order). ``dt`` must be 1."""
+        if dt != 1.0:
+            raise ValueError(f"IBMSolver.step: the lattice time step is 1, got dt={dt!r}")
+        self._step_kernels(state_in, state_out, first=state_in.step == 0)
+        state_out.step = state_in.step + 1
+
+    def _step_kernels(self, s_in: IBMState, s_out: IBMState, first: bool = False) -> None:
+        g = self.geometry
+        # 1. vertex forces at X^n
+        pos = s_in.positions
+        if self._pos_model is not None:
+            _copy_positions(pos, self._pos_model)
+            self.particle.compute_forces(self._pos_model, self._forces)
+        else:
+            self.particle.compute_forces(pos, self._forces)
+        # 2. force field of the fluid: zero, spread, interior force, counter force
+        force = s_in.fluid.force
+        force.zero_()
+        spread_forces(g, self.kernel, pos, self._forces, force)
+        if self.marker is not None:
+            self.marker.mark(pos)
+            self.marker.add_interior_force(self.interior_force, force)
+        if self.counter_force:
+            add_uniform_force(self._counter, force)
+        # 3. fluid step with Guo forcing; 4. its half-force corrected velocity (written by the step)
+        self.fluid.step(s_in.fluid, s_out.fluid, macroscopic=True)
+        u = s_out.fluid.u
+        # 5. interpolate at X^n; 6. move
+        interpolate_velocity(g, self.kernel, pos, u, s_out.velocities)
+        if self._vel_prev is None or first:
+            advect_vertices(pos, s_out.velocities, s_out.positions, 1.0)
+        else:
+            advect_vertices(pos, s_out.velocities, s_out.positions, 1.0, vel_prev=self._vel_prev)
+        if self._vel_prev is not None:
+            # AB2 needs U of this step at the next one (the first step of a run is Euler)
+            wp.copy(self._vel_prev, s_out.velocities)
+
+    def run(self, state_a: IBMState, state_b: IBMState, n_steps: int) -> IBMState:
+        """Advance ``n_steps`` steps, ping-ponging between two states; returns the state holding the
+        result. On CUDA with ``use_graph``, pairs of steps are replayed from a CUDA graph captured on
+        first use (no host synchronisation inside the loop; steps are counted on the host)."""
+        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
+            raise ValueError(f"IBMSolver.run: n_steps must be an int >= 0, got {n_steps!r}")
+        cur, nxt = state_a, state_b
+        remaining = int(n_steps)
+        if remaining > 0 and self._vel_prev is not None and cur.step == 0:
+            # AB2 starts with one Euler step (no previous velocity yet)
+            self.step(cur, nxt)
+            cur, nxt = nxt, cur
+            remaining -= 1
+        pairs, odd = divmod(remaining, 2)
+        step0 = cur.step
+        if self.device.is_cuda and self.use_graph and pairs > 0:
+            key = (id(cur), id(nxt))
+            graph = self._graphs.get(key)
+            if graph is None:
+                # warm up outside the capture (module loading, recorded launches of the fluid)
+                self._step_kernels(cur, nxt)
+                self._step_kernels(nxt, cur)
+                pairs -= 1
+                with wp.ScopedCapture(device=self.device) as cap:
+                    self._step_kernels(cur, nxt)
+                    self._step_kernels(nxt, cur)
+                graph = cap.graph
+                self._graphs[key] = graph
+            for _ in range(pairs):
+                wp.capture_launch(graph)
+        else:
+            for _ in range(pairs):
+                self._step_kernels(cur, nxt)
+                self._step_kernels(nxt, cur)
+        cur.step = nxt.step = step0 + 2 * (remaining // 2)
+        if odd:
+            self.step(cur, nxt)
+            return nxt
+        return cur
+
+    # ---- host-side checks and output (cadence only) ---------------------------------------------
+    def check(self, state: IBMState) -> None:
+        """Raise RuntimeError on non-finite positions or an overflowed interior box (host read)."""
+        x = state.positions.numpy()
+        if not np.all(np.isfinite(x)):
+            raise RuntimeError(f"IBMSolver: non-finite vertex positions at step {state.step}")
+        if self.marker is not None:
+            self.marker.check()
+
+    def positions(self, state: IBMState) -> np.ndarray:
+        """Vertex positions, numpy ``(N, 3)`` float64 (host read)."""
+        return state.positions.numpy().astype(np.float64)
+
+    def center(self, state: IBMState) -> np.ndarray:
+        """Centre of mass of the vertices (mean position, unwrapped), numpy ``(3,)`` float64."""
+        return self.positions(state).mean(axis=0)
+
+    def snapshot(self, state: IBMState) -> dict:
+        """Host copies for output, all float64 numpy, lattice units, paper frame:
+        ``positions``, ``velocities`` (interpolated, last step), ``forces`` (vertex forces of the
+        last step) ``(N, 3)``; ``rho`` ``(nx, ny, nz)``, ``u`` and ``force`` ``(nx, ny, nz, 3)`` (the
+        fluid of the last step, half-force corrected); ``inside`` ``(nx, ny, nz)`` (interior force
+        only); ``origin`` ``(3,)``."""
+        g = self.geometry
+        fl = state.fluid
+        if fl.u is None:  # no step taken yet: evaluate from the populations
+            self.fluid.macroscopic(fl)
+        out = {
+            "positions": self.positions(state),
+            "velocities": state.velocities.numpy().astype(np.float64),
+            "forces": self._forces.numpy().astype(np.float64),
+            "rho": fl.rho.numpy().astype(np.float64).reshape(g.nx, g.ny, g.nz),
+            "u": fl.u.numpy().astype(np.float64).reshape(g.nx, g.ny, g.nz, 3),
+            "force": fl.force.numpy().astype(np.float64).reshape(g.nx, g.ny, g.nz, 3),
+            "origin": np.asarray(g.origin, dtype=np.float64),
+        }
+        if self.marker is not None:
+            out["inside"] = self.marker.inside_mask().reshape(g.nx, g.ny, g.nz).astype(np.float64)
+        return out
