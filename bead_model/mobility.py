@@ -326,29 +326,29 @@ class Mobility(ABC):
         return K
 
     def _oseen_pairs(self, t: np.ndarray, src: np.ndarray) -> np.ndarray:
-        eye = np.eye(3)
-        K = np.zeros((t.shape[0], 3, src.shape[0], 3))
-        c = 1.0 / (8.0 * math.pi * self.eta)
-        for i in range(t.shape[0]):
-            for j in range(src.shape[0]):
-                r = t[i] - src[j]
-                rn = np.linalg.norm(r)
-                if rn == 0.0:
-                    raise ValueError(f"target {i} coincides with source {j} at {t[i].tolist()}")
-                K[i, :, j, :] = c / rn * (eye + np.outer(r, r) / rn**2)
-        return K
+        """``(T, 3, S, 3)`` Oseen blocks ``(delta_ab + r_a r_b / r^2) / (8 pi eta r)``, r = t - s."""
+        r = t[:, None, :] - src[None, :, :]  # (T, S, 3)
+        rn = np.linalg.norm(r, axis=-1)
+        if np.any(rn == 0.0):
+            i, j = np.argwhere(rn == 0.0)[0]
+            raise ValueError(f"target {i} coincides with source {j} at {t[i].tolist()}")
+        rr = r[..., :, None] * r[..., None, :] / rn[..., None, None] ** 2
+        K = (np.eye(3) + rr) / (8.0 * math.pi * self.eta * rn[..., None, None])  # (T, S, 3, 3)
+        return np.transpose(K, (0, 2, 1, 3))
 
     def _dense_unbounded(self, p: np.ndarray) -> np.ndarray:
         """Oseen blocks off the diagonal, the self term on it; ``(N, 3, N, 3)``."""
         n = p.shape[0]
-        M = np.zeros((n, 3, n, 3))
-        eye = np.eye(3)
-        for i in range(n):
-            M[i, :, i, :] = eye * self.self_mobility
-            others = [j for j in range(n) if j != i]
-            if others:
-                M[i, :, others, :] = np.moveaxis(self._oseen_pairs(p[i : i + 1], p[others])[0], 1, 0)
-        return M
+        r = p[:, None, :] - p[None, :, :]
+        off = ~np.eye(n, dtype=bool)
+        rn = np.linalg.norm(r, axis=-1)
+        if np.any(rn[off] == 0.0):
+            raise ValueError("two beads coincide; the Oseen tensor is singular there")
+        rn_safe = np.where(off, rn, 1.0)
+        rr = r[..., :, None] * r[..., None, :] / rn_safe[..., None, None] ** 2
+        K = (np.eye(3) + rr) / (8.0 * math.pi * self.eta * rn_safe[..., None, None])
+        K[~off] = np.eye(3) * self.self_mobility
+        return np.transpose(K, (0, 2, 1, 3))
 
 
 class Oseen(Mobility):
