@@ -111,3 +111,27 @@ def test_reference_is_a_stable_equilibrium(kind):
     # back to the reference radius (up to a rigid motion)
     r = np.linalg.norm(x - x.mean(axis=0), axis=1)
     assert r.mean() == pytest.approx(m.radius, rel=1e-3)
+
+
+def test_recorded_launches_follow_arrays_and_their_contents(device):
+    """Launches are recorded per (positions, forces) pair: alternating state arrays (as a solver
+    does), refilling an array in place, and more pairs than the cache holds all give fresh forces."""
+    m = build_capsule(42, 1.0, shear_modulus=0.1, bending=0.1, volume_modulus=3.0, area_modulus=0.5,
+                      external_force=(0.0, -0.01, 0.0), device=device)
+    rng = np.random.default_rng(5)
+    xs = [m.reference_positions + 0.05 * rng.standard_normal((42, 3)) for _ in range(6)]
+    expected = [forces_numpy(build_capsule(42, 1.0, shear_modulus=0.1, bending=0.1, volume_modulus=3.0,
+                                           area_modulus=0.5, external_force=(0.0, -0.01, 0.0)), x) for x in xs]
+    arrays = [m.positions_array(x) for x in xs]
+    outs = [m.zeros_forces(), m.zeros_forces()]
+    for rep in range(2):
+        for k, a in enumerate(arrays):
+            out = outs[k % 2]
+            m.compute_forces(a, out)
+            np.testing.assert_allclose(out.numpy(), expected[k], rtol=1e-12, atol=1e-15)
+    a = arrays[0]
+    a.assign(m.positions_array(xs[3]))  # same array object, new contents
+    m.compute_forces(a, outs[0])
+    np.testing.assert_allclose(outs[0].numpy(), expected[3], rtol=1e-12, atol=1e-15)
+    with pytest.raises(AttributeError, match="fixed at construction"):
+        m.term("volume").modulus = 1.0

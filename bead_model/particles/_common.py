@@ -74,3 +74,43 @@ def check_arrays(term, positions: wp.array, forces: wp.array) -> None:
             f"{term.name}: positions on {positions.device}, forces on {forces.device}, term built on "
             f"{term.device}; all must be on the same device"
         )
+
+
+#: recorded launches kept per term (a solver alternates between two or three position/force arrays)
+LAUNCH_CACHE_SIZE = 4
+
+
+def recorded_launches(term, positions: wp.array, forces: wp.array, record) -> list:
+    """The term's recorded kernel launches (``wp.Launch``) for this ``(positions, forces)`` pair.
+
+    ``record(positions, forces)`` is called once per pair and returns the launches made with
+    ``record_cmd=True`` (all arguments bound, including the term's fixed parameters). Replaying a
+    recorded launch skips Warp's per-call argument packing and overload resolution, which dominates
+    for small particles (~5 us instead of ~100-200 us per launch on a CPU). The cache keeps at most
+    ``LAUNCH_CACHE_SIZE`` pairs (and references to their arrays, so an id is never reused while cached).
+    """
+    cache = term.__dict__.setdefault("_launch_cache", {})
+    key = (id(positions), id(forces))
+    entry = cache.get(key)
+    if entry is None or entry[0] is not positions or entry[1] is not forces:
+        entry = (positions, forces, record(positions, forces))
+        cache[key] = entry
+        while len(cache) > LAUNCH_CACHE_SIZE:
+            cache.pop(next(iter(cache)))
+    return entry[2]
+
+
+class ForceTerm:
+    """Base of the force terms: public attributes become read-only once ``_freeze()`` is called.
+
+    The recorded launches bake the term's parameters in, so changing one afterwards would be
+    silently ignored; build a new term (or model) instead.
+    """
+
+    def _freeze(self) -> None:
+        object.__setattr__(self, "_frozen", True)
+
+    def __setattr__(self, name, value):
+        if self.__dict__.get("_frozen", False):
+            raise AttributeError(f"{type(self).__name__}.{name} is fixed at construction; build a new term")
+        object.__setattr__(self, name, value)

@@ -6,7 +6,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from ._common import NP_TYPES, check_arrays, check_dtype, host_positions, positive
+from ._common import NP_TYPES, ForceTerm, check_arrays, check_dtype, host_positions, positive, recorded_launches
 from .mesh import edge_hinges
 
 
@@ -78,16 +78,15 @@ def eval_dihedral_forces(term: "DihedralBending", positions: wp.array, forces: w
     """Accumulate the dihedral bending forces of ``term`` into ``forces`` (one thread per edge)."""
     if term.count == 0:
         return
-    wp.launch(
-        _dihedral_kernel,
-        dim=term.count,
-        inputs=[positions, term.hinges, term.theta0, term.dtype(term.kappa)],
-        outputs=[forces],
-        device=positions.device,
-    )
+    def record(x, f):
+        return [wp.launch(_dihedral_kernel, dim=term.count, inputs=[x, term.hinges, term.theta0, term.dtype(term.kappa)],
+                          outputs=[f], device=x.device, record_cmd=True)]
+
+    for cmd in recorded_launches(term, positions, forces, record):
+        cmd.launch()
 
 
-class DihedralBending:
+class DihedralBending(ForceTerm):
     """Dihedral bending ``E = kappa sum_edges (1 - cos(theta_e - theta0_e))`` (Krüger's form).
 
     theta_e: signed angle between the outward normals of the two triangles of edge e
@@ -122,6 +121,7 @@ class DihedralBending:
         self.count = len(self.hinges_np)
         self.hinges = wp.array(self.hinges_np, dtype=wp.vec4i, device=self.device)
         self.theta0 = wp.array(self.theta0_np.astype(NP_TYPES[self.dtype]), dtype=self.dtype, device=self.device)
+        self._freeze()
 
     def eval_forces(self, positions: wp.array, forces: wp.array) -> None:
         """Accumulate ``-grad E`` into ``forces`` (wp.array of vec3, shape (N,))."""

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from ._common import check_arrays, check_dtype, host_positions, positive
+from ._common import ForceTerm, check_arrays, check_dtype, host_positions, positive, recorded_launches
 from .geometry import surface_area, volume
 
 
@@ -53,19 +53,21 @@ def eval_volume_forces(term: "VolumeConservation", positions: wp.array, forces: 
     """Accumulate the volume-conservation forces: volume reduction, then force (one thread per triangle)."""
     if term.count == 0:
         return
+    def record(x, f):
+        return [
+            wp.launch(_volume_sum_kernel, dim=term.count, inputs=[x, term.triangles], outputs=[term.scratch],
+                      device=x.device, record_cmd=True),
+            wp.launch(_volume_force_kernel, dim=term.count,
+                      inputs=[x, term.triangles, term.scratch, term.dtype(term.modulus / term.v0), wp.float64(term.v0)],
+                      outputs=[f], device=x.device, record_cmd=True),
+        ]
+
     term.scratch.zero_()
-    wp.launch(_volume_sum_kernel, dim=term.count, inputs=[positions, term.triangles], outputs=[term.scratch],
-              device=positions.device)
-    wp.launch(
-        _volume_force_kernel,
-        dim=term.count,
-        inputs=[positions, term.triangles, term.scratch, term.dtype(term.modulus / term.v0), wp.float64(term.v0)],
-        outputs=[forces],
-        device=positions.device,
-    )
+    for cmd in recorded_launches(term, positions, forces, record):
+        cmd.launch()
 
 
-class VolumeConservation:
+class VolumeConservation(ForceTerm):
     """Global volume constraint ``E_V = k_v (V - V0)^2 / (2 V0)``.
 
     V is the enclosed volume (divergence theorem, :func:`geometry.volume`), V0 that of the reference
@@ -94,6 +96,7 @@ class VolumeConservation:
         self.count = len(self.triangles_np)
         self.triangles = wp.array(self.triangles_np, dtype=wp.vec3i, device=self.device)
         self.scratch = wp.zeros(1, dtype=wp.float64, device=self.device)
+        self._freeze()
 
     def eval_forces(self, positions: wp.array, forces: wp.array) -> None:
         """Accumulate ``-grad E_V`` into ``forces`` (wp.array of vec3, shape (N,))."""
@@ -142,19 +145,21 @@ def eval_area_forces(term: "AreaConservation", positions: wp.array, forces: wp.a
     """Accumulate the area-conservation forces: area reduction, then force (one thread per triangle)."""
     if term.count == 0:
         return
+    def record(x, f):
+        return [
+            wp.launch(_area_sum_kernel, dim=term.count, inputs=[x, term.triangles], outputs=[term.scratch],
+                      device=x.device, record_cmd=True),
+            wp.launch(_area_force_kernel, dim=term.count,
+                      inputs=[x, term.triangles, term.scratch, term.dtype(term.modulus / term.a0), wp.float64(term.a0)],
+                      outputs=[f], device=x.device, record_cmd=True),
+        ]
+
     term.scratch.zero_()
-    wp.launch(_area_sum_kernel, dim=term.count, inputs=[positions, term.triangles], outputs=[term.scratch],
-              device=positions.device)
-    wp.launch(
-        _area_force_kernel,
-        dim=term.count,
-        inputs=[positions, term.triangles, term.scratch, term.dtype(term.modulus / term.a0), wp.float64(term.a0)],
-        outputs=[forces],
-        device=positions.device,
-    )
+    for cmd in recorded_launches(term, positions, forces, record):
+        cmd.launch()
 
 
-class AreaConservation:
+class AreaConservation(ForceTerm):
     """Global surface-area constraint ``E_A = k_a (A - A0)^2 / (2 A0)`` (optional).
 
     A is the sum of triangle areas, A0 that of the reference mesh. ``F_i = -(k_a/A0)(A - A0) dA/dx_i``
@@ -178,6 +183,7 @@ class AreaConservation:
         self.count = len(self.triangles_np)
         self.triangles = wp.array(self.triangles_np, dtype=wp.vec3i, device=self.device)
         self.scratch = wp.zeros(1, dtype=wp.float64, device=self.device)
+        self._freeze()
 
     def eval_forces(self, positions: wp.array, forces: wp.array) -> None:
         """Accumulate ``-grad E_A`` into ``forces`` (wp.array of vec3, shape (N,))."""

@@ -6,7 +6,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from ._common import VEC_TYPES, check_arrays, check_dtype, host_positions, vector3
+from ._common import VEC_TYPES, ForceTerm, check_arrays, check_dtype, host_positions, recorded_launches, vector3
 
 
 @wp.kernel
@@ -19,12 +19,16 @@ def eval_uniform_forces(term: "UniformForce", positions: wp.array, forces: wp.ar
     """Add ``F / N`` to every entry of ``forces`` (one thread per vertex)."""
     if term.count == 0:
         return
-    vt = VEC_TYPES[term.dtype]
-    f_each = vt(*(term.total_force / term.n_vertices).tolist())
-    wp.launch(_uniform_force_kernel, dim=term.count, inputs=[f_each], outputs=[forces], device=positions.device)
+    def record(x, f):
+        f_each = VEC_TYPES[term.dtype](*(term.total_force / term.n_vertices).tolist())
+        return [wp.launch(_uniform_force_kernel, dim=term.count, inputs=[f_each], outputs=[f], device=x.device,
+                          record_cmd=True)]
+
+    for cmd in recorded_launches(term, positions, forces, record):
+        cmd.launch()
 
 
-class UniformForce:
+class UniformForce(ForceTerm):
     """Total force ``F`` split equally over the N vertices: ``F_i = F / N`` (DESIGN.md §1).
 
     Potential ``V = -F . sum_i x_i / N`` (= ``-F . x_c``), so that ``F_i = -grad_i V``.
@@ -42,10 +46,12 @@ class UniformForce:
         self.dtype = check_dtype(dtype)
         self.device = wp.get_device(device)
         self.total_force = vector3("external_force", total_force)
+        self.total_force.setflags(write=False)
         self.n_vertices = int(n_vertices)
         if self.n_vertices < 1:
             raise ValueError(f"n_vertices must be >= 1, got n_vertices={n_vertices!r}")
         self.count = self.n_vertices
+        self._freeze()
 
     def eval_forces(self, positions: wp.array, forces: wp.array) -> None:
         """Accumulate ``F / N`` into every vertex of ``forces`` (wp.array of vec3, shape (N,))."""

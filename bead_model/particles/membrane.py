@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from ._common import VEC4_TYPES, NP_TYPES, check_arrays, check_dtype, host_positions, positive
+from ._common import NP_TYPES, VEC4_TYPES, ForceTerm, check_arrays, check_dtype, host_positions, positive, recorded_launches
 
 
 def reference_triangle_data(reference_positions: np.ndarray, triangles: np.ndarray):
@@ -82,16 +82,16 @@ def eval_neo_hookean_forces(term: "NeoHookeanMembrane", positions: wp.array, for
     """Accumulate the membrane forces of ``term`` into ``forces`` (one thread per triangle)."""
     if term.count == 0:
         return
-    wp.launch(
-        _neo_hookean_kernel,
-        dim=term.count,
-        inputs=[positions, term.triangles, term.dm_inv, term.area0, term.dtype(term.shear_modulus)],
-        outputs=[forces],
-        device=positions.device,
-    )
+    def record(x, f):
+        return [wp.launch(_neo_hookean_kernel, dim=term.count,
+                          inputs=[x, term.triangles, term.dm_inv, term.area0, term.dtype(term.shear_modulus)],
+                          outputs=[f], device=x.device, record_cmd=True)]
+
+    for cmd in recorded_launches(term, positions, forces, record):
+        cmd.launch()
 
 
-class NeoHookeanMembrane:
+class NeoHookeanMembrane(ForceTerm):
     """2D neo-Hookean membrane, linear (constant-strain) triangles about a stored reference shape.
 
     Strain energy per reference area (Barthès-Biesel et al. 2002; Krüger et al. 2011):
@@ -125,6 +125,7 @@ class NeoHookeanMembrane:
         self.triangles = wp.array(self.triangles_np, dtype=wp.vec3i, device=self.device)
         self.dm_inv = wp.array(self.dm_inv_np.astype(npt), dtype=VEC4_TYPES[self.dtype], device=self.device)
         self.area0 = wp.array(self.area0_np.astype(npt), dtype=self.dtype, device=self.device)
+        self._freeze()
 
     def eval_forces(self, positions: wp.array, forces: wp.array) -> None:
         """Accumulate ``-grad W`` into ``forces`` (wp.array of vec3, shape (N,))."""

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from ._common import check_arrays, check_dtype, host_positions, positive
+from ._common import ForceTerm, check_arrays, check_dtype, host_positions, positive, recorded_launches
 
 
 def ring_radius(n_beads: int, bond_length: float) -> float:
@@ -76,16 +76,17 @@ def eval_ring_spring_forces(term: "RingSpring", positions: wp.array, forces: wp.
     """Accumulate the spring forces of ``term`` into ``forces`` (one thread per bond)."""
     if term.count == 0:
         return
-    wp.launch(
-        _ring_spring_kernel,
-        dim=term.count,
-        inputs=[positions, term.bonds, term.dtype(term.k), term.dtype(term.rest_length)],
-        outputs=[forces],
-        device=positions.device,
-    )
+
+    def record(x, f):
+        return [wp.launch(_ring_spring_kernel, dim=term.count,
+                          inputs=[x, term.bonds, term.dtype(term.k), term.dtype(term.rest_length)],
+                          outputs=[f], device=x.device, record_cmd=True)]
+
+    for cmd in recorded_launches(term, positions, forces, record):
+        cmd.launch()
 
 
-class RingSpring:
+class RingSpring(ForceTerm):
     """Harmonic bond springs ``V = k/2 sum_bonds (b - r_ij)^2`` (paper eq. for V_spr).
 
     Attributes:
@@ -110,6 +111,7 @@ class RingSpring:
             raise ValueError(f"bonds index outside 0..{self.n_vertices - 1}")
         self.count = len(self.bonds_np)
         self.bonds = wp.array(self.bonds_np, dtype=wp.vec2i, device=self.device)
+        self._freeze()
 
     def eval_forces(self, positions: wp.array, forces: wp.array) -> None:
         """Accumulate ``-grad V`` into ``forces`` (wp.array of vec3, shape (N,))."""
@@ -154,16 +156,16 @@ def eval_ring_bending_forces(term: "RingBending", positions: wp.array, forces: w
     """Accumulate the bending forces of ``term`` into ``forces`` (one thread per bending angle)."""
     if term.count == 0:
         return
-    wp.launch(
-        _ring_bending_kernel,
-        dim=term.count,
-        inputs=[positions, term.count, term.dtype(term.kappa)],
-        outputs=[forces],
-        device=positions.device,
-    )
+
+    def record(x, f):
+        return [wp.launch(_ring_bending_kernel, dim=term.count, inputs=[x, term.count, term.dtype(term.kappa)],
+                          outputs=[f], device=x.device, record_cmd=True)]
+
+    for cmd in recorded_launches(term, positions, forces, record):
+        cmd.launch()
 
 
-class RingBending:
+class RingBending(ForceTerm):
     """Paper's ring bending ``V_b = -kappa/2 sum_i ln(1 + cos beta_i)``.
 
     ``cos beta_i = rhat_{i-1,i} . rhat_{i,i+1}``, the angle between consecutive bonds at bead i
@@ -185,6 +187,7 @@ class RingBending:
         if self.n_vertices < 3:
             raise ValueError(f"n_beads must be an integer >= 3, got n_beads={n_vertices!r}")
         self.count = self.n_vertices
+        self._freeze()
 
     def eval_forces(self, positions: wp.array, forces: wp.array) -> None:
         """Accumulate ``-grad V_b`` into ``forces`` (wp.array of vec3, shape (N,))."""
