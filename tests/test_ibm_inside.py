@@ -59,7 +59,8 @@ def _node_positions(geom):
 
 @pytest.mark.parametrize("walls,centre", [("two", (0.37, 5.21, 3.93)),
                                           ("none", (-8.6, 15.3, -1.2)),   # across x, y, z seams
-                                          ("two", (0.5, 6.5, 6.5))])     # centre on a node column
+                                          ("two", (0.5, 6.5, 6.5)),      # centre on a node column
+                                          ("two", (-7.2, 5.2, 3.9))])    # crossing the wall x = -9
 def test_inside_matches_winding_number(device, walls, centre):
     v, f = _mesh()
     v = _deform(v) + np.array(centre)
@@ -82,9 +83,11 @@ def test_inside_matches_winding_number(device, walls, centre):
     ref = wn > 0.5
     assert mask.sum() == mk.n_inside() > 0
     np.testing.assert_array_equal(mask, ref)
-    V, A = _volume(v, f), _area(v, f)
-    # lattice count vs volume: mislabelled volume lives in a shell of half a spacing -> |n - V| <~ A/2
-    assert abs(mk.n_inside() - V) < 0.5 * A
+    if walls == "none" or np.all(np.abs(v[:, 0]) < geom.nx / 2):
+        V, A = _volume(v, f), _area(v, f)
+        # lattice count vs volume: mislabelled volume lives in a shell of half a spacing around
+        # the surface -> |n - V| <~ A/2 (measured: a few per cent of that)
+        assert abs(mk.n_inside() - V) < 0.5 * A
 
 
 def test_column_through_vertices_counted_once(device):
