@@ -135,3 +135,15 @@ def test_recorded_launches_follow_arrays_and_their_contents(device):
     np.testing.assert_allclose(outs[0].numpy(), expected[3], rtol=1e-12, atol=1e-15)
     with pytest.raises(AttributeError, match="fixed at construction"):
         m.term("volume").modulus = 1.0
+
+
+def test_benchmark_script_runs_and_checks(device):
+    """The GPU timing script: float32 and float64 forces agree with CPU float64, no net internal force."""
+    from bead_model.particles.benchmark import run
+
+    rows = run(device, repeat=2)
+    assert [r["case"] for r in rows] == ["ring N=16"] * 2 + ["capsule N=642"] * 2 + ["capsule N=2562"] * 2
+    for r in rows:
+        tol = 1e-5 if r["dtype"] == "float32" else 1e-12
+        assert r["max_rel_err_vs_cpu64"] < tol and r["net_internal_force"] < tol, r
+        assert r["us_per_call"] > 0
