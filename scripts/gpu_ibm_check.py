@@ -21,6 +21,8 @@ Sections, each printed as a compact table:
 4. Sedimentation in a periodic box (Hasimoto 1959): the hydrodynamic radius R_h solved from the
    terminal velocity with K(c) = 1 - 1.7601 c^(1/3) + c - 1.5593 c^2 must be the same at every box
    size L; for each delta kernel.
+5. Sedimentation parallel to a wall (surface and interior F_g, stiff and soft capsule): lateral
+   drift velocity; informative only (the paper: soft capsules drift away, rigid ones do not).
 
 Exit status 1 if a check fails. Lattice units throughout (dx = dt = 1, tau = 1, eta = 1/6).
 """
@@ -198,6 +200,50 @@ def hasimoto_table(device, quick):
 
 
 # ------------------------------------------------------------------------------------------------
+# sedimentation next to a wall (paper, Fig. 4): soft capsules drift away from the wall
+# ------------------------------------------------------------------------------------------------
+def wall_case(device, G, mode, quick, F=4e-3):
+    d, ny, nz, N = (32, 96, 64, 642) if not quick else (8, 16, 16, 42)
+    model = FluidModel(2 * d, ny, nz, TAU, walls="two", force_field=True, device=device)
+    fs = FluidSolver(model)
+    Fg = (0.0, -F, 0.0)
+    cap = build_capsule(N, 1.0, shear_modulus=G, volume_modulus=1.0,
+                        external_force=Fg if mode == "surface" else None, device=device)
+    # counter force: the weight is carried by the back-flow pressure gradient of a closed
+    # container, not by the walls (no net flux driven along y)
+    s = IBMSolver(fs, cap, interior_force=Fg if mode == "interior" else None, counter_force=True)
+    x0 = -d + 1.5 * cap.radius
+    a, b = s.state_pair(cap.reference_positions + np.array([x0, ny / 2, nz / 2]))
+    steps = 20000 if not quick else 400
+    half = steps // 2
+    t0 = time.time()
+    out = s.run(a, b, half)
+    c1 = s.center(out)
+    out = s.run(out, b if out is a else a, steps - half)
+    c2 = s.center(out)
+    return dict(G=G, mode=mode, h0=x0 + d, R=cap.radius, vx=(c2[0] - c1[0]) / (steps - half),
+                vy=(c2[1] - c1[1]) / (steps - half), x=c2[0] + d, D=taylor_deformation(s.positions(out)),
+                steps=steps, wall=time.time() - t0)
+
+
+def wall_table(device, quick):
+    _hdr("Sedimentation parallel to a wall (x = -d), counter force on: lateral drift (informative)")
+    print(f"{'mode':>9} {'G':>7} {'h0/R':>5} {'h_end/R':>7} {'v_x':>11} {'v_y':>11} {'D':>7} {'steps':>6} {'s':>6}")
+    rows = []
+    for mode in ("surface", "interior"):
+        for G in (0.2, 0.002):
+            r = wall_case(device, G, mode, quick)
+            rows.append(r)
+            print(f"{mode:>9} {G:7.3f} {r['h0'] / r['R']:5.2f} {r['x'] / r['R']:7.3f} {r['vx']:11.3e} "
+                  f"{r['vy']:11.3e} {r['D']:7.4f} {r['steps']:6d} {r['wall']:6.1f}", flush=True)
+    for mode in ("surface", "interior"):
+        stiff, soft = [r for r in rows if r["mode"] == mode]
+        print(f"INFO  {mode}: soft drifts away from the wall faster than stiff: "
+              f"{soft['vx'] > stiff['vx'] and soft['vx'] > 0} (v_x soft {soft['vx']:.3e}, stiff {stiff['vx']:.3e})")
+    return []
+
+
+# ------------------------------------------------------------------------------------------------
 # CUDA graph consistency and timing
 # ------------------------------------------------------------------------------------------------
 def _graph_run(device, use_graph, steps, L=32, N=642, interior=True):
@@ -244,6 +290,7 @@ def main(argv=None):
     p.add_argument("--device", default="cuda:0")
     p.add_argument("--quick", action="store_true", help="CI-sized cases (smoke test of the script)")
     p.add_argument("--no-pytest", action="store_true")
+    p.add_argument("--no-wall", action="store_true", help="skip the sedimentation-next-to-a-wall table")
     p.add_argument("--vtk", default=None, help="write a shear time series (fluid + membrane) here")
     args = p.parse_args(argv)
     wp.config.quiet = True
@@ -262,6 +309,8 @@ def main(argv=None):
     checks += graph_table(device, args.quick)
     checks += taylor_table(device, args.quick)
     checks += hasimoto_table(device, args.quick)
+    if not args.no_wall:
+        checks += wall_table(device, args.quick)
     if args.vtk:
         _hdr(f"VTK time series of a shear case -> {args.vtk}/shear.pvd")
         r = shear_case(device, 642 if not args.quick else 162, 16 if not args.quick else 8,

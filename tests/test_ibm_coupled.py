@@ -203,7 +203,10 @@ def test_run_equals_steps(device):
     c, d = s2.state_pair(x0)
     out = s2.run(c, d, 7)
     assert out.step == 7 and out is d
-    np.testing.assert_array_equal(s2.positions(out), ref)
+    if device == "cpu":
+        np.testing.assert_array_equal(s2.positions(out), ref)
+    else:  # float32 atomics on the GPU sum in no fixed order
+        np.testing.assert_allclose(s2.positions(out), ref, atol=1e-7)
     s2.check(out)
     snap = s2.snapshot(out)
     assert snap["u"].shape == (10, 10, 10, 3) and snap["inside"].sum() == s2.marker.n_inside()
