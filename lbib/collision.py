@@ -121,10 +121,11 @@ def _trt_collide_forced(fl: Any, drho: Any, u: Any, F: Any, om_p: Any, om_m: Any
     feq = equilibrium(drho, u)
     pref_p = one - half * om_p
     pref_m = one - half * om_m
-    uF3 = type(drho)(3.0) * wp.dot(u, F)
+    uF = wp.dot(u, F)
+    uF3 = type(drho)(3.0) * uF
     out = fl
-    # rest population: even part only, S_0 = -3 w_0 u.F
-    out[0] = fl[0] - om_p * (fl[0] - feq[0]) - pref_p * uF3 / type(drho)(3.0)
+    # rest population: even part only, S_0 = -3 w_0 u.F = -u.F
+    out[0] = fl[0] - om_p * (fl[0] - feq[0]) - pref_p * uF
     for p in range(wp.static(9)):
         q = wp.static(2 * p + 1)
         o = wp.static(2 * p + 2)

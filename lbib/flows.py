@@ -94,7 +94,7 @@ def poiseuille_model(d: int, u0: float, tau: float, ny: int = 1, nz: int = 1, **
     nu = (float(tau) - 0.5) / 3.0
     if not nu > 0:
         raise ValueError(f"tau must be > 1/2, got tau={tau!r}")
-    g = poiseuille_body_force(u0, d, nu)
+    g = poiseuille_body_force(u0, d, nu, rho=kwargs.get("rho0", 1.0))
     return FluidModel(2 * int(d), ny, nz, tau, walls="two", body_force=(0.0, g, 0.0), **kwargs)
 
 

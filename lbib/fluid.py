@@ -91,11 +91,14 @@ class FluidModel:
             adds to g.
         dtype: wp.float32 or wp.float64 (populations, fields and arithmetic).
         device: Warp device for every array of the states.
+        rho0: reference density (> 0): the density of the moving-wall term rho_w, the default of
+            :meth:`FluidSolver.init_equilibrium`, and eta = rho0 nu (populations are stored
+            shifted by w_q whatever rho0 is).
 
     Attributes:
         ncell (int): nx * ny * nz.  d (float): half-width (nx/2; the x half-extent when walls="none").
         origin (tuple[float, float, float]): paper-frame position of node (0, 0, 0).
-        nu (float): kinematic viscosity (tau - 1/2)/3.  eta (float): dynamic viscosity (rho = 1).
+        nu (float): kinematic viscosity (tau - 1/2)/3.  eta (float): dynamic viscosity rho0 nu.
         omega_plus, omega_minus (float): relaxation rates of the even and odd parts.
         forcing (bool): whether Guo forcing is compiled in (nonzero g or a force field).
         vec3: wp.vec3f or wp.vec3d matching dtype.
@@ -115,6 +118,7 @@ class FluidModel:
         force_field: bool = False,
         dtype=wp.float64,
         device="cpu",
+        rho0: float = 1.0,
     ):
         for name, n in (("nx", nx), ("ny", ny), ("nz", nz)):
             if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
@@ -140,8 +144,11 @@ class FluidModel:
         itemsize = 4 if self.dtype == wp.float32 else 8
         if self.ncell * itemsize * 3 >= 2**31:  # Warp array strides are int32 (in bytes)
             raise ValueError(f"domain too large for int32 array strides: nx*ny*nz={self.ncell}")
+        if isinstance(rho0, bool) or not isinstance(rho0, (int, float)) or not math.isfinite(rho0) or rho0 <= 0:
+            raise ValueError(f"rho0 must be a finite number > 0, got rho0={rho0!r}")
+        self.rho0 = float(rho0)
         self.nu = (self.tau - 0.5) / 3.0
-        self.eta = self.nu
+        self.eta = self.rho0 * self.nu
         self.d = nx / 2.0
         self.origin = (-nx / 2.0 + 0.5, 0.5, 0.5)
 
@@ -159,9 +166,9 @@ class FluidModel:
         self.body_force = g
         g_t = math.hypot(g[1], g[2])  # tangential part drives a flow; g_x only builds pressure
         if walls == "two":
-            implied = g_t * self.d**2 / (2.0 * self.nu)
+            implied = g_t * self.d**2 / (2.0 * self.eta)
         elif walls == "one":
-            implied = 2.0 * g_t * self.d**2 / self.nu
+            implied = 2.0 * g_t * self.d**2 / self.eta
         else:
             implied = 0.0  # periodic: a uniform force must be balanced by the scene (e.g. a particle)
         if implied + max(abs(uw[0]), abs(uw[1])) > MAX_LATTICE_SPEED:
@@ -183,7 +190,8 @@ class FluidModel:
 
     # -- states --------------------------------------------------------------------------------
     def state(self, force: wp.array | None = None) -> FluidState:
-        """A new state with populations at rest (f_q = w_q, stored shift 0).
+        """A new state with populations at rest at density 1 (f_q = w_q, stored shift 0); use
+        :meth:`FluidSolver.init_rest` or ``init_equilibrium`` for another density.
 
         Args:
             force: the force density field to use, wp.array of vec3 (model precision), shape (ncell,);
@@ -252,8 +260,8 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         om_p: Any,
         om_m: Any,
         g: Any,
-        uw_lo: Any,
-        uw_hi: Any,
+        uw_lo: Any,  # rho_w * wall y-velocity at x = -d
+        uw_hi: Any,  # rho_w * wall y-velocity at x = +d
     ):
         c = wp.tid()
         k = c % nz
@@ -419,7 +427,12 @@ def _ensure_macro_arrays(model: FluidModel, state: FluidState) -> None:
 
 
 def eval_stream_collide(
-    model: FluidModel, state_in: FluidState, state_out: FluidState, write_macro: bool = False, record_cmd: bool = False
+    model: FluidModel,
+    state_in: FluidState,
+    state_out: FluidState,
+    write_macro: bool = False,
+    record_cmd: bool = False,
+    block_dim: int = 256,
 ):
     """One fused pull stream-collide step from ``state_in.f`` to ``state_out.f`` (and, with
     ``write_macro``, rho and u of the collided populations into ``state_out.rho``/``state_out.u``).
@@ -451,11 +464,12 @@ def eval_stream_collide(
             T(model.omega_plus),
             T(model.omega_minus),
             model.vec3(*model.body_force),
-            T(model.wall_velocity[0]),
-            T(model.wall_velocity[1]),
+            T(model.rho0 * model.wall_velocity[0]),  # the kernel takes the wall momentum rho_w u_w
+            T(model.rho0 * model.wall_velocity[1]),
         ],
         device=model.device,
         record_cmd=record_cmd,
+        block_dim=block_dim,
     )
 
 
@@ -506,10 +520,15 @@ class FluidSolver:
             s0, s1 = s1, s0
     """
 
-    def __init__(self, model: FluidModel):
+    def __init__(self, model: FluidModel, block_dim: int = 256):
+        """Args: model; block_dim: CUDA threads per block of the stream-collide launch (a tuning knob:
+        the float32 kernel needs about 80 registers, float64 about 160 on sm_90)."""
         if not isinstance(model, FluidModel):
             raise ValueError(f"model must be a FluidModel, got model={model!r}")
+        if isinstance(block_dim, bool) or not isinstance(block_dim, int) or not 32 <= block_dim <= 1024 or block_dim % 32:
+            raise ValueError(f"block_dim must be a multiple of 32 in [32, 1024], got block_dim={block_dim!r}")
         self.model = model
+        self.block_dim = block_dim
         self._launches: dict[tuple, Any] = {}  # recorded stream-collide launches per array set
 
     def state_pair(self) -> tuple[FluidState, FluidState]:
@@ -547,7 +566,9 @@ class FluidSolver:
         if cmd is None:
             if len(self._launches) >= 8:  # states were replaced: forget stale recordings
                 self._launches.clear()
-            cmd = eval_stream_collide(self.model, state_in, state_out, write_macro=macroscopic, record_cmd=True)
+            cmd = eval_stream_collide(
+                self.model, state_in, state_out, write_macro=macroscopic, record_cmd=True, block_dim=self.block_dim
+            )
             self._launches[key] = cmd
         if cmd is not None:
             cmd.launch()
@@ -560,20 +581,21 @@ class FluidSolver:
         eval_macroscopic(self.model, state)
 
     # -- initialisation -------------------------------------------------------------------------
-    def init_rest(self, state: FluidState, rho: float = 1.0) -> None:
-        """Uniform density ``rho`` at rest (equilibrium with u = 0 under the current force)."""
+    def init_rest(self, state: FluidState, rho: float | None = None) -> None:
+        """Uniform density ``rho`` (default the model's rho0) at rest (equilibrium with u = 0 under
+        the current force)."""
         self.init_equilibrium(state, rho=rho, u=None)
 
     def init_equilibrium(self, state: FluidState, rho=None, u=None) -> None:
         """Equilibrium populations for a given density and velocity field (paper frame).
 
         Args:
-            rho: None (1), a scalar, or an array of shape (nx, ny, nz).
+            rho: None (the model's rho0), a scalar, or an array of shape (nx, ny, nz).
             u: None (rest), shape (3,) uniform, (nx, 3) profile along x, or (nx, ny, nz, 3); lattice units.
         """
         m = self.model
         npdt = _NP[m.dtype]
-        rho_np = np.ones((m.nx, m.ny, m.nz)) if rho is None else np.asarray(rho, dtype=np.float64)
+        rho_np = np.full((m.nx, m.ny, m.nz), m.rho0) if rho is None else np.asarray(rho, dtype=np.float64)
         try:
             rho_np = np.broadcast_to(rho_np, (m.nx, m.ny, m.nz))
         except ValueError:
@@ -628,8 +650,8 @@ class FluidSolver:
         """Force exerted by the fluid on each wall during the next step, by momentum exchange.
 
         For a no-slip wall at x = -d the populations f*_q with c_qx = -1 at the first node plane
-        enter the wall and return as f_{opp q} = f*_q - 6 w_q c_q . u_w, so the wall receives
-        sum_links c_q (2 f*_q - 6 w_q c_q . u_w); likewise at x = +d with c_qx = +1. A specular wall
+        enter the wall and return as f_{opp q} = f*_q - 6 w_q rho_w c_q . u_w, so the wall receives
+        sum_links c_q (2 f*_q - 6 w_q rho_w c_q . u_w); likewise at x = +d with c_qx = +1. A specular wall
         receives only the normal part, sum_links 2 c_qx f*_q e_x. Includes the rest pressure
         (1/3 per unit area, along the outward normal).
 
@@ -653,6 +675,6 @@ class FluidSolver:
                 if name == "hi" and m.walls == "one":
                     total[0] += 2.0 * CX[q] * fq
                 else:
-                    total += C[q] * (2.0 * fq - 6.0 * W[q] * CY[q] * uw * nyz)
+                    total += C[q] * (2.0 * fq - 6.0 * W[q] * CY[q] * m.rho0 * uw * nyz)
             out[name] = total
         return out

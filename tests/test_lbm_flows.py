@@ -22,8 +22,7 @@ def decay_steps(d: float, nu: float, efolds: float = 36.0, width_factor: float =
 
 def run(solver: FluidSolver, steps: int, u_init=None):
     a, b = solver.state_pair()
-    if u_init is not None:
-        solver.init_equilibrium(a, u=u_init)
+    solver.init_equilibrium(a, u=u_init)  # density rho0 of the model
     for _ in range(steps):
         solver.step(a, b)
         a, b = b, a
@@ -34,20 +33,21 @@ def profile_y(solver: FluidSolver, state) -> np.ndarray:
     return solver.fields(state)["u"][:, 0, 0, 1].astype(np.float64)
 
 
-@pytest.mark.parametrize("tau", [0.6, 0.8, 1.0, 1.5])
-def test_poiseuille_trt_magic_is_exact(device, tau):
+@pytest.mark.parametrize("tau,rho0", [(0.6, 1.0), (0.8, 1.0), (1.0, 1.0), (1.5, 1.0), (0.8, 0.7)])
+def test_poiseuille_trt_magic_is_exact(device, tau, rho0):
     """TRT, Lambda = 3/16, halfway bounce-back: the steady profile is the parabola
-    u0 (1 - x^2/d^2) with walls exactly at +-d, to round-off (float64), for every tau; the
-    cross-stream components vanish and the density stays 1."""
+    u0 (1 - x^2/d^2) with walls exactly at +-d, to round-off (float64), for every tau (and a
+    reference density rho0 != 1 with g = 2 rho0 nu u0 / d^2); the cross-stream components vanish
+    and the density stays rho0."""
     d, u0 = 4, 0.05
-    model = flows.poiseuille_model(d, u0, tau, collision="trt", dtype=wp.float64, device=device)
+    model = flows.poiseuille_model(d, u0, tau, collision="trt", dtype=wp.float64, device=device, rho0=rho0)
     solver = FluidSolver(model)
     state = run(solver, decay_steps(d, model.nu))
     fields = solver.fields(state)
     exact = flows.poiseuille_profile(model.x_coordinates(), u0, d)
     np.testing.assert_allclose(fields["u"][:, 0, 0, 1], exact, rtol=0, atol=1e-12 * u0)
     np.testing.assert_allclose(fields["u"][:, 0, 0, [0, 2]], 0.0, atol=1e-15)
-    np.testing.assert_allclose(fields["rho"], 1.0, atol=1e-13)
+    np.testing.assert_allclose(fields["rho"], rho0, atol=1e-13)
 
 
 def test_poiseuille_bgk_second_order():
@@ -82,13 +82,14 @@ def test_trt_with_bgk_magic_equals_bgk(device):
     assert np.abs(out[0] - flows.poiseuille_profile(np.arange(-2.5, 3), u0, d)).max() > 1e-4
 
 
-@pytest.mark.parametrize("collision,tau", [("trt", 0.7), ("bgk", 1.2)])
-def test_couette_linear_to_roundoff(device, collision, tau):
+@pytest.mark.parametrize("collision,tau,rho0", [("trt", 0.7, 1.0), ("bgk", 1.2, 1.0), ("trt", 0.9, 2.5)])
+def test_couette_linear_to_roundoff(device, collision, tau, rho0):
     """Walls moving at -+gammadot d: the steady profile is gammadot x to round-off (float64) for
-    BGK and TRT (no curvature, so no tau-dependent wall slip), and each wall feels the viscous
-    stress eta gammadot per unit area (momentum exchange), equal and opposite."""
+    BGK and TRT (no curvature, so no tau-dependent wall slip), also at a reference density
+    rho0 != 1, and each wall feels the viscous stress eta gammadot = rho0 nu gammadot per unit area
+    (momentum exchange), equal and opposite."""
     d, gd = 4, 0.01
-    model = flows.shear_model(d, gd, tau, ny=2, nz=1, collision=collision, device=device)
+    model = flows.shear_model(d, gd, tau, ny=2, nz=1, collision=collision, device=device, rho0=rho0)
     solver = FluidSolver(model)
     state = run(solver, decay_steps(d, model.nu))
     u = solver.fields(state)["u"]
@@ -99,7 +100,7 @@ def test_couette_linear_to_roundoff(device, collision, tau):
     # the fluid drags the lower wall (moving at -gd d) along +y, the upper one along -y
     assert forces["lo"][1] == pytest.approx(model.eta * gd * area, rel=1e-11)
     assert forces["hi"][1] == pytest.approx(-model.eta * gd * area, rel=1e-11)
-    np.testing.assert_allclose(forces["lo"][0], -area / 3.0, rtol=1e-12)  # rest pressure c_s^2 rho
+    np.testing.assert_allclose(forces["lo"][0], -rho0 * area / 3.0, rtol=1e-12)  # rest pressure c_s^2 rho0
 
 
 @pytest.mark.parametrize("collision", ["trt", "bgk"])

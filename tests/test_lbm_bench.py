@@ -1,0 +1,27 @@
+"""The fluid benchmark runs end to end and its bookkeeping is consistent (smoke test of the tool)."""
+import os
+
+import pytest
+
+from lbib import bench
+
+
+def test_benchmark_rows_and_table(tmp_path):
+    """Rows report 2 * 19 * sizeof(float) bytes per cell and step (152 B in float32, 304 B in
+    float64), MLUPS = cells * steps / seconds / 1e6, bandwidth = MLUPS * bytes, and the fraction of
+    the measured copy bandwidth; main() writes the markdown table to the requested file."""
+    rows = bench.run_fluid_benchmark("cpu", sizes=(8,), precisions=("float32", "float64"), steps=4)
+    assert [r["bytes_per_cell"] for r in rows] == [152, 304]
+    for r in rows:
+        assert r["cells"] == 512 and r["steps"] == 4 and r["seconds"] > 0
+        assert r["mlups"] == pytest.approx(r["cells"] * r["steps"] / r["seconds"] / 1e6)
+        assert r["bandwidth_GBs"] == pytest.approx(r["mlups"] * 1e6 * r["bytes_per_cell"] / 1e9)
+        assert r["roofline_fraction"] == pytest.approx(r["bandwidth_GBs"] / r["copy_bandwidth_GBs"])
+        assert r["copy_bandwidth_GBs"] > 0.1  # any real machine copies faster than 100 MB/s
+    table = bench.format_table(rows)
+    assert table.count("\n") == 4 and "| 8^3 | float64 |" in table
+    out = tmp_path / "fluid.md"
+    assert bench.main(["--device", "cpu", "--sizes", "8", "--precisions", "float32", "--steps", "2", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "Copy bandwidth" in text and "| 8^3 | float32 |" in text
+    assert os.path.getsize(out) > 200
