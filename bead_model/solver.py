@@ -127,6 +127,7 @@ class BeadSolver:
             raise ValueError(f"integrator must be an Integrator or a name, got {integrator!r}")
         self.n = int(particle.n_vertices)
         self.forces = wp.zeros(self.n, dtype=wp.vec3d, device=self.device)
+        self._graphs = {}
 
     def effects(self) -> list[str]:
         """Names of the active effects: force terms, walls, imposed flow (for run metadata)."""
@@ -164,6 +165,50 @@ class BeadSolver:
         self.integrator.step(self.velocity, state_in.positions, state_out.positions, dt)
         state_out.time = state_in.time + float(dt)
         state_out.step = state_in.step + 1
+
+    def advance(self, state_a: BeadState, state_b: BeadState, n_steps: int, dt: float,
+                use_graph: bool = True) -> BeadState:
+        """Take ``n_steps`` steps of ``dt``, ping-ponging between ``state_a`` (the start) and
+        ``state_b``; returns the state holding the result (``state_a`` for an even count).
+
+        On CUDA with ``use_graph``, a pair of steps (a -> b -> a) is captured once per
+        (state pair, dt) into a CUDA graph and replayed, removing the per-launch overhead that
+        dominates small particles; elsewhere the steps are launched one by one. No host reads.
+        """
+        n_steps = _nonneg_int("n_steps", n_steps)
+        if state_a.positions is state_b.positions:
+            raise ValueError("state_a and state_b must hold distinct position arrays")
+        cur, nxt = state_a, state_b
+        t0, k0 = state_a.time, state_a.step
+        pairs, odd = divmod(n_steps, 2)
+        if self.device.is_cuda and use_graph and pairs > 0:
+            # keyed by device addresses: a graph replays raw pointers
+            key = (cur.positions.ptr, nxt.positions.ptr, float(dt))
+            graph = self._graphs.get(key)
+            if graph is None:
+                if len(self._graphs) >= 8:
+                    self._graphs.clear()
+                # first pair outside the capture: loads modules, allocates integrator scratch
+                self.step(cur, nxt, dt)
+                self.step(nxt, cur, dt)
+                pairs -= 1
+                with wp.ScopedCapture(device=self.device) as cap:
+                    self.step(cur, nxt, dt)
+                    self.step(nxt, cur, dt)
+                graph = cap.graph
+                self._graphs[key] = graph
+            for _ in range(pairs):
+                wp.capture_launch(graph)
+        else:
+            for _ in range(pairs):
+                self.step(cur, nxt, dt)
+                self.step(nxt, cur, dt)
+        if odd:
+            self.step(cur, nxt, dt)
+            cur, nxt = nxt, cur
+        # host-side counters (the capture advanced them without running kernels)
+        cur.time, cur.step = t0 + n_steps * float(dt), k0 + n_steps
+        return cur
 
     # ------------------------------------------------------------------------------------------
     def observables(self, state: BeadState) -> dict:
@@ -205,11 +250,13 @@ class BeadSolver:
                 callback(self, s, obs)
 
         record(a)
-        for k in range(1, n_steps + 1):
-            self.step(a, b, dt)
-            a, b = b, a
-            if (output_every and k % output_every == 0) or k == n_steps:
-                record(a)
+        done = 0
+        while done < n_steps:
+            chunk = min(output_every or n_steps, n_steps - done)
+            res = self.advance(a, b, chunk, dt)
+            a, b = (res, b) if res is a else (res, a)
+            done += chunk
+            record(a)
         return a, traj
 
 

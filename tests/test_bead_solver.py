@@ -170,3 +170,23 @@ def test_ring_migration_sign_rule():
     assert anti[0] < anti[1] < anti[2]
     stiff = _ring_drift(20.0, 0.05, 1.75, 60.0, 4000, 0.125)
     assert 0.0 < stiff < 0.2 * anti[1]
+
+
+def test_advance_matches_step_loop(device):
+    """advance() (CUDA-graph pair replay on GPU, plain launches on CPU) gives the same positions,
+    time and step count as calling step() n times, for odd and even n."""
+    ring = build_ring(**RING, external_force=(0.0, -0.01, 0.0), device=device)
+    solver = BeadSolver(ring, Blake(A, 1.0, channel_walls(20.0)), PoiseuilleFlow(0.5, 20.0), "heun")
+    x = _deformed(16, 4, 0.2) + np.array([4.0, 0.0, 0.0])
+    for n in [7, 8]:
+        a, b = solver.new_state(positions=x), solver.new_state(positions=x)
+        for _ in range(n):
+            solver.step(a, b, 0.5)
+            a, b = b, a
+        c, d = solver.new_state(positions=x), solver.new_state(positions=x)
+        res = solver.advance(c, d, n, 0.5)
+        assert res is (d if n % 2 else c)
+        np.testing.assert_allclose(res.positions_numpy(), a.positions_numpy(), rtol=0, atol=1e-12)
+        assert res.step == n and abs(res.time - 0.5 * n) < 1e-12
+        res2 = solver.advance(res, c if res is d else d, n, 0.5)  # graph reuse on CUDA
+        assert res2.step == 2 * n
