@@ -152,6 +152,7 @@ class IBMSolver:
             self._pos_model = particle.zeros_forces()  # float32 copy of the positions
         self._vel_prev = wp.zeros(n, dtype=wp.vec3d, device=self.device) if advection == "ab2" else None
         self._graphs = {}
+        self._plans = {}
 
     # ---- states ------------------------------------------------------------------------------
     def state_pair(self, positions) -> tuple[IBMState, IBMState]:
@@ -186,33 +187,61 @@ class IBMSolver:
         self._step_kernels(state_in, state_out, first=state_in.step == 0)
         state_out.step = state_in.step + 1
 
+    @staticmethod
+    def _key(s_in: IBMState, s_out: IBMState, *extra) -> tuple:
+        # recorded launches and graphs are bound to device pointers
+        return (s_in.positions.ptr, s_out.positions.ptr, s_in.velocities.ptr, s_out.velocities.ptr,
+                s_in.fluid.f.ptr, s_out.fluid.f.ptr, s_in.fluid.force.ptr) + extra
+
+    def _pre_fluid(self, s_in: IBMState) -> list:
+        # recorded launches of step 2 (spread, interior force, counter force) for this state
+        g, pos, force = self.geometry, s_in.positions, s_in.fluid.force
+        plan = [spread_forces(g, self.kernel, pos, self._forces, force, record_cmd=True)]
+        if self.marker is not None:
+            plan += self.marker.mark(pos, record_cmd=True)
+            plan.append(self.marker.add_interior_force(self.interior_force, force, record_cmd=True))
+        if self.counter_force:
+            plan.append(add_uniform_force(self._counter, force, record_cmd=True))
+        return [p for p in plan if p is not None]
+
+    def _post_fluid(self, s_in: IBMState, s_out: IBMState, first: bool) -> list:
+        # recorded launches of steps 5-6 (interpolate, move)
+        g, pos = self.geometry, s_in.positions
+        plan = [interpolate_velocity(g, self.kernel, pos, s_out.fluid.u, s_out.velocities,
+                                     record_cmd=True)]
+        prev = None if (self._vel_prev is None or first) else self._vel_prev
+        plan.append(advect_vertices(pos, s_out.velocities, s_out.positions, 1.0, vel_prev=prev,
+                                    record_cmd=True))
+        return [p for p in plan if p is not None]
+
     def _step_kernels(self, s_in: IBMState, s_out: IBMState, first: bool = False) -> None:
-        g = self.geometry
-        # 1. vertex forces at X^n
+        # launches are recorded once per state pair and replayed (a wp.launch with generic
+        # overload resolution costs ~100 us on a CPU, more than a small lattice step)
+        key = self._key(s_in, s_out, bool(first))
+        entry = self._plans.get(key)
+        # 1. vertex forces at X^n (membrane terms + surface F_g / N)
         pos = s_in.positions
         if self._pos_model is not None:
             _copy_positions(pos, self._pos_model)
             self.particle.compute_forces(self._pos_model, self._forces)
         else:
             self.particle.compute_forces(pos, self._forces)
-        # 2. force field of the fluid: zero, spread, interior force, counter force
-        force = s_in.fluid.force
-        force.zero_()
-        spread_forces(g, self.kernel, pos, self._forces, force)
-        if self.marker is not None:
-            self.marker.mark(pos)
-            self.marker.add_interior_force(self.interior_force, force)
-        if self.counter_force:
-            add_uniform_force(self._counter, force)
+        # 2. force field of the fluid: zero, spread, [interior force], [counter force]
+        s_in.fluid.force.zero_()
+        if entry is None:
+            if len(self._plans) >= 8:  # states were replaced: forget stale recordings
+                self._plans.clear()
+            entry = [self._pre_fluid(s_in), None, s_in, s_out]  # keeps the arrays alive
+            self._plans[key] = entry
+        for launch in entry[0]:
+            launch.launch()
         # 3. fluid step with Guo forcing; 4. its half-force corrected velocity (written by the step)
         self.fluid.step(s_in.fluid, s_out.fluid, macroscopic=True)
-        u = s_out.fluid.u
-        # 5. interpolate at X^n; 6. move
-        interpolate_velocity(g, self.kernel, pos, u, s_out.velocities)
-        if self._vel_prev is None or first:
-            advect_vertices(pos, s_out.velocities, s_out.positions, 1.0)
-        else:
-            advect_vertices(pos, s_out.velocities, s_out.positions, 1.0, vel_prev=self._vel_prev)
+        # 5. interpolate u^{n+1} at X^n; 6. move X^{n+1} = X^n + U (Euler) or AB2
+        if entry[1] is None:
+            entry[1] = self._post_fluid(s_in, s_out, first)
+        for launch in entry[1]:
+            launch.launch()
         if self._vel_prev is not None:
             # AB2 needs U of this step at the next one (the first step of a run is Euler)
             wp.copy(self._vel_prev, s_out.velocities)
@@ -233,9 +262,12 @@ class IBMSolver:
         pairs, odd = divmod(remaining, 2)
         step0 = cur.step
         if self.device.is_cuda and self.use_graph and pairs > 0:
-            key = (id(cur), id(nxt))
-            graph = self._graphs.get(key)
+            key = self._key(cur, nxt) + self._key(nxt, cur)
+            entry = self._graphs.get(key)
+            graph = None if entry is None else entry[0]
             if graph is None:
+                if len(self._graphs) >= 4:
+                    self._graphs.clear()
                 # warm up outside the capture (module loading, recorded launches of the fluid)
                 self._step_kernels(cur, nxt)
                 self._step_kernels(nxt, cur)
@@ -244,7 +276,7 @@ class IBMSolver:
                     self._step_kernels(cur, nxt)
                     self._step_kernels(nxt, cur)
                 graph = cap.graph
-                self._graphs[key] = graph
+                self._graphs[key] = (graph, cur, nxt)  # the states stay alive with their graph
             for _ in range(pairs):
                 wp.capture_launch(graph)
         else:

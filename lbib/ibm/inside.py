@@ -222,39 +222,49 @@ class InteriorMarker:
         self._toggles = wp.zeros(bx * by * bz, dtype=wp.int32, device=d)
         self.flags = wp.zeros(bx * by * bz, dtype=wp.int32, device=d)
 
-    def mark(self, positions: wp.array) -> None:
-        """Recompute the enclosed nodes for the vertex positions ``(N,)`` ``wp.vec3d`` (no host sync)."""
+    def mark(self, positions: wp.array, record_cmd: bool = False):
+        """Recompute the enclosed nodes for the vertex positions ``(N,)`` ``wp.vec3d`` (no host sync).
+
+        With ``record_cmd`` nothing runs and the list of recorded ``wp.Launch`` is returned (replay
+        them in order)."""
         if positions.shape[0] == 0:
-            return
+            return []
         g = self.geometry
         d = self.device
         box = wp.vec3i(*self.box)
         ncol = self.box[1] * self.box[2]
-        wp.launch(_reset_kernel, dim=6, inputs=[self._bbox, self.count], device=d)
-        wp.launch(_bbox_kernel, dim=positions.shape[0], inputs=[positions, self._bbox], device=d)
-        wp.launch(_box_origin_kernel, dim=1,
-                  inputs=[self._bbox, g.origin_vec, box, self.lo, self.overflow], device=d)
-        wp.launch(_crossing_kernel, dim=ncol * self.n_triangles,
-                  inputs=[positions, self.triangles, self.lo, g.origin_vec, box, self._toggles],
-                  device=d)
-        wp.launch(_parity_kernel, dim=ncol,
-                  inputs=[self._toggles, self.lo, box, g.nx, g.x_bounded, self.flags, self.count],
-                  device=d)
+        launches = [
+            wp.launch(_reset_kernel, dim=6, inputs=[self._bbox, self.count], device=d,
+                      record_cmd=record_cmd),
+            wp.launch(_bbox_kernel, dim=positions.shape[0], inputs=[positions, self._bbox], device=d,
+                      record_cmd=record_cmd),
+            wp.launch(_box_origin_kernel, dim=1,
+                      inputs=[self._bbox, g.origin_vec, box, self.lo, self.overflow], device=d,
+                      record_cmd=record_cmd),
+            wp.launch(_crossing_kernel, dim=ncol * self.n_triangles,
+                      inputs=[positions, self.triangles, self.lo, g.origin_vec, box, self._toggles],
+                      device=d, record_cmd=record_cmd),
+            wp.launch(_parity_kernel, dim=ncol,
+                      inputs=[self._toggles, self.lo, box, g.nx, g.x_bounded, self.flags, self.count],
+                      device=d, record_cmd=record_cmd),
+        ]
+        return launches if record_cmd else None
 
-    def add_interior_force(self, total, out: wp.array) -> None:
+    def add_interior_force(self, total, out: wp.array, record_cmd: bool = False):
         """Add ``total / n_inside`` to every enclosed node of the force field ``out``.
 
         Args:
             total: 3 floats, the total force F_g (lattice units).
             out: ``(ncell,)`` ``wp.vec3f``/``wp.vec3d`` force density, accumulated into.
+            record_cmd: do not launch; return the recorded ``wp.Launch``.
         Call after :meth:`mark`; a capsule enclosing no node adds nothing.
         """
         g = self.geometry
         ncol = self.box[1] * self.box[2]
-        wp.launch(_interior_force_kernel, dim=(ncol, self.box[0]),
-                  inputs=[self.flags, self.lo, wp.vec3i(*self.box), g.nx, g.ny, g.nz, g.x_bounded,
-                          self.count, wp.vec3d(*[float(x) for x in total]), out],
-                  device=self.device)
+        return wp.launch(_interior_force_kernel, dim=(ncol, self.box[0]),
+                         inputs=[self.flags, self.lo, wp.vec3i(*self.box), g.nx, g.ny, g.nz,
+                                 g.x_bounded, self.count, wp.vec3d(*[float(x) for x in total]), out],
+                         device=self.device, record_cmd=record_cmd)
 
     # ---- host-side readers (output / check cadence only) ----------------------------------------
     def n_inside(self) -> int:

@@ -54,7 +54,7 @@ def interpolate_velocity_kernel(
 
 
 def interpolate_velocity(geometry: LatticeGeometry, delta, positions: wp.array, u: wp.array,
-                         out: wp.array) -> None:
+                         out: wp.array, record_cmd: bool = False):
     """Interpolate the lattice velocity to the vertices (overwrites ``out``).
 
     Args:
@@ -64,20 +64,21 @@ def interpolate_velocity(geometry: LatticeGeometry, delta, positions: wp.array, 
         u: ``(ncell,)`` ``wp.vec3f``/``wp.vec3d`` fluid velocity (lattice units; the half-force
             corrected velocity when the fluid is forced).
         out: ``(N,)`` ``wp.vec3d`` vertex velocities (lattice units).
+        record_cmd: do not launch; return the recorded ``wp.Launch`` for replay.
     """
     n = positions.shape[0]
     if n == 0:
-        return
+        return None
     if u.shape[0] != geometry.ncell:
         raise ValueError(f"interpolate_velocity: u has {u.shape[0]} nodes, geometry {geometry.ncell}")
     if out.shape[0] != n:
         raise ValueError(f"interpolate_velocity: out has {out.shape[0]} entries, positions {n}")
     kid = delta if isinstance(delta, int) and not isinstance(delta, bool) and delta in (0, 1, 2) \
         else kernel_id(delta)
-    wp.launch(interpolate_velocity_kernel, dim=n,
-              inputs=[kid, positions, u, geometry.origin_vec, geometry.nx, geometry.ny,
-                      geometry.nz, geometry.x_bounded, out],
-              device=positions.device)
+    return wp.launch(interpolate_velocity_kernel, dim=n,
+                     inputs=[kid, positions, u, geometry.origin_vec, geometry.nx, geometry.ny,
+                             geometry.nz, geometry.x_bounded, out],
+                     device=positions.device, record_cmd=record_cmd)
 
 
 @wp.kernel(enable_backward=False)
@@ -98,19 +99,19 @@ def advect_ab2_kernel(x_in: wp.array(dtype=wp.vec3d), vel: wp.array(dtype=wp.vec
 
 
 def advect_vertices(x_in: wp.array, vel: wp.array, x_out: wp.array, dt: float = 1.0,
-                    vel_prev: wp.array | None = None) -> None:
+                    vel_prev: wp.array | None = None, record_cmd: bool = False):
     """Move the vertices with their interpolated velocity.
 
     Explicit Euler ``X' = X + dt U`` when ``vel_prev`` is None, else Adams-Bashforth 2
     ``X' = X + dt (3/2 U - 1/2 U_prev)``. All arrays ``(N,)`` ``wp.vec3d``; lattice units
-    (dt = 1 for the coupled LBM step). ``x_out`` may be ``x_in``.
+    (dt = 1 for the coupled LBM step). ``x_out`` may be ``x_in``. With ``record_cmd`` nothing
+    runs and the recorded ``wp.Launch`` is returned.
     """
     n = x_in.shape[0]
     if n == 0:
-        return
+        return None
     if vel_prev is None:
-        wp.launch(advect_euler_kernel, dim=n, inputs=[x_in, vel, wp.float64(dt), x_out],
-                  device=x_in.device)
-    else:
-        wp.launch(advect_ab2_kernel, dim=n, inputs=[x_in, vel, vel_prev, wp.float64(dt), x_out],
-                  device=x_in.device)
+        return wp.launch(advect_euler_kernel, dim=n, inputs=[x_in, vel, wp.float64(dt), x_out],
+                         device=x_in.device, record_cmd=record_cmd)
+    return wp.launch(advect_ab2_kernel, dim=n, inputs=[x_in, vel, vel_prev, wp.float64(dt), x_out],
+                     device=x_in.device, record_cmd=record_cmd)

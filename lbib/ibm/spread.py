@@ -55,7 +55,7 @@ def spread_forces_kernel(
 
 
 def spread_forces(geometry: LatticeGeometry, delta, positions: wp.array, forces: wp.array,
-                  out: wp.array) -> None:
+                  out: wp.array, record_cmd: bool = False):
     """Add the spread vertex forces to a lattice force field (does not zero ``out``).
 
     Args:
@@ -64,20 +64,24 @@ def spread_forces(geometry: LatticeGeometry, delta, positions: wp.array, forces:
         positions: ``(N,)`` ``wp.vec3d``, unwrapped paper-frame vertex positions (lattice units).
         forces: ``(N,)`` ``wp.vec3f`` or ``wp.vec3d``, force on each vertex (lattice units).
         out: ``(ncell,)`` ``wp.vec3f`` or ``wp.vec3d`` force density on the nodes, accumulated into.
+        record_cmd: do not launch; return the recorded ``wp.Launch`` for replay (``.launch()``).
+
+    Returns:
+        None, or the recorded launch with ``record_cmd`` (None when there is nothing to launch).
     """
     n = positions.shape[0]
     if n == 0:
-        return
+        return None
     if forces.shape[0] != n:
         raise ValueError(f"spread_forces: forces has {forces.shape[0]} entries, positions {n}")
     if out.shape[0] != geometry.ncell:
         raise ValueError(f"spread_forces: out has {out.shape[0]} nodes, geometry {geometry.ncell}")
     kid = delta if isinstance(delta, int) and not isinstance(delta, bool) and delta in (0, 1, 2) \
         else kernel_id(delta)
-    wp.launch(spread_forces_kernel, dim=n,
-              inputs=[kid, positions, forces, geometry.origin_vec, geometry.nx, geometry.ny,
-                      geometry.nz, geometry.x_bounded, out],
-              device=positions.device)
+    return wp.launch(spread_forces_kernel, dim=n,
+                     inputs=[kid, positions, forces, geometry.origin_vec, geometry.nx, geometry.ny,
+                             geometry.nz, geometry.x_bounded, out],
+                     device=positions.device, record_cmd=record_cmd)
 
 
 @wp.kernel(enable_backward=False)
@@ -87,14 +91,15 @@ def add_uniform_force_kernel(value: wp.vec3d, out: wp.array(dtype=Any)):
     out[c] = out[c] + out.dtype(value)
 
 
-def add_uniform_force(value, out: wp.array) -> None:
+def add_uniform_force(value, out: wp.array, record_cmd: bool = False):
     """Add the same force density ``value`` (3 floats, lattice units) to every node of ``out``.
 
     Used for the counter body force ``-F_total / n_cell`` of a fully periodic box, which keeps the
     total momentum of fluid + particle bounded (Hasimoto's periodic-array problem).
+    With ``record_cmd`` nothing runs and the recorded ``wp.Launch`` is returned.
     """
     n = out.shape[0]
     if n == 0:
-        return
-    wp.launch(add_uniform_force_kernel, dim=n, inputs=[wp.vec3d(*[float(x) for x in value]), out],
-              device=out.device)
+        return None
+    return wp.launch(add_uniform_force_kernel, dim=n, inputs=[wp.vec3d(*[float(x) for x in value]), out],
+                     device=out.device, record_cmd=record_cmd)
