@@ -74,7 +74,8 @@ def _finite_vector(name: str, value, length: int) -> tuple[float, ...]:
 
 
 class FluidModel:
-    """Static description of a D3Q19 fluid; validates every parameter on construction.
+    """Static description of a D3Q19 fluid; validates every parameter on construction and is
+    immutable afterwards (AttributeError on assignment).
 
     Args:
         nx, ny, nz: number of nodes along x (wall-normal), y (flow), z; ints >= 1; with walls nx must
@@ -177,6 +178,13 @@ class FluidModel:
                 f"MAX_LATTICE_SPEED={MAX_LATTICE_SPEED}: body_force={body_force!r} (nu={self.nu:.4g}, d={self.d})"
             )
         self.forcing = self.force_field or any(v != 0.0 for v in g)
+        self._frozen = True
+
+    def __setattr__(self, name, value):
+        # solvers record their launches with these values: a later change would be silently ignored
+        if getattr(self, "_frozen", False) and not name.startswith("_"):
+            raise AttributeError(f"FluidModel is immutable after construction (tried to set {name!r}); build a new model")
+        object.__setattr__(self, name, value)
 
     # -- geometry ------------------------------------------------------------------------------
     def x_coordinates(self) -> np.ndarray:

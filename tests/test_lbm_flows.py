@@ -50,7 +50,7 @@ def test_poiseuille_trt_magic_is_exact(device, tau, rho0):
     np.testing.assert_allclose(fields["rho"], rho0, atol=1e-13)
 
 
-def test_poiseuille_bgk_second_order():
+def test_poiseuille_bgk_second_order(device):
     """BGK (tau = 0.8, Lambda = 0.09 != 3/16): the wall slips by an amount fixed in lattice units, so
     the relative L2 error of the steady profile falls as d^-2. Measured here (cpu, float64):
     d = 4, 8, 16 -> error 1.112e-02, 2.781e-03, 6.954e-04, fitted order p = 1.9999."""
@@ -58,7 +58,7 @@ def test_poiseuille_bgk_second_order():
     widths = [4, 8, 16]
     errors = []
     for d in widths:
-        model = flows.poiseuille_model(d, u0, tau, collision="bgk")
+        model = flows.poiseuille_model(d, u0, tau, collision="bgk", device=device)
         solver = FluidSolver(model)
         exact = flows.poiseuille_profile(model.x_coordinates(), u0, d)
         state = run(solver, decay_steps(d, model.nu, efolds=22.0), u_init=np.stack([0 * exact, exact, 0 * exact], -1))

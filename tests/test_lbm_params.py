@@ -92,3 +92,12 @@ def test_model_geometry():
     np.testing.assert_allclose(m.x_coordinates(), [-2.0, -1.0, 0.0, 1.0, 2.0])
     assert FluidModel(4, 1, 1, 0.8, collision="bgk").magic is None
     assert FluidModel(4, 1, 1, 0.8).magic == pytest.approx(3 / 16)
+
+
+def test_model_is_immutable():
+    """Recorded launches carry the model's values, so changing one afterwards is refused."""
+    m = FluidModel(4, 1, 1, 0.8)
+    with pytest.raises(AttributeError, match="immutable"):
+        m.body_force = (0.0, 1e-5, 0.0)
+    with pytest.raises(AttributeError, match="immutable"):
+        m.tau = 0.9
