@@ -87,3 +87,23 @@ def test_oseen_capsule_positivity_depends_on_bead_radius():
             assert (np.sum(u.numpy() * nrm) > 0.0) == positive
             if n == 162:
                 assert (np.linalg.eigvalsh(Oseen(a).dense(x)).min() > 0.0) == positive
+
+
+@pytest.mark.parametrize("side", ["lower", "upper"])
+def test_soft_capsule_sedimenting_along_wall_drifts_away(side):
+    """A capsule sedimenting parallel to one no-slip wall (Blake, quiescent fluid, h = 12 = 1.8 R)
+    drifts away from the wall; a 100x stiffer one drifts 30x less (paper: softer capsules
+    sedimenting next to a wall drift away faster; a rigid sphere does not, by reversibility)."""
+    from bead_model.mobility import Blake, lower_wall, upper_wall
+
+    wall = lower_wall(D) if side == "lower" else upper_wall(D)
+    away = 1.0 if side == "lower" else -1.0
+    v = {}
+    for G, n_steps, dt in [(0.1, 2000, 0.25), (10.0, 1000, 0.005)]:
+        solver = BeadSolver(_capsule(G), Blake(A, 1.0, wall), None, "euler")
+        st = solver.new_state(offset=(wall.position + wall.fluid_side * 12.0, 0.0, 0.0))
+        _, traj = solver.run(st, n_steps, dt, output_every=n_steps // 20)
+        arr = traj.as_arrays()
+        v[G] = away * np.polyfit(arr["time"][10:], arr["center_of_mass"][10:, 0], 1)[0]
+    assert v[0.1] > 0.0
+    assert abs(v[10.0]) < v[0.1] / 30.0
