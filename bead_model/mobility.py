@@ -60,6 +60,14 @@ superposing the single-wall corrections::
 This is an approximation (the exact two-wall Green's function is not a superposition of images;
 Jones 2004 finds it reasonable when the channel is more than about five particle sizes wide).
 An unbounded :class:`Oseen` mobility never evaluates any wall code.
+
+Positivity. Unlike Rotne-Prager, the Oseen matrix with the point self term is not positive
+definite when beads are dense: for beads on a sphere its uniform-inflation mode has mobility about
+``1/(6 pi eta a) - 1/(4 pi eta l)`` (``l`` the radius of a mesh cell; the continuum value is zero,
+a uniform normal traction on a sphere drives no flow), negative for ``a > 2 l / 3``. A volume
+constraint then drives that mode unstably. The paper's capsule (N = 642, b = 1, a = 0.4) is on the
+wrong side (lowest eigenvalue -0.26/(6 pi eta a)); a <= 0.3 is positive. See
+``tests/test_bead_capsule.py::test_oseen_capsule_positivity_depends_on_bead_radius``.
 """
 from __future__ import annotations
 
