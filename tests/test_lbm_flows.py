@@ -254,3 +254,31 @@ def test_step_macroscopic_and_init(device):
     np.testing.assert_allclose(b.u.numpy(), u_step, atol=1e-17)
     assert np.abs(u_step.reshape(u0.shape) - u0).max() > 1e-4  # the step changed the flow
     assert b.step == 1
+
+
+@pytest.mark.parametrize("collision", ["bgk", "trt"])
+def test_shear_wave_decay_gives_viscosity(device, collision):
+    """A shear wave u_y = A sin(k x) in a periodic box decays as exp(-nu k^2 t) with
+    nu = (tau - 1/2)/3: the measured rate converges to nu k^2 at second order in k (lattice
+    dispersion). Measured (cpu, tau = 0.8, t = 1/(2 nu k^2)): relative rate error BGK 2.50e-2 (L = 16),
+    6.20e-3 (L = 32); TRT 1.49e-2, 3.68e-3."""
+    tau, amp0 = 0.8, 1e-4
+    errors = []
+    for L in (16, 32):
+        model = FluidModel(L, 1, 1, tau, collision=collision, walls="none", device=device)
+        solver = FluidSolver(model)
+        a, b = solver.state_pair()
+        x = model.x_coordinates()
+        k = 2 * np.pi / L
+        u = np.zeros((L, 3))
+        u[:, 1] = amp0 * np.sin(k * x)
+        solver.init_equilibrium(a, u=u)
+        steps = int(0.5 / (model.nu * k * k))
+        for _ in range(steps):
+            solver.step(a, b)
+            a, b = b, a
+        amp = 2.0 * np.mean(solver.fields(a)["u"][:, 0, 0, 1] * np.sin(k * x))
+        errors.append(-np.log(amp / amp0) / steps / (model.nu * k * k) - 1.0)
+    assert abs(errors[1]) < 0.01, errors
+    p = np.log2(errors[0] / errors[1])
+    assert 1.8 < p < 2.2, (errors, p)
