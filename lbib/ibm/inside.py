@@ -1,6 +1,7 @@
 """Fluid nodes enclosed by the membrane, and the interior variant of the external force.
 
-Marking (ray parity along x, cost O(columns x triangles + box nodes), only near the capsule):
+Marking (ray parity along x, cost O(triangles x columns per triangle + box nodes), only near the
+capsule):
 
 1. The axis-aligned bounding box of the vertices is reduced on the device (atomic min/max) and
    turned into the index range of the lattice nodes it contains. The marking works in a local
@@ -8,7 +9,8 @@ Marking (ray parity along x, cost O(columns x triangles + box nodes), only near 
    extent of the capsule) whose first node follows the capsule, so that launch sizes never change
    (needed for CUDA graph capture). If the capsule outgrows the box an overflow flag is raised on
    the device; :meth:`InteriorMarker.check` reads it on the host (at check cadence only).
-2. One thread per (column (y_j, z_k) of the box, triangle): the line through the column along x is
+2. One thread per triangle, over the node columns (y_j, z_k) inside the triangle's (y, z) bounding
+   box (a few per triangle at the usual edge length ~1): the line through the column along x is
    intersected with the triangle. The 2-D point-in-triangle test in the (y, z) projection uses
    edge functions computed in a canonical vertex order (so the two triangles sharing an edge see
    exactly opposite values) and a top-left tie rule, so a ray through an edge or vertex of a
@@ -105,14 +107,8 @@ def _accept(e: wp.float64, own: int):
 def _crossing_kernel(positions: wp.array(dtype=wp.vec3d), triangles: wp.array(dtype=wp.vec3i),
                      lo: wp.array(dtype=wp.int32), origin: wp.vec3d, box: wp.vec3i,
                      toggles: wp.array(dtype=wp.int32)):
-    tid = wp.tid()
-    ntri = triangles.shape[0]
-    col = tid // ntri
-    t = tid - col * ntri
-    jj = col // box[2]
-    kk = col - jj * box[2]
-    y = origin[1] + wp.float64(lo[1] + jj)
-    z = origin[2] + wp.float64(lo[2] + kk)
+    # one thread per triangle, visiting only the node columns inside its (y, z) bounding box
+    t = wp.tid()
     tri = triangles[t]
     i0 = tri[0]
     i1 = tri[1]
@@ -120,24 +116,37 @@ def _crossing_kernel(positions: wp.array(dtype=wp.vec3d), triangles: wp.array(dt
     p0 = positions[i0]
     p1 = positions[i1]
     p2 = positions[i2]
-    e01 = _edge(p0, p1, i0, i1, y, z)
-    e12 = _edge(p1, p2, i1, i2, y, z)
-    e20 = _edge(p2, p0, i2, i0, y, z)
-    area = e01 + e12 + e20  # twice the signed projected area
-    if area != wp.float64(0.0):
-        sgn = wp.float64(1.0)
-        if area < wp.float64(0.0):
-            sgn = wp.float64(-1.0)
-        ok = _accept(sgn * e01, _owned(p0, p1, sgn)) * _accept(sgn * e12, _owned(p1, p2, sgn)) \
-            * _accept(sgn * e20, _owned(p2, p0, sgn))
-        if ok == 1:
-            # barycentric interpolation of x at the crossing
-            xs = (e12 * p0[0] + e20 * p1[0] + e01 * p2[0]) / area
-            ii = int(wp.floor(xs - origin[0])) + 1 - lo[0]
-            if ii < 0:
-                ii = 0
-            if ii < box[0]:
-                wp.atomic_add(toggles, col * box[0] + ii, 1)
+    j_first = int(wp.ceil(wp.min(wp.min(p0[1], p1[1]), p2[1]) - origin[1]))
+    j_last = int(wp.floor(wp.max(wp.max(p0[1], p1[1]), p2[1]) - origin[1]))
+    k_first = int(wp.ceil(wp.min(wp.min(p0[2], p1[2]), p2[2]) - origin[2]))
+    k_last = int(wp.floor(wp.max(wp.max(p0[2], p1[2]), p2[2]) - origin[2]))
+    for j in range(j_first, j_last + 1):
+        jj = j - lo[1]
+        if jj >= 0 and jj < box[1]:
+            y = origin[1] + wp.float64(j)
+            for k in range(k_first, k_last + 1):
+                kk = k - lo[2]
+                if kk >= 0 and kk < box[2]:
+                    z = origin[2] + wp.float64(k)
+                    e01 = _edge(p0, p1, i0, i1, y, z)
+                    e12 = _edge(p1, p2, i1, i2, y, z)
+                    e20 = _edge(p2, p0, i2, i0, y, z)
+                    area = e01 + e12 + e20  # twice the signed projected area
+                    if area != wp.float64(0.0):
+                        sgn = wp.float64(1.0)
+                        if area < wp.float64(0.0):
+                            sgn = wp.float64(-1.0)
+                        ok = _accept(sgn * e01, _owned(p0, p1, sgn)) \
+                            * _accept(sgn * e12, _owned(p1, p2, sgn)) \
+                            * _accept(sgn * e20, _owned(p2, p0, sgn))
+                        if ok == 1:
+                            # barycentric interpolation of x at the crossing
+                            xs = (e12 * p0[0] + e20 * p1[0] + e01 * p2[0]) / area
+                            ii = int(wp.floor(xs - origin[0])) + 1 - lo[0]
+                            if ii < 0:
+                                ii = 0
+                            if ii < box[0]:
+                                wp.atomic_add(toggles, (jj * box[2] + kk) * box[0] + ii, 1)
 
 
 @wp.kernel(enable_backward=False)
@@ -241,7 +250,7 @@ class InteriorMarker:
             wp.launch(_box_origin_kernel, dim=1,
                       inputs=[self._bbox, g.origin_vec, box, self.lo, self.overflow], device=d,
                       record_cmd=record_cmd),
-            wp.launch(_crossing_kernel, dim=ncol * self.n_triangles,
+            wp.launch(_crossing_kernel, dim=self.n_triangles,
                       inputs=[positions, self.triangles, self.lo, g.origin_vec, box, self._toggles],
                       device=d, record_cmd=record_cmd),
             wp.launch(_parity_kernel, dim=ncol,
