@@ -12,7 +12,8 @@ Sections, each printed as a compact table:
 
 1. pytest of tests/test_ibm_*.py, the cuda:0-parametrised cases (``-k cuda``).
 2. CUDA graph: the coupled step replayed from a graph reproduces the plain launches and the CPU
-   run (float64), and the time per coupled step with and without the graph.
+   run (float64), and the time per coupled step with and without the graph. Then a capsule at
+   rest in quiescent fluid for 50 000 steps (float64 and float32 fluid): it must not move.
 3. Taylor deformation of a neo-Hookean capsule (N = 642, R = 6.64; and N = 2562, R = 13.3) in
    linear shear for several Ca = eta gammadot R / G, against the small-deformation result
    D = (25/12) Ca (Barthes-Biesel & Rallison 1981 with nu_s = 1/2; "25/4 Ca" is the same law with
@@ -244,6 +245,33 @@ def wall_table(device, quick):
 
 
 # ------------------------------------------------------------------------------------------------
+# capsule at rest in quiescent fluid, long run
+# ------------------------------------------------------------------------------------------------
+def quiescent_table(device, quick):
+    _hdr("Capsule at rest in quiescent fluid (long run): drift of shape, centre and volume")
+    L, N, steps = (48, 642, 50000) if not quick else (12, 162, 400)
+    print(f"{'dtype':>8} {'N':>5} {'L':>4} {'steps':>6} {'max|x-x0|':>10} {'|V/V0-1|':>10} {'D':>9} {'s':>6}")
+    checks = []
+    for dtype in (wp.float64, wp.float32):
+        fs = FluidSolver(FluidModel(L, L, L, TAU, walls="none", force_field=True, dtype=dtype, device=device))
+        cap = build_capsule(N, 1.0, shear_modulus=0.05, bending=0.01, volume_modulus=0.5, device=device)
+        s = IBMSolver(fs, cap, delta="peskin", interior_force=(0.0, 0.0, 0.0))
+        x0 = cap.reference_positions + np.array([0.3, L / 2 + 0.1, L / 2 - 0.2])
+        a, b = s.state_pair(x0)
+        t0 = time.time()
+        out = s.run(a, b, steps)
+        x = s.positions(out)
+        V0 = volume(x0, cap.triangles_np)
+        dx = float(np.abs(x - x0).max())
+        dv = abs(volume(x, cap.triangles_np) / V0 - 1)
+        name = "float64" if dtype == wp.float64 else "float32"
+        print(f"{name:>8} {N:5d} {L:4d} {steps:6d} {dx:10.2e} {dv:10.2e} {taylor_deformation(x):9.2e} "
+              f"{time.time() - t0:6.1f}", flush=True)
+        checks.append((f"quiescent {name}: max vertex displacement", dx, 1e-9 if dtype == wp.float64 else 1e-4))
+    return checks
+
+
+# ------------------------------------------------------------------------------------------------
 # CUDA graph consistency and timing
 # ------------------------------------------------------------------------------------------------
 def _graph_run(device, use_graph, steps, L=32, N=642, interior=True):
@@ -307,6 +335,7 @@ def main(argv=None):
         print("\n".join(r.stdout.strip().splitlines()[-15:]))
         checks.append(("pytest -k cuda exit status", float(r.returncode), 0.0))
     checks += graph_table(device, args.quick)
+    checks += quiescent_table(device, args.quick)
     checks += taylor_table(device, args.quick)
     checks += hasimoto_table(device, args.quick)
     if not args.no_wall:
