@@ -182,15 +182,23 @@ def _oseen_kernel(
     f: wp.array(dtype=Any),
     mu_self: Any,
     c_pair: Any,
+    nsplit: int,
     out: wp.array(dtype=Any),
 ):
-    i = wp.tid()
+    # thread (i, s) sums the sources j = s, s + nsplit, ...; nsplit = 1 writes out[i] directly
+    i, s = wp.tid()
     xi = x[i]
     acc = f[i] * type(c_pair)(0.0)
-    for j in range(x.shape[0]):
+    for j in range(s, x.shape[0], nsplit):
         if j != i:
             acc = acc + _stokeslet_apply(xi - x[j], f[j])
-    out[i] = f[i] * mu_self + acc * c_pair
+    acc = acc * c_pair
+    if s == 0:
+        acc = acc + f[i] * mu_self
+    if nsplit == 1:
+        out[i] = acc
+    else:
+        wp.atomic_add(out, i, acc)
 
 
 @wp.kernel
@@ -201,12 +209,13 @@ def _blake_kernel(
     wall_side: wp.array(dtype=Any),
     mu_self: Any,
     c_pair: Any,
+    nsplit: int,
     out: wp.array(dtype=Any),
 ):
-    i = wp.tid()
+    i, s = wp.tid()
     xi = x[i]
     acc = f[i] * type(c_pair)(0.0)
-    for j in range(x.shape[0]):
+    for j in range(s, x.shape[0], nsplit):
         fj = f[j]
         xj = x[j]
         if j != i:
@@ -220,7 +229,13 @@ def _blake_kernel(
             fl = type(fj)(sig * fj[0], fj[1], fj[2])
             ul = _blake_correction_apply(R, h, fl)
             acc = acc + type(ul)(sig * ul[0], ul[1], ul[2])
-    out[i] = f[i] * mu_self + acc * c_pair
+    acc = acc * c_pair
+    if s == 0:
+        acc = acc + f[i] * mu_self
+    if nsplit == 1:
+        out[i] = acc
+    else:
+        wp.atomic_add(out, i, acc)
 
 
 _VEC_SCALAR = {wp.vec3d: wp.float64, wp.vec3f: wp.float32}
@@ -268,9 +283,25 @@ class Mobility(ABC):
 
     walls: tuple = ()
 
-    def __init__(self, a: float, eta: float = 1.0):
+    def __init__(self, a: float, eta: float = 1.0, split: int | None = None):
         self.a = _check_positive("a", a)
         self.eta = _check_positive("eta", eta)
+        if split is not None and (isinstance(split, bool) or not isinstance(split, int) or split < 1):
+            raise ValueError(f"split must be None or an integer >= 1, got {split!r}")
+        self.split = split
+
+    def source_split(self, n: int, device) -> int:
+        """Number of threads sharing one target bead's sum over sources (``split`` if given).
+
+        Default: 1 on the CPU (Warp runs CPU kernels serially); on CUDA enough to give about
+        64k threads (at most 64, at most N), so that a few hundred beads still fill the GPU. With
+        more than one, partial sums are combined by atomic adds (summation order not fixed).
+        """
+        if self.split is not None:
+            return max(1, min(int(self.split), n))
+        if not wp.get_device(device).is_cuda:
+            return 1
+        return max(1, min(64, n, -(-65536 // n)))
 
     @property
     def self_mobility(self) -> float:
@@ -315,6 +346,7 @@ class Mobility(ABC):
                 )
 
     def _coefficients(self, dtype):
+        """Self mobility and 1/(8 pi eta) as scalars of ``dtype``."""
         return dtype(self.self_mobility), dtype(1.0 / (8.0 * math.pi * self.eta))
 
     def field(self, targets: np.ndarray, sources: np.ndarray) -> np.ndarray:
@@ -367,6 +399,8 @@ class Oseen(Mobility):
     Args:
         a: bead radius (> 0).
         eta: viscosity (> 0), default 1.
+        split: threads per target bead sharing the source sum (None: automatic, see
+            :meth:`Mobility.source_split`).
     """
 
     def __repr__(self):
@@ -396,10 +430,11 @@ class Blake(Mobility):
         walls: one :class:`Wall` or a non-empty sequence of them. The constructors
             :meth:`one_wall` (default: the wall at ``x = -d``) and :meth:`channel` (walls at
             ``x = -d`` and ``x = +d``) build the paper's cases.
+        split: as for :class:`Oseen`.
     """
 
-    def __init__(self, a: float, eta: float = 1.0, walls: Wall | Sequence[Wall] = ()):
-        super().__init__(a, eta)
+    def __init__(self, a: float, eta: float = 1.0, walls: Wall | Sequence[Wall] = (), split: int | None = None):
+        super().__init__(a, eta, split)
         if isinstance(walls, Wall):
             walls = (walls,)
         walls = tuple(walls)
@@ -518,10 +553,13 @@ def eval_oseen_velocities(mobility: Mobility, positions: wp.array, forces: wp.ar
         return
     st = _scalar_type(positions)
     mu_self, c_pair = mobility._coefficients(st)
+    nsplit = mobility.source_split(n, positions.device)
+    if nsplit > 1:
+        out.zero_()
     wp.launch(
         _oseen_kernel,
-        dim=n,
-        inputs=[positions, forces, mu_self, c_pair],
+        dim=(n, nsplit),
+        inputs=[positions, forces, mu_self, c_pair, nsplit],
         outputs=[out],
         device=positions.device,
     )
@@ -537,10 +575,13 @@ def eval_blake_velocities(mobility: Blake, positions: wp.array, forces: wp.array
     st = _scalar_type(positions)
     mu_self, c_pair = mobility._coefficients(st)
     wall_pos, wall_side = mobility.wall_arrays(st, positions.device)
+    nsplit = mobility.source_split(n, positions.device)
+    if nsplit > 1:
+        out.zero_()
     wp.launch(
         _blake_kernel,
-        dim=n,
-        inputs=[positions, forces, wall_pos, wall_side, mu_self, c_pair],
+        dim=(n, nsplit),
+        inputs=[positions, forces, wall_pos, wall_side, mu_self, c_pair, nsplit],
         outputs=[out],
         device=positions.device,
     )

@@ -74,6 +74,10 @@ def test_kernel_matches_dense(device, name):
     np.testing.assert_allclose(u, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
     u32 = _kernel_velocities(mob, p, F, device, vec=wp.vec3f)
     np.testing.assert_allclose(u32, ref, rtol=0, atol=2e-5 * np.abs(ref).max())
+    # the source sum shared by 5 threads per target (atomic adds; the GPU default path)
+    mob.split = 5
+    u_split = _kernel_velocities(mob, p, F, device)
+    np.testing.assert_allclose(u_split, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
 
 
 @pytest.mark.parametrize("name", sorted(MOBILITIES))
@@ -211,6 +215,8 @@ def test_bad_input_raises():
         Oseen(0.5, eta=0.0)
     with pytest.raises(ValueError, match="walls"):
         Blake(0.5, 1.0, [])
+    with pytest.raises(ValueError, match="split"):
+        Oseen(0.5, split=0)
     with pytest.raises(ValueError, match="fluid_side"):
         Wall(1.0, 0)
     with pytest.raises(ValueError, match="side"):
