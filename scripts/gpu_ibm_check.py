@@ -22,7 +22,8 @@ Sections, each printed as a compact table:
 4. Sedimentation in a periodic box (Hasimoto 1959): the hydrodynamic radius R_h solved from the
    terminal velocity with K(c) = 1 - 1.7601 c^(1/3) + c - 1.5593 c^2 must be the same at every box
    size L; for each delta kernel.
-5. Sedimentation parallel to a wall (surface and interior F_g, stiff and soft capsule): lateral
+5. Spurious lateral drift of a capsule sedimenting off the lattice's mirror planes (per kernel).
+6. Sedimentation parallel to a wall (surface and interior F_g, stiff and soft capsule): lateral
    drift velocity; informative only (the paper: soft capsules drift away, rigid ones do not).
 
 Exit status 1 if a check fails. Lattice units throughout (dx = dt = 1, tau = 1, eta = 1/6).
@@ -201,6 +202,32 @@ def hasimoto_table(device, quick):
 
 
 # ------------------------------------------------------------------------------------------------
+# spurious lateral drift of a sedimenting capsule off the lattice's mirror planes
+# ------------------------------------------------------------------------------------------------
+def lattice_drift_table(device, quick):
+    _hdr("Spurious lateral drift of a sedimenting capsule vs its offset from the lattice planes")
+    L, N, steps, F = (48, 642, 4000, 2e-3) if not quick else (16, 162, 800, 1e-3)
+    print(f"{'delta':>9} {'offset':>6} {'U':>11} {'v_x':>11} {'v_x/U':>9}")
+    checks = []
+    for delta in ("trilinear", "roma", "peskin"):
+        worst = 0.0
+        for off in (0.0, 0.25):
+            fs = FluidSolver(FluidModel(L, L, L, TAU, walls="none", force_field=True, device=device))
+            cap = build_capsule(N, 1.0, shear_modulus=0.1, volume_modulus=1.0,
+                                external_force=(0.0, -F, 0.0), device=device)
+            s = IBMSolver(fs, cap, delta=delta)
+            a, b = s.state_pair(cap.reference_positions + np.array([off, L / 2, L / 2 + 0.13]))
+            out = s.run(a, b, steps // 2)
+            c0 = s.center(out)
+            out = s.run(out, b if out is a else a, steps // 2)
+            v = (s.center(out) - c0) / (steps // 2)
+            worst = max(worst, abs(v[0] / v[1]))
+            print(f"{delta:>9} {off:6.2f} {v[1]:11.4e} {v[0]:11.3e} {v[0] / abs(v[1]):9.2e}", flush=True)
+        checks.append((f"lattice drift {delta}: max |v_x / U|", worst, 1e-3))
+    return checks
+
+
+# ------------------------------------------------------------------------------------------------
 # sedimentation next to a wall (paper, Fig. 4): soft capsules drift away from the wall
 # ------------------------------------------------------------------------------------------------
 def wall_case(device, G, mode, quick, F=4e-3):
@@ -338,6 +365,7 @@ def main(argv=None):
     checks += quiescent_table(device, args.quick)
     checks += taylor_table(device, args.quick)
     checks += hasimoto_table(device, args.quick)
+    checks += lattice_drift_table(device, args.quick)
     if not args.no_wall:
         checks += wall_table(device, args.quick)
     if args.vtk:

@@ -156,11 +156,13 @@ def _terminal_velocity(device, n, F, steps=1000, window=200):
     cap = build_capsule(162, 1.0, shear_modulus=0.05, volume_modulus=0.5,
                         external_force=(0.0, -F, 0.0), device=device)
     s = IBMSolver(fs, cap, delta="peskin")
-    a, b = s.state_pair(cap.reference_positions + np.array([0.0, n / 2, n / 2]))
+    # off the lattice's mirror planes, so that a spurious lateral drift could show
+    a, b = s.state_pair(cap.reference_positions + np.array([0.25, n / 2, n / 2 + 0.13]))
     out = s.run(a, b, steps - window)
-    y0 = s.center(out)[1]
+    c0 = s.center(out)
     out2 = s.run(out, b if out is a else a, window)
-    return -(s.center(out2)[1] - y0) / window, cap.radius, fs.model.eta, _fluid_momentum(fs, out2)
+    v = (s.center(out2) - c0) / window
+    return -v[1], v[0], cap.radius, fs.model.eta, _fluid_momentum(fs, out2)
 
 
 def test_hasimoto_sedimentation(device):
@@ -179,8 +181,11 @@ def test_hasimoto_sedimentation(device):
 
     radii = []
     for L in (16, 24):
-        U, R, eta, mom = _terminal_velocity(device, L, F)
+        U, vx, R, eta, mom = _terminal_velocity(device, L, F)
         np.testing.assert_allclose(mom, 0.0, atol=1e-13)  # the counter force balances F_g
+        # no lateral drift by symmetry; the lattice breaks it slightly (measured 1.2e-4 U here at a
+        # quarter-spacing offset, 6e-4 U with the trilinear kernel)
+        assert abs(vx) < 5e-4 * U, vx / U
         radii.append(brentq(lambda r: U_of(r, L, eta) - U, 0.5 * R, 2.5 * R))
         stokes = F / (6 * math.pi * eta * U)
         assert stokes > 1.5 * radii[-1]  # the periodic images matter at these sizes
