@@ -1,13 +1,14 @@
 """D3Q19 lattice Boltzmann fluid: model, state and a fused pull stream-collide solver in Warp.
 
-Lattice units throughout (dx = dt = 1, c_s^2 = 1/3, nu = (tau - 1/2)/3, reference density 1).
+Lattice units throughout (dx = dt = 1, c_s^2 = 1/3, nu = (tau - 1/2)/3, reference density rho0,
+default 1).
 
 Geometry (see docs/architecture.md): ``nx * ny * nz`` nodes, node (i, j, k) at the paper-frame
 position ``origin + (i, j, k)``; flat cell index ``c = (i * ny + j) * nz + k`` (z fastest).
 
 - ``walls="two"``: no-slip halfway bounce-back walls at x = -d and x = +d, ``nx = 2 d``,
   ``origin_x = -d + 1/2``. Each wall may move along y (``wall_velocity = (u_lo, u_hi)``): Ladd's
-  moving bounce-back f_q(x_b, t+1) = f*_{opp q}(x_b, t) + 6 w_q rho_w c_q . u_w (rho_w = 1).
+  moving bounce-back f_q(x_b, t+1) = f*_{opp q}(x_b, t) + 6 w_q rho_w c_q . u_w (rho_w = rho0).
 - ``walls="one"``: the no-slip wall at x = -d as above; a free-slip (specular) wall at x = +d, where
   a population leaving through the wall comes back with its x-velocity reversed.
 - ``walls="none"``: x periodic, ``origin_x = -nx/2 + 1/2``.

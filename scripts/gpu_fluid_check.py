@@ -5,6 +5,7 @@ Run from the repository root on a machine with a GPU:
     python scripts/gpu_fluid_check.py                 # checks + benchmark 64^3, 128^3, 256^3
     python scripts/gpu_fluid_check.py --no-pytest     # skip the pytest pass on cuda:0
     python scripts/gpu_fluid_check.py --sizes 256     # benchmark sizes
+    python scripts/gpu_fluid_check.py --bench-out $OUT/fluid_gpu.md   # through the device tool
 
 It prints one compact table of checks (measured value, tolerance, PASS/FAIL), the pytest summary of
 the cuda:0-parametrised fluid tests, and the benchmark table (also written to
@@ -121,6 +122,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[64, 128, 256])
     ap.add_argument("--no-pytest", action="store_true")
     ap.add_argument("--no-bench", action="store_true")
+    ap.add_argument("--bench-out", default=None,
+                    help="benchmark markdown (default docs/bench/fluid_<gpu>.md; on the device tool use $OUT/...)")
     args = ap.parse_args(argv)
     wp.init()
     dev = wp.get_device(args.device)
@@ -145,7 +148,7 @@ def main(argv=None) -> int:
             print(proc.stdout[-4000:])
 
     if not args.no_bench:
-        out = os.path.join("docs", "bench", f"fluid_{bench._slug(bench.device_name(dev))}.md")
+        out = args.bench_out or os.path.join("docs", "bench", f"fluid_{bench._slug(bench.device_name(dev))}.md")
         bench.main(["--device", args.device, "--sizes", *map(str, args.sizes), "--out", out])
         # the target case again at other block sizes (a tuning hint; the table above uses 256)
         copy_bw = bench.measure_copy_bandwidth(dev)
