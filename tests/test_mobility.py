@@ -228,3 +228,58 @@ def test_bad_input_raises():
         Oseen(0.5).velocities(x, wp.zeros(2, dtype=wp.vec3d, device="cpu"), x)
     with pytest.raises(ValueError, match="dtype"):
         Oseen(0.5).velocities(x, wp.zeros(3, dtype=wp.vec3f, device="cpu"), x)
+
+
+# --------------------------------------------------------------------------------------------
+# A spherical shell of Oseen beads behaves as a rigid sphere of the shell's radius
+# --------------------------------------------------------------------------------------------
+def _shell_velocity(mob, x, total_force, device="cpu"):
+    """Mean bead velocity of the shell x (N, 3) under a total force split equally over the beads."""
+    n = len(x)
+    xw = wp.array(x, dtype=wp.vec3d, device=device)
+    fw = wp.array(np.tile(np.asarray(total_force, dtype=np.float64) / n, (n, 1)), dtype=wp.vec3d, device=device)
+    u = wp.empty_like(xw)
+    mob.velocities(xw, fw, u)
+    return u.numpy().mean(axis=0)
+
+
+def _shell(n, edge):
+    from bead_model.particles import build_capsule
+
+    x = build_capsule(n, edge).reference_positions
+    R = np.linalg.norm(x, axis=1).mean()
+    cell = math.sqrt(4.0 * R**2 / n)  # radius of a disc of the mean cell area
+    return x, R, 0.5 * cell
+
+
+def test_bead_shell_sediments_at_stokes_speed(device):
+    """A uniform force density on a sphere drives it at F/(6 pi eta R) (Stokes): the bead shell
+    (icosphere meshes N = 162, 642, R = 6.64) does so within 1 %, the error shrinking with N."""
+    errs = []
+    for n, edge in [(162, 2.0), (642, 1.0)]:
+        x, R, a = _shell(n, edge)
+        U = _shell_velocity(Oseen(a, ETA), x, [0.0, -1.0, 0.0], device)
+        errs.append(abs(-U[1] * 6 * math.pi * ETA * R - 1.0))
+        assert abs(U[0]) + abs(U[2]) < 1e-12 * abs(U[1])
+    assert errs[1] < errs[0] < 0.01
+
+
+def test_bead_shell_near_wall_follows_faxen():
+    """The same shell near one wall (Blake): its mobility relative to the bulk follows the
+    rigid-sphere wall corrections, parallel 1 - 9/16 l + 1/8 l^3 - 45/256 l^4 - 1/16 l^5 (Faxen)
+    and normal 1 - 9/8 l + 1/2 l^3 (Lorentz/Brenner), l = R/h, within 0.3 % for h >= 3R, for a wall on
+    either side. The l^3 terms (0.5 % and 1.9 % at h = 3R) probe the image flow across the whole
+    sphere, beyond the point-particle limit of the self-mobility test."""
+    x, R, a = _shell(642, 1.0)
+    u_bulk = _shell_velocity(Oseen(a), x, [0.0, 1.0, 0.0])[1]
+    for wall, sign in [(Wall(0.0, 1), 1.0), (Wall(0.0, -1), -1.0)]:
+        mob = Blake(a, 1.0, wall)
+        for hr in [3.0, 5.0, 10.0]:
+            xs = x + np.array([sign * hr * R, 0.0, 0.0])
+            lam = 1.0 / hr
+            par = _shell_velocity(mob, xs, [0.0, 1.0, 0.0])[1] / u_bulk
+            nor = _shell_velocity(mob, xs, [1.0, 0.0, 0.0])[0] / u_bulk
+            faxen = 1 - 9 / 16 * lam + 1 / 8 * lam**3 - 45 / 256 * lam**4 - 1 / 16 * lam**5
+            normal = 1 - 9 / 8 * lam + 1 / 2 * lam**3
+            np.testing.assert_allclose(par, faxen, rtol=3e-3)
+            np.testing.assert_allclose(nor, normal, rtol=3e-3)
