@@ -132,18 +132,19 @@ def test_taylor_deformation_in_shear(device):
     """Small-deformation theory (Barthes-Biesel & Rallison 1981): D = (5/4) (2 + nu_s)/(1 + nu_s) Ca
     with Ca = eta gammadot R / G_s; the neo-Hookean membrane has nu_s = 1/2 (area modulus 3 G_s),
     hence D = (25/12) Ca. The often quoted "D = 25/4 Ca" uses Ca built with E_s = 3 G_s instead
-    (Ramanujan & Pozrikidis 1998). At this CI size (R = 3.3 on the lattice, 2R/(2d) = 0.42)
-    the walls raise D: measured D/Ca = 2.33 here and 2.15 with d = 12, tending to 25/12 = 2.083 as
-    confinement drops, so the accepted band is [1.0, 1.2] x 25/12 (25/4 would fail by a factor 2.7).
+    (Ramanujan & Pozrikidis 1998). Measured D / (25/12 Ca) at Ca = 0.0125 with N = 162 (R = 3.32)
+    for R/d = 0.42, 0.28, 0.21, 0.17: 1.122, 1.042, 1.026, 1.024 -- the walls raise D and the
+    excess tends to ~2 % (mesh and kernel width) as confinement drops. Here R/d = 0.28: accepted
+    band [1.0, 1.08] (25/4 would fail by a factor 3).
     """
     Ds = {}
     for Ca in (0.0125, 0.025):
-        s, out, cap = _shear_run(device, Ca)
+        s, out, cap = _shear_run(device, Ca, d=12, n=24)
         x = s.positions(out)
         Ds[Ca] = taylor_deformation(x)
         theta = inclination_angle(x)
-        assert 1.0 <= Ds[Ca] / Ca / (25 / 12) <= 1.2, Ds[Ca] / Ca
-        assert abs(theta - math.pi / 4) < 0.15, theta  # along the extensional axis as Ca -> 0
+        assert 1.0 <= Ds[Ca] / Ca / (25 / 12) <= 1.08, Ds[Ca] / Ca
+        assert abs(theta - math.pi / 4) < 0.1, theta  # along the extensional axis as Ca -> 0
         # inside test on the deformed capsule: node count vs enclosed volume (surface-sized band)
         s.marker.mark(out.positions)
         V, A = volume(x, cap.triangles_np), surface_area(x, cap.triangles_np)
