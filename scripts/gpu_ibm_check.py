@@ -130,7 +130,8 @@ def taylor_table(device, quick):
           f"{'theta/pi':>8} {'V/V0':>8} {'(n-V)/A':>8} {'dD':>8} {'steps':>6} {'s':>6}")
     rows = []
     for N, d, nyz, Ca in cases:
-        r = shear_case(device, N, d, nyz, Ca, relax=relax)
+        # wall speed 0.02: particle Reynolds number gammadot R^2 / nu <= 0.45 (D grows with Re)
+        r = shear_case(device, N, d, nyz, Ca, relax=relax, wall_speed=0.04 if quick else 0.02)
         rows.append(r)
         print(f"{N:5d} {r['R']:6.2f} {d:4d} {r['R'] / d:5.2f} {Ca:8.5f} {r['D']:8.5f} {r['D'] / Ca:6.3f} "
               f"{r['D'] / Ca / D_COEF:6.3f} {r['theta'] / math.pi:8.4f} {r['V_ratio']:8.5f} "
