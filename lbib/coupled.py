@@ -89,7 +89,9 @@ class IBMSolver:
             term would get F_g twice: rejected.
         counter_force: subtract the total external force uniformly from the fluid,
             ``-F_total / n_cell`` per node, so that the total momentum of a fully periodic box stays
-            bounded (Hasimoto's periodic array). Default: True when ``walls == "none"``.
+            bounded (Hasimoto's periodic array); with walls it stands for the hydrostatic
+            pressure gradient of a closed container (no net flux driven by F_g). Default: True
+            when ``walls == "none"`` and the total external force is non-zero, else False.
         advection: ``"euler"`` (X += U) or ``"ab2"`` (X += 3/2 U^n - 1/2 U^{n-1}).
         max_extent: largest extent (lattice units) the capsule may reach, sizing the interior
             marking box (default 3 R + 4).
