@@ -329,19 +329,26 @@ class Mobility(ABC):
         ``positions`` is an ``(N, 3)`` array (paper frame).
         """
 
-    def check_positions(self, positions: np.ndarray) -> None:
-        """Raise ValueError if any bead is not strictly inside the fluid (host-side check)."""
+    def check_positions(self, positions: np.ndarray, min_height: float | None = None) -> None:
+        """Raise ValueError if positions are non-finite or a bead is not in the fluid (host-side).
+
+        A bead must be more than ``min_height`` (default the bead radius ``a``) from every wall:
+        a bead overlapping a wall is unphysical, and below ``h = 9a/8`` the point-particle
+        normal self-mobility ``(1 - 9a/(8h))/(6 pi eta a)`` turns negative. ``positions`` ``(N, 3)``.
+        """
         p = np.asarray(positions, dtype=np.float64)
         if p.ndim != 2 or p.shape[1] != 3:
             raise ValueError(f"positions must have shape (N, 3), got {p.shape}")
         if not np.all(np.isfinite(p)):
             raise ValueError("positions contain non-finite values")
+        hmin = self.a if min_height is None else float(min_height)
         for w in self.walls:
             h = w.heights(p[:, 0])
-            if np.any(h <= 0.0):
+            if np.any(h <= hmin):
                 k = int(np.argmin(h))
+                where = "is not in the fluid of" if h[k] <= 0.0 else f"overlaps (h = {h[k]:.4g} <= {hmin:.4g})"
                 raise ValueError(
-                    f"bead {k} at x = {p[k, 0]!r} is not in the fluid of the wall at x = {w.position} "
+                    f"bead {k} at x = {float(p[k, 0])!r} {where} the wall at x = {w.position} "
                     f"(fluid_side {w.fluid_side})"
                 )
 
@@ -354,12 +361,12 @@ class Mobility(ABC):
         component ``a`` at target point ``t`` per unit force component ``b`` at source ``s``.
 
         No self term: every target must differ from every source. Targets may lie anywhere in the
-        fluid or on a wall plane; sources must be strictly inside the fluid. Numpy reference.
+        fluid or on a wall plane; sources (point forces) must be strictly inside the fluid. Numpy reference.
         ``targets`` ``(T, 3)``, ``sources`` ``(S, 3)``, paper frame.
         """
         t = _as_positions(targets)
         src = _as_positions(sources)
-        self.check_positions(src)
+        self.check_positions(src, min_height=0.0)
         K = self._oseen_pairs(t, src)
         for w in self.walls:
             K += self.wall_correction(t, src, w)
@@ -480,7 +487,7 @@ class Blake(Mobility):
     def dense(self, positions: np.ndarray) -> np.ndarray:
         """Full ``(3N, 3N)`` float64 matrix ``M_Oseen + sum_w (M_Blake,w - M_Oseen)``.
 
-        Raises ValueError if a bead is not strictly inside the fluid of every wall.
+        Raises ValueError if a bead is within ``a`` of a wall (see :meth:`check_positions`).
         """
         p = _as_positions(positions)
         self.check_positions(p)

@@ -1,7 +1,6 @@
 """BeadSolver: the velocity is u0 + M F assembled in order, declared effects only, mirror symmetry
 of the channel dynamics, exact advection, and the paper's sign rule of cross-stream migration for
 a ring polymer (soft vs stiff, parallel vs antiparallel)."""
-import math
 
 import numpy as np
 import pytest

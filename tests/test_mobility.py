@@ -223,6 +223,8 @@ def test_bad_input_raises():
         Blake.one_wall(0.5, 1.0, 10.0, side="left")
     with pytest.raises(ValueError, match="not in the fluid"):
         Blake(0.5, 1.0, lower_wall(5.0)).dense(np.array([[-6.0, 0.0, 0.0]]))
+    with pytest.raises(ValueError, match="overlaps"):
+        Blake(0.5, 1.0, upper_wall(5.0)).dense(np.array([[4.7, 0.0, 0.0]]))
     x = wp.zeros(3, dtype=wp.vec3d, device="cpu")
     with pytest.raises(ValueError, match="same shape"):
         Oseen(0.5).velocities(x, wp.zeros(2, dtype=wp.vec3d, device="cpu"), x)
