@@ -126,3 +126,25 @@ def test_assembled_lbm_solver_has_exactly_the_declared_effects(apply):
     }
     scene = scene_from_dict(data)
     assert built_effects(assemble(scene, "cpu")) == scene.effects()
+
+
+def test_indefinite_mobility_is_refused_before_any_step():
+    """The paper's capsule (N = 642, b = 1) with bead radius a = 0.4: the Oseen matrix has a negative
+    eigenvalue, so F.M.F < 0 for some force and the energy can grow; refused, naming the key."""
+    from validation.scene import SceneError
+    data = {**RING, "particle": {"kind": "capsule", "n_vertices": 642, "bead_radius": 0.4, "center": [30.0, 0.0, 0.0]}}
+    with pytest.raises(SceneError, match=r"particle.bead_radius = 0.4: .*not positive definite"):
+        assemble(scene_from_dict(data), "cpu")
+    data["particle"]["bead_radius"] = 0.2
+    assemble(scene_from_dict(data), "cpu")
+
+
+def test_every_shipped_bead_scene_assembles():
+    from pathlib import Path
+
+    from validation.scene import load_scene
+    scenes = [load_scene(p) for p in sorted(Path(__file__).parent.parent.joinpath("scenes").glob("*.toml"))]
+    bead = [s for s in scenes if s.solver.kind == "bead"]
+    assert len(bead) >= 6
+    for s in bead:
+        assert built_effects(assemble(s, "cpu")) == s.effects()

@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .scene import Scene
+from .scene import Scene, SceneError
+
 
 #: particle force-term name -> effect string
 TERM_EFFECTS = {
@@ -78,6 +79,7 @@ class BeadSimulation:
             imposed = ShearFlow(gammadot=flow.gammadot)
         self.solver = BeadSolver(self.particle, mobility, imposed, integrator=sol.integrator, device=device)
         self.dt = sol.dt
+        check_positive_mobility(scene, mobility, self.particle)
         self.a = self.solver.new_state(offset=scene.particle.center)
         self.b = self.solver.new_state(offset=scene.particle.center)
 
@@ -138,6 +140,65 @@ class BeadSimulation:
         """Write the last good state to ``path`` (``.npz``: step, time, positions). Returns the path."""
         np.savez(path, **self._good)
         return path
+
+
+def smallest_mobility_eigenvalue(mobility, positions: np.ndarray, iterations: int = 80) -> float:
+    """Smallest eigenvalue of the 3N x 3N mobility matrix at ``positions`` (N, 3) float64
+    [1/(viscosity length)], by Lanczos iteration (full re-orthogonalisation) on the matrix-free
+    Warp product ``mobility.velocities``: ``iterations`` products of O(N^2), no dense matrix.
+
+    The extreme Ritz value converges from above, so a negative result proves the matrix indefinite.
+    Overdamped bead dynamics is dissipative, dE/dt = -F.M.F <= 0, only when it is positive.
+    """
+    x = np.asarray(positions, dtype=np.float64)
+    n = 3 * len(x)
+    k = min(int(iterations), n)
+    dev = "cpu"
+    xw = wp.array(x, dtype=wp.vec3d, device=dev)
+    fw = wp.zeros(len(x), dtype=wp.vec3d, device=dev)
+    vw = wp.zeros(len(x), dtype=wp.vec3d, device=dev)
+
+    def matvec(v):
+        fw.assign(v.reshape(-1, 3))
+        mobility.velocities(xw, fw, vw)
+        return vw.numpy().reshape(-1)
+
+    rng = np.random.default_rng(12345)
+    basis = np.zeros((k, n))
+    alpha, beta = np.zeros(k), np.zeros(k)
+    q = rng.standard_normal(n)
+    q /= np.linalg.norm(q)
+    lam_old = np.inf
+    for j in range(k):
+        basis[j] = q
+        w = matvec(q)
+        alpha[j] = q @ w
+        for _ in range(2):  # full re-orthogonalisation, twice ("twice is enough")
+            w = w - basis[: j + 1].T @ (basis[: j + 1] @ w)
+        beta[j] = np.linalg.norm(w)
+        t = np.diag(alpha[: j + 1]) + np.diag(beta[:j], 1) + np.diag(beta[:j], -1)
+        lam = float(np.linalg.eigvalsh(t)[0])
+        # converged Ritz value, or an invariant subspace: stop before round-off pollutes the basis
+        if abs(lam - lam_old) <= 1e-10 * abs(alpha[0]) or beta[j] <= 1e-10 * abs(alpha[0]):
+            break
+        lam_old = lam
+        q = w / beta[j]
+    return lam
+
+
+def check_positive_mobility(scene: Scene, mobility, particle) -> None:
+    """Refuse (SceneError on ``particle.bead_radius``) a bead model whose mobility matrix at the
+    initial shape is not positive definite: beads too large for their spacing make the Oseen
+    tensor indefinite, and the inflation mode then grows without bound (seen with the paper's
+    capsule, N = 642, b = 1, a = 0.4: smallest eigenvalue -0.034)."""
+    p = scene.particle
+    x = particle.reference_positions + np.asarray(p.center, dtype=np.float64)
+    lam = smallest_mobility_eigenvalue(mobility, x)
+    if lam <= 0.0:
+        raise SceneError([("particle.bead_radius", p.bead_radius,
+                           f"the {scene.resolved_mobility()} mobility of the initial shape is not positive "
+                           f"definite (smallest eigenvalue {lam:.3g}): beads too large for their spacing; "
+                           f"the run would blow up. Use a smaller bead_radius")], scene.meta.name)
 
 
 def built_effects(sim) -> list[str]:

@@ -37,6 +37,9 @@ def _cmd_run(args) -> int:
     try:
         res = run_scene(scene, out_dir=args.out, device=args.device, steps=args.steps,
                         progress=not args.no_progress)
+    except SceneError as exc:
+        print(exc, file=sys.stderr)
+        return 2
     except SimulationDiverged as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 3
