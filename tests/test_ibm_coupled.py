@@ -172,7 +172,7 @@ def test_hasimoto_sedimentation(device):
     c = (4 pi / 3) R_h^3 / L^3. The IBM sphere's hydrodynamic radius R_h is not R (the kernel
     widens it), so R_h is solved from U at each box size: Hasimoto's law holds iff both give the
     same R_h. Measured (L = 16, 24, 32): 4.043, 4.048, 4.048 (R = 3.32): agreement 0.15 %, while
-    the uncorrected Stokes law would give radii differing by 60 %. Tolerance 1 %; the neglected
+    the uncorrected Stokes law gives 11.8 and 7.5 at L = 16, 24. Tolerance 1 %; the neglected
     O(c^(8/3)) term is < 1 % of K at L = 16."""
     F = 1e-3
 
