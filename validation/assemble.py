@@ -93,9 +93,10 @@ class BeadSimulation:
         return self.a.time
 
     def advance(self, n: int) -> None:
-        """``n`` steps of ``solver.dt``; no host reads."""
-        for _ in range(n):
-            self.solver.step(self.a, self.b, self.dt)
+        """``n`` steps of ``solver.dt``; no host reads (pairs of steps replayed from a CUDA graph on
+        the GPU)."""
+        cur = self.solver.advance(self.a, self.b, n, self.dt)
+        if cur is self.b:
             self.a, self.b = self.b, self.a
 
     def positions(self) -> np.ndarray:
