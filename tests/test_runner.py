@@ -148,3 +148,25 @@ def test_every_shipped_bead_scene_assembles():
     assert len(bead) >= 6
     for s in bead:
         assert built_effects(assemble(s, "cpu")) == s.effects()
+
+
+def test_lbm_capsule_scene_writes_membrane_and_fluid_on_one_time_axis(tmp_path):
+    """The shipped quiescent-capsule scene (shortened): ParaView's collection lists the membrane
+    (part 0) and the fluid (part 1) at the same times; the capsule at rest stays put."""
+    import xml.etree.ElementTree as ET
+    from pathlib import Path
+
+    from validation.scene import load_scene
+    scene = load_scene(Path(__file__).parent.parent / "scenes" / "lbm_capsule_quiescent.toml")
+    scene = scene.model_copy(update={"output": scene.output.model_copy(update={"every": 10, "fields_every": 10})})
+    res = run_scene(scene, out_dir=tmp_path, steps=20, progress=False)
+    ds = ET.parse(res.pvd).getroot().findall("./Collection/DataSet")
+    parts = {(float(d.get("timestep")), d.get("part")) for d in ds}
+    assert parts == {(t, p) for t in (0.0, 10.0, 20.0) for p in ("0", "1")}
+    mesh = pv.read(tmp_path / "vtk" / "particle_00000020.vtp")
+    fluid = pv.read(tmp_path / "vtk" / "fluid_00000020.vti")
+    assert mesh.n_points == 162 and fluid.dimensions == (24, 24, 24)
+    # the membrane sits inside the fluid box, at the scene's centre, and has not moved
+    np.testing.assert_allclose(mesh.points.mean(axis=0), scene.particle.center, atol=1e-9)
+    lo, hi = np.array(fluid.bounds).reshape(3, 2).T
+    assert np.all(mesh.points.min(axis=0) > lo) and np.all(mesh.points.max(axis=0) < hi)
