@@ -71,7 +71,7 @@ def _cmd_info(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    argv = ["--device", args.device] + (["--quick"] if args.quick else [])
+    argv = list(args.options)
     if args.what == "fluid":
         from lbib.bench import main
     else:
@@ -95,10 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=_cmd_check)
     i = sub.add_parser("info", help="Warp version and devices")
     i.set_defaults(func=_cmd_info)
-    b = sub.add_parser("bench", help="benchmarks: fluid (MLUPS, roofline) or bead (step time)")
+    b = sub.add_parser("bench", help="benchmarks: fluid (MLUPS, roofline) or bead (step time); "
+                                     "options are passed on (--device D, --quick, --out FILE, ...)")
     b.add_argument("what", choices=["fluid", "bead"])
-    b.add_argument("--device", default="cpu")
-    b.add_argument("--quick", action="store_true", help="small sizes only")
+    b.add_argument("options", nargs=argparse.REMAINDER, help="options of python -m lbib.bench / bead_model.bench")
     b.set_defaults(func=_cmd_bench)
     return p
 
