@@ -25,9 +25,8 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-#: Largest lattice speed |u| (lattice units) a scene may ask of the LBM: the D3Q19 equilibrium is a
-#: second-order expansion in u/c_s, so compressibility errors grow as (u/c_s)^2; 0.1 keeps Ma < 0.18.
-MAX_LATTICE_SPEED = 0.1
+from lbib.fluid import MAX_LATTICE_SPEED  # the fluid model's own limit on |u| (lattice units)
+
 
 
 class SceneError(ValueError):
