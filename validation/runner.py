@@ -76,9 +76,9 @@ def run_scene(scene: Scene, out_dir: str | Path | None = None, device: str | Non
 
     dev = resolve_device(device or scene.device)
     out = Path(out_dir or scene.output_directory())
-    out.mkdir(parents=True, exist_ok=True)
     n_steps = int(steps or scene.run.steps)
-    sim = assemble(scene, dev)
+    sim = assemble(scene, dev)  # refuses bad parameters before anything is written
+    out.mkdir(parents=True, exist_ok=True)
     effects = scene.effects()
     fmts = set(scene.output.formats)
     every, check, fields_every = scene.output.every, scene.check_every(), scene.output.fields_every
