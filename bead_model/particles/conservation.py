@@ -49,22 +49,32 @@ def _volume_force_kernel(
     wp.atomic_add(f, i2, wp.cross(a, b) * s)
 
 
-def eval_volume_forces(term: "VolumeConservation", positions: wp.array, forces: wp.array) -> None:
-    """Accumulate the volume-conservation forces: volume reduction, then force (one thread per triangle)."""
+def _eval_global_constraint(term, positions: wp.array, forces: wp.array, sum_kernel, force_kernel,
+                            reference: float) -> None:
+    """Forces of a global quadratic constraint ``k (Q - Q0)^2 / (2 Q0)`` on a triangle sum Q:
+    ``sum_kernel`` reduces Q into ``term.scratch``, then ``force_kernel`` adds ``-(k/Q0)(Q - Q0) dQ/dx``
+    (one thread per triangle each; no host synchronisation)."""
     if term.count == 0:
         return
+
     def record(x, f):
         return [
-            wp.launch(_volume_sum_kernel, dim=term.count, inputs=[x, term.triangles], outputs=[term.scratch],
+            wp.launch(sum_kernel, dim=term.count, inputs=[x, term.triangles], outputs=[term.scratch],
                       device=x.device, record_cmd=True),
-            wp.launch(_volume_force_kernel, dim=term.count,
-                      inputs=[x, term.triangles, term.scratch, term.dtype(term.modulus / term.v0), wp.float64(term.v0)],
+            wp.launch(force_kernel, dim=term.count,
+                      inputs=[x, term.triangles, term.scratch, term.dtype(term.modulus / reference),
+                              wp.float64(reference)],
                       outputs=[f], device=x.device, record_cmd=True),
         ]
 
     term.scratch.zero_()
     for cmd in recorded_launches(term, positions, forces, record):
         cmd.launch()
+
+
+def eval_volume_forces(term: "VolumeConservation", positions: wp.array, forces: wp.array) -> None:
+    """Accumulate the volume-conservation forces: volume reduction, then force (one thread per triangle)."""
+    _eval_global_constraint(term, positions, forces, _volume_sum_kernel, _volume_force_kernel, term.v0)
 
 
 class VolumeConservation(ForceTerm):
@@ -143,20 +153,7 @@ def _area_force_kernel(
 
 def eval_area_forces(term: "AreaConservation", positions: wp.array, forces: wp.array) -> None:
     """Accumulate the area-conservation forces: area reduction, then force (one thread per triangle)."""
-    if term.count == 0:
-        return
-    def record(x, f):
-        return [
-            wp.launch(_area_sum_kernel, dim=term.count, inputs=[x, term.triangles], outputs=[term.scratch],
-                      device=x.device, record_cmd=True),
-            wp.launch(_area_force_kernel, dim=term.count,
-                      inputs=[x, term.triangles, term.scratch, term.dtype(term.modulus / term.a0), wp.float64(term.a0)],
-                      outputs=[f], device=x.device, record_cmd=True),
-        ]
-
-    term.scratch.zero_()
-    for cmd in recorded_launches(term, positions, forces, record):
-        cmd.launch()
+    _eval_global_constraint(term, positions, forces, _area_sum_kernel, _area_force_kernel, term.a0)
 
 
 class AreaConservation(ForceTerm):
