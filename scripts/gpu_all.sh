@@ -2,6 +2,7 @@
 # All GPU checks and benchmarks, for the device tool (see ../shared/device/stage.sh for staging Warp).
 #   bash scripts/gpu_all.sh A    # card info, every cuda:0-parametrised test, fluid checks + benchmark
 #   bash scripts/gpu_all.sh B    # bead mobility checks + benchmark, IBM physics cases
+#   bash scripts/gpu_all.sh ALL  # all of it in one call (< 10 min), the fluid roofline first
 # Logs and benchmark tables go to $OUT (or out/gpu when OUT is unset).
 set -uo pipefail
 part=${1:-A}
@@ -26,6 +27,14 @@ if [ "$part" = A ]; then
       tests/test_bead_flows.py tests/test_bead_integrators.py tests/test_bead_solver.py \
       tests/test_ibm_delta.py tests/test_ibm_spread_interp.py tests/test_ibm_inside.py tests/test_ibm_coupled.py
   run fluid 240 python3 scripts/gpu_fluid_check.py --no-pytest --bench-out "$out/fluid_bench.md"
+elif [ "$part" = ALL ]; then
+  run fluid 170 python3 scripts/gpu_fluid_check.py --no-pytest --bench-out "$out/fluid_bench.md"
+  run pytest_cuda 170 python3 -m pytest -q -x -k cuda -p no:cacheprovider \
+      tests/test_lbm_flows.py tests/test_lbm_reference.py tests/test_particles_capsule.py \
+      tests/test_mobility.py tests/test_bead_solver.py tests/test_ibm_spread_interp.py tests/test_ibm_coupled.py
+  run bead 90 python3 scripts/gpu_bead_check.py --no-pytest --quick
+  run ibm 110 python3 scripts/gpu_ibm_check.py --no-pytest --no-wall
+  cp docs/bench/bead_*.md docs/bench/fluid_*.md "$out/" 2>/dev/null
 else
   run bead 200 python3 scripts/gpu_bead_check.py --no-pytest
   run ibm 360 python3 scripts/gpu_ibm_check.py --no-pytest
