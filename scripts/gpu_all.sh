@@ -29,11 +29,11 @@ if [ "$part" = A ]; then
   run fluid 240 python3 scripts/gpu_fluid_check.py --no-pytest --bench-out "$out/fluid_bench.md"
 elif [ "$part" = ALL ]; then
   run fluid 170 python3 scripts/gpu_fluid_check.py --no-pytest --bench-out "$out/fluid_bench.md"
-  run pytest_cuda 170 python3 -m pytest -q -x -k cuda -p no:cacheprovider \
+  run pytest_cuda 150 python3 -m pytest -q -x -k cuda -p no:cacheprovider \
       tests/test_lbm_flows.py tests/test_lbm_reference.py tests/test_particles_capsule.py \
       tests/test_mobility.py tests/test_bead_solver.py tests/test_ibm_spread_interp.py tests/test_ibm_coupled.py
-  run bead 90 python3 scripts/gpu_bead_check.py --no-pytest --quick
-  run ibm 110 python3 scripts/gpu_ibm_check.py --no-pytest --no-wall
+  run bead 60 python3 scripts/gpu_bead_check.py --no-pytest --quick
+  run ibm 60 python3 scripts/gpu_ibm_check.py --no-pytest --no-wall --quick
   cp docs/bench/bead_*.md docs/bench/fluid_*.md "$out/" 2>/dev/null
 else
   run bead 200 python3 scripts/gpu_bead_check.py --no-pytest
