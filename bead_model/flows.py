@@ -12,24 +12,15 @@ kernel that **adds** ``u0(r_i)`` to a velocity array (launcher :meth:`add_veloci
 """
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from typing import Any
 
 import numpy as np
 import warp as wp
 
+from ._checks import finite, positive
+
 __all__ = ["ImposedFlow", "PoiseuilleFlow", "ShearFlow"]
-
-
-def _finite(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    return v
 
 
 @wp.func
@@ -104,11 +95,8 @@ class PoiseuilleFlow(ImposedFlow):
     name = "poiseuille"
 
     def __init__(self, u0: float, d: float):
-        self.u0 = _finite("u0", u0)
-        dd = _finite("d", d)
-        if dd <= 0.0:
-            raise ValueError(f"d must be positive, got {d!r}")
-        self.d = dd
+        self.u0 = finite("u0", u0)
+        self.d = positive("d", d)
 
     def __repr__(self):
         return f"PoiseuilleFlow(u0={self.u0}, d={self.d})"
@@ -149,7 +137,7 @@ class ShearFlow(ImposedFlow):
     name = "shear"
 
     def __init__(self, gammadot: float):
-        self.gammadot = _finite("gammadot", gammadot)
+        self.gammadot = finite("gammadot", gammadot)
 
     def __repr__(self):
         return f"ShearFlow(gammadot={self.gammadot})"

@@ -13,11 +13,12 @@ performs no host reads. Time is in the bead model's units.
 """
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from typing import Any, Callable
 
 import warp as wp
+
+from ._checks import positive
 
 __all__ = ["Integrator", "Euler", "Heun", "make_integrator"]
 
@@ -63,16 +64,6 @@ def eval_trapezoid(x: wp.array, k1: wp.array, k2: wp.array, dt: float, out: wp.a
     )
 
 
-def _check_dt(dt) -> float:
-    try:
-        v = float(dt)
-    except (TypeError, ValueError):
-        raise ValueError(f"dt must be a positive number, got {dt!r}") from None
-    if not (math.isfinite(v) and v > 0.0):
-        raise ValueError(f"dt must be a positive finite number, got {dt!r}")
-    return v
-
-
 class Integrator(ABC):
     """Fixed-step explicit integrator. ``order`` is the global order of accuracy; ``n_evals`` the
     number of velocity evaluations per step."""
@@ -109,7 +100,7 @@ class Euler(Integrator):
 
     def step(self, velocity: VelocityFn, x_in: wp.array, x_out: wp.array, dt: float) -> wp.array:
         """One Euler step; see :meth:`Integrator.step`."""
-        dt = _check_dt(dt)
+        dt = positive("dt", dt)
         (k1,) = self._buffers(x_in, 1)
         velocity(x_in, k1)
         eval_axpy(x_in, k1, dt, x_out)
@@ -126,7 +117,7 @@ class Heun(Integrator):
 
     def step(self, velocity: VelocityFn, x_in: wp.array, x_out: wp.array, dt: float) -> wp.array:
         """One Heun step; see :meth:`Integrator.step`. ``x_out`` holds the predictor meanwhile."""
-        dt = _check_dt(dt)
+        dt = positive("dt", dt)
         k1, k2 = self._buffers(x_in, 2)
         velocity(x_in, k1)
         eval_axpy(x_in, k1, dt, x_out)  # predictor, stored in x_out

@@ -79,6 +79,8 @@ from typing import Any, Sequence
 import numpy as np
 import warp as wp
 
+from ._checks import positive
+
 __all__ = [
     "Wall",
     "lower_wall",
@@ -118,29 +120,19 @@ class Wall:
 
 def lower_wall(d: float) -> Wall:
     """The wall at ``x = -d`` with the fluid above it (``x > -d``)."""
-    _check_positive("d", d)
+    positive("d", d)
     return Wall(position=-float(d), fluid_side=1)
 
 
 def upper_wall(d: float) -> Wall:
     """The wall at ``x = +d`` with the fluid below it (``x < +d``)."""
-    _check_positive("d", d)
+    positive("d", d)
     return Wall(position=float(d), fluid_side=-1)
 
 
 def channel_walls(d: float) -> list[Wall]:
     """The two walls of the paper's channel, at ``x = -d`` and ``x = +d``."""
     return [lower_wall(d), upper_wall(d)]
-
-
-def _check_positive(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
-    if not (math.isfinite(v) and v > 0.0):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-    return v
 
 
 # --------------------------------------------------------------------------------------------
@@ -284,8 +276,8 @@ class Mobility(ABC):
     walls: tuple = ()
 
     def __init__(self, a: float, eta: float = 1.0, split: int | None = None):
-        self.a = _check_positive("a", a)
-        self.eta = _check_positive("eta", eta)
+        self.a = positive("a", a)
+        self.eta = positive("eta", eta)
         if split is not None and (isinstance(split, bool) or not isinstance(split, int) or split < 1):
             raise ValueError(f"split must be None or an integer >= 1, got {split!r}")
         self.split = split
