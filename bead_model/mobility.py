@@ -168,6 +168,19 @@ def _blake_correction_apply(R: Any, h: Any, f: Any):
     return image + doublet - source
 
 
+@wp.func
+def _store_velocity(out: wp.array(dtype=Any), i: int, s: int, nsplit: int, pair_sum: Any, self_term: Any):
+    """Thread (i, s): its share of the pair sum, plus the self term once (s = 0); nsplit = 1 writes
+    out[i] directly, otherwise the nsplit partial sums meet by atomic adds (out zeroed first)."""
+    acc = pair_sum
+    if s == 0:
+        acc = acc + self_term
+    if nsplit == 1:
+        out[i] = acc
+    else:
+        wp.atomic_add(out, i, acc)
+
+
 @wp.kernel
 def _oseen_kernel(
     x: wp.array(dtype=Any),
@@ -184,13 +197,7 @@ def _oseen_kernel(
     for j in range(s, x.shape[0], nsplit):
         if j != i:
             acc = acc + _stokeslet_apply(xi - x[j], f[j])
-    acc = acc * c_pair
-    if s == 0:
-        acc = acc + f[i] * mu_self
-    if nsplit == 1:
-        out[i] = acc
-    else:
-        wp.atomic_add(out, i, acc)
+    _store_velocity(out, i, s, nsplit, acc * c_pair, f[i] * mu_self)
 
 
 @wp.kernel
@@ -221,13 +228,7 @@ def _blake_kernel(
             fl = type(fj)(sig * fj[0], fj[1], fj[2])
             ul = _blake_correction_apply(R, h, fl)
             acc = acc + type(ul)(sig * ul[0], ul[1], ul[2])
-    acc = acc * c_pair
-    if s == 0:
-        acc = acc + f[i] * mu_self
-    if nsplit == 1:
-        out[i] = acc
-    else:
-        wp.atomic_add(out, i, acc)
+    _store_velocity(out, i, s, nsplit, acc * c_pair, f[i] * mu_self)
 
 
 _VEC_SCALAR = {wp.vec3d: wp.float64, wp.vec3f: wp.float32}
