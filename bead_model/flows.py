@@ -70,10 +70,21 @@ class ImposedFlow(ABC):
     """Interface of an imposed flow: ``add_velocities`` (Warp) and ``evaluate`` (numpy)."""
 
     name: str = ""
+    _kernel = None  # Warp kernel (positions, *params, velocities) adding u0 at every bead
 
-    @abstractmethod
+    def _params(self) -> tuple[float, ...]:
+        """The kernel's scalar parameters (host floats, cast to the positions' precision)."""
+        raise NotImplementedError
+
     def add_velocities(self, positions: wp.array, velocities: wp.array) -> None:
-        """Add ``u0(r_i)`` to ``velocities[i]`` (both ``(N,)`` vec3 arrays, same dtype and device)."""
+        """Add ``u0(r_i)`` to ``velocities[i]`` (both ``(N,)`` vec3 arrays, same dtype and device),
+        one thread per bead on ``positions.device``."""
+        st = _check(positions, velocities)
+        n = positions.shape[0]
+        if n == 0:
+            return
+        wp.launch(self._kernel, dim=n, inputs=[positions, *(st(v) for v in self._params())],
+                  outputs=[velocities], device=positions.device)
 
     @abstractmethod
     def evaluate(self, r: np.ndarray) -> np.ndarray:
@@ -101,19 +112,10 @@ class PoiseuilleFlow(ImposedFlow):
     def __repr__(self):
         return f"PoiseuilleFlow(u0={self.u0}, d={self.d})"
 
-    def add_velocities(self, positions: wp.array, velocities: wp.array) -> None:
-        """Add the Poiseuille velocity at every bead to ``velocities`` (on ``positions.device``)."""
-        st = _check(positions, velocities)
-        n = positions.shape[0]
-        if n == 0:
-            return
-        wp.launch(
-            _add_poiseuille_kernel,
-            dim=n,
-            inputs=[positions, st(self.u0), st(1.0 / self.d**2)],
-            outputs=[velocities],
-            device=positions.device,
-        )
+    _kernel = _add_poiseuille_kernel
+
+    def _params(self):
+        return self.u0, 1.0 / self.d**2
 
     def evaluate(self, r: np.ndarray) -> np.ndarray:
         """``u0 (1 - x^2/d^2) e_y`` at ``r`` ``(..., 3)``; float64, same shape."""
@@ -142,19 +144,10 @@ class ShearFlow(ImposedFlow):
     def __repr__(self):
         return f"ShearFlow(gammadot={self.gammadot})"
 
-    def add_velocities(self, positions: wp.array, velocities: wp.array) -> None:
-        """Add the shear velocity at every bead to ``velocities`` (on ``positions.device``)."""
-        st = _check(positions, velocities)
-        n = positions.shape[0]
-        if n == 0:
-            return
-        wp.launch(
-            _add_shear_kernel,
-            dim=n,
-            inputs=[positions, st(self.gammadot)],
-            outputs=[velocities],
-            device=positions.device,
-        )
+    _kernel = _add_shear_kernel
+
+    def _params(self):
+        return (self.gammadot,)
 
     def evaluate(self, r: np.ndarray) -> np.ndarray:
         """``gammadot x e_y`` at ``r`` ``(..., 3)``; float64, same shape."""
