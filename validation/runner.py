@@ -1,52 +1,44 @@
-"""Run one validated scene: assemble the solver from its effects, step it, write outputs on the
-cadences, stop a diverging run with the last good state saved.
+"""Run a validated scene: one loop for both solvers, with operations attached on their own periods.
 
-The loop is written out in order (HOOMD-style): ``advance`` the simulation to the next event (output
-or check step) without host reads, then on the host: finiteness check -> outputs. Outputs:
+HOOMD-style: :func:`run` assembles the :class:`validation.sims.Simulation` from the scene's effects,
+then repeats, in order,
 
-- ``<dir>/run.h5``: H5MD file (trajectory, observables, resolved scene, effects, units);
-- ``<dir>/trajectory.png``: centre-of-mass trajectory (with HDF5 output);
-- ``<dir>/vtk/``: ``particle_<step>.vtp`` (+ ``fluid_<step>.vti`` for the LBM) and ``series.pvd``
-  listing both series on one time axis (ParaView opens it);
-- on divergence: ``<dir>/last_good_state.npz`` and :class:`SimulationDiverged` naming the step and
-  the cause.
+1. ``advance`` to the next step at which some operation is due (no host reads in between);
+2. the :class:`Checker` (finiteness and validity) whenever any operation is due, so that nothing
+   non-finite is ever recorded or written; a failed check saves the last good state and raises
+   :class:`SimulationDiverged` naming the step and the cause;
+3. every due operation in the order given: the :class:`Recorder` (observables into the in-memory
+   :class:`Trajectory`), writers (:class:`FileOutput`: H5MD + VTK; :class:`FinalSnapshot`), progress.
+
+:func:`run` returns the :class:`Trajectory`; :func:`run_scene` is ``run`` with the scene's own
+outputs attached (``<dir>/run.h5``, ``<dir>/vtk/series.pvd``, ``<dir>/trajectory.png``), which is what
+``lbib run`` does. Campaigns, studies and figures use these two functions only.
 """
 from __future__ import annotations
 
+import sys
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from .io import H5MDWriter, PVDCollection, write_membrane_vtp, write_ring_vtp, write_vti
 from .scene import Scene
 
 
 class SimulationDiverged(RuntimeError):
-    """A run produced non-finite values. ``step`` (int), ``cause`` (str), ``saved`` (path of the last
-    good state) are attributes."""
+    """A run produced non-finite or invalid values. ``step`` (int), ``cause`` (str), ``saved`` (path
+    of the last good state, or None) are attributes."""
 
     def __init__(self, step: int, cause: str, saved: Path | None):
         self.step, self.cause, self.saved = step, cause, saved
         super().__init__(f"run diverged at step {step}: {cause}; last good state saved to {saved}")
 
 
-@dataclass
-class RunResult:
-    """What a finished run produced: output paths (H5MD file, ParaView collection, trajectory
-    figure), the number of steps, wall time [s], and the last observables (name -> value)."""
-
-    directory: Path
-    h5: Path | None
-    pvd: Path | None
-    figure: Path | None
-    steps: int
-    wall_seconds: float
-    effects: list[str]
-    observables: dict = field(default_factory=dict)
-
-
 def resolve_device(name: str) -> str:
-    """``"auto"`` -> ``"cuda:0"`` when Warp sees a CUDA device, else ``"cpu"``; other names pass."""
+    """``"auto"`` -> ``"cuda:0"`` when Warp sees a CUDA device, else ``"cpu"``; other names pass
+    (a CUDA name without a CUDA device is refused with ValueError)."""
     import warp as wp
 
     wp.init()
@@ -57,116 +49,420 @@ def resolve_device(name: str) -> str:
     return name
 
 
-def _next_event(step: int, every: list[int], last: int) -> int:
-    nxt = [((step // e) + 1) * e for e in every if e]
-    return min(min(nxt), last) if nxt else last
+# --------------------------------------------------------------------------------------------------
+@dataclass
+class Trajectory:
+    """The observables of one run, in memory, on the recording cadence (M records).
+
+    Attributes (scene units: lattice units for the LBM, the scene's for the bead model; paper frame):
+        scene: the resolved scene (dict, :meth:`Scene.resolved`).
+        device: the device it ran on.  effects: the active effects.  units: the unit table.
+        step: ``(M,)`` int64.  time: ``(M,)`` float64 [time].
+        center_of_mass: ``(M, 3)`` float64 [length] (x_c, y_c, z_c).
+        taylor_deformation: ``(M,)`` D = (L - B)/(L + B) of the shape in the flow plane.
+        taylor_deformation_vertices: ``(M,)`` D of the vertex gyration (capsules: biased low).
+        inclination_angle: ``(M,)`` [rad], major axis to +y, positive towards +x.
+        volume_ratio: ``(M,)`` V/V0 (NaN for rings).
+        wall_seconds: wall time of the stepping loop [s].
+    """
+
+    scene: dict
+    device: str
+    effects: list
+    units: dict
+    step: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    time: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    center_of_mass: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    taylor_deformation: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    taylor_deformation_vertices: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    inclination_angle: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    volume_ratio: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    wall_seconds: float = 0.0
+
+    _FIELDS = ("step", "time", "center_of_mass", "taylor_deformation", "taylor_deformation_vertices",
+               "inclination_angle", "volume_ratio")
+
+    def append(self, step: int, time: float, obs: dict) -> None:
+        """Append one record from an observables dict (name -> (value, unit) or value)."""
+        def val(name):
+            v = obs.get(name, np.nan)
+            return v[0] if isinstance(v, tuple) else v
+
+        self.step = np.append(self.step, np.int64(step))
+        self.time = np.append(self.time, float(time))
+        com = np.broadcast_to(np.asarray(val("center_of_mass"), dtype=np.float64), (3,)).reshape(1, 3)
+        self.center_of_mass = np.concatenate([self.center_of_mass, com])
+        for name in self._FIELDS[3:]:
+            setattr(self, name, np.append(getattr(self, name), float(val(name))))
+
+    # --- dimensionless views ------------------------------------------------------------------------
+    @property
+    def x_over_d(self) -> np.ndarray:
+        """``(M,)`` x_c / d (d the half-width of the scene's channel or flow length scale)."""
+        return self.center_of_mass[:, 0] / float(self.scene["domain"]["d"])
+
+    @property
+    def flow_time_scale(self) -> float | None:
+        """The flow's time unit: d / |u0| (Poiseuille), 1 / |gammadot| (shear), None without flow."""
+        fl = self.scene["flow"]
+        if fl["kind"] == "poiseuille" and fl["u0"]:
+            return float(self.scene["domain"]["d"]) / abs(float(fl["u0"]))
+        if fl["kind"] == "shear" and fl["gammadot"]:
+            return 1.0 / abs(float(fl["gammadot"]))
+        return None
+
+    @property
+    def t_dimensionless(self) -> np.ndarray | None:
+        """``(M,)`` t u0 / d (Poiseuille) or t gammadot (shear); None without an imposed flow."""
+        ts = self.flow_time_scale
+        return None if ts is None else self.time / ts
+
+    def as_dict(self) -> dict:
+        """The arrays by name (for writers and tables)."""
+        return {name: getattr(self, name) for name in self._FIELDS}
+
+
+# --------------------------------------------------------------------------------------------------
+class Operation:
+    """Something that runs between steps. Subclasses set ``period`` (steps; None: only at the first
+    and last step) and implement ``__call__(sim, ctx)``; ``attach``/``close``/``abort`` are
+    optional. ``ctx`` is the :class:`RunContext`."""
+
+    period: int | None = None
+    at_start: bool = True
+    at_end: bool = True
+
+    def next_event(self, step: int) -> int | None:
+        """The next step after ``step`` at which this operation wants to run (None: none)."""
+        if not self.period:
+            return None
+        return (step // self.period + 1) * self.period
+
+    def due(self, step: int, last: int) -> bool:
+        if step == 0:
+            return self.at_start
+        if step == last:
+            return self.at_end
+        return bool(self.period) and step % self.period == 0
+
+    def attach(self, sim, ctx) -> None:
+        pass
+
+    def __call__(self, sim, ctx) -> None:
+        raise NotImplementedError
+
+    def close(self, sim, ctx) -> None:
+        pass
+
+    def abort(self, sim, ctx, diverged: bool) -> None:
+        pass
+
+
+@dataclass
+class RunContext:
+    """What operations share: the scene, the trajectory, the total number of steps, the output
+    directory (or None) and the wall-clock start of the loop."""
+
+    scene: Scene
+    trajectory: Trajectory
+    steps: int
+    out_dir: Path | None
+    t0: float = 0.0
+
+
+class Recorder(Operation):
+    """Appends the simulation's observables to the trajectory every ``period`` steps (and at the
+    first and last step)."""
+
+    def __init__(self, period: int):
+        self.period = int(period)
+
+    def __call__(self, sim, ctx) -> None:
+        ctx.trajectory.append(sim.step, sim.time, sim.observables())
+
+
+class Checker(Operation):
+    """Finiteness/validity check every ``period`` steps, and before any other operation runs. On
+    failure it writes ``last_good_state.npz`` (into ``ctx.out_dir``, when there is one) and raises
+    :class:`SimulationDiverged`; otherwise it marks the state as the last good one."""
+
+    def __init__(self, period: int):
+        self.period = int(period)
+
+    def __call__(self, sim, ctx) -> None:
+        ok, cause = sim.check()
+        if not ok:
+            saved = None
+            if ctx.out_dir is not None:
+                ctx.out_dir.mkdir(parents=True, exist_ok=True)
+                saved = sim.save_last_good(ctx.out_dir / "last_good_state.npz")
+            raise SimulationDiverged(sim.step, cause, saved)
+        sim.mark_good()
+
+
+def _write_particle_vtk(sim, path: Path) -> Path:
+    pos, cells = sim.positions(), sim.connectivity()
+    if cells.shape[1] == 3:
+        return write_membrane_vtp(path, pos, cells, sim.point_data())
+    return write_ring_vtp(path, pos, sim.point_data())
+
+
+class FileOutput(Operation):
+    """The scene's outputs: H5MD (``run.h5``: particle positions and every observable every
+    ``every`` steps; fluid fields every ``fields_every`` and at the end) and VTK (``vtk/``:
+    ``particle_<step>.vtp``, ``fluid_<step>.vti``, ``series.pvd`` on one time axis)."""
+
+    def __init__(self, out_dir: Path, formats, every: int, fields_every: int | None):
+        self.out = Path(out_dir)
+        self.formats = set(formats)
+        self.period = int(every)
+        self.fields_every = fields_every
+        self.h5 = None
+        self.pvd = None
+
+    def next_event(self, step):
+        nxt = [super().next_event(step)]
+        if self.fields_every:
+            nxt.append((step // self.fields_every + 1) * self.fields_every)
+        return min(nxt)
+
+    def due(self, step, last):
+        return super().due(step, last) or bool(self.fields_every and step % self.fields_every == 0)
+
+    def attach(self, sim, ctx):
+        self.out.mkdir(parents=True, exist_ok=True)
+        if "hdf5" in self.formats:
+            self.h5 = H5MDWriter(self.out / "run.h5", scene=ctx.trajectory.scene | {"device": ctx.trajectory.device},
+                                 effects=ctx.trajectory.effects, units=sim.units)
+            if sim.has_particle:
+                cells = sim.connectivity()
+                edges, boundary = sim.box()
+                self.h5.set_box(sim.particle_name, edges, boundary)
+                kind = "triangles" if cells.shape[1] == 3 else "bonds"
+                self.h5.set_connectivity(f"{sim.particle_name}_{kind}", cells, f"/particles/{sim.particle_name}")
+        if "vtk" in self.formats:
+            self.pvd = PVDCollection(self.out / "vtk" / "series.pvd")
+
+    def __call__(self, sim, ctx):
+        step, last = sim.step, ctx.steps
+        with_fields = sim.has_fields and (step == last or bool(self.fields_every and step % self.fields_every == 0)
+                                          or (step == 0 and self.fields_every is not None))
+        if self.h5 is not None:
+            if sim.has_particle:
+                self.h5.append_particles(sim.particle_name, step, sim.time, sim.positions())
+            for name, (value, unit) in sim.observables().items():
+                self.h5.append_observable(name, step, sim.time, value, unit)
+        if self.pvd is not None and sim.has_particle:
+            path = _write_particle_vtk(sim, self.out / "vtk" / f"particle_{step:08d}.vtp")
+            self.pvd.add(sim.time, path, part=0)
+        if with_fields:
+            fl = sim.fields()
+            if self.pvd is not None:
+                path = write_vti(self.out / "vtk" / f"fluid_{step:08d}.vti", fl["arrays"], fl["origin"], fl["spacing"])
+                self.pvd.add(sim.time, path, part=1)
+            if self.h5 is not None:
+                for name, arr in fl["arrays"].items():
+                    self.h5.append_observable(f"fluid/{name}", step, sim.time, arr, fl["units"].get(name, ""))
+        if self.h5 is not None:
+            self.h5.flush()
+
+    def close(self, sim, ctx):
+        self.h5_path = self.h5.close() if self.h5 is not None else None
+
+    def abort(self, sim, ctx, diverged):
+        if self.h5 is not None:
+            if diverged:
+                self.h5.close()  # keep the trajectory up to the last good output, under its final name
+            else:
+                self.h5.abort()
+
+
+class FinalSnapshot(Operation):
+    """VTK of the last state only (membrane, and the fluid for the LBM) into ``<out_dir>/vtk/`` with
+    a ``series.pvd``: what a campaign run keeps for ParaView without a file per output step."""
+
+    period = None
+    at_start = False
+
+    def __init__(self, out_dir: Path):
+        self.out = Path(out_dir)
+
+    def __call__(self, sim, ctx):
+        pvd = PVDCollection(self.out / "vtk" / "series.pvd")
+        if sim.has_particle:
+            pvd.add(sim.time, _write_particle_vtk(sim, self.out / "vtk" / f"particle_{sim.step:08d}.vtp"), part=0)
+        if sim.has_fields:
+            fl = sim.fields()
+            pvd.add(sim.time, write_vti(self.out / "vtk" / f"fluid_{sim.step:08d}.vti", fl["arrays"],
+                                        fl["origin"], fl["spacing"]), part=1)
+
+
+class Progress(Operation):
+    """A tqdm progress bar over steps (updated about 200 times per run) that, once the first
+    stretch after start-up (compilation, graph capture) is timed, prints the estimated wall time
+    of the whole run (remaining steps x measured time per step)."""
+
+    at_start = False
+
+    def __init__(self, label: str, enabled: bool = True, stream=None):
+        self.label, self.enabled = label, enabled
+        self.stream = stream or sys.stderr
+        self.bar = None
+        self._marks = []
+
+    def attach(self, sim, ctx):
+        self.period = max(1, ctx.steps // 200)
+        if self.enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=ctx.steps, desc=self.label, unit="step", dynamic_ncols=True, file=self.stream)
+
+    def __call__(self, sim, ctx):
+        now = _time.perf_counter()
+        self._marks.append((sim.step, now))
+        if len(self._marks) == 2 and ctx.steps - sim.step > 0:
+            (s0, t0), (s1, t1) = self._marks
+            per_step = (t1 - t0) / max(1, s1 - s0)
+            est = (now - ctx.t0) + per_step * (ctx.steps - sim.step)
+            msg = (f"{self.label}: {per_step * 1e3:.3g} ms/step on {ctx.trajectory.device}; "
+                   f"estimated wall time {est:.0f} s for {ctx.steps} steps")
+            if self.bar is not None:
+                self.bar.write(msg)
+            else:
+                print(msg, file=self.stream)
+        if self.bar is not None:
+            self.bar.n = sim.step
+            self.bar.refresh()
+
+    def close(self, sim, ctx):
+        if self.bar is not None:
+            self.bar.close()
+
+    def abort(self, sim, ctx, diverged):
+        self.close(sim, ctx)
+
+
+# --------------------------------------------------------------------------------------------------
+#: lattice updates (cells x steps) above which an LBM scene counts as GPU-sized on the CPU, and bead
+#: pair evaluations (N^2 x steps) likewise: about ten minutes on one CPU core (docs/performance.md)
+CPU_SIZED_LIMIT = {"lbm": 5e9, "bead": 2e11}
+
+
+def gpu_sized_warning(scene: Scene, device: str, steps: int) -> str | None:
+    """A warning when a scene of GPU size is about to run on the CPU, else None."""
+    if not device.startswith("cpu"):
+        return None
+    if scene.solver.kind == "lbm":
+        nx, ny, nz = scene.lattice_shape()
+        work, what = float(nx * ny * nz) * steps, "lattice updates"
+    else:
+        n = scene.particle.n_beads if scene.particle.kind == "ring" else scene.particle.n_vertices
+        work, what = float(n) ** 2 * steps, "bead pair evaluations"
+    if work > CPU_SIZED_LIMIT[scene.solver.kind]:
+        return (f"warning: scene {scene.meta.name!r} is GPU-sized ({work:.2g} {what}) and runs on the CPU; "
+                f"expect a long run (use a CUDA device, or fewer steps/a smaller domain)")
+    return None
+
+
+def run(scene: Scene, device: str | None = None, steps: int | None = None, operations=(),
+        out_dir: str | Path | None = None, record_every: int | None = None,
+        progress: bool = False) -> Trajectory:
+    """Run ``scene`` and return its :class:`Trajectory`.
+
+    Parameters
+    ----------
+    scene : validated scene; device : overrides ``scene.device`` ("auto", "cpu", "cuda:0");
+    steps : overrides ``scene.run.steps``; operations : extra :class:`Operation` objects, run in
+    the given order after the recorder; out_dir : where a failed check saves its last good state
+    (None: nowhere); record_every : recording cadence of the trajectory (default
+    ``scene.output.every``); progress : a progress bar with the wall-time estimate.
+
+    Raises :class:`SimulationDiverged` (with the last good state saved when ``out_dir`` is given) and
+    :class:`validation.scene.SceneError` for parameters refused at assembly (before any step).
+    """
+    from .sims import assemble
+
+    dev = resolve_device(device or scene.device)
+    n_steps = int(steps or scene.run.steps)
+    sim = assemble(scene, dev)  # refuses bad parameters before any step or file
+    traj = Trajectory(scene=scene.resolved() | {"device": dev}, device=dev, effects=scene.effects(),
+                      units=dict(sim.units))
+    warn = gpu_sized_warning(scene, dev, n_steps)
+    if warn:
+        print(warn, file=sys.stderr)
+    ctx = RunContext(scene, traj, n_steps, Path(out_dir) if out_dir is not None else None)
+    checker = Checker(scene.check_every())
+    ops = [Recorder(record_every or scene.output.every)] + list(operations)
+    if progress:
+        ops.append(Progress(scene.meta.name))
+    attached = []
+    try:
+        for op in ops:
+            op.attach(sim, ctx)
+            attached.append(op)
+        ctx.t0 = _time.perf_counter()
+        checker(sim, ctx)
+        for op in ops:
+            if op.due(0, n_steps):
+                op(sim, ctx)
+        while sim.step < n_steps:
+            events = [e for e in (op.next_event(sim.step) for op in [checker] + ops) if e is not None]
+            target = min(min(events, default=n_steps), n_steps)
+            sim.advance(target - sim.step)
+            due = [op for op in ops if op.due(sim.step, n_steps)]
+            if due or checker.due(sim.step, n_steps):
+                checker(sim, ctx)  # before any output: nothing non-finite is ever written
+            for op in due:
+                op(sim, ctx)
+    except SimulationDiverged:
+        for op in attached:
+            op.abort(sim, ctx, diverged=True)
+        raise
+    except BaseException:
+        for op in attached:
+            op.abort(sim, ctx, diverged=False)
+        raise
+    traj.wall_seconds = _time.perf_counter() - ctx.t0
+    for op in ops:
+        op.close(sim, ctx)
+    return traj
+
+
+@dataclass
+class RunResult:
+    """What :func:`run_scene` produced: output paths (H5MD file, ParaView collection, trajectory
+    figure), the number of steps, wall time [s], the effects, the last observables and the
+    :class:`Trajectory`."""
+
+    directory: Path
+    h5: Path | None
+    pvd: Path | None
+    figure: Path | None
+    steps: int
+    wall_seconds: float
+    effects: list[str]
+    observables: dict = field(default_factory=dict)
+    trajectory: Trajectory | None = None
 
 
 def run_scene(scene: Scene, out_dir: str | Path | None = None, device: str | None = None,
               steps: int | None = None, progress: bool = True) -> RunResult:
-    """Run ``scene`` and write its outputs.
-
-    Parameters
-    ----------
-    scene : validated scene; out_dir : output directory (default ``scene.output_directory()``);
-    device : overrides ``scene.device``; steps : overrides ``scene.run.steps``;
-    progress : show a tqdm progress bar.
-    """
-    from .assemble import assemble  # solver code is imported only when a run is asked for
-
-    dev = resolve_device(device or scene.device)
+    """:func:`run` with the scene's outputs attached (``lbib run``): ``run.h5`` (H5MD), ``vtk/``
+    (``series.pvd``), ``trajectory.png``, in ``out_dir`` (default ``scene.output_directory()``).
+    A diverging run keeps its HDF5 up to the last good output and ``last_good_state.npz``."""
     out = Path(out_dir or scene.output_directory())
-    n_steps = int(steps or scene.run.steps)
-    sim = assemble(scene, dev)  # refuses bad parameters before anything is written
-    out.mkdir(parents=True, exist_ok=True)
-    effects = scene.effects()
-    fmts = set(scene.output.formats)
-    every, check, fields_every = scene.output.every, scene.check_every(), scene.output.fields_every
-
-    cells = sim.connectivity()  # (F, 3) triangles or (N, 2) bonds
-    h5 = None
-    if "hdf5" in fmts:
-        h5 = H5MDWriter(out / "run.h5", scene=scene.resolved() | {"device": dev}, effects=effects,
-                        units=sim.units)
-        if sim.has_particle:
-            edges, boundary = sim.box()
-            h5.set_box(sim.particle_name, edges, boundary)
-            h5.set_connectivity(f"{sim.particle_name}_{'triangles' if cells.shape[1] == 3 else 'bonds'}",
-                                cells, f"/particles/{sim.particle_name}")
-    pvd = PVDCollection(out / "vtk" / "series.pvd") if "vtk" in fmts else None
-
-    def write_outputs(with_fields: bool):
-        obs = sim.observables()
-        pos = sim.positions() if sim.has_particle else None
-        if h5 is not None:
-            if pos is not None:
-                h5.append_particles(sim.particle_name, sim.step, sim.time, pos)
-            for name, (value, unit) in obs.items():
-                h5.append_observable(name, sim.step, sim.time, value, unit)
-            h5.flush()
-        if pvd is not None and pos is not None:
-            path = out / "vtk" / f"particle_{sim.step:08d}.vtp"
-            if cells.shape[1] == 3:
-                write_membrane_vtp(path, pos, cells, sim.point_data())
-            else:
-                write_ring_vtp(path, pos, sim.point_data())
-            pvd.add(sim.time, path, part=0)
-        if with_fields:
-            fl = sim.fields()
-            if fl is not None:
-                if pvd is not None:
-                    path = out / "vtk" / f"fluid_{sim.step:08d}.vti"
-                    write_vti(path, fl["arrays"], fl["origin"], fl["spacing"])
-                    pvd.add(sim.time, path, part=1)
-                if h5 is not None:
-                    for name, arr in fl["arrays"].items():
-                        h5.append_observable(f"fluid/{name}", sim.step, sim.time, arr, fl["units"].get(name, ""))
-        return obs
-
-    t0 = _time.perf_counter()
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=n_steps, desc=scene.meta.name, unit="step", dynamic_ncols=True)
-    try:
-        obs = write_outputs(with_fields=sim.has_fields and fields_every is not None)
-        sim.mark_good()
-        while sim.step < n_steps:
-            target = _next_event(sim.step, [every, check, fields_every or 0], n_steps)
-            before = sim.step
-            sim.advance(target - sim.step)
-            if bar is not None:
-                bar.update(sim.step - before)
-            last = sim.step == n_steps
-            want_fields = sim.has_fields and (
-                (fields_every is not None and sim.step % fields_every == 0) or last)
-            want_output = sim.step % every == 0 or last or want_fields
-            # check before any output, so that no non-finite value is ever written
-            if want_output or sim.step % check == 0:
-                ok, cause = sim.check()
-                if not ok:
-                    saved = sim.save_last_good(out / "last_good_state.npz")
-                    raise SimulationDiverged(sim.step, cause, saved)
-                sim.mark_good()
-            if want_output:
-                obs = write_outputs(with_fields=want_fields)
-    except SimulationDiverged:
-        if h5 is not None:
-            h5.close()  # keep the trajectory up to the last output, under its final name
-        raise
-    except BaseException:
-        if h5 is not None:
-            h5.abort()
-        raise
-    finally:
-        if bar is not None:
-            bar.close()
-    h5_path = h5.close() if h5 is not None else None
+    files = FileOutput(out, scene.output.formats, scene.output.every, scene.output.fields_every)
+    traj = run(scene, device=device, steps=steps, operations=[files], out_dir=out, progress=progress)
+    h5_path = getattr(files, "h5_path", None)
     figure = None
-    if h5_path is not None and sim.has_particle:
+    if h5_path is not None and files.h5 is not None and traj.center_of_mass.shape[0] and \
+            scene.particle is not None:
         from .figures import plot_trajectory
 
         figure = plot_trajectory(h5_path, out / "trajectory.png")
-    return RunResult(out, h5_path, pvd.path if pvd else None, figure, sim.step,
-                     _time.perf_counter() - t0, effects, {k: v for k, (v, _) in obs.items()})
+    last = {}
+    if len(traj.step):
+        last = {"center_of_mass": traj.center_of_mass[-1], "taylor_deformation": float(traj.taylor_deformation[-1]),
+                "inclination_angle": float(traj.inclination_angle[-1]), "volume_ratio": float(traj.volume_ratio[-1])}
+    return RunResult(out, h5_path, files.pvd.path if files.pvd else None, figure, int(traj.step[-1]) if len(traj.step) else 0,
+                     traj.wall_seconds, traj.effects, last, traj)

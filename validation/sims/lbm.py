@@ -16,17 +16,19 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .assemble import TERM_EFFECTS, build_particle
-from .scene import Scene
+from ..scene import Scene
+from .particle import TERM_EFFECTS, build_particle, particle_observables, reference_volume, with_units
 
 _DELTA = {"2pt": "trilinear", "3pt": "roma", "4pt": "peskin"}
 
 
 class LBMSimulation:
-    """An LBM run of one scene (fluid-only, or a capsule coupled by the IBM)."""
+    """An LBM run of one scene (fluid-only, or a capsule coupled by the IBM). Implements
+    :class:`validation.sims.Simulation`; ``dt`` = 1 (lattice time)."""
 
     particle_name = "particle"
     has_fields = True
+    dt = 1.0
     units = {"system": "lattice (dx = dt = 1, rho0 = reference density)", "length": "dx", "time": "dt",
              "velocity": "dx/dt", "force": "rho0 dx^4/dt^2"}
 
@@ -71,6 +73,7 @@ class LBMSimulation:
         ef = scene.external_force
         interior = (0.0, ef.F_g, 0.0) if ef is not None and ef.apply == "interior" else None
         self.particle = build_particle(scene, device)
+        self._v0 = reference_volume(self.particle)
         self.ibm = IBMSolver(self.fluid, self.particle, delta=_DELTA[sol.delta], interior_force=interior)
         x0 = self.particle.reference_positions + np.asarray(p.center, dtype=np.float64)
         self.a = self.ibm.new_state(fa, x0)
@@ -117,21 +120,20 @@ class LBMSimulation:
         return edges, ["periodic" if walls == "none" else "none", "periodic", "periodic"]
 
     def observables(self) -> dict:
-        from bead_model.particles import center_of_mass, inclination_angle, taylor_deformation, volume
-
         out = {"mass": (self.fluid.total_mass(self._fluid_state()), "rho0 dx^3")}
         if self.ibm is None:
             return out
-        x = self.positions()
-        out["center_of_mass"] = (center_of_mass(x), "dx")
-        out["taylor_deformation"] = (float(taylor_deformation(x)), "")
-        out["inclination_angle"] = (float(inclination_angle(x)), "rad")
-        out["volume"] = (float(volume(x, self.particle.triangles_np)), "dx^3")
+        out.update(with_units(particle_observables(self.positions(), self.particle, self._v0), self.units))
         return out
 
     def point_data(self) -> dict:
-        snap = self.a.velocities.numpy().astype(np.float64)
-        return {"velocity": snap}
+        """Per-vertex ``velocity`` (fluid velocity interpolated in the last step) and ``force`` (the
+        particle's terms at the current positions: membrane + surface external force), (N, 3)
+        float64 — the same names as the bead model's."""
+        forces = self.particle.zeros_forces()
+        self.particle.compute_forces(self.a.positions, forces)
+        return {"velocity": self.a.velocities.numpy().astype(np.float64),
+                "force": forces.numpy().astype(np.float64)}
 
     def fields(self):
         f = self.fluid.fields(self._fluid_state())

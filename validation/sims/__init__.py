@@ -1,0 +1,91 @@
+"""One interface for both solvers: a :class:`Simulation` is what a validated scene assembles to.
+
+The bead-model adapter (:mod:`.bead`) and the lattice Boltzmann adapter (:mod:`.lbm`) are siblings;
+each builds its solver from the scene's **effects** only (a part whose effect is absent is never
+constructed, so none of its kernels can launch). The run loop, the campaigns, the studies and the
+figures drive a simulation through this interface alone (:func:`validation.runner.run`), never a
+solver assembled by hand.
+
+Layering: ``scene`` <- ``sims.particle`` <- ``sims.bead`` / ``sims.lbm`` <- ``sims`` (this file)
+<- ``runner`` <- ``vm`` / ``campaign`` / ``cli``; imports go downward only.
+"""
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from ..scene import Scene
+
+
+@runtime_checkable
+class Simulation(Protocol):
+    """What a run needs from a solver.
+
+    Attributes:
+        scene: the validated :class:`validation.scene.Scene` it was built from.
+        step: steps taken (int); time: simulated time (float, scene units).
+        dt: time per step (scene units; 1 for the LBM).
+        has_particle, has_fields: whether :meth:`positions` / :meth:`fields` return data.
+        particle_name: H5MD particle group name.
+        units: unit names, keys "system", "length", "time", "velocity", "force".
+    """
+
+    scene: Scene
+    has_particle: bool
+    has_fields: bool
+    particle_name: str
+    units: dict
+
+    @property
+    def step(self) -> int: ...
+
+    @property
+    def time(self) -> float: ...
+
+    def advance(self, n: int) -> None:
+        """Take ``n`` steps without host reads (CUDA graphs where the solver has them)."""
+
+    def positions(self) -> np.ndarray:
+        """``(N, 3)`` float64 particle positions, paper frame (host copy)."""
+
+    def observables(self) -> dict:
+        """name -> (value, unit string); see :func:`validation.sims.particle.particle_observables`."""
+
+    def connectivity(self) -> np.ndarray:
+        """``(F, 3)`` triangles or ``(B, 2)`` bonds, int."""
+
+    def box(self) -> tuple[list, list]:
+        """(edges (3,) [length], boundary 3 x "periodic"/"none") of the domain."""
+
+    def point_data(self) -> dict:
+        """Per-vertex arrays for VTK, name -> ``(N, 3)`` float64 (the same names for both solvers)."""
+
+    def fields(self) -> dict | None:
+        """Fluid fields for VTK/HDF5 (LBM), else None."""
+
+    def check(self) -> tuple[bool, str]:
+        """(ok, cause): finiteness and solver-specific validity of the current state (host read)."""
+
+    def mark_good(self) -> None:
+        """Remember the current state as the last good one."""
+
+    def save_last_good(self, path) -> object:
+        """Write the last good state to ``path`` (``.npz``); returns the path."""
+
+
+def assemble(scene: Scene, device: str) -> Simulation:
+    """The simulation object for ``scene`` on ``device`` ("cpu" or "cuda:N"); refuses bad
+    parameters (:class:`validation.scene.SceneError`) before anything is stepped."""
+    if scene.solver.kind == "bead":
+        from .bead import BeadSimulation
+
+        return BeadSimulation(scene, device)
+    from .lbm import LBMSimulation
+
+    return LBMSimulation(scene, device)
+
+
+def built_effects(sim: Simulation) -> list[str]:
+    """The effects read back off a constructed simulation (for the "only declared effects" test)."""
+    return sim.built_effects()

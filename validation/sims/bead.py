@@ -1,0 +1,186 @@
+"""The bead-model side of a scene: :class:`bead_model.solver.BeadSolver` built from the scene's
+effects only (mobility: Oseen or Blake with the declared walls; imposed flow only when declared;
+particle terms as declared), and the positivity check of the mobility before any step.
+
+Units: the bead model's own (the scene's: eta, d, F_g as given); time step ``solver.dt``.
+"""
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ..scene import Scene, SceneError
+from .particle import TERM_EFFECTS, build_particle, particle_observables, reference_volume, with_units
+
+
+class BeadSimulation:
+    """A bead-model run of one scene: :class:`bead_model.solver.BeadSolver` + two states
+    (ping-pong). Implements :class:`validation.sims.Simulation`."""
+
+    particle_name = "particle"
+    has_particle = True
+    has_fields = False
+    #: the scene's own unit system (the paper's: eta = 1, d = 60, ...): L = unit of d, T = unit of
+    #: dt, F = unit of F_g (docs/user_guide.md, "Units")
+    units = {"system": "bead model, scene units (L: length of d, T: time of dt, F: force of F_g)",
+             "length": "L", "time": "T", "velocity": "L/T", "force": "F"}
+
+    def __init__(self, scene: Scene, device: str):
+        from bead_model.flows import PoiseuilleFlow, ShearFlow
+        from bead_model.mobility import Blake, Oseen, channel_walls, lower_wall
+        from bead_model.solver import BeadSolver
+
+        self.scene = scene
+        dom, sol, flow = scene.domain, scene.solver, scene.flow
+        self.particle = build_particle(scene, device)
+        self._v0 = reference_volume(self.particle)
+        a = scene.particle.bead_radius
+        mob = scene.resolved_mobility()
+        if mob == "oseen":
+            mobility = Oseen(a=a, eta=sol.eta)
+        else:
+            walls = channel_walls(dom.d) if dom.walls == "two" else [lower_wall(dom.d)]
+            mobility = Blake(a=a, eta=sol.eta, walls=walls)
+        imposed = None
+        if flow.kind == "poiseuille":
+            imposed = PoiseuilleFlow(u0=flow.u0, d=dom.d)
+        elif flow.kind == "shear":
+            imposed = ShearFlow(gammadot=flow.gammadot)
+        self.solver = BeadSolver(self.particle, mobility, imposed, integrator=sol.integrator, device=device)
+        self.dt = sol.dt
+        check_positive_mobility(scene, mobility, self.particle)
+        self.a = self.solver.new_state(offset=scene.particle.center)
+        self.b = self.solver.new_state(offset=scene.particle.center)
+
+    # --- the Simulation interface -----------------------------------------------------------------
+    @property
+    def step(self) -> int:
+        return self.a.step
+
+    @property
+    def time(self) -> float:
+        return self.a.time
+
+    def advance(self, n: int) -> None:
+        """``n`` steps of ``solver.dt``; no host reads (pairs of steps replayed from a CUDA graph on
+        the GPU)."""
+        cur = self.solver.advance(self.a, self.b, n, self.dt)
+        if cur is self.b:
+            self.a, self.b = self.b, self.a
+
+    def positions(self) -> np.ndarray:
+        """(N, 3) float64 bead positions, paper frame."""
+        return self.a.positions_numpy()
+
+    def connectivity(self) -> np.ndarray:
+        p = self.particle
+        return p.triangles_np if p.triangles_np is not None else p.bonds_np
+
+    def box(self):
+        """Edges (3,) [L]: 2 d across the channel with walls, 0 along unbounded axes (H5MD's
+        non-periodic box); boundary "none" on every axis (the bead model has no periodic axis)."""
+        d = self.scene.domain
+        return [2.0 * d.d if d.walls != "none" else 0.0, 0.0, 0.0], ["none"] * 3
+
+    def observables(self) -> dict:
+        return with_units(particle_observables(self.positions(), self.particle, self._v0), self.units)
+
+    def point_data(self) -> dict:
+        """Per-bead ``velocity`` (dr/dt of the last evaluation: flow + M F) and ``force`` (N, 3)."""
+        vel = wp.zeros_like(self.a.positions)
+        self.solver.velocity(self.a.positions, vel)
+        return {"velocity": vel.numpy().astype(np.float64), "force": self.solver.forces.numpy().astype(np.float64)}
+
+    def fields(self):
+        return None
+
+    def check(self) -> tuple[bool, str]:
+        x = self.positions()
+        if not np.all(np.isfinite(x)):
+            return False, f"non-finite bead positions ({int((~np.isfinite(x)).any(axis=1).sum())} beads)"
+        try:
+            self.solver.mobility.check_positions(x)
+        except ValueError as exc:
+            return False, str(exc)
+        return True, ""
+
+    def mark_good(self) -> None:
+        """Remember the current state as the last good one (host copy: N x 3 floats)."""
+        self._good = {"step": np.int64(self.step), "time": np.float64(self.time), "positions": self.positions()}
+
+    def save_last_good(self, path):
+        """Write the last good state to ``path`` (``.npz``: step, time, positions). Returns the path."""
+        np.savez(path, **self._good)
+        return path
+
+    def built_effects(self) -> list[str]:
+        """Effects read back off the constructed objects (see :func:`validation.sims.built_effects`)."""
+        eff = [f"solver:{self.scene.solver.kind}"]
+        walls = self.solver.mobility.walls
+        if walls:
+            eff.append("walls:two" if len(walls) == 2 else "walls:one")
+        if self.solver.flow is not None:
+            eff.append(f"flow:{self.solver.flow.name}")
+        eff.append(f"particle:{self.particle.kind}")
+        eff += [TERM_EFFECTS[n] for n in self.particle.term_names]
+        eff.append("mobility:blake" if walls else "mobility:oseen")
+        return eff
+
+
+def smallest_mobility_eigenvalue(mobility, positions: np.ndarray, iterations: int = 80) -> float:
+    """Smallest eigenvalue of the 3N x 3N mobility matrix at ``positions`` (N, 3) float64
+    [1/(viscosity length)], by Lanczos iteration (full re-orthogonalisation) on the matrix-free
+    Warp product ``mobility.velocities``: ``iterations`` products of O(N^2), no dense matrix.
+
+    The extreme Ritz value converges from above, so a negative result proves the matrix indefinite.
+    Overdamped bead dynamics is dissipative, dE/dt = -F.M.F <= 0, only when it is positive.
+    """
+    x = np.asarray(positions, dtype=np.float64)
+    n = 3 * len(x)
+    k = min(int(iterations), n)
+    dev = "cpu"
+    xw = wp.array(x, dtype=wp.vec3d, device=dev)
+    fw = wp.zeros(len(x), dtype=wp.vec3d, device=dev)
+    vw = wp.zeros(len(x), dtype=wp.vec3d, device=dev)
+
+    def matvec(v):
+        fw.assign(v.reshape(-1, 3))
+        mobility.velocities(xw, fw, vw)
+        return vw.numpy().reshape(-1)
+
+    rng = np.random.default_rng(12345)
+    basis = np.zeros((k, n))
+    alpha, beta = np.zeros(k), np.zeros(k)
+    q = rng.standard_normal(n)
+    q /= np.linalg.norm(q)
+    lam_old = np.inf
+    for j in range(k):
+        basis[j] = q
+        w = matvec(q)
+        alpha[j] = q @ w
+        for _ in range(2):  # full re-orthogonalisation, twice ("twice is enough")
+            w = w - basis[: j + 1].T @ (basis[: j + 1] @ w)
+        beta[j] = np.linalg.norm(w)
+        t = np.diag(alpha[: j + 1]) + np.diag(beta[:j], 1) + np.diag(beta[:j], -1)
+        lam = float(np.linalg.eigvalsh(t)[0])
+        # converged Ritz value, or an invariant subspace: stop before round-off pollutes the basis
+        if abs(lam - lam_old) <= 1e-10 * abs(alpha[0]) or beta[j] <= 1e-10 * abs(alpha[0]):
+            break
+        lam_old = lam
+        q = w / beta[j]
+    return lam
+
+
+def check_positive_mobility(scene: Scene, mobility, particle) -> None:
+    """Refuse (SceneError on ``particle.bead_radius``) a bead model whose mobility matrix at the
+    initial shape is not positive definite: beads too large for their spacing make the Oseen
+    tensor indefinite, and the inflation mode then grows without bound (seen with the paper's
+    capsule, N = 642, b = 1, a = 0.4: smallest eigenvalue -0.034)."""
+    p = scene.particle
+    x = particle.reference_positions + np.asarray(p.center, dtype=np.float64)
+    lam = smallest_mobility_eigenvalue(mobility, x)
+    if lam <= 0.0:
+        raise SceneError([("particle.bead_radius", p.bead_radius,
+                           f"the {scene.resolved_mobility()} mobility of the initial shape is not positive "
+                           f"definite (smallest eigenvalue {lam:.3g}): beads too large for their spacing; "
+                           f"the run would blow up. Use a smaller bead_radius")], scene.meta.name)

@@ -1,0 +1,109 @@
+"""The particle of a scene, built once for either solver, and the observables both solvers report.
+
+Both adapters (:mod:`validation.sims.bead`, :mod:`validation.sims.lbm`) build the particle with
+:func:`build_particle` (the mechanics of :mod:`bead_model.particles`, written once) and describe
+it with :func:`particle_observables`, so a bead run and an LBM run of the same scene report the
+same quantities with the same definitions.
+"""
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ..scene import Scene
+
+#: particle force-term name -> effect string (the registry of particle effects)
+TERM_EFFECTS = {
+    "ring_spring": "springs",
+    "ring_bending": "bending:ring",
+    "neo_hookean": "membrane:neo_hookean",
+    "dihedral_bending": "bending:dihedral",
+    "volume": "volume",
+    "area": "area",
+    "external_force": "external_force:surface",
+}
+
+
+def build_particle(scene: Scene, device: str, dtype=wp.float64, with_external_force: bool = True):
+    """The :class:`bead_model.particles.ParticleModel` of ``scene.particle`` with exactly the declared
+    terms. The surface external force F_g e_y (total) is a term when declared with
+    ``apply = "surface"`` (and ``with_external_force``); the interior variant is the fluid's."""
+    from bead_model.particles import build_capsule, build_ring
+
+    p, ef = scene.particle, scene.external_force
+    fext = None
+    if with_external_force and ef is not None and ef.apply == "surface":
+        fext = (0.0, float(ef.F_g), 0.0)
+    if p.kind == "ring":
+        return build_ring(n_beads=p.n_beads, bond_length=p.bond_length, spring_k=p.spring_k,
+                          bending=p.bending, external_force=fext, dtype=dtype, device=device)
+    return build_capsule(n_vertices=p.n_vertices, edge_length=p.edge_length, shear_modulus=p.shear_modulus,
+                         bending=p.bending, volume_modulus=p.volume_modulus, area_modulus=p.area_modulus,
+                         external_force=fext, dtype=dtype, device=device)
+
+
+#: observable name -> unit key (resolved against the simulation's unit table)
+OBSERVABLE_UNITS = {
+    "center_of_mass": "length",
+    "taylor_deformation": "",
+    "inclination_angle": "rad",
+    "taylor_deformation_vertices": "",
+    "volume_ratio": "",
+}
+
+
+def with_units(obs: dict, units: dict) -> dict:
+    """``{name: value}`` -> ``{name: (value, unit string)}`` with the simulation's ``units`` table
+    (keys of :data:`OBSERVABLE_UNITS` that name a unit key are looked up there)."""
+    out = {}
+    for name, value in obs.items():
+        u = OBSERVABLE_UNITS.get(name, "")
+        out[name] = (value, units.get(u, u) if u else "")
+    return out
+
+
+def particle_observables(positions: np.ndarray, particle, reference_volume: float | None) -> dict:
+    """Observables of one particle configuration (host, float64).
+
+    Args:
+        positions: ``(N, 3)`` float64 vertex/bead positions, paper frame.
+        particle: its :class:`bead_model.particles.ParticleModel` (kind, triangles).
+        reference_volume: enclosed volume V0 of the rest shape (capsules), else None.
+
+    Returns a dict:
+        ``center_of_mass`` (3,) mean vertex position [length];
+        ``taylor_deformation`` D = (L - B)/(L + B) of the *shape* in the flow (x-y) plane: for a
+        capsule from the second moments of the enclosed volume (equivalent ellipsoid,
+        :mod:`bead_model.particles.shape`; insensitive to tank-treading of the vertices), for a
+        ring from the gyration tensor of its beads (the ring is a curve, its beads are its shape);
+        ``inclination_angle`` of that shape's major axis to +y, radians in (-pi/2, pi/2];
+        ``taylor_deformation_vertices``: D of the vertex gyration tensor (biased low for a
+        tank-treading membrane; kept for comparison with earlier results);
+        ``volume_ratio`` V/V0 (capsules; NaN for rings).
+    """
+    from bead_model.particles import center_of_mass, inclination_angle, taylor_deformation, volume
+
+    x = np.asarray(positions, dtype=np.float64)
+    d_vert = float(taylor_deformation(x))
+    out = {"center_of_mass": center_of_mass(x), "taylor_deformation_vertices": d_vert}
+    if particle.kind == "capsule":
+        from bead_model.particles.shape import shape_inclination_angle, shape_taylor_deformation
+
+        tri = particle.triangles_np
+        out["taylor_deformation"] = float(shape_taylor_deformation(x, tri))
+        out["inclination_angle"] = float(shape_inclination_angle(x, tri))
+        out["volume_ratio"] = float(volume(x, tri) / reference_volume)
+    else:
+        out["taylor_deformation"] = d_vert
+        out["inclination_angle"] = float(inclination_angle(x))
+        out["volume_ratio"] = float("nan")
+    return out
+
+
+def reference_volume(particle) -> float | None:
+    """Enclosed volume of the particle's rest shape (capsules), None for rings."""
+    if particle.kind != "capsule":
+        return None
+    from bead_model.particles import volume
+
+    return float(volume(particle.reference_positions, particle.triangles_np))
