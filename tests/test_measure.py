@@ -1,0 +1,219 @@
+"""v_m measurement (validation.measure) on synthetic trajectories with known answers.
+
+Signals: x(t) = x0 + v t (+ exponential transient) (+ tank-treading sinusoid) + noise (white or
+AR(1)); D(t) = D_inf (1 - exp(-t/T)) (+ breathing sinusoid) + noise. The drift must come back
+within 3 standard errors, the transient must be cut after several relaxation times, and the
+standard error must be calibrated over many seeds while the naive OLS error is shown too small.
+"""
+import math
+import warnings
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from validation.measure import (
+    DriftFit,
+    equilibrium_position,
+    fit_drift,
+    integrated_autocorrelation_time,
+    local_velocity,
+    migration_velocity,
+    odd_even,
+    plateau_position,
+    steady_start,
+    zero_crossings,
+)
+
+V_TRUE = 1.0e-5
+
+
+def _ar1(rng, n, phi, sigma):
+    """AR(1) noise e_i = phi e_{i-1} + w_i, stationary variance sigma^2."""
+    w = rng.standard_normal(n) * sigma * math.sqrt(1.0 - phi * phi)
+    e = lfilter([1.0], [1.0, -phi], w)
+    return e + (rng.standard_normal() * sigma - e[0]) * phi ** np.arange(n)  # stationary start
+
+
+def test_linear_drift_white_noise():
+    t = np.arange(5000) * 0.5
+    rng = np.random.default_rng(0)
+    x = 30.0 + V_TRUE * t + 1e-3 * rng.standard_normal(len(t))
+    f = fit_drift(t, x)
+    assert isinstance(f, DriftFit) and f.n == 5000 and f.start == 0
+    assert abs(f.v - V_TRUE) < 3 * f.stderr
+    assert f.stderr == pytest.approx(f.stderr_naive, rel=0.5)  # white noise: both are right
+    assert f.x_mean == pytest.approx(x.mean()) and (f.t_start, f.t_end) == (0.0, t[-1])
+    assert 0.8 < f.tau_int < 1.2 and f.dof == pytest.approx(8.97, abs=0.05)
+    # the offset x ~ 30 (or 1e4) costs no precision: the fit is about the window means
+    f0 = fit_drift(t, x - 30.0)
+    f4 = fit_drift(t, x - 30.0 + 1.0e4)
+    assert f0.v == pytest.approx(f.v, rel=1e-9) and f4.v == pytest.approx(f.v, rel=1e-6)
+    assert f0.stderr == pytest.approx(f.stderr, rel=1e-9)
+
+
+@pytest.mark.parametrize("periods", [40.0, 40.37])
+def test_drift_under_tank_treading_oscillation(periods):
+    """Sinusoid of amplitude 2e-3 (200 x the drift per period) with a whole and a fractional
+    number of periods in the window, over 50 random phases: always within 3 stderr."""
+    n = 8000
+    t = np.arange(n) * 0.5
+    P = t[-1] / periods
+    worst = 0.0
+    for seed in range(50):
+        rng = np.random.default_rng(seed)
+        x = 5.0 + V_TRUE * t + 2e-3 * np.sin(2 * np.pi * t / P + rng.uniform(0, 2 * np.pi)) \
+            + 1e-4 * rng.standard_normal(n)
+        f = fit_drift(t, x)
+        worst = max(worst, abs(f.v - V_TRUE) / f.stderr)
+    assert worst < 3.0
+
+
+def test_transient_in_x_and_D_is_discarded():
+    """Relaxation time T = 200 in both x and D; D also breathes. rel_tol = 0.01 puts the start at
+    t >= T ln(1/0.01) = 4.6 T; the fit then recovers the drift, while a fit from t = 0 is biased."""
+    T, dt, n = 200.0, 0.5, 12000
+    t = np.arange(n) * dt
+    rng = np.random.default_rng(11)
+    relax = np.exp(-t / T)
+    D = 0.08 * (1.0 - relax) + 0.004 * np.sin(2 * np.pi * t / 31.0) + 1e-3 * rng.standard_normal(n)
+    x = 20.0 + V_TRUE * t + 0.3 * relax + 2e-3 * np.sin(2 * np.pi * t / 31.0 + 1.0) \
+        + _ar1(rng, n, 0.9, 5e-4)
+    k = steady_start(t, D, rel_tol=0.01)
+    assert t[k] >= math.log(100.0) * T  # > 4.6 relaxation times
+    assert t[k] < 0.5 * t[-1]  # but not wastefully late
+    f = migration_velocity(t, x, D, rel_tol=0.01)
+    assert f.start == k and f.t_start == t[k] and "steady_start" in f.method
+    assert abs(f.v - V_TRUE) < 3 * f.stderr
+    assert f.stderr < 0.05 * V_TRUE
+    # keeping the transient biases the drift (by 93 % here); the block error grows to cover some
+    # of it and the residuals' tau_int (~600 samples) triggers the warning, the naive error not
+    with pytest.warns(RuntimeWarning, match="autocorrelation"):
+        f_all = fit_drift(t, x, start=0)
+    assert abs(f_all.v - V_TRUE) > 0.5 * V_TRUE and abs(f_all.v - V_TRUE) > 10 * f_all.stderr_naive
+    # (n, 3) centre of mass: column 0 is used
+    com = np.stack([x, 2 * x, 0 * x], axis=1)
+    assert migration_velocity(t, com, D, rel_tol=0.01).v == f.v
+
+
+def test_stderr_calibrated_for_ar1_noise_naive_too_small():
+    """200 seeds of AR(1) noise (phi = 0.9, tau_int = 19 samples) on a drift, 4000 samples.
+
+    Measured fraction |v - v_true| < stderr: 0.67 (0.649 over 2000 other seeds; the t
+    distribution with dof = 9 gives 0.657); with the naive OLS error: 0.18 (0.173 over 2000
+    seeds; it is ~sqrt(tau_int) = 4.4 times too small). White noise (phi = 0): 0.655 and 0.68."""
+    n = 4000
+    t = np.arange(n) * 0.5
+    hit, hit_naive = 0, 0
+    for seed in range(200):
+        rng = np.random.default_rng(1000 + seed)
+        x = 30.0 + V_TRUE * t + _ar1(rng, n, 0.9, 1e-3)
+        f = fit_drift(t, x)
+        hit += abs(f.v - V_TRUE) < f.stderr
+        hit_naive += abs(f.v - V_TRUE) < f.stderr_naive
+    frac, frac_naive = hit / 200, hit_naive / 200
+    assert 0.55 <= frac <= 0.80, frac
+    assert frac_naive < 0.40, frac_naive
+    assert integrated_autocorrelation_time(_ar1(np.random.default_rng(0), 20000, 0.9, 1.0)) \
+        == pytest.approx(19.0, rel=0.3)
+
+
+def test_steady_start_zero_D_oscillating_D_and_runs_that_never_settle():
+    t = np.linspace(0.0, 3000.0, 6000)
+    rng = np.random.default_rng(5)
+    # D ~ 0 (rigid particle / no flow): fall back to min_fraction of the run
+    assert steady_start(t, 1e-7 * rng.standard_normal(len(t))) == 600
+    assert steady_start(t, 1e-7 * rng.standard_normal(len(t)), min_fraction=0.25) == 1500
+    # oscillating D whose period (400) is longer than a block: the band widens, the start is found
+    D = 0.1 * (1 - np.exp(-t / 100.0)) + 0.01 * np.sin(2 * np.pi * t / 400.0)
+    k = steady_start(t, D)
+    assert 250.0 < t[k] < 700.0
+    # never settles: relaxation time as long as the run, a ramp
+    with pytest.raises(ValueError, match="D never reaches a steady state"):
+        steady_start(t, 0.1 * (1 - np.exp(-t / 1000.0)))
+    with pytest.raises(ValueError, match="D never reaches a steady state"):
+        steady_start(t, 1e-5 * t)
+    with pytest.raises(ValueError, match="D never reaches a steady state"):
+        migration_velocity(t, V_TRUE * t, 1e-5 * t)
+    with pytest.raises(ValueError, match="rel_tol"):
+        steady_start(t, D, rel_tol=-1.0)
+    with pytest.raises(ValueError, match="D must have the length of t"):
+        steady_start(t, D[:-1])
+
+
+def test_local_velocity_and_plateau_of_a_settling_trajectory():
+    """dx/dt = -k (x - x_eq) from both sides, plus AR(1) noise: local slopes follow the line,
+    the plateau of a settled run and the zero of the combined v(x) curve give x_eq."""
+    k_rate, x_eq, dt, n = 2e-3, 0.85 * 60.0, 1.0, 20000
+    t = np.arange(n) * dt
+    xs, vs, ses = [], [], []
+    for seed, x0 in ((1, 40.0), (2, 58.0)):
+        rng = np.random.default_rng(seed)
+        x = x_eq + (x0 - x_eq) * np.exp(-k_rate * t) + _ar1(rng, n, 0.8, 2e-3)
+        xm, v, se = local_velocity(t, x, window=400)
+        assert len(xm) == n // 400
+        z = (v + k_rate * (xm - x_eq)) / se
+        assert np.mean(np.abs(z) < 3) > 0.9
+        xs.append(xm), vs.append(v), ses.append(se)
+        xp, sep, k0 = plateau_position(t, x, atol=0.05)
+        assert abs(xp - x_eq) < max(3 * sep, 1e-3) and t[k0] > 2.0 / k_rate
+    x_all, v_all, se_all = (np.concatenate(a) for a in (xs, vs, ses))
+    near = np.abs(x_all - x_eq) < 1.0  # exclude the noise-dominated samples on the plateau
+    far = ~near
+    xe, se_xe, stable = equilibrium_position(x_all[far], v_all[far], se_all[far])
+    assert stable and abs(xe - x_eq) < max(3 * se_xe, 0.05)
+    with pytest.raises(ValueError, match="never settle|x never reaches"):
+        plateau_position(t, x_eq + 18.0 * np.exp(-k_rate * t / 10.0), atol=0.05)
+
+
+def test_odd_even_with_known_parts():
+    odd, even = np.array([2e-5, -1e-6, 0.0]), np.array([-3e-5, 4e-6, 1e-7])
+    sp, sm = np.array([1e-6, 2e-6, 3e-6]), np.array([1e-6, 1e-6, 4e-6])
+    vo, so, ve, se = odd_even(even + odd, sp, even - odd, sm)
+    np.testing.assert_allclose(vo, odd, rtol=1e-12, atol=1e-20)
+    np.testing.assert_allclose(ve, even, rtol=1e-12, atol=1e-20)
+    np.testing.assert_allclose(so, 0.5 * np.sqrt(sp**2 + sm**2))
+    np.testing.assert_allclose(se, so)
+    r = odd_even(3.0, 0.3, 1.0, 0.4)
+    assert r == pytest.approx((1.0, 0.25, 2.0, 0.25)) and all(isinstance(a, float) for a in r)
+
+
+def test_equilibrium_position_of_linear_curve_and_its_error():
+    k_slope, x_eq = 3e-6, 51.3
+    x = np.linspace(0.0, 58.0, 12)
+    v = -k_slope * (x - x_eq)
+    xe, se, stable = equilibrium_position(x[::-1], v[::-1], np.full(12, 1e-6))  # any order
+    assert xe == pytest.approx(x_eq, abs=1e-10) and stable
+    # the propagated error matches the scatter of x_eq over noisy samples of the curve
+    rng = np.random.default_rng(0)
+    draws = [equilibrium_position(x, v + 2e-7 * rng.standard_normal(12), np.full(12, 2e-7))
+             for _ in range(2000)]
+    xs = np.array([d[0] for d in draws])
+    assert np.std(xs) == pytest.approx(np.mean([d[1] for d in draws]), rel=0.1)
+    # centre zero (unstable, dv/dx > 0) and a stable off-centre one: the stable one is preferred
+    x2 = np.linspace(-0.2, 1.0, 13)
+    v2 = x2 * (0.85 - x2)  # zeros at 0 (unstable) and 0.85 (stable)
+    zs = zero_crossings(x2, v2)
+    assert [z[2] for z in zs] == [False, True]
+    assert zs[0][0] == pytest.approx(0.0, abs=1e-12) and math.isnan(zs[1][1])
+    xe2, _, st2 = equilibrium_position(x2, v2)
+    assert st2 and xe2 == pytest.approx(0.85, abs=0.01)
+    assert equilibrium_position(x2, v2, prefer="first")[0] == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(ValueError, match="never changes sign"):
+        equilibrium_position(x, np.abs(v) + 1e-9)
+
+
+def test_input_validation_names_the_argument():
+    t = np.arange(100.0)
+    with pytest.raises(ValueError, match="t must be strictly increasing"):
+        fit_drift(t[::-1], t)
+    with pytest.raises(ValueError, match="x must be finite"):
+        fit_drift(t, np.where(t == 5, np.nan, t))
+    with pytest.raises(ValueError, match="n_blocks"):
+        fit_drift(t, t, start=80)
+    with pytest.raises(ValueError, match="window"):
+        local_velocity(t, t, window=200)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(RuntimeWarning, match="autocorrelation"):
+            fit_drift(np.arange(800.0), _ar1(np.random.default_rng(0), 800, 0.99, 1.0))

@@ -1,0 +1,540 @@
+"""Measuring the cross-streamline migration velocity v_m(x_c) from trajectories (numpy only).
+
+A trajectory is the centre of mass x_c(t) (wall-normal x; flow along y, walls at x = +-d), the
+Taylor deformation D(t) and the inclination theta(t), sampled on an output cadence. The drift is
+tiny (1e-7..1e-4 per time unit) on top of the membrane's tank-treading/breathing oscillation, noise
+and a relaxation transient at the start, so each step here is a statistical estimate with an error
+that is honest for correlated residuals:
+
+* :func:`steady_start`: where the transient ends, by a band criterion on block means of D(t);
+* :func:`fit_drift`: least-squares slope of x(t) with a block (cluster-robust) sandwich standard
+  error, :class:`DriftFit`;
+* :func:`migration_velocity`: steady_start on D, then fit_drift on x_c;
+* :func:`local_velocity`: v_m along one long trajectory from local fits over sliding windows;
+* :func:`odd_even`: the force-induced (odd in F_g) and F_g-independent (even) parts of +-F_g runs;
+* :func:`equilibrium_position` / :func:`zero_crossings`: zeros of a sampled v_m(x_c) curve;
+  :func:`plateau_position`: the settled position of a long trajectory.
+
+Units are whatever the inputs carry (lattice units for lbib, the paper's units for the bead model):
+t in time units, x in length units, v in length per time unit. All inputs are converted to float64
+and every sum is taken about the window's mean time and mean position, so a drift of 1e-7 per step
+on x ~ 30 is resolved without cancellation (the float64 ulp at 30 is 3.6e-15). Positions stored in
+float32 by a solver carry a quantisation of their ulp (1.9e-6 at x ~ 30) that this module cannot
+undo; in a fit it acts as noise (the block error includes it when it is correlated).
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "DriftFit",
+    "steady_start",
+    "fit_drift",
+    "migration_velocity",
+    "local_velocity",
+    "odd_even",
+    "zero_crossings",
+    "equilibrium_position",
+    "plateau_position",
+    "integrated_autocorrelation_time",
+]
+
+
+# ----------------------------------------------------------------------------- input checks
+def _series(name: str, values, n: int | None = None) -> np.ndarray:
+    try:
+        a = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a 1-D array of numbers, got {type(values).__name__}") from None
+    if a.ndim != 1:
+        raise ValueError(f"{name} must be 1-D, got shape {a.shape}")
+    if n is not None and len(a) != n:
+        raise ValueError(f"{name} must have the length of t ({n}), got length {len(a)}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite (found NaN or inf at index {int(np.argmin(np.isfinite(a)))})")
+    return a
+
+
+def _times(t) -> np.ndarray:
+    t = _series("t", t)
+    if len(t) < 2 or np.any(np.diff(t) <= 0):
+        raise ValueError("t must be strictly increasing with at least 2 samples")
+    return t
+
+
+def _fraction(name: str, value, lo: float = 0.0, hi: float = 1.0) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (lo <= value < hi):
+        raise ValueError(f"{name} must be a number in [{lo}, {hi}), got {name}={value!r}")
+    return float(value)
+
+
+def _positive_int(name: str, value, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {name}={value!r}")
+    return int(value)
+
+
+def _non_negative(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (value >= 0) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number >= 0, got {name}={value!r}")
+    return float(value)
+
+
+# ----------------------------------------------------------------------------- autocorrelation
+def integrated_autocorrelation_time(r, c: float = 5.0) -> float:
+    """Integrated autocorrelation time of a series, in samples (Sokal's automatic window).
+
+    ``tau = 1 + 2 sum_{k=1}^{M} rho(k)`` with rho the (biased, FFT) autocorrelation of ``r - mean``
+    and M the smallest lag with ``M >= c tau(M)`` (Sokal 1997; c = 5). tau = 1 for white noise,
+    ``(1 + phi) / (1 - phi)`` for AR(1); the variance of a mean of n samples is ``tau var / n``.
+    For an oscillation of period P (samples) it stays below about ``P / pi``. Values below 1
+    (anticorrelated series) are returned as they are; 1.0 for a constant series.
+
+    Args:
+        r: (n,) samples, n >= 2.
+        c: window factor (> 0).
+    """
+    r = _series("r", r)
+    n = len(r)
+    r = r - r.mean()
+    var = float(np.dot(r, r))
+    if var == 0.0:
+        return 1.0
+    f = np.fft.rfft(r, 2 * n)
+    acf = np.fft.irfft(f * np.conj(f))[:n] / var
+    tau = 2.0 * np.cumsum(acf) - 1.0  # tau(M) = 1 + 2 sum_{k=1}^M rho(k)
+    ok = np.arange(n) >= c * tau
+    m = int(np.argmax(ok)) if ok.any() else n - 1
+    return float(tau[m])
+
+
+# ----------------------------------------------------------------------------- drift fit
+@dataclass(frozen=True)
+class DriftFit:
+    """Result of a linear drift fit ``x(t) = x_mean + v (t - t_mean)`` over a window of samples.
+
+    Attributes:
+        v: the slope dx/dt (least squares), float, units of x per unit of t.
+        stderr: standard error of v, honest for autocorrelated residuals (block sandwich estimate,
+            see :func:`fit_drift`), float, same units as v. About ``dof`` degrees of freedom:
+            ``v +- stderr`` covers the true value in ~65 % of repetitions (t distribution).
+        x_mean: mean of x over the window = the fitted line at the window's mean time (the x_c
+            to which v is assigned), float, units of x.
+        t_start, t_end: the first and last time of the window, float.
+        n: number of samples in the window, int.
+        method: a short description of the estimate and of how the window was chosen, str.
+        start: index of the window's first sample in the arrays passed in, int.
+        stderr_naive: the textbook OLS standard error ``sqrt(s^2 / sum (t - t_mean)^2)``, valid only
+            for uncorrelated residuals (too small by ~sqrt(tau_int) otherwise), float.
+        n_blocks: number of contiguous blocks of the sandwich estimate, int.
+        dof: effective degrees of freedom of ``stderr**2`` (Satterthwaite,
+            ``(sum_b T2_b)^2 / sum_b T2_b^2`` with T2_b the block sums of (t - t_mean)^2: the end
+            blocks weigh most), float; 8.9 for 16 equal blocks, 18 for 32.
+        tau_int: integrated autocorrelation time of the fit residuals, in samples (Sokal window,
+            :func:`integrated_autocorrelation_time`), float.
+    """
+
+    v: float
+    stderr: float
+    x_mean: float
+    t_start: float
+    t_end: float
+    n: int
+    method: str
+    start: int = 0
+    stderr_naive: float = float("nan")
+    n_blocks: int = 0
+    dof: float = float("nan")
+    tau_int: float = float("nan")
+
+
+def _block_slices(n: int, n_blocks: int) -> list[slice]:
+    edges = np.linspace(0, n, n_blocks + 1).round().astype(int)
+    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def fit_drift(t, x, start: int | None = None, stop: int | None = None, *, n_blocks: int = 16,
+              warn: bool = True) -> DriftFit:
+    """Linear least-squares drift of x(t) over the samples ``[start:stop]``, with an honest error.
+
+    Slope: ordinary least squares ``v = sum tc xc / sum tc^2`` with ``tc = t - mean(t)`` and
+    ``xc = x - mean(x)`` over the window (float64, centred, so offsets such as x ~ 30 do not cost
+    precision).
+
+    Standard error (block / cluster-robust sandwich): the residuals ``r = xc - v tc`` of an
+    oscillating or otherwise correlated signal are not independent, and the OLS error
+    ``stderr_naive`` is then too small by about sqrt(tau_int). The error of v is
+    ``sum_i tc_i e_i / sum tc^2`` (e the true noise); the window is cut into ``n_blocks`` contiguous
+    blocks much longer than the correlation time, whose sums ``g_b = sum_{i in b} tc_i r_i`` are
+    then nearly independent, so ``var(v) ~ sum_b g_b^2 / (sum tc^2)^2`` (the Liang-Zeger cluster
+    sandwich with blocks as clusters, i.e. batch means for a regression). That sum is divided by
+    its exact expectation factor for white noise,
+    ``1 - sum_b (T1_b^2 / n + T2_b^2 / sum tc^2) / sum tc^2`` (T1_b, T2_b = sums of tc, tc^2 over
+    block b), which removes the downward bias from fitting (a CR2-type correction). With a fixed
+    number of blocks the estimate has a fixed number of degrees of freedom, ``dof`` (8.9 for 16
+    blocks: the end blocks, where |t - t_mean| is largest, weigh most; ~24 % scatter in stderr)
+    whatever the correlation time, as long as a block spans several
+    correlation times (fixed-b asymptotics; Schmeiser 1982 for batch means). Unlike a Newey-West
+    (Bartlett) estimate with a data-driven bandwidth it does not under-cover for strongly
+    correlated noise, and a deterministic oscillation (tank-treading) of period P is covered when
+    a block spans >~ 2 P: its actual, phase-dependent slope error is then smaller than stderr.
+
+    Args:
+        t: (n,) strictly increasing times.
+        x: (n,) positions (one component, e.g. x_c).
+        start, stop: sample indices of the window (Python slice semantics; None = the ends).
+        n_blocks: number of blocks (>= 4); each must hold >= 3 samples. 16 by default.
+        warn: emit a RuntimeWarning when a block is shorter than 3 tau_int of the residuals (the
+            error may then be too small; tau_int itself is uncertain by ~sqrt(20 tau_int / n)):
+            use a longer window or fewer blocks.
+
+    Returns:
+        DriftFit (v, stderr, x_mean, t_start, t_end, n, method, start, stderr_naive, n_blocks,
+        dof, tau_int).
+
+    Raises:
+        ValueError: on bad shapes, non-finite values, non-increasing t, or too few samples.
+    """
+    t = _times(t)
+    x = _series("x", x, len(t))
+    n_blocks = _positive_int("n_blocks", n_blocks, 4)
+    for name, value in (("start", start), ("stop", stop)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
+            raise ValueError(f"{name} must be an integer sample index or None, got {name}={value!r}")
+    i0, i1, _ = slice(start, stop).indices(len(t))
+    n = i1 - i0
+    if n < 3 * n_blocks:
+        raise ValueError(
+            f"the window [start:stop] = [{i0}:{i1}] holds {n} samples; fit_drift needs at least "
+            f"3 * n_blocks = {3 * n_blocks} (lower n_blocks or pass a longer window)")
+    tw, xw = t[i0:i1], x[i0:i1]
+    t_mean, x_mean = tw.mean(), xw.mean()
+    tc, xc = tw - t_mean, xw - x_mean
+    stt = float(np.dot(tc, tc))
+    v = float(np.dot(tc, xc) / stt)
+    r = xc - v * tc
+    se_naive = math.sqrt(float(np.dot(r, r)) / (n - 2) / stt)
+    g2 = 0.0
+    bias = 1.0
+    t2_sq = 0.0
+    for b in _block_slices(n, n_blocks):
+        g2 += float(np.dot(tc[b], r[b])) ** 2
+        t1, t2 = float(tc[b].sum()), float(np.dot(tc[b], tc[b]))
+        bias -= (t1 * t1 / n + t2 * t2 / stt) / stt
+        t2_sq += t2 * t2
+    se = math.sqrt(g2 / bias) / stt
+    tau = integrated_autocorrelation_time(r)
+    block_len = n / n_blocks
+    if warn and block_len < 3.0 * tau:
+        warnings.warn(
+            f"fit_drift: blocks of {block_len:.0f} samples are shorter than 3 integrated "
+            f"autocorrelation times of the residuals (tau_int = {tau:.1f} samples); stderr may be "
+            f"too small: use a longer window or fewer blocks (n_blocks={n_blocks})",
+            RuntimeWarning, stacklevel=2)
+    return DriftFit(
+        v=v, stderr=se, x_mean=float(x_mean), t_start=float(tw[0]), t_end=float(tw[-1]), n=n,
+        method=f"OLS slope, block sandwich error ({n_blocks} blocks, CR2-corrected)", start=i0,
+        stderr_naive=se_naive, n_blocks=n_blocks, dof=stt * stt / t2_sq, tau_int=tau)
+
+
+# ----------------------------------------------------------------------------- steady state
+def _settle_index(t: np.ndarray, y: np.ndarray, rel_tol: float, abs_tol: float, n_sigma: float,
+                  n_blocks: int, tail_fraction: float, name: str) -> tuple[int, float, float]:
+    """Band criterion on block means; returns (first steady sample, plateau, band)."""
+    n = len(y)
+    n_blocks = min(n_blocks, n // 2)
+    if n_blocks < 8:
+        raise ValueError(f"{name} has {n} samples; at least 16 are needed to detect a steady state")
+    sl = _block_slices(n, n_blocks)
+    means = np.array([y[b].mean() for b in sl])
+    times = np.array([t[b].mean() for b in sl])
+    n_tail = max(3, int(math.ceil(tail_fraction * n_blocks)))
+    tail = means[-n_tail:]
+    plateau = float(y[sl[-n_tail].start:].mean())
+    band = max(rel_tol * abs(plateau), abs_tol, n_sigma * float(tail.std(ddof=1)))
+    outside = np.nonzero(np.abs(means - plateau) > band)[0]
+    # one guard block after the last one outside: a block mean of a decaying transient lags the
+    # pointwise value by up to half a block
+    first = 0 if len(outside) == 0 else int(outside[-1]) + 2
+    steady_means, steady_times = means[first:], times[first:]
+    if first > n_blocks - n_tail:
+        raise ValueError(
+            f"{name} never reaches a steady state within the data: its block means leave the band "
+            f"{plateau:.6g} +- {band:.3g} as late as t = {times[first - 2]:.6g} "
+            f"(run longer, or loosen the tolerances)")
+    # the steady part must not drift: the straight-line change across it stays inside the band
+    slope = np.polyfit(steady_times - steady_times.mean(), steady_means, 1)[0]
+    change = abs(slope) * (t[-1] - t[sl[first].start])
+    if change > band:
+        raise ValueError(
+            f"{name} never reaches a steady state within the data: after t = {t[sl[first].start]:.6g} "
+            f"it still drifts by {change:.3g} (more than the band {band:.3g} around the late mean "
+            f"{plateau:.6g}); run longer, or loosen the tolerances")
+    return sl[first].start, plateau, band
+
+
+def steady_start(t, D, rel_tol: float = 0.05, *, abs_tol: float = 1e-4, n_sigma: float = 3.0,
+                 n_blocks: int = 50, tail_fraction: float = 0.3, min_fraction: float = 0.1) -> int:
+    """Index of the first sample of the steady state of the Taylor deformation D(t).
+
+    Criterion (a band on block means, not a fixed step count):
+
+    1. D is averaged over ``n_blocks`` contiguous blocks of equal sample count (this removes the
+       noise and a tank-treading/breathing oscillation shorter than a block; a slower oscillation
+       stays in the block means and widens the band through step 2).
+    2. The plateau ``D_inf`` is the mean of D over the last ``tail_fraction`` of the run; the band
+       half-width is ``max(rel_tol |D_inf|, abs_tol, n_sigma * std(late block means))``: a relative
+       tolerance of the plateau, a floor, and the run's own late-time fluctuation.
+    3. The steady state starts one guard block after the LAST block whose mean lies outside the
+       band (a block mean lags a decaying transient by up to half a block); the returned index is
+       ``max(that, ceil(min_fraction n))``. For a relaxation ``D = D_inf + A exp(-t/T)`` this is
+       ``t >= T ln(|A| / band)`` (3.0 T for A = -D_inf and rel_tol = 0.05; 4.6 T for
+       rel_tol = 0.01) plus 0.5 to 1.5 blocks (1 to 3 % of the run for 50 blocks).
+    4. D ~ 0 (rigid particle, no flow): the band is then the floor ``abs_tol`` (D_inf is
+       meaningless as a scale), the transient of D is invisible, and the start falls back to the
+       minimum fraction ``min_fraction`` of the run.
+
+    The run is rejected (ValueError) when it never settles: when the band is left inside the late
+    window itself, or when a straight line through the block means after the start changes by more
+    than the band across the steady part (a D that still relaxes or creeps).
+
+    Args:
+        t: (n,) strictly increasing times (n >= 16).
+        D: (n,) Taylor deformation (dimensionless; any steady-state observable works).
+        rel_tol: relative tolerance of the plateau (>= 0).
+        abs_tol: absolute floor of the band, in units of D (>= 0); it sets the band when D ~ 0.
+        n_sigma: band in units of the standard deviation of the late block means (>= 0).
+        n_blocks: number of blocks of the block means (>= 8; reduced to n // 2 for short runs).
+        tail_fraction: fraction of the run (at the end) that defines the plateau, in (0, 0.5].
+        min_fraction: the least fraction of the run discarded whatever D does, in [0, 1).
+
+    Returns:
+        int index into t/D of the first steady sample.
+
+    Raises:
+        ValueError naming the argument (``D never reaches a steady state ...``) when it does not
+        settle, or on bad input.
+    """
+    t = _times(t)
+    D = _series("D", D, len(t))
+    rel_tol = _non_negative("rel_tol", rel_tol)
+    abs_tol = _non_negative("abs_tol", abs_tol)
+    n_sigma = _non_negative("n_sigma", n_sigma)
+    n_blocks = _positive_int("n_blocks", n_blocks, 8)
+    tail_fraction = _fraction("tail_fraction", tail_fraction, 0.0, 0.5 + 1e-12)
+    if tail_fraction == 0.0:
+        raise ValueError("tail_fraction must be > 0, got tail_fraction=0")
+    min_fraction = _fraction("min_fraction", min_fraction)
+    first, _, _ = _settle_index(t, D, rel_tol, abs_tol, n_sigma, n_blocks, tail_fraction, "D")
+    return max(first, int(math.ceil(min_fraction * len(t))))
+
+
+def migration_velocity(t, x_c, D=None, *, start: int | None = None, rel_tol: float = 0.05,
+                       abs_tol: float = 1e-4, min_fraction: float = 0.1, n_blocks: int = 16,
+                       warn: bool = True) -> DriftFit:
+    """Cross-stream migration velocity v_m = dx_c/dt of a run after its transient.
+
+    The window starts at ``start`` if given; otherwise at :func:`steady_start` (t, D, rel_tol,
+    abs_tol=abs_tol, min_fraction=min_fraction) when D is given, else at ``ceil(min_fraction n)``.
+    Then :func:`fit_drift` on the x component over the rest of the run.
+
+    Args:
+        t: (n,) strictly increasing times.
+        x_c: (n,) wall-normal centre of mass, or (n, 3) centre of mass (column 0, x, is used).
+        D: optional (n,) Taylor deformation for the steady-state criterion.
+        start: explicit first sample (overrides D and min_fraction).
+        rel_tol, abs_tol, min_fraction: passed to :func:`steady_start`.
+        n_blocks, warn: passed to :func:`fit_drift`.
+
+    Returns:
+        DriftFit for x_c over ``[start:]`` (``method`` says how the start was chosen).
+    """
+    xc = np.asarray(x_c, dtype=np.float64)
+    if xc.ndim == 2:
+        if xc.shape[1] != 3:
+            raise ValueError(f"x_c must have shape (n,) or (n, 3), got shape {xc.shape}")
+        xc = xc[:, 0]
+    t = _times(t)
+    if start is not None:
+        how = f"start={start} given"
+    elif D is not None:
+        start = steady_start(t, D, rel_tol, abs_tol=abs_tol, min_fraction=min_fraction)
+        how = f"start={start} from steady_start(D, rel_tol={rel_tol})"
+    else:
+        min_fraction = _fraction("min_fraction", min_fraction)
+        start = int(math.ceil(min_fraction * len(t)))
+        how = f"start={start}: first {min_fraction:g} of the run discarded (no D)"
+    fit = fit_drift(t, xc, start, n_blocks=n_blocks, warn=warn)
+    return DriftFit(**{**fit.__dict__, "method": f"{fit.method}; {how}"})
+
+
+def local_velocity(t, x, window: int, step: int | None = None, *, n_blocks: int = 8,
+                   warn: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """v_m along one long trajectory: local linear fits of x(t) over sliding windows.
+
+    Windows of ``window`` samples start at 0, step, 2 step, ... (the last one ends at or before
+    the end); each is fitted by :func:`fit_drift` (block sandwich error with ``n_blocks`` blocks).
+    With ``step = window`` (the default) the windows do not overlap and the errors are (nearly)
+    independent; overlapping windows give correlated neighbours. A window sees the curvature of
+    x(t): for ``dx/dt = v(x)`` the local slope is v at the window's mean x up to
+    O(v v'' (window dt)^2 ...), so keep ``|v'| window dt << 1``.
+
+    Args:
+        t: (n,) strictly increasing times.
+        x: (n,) positions.
+        window: samples per window (>= 3 n_blocks).
+        step: samples between window starts (default ``window``).
+        n_blocks, warn: passed to :func:`fit_drift`.
+
+    Returns:
+        x_mid: (m,) float64 mean x of each window (where v is measured).
+        v: (m,) float64 local slopes.
+        stderr: (m,) float64 their standard errors.
+    """
+    t = _times(t)
+    x = _series("x", x, len(t))
+    window = _positive_int("window", window, 3)
+    step = window if step is None else _positive_int("step", step)
+    if window > len(t):
+        raise ValueError(f"window must be <= the number of samples {len(t)}, got window={window}")
+    fits = [fit_drift(t, x, s, s + window, n_blocks=n_blocks, warn=warn)
+            for s in range(0, len(t) - window + 1, step)]
+    return (np.array([f.x_mean for f in fits]), np.array([f.v for f in fits]),
+            np.array([f.stderr for f in fits]))
+
+
+# ----------------------------------------------------------------------------- combining runs
+def odd_even(v_plus, se_plus, v_minus, se_minus):
+    """Split velocities of runs at +F_g and -F_g into their odd and even parts in F_g.
+
+    ``v_odd = (v(+) - v(-)) / 2`` (the force-induced part, what the Perrin curve predicts) and
+    ``v_even = (v(+) + v(-)) / 2`` (the F_g-independent deformation-induced drift), with the
+    errors of independent runs ``se_odd = se_even = sqrt(se(+)^2 + se(-)^2) / 2``.
+    Scalars or broadcastable arrays (float64); returns ``(v_odd, se_odd, v_even, se_even)``.
+    """
+    vp, sp, vm, sm = (np.asarray(a, dtype=np.float64) for a in (v_plus, se_plus, v_minus, se_minus))
+    if np.any(sp < 0) or np.any(sm < 0):
+        raise ValueError("se_plus and se_minus must be >= 0")
+    se = 0.5 * np.hypot(sp, sm)
+    out = (0.5 * (vp - vm), se, 0.5 * (vp + vm), se.copy())
+    if all(np.ndim(a) == 0 for a in (v_plus, se_plus, v_minus, se_minus)):
+        return tuple(float(a) for a in out)
+    return out
+
+
+def zero_crossings(x_c, v, se=None) -> list[tuple[float, float, bool]]:
+    """All zeros of a sampled curve v(x_c), by linear interpolation between bracketing samples.
+
+    The samples are sorted by x_c. Between neighbours i, i+1 with ``v_i v_{i+1} < 0`` the zero is
+    ``x0 = x_i - v_i (x_{i+1} - x_i) / (v_{i+1} - v_i)``; a sample with v exactly 0 is a zero at
+    its x. Its error, propagated from independent errors of the two v's, is
+    ``se_x0 = sqrt(((x_{i+1} - x0) se_i)^2 + ((x0 - x_i) se_{i+1})^2) / |v_{i+1} - v_i|``
+    (NaN when ``se`` is None). It is stable when ``dv/dx < 0`` there (a particle displaced to
+    larger x drifts back).
+
+    Args:
+        x_c: (m,) distinct positions; v: (m,) velocities there; se: optional (m,) errors of v.
+
+    Returns:
+        list of ``(x0, se_x0, stable)`` in increasing x0.
+    """
+    x = _series("x_c", x_c)
+    vv = _series("v", v, len(x))
+    s = np.full(len(x), np.nan) if se is None else _series("se", se, len(x))
+    if len(x) < 2:
+        raise ValueError("x_c must hold at least 2 samples")
+    order = np.argsort(x, kind="stable")
+    x, vv, s = x[order], vv[order], s[order]
+    if np.any(np.diff(x) == 0):
+        raise ValueError("x_c must hold distinct positions")
+    out = []
+    for i in range(len(x) - 1):
+        x0, x1, v0, v1, s0, s1 = x[i], x[i + 1], vv[i], vv[i + 1], s[i], s[i + 1]
+        if v0 == 0.0:
+            if i == 0 or vv[i - 1] != 0.0:
+                slope = v1 - (vv[i - 1] if i > 0 else v0)
+                dx = x1 - (x[i - 1] if i > 0 else x0)
+                g = slope / dx
+                out.append((float(x0), float(abs(s0 / g)) if g != 0 else math.inf, bool(g < 0)))
+            continue
+        if v0 * v1 < 0:
+            dv = v1 - v0
+            xz = x0 - v0 * (x1 - x0) / dv
+            sez = math.hypot((x1 - xz) * s0, (xz - x0) * s1) / abs(dv)
+            out.append((float(xz), float(sez), bool(dv / (x1 - x0) < 0)))
+    if vv[-1] == 0.0 and len(x) > 1 and vv[-2] != 0.0:
+        g = (vv[-1] - vv[-2]) / (x[-1] - x[-2])
+        out.append((float(x[-1]), float(abs(s[-1] / g)), bool(g < 0)))
+    return out
+
+
+def equilibrium_position(x_c, v, se=None, *, prefer: str = "stable") -> tuple[float, float, bool]:
+    """Equilibrium position x_eq of a sampled migration-velocity curve v_m(x_c).
+
+    The zeros are found by :func:`zero_crossings` (linear interpolation between the bracketing
+    samples; error propagated from the v errors ``se``). With ``prefer="stable"`` (default) the
+    first (smallest x) stable zero (dv/dx < 0) is returned, or the first zero if none is stable;
+    ``prefer="first"`` returns the first zero.
+
+    Args:
+        x_c: (m,) distinct positions (any order); v: (m,) velocities; se: optional (m,) errors.
+
+    Returns:
+        (x_eq, se_x_eq, stable): float, float (NaN without ``se``), bool.
+
+    Raises:
+        ValueError if v never changes sign (no equilibrium inside the sampled range).
+    """
+    if prefer not in ("stable", "first"):
+        raise ValueError(f"prefer must be 'stable' or 'first', got prefer={prefer!r}")
+    zs = zero_crossings(x_c, v, se)
+    if not zs:
+        raise ValueError("v never changes sign over the sampled x_c: no equilibrium in the range")
+    if prefer == "stable":
+        for z in zs:
+            if z[2]:
+                return z
+    return zs[0]
+
+
+def plateau_position(t, x, atol: float, *, n_sigma: float = 3.0, n_blocks: int = 50,
+                     tail_fraction: float = 0.3, min_fraction: float = 0.1,
+                     n_blocks_error: int = 16) -> tuple[float, float, int]:
+    """Settled position of a long trajectory x(t) that approached an equilibrium.
+
+    Start of the plateau: the same band criterion as :func:`steady_start`, on x with an absolute
+    band ``max(atol, n_sigma * std(late block means))`` (a position has no natural relative scale:
+    x_eq may be 0); ValueError if x never settles (it still creeps by more than the band). The
+    position is the mean of x over the plateau, with the batch-means error (``n_blocks_error``
+    contiguous blocks: ``std(block means, ddof=1) / sqrt(n_blocks_error)``), honest for
+    oscillating/correlated x.
+
+    Args:
+        t: (n,) strictly increasing times; x: (n,) positions.
+        atol: band half-width in units of x (> 0), e.g. a fraction of the particle radius.
+        n_sigma, n_blocks, tail_fraction, min_fraction: as in :func:`steady_start`.
+        n_blocks_error: blocks of the error of the mean (>= 4).
+
+    Returns:
+        (x_eq, se_x_eq, start): float, float, int index of the first plateau sample.
+    """
+    t = _times(t)
+    x = _series("x", x, len(t))
+    atol = _non_negative("atol", atol)
+    if atol == 0:
+        raise ValueError("atol must be > 0, got atol=0")
+    n_blocks_error = _positive_int("n_blocks_error", n_blocks_error, 4)
+    tail_fraction = _fraction("tail_fraction", tail_fraction, 0.0, 0.5 + 1e-12)
+    min_fraction = _fraction("min_fraction", min_fraction)
+    first, _, _ = _settle_index(t, x, 0.0, atol, _non_negative("n_sigma", n_sigma),
+                                _positive_int("n_blocks", n_blocks, 8), tail_fraction, "x")
+    first = max(first, int(math.ceil(min_fraction * len(t))))
+    xs = x[first:]
+    if len(xs) < 2 * n_blocks_error:
+        raise ValueError(f"the plateau holds {len(xs)} samples, fewer than 2 * n_blocks_error")
+    means = np.array([xs[b].mean() for b in _block_slices(len(xs), n_blocks_error)])
+    return float(xs.mean()), float(means.std(ddof=1) / math.sqrt(n_blocks_error)), first
