@@ -1,0 +1,184 @@
+"""Campaign reports: pair the runs at +F_g and -F_g, compare the force-induced drift with the
+analytic curves, print the table, write it (CSV + HDF5) and the figure (PNG + PDF).
+
+The force-induced part. A deformable capsule in Poiseuille flow also drifts towards the centre with
+F_g = 0 (even in F_g). For every point run at F_g = -|F| and +|F| the report gives
+
+    v_odd  = (v(-|F|) - v(+|F|)) / 2     the drift caused by the force, for the HEAVY particle
+                                          (F_g = -|F|, pointing down), which the Perrin curve predicts;
+    v_even = (v(-|F|) + v(+|F|)) / 2     the F_g-independent part (plus O(F_g^2)),
+
+with standard errors propagated from the two fits (:func:`validation.measure.odd_even`).
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .io.atomic import atomic_path, write_text_atomic
+
+#: analytic models drawn, with their labels (validation.analytic)
+ANALYTIC_CURVES = {
+    "leading": "Perrin spheroid, leading order (5/96)",
+    "spheroid": "Perrin spheroid, full",
+    "triaxial": "exact triaxial ellipsoid",
+}
+#: line styles of the variants: (label, colour, marker)
+VARIANT_STYLE = {
+    "lbm_surface": ("LBM, F_g on the surface", "C3", "o"),
+    "lbm_interior": ("LBM, F_g on the interior", "C2", "s"),
+    "bead_blake": ("bead model, Blake (two walls)", "C4", "^"),
+    "bead_oseen": ("bead model, Oseen", "C1", "v"),
+}
+
+
+#: sweep keys that set the external force (excluded from the grouping of +-F_g pairs)
+FORCE_KEYS = ("force_sign", "external_force.F_g")
+
+
+def pair_runs(rows: list[dict], sweep_keys: list[str]) -> list[dict]:
+    """Group the table rows by variant and every sweep key except the force's, pair the run at
+    F_g = +|F| with the one at -|F| (the measured rows carry ``F_g``, :func:`validation.vm.summarize`).
+
+    Returns one dict per pair: variant, the other sweep values, F (= |F_g|), x_over_d (mean of the
+    two runs' x_mean / d), vm_plus/minus and errors, v_odd/v_even and errors, D_mean, Ca_local,
+    the analytic values at x_mean for the heavy particle, and the summed wall time.
+    """
+    from .measure import odd_even
+
+    others = [k for k in sweep_keys if k not in FORCE_KEYS]
+    groups: dict[tuple, dict] = {}
+    for r in rows:
+        if r.get("status") != "ok":
+            continue
+        key = (r["variant"],) + tuple(r[k] for k in others) + (abs(float(r["F_g"])),)
+        groups.setdefault(key, {})["minus" if float(r["F_g"]) < 0 else "plus"] = r
+    out = []
+    for key, g in groups.items():
+        if "plus" not in g or "minus" not in g:
+            continue
+        p, m = g["plus"], g["minus"]
+        vo, so, ve, se = odd_even(m["vm"], m["vm_se"], p["vm"], p["vm_se"])
+        rec = {"variant": key[0], **dict(zip(others, key[1:-1])), "F": key[-1],
+               "x_over_d": 0.5 * (p["x_mean_over_d"] + m["x_mean_over_d"]),
+               "vm_plus": p["vm"], "vm_plus_se": p["vm_se"], "vm_minus": m["vm"], "vm_minus_se": m["vm_se"],
+               "v_odd": float(vo), "v_odd_se": float(so), "v_even": float(ve), "v_even_se": float(se),
+               "D_mean": 0.5 * (p["D_mean"] + m["D_mean"]), "Ca_local": 0.5 * (p["Ca_local"] + m["Ca_local"]),
+               "wall_seconds": float(p.get("wall_seconds", 0.0)) + float(m.get("wall_seconds", 0.0))}
+        for model in ("leading", "spheroid", "triaxial", "leading_triaxial"):
+            if f"vm_{model}" in m:  # the heavy run's analytic value is the force-induced prediction
+                rec[f"analytic_{model}"] = m[f"vm_{model}"]
+        out.append(rec)
+    order = {v: i for i, v in enumerate(dict.fromkeys(r["variant"] for r in rows))}
+    out.sort(key=lambda r: (order[r["variant"]], r["x_over_d"]))
+    return out
+
+
+def comparison_report(output_dir: str | Path, rows: list[dict], sweep_keys: list[str], scene: dict,
+                      title: str = "", stream=None) -> dict:
+    """Write ``comparison.csv``, ``comparison.h5``, ``comparison.png``/``.pdf`` into
+    ``output_dir`` and print the table. ``scene``: one capsule scene of the campaign (dict) for the
+    analytic curves. Returns the paths and the paired records."""
+    import sys
+
+    stream = stream or sys.stdout
+    out = Path(output_dir)
+    pairs = pair_runs(rows, sweep_keys)
+    if not pairs:
+        raise ValueError("comparison report: no complete (+F_g, -F_g) pair of finished runs")
+    cols = list(pairs[0].keys())
+    for p in pairs[1:]:
+        cols += [c for c in p if c not in cols]
+    # --- table: print, CSV, HDF5 ------------------------------------------------------------------
+    head = f"{'variant':<14} {'x/d':>6} {'Ca':>7} {'D':>6} {'v_odd':>11} {'+-':>9} {'v_even':>11} " \
+           f"{'leading':>11} {'odd/lead':>8}"
+    lines = [title, head, "-" * len(head)] if title else [head, "-" * len(head)]
+    for p in pairs:
+        lead = p.get("analytic_leading", math.nan)
+        lines.append(f"{p['variant']:<14} {p['x_over_d']:6.3f} {p['Ca_local']:7.4f} {p['D_mean']:6.3f} "
+                     f"{p['v_odd']:11.3e} {p['v_odd_se']:9.1e} {p['v_even']:11.3e} {lead:11.3e} "
+                     f"{p['v_odd'] / lead if lead else math.nan:8.3f}")
+    print("\n".join(lines), file=stream)
+    csv = ",".join(cols) + "\n" + "\n".join(",".join(repr(p.get(c, "")) if not isinstance(p.get(c), str)
+                                                     else p[c] for c in cols) for p in pairs) + "\n"
+    paths = {"csv": write_text_atomic(out / "comparison.csv", csv)}
+    import h5py
+
+    with atomic_path(out / "comparison.h5") as tmp:
+        with h5py.File(tmp, "w") as f:
+            g = f.create_group("comparison")
+            g.attrs["definition"] = ("v_odd = (v(-|F|) - v(+|F|))/2: force-induced drift of the heavy particle; "
+                                     "v_even = (v(-|F|) + v(+|F|))/2; velocities in the scene's units")
+            for c in cols:
+                vals = [p.get(c, math.nan) for p in pairs]
+                if all(isinstance(v, str) for v in vals):
+                    g.create_dataset(c, data=np.array(vals, dtype=object), dtype=h5py.string_dtype())
+                else:
+                    g.create_dataset(c, data=np.asarray(vals, dtype=np.float64))
+            f.attrs["scene"] = json.dumps(scene, sort_keys=True)
+    paths["h5"] = out / "comparison.h5"
+    paths.update(comparison_figure(out, pairs, scene, title))
+    return {"paths": paths, "pairs": pairs}
+
+
+def comparison_figure(out: Path, pairs: list[dict], scene: dict, title: str = "") -> dict:
+    """v_odd(x_c/d) of every variant with error bars, and the analytic curves (PNG + PDF)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from . import analytic
+
+    d, u0 = float(scene["domain"]["d"]), float(scene["flow"]["u0"])
+    p0 = scene["particle"]
+    G = float(p0["shear_modulus"])
+    F = -abs(float(scene["external_force"]["F_g"]))
+    from .scene import scene_from_dict
+    from .vm import scene_viscosity
+
+    sc = scene_from_dict(scene)
+    R, eta = sc.particle.radius(), scene_viscosity(sc)
+    xmax = 1.0 - R / d
+    xs = np.linspace(0.0, xmax, 200)
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), constrained_layout=True)
+    for model, label in ANALYTIC_CURVES.items():
+        ca = np.abs(analytic.local_capillary(xs * d, u0, d, G, R, eta))
+        ok = ca < 0.95 * analytic.CA_MAX
+        v = analytic.vm_poiseuille(xs[ok] * d, F, u0, d, G, R, eta, model=model)
+        ax.plot(xs[ok], v, ls={"leading": "-", "spheroid": "--", "triaxial": ":"}[model], color="C0",
+                lw=1.5, label=label)
+    for var in dict.fromkeys(p["variant"] for p in pairs):
+        sel = [p for p in pairs if p["variant"] == var]
+        label, colour, marker = VARIANT_STYLE.get(var, (var, None, "o"))
+        ax.errorbar([p["x_over_d"] for p in sel], [p["v_odd"] for p in sel], yerr=[p["v_odd_se"] for p in sel],
+                    color=colour, marker=marker, ls="-", lw=1, capsize=3, label=label)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlim(0.0, 1.0)
+    ax.set_xlabel("x_c / d  (lateral position; walls at x_c / d = 1)")
+    ax.set_ylabel("force-induced migration velocity v_m  [dx/dt]")
+    ax.set_title(title or "v_m(x_c): heavy capsule, Poiseuille flow antiparallel to F_g", fontsize=9)
+    ax.text(0.02, 0.02, f"u0 = {u0:g}, d = {d:g}, G = {G:g}, F_g = {F:g}, R = {R:.3g}, eta = {eta:.3g}\n"
+            "v_m = (v(-|F_g|) - v(+|F_g|))/2 at each x_c; error bars: 1 standard error",
+            transform=ax.transAxes, fontsize=7, va="bottom")
+    ax.legend(fontsize=7, loc="upper left")
+    paths = {}
+    for ext in ("png", "pdf"):
+        with atomic_path(out / f"comparison.{ext}") as tmp:
+            fig.savefig(tmp, dpi=130, format=ext)
+        paths[ext] = out / f"comparison.{ext}"
+    plt.close(fig)
+    return paths
+
+
+def campaign_report(campaign, result, device: str, stream=None) -> dict:
+    """The ``report`` hook of a comparison campaign (``[campaign] report =
+    "validation.reports:campaign_report"``): :func:`comparison_report` over the finished table,
+    with the analytic curves built from the campaign's first capsule scene on the device it ran."""
+    specs = campaign.expand(device)
+    scene = next(s.scene for s in specs if s.scene.get("particle", {}).get("kind") == "capsule")
+    return comparison_report(result.output_dir, result.rows, list(campaign.sweep), scene,
+                             title=f"{campaign.name}: {campaign.description}", stream=stream)

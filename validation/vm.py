@@ -1,0 +1,127 @@
+"""One campaign run = one scene run + its migration measurement (the campaign's ``measure``).
+
+:func:`measure_run` runs a scene through :func:`validation.runner.run` with its trajectory written to
+``run.h5`` and the final state to ``vtk/``, then measures from the in-memory :class:`Trajectory`:
+
+- ``vm``, ``vm_se``: the cross-stream drift dx_c/dt after the transient (the end of the transient
+  found on D(t), :func:`validation.measure.migration_velocity`), with its standard error;
+- ``vy``, ``vy_se``: dy_c/dt over the same window, and ``vy_rel`` = vy minus the imposed flow at the
+  mean position (the force-induced velocity along the flow);
+- ``x_mean`` and ``x_mean_over_d`` over the window, ``D_mean``, ``D_vertices_mean``, ``theta_mean``
+  (shape deformation and inclination), ``Ca_local`` = gammadot(x_mean) eta R / G (G the surface
+  shear modulus; signed like gammadot; NaN for rings), ``volume_drift`` max |V/V0 - 1|;
+- the analytic force-induced drift at x_mean (``vm_leading``, ``vm_spheroid``, ``vm_triaxial``,
+  ``vm_leading_triaxial``;
+  :mod:`validation.analytic`) for capsules;
+- ``sim_seconds`` (wall time of the stepping loop), ``steps``.
+
+Units: the scene's (lattice units for the LBM). The force-induced (F_g-odd) part is obtained by the
+campaign report from the runs at +F_g and -F_g (:func:`validation.measure.odd_even`).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .runner import FileOutput, FinalSnapshot, Trajectory, run
+from .scene import Scene, scene_from_dict
+
+
+def scene_viscosity(scene: Scene) -> float:
+    """Dynamic viscosity eta of the scene: ``solver.eta`` (bead) or rho0 (tau - 1/2)/3 (LBM)."""
+    return scene.solver.eta if scene.solver.kind == "bead" else scene.solver.viscosity()
+
+
+def imposed_velocity(scene: Scene, x: float) -> float:
+    """The undisturbed flow's y velocity at lateral position x [velocity]."""
+    fl = scene.flow
+    if fl.kind == "poiseuille":
+        return fl.u0 * (1.0 - x * x / scene.domain.d ** 2)
+    if fl.kind == "shear":
+        return fl.gammadot * x
+    return 0.0
+
+
+def local_shear_rate(scene: Scene, x: float) -> float:
+    """du_y/dx of the undisturbed flow at x: -2 u0 x / d^2 (Poiseuille), gammadot (shear), 0."""
+    fl = scene.flow
+    if fl.kind == "poiseuille":
+        return -2.0 * fl.u0 * x / scene.domain.d ** 2
+    if fl.kind == "shear":
+        return float(fl.gammadot)
+    return 0.0
+
+
+def summarize(traj: Trajectory, scene: Scene) -> dict:
+    """The measurement of one run (see the module docstring) as flat scalars."""
+    from .measure import fit_drift, migration_velocity
+
+    t, com = traj.time, traj.center_of_mass
+    fit = migration_velocity(t, com[:, 0], traj.taylor_deformation)
+    k0 = int(np.searchsorted(t, fit.t_start))
+    fy = fit_drift(t, com[:, 1], start=k0)
+    p = scene.particle
+    R = p.radius()
+    eta = scene_viscosity(scene)
+    x_mean = float(fit.x_mean)
+    gd = local_shear_rate(scene, x_mean)
+    G = getattr(p, "shear_modulus", None)
+    ca = gd * eta * R / G if (p.kind == "capsule" and G) else math.nan
+    out = {
+        "vm": float(fit.v), "vm_se": float(fit.stderr), "t_start": float(fit.t_start), "t_end": float(fit.t_end),
+        "n_fit": int(fit.n), "vy": float(fy.v), "vy_se": float(fy.stderr),
+        "vy_rel": float(fy.v) - imposed_velocity(scene, x_mean),
+        "x_mean": x_mean, "x_mean_over_d": x_mean / scene.domain.d, "x_start": float(com[0, 0]),
+        "D_mean": float(np.mean(traj.taylor_deformation[k0:])),
+        "D_vertices_mean": float(np.mean(traj.taylor_deformation_vertices[k0:])),
+        "theta_mean": float(np.mean(traj.inclination_angle[k0:])),
+        "Ca_local": float(ca), "R": float(R), "eta": float(eta),
+        "volume_drift": float(np.nanmax(np.abs(traj.volume_ratio - 1.0))) if p.kind == "capsule" else math.nan,
+        "sim_seconds": float(traj.wall_seconds), "steps": int(traj.step[-1]),
+    }
+    ef = scene.external_force
+    out["F_g"] = float(ef.F_g) if ef is not None else 0.0
+    if p.kind == "capsule" and ef is not None and scene.flow.kind != "none" and G and abs(ca) * 25 / 3 < 2:
+        from . import analytic
+
+        for model in ("leading", "spheroid", "triaxial", "leading_triaxial"):
+            if scene.flow.kind == "poiseuille":
+                v = analytic.vm_poiseuille(x_mean, ef.F_g, scene.flow.u0, scene.domain.d, G, R, eta, model=model)
+            else:
+                v = analytic.vm_shear(ef.F_g, ca, R, eta, model=model)
+            out[f"vm_{model}"] = float(v)
+    return out
+
+
+def measure_run(scene: dict, run_dir: Path, device: str) -> dict:
+    """Campaign measurement: run ``scene`` (a scene dict) on ``device``, write ``run_dir/run.h5``
+    (trajectory, H5MD) and ``run_dir/vtk/`` (last state), return :func:`summarize`'s scalars."""
+    sc = scene_from_dict(scene, source=str(run_dir))
+    run_dir = Path(run_dir)
+    files = FileOutput(run_dir, ["hdf5"], sc.output.every, None)
+    traj = run(sc, device=device, operations=[files, FinalSnapshot(run_dir)], out_dir=run_dir)
+    return summarize(traj, sc)
+
+
+#: seconds per unit of work, measured (docs/performance.md): LBM per lattice update (+ per vertex
+#: and step for the IBM), bead model per bead pair and velocity evaluation
+COST = {"cpu": {"lbm_cell": 1.0e-7, "ibm_vertex": 2.0e-6, "oseen_pair": 2.0e-8, "blake_pair": 1.2e-7, "launch": 1e-3},
+        "cuda": {"lbm_cell": 1.0e-10, "ibm_vertex": 1.0e-8, "oseen_pair": 5e-11, "blake_pair": 2e-10, "launch": 5e-5}}
+
+
+def estimate(scene: dict, device: str) -> float:
+    """A rough wall time [s] of :func:`measure_run` for ``scene`` on ``device`` from :data:`COST`
+    (compilation excluded): what a campaign prints before it starts."""
+    sc = scene_from_dict(scene)
+    c = COST["cpu" if device.startswith("cpu") else "cuda"]
+    steps = sc.run.steps
+    p = sc.particle
+    n = 0 if p is None else (p.n_beads if p.kind == "ring" else p.n_vertices)
+    if sc.solver.kind == "lbm":
+        nx, ny, nz = sc.lattice_shape()
+        return steps * (nx * ny * nz * c["lbm_cell"] + n * c["ibm_vertex"] + c["launch"])
+    evals = 2 if sc.solver.integrator == "heun" else 1
+    pair = c["oseen_pair"] if sc.resolved_mobility() == "oseen" else c["blake_pair"]
+    return steps * evals * (n * n * pair + c["launch"])
