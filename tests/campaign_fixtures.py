@@ -1,0 +1,132 @@
+"""Helpers for tests/test_campaign.py: measure functions that simulate nothing and are deterministic
+functions of the scene, and small bead scenes and campaign files written to a temporary directory.
+
+Importable as ``campaign_fixtures`` (pytest puts tests/ on sys.path; subprocesses get it through
+PYTHONPATH). Every measure appends one line ``<run_dir name>`` to ``<output>/executions.log`` when
+it starts (one ``os.write`` with O_APPEND: safe across processes), so tests can count executions.
+``CAMPAIGN_FIXTURE_SLEEP`` (seconds, environment) makes each measure sleep before it returns.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+COUNTER = "executions.log"
+
+
+def _count(run_dir: Path) -> None:
+    fd = os.open(run_dir.parents[1] / COUNTER, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, (run_dir.name + "\n").encode())
+    finally:
+        os.close(fd)
+
+
+def measure_ok(scene: dict, run_dir: Path, device: str) -> dict:
+    """x_c, F_g, steps, d and value = x_c * F_g + steps / d; writes a partial file first and a
+    complete one last (a killed run leaves the partial one behind)."""
+    _count(run_dir)
+    (run_dir / "partial.txt").write_text("started\n")
+    x_c = float(scene["particle"]["center"][0])
+    F_g = float(scene.get("external_force", {}).get("F_g", 0.0))
+    steps = int(scene["run"]["steps"])
+    d = float(scene.get("domain", {}).get("d", 60.0))
+    time.sleep(float(os.environ.get("CAMPAIGN_FIXTURE_SLEEP", "0")))
+    (run_dir / "partial.txt").unlink()
+    (run_dir / "measured.json").write_text(json.dumps({"x_c": x_c}))
+    return {"x_c": x_c, "F_g": F_g, "steps": steps, "value": x_c * F_g + steps / d,
+            "kind": scene["particle"]["kind"], "moved": x_c != 0.0}
+
+
+def measure_failing(scene: dict, run_dir: Path, device: str) -> dict:
+    """measure_ok, except that F_g < 0 raises ``ValueError("negative force ...")``; runs with
+    F_g > 0 also report ``extra`` (so the union of the result fields is tested)."""
+    F_g = float(scene.get("external_force", {}).get("F_g", 0.0))
+    if F_g < 0:
+        _count(run_dir)
+        raise ValueError(f"negative force not supported here: F_g = {F_g}")
+    out = measure_ok(scene, run_dir, device)
+    out["extra"] = 2.0 * F_g
+    return out
+
+
+def estimate(scene: dict, device: str) -> float:
+    """Seconds: 1 ms per step."""
+    return 1e-3 * scene["run"]["steps"]
+
+
+# --------------------------------------------------------------------------------------------------
+BEAD_SCENE = """\
+device = "cpu"
+[meta]
+name = "{name}"
+[domain]
+walls = "two"
+d = {d}
+[flow]
+kind = "poiseuille"
+u0 = 0.05
+[particle]
+kind = "ring"
+center = [0.0, 0.0, 0.0]
+[external_force]
+F_g = -0.1
+[solver]
+kind = "bead"
+dt = 0.1
+[run]
+steps = {steps}
+"""
+
+
+def write_bead_scene(path: Path, name: str = "ring", d: float = 60.0, steps: int = 100) -> Path:
+    """A small valid bead scene: heavy ring polymer (radius 6.4) between walls at x = +-d."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(BEAD_SCENE.format(name=name, d=d, steps=steps))
+    return path
+
+
+def write_campaign(directory: Path, body: str, measure: str = "campaign_fixtures:measure_ok",
+                   name: str = "camp", extra: str = "", filename: str = "campaign.toml") -> Path:
+    """``directory/campaign.toml`` with a [campaign] table (base ``scenes/ring.toml``, which is
+    written too, output ``<directory>/out``) followed by ``body``."""
+    directory = Path(directory)
+    write_bead_scene(directory / "scenes" / "ring.toml")
+    head = (f'[campaign]\nname = "{name}"\nmeasure = "{measure}"\nbase = "scenes/ring.toml"\n'
+            f'output = "{(directory / "out").as_posix()}"\n{extra}\n')
+    path = directory / filename
+    path.write_text(head + body)
+    return path
+
+
+def executions(output_dir: Path) -> list[str]:
+    """The run_dir names in the executions log, one per measure call (empty if none ran)."""
+    p = Path(output_dir) / COUNTER
+    return p.read_text().split() if p.exists() else []
+
+
+def comparable(rows: list[dict]) -> list[dict]:
+    """Table rows without the columns that legitimately differ between two executions (wall time),
+    NaN as None so that rows compare equal."""
+    return [{k: (None if isinstance(v, float) and v != v else v) for k, v in r.items()
+             if k != "wall_seconds"} for r in rows]
+
+
+def measure_bad_result(scene: dict, run_dir: Path, device: str) -> dict:
+    """Returns a list where a scalar is required (the run must be recorded as failed)."""
+    _count(run_dir)
+    return {"x_c": [1.0, 2.0]}
+
+
+def report_ok(campaign, result) -> dict:
+    """A ``[campaign] report`` hook: writes ``report.txt`` (labels of the ok runs) in the output."""
+    ok = [r["label"] for r in result.rows if r["status"] == "ok"]
+    (Path(result.output_dir) / "report.txt").write_text("\n".join(ok) + "\n")
+    return {"n_ok": len(ok), "device": result.device, "sweep": list(campaign.sweep)}
+
+
+def report_failing(campaign, result) -> dict:
+    raise RuntimeError("the report broke")

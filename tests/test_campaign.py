@@ -1,0 +1,455 @@
+"""Campaigns (validation.campaign): expansion and labels, override order, refusal of bad campaign
+files and of invalid expanded scenes before any run, resume (a finished run is never recomputed,
+also after SIGKILL), executors that give the same table, failing measures, the command line.
+
+The measures are the fixtures of tests/campaign_fixtures.py: deterministic functions of the scene
+that simulate nothing and log every execution in ``<output>/executions.log``.
+"""
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from campaign_fixtures import comparable, executions, write_bead_scene, write_campaign
+from validation.campaign import (DERIVED_KEYS, EXECUTORS, CampaignError, ExecutorUnavailable, add_cli,
+                                 load_campaign, load_table, main, run_campaign, set_path)
+from validation.scene import SceneError
+
+TESTS = Path(__file__).resolve().parent
+ROOT = TESTS.parent
+
+SWEEP = """
+[sweep]
+x_over_d = [0.25, 0.5, 0.75]
+"external_force.F_g" = [1e-4, -1e-4]
+"""
+LABELS = [f"x_over_d={x}-F_g={f}" for x in (0.25, 0.5, 0.75) for f in (0.0001, -0.0001)]
+
+
+@pytest.fixture(autouse=True)
+def _env(monkeypatch):
+    """Child processes (spawn workers, dask workers, subprocesses) import campaign_fixtures too."""
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(TESTS), os.environ.get("PYTHONPATH")])))
+    monkeypatch.delenv("CAMPAIGN_FIXTURE_SLEEP", raising=False)
+
+
+def run(path, **kw):
+    kw.setdefault("device", "cpu")
+    kw.setdefault("executor", "local")
+    kw.setdefault("progress", False)
+    return run_campaign(path, **kw)
+
+
+# --------------------------------------------------------------------------------------------------
+# expansion
+def test_product_expansion_labels_ids_and_run_dirs(tmp_path):
+    camp = load_campaign(write_campaign(tmp_path, SWEEP))
+    specs = camp.expand("cpu")
+    assert [s.label for s in specs] == LABELS
+    assert [s.sweep for s in specs][:2] == [{"x_over_d": 0.25, "external_force.F_g": 1e-4},
+                                           {"x_over_d": 0.25, "external_force.F_g": -1e-4}]
+    assert [s.scene["particle"]["center"] for s in specs[::2]] == [[15.0, 0, 0], [30.0, 0, 0], [45.0, 0, 0]]
+    assert [s.scene["external_force"]["F_g"] for s in specs[:2]] == [1e-4, -1e-4]
+    assert all(s.variant == "" and s.device == "cpu" for s in specs)
+    assert len({s.run_id for s in specs}) == 6
+    for s in specs:
+        assert s.run_dir == tmp_path / "out" / "runs" / f"{s.label}-{s.run_id[:8]}"
+    # stable: the same file expands to the same ids; the device kind (not the index) enters the id
+    assert [s.run_id for s in load_campaign(tmp_path / "campaign.toml").expand("cpu")] == [s.run_id for s in specs]
+    cuda0, cuda1 = camp.expand("cuda:0"), camp.expand("cuda:1")
+    assert [s.run_id for s in cuda0] == [s.run_id for s in cuda1]
+    assert not {s.run_id for s in cuda0} & {s.run_id for s in specs}
+    assert not (tmp_path / "out").exists()  # expanding writes nothing
+
+
+def test_zip_expansion_and_duplicate_runs(tmp_path):
+    camp = load_campaign(write_campaign(tmp_path, """
+[sweep]
+mode = "zip"
+x_over_d = [0.25, 0.5, -0.5]
+"particle.center.2" = [1.0, 2.0, 3.0]
+"""))
+    specs = camp.expand("cpu")
+    assert [s.label for s in specs] == ["x_over_d=0.25-center.2=1.0", "x_over_d=0.5-center.2=2.0",
+                                        "x_over_d=-0.5-center.2=3.0"]
+    assert [s.scene["particle"]["center"] for s in specs] == [[15.0, 0, 1.0], [30.0, 0, 2.0], [-30.0, 0, 3.0]]
+    dup = load_campaign(write_campaign(tmp_path, '[sweep]\nmode = "zip"\nx_over_d = [0.5, 0.5]\n'))
+    with pytest.raises(CampaignError, match="same scene"):
+        dup.expand("cpu")
+    single = load_campaign(write_campaign(tmp_path, "")).expand("cpu")   # no sweep, no variant
+    assert [s.label for s in single] == ["camp"] and single[0].sweep == {}
+
+
+def test_variants_profiles_and_override_order(tmp_path):
+    write_bead_scene(tmp_path / "scenes" / "other.toml", name="other", d=40.0, steps=300)
+    camp = load_campaign(write_campaign(tmp_path, """
+[profile.cpu]
+"domain.d" = 30.0
+"run.steps" = 50
+[profile.cuda]
+"run.steps" = 5000
+[[variant]]
+name = "plain"
+[[variant]]
+name = "other"
+base = "scenes/other.toml"
+"run.steps" = 70
+"particle.bending" = 4.0
+"particle.center.1" = 5.0
+[variant.profile.cpu]
+"run.steps" = 80
+"particle.bending" = 3.0
+[variant.particle]
+spring_k = 0.2
+[sweep]
+x_over_d = [0.5]
+"particle.n_beads" = [12, 20]
+"""))
+    cpu = {s.label: s.scene for s in camp.expand("cpu")}
+    assert list(cpu) == ["plain-x_over_d=0.5-n_beads=12", "plain-x_over_d=0.5-n_beads=20",
+                         "other-x_over_d=0.5-n_beads=12", "other-x_over_d=0.5-n_beads=20"]
+    plain, other = cpu["plain-x_over_d=0.5-n_beads=12"], cpu["other-x_over_d=0.5-n_beads=20"]
+    # base -> campaign profile -> variant overrides -> variant profile -> sweep; x_over_d last
+    assert plain["domain"]["d"] == 30.0 and plain["run"]["steps"] == 50
+    assert plain["particle"]["center"] == [15.0, 0.0, 0.0]          # sees the profile's d, not 60
+    assert other["meta"]["name"] == "other"                           # the variant's own base
+    assert other["domain"]["d"] == 30.0                               # the campaign profile beats the base
+    assert other["run"]["steps"] == 80                                # variant profile beats variant
+    assert other["particle"]["bending"] == 3.0
+    assert other["particle"]["spring_k"] == 0.2                       # nested tables are dotted keys
+    assert other["particle"]["n_beads"] == 20                         # the sweep point beats all
+    assert other["particle"]["center"] == [15.0, 5.0, 0.0]            # list index, then x_over_d
+    cuda = {s.label: s.scene for s in camp.expand("cuda:0")}
+    assert cuda["plain-x_over_d=0.5-n_beads=12"]["run"]["steps"] == 5000
+    assert cuda["plain-x_over_d=0.5-n_beads=12"]["particle"]["center"][0] == 30.0  # d = 60
+    assert cuda["other-x_over_d=0.5-n_beads=12"]["run"]["steps"] == 70
+    assert cuda["other-x_over_d=0.5-n_beads=12"]["particle"]["center"][0] == 20.0  # d = 40
+    assert cuda["other-x_over_d=0.5-n_beads=12"]["particle"]["bending"] == 4.0
+
+
+def test_force_sign_derived_key(tmp_path):
+    camp = load_campaign(write_campaign(tmp_path, """
+[profile.cpu]
+"external_force.F_g" = 3e-3
+[sweep]
+force_sign = [-1, 1]
+"""))
+    specs = camp.expand("cpu")
+    assert [s.label for s in specs] == ["force_sign=-1", "force_sign=1"]
+    assert [s.scene["external_force"]["F_g"] for s in specs] == [-3e-3, 3e-3]
+    bad = load_campaign(write_campaign(tmp_path, "[sweep]\nforce_sign = [2]\n"))
+    with pytest.raises(SceneError, match="force_sign = 2: derived key: must be -1 or 1"):
+        bad.expand("cpu")
+
+
+def test_set_path_and_registries():
+    tree = {"particle": {"center": [1.0, 2.0, 3.0]}}
+    set_path(tree, "particle.center.2", 9.0)
+    set_path(tree, "external_force.F_g", -1.0)
+    assert tree == {"particle": {"center": [1.0, 2.0, 9.0]}, "external_force": {"F_g": -1.0}}
+    for path, msg in [("particle.center.3", "out of range"), ("particle.center.x", "not an index"),
+                      ("external_force.F_g.a", "neither a table nor a list"), ("flow.u.0", "set the whole list")]:
+        with pytest.raises(ValueError, match=msg):
+            set_path(tree, path, 0.0)
+    assert {"x_over_d", "force_sign"} <= set(DERIVED_KEYS) and set(EXECUTORS) == {"local", "processes", "dask"}
+
+
+# --------------------------------------------------------------------------------------------------
+# refusals before anything runs
+def _head(measure="campaign_fixtures:measure_ok", base="scenes/ring.toml", extra=""):
+    return f'[campaign]\nname = "c"\nmeasure = "{measure}"\nbase = "{base}"\noutput = "out"\n{extra}\n'
+
+
+BAD_FILES = [
+    ("unknown campaign key", _head(extra="bogus = 1") + SWEEP, "campaign.bogus", "1"),
+    ("bad mode", _head() + '[sweep]\nmode = "grid"\nx_over_d = [0.5]\n', "sweep.mode", "'grid'"),
+    ("zip lengths", _head() + '[sweep]\nmode = "zip"\nx_over_d = [0.25, 0.5]\n"external_force.F_g" = [1e-4]\n',
+     "sweep.x_over_d", "x_over_d: 2, external_force.F_g: 1"),
+    ("unknown derived key", _head() + "[sweep]\ny_over_length = [0.1, 0.2]\n", "sweep.y_over_length",
+     "unknown derived key"),
+    ("unknown derived key in a profile", _head() + '[profile.cpu]\nsteps = 5\n', "profile.cpu.steps",
+     "unknown derived key"),
+    ("missing measure", '[campaign]\nname = "c"\nbase = "scenes/ring.toml"\n' + SWEEP, "campaign.measure",
+     "Field required"),
+    ("measure not importable", _head(measure="no_such_module_xyz:measure") + SWEEP, "campaign.measure",
+     "no_such_module_xyz"),
+    ("measure function missing", _head(measure="campaign_fixtures:nope") + SWEEP, "campaign.measure", "nope"),
+    ("base missing", _head(base="scenes/nope.toml") + SWEEP, "campaign.base", "nope.toml"),
+    ("variant base missing", _head() + '[[variant]]\nname = "v"\nbase = "gone.toml"\n', "variant.0.base",
+     "gone.toml"),
+    ("sweep value not a list", _head() + "[sweep]\nx_over_d = 0.5\n", "sweep.x_over_d", "non-empty list"),
+    ("empty sweep list", _head() + "[sweep]\nx_over_d = []\n", "sweep.x_over_d", "non-empty list"),
+    ("unknown table", _head() + "[sweeps]\nx_over_d = [0.5]\n", "sweeps", "Extra inputs"),
+    ("unknown profile", _head() + '[profile.gpu]\n"run.steps" = 5\n', "profile.gpu", "Extra inputs"),
+    ("bad name", '[campaign]\nname = "a b"\nmeasure = "campaign_fixtures:measure_ok"\nbase = "scenes/ring.toml"\n',
+     "campaign.name", "'a b'"),
+    ("duplicate variant", _head() + '[[variant]]\nname = "v"\n[[variant]]\nname = "v"\n', "variant.1.name",
+     "duplicate"),
+]
+
+
+@pytest.mark.parametrize("text, key, value", [b[1:] for b in BAD_FILES], ids=[b[0] for b in BAD_FILES])
+def test_bad_campaign_file_refused_before_any_run(tmp_path, monkeypatch, text, key, value):
+    monkeypatch.chdir(tmp_path)
+    write_bead_scene(tmp_path / "scenes" / "ring.toml")
+    (tmp_path / "c.toml").write_text(text)
+    with pytest.raises(CampaignError) as exc:
+        run(tmp_path / "c.toml")
+    assert any(k == key for k, _, _ in exc.value.problems), exc.value.problems
+    line = next(ln for ln in str(exc.value).splitlines() if ln.strip().startswith(key + " ="))
+    assert value in line, str(exc.value)
+    assert not (tmp_path / "out").exists()
+
+
+def test_every_campaign_problem_at_once(tmp_path):
+    write_bead_scene(tmp_path / "scenes" / "ring.toml")
+    (tmp_path / "c.toml").write_text(_head(measure="campaign_fixtures:nope", base="missing.toml")
+                                     + "[sweep]\nz_over_d = [1]\n")
+    with pytest.raises(CampaignError) as exc:
+        load_campaign(tmp_path / "c.toml")
+    assert {k for k, _, _ in exc.value.problems} == {"campaign.measure", "campaign.base", "sweep.z_over_d"}
+
+
+def test_invalid_expanded_scenes_refused_before_any_run(tmp_path):
+    path = write_campaign(tmp_path, """
+[[variant]]
+name = "ok"
+[[variant]]
+name = "bad"
+"domain.dd" = 1.0
+"particle.center.7" = 1.0
+[sweep]
+x_over_d = [0.5, 0.95, -0.99]
+""")
+    with pytest.raises(SceneError) as exc:
+        run(path)
+    msg = str(exc.value)
+    assert "5 of 6 run(s) invalid: 8 problem(s)" in msg.splitlines()[0]
+    keys = [k for k, _, _ in exc.value.problems]
+    assert "ok-x_over_d=0.95: particle.center" in keys and "ok-x_over_d=-0.99: particle.center" in keys
+    assert "ok-x_over_d=0.5: particle.center" not in keys
+    assert "  ok-x_over_d=0.95: particle.center = [57.0, 0.0, 0.0]: particle of radius" in msg
+    assert "bad-x_over_d=0.5: particle.center.7 = 1.0: index 7 out of range" in msg
+    assert "bad-x_over_d=0.5: domain.dd = 1.0: Extra inputs are not permitted" in msg
+    # "ok": the walls twice; "bad": index and domain.dd thrice (a structural error hides the walls)
+    assert len(exc.value.problems) == 2 + 3 + 3
+    assert not (tmp_path / "out").exists() and executions(tmp_path / "out") == []
+
+
+# --------------------------------------------------------------------------------------------------
+# running, results, resume
+def test_run_writes_results_table_and_never_recomputes(tmp_path, capsys):
+    path = write_campaign(tmp_path, SWEEP)
+    res = run(path)
+    out = tmp_path / "out"
+    assert (res.output_dir, res.n_done, res.n_skipped, res.n_failed) == (out, 6, 0, 0)
+    printed = capsys.readouterr().out
+    assert "estimated: 0.6 s of compute for 6 run(s)" in printed  # fixture estimate: 1 ms per step
+    assert all(f"{lab}: ok in" in printed for lab in LABELS)
+    assert [r["label"] for r in res.rows] == LABELS
+    r0 = res.rows[0]
+    assert list(r0) == ["run_id", "label", "variant", "x_over_d", "external_force.F_g", "x_c", "F_g", "steps",
+                        "value", "kind", "moved", "wall_seconds", "device", "status", "error"]
+    assert (r0["x_c"], r0["F_g"], r0["steps"], r0["kind"], r0["moved"], r0["status"]) == (
+        15.0, 1e-4, 100, "ring", True, "ok")
+    assert r0["value"] == pytest.approx(15.0 * 1e-4 + 100 / 60)
+    assert load_table(out) == res.rows
+    header = (out / "campaign.csv").read_text().splitlines()[0]
+    assert header == ",".join(r0)
+    spec = load_campaign(path).expand("cpu")[3]
+    rec = json.loads((spec.run_dir / "result.json").read_text())
+    assert {k: rec[k] for k in ("run_id", "label", "variant", "sweep", "status", "device", "error")} == {
+        "run_id": spec.run_id, "label": spec.label, "variant": "", "device": "cpu", "error": "",
+        "sweep": {"x_over_d": 0.5, "external_force.F_g": -1e-4}, "status": "ok"}
+    assert rec["result"]["x_c"] == 30.0 and rec["wall_seconds"] >= 0 and rec["host"]
+    assert sorted(p.name for p in spec.run_dir.iterdir()) == ["measured.json", "result.json"]
+    meta = json.loads((out / "campaign.json").read_text())
+    assert meta["campaign"]["base"]["scene"]["particle"]["kind"] == "ring"  # base inlined
+    assert [r["label"] for r in meta["runs"]] == LABELS
+    assert meta["runs"][3]["run_dir"] == f"runs/{spec.run_dir.name}"
+    assert len(executions(out)) == 6
+
+    again = run(path)
+    assert (again.n_done, again.n_skipped, again.n_failed) == (0, 6, 0)
+    assert len(executions(out)) == 6 and again.rows == res.rows
+
+    # a run dir left by a killed run (no result.json) is wiped and redone; the others are kept
+    (spec.run_dir / "result.json").unlink()
+    (spec.run_dir / "junk.bin").write_bytes(b"partial")
+    third = run(path, executor="processes", workers=1)
+    assert (third.n_done, third.n_skipped) == (1, 5)
+    assert executions(out).count(spec.run_dir.name) == 2 and len(executions(out)) == 7
+    assert not (spec.run_dir / "junk.bin").exists()
+    assert comparable(third.rows) == comparable(res.rows)
+
+
+def test_failing_measure_is_recorded_and_the_campaign_goes_on(tmp_path):
+    path = write_campaign(tmp_path, SWEEP, measure="campaign_fixtures:measure_failing")
+    res = run(path)
+    out = tmp_path / "out"
+    assert (res.n_done, res.n_failed) == (6, 3)
+    bad = [r for r in res.rows if r["external_force.F_g"] < 0]
+    good = [r for r in res.rows if r["external_force.F_g"] > 0]
+    assert all(r["status"] == "failed" for r in bad) and all(r["status"] == "ok" for r in good)
+    assert bad[0]["error"] == "ValueError: negative force not supported here: F_g = -0.0001"
+    assert all(r["x_c"] != r["x_c"] and r["extra"] != r["extra"] for r in bad)  # NaN: no result
+    assert [r["extra"] for r in good] == [2e-4] * 3
+    spec = load_campaign(path).expand("cpu")[1]
+    rec = json.loads((spec.run_dir / "result.json").read_text())
+    assert rec["status"] == "failed" and "raise ValueError" in rec["traceback"] and rec["result"] == {}
+
+    assert run(path).n_done == 0 and len(executions(out)) == 6        # failed runs are not retried...
+    retry = run(path, retry_failed=True)                              # ...unless asked
+    assert (retry.n_done, retry.n_skipped, retry.n_failed) == (3, 3, 3)
+    assert sorted(executions(out)[6:]) == sorted(p.name for p in out.glob("runs/*-F_g=-0.0001-*"))
+
+
+def test_bad_result_is_a_failed_run(tmp_path):
+    res = run(write_campaign(tmp_path, "[sweep]\nx_over_d = [0.5]\n",
+                             measure="campaign_fixtures:measure_bad_result"))
+    assert res.n_failed == 1
+    assert res.rows[0]["error"] == "TypeError: result field 'x_c' = [1.0, 2.0]: expected str, int, float or bool"
+
+
+def _kill_and_resume(tmp_path, executor):
+    path = write_campaign(tmp_path, SWEEP)
+    reference = run(path, output=tmp_path / "reference")
+    out = tmp_path / "out"
+    code = (f"from validation.campaign import run_campaign; run_campaign({str(path)!r}, device='cpu', "
+            f"executor={executor!r}, workers=2, progress=False)")
+    env = dict(os.environ, CAMPAIGN_FIXTURE_SLEEP="0.5")
+    with open(tmp_path / "child.log", "w") as log:
+        proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)  # its own process group: workers die with it
+        try:
+            deadline = time.monotonic() + 60
+            while len(list(out.glob("runs/*/result.json"))) < 2:
+                assert proc.poll() is None, (tmp_path / "child.log").read_text()
+                assert time.monotonic() < deadline, "no run finished in 60 s"
+                time.sleep(0.02)
+        finally:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            time.sleep(0.3)  # the pool's workers die with the group; let the kernel finish them
+    finished = {p.parent.name: p.read_bytes() for p in out.glob("runs/*/result.json")}
+    assert 2 <= len(finished) < 6
+    for name, data in finished.items():
+        assert json.loads(data)["status"] == "ok"                          # complete, never truncated
+    assert not (out / "campaign.csv").exists() and not (out / "campaign.h5").exists()
+    started = executions(out)
+
+    resumed = run(path)
+    assert (resumed.n_skipped, resumed.n_done, resumed.n_failed) == (len(finished), 6 - len(finished), 0)
+    log = executions(out)
+    for name, data in finished.items():
+        assert log.count(name) == 1                                        # never redone
+        assert (out / "runs" / name / "result.json").read_bytes() == data
+    assert set(log) == {s.run_dir.name for s in load_campaign(path).expand("cpu")}
+    assert len(log) == len(started) + 6 - len(finished)
+    assert not list(out.glob("runs/*/partial.txt")) and not list(out.rglob(".*tmp-*"))
+    assert comparable(resumed.rows) == comparable(reference.rows)
+    assert comparable(load_table(out)) == comparable(load_table(tmp_path / "reference"))
+
+
+def test_sigkill_mid_run_then_resume_redoes_nothing_finished(tmp_path):
+    _kill_and_resume(tmp_path, "local")
+
+
+def test_sigkill_of_a_process_pool_campaign(tmp_path):
+    _kill_and_resume(tmp_path, "processes")
+
+
+def test_report_hook_runs_after_the_table(tmp_path, capsys):
+    path = write_campaign(tmp_path, SWEEP, extra='report = "campaign_fixtures:report_ok"')
+    res = run(path)
+    assert res.report == {"n_ok": 6, "device": "cpu", "sweep": ["x_over_d", "external_force.F_g"]}
+    assert (tmp_path / "out" / "report.txt").read_text().split() == LABELS
+    assert run(path, report=False).report is None
+    bad = write_campaign(tmp_path / "b", SWEEP, extra='report = "campaign_fixtures:report_failing"')
+    res = run(bad)
+    assert res.report_error == "RuntimeError: the report broke" and len(load_table(res.output_dir)) == 6
+    assert "report campaign_fixtures:report_failing failed" in capsys.readouterr().err
+    assert main([str(bad), "--device", "cpu", "--executor", "local", "--no-progress"]) == 1
+    assert main([str(bad), "--device", "cpu", "--no-report"]) == 0
+    (tmp_path / "b" / "campaign.toml").write_text(
+        _head(extra='report = "campaign_fixtures:nothing_here"') + SWEEP)
+    with pytest.raises(CampaignError, match="campaign.report"):
+        load_campaign(tmp_path / "b" / "campaign.toml")
+
+
+# --------------------------------------------------------------------------------------------------
+# executors
+@pytest.mark.parametrize("executor", ["processes", "dask"])
+def test_executors_give_the_same_table_as_local(tmp_path, executor):
+    if executor == "dask":
+        pytest.importorskip("distributed")
+    path = write_campaign(tmp_path, SWEEP, measure="campaign_fixtures:measure_failing")
+    local = run(path, output=tmp_path / "local")
+    other = run(path, executor=executor, workers=2, output=tmp_path / executor)
+    assert (other.n_done, other.n_failed) == (6, 3)
+    assert comparable(other.rows) == comparable(local.rows)
+    assert comparable(load_table(tmp_path / executor)) == comparable(local.rows)
+
+    def csv_without_wall(d):
+        lines = (d / "campaign.csv").read_text().splitlines()
+        i = lines[0].split(",").index("wall_seconds")
+        return [",".join(c for j, c in enumerate(ln.split(",")) if j != i) for ln in lines]
+
+    assert csv_without_wall(tmp_path / executor) == csv_without_wall(tmp_path / "local")
+
+
+def test_dask_missing_names_the_extra(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
+    with pytest.raises(ExecutorUnavailable, match=r"pip install \.\[distributed\]"):
+        run(write_campaign(tmp_path, "[sweep]\nx_over_d = [0.5]\n"), executor="dask")
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(CampaignError, match="unknown executor"):
+        run(tmp_path / "campaign.toml", executor="slurm")
+
+
+# --------------------------------------------------------------------------------------------------
+# command line
+def test_cli_dry_run_and_exit_codes(tmp_path, capsys):
+    path = write_campaign(tmp_path, SWEEP)
+    out = tmp_path / "out"
+    assert main([str(path), "--device", "cpu", "--dry-run"]) == 0
+    text = capsys.readouterr().out
+    assert all(lab in text for lab in LABELS) and "0 done, 0 failed, 6 to run" in text and "estimated:" in text
+    assert not out.exists()
+
+    parser = argparse.ArgumentParser(prog="lbib")
+    add_cli(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["campaign", str(path), "--device", "cpu", "--executor", "local", "--no-progress"])
+    assert args.func(args) == 0 and len(executions(out)) == 6
+    assert main([str(path), "--device", "cpu", "--dry-run"]) == 0
+    assert "6 done, 0 failed, 0 to run" in capsys.readouterr().out
+
+    failing = write_campaign(tmp_path / "f", SWEEP, measure="campaign_fixtures:measure_failing")
+    assert main([str(failing), "--device", "cpu", "--executor", "local", "--no-progress"]) == 1
+
+    (tmp_path / "bad.toml").write_text(_head() + "[sweep]\nz_over_d = [0.5]\n")
+    capsys.readouterr()
+    assert main([str(tmp_path / "bad.toml"), "--device", "cpu"]) == 2
+    err = capsys.readouterr().err
+    assert "sweep.z_over_d = [0.5]: unknown derived key" in err and "Traceback" not in err
+    (tmp_path / "bad.toml").write_text(_head(base="scenes/ring.toml") + "[sweep]\nx_over_d = [0.99]\n")
+    write_bead_scene(tmp_path / "scenes" / "ring.toml")
+    assert main([str(tmp_path / "bad.toml"), "--device", "cpu", "--dry-run"]) == 2
+    assert "x_over_d=0.99: particle.center = [59.4, 0.0, 0.0]" in capsys.readouterr().err
+
+
+def test_module_entry_point_and_light_import(tmp_path):
+    path = write_campaign(tmp_path, SWEEP)
+    p = subprocess.run([sys.executable, "-m", "validation.campaign", str(path), "--device", "cpu", "--dry-run"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert p.returncode == 0 and "6 to run" in p.stdout, p.stderr
+    p = subprocess.run([sys.executable, "-c", "import sys, validation.campaign; "
+                        "print(sorted(m for m in ('warp', 'h5py', 'dask', 'distributed', 'validation.scene') "
+                        "if m in sys.modules))"], capture_output=True, text=True, timeout=60)
+    assert p.stdout.strip() == "[]", p.stderr
