@@ -121,12 +121,13 @@ def measure_bad_result(scene: dict, run_dir: Path, device: str) -> dict:
     return {"x_c": [1.0, 2.0]}
 
 
-def report_ok(campaign, result) -> dict:
+def report_ok(campaign, result, device) -> dict:
     """A ``[campaign] report`` hook: writes ``report.txt`` (labels of the ok runs) in the output."""
     ok = [r["label"] for r in result.rows if r["status"] == "ok"]
     (Path(result.output_dir) / "report.txt").write_text("\n".join(ok) + "\n")
-    return {"n_ok": len(ok), "device": result.device, "sweep": list(campaign.sweep)}
+    return {"n_ok": len(ok), "device": device, "sweep": list(campaign.sweep),
+            "options": campaign.report_options}
 
 
-def report_failing(campaign, result) -> dict:
+def report_failing(campaign, result, device) -> dict:
     raise RuntimeError("the report broke")

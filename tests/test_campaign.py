@@ -366,9 +366,10 @@ def test_sigkill_of_a_process_pool_campaign(tmp_path):
 
 
 def test_report_hook_runs_after_the_table(tmp_path, capsys):
-    path = write_campaign(tmp_path, SWEEP, extra='report = "campaign_fixtures:report_ok"')
+    path = write_campaign(tmp_path, SWEEP + '[report]\nx = "x_c"\n', extra='report = "campaign_fixtures:report_ok"')
     res = run(path)
-    assert res.report == {"n_ok": 6, "device": "cpu", "sweep": ["x_over_d", "external_force.F_g"]}
+    assert res.report == {"n_ok": 6, "device": "cpu", "sweep": ["x_over_d", "external_force.F_g"],
+                          "options": {"x": "x_c"}}
     assert (tmp_path / "out" / "report.txt").read_text().split() == LABELS
     assert run(path, report=False).report is None
     bad = write_campaign(tmp_path / "b", SWEEP, extra='report = "campaign_fixtures:report_failing"')

@@ -158,6 +158,7 @@ class _CampaignFile(_Strict):
     profile: _Profiles = _Profiles()
     variant: list[_Variant] = []
     sweep: _Sweep = _Sweep()
+    report: dict[str, Any] = {}  # free-form options of the report hook (Campaign.report_options)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -345,7 +346,8 @@ class Campaign:
     """A validated campaign file, not yet run. Build it with :func:`load_campaign`.
 
     Attributes: ``path`` (the campaign file), ``name``, ``description``, ``measure``
-    ("module:function"), ``report`` ("module:function" or None), ``output`` (template, ``{name}``
+    ("module:function"), ``report`` ("module:function" or None), ``report_options`` (the file's
+    free-form ``[report]`` table, for the hook), ``output`` (template, ``{name}``
     replaced), ``profile`` ("cpu"/"cuda" -> flat overrides), ``variants`` (list of
     :class:`Variant`; one implicit variant named "" when the file has none), ``sweep_mode``,
     ``sweep`` (key -> list of values, file order).
@@ -353,9 +355,11 @@ class Campaign:
 
     def __init__(self, path: Path, name: str, description: str, measure: str, output: str,
                  base: Path | None, base_scene: dict | None, profile: dict, variants: list[Variant],
-                 has_variants: bool, sweep_mode: str, sweep: dict[str, list], report: str | None = None):
+                 has_variants: bool, sweep_mode: str, sweep: dict[str, list], report: str | None = None,
+                 report_options: dict | None = None):
         self.path = path
         self.report = report
+        self.report_options = dict(report_options or {})
         self.name = name
         self.description = description
         self.measure = measure
@@ -459,7 +463,8 @@ class Campaign:
         """The resolved campaign, base scenes inlined (JSON-serialisable)."""
         return {
             "source": str(self.path), "name": self.name, "description": self.description,
-            "measure": self.measure, "report": self.report, "output": self.output,
+            "measure": self.measure, "report": self.report, "report_options": self.report_options,
+            "output": self.output,
             "base": ({"path": str(self.base), "scene": self.base_scene} if self.base else None),
             "profile": self.profile,
             "variants": [{"name": v.name, "base": {"path": str(v.base), "scene": v.base_scene},
@@ -574,7 +579,7 @@ def load_campaign(path: str | Path) -> Campaign:
     return Campaign(path=path, name=c.name, description=c.description, measure=c.measure,
                     output=c.output, base=base, base_scene=base_scene, profile=profile,
                     variants=variants, has_variants=bool(model.variant), sweep_mode=model.sweep.mode,
-                    sweep=sweep, report=c.report)
+                    sweep=sweep, report=c.report, report_options=model.report)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -940,7 +945,7 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     output : output directory (default: the file's ``campaign.output``).
     retry_failed : rerun runs whose result.json has status "failed" (ok runs are never rerun).
     progress : show a tqdm bar over the runs (the per-run lines are printed either way).
-    report : call the campaign's ``report`` hook, ``report(campaign, result)``, once the table is
+    report : call the campaign's ``report`` hook, ``report(campaign, result, device)``, once the table is
         written (its failure is printed and recorded in ``result.report_error``, the table stays).
 
     Raises :class:`CampaignError` or :class:`~validation.scene.SceneError` before anything runs.
@@ -1014,7 +1019,7 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     if report and campaign.report:
         try:
             _, hook = _import_measure(campaign.report)
-            result.report = hook(campaign, result)
+            result.report = hook(campaign, result, device)
         except Exception as exc:  # noqa: BLE001 - the runs and the table are safe on disk
             result.report_error = f"{type(exc).__name__}: {exc}"
             print(f"report {campaign.report} failed: {result.report_error}\n{_traceback_tail()}",
