@@ -29,6 +29,7 @@ import numpy as np
 import warp as wp
 
 from .ibm.delta import KERNEL_IDS, kernel_id
+from .ibm.fused import MARGIN, FusedStep
 from .ibm.geometry import LatticeGeometry
 from .ibm.inside import InteriorMarker
 from .ibm.interpolate import advect_vertices, interpolate_velocity
@@ -96,13 +97,18 @@ class IBMSolver:
         max_extent: largest extent (lattice units) the capsule may reach, sizing the interior
             marking box (default 3 R + 4).
         use_graph: on CUDA, :meth:`run` captures a pair of steps in a CUDA graph (default True).
+        fused: advance with the four fused launches of :mod:`lbib.ibm.fused` (default True: the
+            force field lives in a box around the particle, which ``max_extent`` also sizes); False
+            runs the reference formulation (every term, the spreading, the interior force, the
+            counter force and the interpolation as separate launches, the whole force field zeroed
+            and u written everywhere each step). Both give the same result to round-off.
 
     Raises:
         ValueError: a parameter is out of range; the message names it and its value.
     """
 
     def __init__(self, fluid, particle, delta="peskin", interior_force=None, counter_force=None,
-                 advection="euler", max_extent=None, use_graph=True):
+                 advection="euler", max_extent=None, use_graph=True, fused=True):
         self.fluid = fluid
         self.particle = particle
         self.geometry = LatticeGeometry.from_fluid_model(fluid.model)
@@ -117,6 +123,10 @@ class IBMSolver:
             raise ValueError(f"IBMSolver: advection must be one of {_ADVECTION}, got {advection!r}")
         self.advection = advection
         self.use_graph = bool(use_graph)
+        self.fused = bool(fused)
+        ext = float(max_extent) if max_extent is not None else 3.0 * particle.radius + 4.0
+        if not (np.isfinite(ext) and ext > 0):
+            raise ValueError(f"IBMSolver: max_extent must be > 0, got {max_extent!r}")
 
         surface = None
         if "external_force" in particle.term_names:
@@ -135,8 +145,9 @@ class IBMSolver:
                 raise ValueError("IBMSolver: interior_force given and the particle has an "
                                  "'external_force' term: F_g would be applied twice")
             self.interior_force = f
-            ext = float(max_extent) if max_extent is not None else 3.0 * particle.radius + 4.0
-            self.marker = InteriorMarker(self.geometry, particle.triangles_np, ext, self.device)
+            # fused: the marker's box is the particle box (room for the delta kernels' support)
+            self.marker = InteriorMarker(self.geometry, particle.triangles_np,
+                                         ext + 2 * MARGIN if self.fused else ext, self.device)
         total = np.zeros(3)
         for f in (surface, self.interior_force):
             if f is not None:
@@ -155,6 +166,7 @@ class IBMSolver:
         self._vel_prev = wp.zeros(n, dtype=wp.vec3d, device=self.device) if advection == "ab2" else None
         self._graphs = {}
         self._plans = {}
+        self._fused = FusedStep(self, ext) if self.fused else None
 
     # ---- states ------------------------------------------------------------------------------
     def state_pair(self, positions) -> tuple[IBMState, IBMState]:
@@ -186,6 +198,8 @@ class IBMSolver:
         """Advance one lattice time step (see the module docstring for the order). ``dt`` must be 1."""
         if dt != 1.0:
             raise ValueError(f"IBMSolver.step: the lattice time step is 1, got dt={dt!r}")
+        if self._fused is not None:
+            self._fused.refresh(state_in)
         self._step_kernels(state_in, state_out, first=state_in.step == 0)
         state_out.step = state_in.step + 1
 
@@ -219,6 +233,9 @@ class IBMSolver:
     def _step_kernels(self, s_in: IBMState, s_out: IBMState, first: bool = False) -> None:
         # launches are recorded once per state pair and replayed (a wp.launch with generic
         # overload resolution costs ~100 us on a CPU, more than a small lattice step)
+        if self._fused is not None:
+            self._fused_step(s_in, s_out, first)
+            return
         key = self._key(s_in, s_out, bool(first))
         entry = self._plans.get(key)
         # 1. vertex forces at X^n (membrane terms + surface F_g / N)
@@ -248,6 +265,20 @@ class IBMSolver:
             # AB2 needs U of this step at the next one (the first step of a run is Euler)
             wp.copy(self._vel_prev, s_out.velocities)
 
+    def _fused_step(self, s_in: IBMState, s_out: IBMState, first: bool) -> None:
+        # K1 prep, K2 finish + spread, K3 fluid, K4 interpolate + move (lbib.ibm.fused)
+        key = self._key(s_in, s_out, bool(first) and self._vel_prev is not None)
+        entry = self._plans.get(key)
+        if entry is None:
+            if len(self._plans) >= 8:
+                self._plans.clear()
+            entry = [self._fused.plan(s_in, s_out, first), s_in, s_out]  # keeps the arrays alive
+            self._plans[key] = entry
+        self._fused.pre_launch(s_in)
+        for launch in entry[0]:
+            launch.launch()
+        s_out.fluid.step = s_in.fluid.step + 1
+
     def run(self, state_a: IBMState, state_b: IBMState, n_steps: int) -> IBMState:
         """Advance ``n_steps`` steps, ping-ponging between two states; returns the state holding the
         result. On CUDA with ``use_graph``, pairs of steps are replayed from a CUDA graph captured on
@@ -256,9 +287,12 @@ class IBMSolver:
             raise ValueError(f"IBMSolver.run: n_steps must be an int >= 0, got {n_steps!r}")
         cur, nxt = state_a, state_b
         remaining = int(n_steps)
+        if remaining > 0 and self._fused is not None:
+            self._fused.refresh(cur)
         if remaining > 0 and self._vel_prev is not None and cur.step == 0:
             # AB2 starts with one Euler step (no previous velocity yet)
-            self.step(cur, nxt)
+            self._step_kernels(cur, nxt, first=True)
+            nxt.step = cur.step + 1
             cur, nxt = nxt, cur
             remaining -= 1
         pairs, odd = divmod(remaining, 2)
@@ -287,7 +321,8 @@ class IBMSolver:
                 self._step_kernels(nxt, cur)
         cur.step = nxt.step = step0 + 2 * (remaining // 2)
         if odd:
-            self.step(cur, nxt)
+            self._step_kernels(cur, nxt, first=cur.step == 0)
+            nxt.step = cur.step + 1
             return nxt
         return cur
 
@@ -299,6 +334,10 @@ class IBMSolver:
             raise RuntimeError(f"IBMSolver: non-finite vertex positions at step {state.step}")
         if self.marker is not None:
             self.marker.check()
+        elif self._fused is not None and int(self._fused.overflow.numpy()[0]) != 0:
+            raise RuntimeError(
+                f"IBMSolver: the particle's bounding box exceeded the force box {self._fused.box}; "
+                "increase max_extent")
 
     def positions(self, state: IBMState) -> np.ndarray:
         """Vertex positions, numpy ``(N, 3)`` float64 (host read)."""
@@ -316,7 +355,9 @@ class IBMSolver:
         only); ``origin`` ``(3,)``."""
         g = self.geometry
         fl = state.fluid
-        if fl.u is None:  # no step taken yet: evaluate from the populations
+        if fl.u is None or self._fused is not None:
+            # the fused step writes u only near the particle: evaluate from the populations and
+            # the force field of the last step (which the field holds)
             self.fluid.macroscopic(fl)
         out = {
             "positions": self.positions(state),

@@ -247,9 +247,24 @@ class FluidState:
 # ----------------------------------------------------------------------------------------------
 # Kernels (built per static configuration; every one is generic over float32/float64)
 # ----------------------------------------------------------------------------------------------
+IBM_NONE, IBM_BOX, IBM_BOX_INTERIOR = 0, 1, 2
+"""Force-field modes of the stream-collide kernel: the dense per-node field (or none); the immersed
+boundary's box (the field lives in a small box around the particle, see :mod:`lbib.ibm.fused`);
+the box plus the interior force on the enclosed nodes."""
+
+
 @functools.lru_cache(maxsize=None)
-def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: bool, write_macro: bool):
-    """The fused pull stream-collide kernel for one static configuration."""
+def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: bool, write_macro: bool,
+                           ibm: int = IBM_NONE, launch_bounds=None):
+    """The fused pull stream-collide kernel for one static configuration.
+
+    ``ibm`` != IBM_NONE builds the immersed-boundary variant: the per-node force is read only
+    inside the particle's box (``box_force``, box-local, zeroed after reading, plus
+    ``interior / count`` on the enclosed nodes flagged in ``flags``, plus the uniform ``counter``
+    force everywhere); the dense field ``force`` is *written* there (and reset to ``counter`` in
+    the previous step's box), so that it holds the force of the last step as in the dense mode;
+    u is written only inside the box (``u_out`` box-local). Box origin: ``boxinfo`` (device).
+    ``launch_bounds``: CUDA ``__launch_bounds__`` (threads, min blocks per SM) or None."""
     op = get_collision(collision)
     collide_fn = op.collide_forced if forcing else op.collide
     lo_wall = walls != "none"
@@ -271,6 +286,13 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         g: Any,
         uw_lo: Any,  # rho_w * wall y-velocity at x = -d
         uw_hi: Any,  # rho_w * wall y-velocity at x = +d
+        box_force: wp.array(dtype=Any),  # IBM: box-local spread force (zeroed here after reading)
+        flags: wp.array(dtype=wp.int32),  # IBM interior: 1 on enclosed nodes (box-local)
+        count: wp.array(dtype=wp.int32),  # IBM interior: number of enclosed nodes
+        boxinfo: wp.array(dtype=wp.int32),  # IBM: box origin (0:3), previous box origin (3:6), valid (6)
+        box: wp.vec3i,  # IBM: box size
+        interior: wp.vec3d,  # IBM interior: total interior force F_g
+        counter: Any,  # IBM: uniform counter force (zero if none)
     ):
         c = wp.tid()
         k = c % nz
@@ -336,10 +358,42 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         rho = type(om_p)(1.0) + drho
         inv_rho = type(om_p)(1.0) / rho
         mom = momentum(fl)
+        lidx = int(-1)
         if wp.static(forcing):
             F = g
-            if wp.static(has_field):
+            if wp.static(has_field and ibm == 0):
                 F = F + force[c]
+            if wp.static(ibm != 0):
+                # box-local index of this node (periodic axes: box origin stored wrapped)
+                li = i - boxinfo[0]
+                if wp.static(x_periodic):
+                    li = wp.where(li < 0, li + nx, li)
+                lj = j - boxinfo[1]
+                lj = wp.where(lj < 0, lj + ny, lj)
+                lk = k - boxinfo[2]
+                lk = wp.where(lk < 0, lk + nz, lk)
+                field = counter
+                if li >= 0 and li < box[0] and lj < box[1] and lk < box[2]:
+                    lidx = (lj * box[2] + lk) * box[0] + li
+                    fb = box_force[lidx]
+                    box_force[lidx] = type(fb)()
+                    if wp.static(ibm == 2):
+                        if flags[lidx] == 1:
+                            fb = fb + type(fb)(interior / wp.float64(count[0]))
+                    field = fb + counter
+                    force[c] = field
+                elif boxinfo[6] != 0:
+                    # previous step's box: back to the uniform part
+                    pi = i - boxinfo[3]
+                    if wp.static(x_periodic):
+                        pi = wp.where(pi < 0, pi + nx, pi)
+                    pj = j - boxinfo[4]
+                    pj = wp.where(pj < 0, pj + ny, pj)
+                    pk = k - boxinfo[5]
+                    pk = wp.where(pk < 0, pk + nz, pk)
+                    if pi >= 0 and pi < box[0] and pj < box[1] and pk < box[2]:
+                        force[c] = counter
+                F = F + field
             u = (mom + type(om_p)(0.5) * F) * inv_rho
             post = wp.static(collide_fn)(fl, drho, u, F, om_p, om_m)
         else:
@@ -350,8 +404,13 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         if wp.static(write_macro):
             rho_out[c] = rho
             u_out[c] = u
+        if wp.static(ibm != 0):
+            if lidx >= 0:
+                u_out[lidx] = u
 
-    return wp.kernel(stream_collide, enable_backward=False, module="unique")
+    name = "stream_collide" if ibm == IBM_NONE else "stream_collide_ibm_box"
+    return wp.kernel(stream_collide, enable_backward=False, module="unique", name=name,
+                     launch_bounds=launch_bounds)
 
 
 @functools.lru_cache(maxsize=None)
@@ -435,6 +494,16 @@ def _ensure_macro_arrays(model: FluidModel, state: FluidState) -> None:
         state.u = wp.empty(model.ncell, dtype=model.vec3, device=model.device)
 
 
+def _empty_int(model: FluidModel) -> wp.array:
+    if getattr(model, "_empty_int", None) is None:
+        model._empty_int = wp.empty(0, dtype=wp.int32, device=model.device)
+    return model._empty_int
+
+
+def _launch_bounds(model: FluidModel, block_dim: int, min_blocks: int | None):
+    return None if not min_blocks else (int(block_dim), int(min_blocks))
+
+
 def eval_stream_collide(
     model: FluidModel,
     state_in: FluidState,
@@ -442,22 +511,27 @@ def eval_stream_collide(
     write_macro: bool = False,
     record_cmd: bool = False,
     block_dim: int = 256,
+    min_blocks: int | None = None,
 ):
     """One fused pull stream-collide step from ``state_in.f`` to ``state_out.f`` (and, with
     ``write_macro``, rho and u of the collided populations into ``state_out.rho``/``state_out.u``).
 
     With ``record_cmd`` nothing runs and the recorded ``wp.Launch`` is returned for fast replay
-    (the generic-overload resolution of ``wp.launch`` costs far more than a small lattice step)."""
+    (the generic-overload resolution of ``wp.launch`` costs far more than a small lattice step).
+    ``min_blocks``: CUDA launch bounds (blocks of ``block_dim`` per SM the compiler must fit, which
+    caps the registers per thread), or None for the compiler's choice."""
     if model.ncell == 0:
         return None
     T = model.dtype
-    kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, bool(write_macro))
+    kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, bool(write_macro),
+                                    IBM_NONE, _launch_bounds(model, block_dim, min_blocks))
     if write_macro:
         _ensure_macro_arrays(model, state_out)
         rho_out, u_out = state_out.rho, state_out.u
     else:
         rho_out, u_out = _empty_scalar(model), _empty_vec(model)
     force = state_in.force if model.force_field else _empty_vec(model)
+    ei = _empty_int(model)
     return wp.launch(
         kernel,
         dim=model.ncell,
@@ -475,9 +549,77 @@ def eval_stream_collide(
             model.vec3(*model.body_force),
             T(model.rho0 * model.wall_velocity[0]),  # the kernel takes the wall momentum rho_w u_w
             T(model.rho0 * model.wall_velocity[1]),
+            _empty_vec(model), ei, ei, ei, wp.vec3i(0, 0, 0), wp.vec3d(0.0, 0.0, 0.0), model.vec3(),
         ],
         device=model.device,
         record_cmd=record_cmd,
+        block_dim=block_dim,
+    )
+
+
+def record_ibm_stream_collide(
+    model: FluidModel,
+    state_in: FluidState,
+    state_out: FluidState,
+    box_force: wp.array,
+    u_box: wp.array,
+    boxinfo: wp.array,
+    box: tuple[int, int, int],
+    counter=(0.0, 0.0, 0.0),
+    interior=None,
+    flags: wp.array | None = None,
+    count: wp.array | None = None,
+    block_dim: int = 256,
+    min_blocks: int | None = None,
+):
+    """The recorded (``wp.Launch``) immersed-boundary stream-collide step (see
+    :func:`_stream_collide_kernel`, ``ibm`` modes): force from the particle's box, the dense field
+    ``state_in.force`` written with the force this step uses, u into the box-local ``u_box``.
+
+    Args:
+        box_force, u_box: box-local (bx*by*bz,) vec3 arrays of the model precision, index
+            ``(jj * bz + kk) * bx + ii``.
+        boxinfo: int32 device array (box origin, previous box origin, valid flag; see
+            :mod:`lbib.ibm.fused`).
+        box: (bx, by, bz).
+        counter: uniform force density added everywhere (3 floats).
+        interior: total interior force (3 floats) spread as interior / count over the nodes with
+            ``flags == 1``, or None.
+    """
+    if not model.force_field:
+        raise ValueError("record_ibm_stream_collide: the model has no force field")
+    T = model.dtype
+    mode = IBM_BOX if interior is None else IBM_BOX_INTERIOR
+    kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, False, mode,
+                                    _launch_bounds(model, block_dim, min_blocks))
+    ei = _empty_int(model)
+    return wp.launch(
+        kernel,
+        dim=model.ncell,
+        inputs=[
+            state_in.f,
+            state_out.f,
+            state_in.force,
+            _empty_scalar(model),
+            u_box,
+            model.nx,
+            model.ny,
+            model.nz,
+            T(model.omega_plus),
+            T(model.omega_minus),
+            model.vec3(*model.body_force),
+            T(model.rho0 * model.wall_velocity[0]),
+            T(model.rho0 * model.wall_velocity[1]),
+            box_force,
+            ei if flags is None else flags,
+            ei if count is None else count,
+            boxinfo,
+            wp.vec3i(*box),
+            wp.vec3d(*(interior if interior is not None else (0.0, 0.0, 0.0))),
+            model.vec3(*[float(v) for v in counter]),
+        ],
+        device=model.device,
+        record_cmd=True,
         block_dim=block_dim,
     )
 
@@ -529,15 +671,22 @@ class FluidSolver:
             s0, s1 = s1, s0
     """
 
-    def __init__(self, model: FluidModel, block_dim: int = 256):
+    def __init__(self, model: FluidModel, block_dim: int = 256, min_blocks: int | None = None):
         """Args: model; block_dim: CUDA threads per block of the stream-collide launch (a tuning knob:
-        the float32 kernel needs about 80 registers, float64 about 160 on sm_90)."""
+        the float32 kernel needs about 80 registers, float64 about 160 on sm_90); min_blocks: CUDA
+        launch bounds, the number of such blocks per SM the compiler must fit (caps the registers
+        per thread at 65536 / (block_dim * min_blocks)), or None (the compiler's choice)."""
         if not isinstance(model, FluidModel):
             raise ValueError(f"model must be a FluidModel, got model={model!r}")
         if isinstance(block_dim, bool) or not isinstance(block_dim, int) or not 32 <= block_dim <= 1024 or block_dim % 32:
             raise ValueError(f"block_dim must be a multiple of 32 in [32, 1024], got block_dim={block_dim!r}")
+        if min_blocks is not None and (isinstance(min_blocks, bool) or not isinstance(min_blocks, int)
+                                       or not 1 <= min_blocks <= 32 or min_blocks * block_dim > 2048):
+            raise ValueError(f"min_blocks must be None or an int >= 1 with min_blocks * block_dim <= 2048, "
+                             f"got min_blocks={min_blocks!r}")
         self.model = model
         self.block_dim = block_dim
+        self.min_blocks = min_blocks
         self._launches: dict[tuple, Any] = {}  # recorded stream-collide launches per array set
 
     def state_pair(self) -> tuple[FluidState, FluidState]:
@@ -576,7 +725,8 @@ class FluidSolver:
             if len(self._launches) >= 8:  # states were replaced: forget stale recordings
                 self._launches.clear()
             cmd = eval_stream_collide(
-                self.model, state_in, state_out, write_macro=macroscopic, record_cmd=True, block_dim=self.block_dim
+                self.model, state_in, state_out, write_macro=macroscopic, record_cmd=True, block_dim=self.block_dim,
+                min_blocks=self.min_blocks,
             )
             self._launches[key] = cmd
         if cmd is not None:

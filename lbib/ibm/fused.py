@@ -1,0 +1,660 @@
+"""The coupled IBM step in four launches, with the force field only where the particle is.
+
+:class:`lbib.coupled.IBMSolver` (``fused=True``, the default) advances a step as
+
+    K1  prep      one thread per triangle and per hinge: the membrane terms with per-element
+                  atomics (neo-Hookean, dihedral bending), the volume/area reductions, the
+                  ray crossings of the interior marking; thread 0 resets the step's counters
+    K2  finish    one thread per vertex: the global-constraint and external forces (gathered over
+                  the vertex's triangles), the vertex force, spread into the box-local force field;
+                  one thread per node column of the box: inside flags and their count
+    K3  fluid     the stream-collide kernel in its IBM mode (:func:`lbib.fluid.record_ibm_stream_collide`):
+                  the per-node force is read inside the box only (plus F_g / n_inside on the
+                  enclosed nodes and the uniform counter force), zeroed there after reading, and
+                  u is written inside the box only
+    K4  move      one thread per vertex: interpolation of u^{n+1} at X^n, Euler or AB2 advection,
+                  the integer bounding box of X^{n+1} for the next step
+
+instead of ~12-17 launches, a memset of the whole force field and a dense u/rho write every step
+(the *reference* formulation, ``fused=False``, kept for comparison and for particles whose force
+terms K1/K2 do not know: those fall back to ``particle.compute_forces`` before K1).
+
+The box. Per step the particle's vertices have the integer bounding box
+``cmin_a = min_v ceil(X_v,a - o_a)``, ``fmax_a = max_v floor(X_v,a - o_a)`` (node-index units,
+``o`` the lattice origin; kept per state in an int32 ``bbox`` buffer of 6 entries, reduced with
+integer atomics by K4 of the previous step and at the start of every ``run``/``step`` call). The box
+has ``B_a = min(ceil(max_extent) + 2 + 2 MARGIN, n_a)`` nodes per axis and starts at
+``lo_a = cmin_a - MARGIN`` (MARGIN = 2 nodes: the support of every delta kernel fits), at
+``lo_a = cmin_a`` on a periodic axis the box covers entirely (``B_a = n_a``) and at ``lo_x = 0`` on a
+walled x axis it covers entirely. Box-local index ``(jj * B_z + kk) * B_x + ii`` (x fastest, the
+:class:`InteriorMarker` layout; the marker is built with the same box so that its ``flags``,
+``lo`` and ``count`` describe the last step). If the capsule outgrows the box an overflow flag is
+raised on the device and :meth:`IBMSolver.check` raises.
+
+The dense force field. The fluid state's ``force`` stays the force density of the last step
+everywhere (what ``FluidSolver.fields``/``macroscopic`` and the writers read): it is filled with
+the counter force (or zeroed) at the start of each ``run``/``step`` call, K3 writes it inside the
+step's box and resets the previous step's box; nothing else touches it.
+
+Round-off. The arithmetic of every term, of the spreading and of the interpolation is that of the
+reference kernels, in the same order per accumulator, so on the CPU (serial launches) the fused
+step reproduces the reference step bit for bit; on a GPU both sum with atomics in no fixed order.
+"""
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from .delta import KERNEL_WIDTHS, axis_stencil, wrap_index
+from .inside import _accept, _edge, _owned
+
+MARGIN = 2
+"""Nodes between the particle's bounding box and the box edge (the half-support of the kernels)."""
+_SENT = 1 << 30
+_SUPPORTED = ("neo_hookean", "dihedral_bending", "volume", "area", "external_force")
+"""Particle force terms that K1/K2 evaluate themselves (others: ``particle.compute_forces``)."""
+
+# boxinfo layout (int32): 0:3 box origin as the fluid kernel reads it (periodic axes wrapped into
+# [0, n)), 3:6 the previous step's, 6 previous valid, 8:11 box origin (unwrapped node index)
+BOXINFO_SIZE = 12
+
+
+def box_size(geometry, max_extent: float) -> tuple[int, int, int]:
+    """Nodes per axis of the particle box: ``min(ceil(max_extent) + 2 + 2 MARGIN, n)``."""
+    n = int(math.ceil(max_extent)) + 2 + 2 * MARGIN
+    return (min(n, geometry.nx), min(n, geometry.ny), min(n, geometry.nz))
+
+
+@wp.func
+def box_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounded: int):
+    """Unwrapped first node of the box along axis ``a`` (see the module docstring)."""
+    lo = bbox[a]
+    if b < n:
+        lo = lo - MARGIN
+    elif bounded != 0:
+        lo = 0
+    return lo
+
+
+@wp.func
+def local_index(i: int, lo: int, n: int, bounded: int):
+    """Box-local coordinate of the (unwrapped) node ``i`` along an axis."""
+    r = i - lo
+    if bounded == 0:
+        r = wrap_index(r, n)
+    return r
+
+
+@wp.func
+def bbox_add(bbox: wp.array(dtype=wp.int32), p: wp.vec3d):
+    """Reduce the node-index position ``p`` into the integer bounding box."""
+    for a in range(3):
+        s = wp.clamp(p[a], wp.float64(-1.0e9), wp.float64(1.0e9))
+        wp.atomic_min(bbox, a, int(wp.ceil(s)))
+        wp.atomic_max(bbox, a + 3, int(wp.floor(s)))
+
+
+# ------------------------------------------------------------------------------------------------
+# start of a run / step call: counters, bounding box of the current positions
+# ------------------------------------------------------------------------------------------------
+@wp.kernel(enable_backward=False, name="ibm_refresh")
+def _refresh_kernel(bbox: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.float64),
+                    count: wp.array(dtype=wp.int32), boxinfo: wp.array(dtype=wp.int32),
+                    acc: wp.array(dtype=Any), box_force: wp.array(dtype=Any),
+                    toggles: wp.array(dtype=wp.int32)):
+    t = wp.tid()
+    if t < 3:
+        bbox[t] = _SENT
+        bbox[t + 3] = -_SENT
+    if t == 0:
+        sums[0] = wp.float64(0.0)
+        sums[1] = wp.float64(0.0)
+        count[0] = 0
+        boxinfo[6] = 0
+    if t < acc.shape[0]:
+        acc[t] = acc.dtype()
+    if t < box_force.shape[0]:
+        box_force[t] = box_force.dtype()
+    if t < toggles.shape[0]:
+        toggles[t] = 0
+
+
+@wp.kernel(enable_backward=False, name="ibm_bbox")
+def _bbox_kernel(positions: wp.array(dtype=wp.vec3d), origin: wp.vec3d, bbox: wp.array(dtype=wp.int32)):
+    v = wp.tid()
+    bbox_add(bbox, positions[v] - origin)
+
+
+@wp.kernel(enable_backward=False, name="ibm_fill")
+def _fill_kernel(value: Any, out: wp.array(dtype=Any)):
+    c = wp.tid()
+    out[c] = value
+
+
+# ------------------------------------------------------------------------------------------------
+# K1: per triangle / per hinge
+# ------------------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=None)
+def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
+    """K1 for one set of terms (the kernel's name lists them, see tests/test_effects_launches.py)."""
+
+    def prep(
+        positions: wp.array(dtype=wp.vec3d),
+        acc: wp.array(dtype=Any),  # (N,) membrane force accumulator (particle precision), zero on entry
+        tris: wp.array(dtype=wp.vec3i),
+        dm_inv: wp.array(dtype=Any),
+        area0: wp.array(dtype=Any),
+        shear: Any,
+        hinges: wp.array(dtype=wp.vec4i),
+        theta0: wp.array(dtype=Any),
+        kappa: Any,
+        sums: wp.array(dtype=wp.float64),  # (volume, area), zero on entry
+        bbox_in: wp.array(dtype=wp.int32),
+        bbox_out: wp.array(dtype=wp.int32),
+        count: wp.array(dtype=wp.int32),
+        overflow: wp.array(dtype=wp.int32),
+        toggles: wp.array(dtype=wp.int32),
+        origin: wp.vec3d,
+        n: wp.vec3i,
+        box: wp.vec3i,
+        x_bounded: int,
+        n_tri: int,
+        n_hinge: int,
+    ):
+        t = wp.tid()
+        if t == 0:
+            for a in range(3):
+                bbox_out[a] = _SENT
+                bbox_out[a + 3] = -_SENT
+                ext = bbox_in[a + 3] - bbox_in[a] + 1
+                lim = box[a] - 2 * MARGIN
+                if box[a] >= n[a]:
+                    lim = n[a]
+                if ext > lim:
+                    overflow[0] = 1
+            count[0] = 0
+        if t < n_tri:
+            tri = tris[t]
+            i0 = tri[0]
+            i1 = tri[1]
+            i2 = tri[2]
+            if wp.static(neo):
+                # bead_model.particles.membrane._neo_hookean_kernel
+                g = shear
+                x0 = acc.dtype(positions[i0])
+                e1 = acc.dtype(positions[i1]) - x0
+                e2 = acc.dtype(positions[i2]) - x0
+                m = dm_inv[t]
+                c1 = e1 * m[0] + e2 * m[2]
+                c2 = e1 * m[1] + e2 * m[3]
+                C00 = wp.dot(c1, c1)
+                C01 = wp.dot(c1, c2)
+                C11 = wp.dot(c2, c2)
+                J2 = C00 * C11 - C01 * C01
+                sj = type(g)(1.0) / (J2 * J2)
+                q1 = (c1 - (c1 * C11 - c2 * C01) * sj) * (area0[t] * g)
+                q2 = (c2 - (c2 * C00 - c1 * C01) * sj) * (area0[t] * g)
+                h1 = q1 * m[0] + q2 * m[1]
+                h2 = q1 * m[2] + q2 * m[3]
+                wp.atomic_sub(acc, i1, h1)
+                wp.atomic_sub(acc, i2, h2)
+                wp.atomic_add(acc, i0, h1 + h2)
+            if wp.static(vol):
+                # bead_model.particles.conservation._volume_sum_kernel (float64 accumulation)
+                vp = acc.dtype(positions[0])
+                va = acc.dtype(positions[i0]) - vp
+                vb = acc.dtype(positions[i1]) - vp
+                vc = acc.dtype(positions[i2]) - vp
+                wp.atomic_add(sums, 0, wp.float64(wp.dot(va, wp.cross(vb, vc))) / wp.float64(6.0))
+            if wp.static(area):
+                # _area_sum_kernel
+                aa = acc.dtype(positions[i0])
+                nrm = wp.cross(acc.dtype(positions[i1]) - aa, acc.dtype(positions[i2]) - aa)
+                wp.atomic_add(sums, 1, wp.float64(wp.length(nrm)) / wp.float64(2.0))
+            if wp.static(interior):
+                # lbib.ibm.inside._crossing_kernel with the box origin of this step
+                lo0 = box_lo(bbox_in, 0, n[0], box[0], x_bounded)
+                lo1 = box_lo(bbox_in, 1, n[1], box[1], 0)
+                lo2 = box_lo(bbox_in, 2, n[2], box[2], 0)
+                p0 = positions[i0]
+                p1 = positions[i1]
+                p2 = positions[i2]
+                j_first = int(wp.ceil(wp.min(wp.min(p0[1], p1[1]), p2[1]) - origin[1]))
+                j_last = int(wp.floor(wp.max(wp.max(p0[1], p1[1]), p2[1]) - origin[1]))
+                k_first = int(wp.ceil(wp.min(wp.min(p0[2], p1[2]), p2[2]) - origin[2]))
+                k_last = int(wp.floor(wp.max(wp.max(p0[2], p1[2]), p2[2]) - origin[2]))
+                for j in range(j_first, j_last + 1):
+                    jj = j - lo1
+                    if jj >= 0 and jj < box[1]:
+                        y = origin[1] + wp.float64(j)
+                        for k in range(k_first, k_last + 1):
+                            kk = k - lo2
+                            if kk >= 0 and kk < box[2]:
+                                z = origin[2] + wp.float64(k)
+                                e01 = _edge(p0, p1, i0, i1, y, z)
+                                e12 = _edge(p1, p2, i1, i2, y, z)
+                                e20 = _edge(p2, p0, i2, i0, y, z)
+                                ar = e01 + e12 + e20
+                                if ar != wp.float64(0.0):
+                                    sgn = wp.float64(1.0)
+                                    if ar < wp.float64(0.0):
+                                        sgn = wp.float64(-1.0)
+                                    ok = _accept(sgn * e01, _owned(p0, p1, sgn)) \
+                                        * _accept(sgn * e12, _owned(p1, p2, sgn)) \
+                                        * _accept(sgn * e20, _owned(p2, p0, sgn))
+                                    if ok == 1:
+                                        xs = (e12 * p0[0] + e20 * p1[0] + e01 * p2[0]) / ar
+                                        ii = int(wp.floor(xs - origin[0])) + 1 - lo0
+                                        if ii < 0:
+                                            ii = 0
+                                        if ii < box[0]:
+                                            wp.atomic_add(toggles, (jj * box[2] + kk) * box[0] + ii, 1)
+        if wp.static(dih):
+            h = t - n_tri
+            if h >= 0 and h < n_hinge:
+                # bead_model.particles.bending._dihedral_kernel
+                kap = kappa
+                hv = hinges[h]
+                xi = acc.dtype(positions[hv[0]])
+                xj = acc.dtype(positions[hv[1]])
+                xk = acc.dtype(positions[hv[2]])
+                xl = acc.dtype(positions[hv[3]])
+                E = xj - xi
+                n1 = wp.cross(E, xk - xi)
+                n2 = wp.cross(xi - xj, xl - xj)
+                el2 = wp.dot(E, E)
+                el = wp.sqrt(el2)
+                nn1 = wp.dot(n1, n1)
+                nn2 = wp.dot(n2, n2)
+                e = E / el
+                sin_t = wp.dot(wp.cross(n1, n2), e)
+                cos_t = wp.dot(n1, n2)
+                theta = wp.atan2(sin_t, cos_t)
+                gk = n1 * (-el / nn1)
+                gl = n2 * (-el / nn2)
+                ak = wp.dot(xk - xi, E) / el2
+                al = wp.dot(xl - xi, E) / el2
+                one = type(kap)(1.0)
+                gi = -(gk * (one - ak) + gl * (one - al))
+                gj = -(gk * ak + gl * al)
+                cc = -kap * wp.sin(theta - theta0[h])
+                wp.atomic_add(acc, hv[0], gi * cc)
+                wp.atomic_add(acc, hv[1], gj * cc)
+                wp.atomic_add(acc, hv[2], gk * cc)
+                wp.atomic_add(acc, hv[3], gl * cc)
+
+    name = "ibm_prep" + "".join(s for s, on in (("_neo_hookean", neo), ("_dihedral", dih), ("_volume", vol),
+                                                ("_area", area), ("_interior_mark", interior)) if on)
+    return wp.kernel(prep, enable_backward=False, module="unique", name=name)
+
+
+# ------------------------------------------------------------------------------------------------
+# K2: per vertex (forces, spreading) and per node column of the box (inside flags)
+# ------------------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=None)
+def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool):
+    """K2 for the delta kernel ``kid`` and one set of terms."""
+    width = KERNEL_WIDTHS[kid]
+
+    def finish(
+        positions: wp.array(dtype=wp.vec3d),
+        acc: wp.array(dtype=Any),  # membrane forces of K1 (zeroed here after reading)
+        forces: wp.array(dtype=Any),  # out: total vertex force (particle precision)
+        tris: wp.array(dtype=wp.vec3i),
+        vt_off: wp.array(dtype=wp.int32),  # CSR vertex -> (triangle, corner), triangles ascending
+        vt_tri: wp.array(dtype=wp.int32),
+        vt_corner: wp.array(dtype=wp.int32),
+        sums: wp.array(dtype=wp.float64),
+        kv_over_v0: Any,
+        v0: wp.float64,
+        ka_over_a0: Any,
+        a0: wp.float64,
+        f_each: Any,
+        bbox_in: wp.array(dtype=wp.int32),
+        boxinfo: wp.array(dtype=wp.int32),
+        marker_lo: wp.array(dtype=wp.int32),
+        box_force: wp.array(dtype=Any),
+        toggles: wp.array(dtype=wp.int32),
+        flags: wp.array(dtype=wp.int32),
+        count: wp.array(dtype=wp.int32),
+        origin: wp.vec3d,
+        n: wp.vec3i,
+        box: wp.vec3i,
+        x_bounded: int,
+        n_vert: int,
+    ):
+        t = wp.tid()
+        lo0 = box_lo(bbox_in, 0, n[0], box[0], x_bounded)
+        lo1 = box_lo(bbox_in, 1, n[1], box[1], 0)
+        lo2 = box_lo(bbox_in, 2, n[2], box[2], 0)
+        if t == 0:
+            boxinfo[0] = lo0
+            if x_bounded == 0:
+                boxinfo[0] = wrap_index(lo0, n[0])
+            boxinfo[1] = wrap_index(lo1, n[1])
+            boxinfo[2] = wrap_index(lo2, n[2])
+            boxinfo[8] = lo0
+            boxinfo[9] = lo1
+            boxinfo[10] = lo2
+            if wp.static(interior):
+                marker_lo[0] = lo0
+                marker_lo[1] = lo1
+                marker_lo[2] = lo2
+        if t < n_vert:
+            v = t
+            fv = acc[v]
+            acc[v] = acc.dtype()
+            if wp.static(vol):
+                # bead_model.particles.conservation._volume_force_kernel, gathered per vertex
+                s = -kv_over_v0 * type(kv_over_v0)(sums[0] - v0) / type(kv_over_v0)(6.0)
+                p = acc.dtype(positions[0])
+                for e in range(vt_off[v], vt_off[v + 1]):
+                    tri = tris[vt_tri[e]]
+                    a = acc.dtype(positions[tri[0]]) - p
+                    b = acc.dtype(positions[tri[1]]) - p
+                    c = acc.dtype(positions[tri[2]]) - p
+                    corner = vt_corner[e]
+                    if corner == 0:
+                        fv = fv + wp.cross(b, c) * s
+                    elif corner == 1:
+                        fv = fv + wp.cross(c, a) * s
+                    else:
+                        fv = fv + wp.cross(a, b) * s
+            if wp.static(area):
+                # _area_force_kernel, gathered per vertex
+                sa = -ka_over_a0 * type(ka_over_a0)(sums[1] - a0) / type(ka_over_a0)(2.0)
+                for e in range(vt_off[v], vt_off[v + 1]):
+                    tri = tris[vt_tri[e]]
+                    a = acc.dtype(positions[tri[0]])
+                    b = acc.dtype(positions[tri[1]])
+                    c = acc.dtype(positions[tri[2]])
+                    nhat = wp.normalize(wp.cross(b - a, c - a))
+                    corner = vt_corner[e]
+                    if corner == 0:
+                        fv = fv + wp.cross(b - c, nhat) * sa
+                    elif corner == 1:
+                        fv = fv + wp.cross(c - a, nhat) * sa
+                    else:
+                        fv = fv + wp.cross(a - b, nhat) * sa
+            if wp.static(ext):
+                fv = fv + f_each
+            forces[v] = fv
+            # lbib.ibm.spread.spread_forces_kernel into the box
+            pos = positions[v] - origin
+            bx, wx = axis_stencil(wp.static(kid), pos[0], n[0], x_bounded)
+            by, wy = axis_stencil(wp.static(kid), pos[1], n[1], 0)
+            bz, wz = axis_stencil(wp.static(kid), pos[2], n[2], 0)
+            fd = wp.vec3d(fv)
+            for ia in range(wp.static(width)):
+                wa = wx[ia]
+                li = local_index(bx + ia, lo0, n[0], x_bounded)
+                if wa > wp.float64(0.0) and li >= 0 and li < box[0]:
+                    for ib in range(wp.static(width)):
+                        lj = local_index(by + ib, lo1, n[1], 0)
+                        wab = wa * wy[ib]
+                        for ic in range(wp.static(width)):
+                            lk = local_index(bz + ic, lo2, n[2], 0)
+                            if lj < box[1] and lk < box[2]:
+                                wp.atomic_add(box_force, (lj * box[2] + lk) * box[0] + li,
+                                              box_force.dtype(fd * (wab * wz[ic])))
+        if wp.static(interior):
+            col = t - n_vert
+            if col >= 0 and col < box[1] * box[2]:
+                # lbib.ibm.inside._parity_kernel, loads in chunks of 8
+                run = int(0)
+                n_in = int(0)
+                for i0 in range(0, box[0], 8):
+                    for u in range(wp.static(8)):
+                        ii = i0 + u
+                        if ii < box[0]:
+                            idx = col * box[0] + ii
+                            run += toggles[idx]
+                            toggles[idx] = 0
+                            inside = run % 2
+                            if x_bounded != 0:
+                                gi = lo0 + ii
+                                if gi < 0 or gi >= n[0]:
+                                    inside = 0
+                            flags[idx] = inside
+                            n_in += inside
+                if n_in > 0:
+                    wp.atomic_add(count, 0, n_in)
+
+    name = "ibm_finish_spread" + ("_uniform_force" if ext else "") + ("_interior" if interior else "")
+    return wp.kernel(finish, enable_backward=False, module="unique", name=name)
+
+
+# ------------------------------------------------------------------------------------------------
+# K4: interpolation + advection (+ bounding box of the new positions)
+# ------------------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=None)
+def move_kernel(kid: int, ab2: bool):
+    """K4 for the delta kernel ``kid``; ``ab2`` keeps U in ``vel_prev`` for the next step."""
+    width = KERNEL_WIDTHS[kid]
+
+    def move(
+        pos_in: wp.array(dtype=wp.vec3d),
+        pos_out: wp.array(dtype=wp.vec3d),
+        vel_out: wp.array(dtype=wp.vec3d),
+        vel_prev: wp.array(dtype=wp.vec3d),
+        u_box: wp.array(dtype=Any),
+        boxinfo: wp.array(dtype=wp.int32),
+        bbox_out: wp.array(dtype=wp.int32),
+        sums: wp.array(dtype=wp.float64),
+        origin: wp.vec3d,
+        n: wp.vec3i,
+        box: wp.vec3i,
+        x_bounded: int,
+        use_prev: int,
+    ):
+        v = wp.tid()
+        if v == 0:
+            boxinfo[3] = boxinfo[0]
+            boxinfo[4] = boxinfo[1]
+            boxinfo[5] = boxinfo[2]
+            boxinfo[6] = 1
+            sums[0] = wp.float64(0.0)
+            sums[1] = wp.float64(0.0)
+        lo0 = boxinfo[8]
+        lo1 = boxinfo[9]
+        lo2 = boxinfo[10]
+        x = pos_in[v]
+        pos = x - origin
+        bx, wx = axis_stencil(wp.static(kid), pos[0], n[0], x_bounded)
+        by, wy = axis_stencil(wp.static(kid), pos[1], n[1], 0)
+        bz, wz = axis_stencil(wp.static(kid), pos[2], n[2], 0)
+        # lbib.ibm.interpolate.interpolate_velocity_kernel over the box (unrolled, no branch: a node
+        # beyond a wall has weight 0 and reads a finite box entry)
+        acc = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
+        for ia in range(wp.static(width)):
+            wa = wx[ia]
+            li = wp.clamp(local_index(bx + ia, lo0, n[0], x_bounded), 0, box[0] - 1)
+            for ib in range(wp.static(width)):
+                lj = wp.min(local_index(by + ib, lo1, n[1], 0), box[1] - 1)
+                wab = wa * wy[ib]
+                for ic in range(wp.static(width)):
+                    lk = wp.min(local_index(bz + ic, lo2, n[2], 0), box[2] - 1)
+                    acc = acc + wp.vec3d(u_box[(lj * box[2] + lk) * box[0] + li]) * (wab * wz[ic])
+        vel_out[v] = acc
+        dt = wp.float64(1.0)
+        xn = x + dt * acc
+        if use_prev != 0:
+            xn = x + dt * (wp.float64(1.5) * acc - wp.float64(0.5) * vel_prev[v])
+        if wp.static(ab2):
+            vel_prev[v] = acc
+        pos_out[v] = xn
+        bbox_add(bbox_out, xn - origin)
+
+    return wp.kernel(move, enable_backward=False, module="unique", name="ibm_interp_advect")
+
+
+def vertex_triangles(triangles: np.ndarray, n_vertices: int):
+    """CSR of the triangles around each vertex, ascending triangle index: ``(offsets (N+1,),
+    triangle (3F,), corner (3F,))`` int32 numpy arrays (corner = position of the vertex in the
+    triangle)."""
+    tri = np.asarray(triangles, dtype=np.int64)
+    v = tri.reshape(-1)
+    t = np.repeat(np.arange(len(tri)), 3)
+    corner = np.tile(np.arange(3), len(tri))
+    order = np.lexsort((t, v))
+    counts = np.bincount(v, minlength=n_vertices)
+    off = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
+    return off, t[order].astype(np.int32), corner[order].astype(np.int32)
+
+
+class FusedStep:
+    """Buffers and recorded launches of the fused coupled step of one :class:`IBMSolver`."""
+
+    def __init__(self, solver, max_extent: float):
+        s = solver
+        self.solver = s
+        g = s.geometry
+        d = s.device
+        p = s.particle
+        model = s.fluid.model
+        self.box = box_size(g, max_extent)
+        bx, by, bz = self.box
+        nbox = bx * by * bz
+        self.nbox = nbox
+        names = list(p.term_names)
+        self.native = all(nm in _SUPPORTED for nm in names) and len(set(names)) == len(names)
+        terms = {t.name: t for t in p.terms} if self.native else {}
+        self.terms = terms
+        self.vec = p.vec_type
+        T = p.dtype
+        self.acc = wp.zeros(p.n_vertices, dtype=self.vec, device=d)
+        self.sums = wp.zeros(2, dtype=wp.float64, device=d)
+        self.boxinfo = wp.zeros(BOXINFO_SIZE, dtype=wp.int32, device=d)
+        self.box_force = wp.zeros(nbox, dtype=model.vec3, device=d)
+        self.u_box = wp.zeros(nbox, dtype=model.vec3, device=d)  # finite everywhere, always
+        self.toggles = wp.zeros(nbox if s.marker is not None else 0, dtype=wp.int32, device=d)
+        if s.marker is not None:
+            if tuple(s.marker.box) != self.box:
+                raise RuntimeError(f"internal: marker box {s.marker.box} != particle box {self.box}")
+            self.count, self.flags, self.overflow = s.marker.count, s.marker.flags, s.marker.overflow
+            self.marker_lo = s.marker.lo
+        else:
+            self.count = wp.zeros(1, dtype=wp.int32, device=d)
+            self.flags = wp.zeros(0, dtype=wp.int32, device=d)
+            self.overflow = wp.zeros(1, dtype=wp.int32, device=d)
+            self.marker_lo = wp.zeros(3, dtype=wp.int32, device=d)
+        self._bboxes = {}
+        # per-term data (empty arrays where a term is absent)
+        ei = wp.zeros(0, dtype=wp.int32, device=d)
+        self._ei = ei
+        tris = p.triangles if p.triangles is not None else wp.zeros(0, dtype=wp.vec3i, device=d)
+        self.tris = tris
+        self.n_tri = 0 if p.triangles is None else p.triangles.shape[0]
+        neo, dih = terms.get("neo_hookean"), terms.get("dihedral_bending")
+        vol, area, ext = terms.get("volume"), terms.get("area"), terms.get("external_force")
+        self.flags_terms = (neo is not None, dih is not None, vol is not None, area is not None)
+        V4 = {wp.float32: wp.vec4f, wp.float64: wp.vec4d}[T]
+        self._neo_args = ([neo.dm_inv, neo.area0, T(neo.shear_modulus)] if neo is not None else
+                          [wp.zeros(0, dtype=V4, device=d), wp.zeros(0, dtype=T, device=d), T(0.0)])
+        self._dih_args = ([dih.hinges, dih.theta0, T(dih.kappa)] if dih is not None else
+                          [wp.zeros(0, dtype=wp.vec4i, device=d), wp.zeros(0, dtype=T, device=d), T(0.0)])
+        self.n_hinge = dih.count if dih is not None else 0
+        if vol is not None or area is not None:
+            off, tt, cc = vertex_triangles(p.triangles_np, p.n_vertices)
+            self._csr = [wp.array(off, dtype=wp.int32, device=d), wp.array(tt, dtype=wp.int32, device=d),
+                         wp.array(cc, dtype=wp.int32, device=d)]
+        else:
+            self._csr = [ei, ei, ei]
+        self._vol_args = ([T(vol.modulus / vol.v0), wp.float64(vol.v0)] if vol is not None else
+                          [T(0.0), wp.float64(0.0)])
+        self._area_args = ([T(area.modulus / area.a0), wp.float64(area.a0)] if area is not None else
+                           [T(0.0), wp.float64(0.0)])
+        self._f_each = (self.vec(*(ext.total_force / ext.n_vertices).tolist()) if ext is not None
+                        else self.vec())
+        self.has_ext = ext is not None
+        self._counter = tuple(float(v) for v in (s._counter if s.counter_force else (0.0, 0.0, 0.0)))
+        self._pos_model = None
+        if not self.native and p.vec_type is not wp.vec3d:
+            self._pos_model = p.zeros_forces()
+
+    # ---- per-state integer bounding boxes ----------------------------------------------------
+    def bbox(self, state) -> wp.array:
+        key = state.positions.ptr
+        b = self._bboxes.get(key)
+        if b is None or b[1] is not state.positions:
+            if len(self._bboxes) >= 8:
+                self._bboxes.clear()
+            b = (wp.zeros(6, dtype=wp.int32, device=self.solver.device), state.positions)
+            self._bboxes[key] = b
+        return b[0]
+
+    def refresh(self, state) -> None:
+        """Start of a run/step call: counters, bounding box of ``state``'s positions, the dense
+        force field reset to the uniform part (so the field is exact whatever happened before)."""
+        s = self.solver
+        d = s.device
+        bb = self.bbox(state)
+        n = max(6, s.particle.n_vertices, self.nbox)
+        wp.launch(_refresh_kernel, dim=n, inputs=[bb, self.sums, self.count, self.boxinfo, self.acc,
+                                                  self.box_force, self.toggles], device=d)
+        if s.particle.n_vertices > 0:
+            wp.launch(_bbox_kernel, dim=s.particle.n_vertices,
+                      inputs=[state.positions, s.geometry.origin_vec, bb], device=d)
+        force = state.fluid.force
+        if any(v != 0.0 for v in self._counter):
+            model = s.fluid.model
+            wp.launch(_fill_kernel, dim=force.shape[0], inputs=[model.vec3(*self._counter), force], device=d)
+        else:
+            force.zero_()
+
+    # ---- recorded launches of one step ---------------------------------------------------------
+    def plan(self, s_in, s_out, first: bool) -> list:
+        s = self.solver
+        g = s.geometry
+        d = s.device
+        p = s.particle
+        model = s.fluid.model
+        interior = s.marker is not None
+        neo, dih, vol, area = self.flags_terms
+        bb_in, bb_out = self.bbox(s_in), self.bbox(s_out)
+        n = wp.vec3i(g.nx, g.ny, g.nz)
+        box = wp.vec3i(*self.box)
+        origin = g.origin_vec
+        nt = self.n_tri if (neo or vol or area or interior) else 0
+        nh = self.n_hinge if dih else 0
+        k1 = prep_kernel(neo, dih, vol, area, interior)
+        launches = [wp.launch(k1, dim=max(1, nt + nh), inputs=[
+            s_in.positions, self.acc, self.tris, *self._neo_args, *self._dih_args, self.sums, bb_in, bb_out,
+            self.count, self.overflow, self.toggles, origin, n, box, g.x_bounded, nt, nh],
+            device=d, record_cmd=True)]
+        ncol = self.box[1] * self.box[2] if interior else 0
+        k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior)
+        launches.append(wp.launch(k2, dim=max(1, p.n_vertices + ncol), inputs=[
+            s_in.positions, self.acc, s._forces, self.tris, *self._csr, self.sums, *self._vol_args,
+            *self._area_args, self._f_each, bb_in, self.boxinfo, self.marker_lo, self.box_force,
+            self.toggles, self.flags, self.count, origin, n, box, g.x_bounded, p.n_vertices],
+            device=d, record_cmd=True))
+        from ..fluid import record_ibm_stream_collide
+        launches.append(record_ibm_stream_collide(
+            model, s_in.fluid, s_out.fluid, self.box_force, self.u_box, self.boxinfo, self.box,
+            counter=self._counter, interior=None if not interior else tuple(s.interior_force),
+            flags=self.flags if interior else None, count=self.count if interior else None,
+            block_dim=s.fluid.block_dim, min_blocks=getattr(s.fluid, "min_blocks", None)))
+        ab2 = s._vel_prev is not None
+        vel_prev = s._vel_prev if ab2 else s_out.velocities
+        if p.n_vertices > 0:
+            launches.append(wp.launch(move_kernel(s.kernel, ab2), dim=p.n_vertices, inputs=[
+                s_in.positions, s_out.positions, s_out.velocities, vel_prev, self.u_box, self.boxinfo, bb_out,
+                self.sums, origin, n, box, g.x_bounded, int(ab2 and not first)], device=d, record_cmd=True))
+        return launches
+
+    def pre_launch(self, s_in) -> None:
+        """Force terms K1/K2 do not evaluate: ``particle.compute_forces`` into the accumulator."""
+        if self.native:
+            return
+        p = self.solver.particle
+        if self._pos_model is not None:
+            from ..coupled import _copy_positions
+            _copy_positions(s_in.positions, self._pos_model)
+            p.compute_forces(self._pos_model, self.acc)
+        else:
+            p.compute_forces(s_in.positions, self.acc)

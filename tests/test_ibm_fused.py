@@ -1,0 +1,137 @@
+"""The fused coupled step (lbib.ibm.fused: four launches, the force field only in a box around the
+particle) against the reference formulation (``IBMSolver(fused=False)``: every term, the spreading,
+the interior and counter forces and the interpolation as separate launches, the whole force field
+zeroed and u written everywhere each step).
+
+Both must give the same state to round-off after many steps: populations, the dense force field
+of the last step (what the writers read), vertex positions, velocities and forces, the enclosed
+nodes. On the CPU the launches run serially in the same order per accumulator, so the two agree
+bit for bit; on a GPU float atomics sum in no fixed order (tolerances below).
+"""
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+
+from bead_model.particles.model import build_capsule, build_ring
+from lbib.coupled import IBMSolver
+from lbib.fluid import FluidModel, FluidSolver
+
+
+def _scene(device, case):
+    rng = np.random.default_rng(7)
+    if case == "walls_surface":
+        model = FluidModel(24, 20, 18, 0.9, collision="bgk", walls="two", body_force=(0.0, 2e-6, 0.0),
+                           force_field=True, dtype=wp.float32, device=device)
+        cap = build_capsule(162, 1.0, shear_modulus=0.01, bending=0.01, volume_modulus=0.1, area_modulus=0.05,
+                            external_force=(0.0, -1e-3, 2e-4), device=device)
+        kw = dict(delta="peskin")
+        centre = np.array([-6.3, 9.7, 17.2])  # near the lower wall, across the z seam
+        steps = 30
+    elif case == "periodic_interior_ab2":
+        model = FluidModel(16, 16, 16, 0.8, walls="none", force_field=True, dtype=wp.float32, device=device)
+        cap = build_capsule(162, 1.0, shear_modulus=0.02, bending=0.005, volume_modulus=0.2, dtype=wp.float32,
+                            device=device)
+        kw = dict(delta="roma", interior_force=(1e-4, -2e-4, 0.0), advection="ab2")
+        centre = np.array([7.6, 0.4, 8.1])  # across the y seam; box covers the whole lattice
+        steps = 31
+    elif case == "onewall_interior_f64":
+        model = FluidModel(20, 36, 34, 1.0, walls="one", wall_velocity=(0.01, 0.0), force_field=True,
+                           dtype=wp.float64, device=device)
+        cap = build_capsule(162, 1.0, shear_modulus=0.02, volume_modulus=0.3, device=device)
+        kw = dict(delta="trilinear", interior_force=(0.0, 3e-4, -1e-4), counter_force=True, max_extent=13.0)
+        centre = np.array([2.4, 20.1, 11.3])
+        steps = 24
+    elif case == "ring_fallback":
+        model = FluidModel(12, 14, 10, 0.7, walls="two", force_field=True, dtype=wp.float64, device=device)
+        cap = build_ring(16, 1.0, spring_k=0.05, bending=0.5, external_force=(0.0, 1e-3, 0.0), device=device)
+        kw = dict(delta="peskin", advection="ab2")
+        centre = np.array([0.3, 6.9, 5.2])
+        steps = 21
+    else:
+        raise ValueError(case)
+    x0 = cap.reference_positions * np.array([1.06, 0.97, 0.98]) + centre
+    x0 = x0 + 0.02 * rng.standard_normal(x0.shape)
+    u0 = np.zeros((model.nx, 3))
+    u0[:, 1] = 0.01 * np.cos(np.linspace(0.0, 2.0, model.nx))
+    return model, cap, kw, x0, u0, steps
+
+
+def _run(device, case, fused, mode):
+    model, cap, kw, x0, u0, steps = _scene(device, case)
+    fs = FluidSolver(model)
+    s = IBMSolver(fs, cap, fused=fused, **kw)
+    a, b = s.state_pair(x0)
+    fs.init_equilibrium(a.fluid, u=u0)
+    if mode == "run":
+        out = s.run(a, b, steps)
+    else:
+        for _ in range(steps):
+            s.step(a, b)
+            a, b = b, a
+        out = a
+    s.check(out)
+    snap = s.snapshot(out)
+    snap["f"] = out.fluid.f.numpy().astype(np.float64)
+    snap["field"] = out.fluid.force.numpy().astype(np.float64)
+    if s.marker is not None:
+        snap["n_inside"] = s.marker.n_inside()
+    return snap
+
+
+@pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2", "onewall_interior_f64", "ring_fallback"])
+@pytest.mark.parametrize("mode", ["run", "step"])
+def test_fused_equals_reference(device, case, mode):
+    ref = _run(device, case, False, mode)
+    new = _run(device, case, True, mode)
+    f32 = new["f"].dtype == np.float32 or case in ("walls_surface", "periodic_interior_ab2")
+    exact = device == "cpu"
+    for key in ("positions", "velocities", "forces", "f", "field", "rho", "u"):
+        a, b = new[key], ref[key]
+        assert a.shape == b.shape, key
+        assert np.all(np.isfinite(a)), key
+        scale = max(np.abs(b).max(), 1e-300)
+        err = np.abs(a - b).max() / scale
+        if exact and key not in ("rho", "u"):
+            assert err == 0.0, (key, err)
+        else:
+            # rho, u: the reference keeps the step's u, the fused step re-evaluates it from the
+            # stored populations and the field (a different formula, same value)
+            assert err < (2e-5 if f32 else 1e-11), (key, err)
+    if "inside" in ref:
+        np.testing.assert_array_equal(new["inside"], ref["inside"])
+        assert new["n_inside"] == ref["n_inside"] == int(new["inside"].sum()) > 0
+    # the total force on the fluid equals the sum of the vertex forces (+ interior, - counter)
+    assert np.abs(new["field"].sum(axis=0) - ref["field"].sum(axis=0)).max() < 1e-6
+
+
+def test_fused_force_box_overflow(device):
+    model = FluidModel(40, 40, 40, 1.0, walls="two", force_field=True, device=device)
+    cap = build_capsule(162, 1.0, shear_modulus=0.02, device=device)
+    s = IBMSolver(FluidSolver(model), cap, max_extent=2.0)  # the capsule spans ~6.6 nodes
+    a, b = s.state_pair(cap.reference_positions + np.array([0.0, 20.0, 20.0]))
+    out = s.run(a, b, 2)
+    with pytest.raises(RuntimeError, match="max_extent"):
+        s.check(out)
+    s2 = IBMSolver(FluidSolver(model), cap)
+    c, d = s2.state_pair(cap.reference_positions + np.array([0.0, 20.0, 20.0]))
+    s2.check(s2.run(c, d, 2))
+
+
+def test_fused_step_touches_only_the_box(device):
+    """After a run the dense force field is non-zero only inside the particle's box (the fused step
+    never clears the whole field) and holds the step's total force (the vertex forces' sum)."""
+    model = FluidModel(48, 40, 40, 1.0, walls="two", body_force=(0.0, 1e-6, 0.0), force_field=True,
+                       dtype=wp.float32, device=device)
+    cap = build_capsule(162, 1.0, shear_modulus=0.02, volume_modulus=0.1, external_force=(0.0, -1e-3, 0.0),
+                        device=device)
+    s = IBMSolver(FluidSolver(model), cap)
+    a, b = s.state_pair(cap.reference_positions + np.array([0.0, 20.0, 20.0]))
+    out = s.run(a, b, 4)
+    field = out.fluid.force.numpy().reshape(48, 40, 40, 3)
+    nz = np.argwhere(np.abs(field).sum(axis=-1) > 0)
+    bx, by, bz = s._fused.box
+    assert (nz.max(axis=0) - nz.min(axis=0) < np.array([bx, by, bz])).all()
+    assert s._fused.nbox < model.ncell / 4
+    np.testing.assert_allclose(field.reshape(-1, 3).sum(axis=0), [0.0, -1e-3, 0.0], atol=1e-9)
