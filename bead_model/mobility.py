@@ -35,7 +35,7 @@ For ``i = j`` the Oseen part ``G(r)/(8 pi eta)`` is replaced by the self term ``
 and the wall part is evaluated at ``R = 2h e_n``; this gives the Faxen/Lorentz leading-order
 self-mobilities ``(1 - 9/16 a/h)/(6 pi eta a)`` parallel and ``(1 - 9/8 a/h)/(6 pi eta a)`` normal.
 
-Errors in the paper's printed Blake tensor (DESIGN.md section 2.1), and the test that catches each:
+Errors in the paper's printed Blake tensor (docs/conventions.md §2.1), and the test that catches each:
 
 * the sign factor is printed ``(1 - 2 delta_{beta y})`` and the source doublet uses ``r^y``, the
   *flow* index; the correct index is the wall-normal one, x. With y the flow field of a point force

@@ -9,7 +9,7 @@ from a :class:`bead_model.particles.ParticleModel`. Overdamped, non-Brownian; fi
 
 One velocity evaluation is, in order: forces -> mobility -> imposed flow. The integrator
 (:mod:`bead_model.integrators`) combines one or more evaluations into a step. Units are the bead
-model's own (eta = 1, d = 60, ...); positions are float64 always (DESIGN.md section 4), in the paper
+model's own (eta = 1, d = 60, ...); positions are float64 always (docs/conventions.md §4), in the paper
 frame.
 """
 from __future__ import annotations

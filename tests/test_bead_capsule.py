@@ -1,6 +1,6 @@
 """Capsule (N = 162) under the external force F_g in unbounded vertical Poiseuille flow: the
 paper's central claim as a sign test, the rigid limit, and the small-Ca analytic estimate
-v_m = -(5/48) F_g u0 x_c / (pi G d^2) (DESIGN.md 2.6); plus the Oseen positivity condition that
+v_m = -(5/48) F_g u0 x_c / (pi G d^2) (docs/conventions.md §2.6); plus the Oseen positivity condition that
 limits the bead radius."""
 import math
 

@@ -108,7 +108,7 @@ def test_blake_no_slip_on_wall(wall):
 
 def _printed_paper_blake(t, s, h):
     """The paper's printed single-wall tensor (wall below, fluid at x > x_wall), with the flow
-    index y where the wall-normal index belongs (DESIGN.md 2.1). Used only to show that the
+    index y where the wall-normal index belongs (docs/conventions.md §2.1). Used only to show that the
     no-slip test catches that error."""
     R = t - (s - np.array([2 * h, 0, 0]))
     Rm = np.linalg.norm(R)

@@ -170,3 +170,33 @@ def test_lbm_capsule_scene_writes_membrane_and_fluid_on_one_time_axis(tmp_path):
     np.testing.assert_allclose(mesh.points.mean(axis=0), scene.particle.center, atol=1e-9)
     lo, hi = np.array(fluid.bounds).reshape(3, 2).T
     assert np.all(mesh.points.min(axis=0) > lo) and np.all(mesh.points.max(axis=0) < hi)
+
+
+def test_run_returns_the_trajectory_that_the_hdf5_file_records(tmp_path):
+    """One loop for every consumer: run() gives the observables in memory, FileOutput writes the
+    same records. Physics: a capsule sedimenting in a quiescent unbounded fluid moves along the
+    force at about the Stokes speed F/(6 pi eta R) and has no lateral drift (mirror symmetry)."""
+    import math
+
+    from validation.runner import FileOutput, run
+    from validation.vm import summarize
+    data = {"meta": {"name": "sed"}, "domain": {"walls": "none", "d": 60.0},
+            "particle": {"kind": "capsule", "n_vertices": 42, "bead_radius": 0.2, "center": [5.0, 0.0, 0.0]},
+            "external_force": {"F_g": -0.01}, "solver": {"kind": "bead", "dt": 0.5, "integrator": "heun"},
+            "run": {"steps": 400}, "output": {"every": 10}, "device": "cpu"}
+    scene = scene_from_dict(data)
+    files = FileOutput(tmp_path, ["hdf5"], 10, None)
+    traj = run(scene, operations=[files], out_dir=tmp_path)
+    assert list(traj.step) == list(range(0, 401, 10))
+    np.testing.assert_allclose(traj.time, 0.5 * traj.step)
+    np.testing.assert_allclose(traj.x_over_d, traj.center_of_mass[:, 0] / 60.0)
+    assert traj.t_dimensionless is None  # no imposed flow, no flow time scale
+    with h5py.File(tmp_path / "run.h5") as f:
+        np.testing.assert_array_equal(f["observables/center_of_mass/value"][:], traj.center_of_mass)
+        np.testing.assert_array_equal(f["observables/volume_ratio/value"][:], traj.volume_ratio)
+        assert f["particles/particle/box/edges"][:].tolist() == [0.0, 0.0, 0.0]
+    out = summarize(traj, scene)
+    stokes = -0.01 / (6 * math.pi * 1.0 * scene.particle.radius())
+    assert 0.8 < out["vy"] / stokes < 1.2
+    assert abs(out["vm"]) < 1e-3 * abs(out["vy"])
+    assert abs(out["volume_drift"]) < 1e-2

@@ -1,4 +1,4 @@
-"""Command line: ``lbib run SCENE``, ``lbib check SCENE``, ``lbib info``, ``lbib bench fluid|bead``.
+"""Command line: ``lbib run SCENE``, ``lbib check SCENE``, ``lbib campaign FILE``, ``lbib info``, ``lbib bench fluid|bead``.
 
 Also reachable as ``python3 -m validation ...`` (no console-script shim needed).
 """
@@ -100,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("what", choices=["fluid", "bead"])
     b.add_argument("options", nargs=argparse.REMAINDER, help="options of python -m lbib.bench / bead_model.bench")
     b.set_defaults(func=_cmd_bench)
+    from .campaign import add_cli  # light import: no Warp, no solver code
+
+    add_cli(sub)
     return p
 
 

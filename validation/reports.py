@@ -73,7 +73,7 @@ def pair_runs(rows: list[dict], sweep_keys: list[str]) -> list[dict]:
                 rec[f"analytic_{model}"] = m[f"vm_{model}"]
         out.append(rec)
     order = {v: i for i, v in enumerate(dict.fromkeys(r["variant"] for r in rows))}
-    out.sort(key=lambda r: (order[r["variant"]], r["x_over_d"]))
+    out.sort(key=lambda r: (order[r["variant"]], r["x_over_d"], abs(r["Ca_local"])))
     return out
 
 
@@ -125,44 +125,54 @@ def comparison_report(output_dir: str | Path, rows: list[dict], sweep_keys: list
 
 
 def comparison_figure(out: Path, pairs: list[dict], scene: dict, title: str = "") -> dict:
-    """v_odd(x_c/d) of every variant with error bars, and the analytic curves (PNG + PDF)."""
+    """v_odd of every variant with error bars, and the analytic curves (PNG + PDF): against x_c/d
+    in Poiseuille flow (local Ca), against Ca in linear shear (uniform Ca)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from . import analytic
-
-    d, u0 = float(scene["domain"]["d"]), float(scene["flow"]["u0"])
-    p0 = scene["particle"]
-    G = float(p0["shear_modulus"])
-    F = -abs(float(scene["external_force"]["F_g"]))
     from .scene import scene_from_dict
     from .vm import scene_viscosity
 
     sc = scene_from_dict(scene)
     R, eta = sc.particle.radius(), scene_viscosity(sc)
-    xmax = 1.0 - R / d
-    xs = np.linspace(0.0, xmax, 200)
+    G = float(sc.particle.shear_modulus)
+    F = -abs(float(sc.external_force.F_g))
+    d = float(sc.domain.d)
+    shear = sc.flow.kind == "shear"
     fig, ax = plt.subplots(figsize=(6.4, 4.4), constrained_layout=True)
+    if shear:
+        cmax = min(0.95 * analytic.CA_MAX, 1.3 * max(abs(p["Ca_local"]) for p in pairs))
+        xs = np.linspace(0.0, cmax, 200) * np.sign(sc.flow.gammadot)
+        xplot = np.abs(xs)
+        curve = {m: analytic.vm_shear(F, xs, R, eta, model=m) for m in ANALYTIC_CURVES}
+        px = "Ca_local"
+        ax.set_xlabel("|Ca| = |gammadot| eta R / G  (G: surface shear modulus)")
+        params = f"gammadot = {sc.flow.gammadot:g}, F_g = {F:g}, R = {R:.3g}, eta = {eta:.3g}"
+    else:
+        u0 = float(sc.flow.u0)
+        xplot = np.linspace(0.0, 1.0 - R / d, 200)
+        ok = np.abs(analytic.local_capillary(xplot * d, u0, d, G, R, eta)) < 0.95 * analytic.CA_MAX
+        xplot = xplot[ok]
+        curve = {m: analytic.vm_poiseuille(xplot * d, F, u0, d, G, R, eta, model=m) for m in ANALYTIC_CURVES}
+        px = "x_over_d"
+        ax.set_xlim(0.0, 1.0)
+        ax.set_xlabel("x_c / d  (lateral position; walls at x_c / d = 1)")
+        params = f"u0 = {u0:g}, d = {d:g}, G = {G:g}, F_g = {F:g}, R = {R:.3g}, eta = {eta:.3g}"
     for model, label in ANALYTIC_CURVES.items():
-        ca = np.abs(analytic.local_capillary(xs * d, u0, d, G, R, eta))
-        ok = ca < 0.95 * analytic.CA_MAX
-        v = analytic.vm_poiseuille(xs[ok] * d, F, u0, d, G, R, eta, model=model)
-        ax.plot(xs[ok], v, ls={"leading": "-", "spheroid": "--", "triaxial": ":"}[model], color="C0",
-                lw=1.5, label=label)
+        ax.plot(xplot, curve[model], ls={"leading": "-", "spheroid": "--", "triaxial": ":"}[model],
+                color="C0", lw=1.5, label=label)
     for var in dict.fromkeys(p["variant"] for p in pairs):
-        sel = [p for p in pairs if p["variant"] == var]
+        sel = sorted((p for p in pairs if p["variant"] == var), key=lambda p: abs(p[px]))
         label, colour, marker = VARIANT_STYLE.get(var, (var, None, "o"))
-        ax.errorbar([p["x_over_d"] for p in sel], [p["v_odd"] for p in sel], yerr=[p["v_odd_se"] for p in sel],
+        ax.errorbar([abs(p[px]) for p in sel], [p["v_odd"] for p in sel], yerr=[p["v_odd_se"] for p in sel],
                     color=colour, marker=marker, ls="-", lw=1, capsize=3, label=label)
     ax.axhline(0.0, color="k", lw=0.5)
-    ax.set_xlim(0.0, 1.0)
-    ax.set_xlabel("x_c / d  (lateral position; walls at x_c / d = 1)")
-    ax.set_ylabel("force-induced migration velocity v_m  [dx/dt]")
-    ax.set_title(title or "v_m(x_c): heavy capsule, Poiseuille flow antiparallel to F_g", fontsize=9)
-    ax.text(0.02, 0.02, f"u0 = {u0:g}, d = {d:g}, G = {G:g}, F_g = {F:g}, R = {R:.3g}, eta = {eta:.3g}\n"
-            "v_m = (v(-|F_g|) - v(+|F_g|))/2 at each x_c; error bars: 1 standard error",
+    ax.set_ylabel(f"force-induced migration velocity v_m  [{'dx/dt' if sc.solver.kind == 'lbm' else 'L/T'}]")
+    ax.set_title(title or "force-induced v_m of the heavy capsule", fontsize=9)
+    ax.text(0.02, 0.02, params + "\nv_m = (v(-|F_g|) - v(+|F_g|))/2; error bars: 1 standard error",
             transform=ax.transAxes, fontsize=7, va="bottom")
     ax.legend(fontsize=7, loc="upper left")
     paths = {}
@@ -182,3 +192,51 @@ def campaign_report(campaign, result, device: str, stream=None) -> dict:
     scene = next(s.scene for s in specs if s.scene.get("particle", {}).get("kind") == "capsule")
     return comparison_report(result.output_dir, result.rows, list(campaign.sweep), scene,
                              title=f"{campaign.name}: {campaign.description}", stream=stream)
+
+
+def curves_report(campaign, result, device: str, stream=None) -> dict:
+    """A generic report: ``y`` against ``x`` (table columns), one curve per combination of the
+    remaining sweep keys, with ``y_se`` error bars when the table has it. Options come from the
+    campaign's ``[report]`` table: ``x`` (default "Ca_local"), ``y`` (default "vm"), ``abs_x``
+    (plot |x|, default false), ``xlabel``, ``ylabel``. Writes ``curves.png``/``.pdf`` and prints the
+    table (label, x, y, y_se)."""
+    import sys
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    stream = stream or sys.stdout
+    opts = dict(getattr(campaign, "report_options", {}) or {})
+    xk, yk = opts.get("x", "Ca_local"), opts.get("y", "vm")
+    rows = [r for r in result.rows if r.get("status") == "ok"]
+    xsweep = opts.get("along", "x_over_d")
+    groups: dict[str, list] = {}
+    for r in rows:
+        key = ", ".join([r["variant"]] * bool(r["variant"]) + [f"{k}={r[k]}" for k in campaign.sweep if k != xsweep])
+        groups.setdefault(key, []).append(r)
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), constrained_layout=True)
+    lines = [f"{'curve':<40} {xk:>10} {yk:>11} {'se':>9}"]
+    for key, sel in groups.items():
+        sel.sort(key=lambda r: r[xk])
+        x = np.array([r[xk] for r in sel], dtype=float)
+        x = np.abs(x) if opts.get("abs_x") else x
+        y = np.array([r[yk] for r in sel], dtype=float)
+        se = np.array([r.get(f"{yk}_se", np.nan) for r in sel], dtype=float)
+        ax.errorbar(x, y, yerr=None if np.all(np.isnan(se)) else se, marker="o", lw=1, capsize=3, label=key)
+        lines += [f"{key:<40} {a:10.4g} {b:11.3e} {c:9.1e}" for a, b, c in zip(x, y, se)]
+    print("\n".join(lines), file=stream)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlabel(opts.get("xlabel", xk))
+    ax.set_ylabel(opts.get("ylabel", yk))
+    ax.set_title(f"{campaign.name}: {campaign.description}", fontsize=9)
+    ax.legend(fontsize=6)
+    out = Path(result.output_dir)
+    paths = {}
+    for ext in ("png", "pdf"):
+        with atomic_path(out / f"curves.{ext}") as tmp:
+            fig.savefig(tmp, dpi=130, format=ext)
+        paths[ext] = out / f"curves.{ext}"
+    plt.close(fig)
+    return {"paths": paths}

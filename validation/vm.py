@@ -5,6 +5,8 @@
 
 - ``vm``, ``vm_se``: the cross-stream drift dx_c/dt after the transient (the end of the transient
   found on D(t), :func:`validation.measure.migration_velocity`), with its standard error;
+  ``vm_tau_int`` the residuals' correlation time [records], ``vm_se_ok`` whether the error blocks
+  are >= 3 correlation times long (else the error may be too small);
 - ``vy``, ``vy_se``: dy_c/dt over the same window, and ``vy_rel`` = vy minus the imposed flow at the
   mean position (the force-induced velocity along the flow);
 - ``x_mean`` and ``x_mean_over_d`` over the window, ``D_mean``, ``D_vertices_mean``, ``theta_mean``
@@ -54,14 +56,33 @@ def local_shear_rate(scene: Scene, x: float) -> float:
     return 0.0
 
 
+def steady_state_signal(traj: Trajectory, scene: Scene) -> np.ndarray:
+    """The signal whose steadiness ends the transient: D(t) / |gammadot(x_c(t)) / gammadot(x_c(0))|
+    in Poiseuille flow (the shape follows the local shear rate, which changes as the particle
+    migrates: D itself never settles while x_c moves, D/Ca does), D(t) otherwise."""
+    D = traj.taylor_deformation
+    if scene.flow.kind != "poiseuille":
+        return D
+    x = traj.center_of_mass[:, 0]
+    if np.any(np.sign(x) != np.sign(x[0])) or np.min(np.abs(x)) < 1e-3 * scene.domain.d:
+        return D  # crosses or sits at the centre: no local Ca to normalise by
+    return D / np.abs(x / x[0])
+
+
+#: blocks of the drift fit's error estimate (validation.measure.fit_drift)
+N_BLOCKS = 8
+
+
 def summarize(traj: Trajectory, scene: Scene) -> dict:
     """The measurement of one run (see the module docstring) as flat scalars."""
     from .measure import fit_drift, migration_velocity
 
     t, com = traj.time, traj.center_of_mass
-    fit = migration_velocity(t, com[:, 0], traj.taylor_deformation)
+    # 8 blocks: the residuals of a tank-treading capsule are correlated over ~20 records, and the
+    # block error is honest only for blocks of >= 3 correlation times (flagged in vm_se_ok)
+    fit = migration_velocity(t, com[:, 0], steady_state_signal(traj, scene), n_blocks=N_BLOCKS, warn=False)
     k0 = int(np.searchsorted(t, fit.t_start))
-    fy = fit_drift(t, com[:, 1], start=k0)
+    fy = fit_drift(t, com[:, 1], start=k0, n_blocks=N_BLOCKS, warn=False)
     p = scene.particle
     R = p.radius()
     eta = scene_viscosity(scene)
@@ -71,7 +92,8 @@ def summarize(traj: Trajectory, scene: Scene) -> dict:
     ca = gd * eta * R / G if (p.kind == "capsule" and G) else math.nan
     out = {
         "vm": float(fit.v), "vm_se": float(fit.stderr), "t_start": float(fit.t_start), "t_end": float(fit.t_end),
-        "n_fit": int(fit.n), "vy": float(fy.v), "vy_se": float(fy.stderr),
+        "n_fit": int(fit.n), "vm_tau_int": float(fit.tau_int),
+        "vm_se_ok": bool(fit.n / N_BLOCKS >= 3.0 * fit.tau_int), "vy": float(fy.v), "vy_se": float(fy.stderr),
         "vy_rel": float(fy.v) - imposed_velocity(scene, x_mean),
         "x_mean": x_mean, "x_mean_over_d": x_mean / scene.domain.d, "x_start": float(com[0, 0]),
         "D_mean": float(np.mean(traj.taylor_deformation[k0:])),
@@ -98,6 +120,9 @@ def summarize(traj: Trajectory, scene: Scene) -> dict:
 def measure_run(scene: dict, run_dir: Path, device: str) -> dict:
     """Campaign measurement: run ``scene`` (a scene dict) on ``device``, write ``run_dir/run.h5``
     (trajectory, H5MD) and ``run_dir/vtk/`` (last state), return :func:`summarize`'s scalars."""
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING  # no per-module load lines from the campaign's workers
     sc = scene_from_dict(scene, source=str(run_dir))
     run_dir = Path(run_dir)
     files = FileOutput(run_dir, ["hdf5"], sc.output.every, None)
@@ -107,7 +132,7 @@ def measure_run(scene: dict, run_dir: Path, device: str) -> dict:
 
 #: seconds per unit of work, measured (docs/performance.md): LBM per lattice update (+ per vertex
 #: and step for the IBM), bead model per bead pair and velocity evaluation
-COST = {"cpu": {"lbm_cell": 1.0e-7, "ibm_vertex": 2.0e-6, "oseen_pair": 2.0e-8, "blake_pair": 1.2e-7, "launch": 1e-3},
+COST = {"cpu": {"lbm_cell": 1.0e-7, "ibm_vertex": 2.0e-6, "oseen_pair": 1.0e-8, "blake_pair": 5.0e-8, "launch": 1e-3},
         "cuda": {"lbm_cell": 1.0e-10, "ibm_vertex": 1.0e-8, "oseen_pair": 5e-11, "blake_pair": 2e-10, "launch": 5e-5}}
 
 

@@ -92,7 +92,7 @@ class DihedralBending(ForceTerm):
     theta_e: signed angle between the outward normals of the two triangles of edge e
     (:func:`dihedral_angles`), theta0_e its value on the reference (stress-free) shape, so a sphere
     at rest is force free (the paper's printed ``-kappa/2 sum (1 - cos beta)`` has the wrong sign and
-    no rest angle, DESIGN.md §2.2). Small deviations: ``E ~ kappa/2 sum (theta - theta0)^2``.
+    no rest angle, docs/conventions.md §2.2). Small deviations: ``E ~ kappa/2 sum (theta - theta0)^2``.
     Relation to the Helfrich modulus k_c (``k_c/2 integral (2H)^2 dA``): an equilateral triangulation
     of edge b bent (small angles) into a cylinder of radius R about an axis along one edge family has
     dihedral angle b sqrt(3)/(2 R) on the axis-parallel edges and 0 on the others, so its energy per

@@ -84,7 +84,7 @@ class VolumeConservation(ForceTerm):
     mesh (slightly below 4/3 pi R^3 for a polyhedron, so the reference shape is force free).
     Forces ``F_i = -(k_v / V0) (V - V0) dV/dx_i`` with ``dV/dx_a = (x_b x x_c)/6`` summed over the
     triangles (a, b, c) around vertex a: outward (along the area-weighted normals) when the capsule is
-    deflated. The paper's printed ``-k_v/V0 (V - V0)^2`` has the wrong sign (DESIGN.md §2.2); this is
+    deflated. The paper's printed ``-k_v/V0 (V - V0)^2`` has the wrong sign (docs/conventions.md §2.2); this is
     Krüger's form, which is minimal at V0 and whose relaxation rate is set by k_v.
 
     Attributes:

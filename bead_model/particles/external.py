@@ -29,7 +29,7 @@ def eval_uniform_forces(term: "UniformForce", positions: wp.array, forces: wp.ar
 
 
 class UniformForce(ForceTerm):
-    """Total force ``F`` split equally over the N vertices: ``F_i = F / N`` (DESIGN.md §1).
+    """Total force ``F`` split equally over the N vertices: ``F_i = F / N`` (docs/conventions.md §1).
 
     Potential ``V = -F . sum_i x_i / N`` (= ``-F . x_c``), so that ``F_i = -grad_i V``.
     Not internal: it changes the net force (by exactly F) and exerts the torque ``(x_c) x F``.

@@ -1,7 +1,7 @@
 """Ring polymer: reference geometry, harmonic bond springs and the paper's logarithmic bending.
 
 Bead model units throughout (lengths in the units of the bond length b, energies in those of k b^2).
-Beads are numbered 0..N-1 around the ring; bond i joins beads i and i+1 (mod N) (DESIGN.md §2.3).
+Beads are numbered 0..N-1 around the ring; bond i joins beads i and i+1 (mod N) (docs/conventions.md §2.3).
 """
 from __future__ import annotations
 
