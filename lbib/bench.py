@@ -1,18 +1,26 @@
-"""Fluid benchmark: MLUPS of the fused stream-collide step against the device's measured bandwidth.
+"""lbib benchmark: fluid MLUPS against the device's measured bandwidth, and the coupled IBM step.
 
 Every run measures, on the same device and in the same process:
 
-- the device-to-device copy bandwidth: a large ``wp.copy`` timed over several repeats, counting
-  the bytes read plus the bytes written;
-- for each cubic size n^3 and precision, the million lattice updates per second (MLUPS) of a
-  Poiseuille channel (TRT, walls at x = +-d, uniform body force: the production configuration);
+- the device-to-device copy bandwidth: a large ``wp.copy`` (1 GiB on CUDA) timed over several
+  repeats, counting the bytes read plus the bytes written (the best repeat is the roofline);
+- for each lattice (cubes n^3 and boxes NXxNYxNZ, default 256^3 and the comparison scene's
+  120x100x100) and precision, the million lattice updates per second (MLUPS) of a Poiseuille
+  channel (walls at x = +-nx/2, uniform body force; TRT by default, the production configuration),
+  as the median over repeats of graph replays after a warm-up, timed with device events;
 - the bytes a step moves per cell, 2 * 19 * sizeof(float) (each population read once and written
   once: 152 B in float32, 304 B in float64), the bandwidth this means, and its fraction of the
-  measured copy bandwidth (the roofline of a memory-bound kernel).
+  measured copy bandwidth (the roofline of a memory-bound kernel);
+- optionally (``--variants``) the same cases for several launch configurations of the kernel
+  (threads per block, Warp's lean launch or its grid-stride loop);
+- the coupled LBM + IBM step of the comparison scene (``--coupled``, default on CUDA): a 642-vertex
+  capsule (neo-Hookean, bending, volume; 4-point kernel) in the BGK float32 Poiseuille channel
+  120x100x100 with F_g on the surface or on the enclosed nodes, as microseconds per step (median
+  of repeats of ``IBMSolver.run``, CUDA-graph replay) and as a ratio to the fluid-only step of the
+  same lattice; both the fused step (default) and the reference formulation (``fused=False``).
 
-On CUDA the timed steps are replayed from a captured graph, so launch overhead is excluded only
-where it would be in production. Run ``python -m lbib.bench --device cuda:0``; the markdown table
-goes to ``docs/bench/fluid_<device name>.md``.
+Run ``python -m lbib.bench --device cuda:0`` (or ``lbib bench fluid --device cuda:0``); the markdown
+tables go to ``docs/bench/fluid_<device name>.md``.
 """
 from __future__ import annotations
 
@@ -21,6 +29,7 @@ import datetime as _dt
 import os
 import platform
 import re
+import statistics
 import time
 
 import numpy as np
@@ -29,6 +38,8 @@ import warp as wp
 from .fluid import FluidModel, FluidSolver
 
 _ITEMSIZE = {"float32": 4, "float64": 8}
+COMPARISON_SHAPE = (120, 100, 100)
+"""Lattice of the comparison scenes (scenes/fig7_lbm_capsule_*.toml)."""
 
 
 def device_name(device) -> str:
@@ -50,6 +61,31 @@ def _sync(device) -> None:
     wp.synchronize_device(device)
 
 
+class _Timer:
+    """Seconds of the work issued between start() and stop(): CUDA events on a GPU (device time of
+    the stream), a host clock after a device synchronisation on the CPU."""
+
+    def __init__(self, device):
+        self.dev = wp.get_device(device)
+        if self.dev.is_cuda:
+            self.e0 = wp.Event(self.dev, enable_timing=True)
+            self.e1 = wp.Event(self.dev, enable_timing=True)
+
+    def start(self):
+        if self.dev.is_cuda:
+            wp.record_event(self.e0)
+        else:
+            _sync(self.dev)
+            self.t0 = time.perf_counter()
+
+    def stop(self) -> float:
+        if self.dev.is_cuda:
+            wp.record_event(self.e1)
+            return wp.get_event_elapsed_time(self.e0, self.e1, synchronize=True) / 1e3
+        _sync(self.dev)
+        return time.perf_counter() - self.t0
+
+
 def measure_copy_bandwidth(device, nbytes: int | None = None, repeats: int = 10) -> float:
     """Device-to-device copy bandwidth in bytes/s (bytes read + bytes written per second).
 
@@ -68,105 +104,279 @@ def measure_copy_bandwidth(device, nbytes: int | None = None, repeats: int = 10)
     dst = wp.empty(n, dtype=wp.float32, device=dev)
     wp.copy(dst, src)
     _sync(dev)
+    timer = _Timer(dev)
     best = float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        timer.start()
         wp.copy(dst, src)
-        _sync(dev)
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, timer.stop())
     return 2.0 * n * 4 / best
 
 
-def _time_steps(solver: FluidSolver, a, b, steps: int, use_graph: bool) -> float:
-    """Seconds for ``steps`` (even) steps, ping-ponging a -> b -> a."""
-    dev = solver.model.device
+def _median_seconds(device, work, calls: int, repeats: int) -> float:
+    """Median over ``repeats`` of the seconds of ``calls`` calls of ``work()`` (after one warm-up call)."""
+    work()
+    timer = _Timer(device)
+    times = []
+    for _ in range(repeats):
+        timer.start()
+        for _ in range(calls):
+            work()
+        times.append(timer.stop())
+    return statistics.median(times)
+
+
+def _calibrate(device, work, target_seconds: float, max_calls: int = 1 << 16) -> int:
+    """Number of calls of ``work`` taking about ``target_seconds``."""
+    calls = 1
+    timer = _Timer(device)
+    work()
+    while True:
+        timer.start()
+        for _ in range(calls):
+            work()
+        t = timer.stop()
+        if t >= 0.1 * target_seconds or calls >= max_calls:
+            return max(1, min(max_calls, int(calls * target_seconds / max(t, 1e-9))))
+        calls *= 4
+
+
+def _step_pair(solver: FluidSolver, a, b, use_graph: bool):
+    """A callable advancing a -> b -> a (a captured CUDA graph on the GPU)."""
     if use_graph:
-        with wp.ScopedCapture(device=dev) as capture:
+        solver.step(a, b)  # record the launches, load the module
+        solver.step(b, a)
+        with wp.ScopedCapture(device=solver.model.device) as capture:
             solver.step(a, b)
             solver.step(b, a)
-        wp.capture_launch(capture.graph)  # warm-up replay
-        _sync(dev)
-        t0 = time.perf_counter()
-        for _ in range(steps // 2):
-            wp.capture_launch(capture.graph)
-        _sync(dev)
-        return time.perf_counter() - t0
-    _sync(dev)
-    t0 = time.perf_counter()
-    for _ in range(steps // 2):
+        graph = capture.graph
+        return lambda: wp.capture_launch(graph)
+
+    def pair():
         solver.step(a, b)
         solver.step(b, a)
-    _sync(dev)
-    return time.perf_counter() - t0
+
+    return pair
+
+
+def _shape_label(shape) -> str:
+    nx, ny, nz = shape
+    return f"{nx}^3" if nx == ny == nz else f"{nx}x{ny}x{nz}"
 
 
 def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=("float32", "float64"), steps=None,
                         collision: str = "trt", target_seconds: float = 1.0, copy_bandwidth: float | None = None,
-                        block_dim: int = 256) -> list[dict]:
-    """Benchmark the fluid step on cubic n^3 Poiseuille channels.
+                        block_dim: int = 256, shapes=(), lean: bool = True, min_blocks: int | None = None,
+                        repeats: int | None = None, force_field: bool = False) -> list[dict]:
+    """Benchmark the fluid step on Poiseuille channels (walls at x = +-nx/2, body force along y).
 
     Args:
         device: Warp device ("cpu", "cuda:0").
-        sizes: edge lengths n (even, walls at x = +-n/2).
+        sizes: cube edges n (even), lattices n^3.
+        shapes: further lattices (nx, ny, nz) (nx even).
         precisions: subset of ("float32", "float64").
-        steps: timed steps per case (rounded up to even); None calibrates to about ``target_seconds``.
+        steps: timed steps per repeat (rounded up to even); None calibrates to about
+            ``target_seconds / repeats``.
         collision: "trt" or "bgk".
         copy_bandwidth: bytes/s to compare with; None measures it first (same run, same device).
-        block_dim: CUDA threads per block of the step (see :class:`lbib.fluid.FluidSolver`).
+        block_dim, lean, min_blocks: launch configuration (see :class:`lbib.fluid.FluidSolver`).
+        repeats: timed repeats, the median is reported (default 5 on CUDA, 1 on CPU).
+        force_field: with a (zero) dense per-node force field (+12 B per cell in float32).
 
     Returns:
-        One dict per (size, precision) with keys: device, n, cells, precision, collision, block_dim, steps,
-        seconds, mlups, bytes_per_cell (per step: 19 reads + 19 writes), bandwidth_GBs (effective,
+        One dict per (lattice, precision) with keys: device, n (nx), shape, label, cells,
+        precision, collision, block_dim, lean, min_blocks, steps, repeats, seconds (median per
+        repeat), mlups, bytes_per_cell (per step: 19 reads + 19 writes), bandwidth_GBs (effective,
         1e9 B/s), copy_bandwidth_GBs, roofline_fraction (effective / copy bandwidth).
     """
     dev = wp.get_device(device)
     name = device_name(dev)
     if copy_bandwidth is None:
         copy_bandwidth = measure_copy_bandwidth(dev)
+    if repeats is None:
+        repeats = 5 if dev.is_cuda else 1
+    lattices = [(int(n), int(n), int(n)) for n in sizes] + [tuple(int(v) for v in s) for s in shapes]
     rows = []
-    for n in sizes:
+    for shape in lattices:
         for prec in precisions:
             if prec not in _ITEMSIZE:
                 raise ValueError(f"precisions must be 'float32' or 'float64', got {prec!r}")
-            model = FluidModel(int(n), int(n), int(n), 0.8, collision=collision, walls="two",
-                               body_force=(0.0, 1e-6, 0.0), dtype=prec, device=str(dev))
-            solver = FluidSolver(model, block_dim=block_dim)
+            model = FluidModel(*shape, 0.8, collision=collision, walls="two", body_force=(0.0, 1e-6, 0.0),
+                               force_field=force_field, dtype=prec, device=str(dev))
+            solver = FluidSolver(model, block_dim=block_dim, lean=lean, min_blocks=min_blocks)
             a, b = solver.state_pair()
-            solver.step(a, b)  # compile and record the launches
-            solver.step(b, a)
-            use_graph = dev.is_cuda
+            pair = _step_pair(solver, a, b, dev.is_cuda)
             if steps is None:
-                probe = 2
-                t = _time_steps(solver, a, b, probe, use_graph)
-                while t < 0.05 * target_seconds and probe < 1 << 16:
-                    probe *= 4
-                    t = _time_steps(solver, a, b, probe, use_graph)
-                nsteps = max(2, int(probe * target_seconds / max(t, 1e-9)))
+                calls = _calibrate(dev, pair, target_seconds / repeats)
             else:
-                nsteps = int(steps)
-            nsteps += nsteps % 2
-            seconds = _time_steps(solver, a, b, nsteps, use_graph)
+                calls = max(1, (int(steps) + 1) // 2)
+            seconds = _median_seconds(dev, pair, calls, repeats)
+            nsteps = 2 * calls
             bytes_per_cell = 2 * 19 * _ITEMSIZE[prec]
             mlups = model.ncell * nsteps / seconds / 1e6
             bandwidth = mlups * 1e6 * bytes_per_cell
             rows.append(
-                dict(device=name, n=int(n), cells=model.ncell, precision=prec, collision=collision, block_dim=block_dim, steps=nsteps,
-                     seconds=seconds, mlups=mlups, bytes_per_cell=bytes_per_cell, bandwidth_GBs=bandwidth / 1e9,
-                     copy_bandwidth_GBs=copy_bandwidth / 1e9, roofline_fraction=bandwidth / copy_bandwidth)
+                dict(device=name, n=shape[0], shape=shape, label=_shape_label(shape), cells=model.ncell,
+                     precision=prec, collision=collision, block_dim=block_dim, lean=bool(lean),
+                     min_blocks=min_blocks, steps=nsteps, repeats=repeats, seconds=seconds, mlups=mlups,
+                     bytes_per_cell=bytes_per_cell, bandwidth_GBs=bandwidth / 1e9,
+                     copy_bandwidth_GBs=copy_bandwidth / 1e9, roofline_fraction=bandwidth / copy_bandwidth,
+                     us_per_step=seconds / nsteps * 1e6)
             )
-            del a, b, solver, model
+            del a, b, solver, model, pair
     return rows
 
 
 def format_table(rows: list[dict]) -> str:
     """Markdown table of benchmark rows (see :func:`run_fluid_benchmark`)."""
-    head = "| device | n^3 | precision | collision | block | steps | MLUPS | B/cell/step | GB/s | copy GB/s | of copy BW |\n"
-    head += "|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|\n"
-    lines = [
-        f"| {r['device']} | {r['n']}^3 | {r['precision']} | {r['collision']} | {r.get('block_dim', 256)} | {r['steps']} | {r['mlups']:.1f} | "
-        f"{r['bytes_per_cell']} | {r['bandwidth_GBs']:.1f} | {r['copy_bandwidth_GBs']:.1f} | {100 * r['roofline_fraction']:.1f} % |"
-        for r in rows
-    ]
+    head = ("| device | lattice | precision | collision | launch | steps | MLUPS | B/cell/step | GB/s | copy GB/s "
+            "| of copy BW |\n")
+    head += "|---|---:|---|---|---|---:|---:|---:|---:|---:|---:|\n"
+    lines = []
+    for r in rows:
+        launch = f"{r.get('block_dim', 256)}{' lean' if r.get('lean', False) else ''}"
+        if r.get("min_blocks"):
+            launch += f" mb{r['min_blocks']}"
+        lines.append(
+            f"| {r['device']} | {r.get('label', str(r['n']) + '^3')} | {r['precision']} | {r['collision']} | {launch} | "
+            f"{r['steps']} | {r['mlups']:.1f} | {r['bytes_per_cell']} | {r['bandwidth_GBs']:.1f} | "
+            f"{r['copy_bandwidth_GBs']:.1f} | {100 * r['roofline_fraction']:.1f} % |")
+    return head + "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------------------------
+# coupled LBM + IBM step of the comparison scene
+# ------------------------------------------------------------------------------------------------
+def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int = 642, fused: bool = True,
+                     use_graph: bool = True):
+    """The LBM comparison scene of scenes/fig7_lbm_capsule_{surface,interior}_force.toml, built
+    from lbib and bead_model alone: BGK, tau = 1, float32, walls at x = +-60, Poiseuille body force
+    for u0 = 0.01, the capsule (G = kappa = 0.001, k_v = 0.01; float64) at (30, 50, 50) with
+    F_g = -1e-4 e_y on its surface or its enclosed nodes, 4-point kernel.
+
+    Returns (IBMSolver, state_a, state_b)."""
+    from bead_model.particles.model import build_capsule
+
+    from .coupled import IBMSolver
+    from .flows import poiseuille_body_force, poiseuille_profile
+
+    if mode not in ("surface", "interior"):
+        raise ValueError(f"mode must be 'surface' or 'interior', got {mode!r}")
+    nx, ny, nz = shape
+    d = nx / 2.0
+    tau, u0, Fg = 1.0, 0.01, -1e-4
+    nu = (tau - 0.5) / 3.0
+    model = FluidModel(nx, ny, nz, tau, collision="bgk", walls="two",
+                       body_force=(0.0, poiseuille_body_force(u0, d, nu), 0.0), force_field=True,
+                       dtype=wp.float32, device=str(device))
+    fs = FluidSolver(model)
+    cap = build_capsule(n_vertices, 1.0, shear_modulus=0.001, bending=0.001, volume_modulus=0.01,
+                        external_force=(0.0, Fg, 0.0) if mode == "surface" else None, device=str(device))
+    s = IBMSolver(fs, cap, delta="peskin", interior_force=(0.0, Fg, 0.0) if mode == "interior" else None,
+                  fused=fused, use_graph=use_graph)
+    centre = np.array([0.25 * nx, 0.5 * ny, 0.5 * nz])
+    a, b = s.state_pair(cap.reference_positions + centre)
+    x = model.x_coordinates()
+    prof = np.zeros((nx, 3))
+    prof[:, 1] = poiseuille_profile(x, u0, d)
+    fs.init_equilibrium(a.fluid, u=prof)
+    return s, a, b
+
+
+def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int = 642,
+                          modes=("surface", "interior"), fused_options=(True, False), steps=None,
+                          repeats: int | None = None, target_seconds: float = 1.0) -> list[dict]:
+    """Microseconds per coupled step of the comparison scene (median of ``repeats`` runs of
+    ``steps`` steps through :meth:`IBMSolver.run`, after a warm-up run that captures the graph),
+    and of the fluid-only step of the same lattice (BGK float32 channel, no force field; also with
+    the dense force field), each as a row; coupled rows carry ``ratio`` = coupled / fluid-only."""
+    dev = wp.get_device(device)
+    name = device_name(dev)
+    if repeats is None:
+        repeats = 5 if dev.is_cuda else 1
+    rows = []
+    for field in (False, True):
+        r = run_fluid_benchmark(dev, sizes=(), shapes=(shape,), precisions=("float32",), collision="bgk",
+                                copy_bandwidth=1.0, repeats=repeats, target_seconds=target_seconds,
+                                force_field=field, steps=steps)[0]
+        rows.append(dict(device=name, case="fluid" + (" + dense force field" if field else ""), label=r["label"],
+                         steps=r["steps"], us_per_step=r["us_per_step"], mlups=r["mlups"], ratio=None))
+    fluid_us = rows[0]["us_per_step"]
+    for mode in modes:
+        for fused in fused_options:
+            s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused)
+            state = {"cur": a, "nxt": b}
+            n_run = [2]
+
+            def work():
+                out = s.run(state["cur"], state["nxt"], n_run[0])
+                if out is not state["cur"]:
+                    state["cur"], state["nxt"] = state["nxt"], state["cur"]
+
+            work()  # compile, record, capture
+            if steps is None:
+                n_run[0] = 2 * max(1, _calibrate(dev, work, target_seconds / repeats, max_calls=1 << 12))
+            else:
+                n_run[0] = max(2, int(steps) + int(steps) % 2)
+            sec = _median_seconds(dev, work, 1, repeats)
+            s.check(state["cur"])
+            us = sec / n_run[0] * 1e6
+            rows.append(dict(device=name, case=f"coupled, {mode} force, {'fused' if fused else 'reference'}",
+                             label=_shape_label(shape), steps=n_run[0], us_per_step=us,
+                             mlups=s.geometry.ncell / us, ratio=us / fluid_us))
+            del s, a, b, state
+    return rows
+
+
+def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fused_options=(True, False),
+                            calls: int = 200, repeats: int = 3) -> list[dict]:
+    """Microseconds per launch of each kernel of one coupled step of the comparison scene, each
+    replayed ``calls`` times back to back from a CUDA graph (on the CPU: plain replays). The
+    repeated launches leave the scene's state meaningless; the solver is discarded afterwards.
+    Rows: device, case, index, kernel (Warp key), us (median over repeats)."""
+    dev = wp.get_device(device)
+    name = device_name(dev)
+    rows = []
+    for mode in modes:
+        for fused in fused_options:
+            s, a, b = comparison_scene(mode, dev, fused=fused, use_graph=False)
+            s.run(a, b, 2)  # record the launches of a -> b
+            plan = s._plans[next(iter(s._plans))]
+            if fused:
+                launches = list(plan[0])
+            else:  # spread [+ marking, interior force] | the fluid step (writes u, rho) | interpolate, move
+                launches = list(plan[0]) + [c for c in s.fluid._launches.values() if c is not None][:1] \
+                    + list(plan[1] or [])
+            for idx, launch in enumerate(launches):
+                if dev.is_cuda:
+                    launch.launch()
+                    with wp.ScopedCapture(device=dev) as cap:
+                        for _ in range(calls):
+                            launch.launch()
+                    graph = cap.graph
+                    sec = _median_seconds(dev, lambda: wp.capture_launch(graph), 1, repeats)
+                else:
+                    sec = _median_seconds(dev, launch.launch, calls, repeats)
+                rows.append(dict(device=name, case=f"{mode}, {'fused' if fused else 'reference'}", index=idx,
+                                 kernel=launch.kernel.key, us=sec / calls * 1e6))
+            del s, a, b, plan, launches
+    return rows
+
+
+def format_profile_table(rows: list[dict]) -> str:
+    head = "| device | case | # | kernel | us / launch |\n|---|---|---:|---|---:|\n"
+    return head + "\n".join(f"| {r['device']} | {r['case']} | {r['index']} | `{r['kernel']}` | {r['us']:.2f} |"
+                             for r in rows) + "\n"
+
+
+def format_coupled_table(rows: list[dict]) -> str:
+    """Markdown table of :func:`run_coupled_benchmark` rows."""
+    head = "| device | case | lattice | steps | us / step | MLUPS | / fluid step |\n|---|---|---:|---:|---:|---:|---:|\n"
+    lines = []
+    for r in rows:
+        ratio = "" if r["ratio"] is None else f"{r['ratio']:.3f}x"
+        lines.append(f"| {r['device']} | {r['case']} | {r['label']} | {r['steps']} | {r['us_per_step']:.1f} | "
+                     f"{r['mlups']:.0f} | {ratio} |")
     return head + "\n".join(lines) + "\n"
 
 
@@ -174,45 +384,93 @@ def _slug(name: str) -> str:
     return re.sub(r"[^a-z0-9]+", "_", name.lower()).strip("_")
 
 
+def _parse_shape(text: str) -> tuple[int, int, int]:
+    parts = text.lower().split("x")
+    if len(parts) != 3 or not all(p.isdigit() for p in parts):
+        raise argparse.ArgumentTypeError(f"lattice must be NXxNYxNZ, got {text!r}")
+    return tuple(int(p) for p in parts)
+
+
 def main(argv=None) -> int:
-    """Command line: ``python -m lbib.bench [--device D] [--sizes 32 64] [--precisions float32 float64]
-    [--steps N] [--out PATH]``; prints the table and writes it to docs/bench/fluid_<device>.md."""
+    """Command line: ``python -m lbib.bench [--device D] [--sizes 256] [--shapes 120x100x100]
+    [--precisions float32 float64] [--steps N] [--variants] [--coupled|--no-coupled] [--out PATH]``;
+    prints the tables and writes them to docs/bench/fluid_<device>.md."""
     p = argparse.ArgumentParser(prog="python -m lbib.bench", description=__doc__.split("\n")[0])
     p.add_argument("--device", default="cpu")
-    p.add_argument("--sizes", type=int, nargs="+", default=None, help="cube edges (default 32 64 on cpu, 64 128 256 on cuda)")
+    p.add_argument("--sizes", type=int, nargs="*", default=None,
+                   help="cube edges (default 32 64 on cpu, 256 on cuda)")
+    p.add_argument("--shapes", type=_parse_shape, nargs="*", default=None,
+                   help="further lattices NXxNYxNZ (default: the comparison lattice 120x100x100 on cuda)")
     p.add_argument("--precisions", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
-    p.add_argument("--steps", type=int, default=None, help="timed steps per case (default: about 1 s)")
+    p.add_argument("--steps", type=int, default=None, help="timed steps per repeat (default: calibrated)")
+    p.add_argument("--repeats", type=int, default=None, help="timed repeats, median reported (default 5 on cuda)")
     p.add_argument("--collision", default="trt", choices=["trt", "bgk"])
     p.add_argument("--block-dim", type=int, default=256, help="CUDA threads per block of the step")
+    p.add_argument("--grid-stride", action="store_true", help="Warp's grid-stride launch instead of the lean one")
+    p.add_argument("--variants", action="store_true",
+                   help="also time block sizes 128/512 and the grid-stride launch (float32 and float64)")
+    p.add_argument("--coupled", dest="coupled", action="store_true", default=None,
+                   help="time the coupled IBM step of the comparison scene (default on cuda)")
+    p.add_argument("--no-coupled", dest="coupled", action="store_false")
+    p.add_argument("--profile", action="store_true", help="with --coupled: time each kernel of the coupled step")
     p.add_argument("--out", default=None, help="markdown output (default docs/bench/fluid_<device>.md)")
     p.add_argument("--quick", action="store_true", help="small sizes, about 0.2 s per case")
     args = p.parse_args(argv)
     wp.init()
     dev = wp.get_device(args.device)
     if args.quick:
-        sizes = args.sizes or ([64, 128] if dev.is_cuda else [16, 32])
+        sizes = args.sizes if args.sizes is not None else ([64, 128] if dev.is_cuda else [16, 32])
     else:
-        sizes = args.sizes or ([64, 128, 256] if dev.is_cuda else [32, 64])
+        sizes = args.sizes if args.sizes is not None else ([256] if dev.is_cuda else [32, 64])
+    shapes = args.shapes if args.shapes is not None else ([COMPARISON_SHAPE] if dev.is_cuda and not args.quick else [])
     for n in sizes:
         if n < 2 or n % 2:
             p.error(f"--sizes: each size must be even and >= 2, got {n}")
+    for s in shapes:
+        if s[0] < 2 or s[0] % 2 or min(s) < 1:
+            p.error(f"--shapes: nx must be even and >= 2, got {s}")
+    coupled = dev.is_cuda if args.coupled is None else args.coupled
+    target = 0.2 if args.quick else 1.0
+    t_start = time.time()
     copy_bw = measure_copy_bandwidth(dev)
+    lean = not args.grid_stride
     rows = run_fluid_benchmark(dev, sizes, args.precisions, args.steps, collision=args.collision, copy_bandwidth=copy_bw,
-                               block_dim=args.block_dim, target_seconds=0.2 if args.quick else 1.0)
+                               block_dim=args.block_dim, target_seconds=target, shapes=shapes, lean=lean,
+                               repeats=args.repeats)
+    if args.variants:
+        for bd, ln in ((128, True), (512, True), (256, False)):
+            if (bd, ln) == (args.block_dim, lean):
+                continue
+            rows += run_fluid_benchmark(dev, sizes, args.precisions, args.steps, collision=args.collision,
+                                        copy_bandwidth=copy_bw, block_dim=bd, target_seconds=target, shapes=shapes,
+                                        lean=ln, repeats=args.repeats)
     table = format_table(rows)
     name = device_name(dev)
+    cmd = "python -m lbib.bench " + " ".join(argv if argv is not None else __import__("sys").argv[1:])
     header = (
-        f"# Fluid benchmark on {name}\n\n"
+        f"# lbib benchmark on {name}\n\n"
         f"Date: {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M UTC}; Warp {wp.__version__}; command: "
-        f"`python -m lbib.bench --device {args.device} --sizes {' '.join(map(str, sizes))} --block-dim {args.block_dim}`.\n"
-        f"Copy bandwidth (device-to-device, read + write): {copy_bw / 1e9:.1f} GB/s. Poiseuille channel, "
-        f"{args.collision.upper()}, walls at x = +-n/2, two lattices.\n\n"
+        f"`{cmd.strip()}`.\n"
+        f"Copy bandwidth (device-to-device, read + write, best of 10): {copy_bw / 1e9:.1f} GB/s. Poiseuille channel, "
+        f"{args.collision.upper()}, walls at x = +-nx/2, two lattices; MLUPS = median of {rows[0]['repeats']} "
+        f"repeats of graph replays (device events).\n\n"
     )
-    print(header + table)
+    text = header + "## Fluid step\n\n" + table
+    if coupled:
+        crows = run_coupled_benchmark(dev, repeats=args.repeats, target_seconds=target, steps=args.steps)
+        text += ("\n## Coupled LBM + IBM step (comparison scene: 120x100x100, BGK float32, walls, Poiseuille force, "
+                 "642-vertex capsule, 4-point kernel)\n\n" + format_coupled_table(crows))
+        if args.profile:
+            prow = profile_coupled_kernels(dev)
+            text += ("\n### Kernels of one coupled step, each replayed back to back (graph; the reference "
+                     "step's memset of the force field and its particle-term launches are not in this list)\n\n"
+                     + format_profile_table(prow))
+    text += f"\nTotal benchmark time {time.time() - t_start:.0f} s.\n"
+    print(text)
     out = args.out or os.path.join("docs", "bench", f"fluid_{_slug(name)}.md")
     os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
     with open(out, "w") as fh:
-        fh.write(header + table)
+        fh.write(text)
     print(f"written {out}")
     return 0
 

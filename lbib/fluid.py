@@ -255,7 +255,7 @@ the box plus the interior force on the enclosed nodes."""
 
 @functools.lru_cache(maxsize=None)
 def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: bool, write_macro: bool,
-                           ibm: int = IBM_NONE, launch_bounds=None):
+                           ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False):
     """The fused pull stream-collide kernel for one static configuration.
 
     ``ibm`` != IBM_NONE builds the immersed-boundary variant: the per-node force is read only
@@ -264,7 +264,8 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
     force everywhere); the dense field ``force`` is *written* there (and reset to ``counter`` in
     the previous step's box), so that it holds the force of the last step as in the dense mode;
     u is written only inside the box (``u_out`` box-local). Box origin: ``boxinfo`` (device).
-    ``launch_bounds``: CUDA ``__launch_bounds__`` (threads, min blocks per SM) or None."""
+    ``launch_bounds``: CUDA ``__launch_bounds__`` (threads, min blocks per SM) or None. ``lean``:
+    one thread per node without Warp's grid-stride loop (fewer instructions and registers)."""
     op = get_collision(collision)
     collide_fn = op.collide_forced if forcing else op.collide
     lo_wall = walls != "none"
@@ -410,7 +411,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
 
     name = "stream_collide" if ibm == IBM_NONE else "stream_collide_ibm_box"
     return wp.kernel(stream_collide, enable_backward=False, module="unique", name=name,
-                     launch_bounds=launch_bounds)
+                     launch_bounds=launch_bounds, grid_stride=not lean)
 
 
 @functools.lru_cache(maxsize=None)
@@ -512,6 +513,7 @@ def eval_stream_collide(
     record_cmd: bool = False,
     block_dim: int = 256,
     min_blocks: int | None = None,
+    lean: bool = False,
 ):
     """One fused pull stream-collide step from ``state_in.f`` to ``state_out.f`` (and, with
     ``write_macro``, rho and u of the collided populations into ``state_out.rho``/``state_out.u``).
@@ -524,7 +526,7 @@ def eval_stream_collide(
         return None
     T = model.dtype
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, bool(write_macro),
-                                    IBM_NONE, _launch_bounds(model, block_dim, min_blocks))
+                                    IBM_NONE, _launch_bounds(model, block_dim, min_blocks), bool(lean))
     if write_macro:
         _ensure_macro_arrays(model, state_out)
         rho_out, u_out = state_out.rho, state_out.u
@@ -571,6 +573,7 @@ def record_ibm_stream_collide(
     count: wp.array | None = None,
     block_dim: int = 256,
     min_blocks: int | None = None,
+    lean: bool = True,
 ):
     """The recorded (``wp.Launch``) immersed-boundary stream-collide step (see
     :func:`_stream_collide_kernel`, ``ibm`` modes): force from the particle's box, the dense field
@@ -591,7 +594,7 @@ def record_ibm_stream_collide(
     T = model.dtype
     mode = IBM_BOX if interior is None else IBM_BOX_INTERIOR
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, False, mode,
-                                    _launch_bounds(model, block_dim, min_blocks))
+                                    _launch_bounds(model, block_dim, min_blocks), bool(lean))
     ei = _empty_int(model)
     return wp.launch(
         kernel,
@@ -671,11 +674,13 @@ class FluidSolver:
             s0, s1 = s1, s0
     """
 
-    def __init__(self, model: FluidModel, block_dim: int = 256, min_blocks: int | None = None):
-        """Args: model; block_dim: CUDA threads per block of the stream-collide launch (a tuning knob:
-        the float32 kernel needs about 80 registers, float64 about 160 on sm_90); min_blocks: CUDA
-        launch bounds, the number of such blocks per SM the compiler must fit (caps the registers
-        per thread at 65536 / (block_dim * min_blocks)), or None (the compiler's choice)."""
+    def __init__(self, model: FluidModel, block_dim: int = 256, min_blocks: int | None = None, lean: bool = True):
+        """Args: model; block_dim: CUDA threads per block of the stream-collide launch (a tuning knob);
+        min_blocks: CUDA launch bounds, the number of such blocks per SM the compiler must fit (caps
+        the registers per thread at 65536 / (block_dim * min_blocks)), or None (the compiler's
+        choice); lean: one thread per node, no grid-stride loop (on sm_90 the float32 TRT kernel
+        then needs 56 registers instead of 80, float64 122 instead of 158; False restores Warp's
+        default grid-stride launch). CPU runs are unaffected by all three."""
         if not isinstance(model, FluidModel):
             raise ValueError(f"model must be a FluidModel, got model={model!r}")
         if isinstance(block_dim, bool) or not isinstance(block_dim, int) or not 32 <= block_dim <= 1024 or block_dim % 32:
@@ -687,6 +692,7 @@ class FluidSolver:
         self.model = model
         self.block_dim = block_dim
         self.min_blocks = min_blocks
+        self.lean = bool(lean)
         self._launches: dict[tuple, Any] = {}  # recorded stream-collide launches per array set
 
     def state_pair(self) -> tuple[FluidState, FluidState]:
@@ -726,7 +732,7 @@ class FluidSolver:
                 self._launches.clear()
             cmd = eval_stream_collide(
                 self.model, state_in, state_out, write_macro=macroscopic, record_cmd=True, block_dim=self.block_dim,
-                min_blocks=self.min_blocks,
+                min_blocks=self.min_blocks, lean=self.lean,
             )
             self._launches[key] = cmd
         if cmd is not None:

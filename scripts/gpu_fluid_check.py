@@ -9,8 +9,8 @@ Run from the repository root on a machine with a GPU:
 
 It prints one compact table of checks (measured value, tolerance, PASS/FAIL), the pytest summary of
 the cuda:0-parametrised fluid tests, and the benchmark table (also written to
-docs/bench/fluid_<gpu name>.md), ending with the issue's target: float32 at 256^3 reaching at least
-80 % of the measured copy bandwidth. Exit status 1 if any check fails.
+docs/bench/fluid_<gpu name>.md), ending with the issue's target: float32 and float64 at 256^3 reaching
+at least 90 % of the roofline of the measured copy bandwidth. Exit status 1 if any check fails.
 """
 from __future__ import annotations
 
@@ -149,18 +149,14 @@ def main(argv=None) -> int:
 
     if not args.no_bench:
         out = args.bench_out or os.path.join("docs", "bench", f"fluid_{bench._slug(bench.device_name(dev))}.md")
-        bench.main(["--device", args.device, "--sizes", *map(str, args.sizes), "--out", out])
-        # the target case again at other block sizes (a tuning hint; the table above uses 256)
+        # the default launch and the variants (block 128/512, grid-stride) at each size, no coupled step
+        bench.main(["--device", args.device, "--sizes", *map(str, args.sizes), "--shapes", "120x100x100",
+                    "--variants", "--no-coupled", "--out", out])
         copy_bw = bench.measure_copy_bandwidth(dev)
-        rows = []
-        for bd in (128, 256, 512):
-            rows += bench.run_fluid_benchmark(args.device, [256], ["float32", "float64"], block_dim=bd, copy_bandwidth=copy_bw)
-        print("\n256^3 at several block sizes:\n" + bench.format_table(rows))
-        frac = max(r["roofline_fraction"] for r in rows if r["precision"] == "float32" and r["block_dim"] == 256)
-        best = max((r for r in rows if r["precision"] == "float32"), key=lambda r: r["roofline_fraction"])
-        print(f"target float32 256^3 >= 80 % of copy bandwidth: {100 * frac:.1f} % at block 256, "
-              f"{100 * best['roofline_fraction']:.1f} % at block {best['block_dim']} -> "
-              f"{'MET' if max(frac, best['roofline_fraction']) >= 0.8 else 'NOT MET'}")
+        rows = bench.run_fluid_benchmark(args.device, [256], ["float32", "float64"], copy_bandwidth=copy_bw)
+        for r in rows:
+            print(f"target {r['precision']} 256^3 >= 90 % of its copy-bandwidth roofline: "
+                  f"{100 * r['roofline_fraction']:.1f} % -> {'MET' if r['roofline_fraction'] >= 0.9 else 'NOT MET'}")
     print("ALL CHECKS PASS" if ok else "SOME CHECKS FAILED")
     return 0 if ok else 1
 

@@ -638,7 +638,8 @@ class FusedStep:
             model, s_in.fluid, s_out.fluid, self.box_force, self.u_box, self.boxinfo, self.box,
             counter=self._counter, interior=None if not interior else tuple(s.interior_force),
             flags=self.flags if interior else None, count=self.count if interior else None,
-            block_dim=s.fluid.block_dim, min_blocks=getattr(s.fluid, "min_blocks", None)))
+            block_dim=s.fluid.block_dim, min_blocks=getattr(s.fluid, "min_blocks", None),
+            lean=getattr(s.fluid, "lean", True)))
         ab2 = s._vel_prev is not None
         vel_prev = s._vel_prev if ab2 else s_out.velocities
         if p.n_vertices > 0:

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Performance run of issue 12 in one device call (after ../shared/device/stage.sh's two calls):
+#   1. lbib bench: copy-bandwidth probe, fluid MLUPS (256^3 and 120x100x100, float32/float64,
+#      launch variants), the coupled IBM step of the comparison scene (fused and reference, surface
+#      and interior force) against the fluid step, and the time of each kernel of a coupled step;
+#   2. the cuda:0 cases of the fused-vs-reference and coupled IBM tests and of the fluid tests;
+#   3. the fluid physics checks on cuda:0 (Poiseuille, Couette, mass, cuda vs cpu bit for bit).
+# Everything is logged to $OUT (or out/gpu); the whole run stays inside ~560 s.
+#   bash scripts/gpu_perf.sh            # all of it
+#   bash scripts/gpu_perf.sh bench      # only 1
+set -uo pipefail
+part=${1:-all}
+out=${OUT:-out/gpu}
+mkdir -p "$out"
+export PYTHONPATH=/root/site:$PWD PYTHONUNBUFFERED=1
+deadline=$((SECONDS + ${PERF_SECONDS:-560}))
+nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm,clocks.max.mem,clocks.sm,clocks.mem,temperature.gpu,power.draw --format=csv \
+  | tee "$out/card.txt"
+run() {  # name, seconds, command...
+  local name=$1 secs=$2; shift 2
+  local left=$((deadline - SECONDS))
+  [ "$left" -lt "$secs" ] && secs=$left
+  if [ "$secs" -le 5 ]; then echo "=== $name: SKIPPED (no time left)"; return; fi
+  echo "=== $name (limit ${secs}s)"
+  local t0=$SECONDS
+  timeout "$secs" "$@" > "$out/$name.log" 2>&1
+  local rc=$?
+  echo "--- $name: rc=$rc in $((SECONDS - t0)) s"
+  grep -v "^Module \|^Warp \|^   \|took .* ms" "$out/$name.log" | tail -n 60
+}
+run bench 300 python3 -m lbib.bench --device cuda:0 --variants --coupled --profile --out "$out/bench.md"
+if [ "$part" = all ]; then
+  run pytest_cuda 170 python3 -m pytest -q -x -k cuda -p no:cacheprovider tests/test_ibm_fused.py \
+      tests/test_ibm_coupled.py tests/test_lbm_reference.py tests/test_lbm_flows.py tests/test_lbm_params.py
+  run fluid_checks 80 python3 scripts/gpu_fluid_check.py --no-pytest --no-bench
+fi
+cp "$out/bench.md" docs/bench/ 2>/dev/null
+ls -la "$out"
