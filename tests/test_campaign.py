@@ -454,3 +454,23 @@ def test_module_entry_point_and_light_import(tmp_path):
                         "print(sorted(m for m in ('warp', 'h5py', 'dask', 'distributed', 'validation.scene') "
                         "if m in sys.modules))"], capture_output=True, text=True, timeout=60)
     assert p.stdout.strip() == "[]", p.stderr
+
+
+def test_profile_sweep_replaces_the_swept_values_on_that_device_kind(tmp_path):
+    """[profile.cuda.sweep] gives a GPU more points; the cpu expansion keeps [sweep]'s; a profile
+    sweep key that [sweep] does not have is refused before anything runs."""
+    from validation.campaign import CampaignError, load_campaign
+    base = tmp_path / "b.toml"
+    base.write_text('[domain]\nwalls = "two"\nd = 60.0\n[particle]\nkind = "ring"\n[solver]\nkind = "bead"\n'
+                    '[run]\nsteps = 10\n')
+    f = tmp_path / "c.toml"
+    f.write_text('[campaign]\nname = "c"\nmeasure = "campaign_fixtures:measure_ok"\nbase = "b.toml"\n'
+                 '[profile.cuda.sweep]\nx_over_d = [0.1, 0.2, 0.3]\n[sweep]\nx_over_d = [0.5]\n')
+    c = load_campaign(f)
+    assert c.points("cpu") == [{"x_over_d": 0.5}]
+    assert c.points("cuda") == [{"x_over_d": v} for v in (0.1, 0.2, 0.3)]
+    specs = c.expand("cpu")
+    assert [s.scene["particle"]["center"][0] for s in specs] == [30.0]
+    f.write_text(f.read_text().replace("[profile.cuda.sweep]\nx_over_d", "[profile.cuda.sweep]\ny_over_d"))
+    with pytest.raises(CampaignError, match=r"profile.cuda.sweep.y_over_d"):
+        load_campaign(f)

@@ -356,8 +356,10 @@ class Campaign:
     def __init__(self, path: Path, name: str, description: str, measure: str, output: str,
                  base: Path | None, base_scene: dict | None, profile: dict, variants: list[Variant],
                  has_variants: bool, sweep_mode: str, sweep: dict[str, list], report: str | None = None,
-                 report_options: dict | None = None):
+                 report_options: dict | None = None, profile_sweep: dict | None = None):
         self.path = path
+        #: device kind -> {sweep key: values} replacing [sweep]'s values on that kind of device
+        self.profile_sweep = {k: dict(v) for k, v in (profile_sweep or {}).items()}
         self.report = report
         self.report_options = dict(report_options or {})
         self.name = name
@@ -379,16 +381,23 @@ class Campaign:
         out = Path(output) if output is not None else Path(self.output.replace("{name}", self.name))
         return (Path.cwd() / out).resolve() if not out.is_absolute() else out
 
-    def points(self) -> list[dict[str, Any]]:
+    def sweep_for(self, kind: str | None = None) -> dict[str, list]:
+        """The swept values on a device kind ("cpu"/"cuda"): [sweep] with that kind's
+        ``[profile.<kind>.sweep]`` values in place; None: [sweep] as written."""
+        return {**self.sweep, **(self.profile_sweep.get(kind, {}) if kind else {})}
+
+    def points(self, kind: str | None = None) -> list[dict[str, Any]]:
         """The sweep points (key -> value, file order of the keys), in sweep order: product with the
-        first key varying slowest, or zip. No sweep: one empty point."""
-        keys = list(self.sweep)
+        first key varying slowest, or zip. No sweep: one empty point. ``kind``: the device kind
+        whose per-device sweep values apply (:meth:`sweep_for`)."""
+        sweep = self.sweep_for(kind)
+        keys = list(sweep)
         if not keys:
             return [{}]
         if self.sweep_mode == "zip":
-            rows = zip(*(self.sweep[k] for k in keys))
+            rows = zip(*(sweep[k] for k in keys))
         else:
-            rows = itertools.product(*(self.sweep[k] for k in keys))
+            rows = itertools.product(*(sweep[k] for k in keys))
         return [dict(zip(keys, row)) for row in rows]
 
     def _expand_scene(self, variant: Variant, kind: str, point: dict) -> tuple[dict, list]:
@@ -428,7 +437,7 @@ class Campaign:
         problems: list[tuple[str, Any, str]] = []
         n_bad = 0
         for variant in self.variants:
-            for point in self.points():
+            for point in self.points(kind):
                 parts = ([variant.name] if variant.name else [])
                 parts += [f"{short[k]}={_format_value(v)}" for k, v in point.items()]
                 label = _safe("-".join(parts) or self.name)
@@ -466,7 +475,7 @@ class Campaign:
             "measure": self.measure, "report": self.report, "report_options": self.report_options,
             "output": self.output,
             "base": ({"path": str(self.base), "scene": self.base_scene} if self.base else None),
-            "profile": self.profile,
+            "profile": self.profile, "profile_sweep": self.profile_sweep,
             "variants": [{"name": v.name, "base": {"path": str(v.base), "scene": v.base_scene},
                           "overrides": v.overrides, "profile": v.profile} for v in self.variants],
             "sweep": {"mode": self.sweep_mode, "keys": self.sweep},
@@ -531,6 +540,11 @@ def load_campaign(path: str | Path) -> Campaign:
         return flat
 
     profile = {k: overrides(getattr(model.profile, k), f"profile.{k}") for k in DEVICE_KINDS}
+    # [profile.<kind>.sweep]: per-device sweep values (a GPU can afford more points)
+    profile_sweep: dict[str, dict[str, list]] = {}
+    for k in DEVICE_KINDS:
+        profile_sweep[k] = {key[len("sweep."):]: profile[k].pop(key) for key in list(profile[k])
+                            if key.startswith("sweep.")}
 
     base = base_scene = None
     if c.base is not None:
@@ -574,12 +588,20 @@ def load_campaign(path: str | Path) -> Campaign:
                 problems.append((f"sweep.{key}", sweep[key],
                                  "mode = 'zip' needs lists of one length; lengths are "
                                  + ", ".join(f"{k}: {m}" for k, m in lengths.items())))
+    for k, sw in profile_sweep.items():
+        for key, values in sw.items():
+            if key not in sweep:
+                problems.append((f"profile.{k}.sweep.{key}", values, "not a key of [sweep]"))
+            elif not isinstance(values, list) or not values:
+                problems.append((f"profile.{k}.sweep.{key}", values, "a swept key takes a non-empty list of values"))
+            elif model.sweep.mode == "zip":
+                problems.append((f"profile.{k}.sweep.{key}", values, "per-device sweeps need mode = 'product'"))
     if problems:
         raise CampaignError(problems, src)
     return Campaign(path=path, name=c.name, description=c.description, measure=c.measure,
                     output=c.output, base=base, base_scene=base_scene, profile=profile,
                     variants=variants, has_variants=bool(model.variant), sweep_mode=model.sweep.mode,
-                    sweep=sweep, report=c.report, report_options=model.report)
+                    sweep=sweep, report=c.report, report_options=model.report, profile_sweep=profile_sweep)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -171,9 +171,12 @@ def comparison_figure(out: Path, pairs: list[dict], scene: dict, title: str = ""
                     color=colour, marker=marker, ls="-", lw=1, capsize=3, label=label)
     ax.axhline(0.0, color="k", lw=0.5)
     ax.set_ylabel(f"force-induced migration velocity v_m  [{'dx/dt' if sc.solver.kind == 'lbm' else 'L/T'}]")
-    ax.set_title(title or "force-induced v_m of the heavy capsule", fontsize=9)
-    ax.text(0.02, 0.02, params + "\nv_m = (v(-|F_g|) - v(+|F_g|))/2; error bars: 1 standard error",
-            transform=ax.transAxes, fontsize=7, va="bottom")
+    import textwrap
+
+    ax.set_title("\n".join(textwrap.wrap(title or "force-induced v_m of the heavy capsule", 80)), fontsize=8)
+    ax.text(0.98, 0.02, params + "\nv_m = (v(-|F_g|) - v(+|F_g|))/2; error bars: 1 standard error",
+            transform=ax.transAxes, fontsize=7, va="bottom", ha="right",
+            bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8})
     ax.legend(fontsize=7, loc="upper left")
     paths = {}
     for ext in ("png", "pdf"):
@@ -238,5 +241,44 @@ def curves_report(campaign, result, device: str, stream=None) -> dict:
         with atomic_path(out / f"curves.{ext}") as tmp:
             fig.savefig(tmp, dpi=130, format=ext)
         paths[ext] = out / f"curves.{ext}"
+    plt.close(fig)
+    return {"paths": paths}
+
+
+def trajectories_report(campaign, result, device: str, stream=None) -> dict:
+    """Trajectories x_c(t)/d against t |u0| / d (or t) of every finished run, one curve each, from
+    the runs' ``run.h5`` (paper Figs. 1 and 6(a)); ``trajectories.png``/``.pdf``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import h5py
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), constrained_layout=True)
+    specs = {s.run_id: s for s in campaign.expand(device)}
+    scaled = True
+    for r in result.rows:
+        if r.get("status") != "ok" or r["run_id"] not in specs:
+            continue
+        spec = specs[r["run_id"]]
+        with h5py.File(Path(spec.run_dir) / "run.h5") as f:
+            com = f["observables/center_of_mass"]
+            t, x = com["time"][:], com["value"][:, 0]
+        d = float(spec.scene["domain"]["d"])
+        u0 = abs(float(spec.scene.get("flow", {}).get("u0") or 0.0))
+        scaled &= u0 > 0
+        ax.plot(t * u0 / d if u0 else t, x / d, lw=1.2, label=spec.label)
+    ax.axhline(1.0, color="k", lw=2)
+    ax.axhline(-1.0, color="k", lw=2)
+    ax.set_xlabel("t |u0| / d" if scaled else "t")
+    ax.set_ylabel("x_c / d")
+    ax.set_title(f"{campaign.name}: {campaign.description}", fontsize=9)
+    ax.legend(fontsize=6)
+    out = Path(result.output_dir)
+    paths = {}
+    for ext in ("png", "pdf"):
+        with atomic_path(out / f"trajectories.{ext}") as tmp:
+            fig.savefig(tmp, dpi=130, format=ext)
+        paths[ext] = out / f"trajectories.{ext}"
     plt.close(fig)
     return {"paths": paths}

@@ -22,6 +22,7 @@ campaign report from the runs at +F_g and -F_g (:func:`validation.measure.odd_ev
 """
 from __future__ import annotations
 
+import importlib.util
 import math
 from pathlib import Path
 
@@ -126,8 +127,13 @@ def measure_run(scene: dict, run_dir: Path, device: str) -> dict:
     sc = scene_from_dict(scene, source=str(run_dir))
     run_dir = Path(run_dir)
     files = FileOutput(run_dir, ["hdf5"], sc.output.every, None)
-    traj = run(sc, device=device, operations=[files, FinalSnapshot(run_dir)], out_dir=run_dir)
-    return summarize(traj, sc)
+    ops = [files]
+    # VTK goes through pyvista, a dependency that a bare GPU machine may lack: say so in the table
+    vtk = importlib.util.find_spec("pyvista") is not None
+    if vtk:
+        ops.append(FinalSnapshot(run_dir))
+    traj = run(sc, device=device, operations=ops, out_dir=run_dir)
+    return summarize(traj, sc) | {"vtk": "vtk/series.pvd" if vtk else "not written (pyvista missing)"}
 
 
 #: seconds per unit of work, measured (docs/performance.md): LBM per lattice update (+ per vertex
@@ -150,3 +156,30 @@ def estimate(scene: dict, device: str) -> float:
     evals = 2 if sc.solver.integrator == "heun" else 1
     pair = c["oseen_pair"] if sc.resolved_mobility() == "oseen" else c["blake_pair"]
     return steps * evals * (n * n * pair + c["launch"])
+
+
+def measure_equilibrium(scene: dict, run_dir: Path, device: str) -> dict:
+    """Campaign measurement of the stable lateral position: run ``scene`` long enough for the
+    particle to settle, and find the plateau of x_c(t) (:func:`validation.measure.plateau_position`,
+    band 2 % of the particle radius). Returns ``x_eq``, ``x_eq_se``, ``x_eq_over_d``, ``settled``
+    (False, with x_eq = NaN, when x_c still creeps at the end: run longer), ``x_start_over_d``,
+    ``x_final_over_d``, ``D_final``, ``sim_seconds``, ``steps``. Writes ``run_dir/run.h5``."""
+    import warp as wp
+
+    from .measure import plateau_position
+
+    wp.config.log_level = wp.LOG_WARNING
+    sc = scene_from_dict(scene, source=str(run_dir))
+    files = FileOutput(Path(run_dir), ["hdf5"], sc.output.every, None)
+    traj = run(sc, device=device, operations=[files], out_dir=run_dir)
+    d, R = sc.domain.d, sc.particle.radius()
+    x = traj.center_of_mass[:, 0]
+    out = {"x_start_over_d": float(x[0] / d), "x_final_over_d": float(x[-1] / d),
+           "D_final": float(traj.taylor_deformation[-1]), "sim_seconds": float(traj.wall_seconds),
+           "steps": int(traj.step[-1])}
+    try:
+        xe, se, _ = plateau_position(traj.time, x, atol=0.02 * R)
+        out.update(x_eq=float(xe), x_eq_se=float(se), x_eq_over_d=float(xe / d), settled=True)
+    except ValueError:
+        out.update(x_eq=math.nan, x_eq_se=math.nan, x_eq_over_d=math.nan, settled=False)
+    return out
