@@ -70,6 +70,25 @@ def steady_state_signal(traj: Trajectory, scene: Scene) -> np.ndarray:
     return D / np.abs(x / x[0])
 
 
+def window_start(traj: Trajectory, scene: Scene) -> int | None:
+    """An explicit start of the fit window where D cannot say when the transient ends: without an
+    imposed flow D is set by the force alone, relaxes on the membrane time eta R / G and then only
+    follows the slow migration (near a wall it keeps changing with the distance): start after
+    three membrane times, and after at least 10 % of the run. None (use D) with a flow. Raises
+    ValueError when that leaves less than half the run (run longer)."""
+    p = scene.particle
+    if scene.flow.kind != "none":
+        return None
+    G = getattr(p, "shear_modulus", None) or getattr(p, "spring_k", None)
+    t_mem = scene_viscosity(scene) * p.radius() / G if G else 0.0
+    t = traj.time
+    start = max(int(np.searchsorted(t, t[0] + 3.0 * t_mem)), int(math.ceil(0.1 * len(t))))
+    if start > len(t) // 2:
+        raise ValueError(f"the run (t = {t[-1] - t[0]:.4g}) is shorter than twice three membrane relaxation "
+                         f"times eta R / G = {t_mem:.4g}: no steady window to fit; run longer")
+    return start
+
+
 #: blocks of the drift fit's error estimate (validation.measure.fit_drift)
 N_BLOCKS = 8
 
@@ -81,7 +100,8 @@ def summarize(traj: Trajectory, scene: Scene) -> dict:
     t, com = traj.time, traj.center_of_mass
     # 8 blocks: the residuals of a tank-treading capsule are correlated over ~20 records, and the
     # block error is honest only for blocks of >= 3 correlation times (flagged in vm_se_ok)
-    fit = migration_velocity(t, com[:, 0], steady_state_signal(traj, scene), n_blocks=N_BLOCKS, warn=False)
+    fit = migration_velocity(t, com[:, 0], steady_state_signal(traj, scene), start=window_start(traj, scene),
+                             n_blocks=N_BLOCKS, warn=False)
     k0 = int(np.searchsorted(t, fit.t_start))
     fy = fit_drift(t, com[:, 1], start=k0, n_blocks=N_BLOCKS, warn=False)
     p = scene.particle
