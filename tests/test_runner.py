@@ -200,3 +200,31 @@ def test_run_returns_the_trajectory_that_the_hdf5_file_records(tmp_path):
     assert 0.8 < out["vy"] / stokes < 1.2
     assert abs(out["vm"]) < 1e-3 * abs(out["vy"])
     assert abs(out["volume_drift"]) < 1e-2
+
+
+def test_gpu_sized_scenes_are_flagged_before_they_run_on_the_cpu():
+    """The paper's LBM comparison scene (1.2e6 nodes x 2e5 steps) is GPU-sized on a CPU; the quick
+    bead scene is not; nothing is flagged on a GPU."""
+    from pathlib import Path
+
+    from validation.runner import gpu_sized_warning
+    from validation.scene import load_scene
+    root = Path(__file__).parent.parent / "scenes"
+    big = load_scene(root / "fig7_lbm_capsule_surface_force.toml")
+    msg = gpu_sized_warning(big, "cpu", big.run.steps)
+    assert msg is not None and "GPU-sized" in msg and "2.4e+11 lattice updates" in msg
+    assert gpu_sized_warning(big, "cuda:0", big.run.steps) is None
+    quick = load_scene(root / "quick.toml")
+    assert gpu_sized_warning(quick, "cpu", quick.run.steps) is None
+
+
+def test_progress_prints_the_estimated_wall_time(capsys):
+    import io
+
+    from validation.runner import run
+    stream = io.StringIO()
+    scene = scene_from_dict({**RING, "run": {"steps": 400}})
+    from validation.runner import Progress
+    run(scene, operations=[Progress("ring", enabled=False, stream=stream)])
+    text = stream.getvalue()
+    assert "ms/step on cpu; estimated wall time" in text and "for 400 steps" in text
