@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import warp as wp
 
-from bead_model.flows import PoiseuilleFlow
 from bead_model.mobility import Oseen
 from bead_model.particles import build_capsule
-from bead_model.solver import BeadSolver
+from validation.measure import fit_drift
+from validation.runner import run
+from validation.scene import scene_from_dict
 
 D = 60.0
 FG = -0.1   # larger than the paper's -0.01 so that the F_g-driven drift dominates the
@@ -19,18 +20,27 @@ U0 = 0.05   # (F_g-independent) flow-curvature drift towards the centre, which s
 A = 0.5     # bead radius: the Oseen matrix of this mesh is positive definite (see below)
 
 
-def _capsule(G, device="cpu"):
+def _scene(G, n_steps, dt, xc, u0=None, walls="none"):
     # R = 6.64 for N = 162, b = 2 (the paper's capsule size with a coarser mesh)
-    return build_capsule(162, 2.0, shear_modulus=G, bending=G, volume_modulus=3.0,
-                         external_force=(0.0, FG, 0.0), device=device)
+    return scene_from_dict({
+        "domain": {"walls": walls, "d": D},
+        "flow": {"kind": "none"} if u0 is None else {"kind": "poiseuille", "u0": u0},
+        "particle": {"kind": "capsule", "n_vertices": 162, "edge_length": 2.0, "shear_modulus": G,
+                     "bending": G, "volume_modulus": 3.0, "bead_radius": A, "center": [xc, 0.0, 0.0]},
+        "external_force": {"F_g": FG},
+        "solver": {"kind": "bead", "integrator": "euler", "dt": dt},
+        "run": {"steps": n_steps}, "output": {"every": n_steps // 40}, "device": "cpu"})
+
+
+def _fitted_drift(scene):
+    """v_x of the centre of mass: linear fit of x_c(t) over the second half of the run (the run
+    through the one simulation interface, validation.runner.run)."""
+    traj = run(scene)
+    return fit_drift(traj.time, traj.center_of_mass[:, 0], start=20, n_blocks=4, warn=False).v
 
 
 def _drift(G, u0, xc, n_steps, dt):
-    """v_x of the centre of mass: linear fit of x_c(t) over the second half of the run."""
-    solver = BeadSolver(_capsule(G), Oseen(A), PoiseuilleFlow(u0, D), "euler")
-    _, traj = solver.run(solver.new_state(offset=(xc, 0.0, 0.0)), n_steps, dt, output_every=n_steps // 20)
-    arr = traj.as_arrays()
-    return np.polyfit(arr["time"][10:], arr["center_of_mass"][10:, 0], 1)[0]
+    return _fitted_drift(_scene(G, n_steps, dt, xc, u0))
 
 
 def _analytic(G, u0, xc):
@@ -94,16 +104,14 @@ def test_soft_capsule_sedimenting_along_wall_drifts_away(side):
     """A capsule sedimenting parallel to one no-slip wall (Blake, quiescent fluid, h = 12 = 1.8 R)
     drifts away from the wall; a 100x stiffer one drifts 30x less (paper: softer capsules
     sedimenting next to a wall drift away faster; a rigid sphere does not, by reversibility)."""
-    from bead_model.mobility import Blake, lower_wall, upper_wall
-
-    wall = lower_wall(D) if side == "lower" else upper_wall(D)
+    # one wall at x = -d; the upper case mirrors the scene (the wall at x = +d of the mirror image)
     away = 1.0 if side == "lower" else -1.0
     v = {}
     for G, n_steps, dt in [(0.1, 2000, 0.25), (10.0, 1000, 0.005)]:
-        solver = BeadSolver(_capsule(G), Blake(A, 1.0, wall), None, "euler")
-        st = solver.new_state(offset=(wall.position + wall.fluid_side * 12.0, 0.0, 0.0))
-        _, traj = solver.run(st, n_steps, dt, output_every=n_steps // 20)
-        arr = traj.as_arrays()
-        v[G] = away * np.polyfit(arr["time"][10:], arr["center_of_mass"][10:, 0], 1)[0]
+        if side == "lower":
+            scene = _scene(G, n_steps, dt, -D + 12.0, walls="one")
+        else:
+            scene = _scene(G, n_steps, dt, D - 12.0, walls="two")
+        v[G] = away * _fitted_drift(scene)
     assert v[0.1] > 0.0
     assert abs(v[10.0]) < v[0.1] / 30.0
