@@ -35,6 +35,21 @@ VARIANT_STYLE = {
 }
 
 
+def save_figure(fig, out_dir, stem: str) -> dict:
+    """Write ``fig`` as ``<out_dir>/<stem>.png`` and ``.pdf`` (atomically) and close it; returns
+    {"png": path, "pdf": path}."""
+    import matplotlib.pyplot as plt
+
+    paths = {}
+    for ext in ("png", "pdf"):
+        path = Path(out_dir) / f"{stem}.{ext}"
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=130, format=ext)
+        paths[ext] = path
+    plt.close(fig)
+    return paths
+
+
 #: sweep keys that set the external force (excluded from the grouping of +-F_g pairs)
 FORCE_KEYS = ("force_sign", "external_force.F_g")
 
@@ -178,13 +193,7 @@ def comparison_figure(out: Path, pairs: list[dict], scene: dict, title: str = ""
             transform=ax.transAxes, fontsize=7, va="bottom", ha="right",
             bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8})
     ax.legend(fontsize=7, loc="upper left")
-    paths = {}
-    for ext in ("png", "pdf"):
-        with atomic_path(out / f"comparison.{ext}") as tmp:
-            fig.savefig(tmp, dpi=130, format=ext)
-        paths[ext] = out / f"comparison.{ext}"
-    plt.close(fig)
-    return paths
+    return save_figure(fig, out, "comparison")
 
 
 def campaign_report(campaign, result, device: str, stream=None) -> dict:
@@ -235,14 +244,7 @@ def curves_report(campaign, result, device: str, stream=None) -> dict:
     ax.set_ylabel(opts.get("ylabel", yk))
     ax.set_title(f"{campaign.name}: {campaign.description}", fontsize=9)
     ax.legend(fontsize=6)
-    out = Path(result.output_dir)
-    paths = {}
-    for ext in ("png", "pdf"):
-        with atomic_path(out / f"curves.{ext}") as tmp:
-            fig.savefig(tmp, dpi=130, format=ext)
-        paths[ext] = out / f"curves.{ext}"
-    plt.close(fig)
-    return {"paths": paths}
+    return {"paths": save_figure(fig, result.output_dir, "curves")}
 
 
 def trajectories_report(campaign, result, device: str, stream=None) -> dict:
@@ -274,11 +276,4 @@ def trajectories_report(campaign, result, device: str, stream=None) -> dict:
     ax.set_ylabel("x_c / d")
     ax.set_title(f"{campaign.name}: {campaign.description}", fontsize=9)
     ax.legend(fontsize=6)
-    out = Path(result.output_dir)
-    paths = {}
-    for ext in ("png", "pdf"):
-        with atomic_path(out / f"trajectories.{ext}") as tmp:
-            fig.savefig(tmp, dpi=130, format=ext)
-        paths[ext] = out / f"trajectories.{ext}"
-    plt.close(fig)
-    return {"paths": paths}
+    return {"paths": save_figure(fig, result.output_dir, "trajectories")}
