@@ -13,7 +13,7 @@ limit() { local secs=$1; shift; timeout --signal=INT "$secs" "$@"; echo "rc=$? f
 budget=${GPU_VALIDATION_SECONDS:-540}
 start=$(date +%s)
 left() { echo $(( budget - ($(date +%s) - start) )); }
-for c in comparison_quick shear_cross_check fig4_sedimentation_wall fig5_walls_poiseuille fig3_unbounded_poiseuille; do
+for c in comparison_quick fig6_equilibrium fig6a_trajectories upstream_threshold fig4_sedimentation_wall fig5_walls_poiseuille shear_cross_check fig3_unbounded_poiseuille; do
   l=$(left); [ "$l" -gt 20 ] || break
   echo "== $c ($l s left)" | tee -a "$OUT/log.txt"
   limit "$l" python3 -m validation campaign "campaigns/$c.toml" --device cuda:0 --no-progress 2>&1 \

@@ -277,3 +277,63 @@ def trajectories_report(campaign, result, device: str, stream=None) -> dict:
     ax.set_title(f"{campaign.name}: {campaign.description}", fontsize=9)
     ax.legend(fontsize=6)
     return {"paths": save_figure(fig, result.output_dir, "trajectories")}
+
+
+def equilibrium_report(campaign, result, device: str, stream=None) -> dict:
+    """x_eq from the zero crossings of sampled v_m(x_c) curves: one curve per combination of the
+    sweep keys other than ``x_over_d``; per curve the first stable zero
+    (:func:`validation.measure.equilibrium_position`), x_eq = 0 when v_m < 0 at every sampled
+    x_c > 0 (the centre is the stable position), NaN (printed "wall") when v_m > 0 at the largest
+    sampled x_c (the particle drifts to the wall). Options (``[report]``): ``x`` the sweep key
+    on the figure's abscissa (default "flow.u0"), ``group`` the key of the separate curves
+    (default "external_force.F_g"). Writes ``equilibrium.csv`` and ``equilibrium.png``/``.pdf``."""
+    import sys
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .measure import zero_crossings
+
+    stream = stream or sys.stdout
+    opts = dict(getattr(campaign, "report_options", {}) or {})
+    xk, gk = opts.get("x", "flow.u0"), opts.get("group", "external_force.F_g")
+    curves: dict[tuple, list] = {}
+    for r in result.rows:
+        if r.get("status") == "ok":
+            curves.setdefault((r[gk], r[xk]), []).append(r)
+    recs = []
+    for (g, xv), sel in sorted(curves.items()):
+        sel.sort(key=lambda r: r["x_mean_over_d"])
+        x = np.array([r["x_mean_over_d"] for r in sel])
+        v = np.array([r["vm"] for r in sel])
+        se = np.array([r["vm_se"] for r in sel])
+        stable = [z for z in (zero_crossings(x, v, se) if len(x) > 1 else []) if z[2]]
+        if stable:
+            x_eq, x_se, how = stable[0][0], stable[0][1], "zero crossing"
+        elif np.all(v < 0):
+            x_eq, x_se, how = 0.0, 0.0, "centre (v_m < 0 everywhere)"
+        elif v[-1] > 0:
+            x_eq, x_se, how = math.nan, math.nan, "wall (v_m > 0 at the largest x_c)"
+        else:
+            x_eq, x_se, how = math.nan, math.nan, "no stable zero"
+        recs.append({gk: g, xk: xv, "x_eq_over_d": x_eq, "x_eq_se": x_se, "how": how, "n": len(x)})
+    lines = [f"{gk:>20} {xk:>10} {'x_eq/d':>8} {'se':>7}  how"]
+    lines += [f"{r[gk]:>20} {r[xk]:>10} {r['x_eq_over_d']:8.3f} {r['x_eq_se']:7.3f}  {r['how']}" for r in recs]
+    print("\n".join(lines), file=stream)
+    out = Path(result.output_dir)
+    cols = [gk, xk, "x_eq_over_d", "x_eq_se", "how", "n"]
+    write_text_atomic(out / "equilibrium.csv", ",".join(cols) + "\n" + "\n".join(
+        ",".join(str(r[c]) for c in cols) for r in recs) + "\n")
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), constrained_layout=True)
+    for g in dict.fromkeys(r[gk] for r in recs):
+        sel = [r for r in recs if r[gk] == g]
+        ax.errorbar([r[xk] for r in sel], [r["x_eq_over_d"] for r in sel], yerr=[r["x_eq_se"] for r in sel],
+                    marker="o", capsize=3, label=f"{gk} = {g}")
+    ax.set_xlabel(opts.get("xlabel", xk))
+    ax.set_ylabel("x_eq / d")
+    ax.set_ylim(-0.05, 1.0)
+    ax.set_title(f"{campaign.name}: {campaign.description}", fontsize=8)
+    ax.legend(fontsize=7)
+    return {"paths": save_figure(fig, out, "equilibrium") | {"csv": out / "equilibrium.csv"}, "records": recs}
