@@ -141,20 +141,26 @@ def _calibrate(device, work, target_seconds: float, max_calls: int = 1 << 16) ->
         calls *= 4
 
 
-def _step_pair(solver: FluidSolver, a, b, use_graph: bool):
-    """A callable advancing a -> b -> a (a captured CUDA graph on the GPU)."""
+GRAPH_PAIRS = 8
+"""Pairs of steps per captured CUDA graph in the timed loops (as :attr:`IBMSolver.graph_pairs`)."""
+
+
+def _step_pair(solver: FluidSolver, a, b, use_graph: bool, pairs: int = 1):
+    """A callable advancing ``pairs`` times a -> b -> a (a captured CUDA graph on the GPU)."""
     if use_graph:
         solver.step(a, b)  # record the launches, load the module
         solver.step(b, a)
         with wp.ScopedCapture(device=solver.model.device) as capture:
-            solver.step(a, b)
-            solver.step(b, a)
+            for _ in range(pairs):
+                solver.step(a, b)
+                solver.step(b, a)
         graph = capture.graph
         return lambda: wp.capture_launch(graph)
 
     def pair():
-        solver.step(a, b)
-        solver.step(b, a)
+        for _ in range(pairs):
+            solver.step(a, b)
+            solver.step(b, a)
 
     return pair
 
@@ -205,13 +211,14 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=("float32", "fl
                                force_field=force_field, dtype=prec, device=str(dev))
             solver = FluidSolver(model, block_dim=block_dim, lean=lean, min_blocks=min_blocks)
             a, b = solver.state_pair()
-            pair = _step_pair(solver, a, b, dev.is_cuda)
+            k = GRAPH_PAIRS if steps is None and dev.is_cuda else 1
+            pair = _step_pair(solver, a, b, dev.is_cuda, k)
             if steps is None:
                 calls = _calibrate(dev, pair, target_seconds / repeats)
             else:
                 calls = max(1, (int(steps) + 1) // 2)
             seconds = _median_seconds(dev, pair, calls, repeats)
-            nsteps = 2 * calls
+            nsteps = 2 * k * calls
             bytes_per_cell = 2 * 19 * _ITEMSIZE[prec]
             mlups = model.ncell * nsteps / seconds / 1e6
             bandwidth = mlups * 1e6 * bytes_per_cell
@@ -453,7 +460,8 @@ def main(argv=None) -> int:
         f"`{cmd.strip()}`.\n"
         f"Copy bandwidth (device-to-device, read + write, best of 10): {copy_bw / 1e9:.1f} GB/s. Poiseuille channel, "
         f"{args.collision.upper()}, walls at x = +-nx/2, two lattices; MLUPS = median of {rows[0]['repeats']} "
-        f"repeats of graph replays (device events).\n\n"
+        f"repeats of CUDA-graph replays ({2 * GRAPH_PAIRS} steps per graph on CUDA; the coupled step likewise, "
+        f"IBMSolver.run), device events.\n\n"
     )
     text = header + "## Fluid step\n\n" + table
     if coupled:

@@ -279,10 +279,21 @@ class IBMSolver:
             launch.launch()
         s_out.fluid.step = s_in.fluid.step + 1
 
+    graph_pairs = 8
+    """Pairs of steps per CUDA graph replayed by :meth:`run` (besides a one-pair graph for the rest)."""
+
+    def _capture(self, cur: IBMState, nxt: IBMState, pairs: int):
+        with wp.ScopedCapture(device=self.device) as cap:
+            for _ in range(pairs):
+                self._step_kernels(cur, nxt)
+                self._step_kernels(nxt, cur)
+        return cap.graph
+
     def run(self, state_a: IBMState, state_b: IBMState, n_steps: int) -> IBMState:
         """Advance ``n_steps`` steps, ping-ponging between two states; returns the state holding the
-        result. On CUDA with ``use_graph``, pairs of steps are replayed from a CUDA graph captured on
-        first use (no host synchronisation inside the loop; steps are counted on the host)."""
+        result. On CUDA with ``use_graph``, pairs of steps are replayed from CUDA graphs captured on
+        first use (``graph_pairs`` pairs per replay, one pair for the rest; no host synchronisation
+        inside the loop; steps are counted on the host)."""
         if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
             raise ValueError(f"IBMSolver.run: n_steps must be an int >= 0, got {n_steps!r}")
         cur, nxt = state_a, state_b
@@ -300,21 +311,24 @@ class IBMSolver:
         if self.device.is_cuda and self.use_graph and pairs > 0:
             key = self._key(cur, nxt) + self._key(nxt, cur)
             entry = self._graphs.get(key)
-            graph = None if entry is None else entry[0]
-            if graph is None:
+            if entry is None:
                 if len(self._graphs) >= 4:
                     self._graphs.clear()
                 # warm up outside the capture (module loading, recorded launches of the fluid)
                 self._step_kernels(cur, nxt)
                 self._step_kernels(nxt, cur)
                 pairs -= 1
-                with wp.ScopedCapture(device=self.device) as cap:
-                    self._step_kernels(cur, nxt)
-                    self._step_kernels(nxt, cur)
-                graph = cap.graph
-                self._graphs[key] = (graph, cur, nxt)  # the states stay alive with their graph
+                entry = [self._capture(cur, nxt, 1), None, cur, nxt]  # the states stay alive with their graphs
+                self._graphs[key] = entry
+            k = self.graph_pairs
+            if pairs >= k > 1:
+                if entry[1] is None:
+                    entry[1] = self._capture(cur, nxt, k)
+                for _ in range(pairs // k):
+                    wp.capture_launch(entry[1])
+                pairs %= k
             for _ in range(pairs):
-                wp.capture_launch(graph)
+                wp.capture_launch(entry[0])
         else:
             for _ in range(pairs):
                 self._step_kernels(cur, nxt)

@@ -290,7 +290,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         box_force: wp.array(dtype=Any),  # IBM: box-local spread force (zeroed here after reading)
         flags: wp.array(dtype=wp.int32),  # IBM interior: 1 on enclosed nodes (box-local)
         count: wp.array(dtype=wp.int32),  # IBM interior: number of enclosed nodes
-        boxinfo: wp.array(dtype=wp.int32),  # IBM: box origin (0:3), previous box origin (3:6), valid (6)
+        boxinfo: wp.array(dtype=wp.vec4i),  # IBM: [0] box origin, [1] previous box origin + valid flag
         box: wp.vec3i,  # IBM: box size
         interior: wp.vec3d,  # IBM interior: total interior force F_g
         counter: Any,  # IBM: uniform counter force (zero if none)
@@ -313,6 +313,40 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             ox_m = wp.where(i == nx - 1, (1 - nx) * syz, syz)
         at_lo = i == 0
         at_hi = i == nx - 1
+
+        lidx = int(-1)
+        in_prev = int(0)
+        field = counter
+        if wp.static(ibm != 0):
+            # first, so that these loads overlap the populations' (a dependent load after the pull
+            # would lengthen every thread's life): box-local index of this node (box origin from the
+            # device, periodic axes stored wrapped), its force, the previous step's box
+            b0 = boxinfo[0]
+            b1 = boxinfo[1]
+            li = i - b0[0]
+            if wp.static(x_periodic):
+                li = wp.where(li < 0, li + nx, li)
+            lj = j - b0[1]
+            lj = wp.where(lj < 0, lj + ny, lj)
+            lk = k - b0[2]
+            lk = wp.where(lk < 0, lk + nz, lk)
+            if li >= 0 and li < box[0] and lj < box[1] and lk < box[2]:
+                lidx = (lj * box[2] + lk) * box[0] + li
+                fb = box_force[lidx]
+                if wp.static(ibm == 2):
+                    if flags[lidx] == 1:
+                        fb = fb + type(fb)(interior / wp.float64(count[0]))
+                field = fb + counter
+            elif b1[3] != 0:
+                pi = i - b1[0]
+                if wp.static(x_periodic):
+                    pi = wp.where(pi < 0, pi + nx, pi)
+                pj = j - b1[1]
+                pj = wp.where(pj < 0, pj + ny, pj)
+                pk = k - b1[2]
+                pk = wp.where(pk < 0, pk + nz, pk)
+                if pi >= 0 and pi < box[0] and pj < box[1] and pk < box[2]:
+                    in_prev = 1
 
         fl = wp.vector(length=19, dtype=f_in.dtype)
         for q in range(wp.static(19)):
@@ -359,41 +393,11 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         rho = type(om_p)(1.0) + drho
         inv_rho = type(om_p)(1.0) / rho
         mom = momentum(fl)
-        lidx = int(-1)
         if wp.static(forcing):
             F = g
             if wp.static(has_field and ibm == 0):
                 F = F + force[c]
             if wp.static(ibm != 0):
-                # box-local index of this node (periodic axes: box origin stored wrapped)
-                li = i - boxinfo[0]
-                if wp.static(x_periodic):
-                    li = wp.where(li < 0, li + nx, li)
-                lj = j - boxinfo[1]
-                lj = wp.where(lj < 0, lj + ny, lj)
-                lk = k - boxinfo[2]
-                lk = wp.where(lk < 0, lk + nz, lk)
-                field = counter
-                if li >= 0 and li < box[0] and lj < box[1] and lk < box[2]:
-                    lidx = (lj * box[2] + lk) * box[0] + li
-                    fb = box_force[lidx]
-                    box_force[lidx] = type(fb)()
-                    if wp.static(ibm == 2):
-                        if flags[lidx] == 1:
-                            fb = fb + type(fb)(interior / wp.float64(count[0]))
-                    field = fb + counter
-                    force[c] = field
-                elif boxinfo[6] != 0:
-                    # previous step's box: back to the uniform part
-                    pi = i - boxinfo[3]
-                    if wp.static(x_periodic):
-                        pi = wp.where(pi < 0, pi + nx, pi)
-                    pj = j - boxinfo[4]
-                    pj = wp.where(pj < 0, pj + ny, pj)
-                    pk = k - boxinfo[5]
-                    pk = wp.where(pk < 0, pk + nz, pk)
-                    if pi >= 0 and pi < box[0] and pj < box[1] and pk < box[2]:
-                        force[c] = counter
                 F = F + field
             u = (mom + type(om_p)(0.5) * F) * inv_rho
             post = wp.static(collide_fn)(fl, drho, u, F, om_p, om_m)
@@ -407,7 +411,11 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             u_out[c] = u
         if wp.static(ibm != 0):
             if lidx >= 0:
+                box_force[lidx] = type(field)()
+                force[c] = field
                 u_out[lidx] = u
+            elif in_prev != 0:
+                force[c] = counter  # previous step's box: back to the uniform part
 
     name = "stream_collide" if ibm == IBM_NONE else "stream_collide_ibm_box"
     return wp.kernel(stream_collide, enable_backward=False, module="unique", name=name,
@@ -501,6 +509,12 @@ def _empty_int(model: FluidModel) -> wp.array:
     return model._empty_int
 
 
+def _empty_vec4i(model: FluidModel) -> wp.array:
+    if getattr(model, "_empty_vec4i", None) is None:
+        model._empty_vec4i = wp.empty(0, dtype=wp.vec4i, device=model.device)
+    return model._empty_vec4i
+
+
 def _launch_bounds(model: FluidModel, block_dim: int, min_blocks: int | None):
     return None if not min_blocks else (int(block_dim), int(min_blocks))
 
@@ -551,7 +565,7 @@ def eval_stream_collide(
             model.vec3(*model.body_force),
             T(model.rho0 * model.wall_velocity[0]),  # the kernel takes the wall momentum rho_w u_w
             T(model.rho0 * model.wall_velocity[1]),
-            _empty_vec(model), ei, ei, ei, wp.vec3i(0, 0, 0), wp.vec3d(0.0, 0.0, 0.0), model.vec3(),
+            _empty_vec(model), ei, ei, _empty_vec4i(model), wp.vec3i(0, 0, 0), wp.vec3d(0.0, 0.0, 0.0), model.vec3(),
         ],
         device=model.device,
         record_cmd=record_cmd,
@@ -582,7 +596,7 @@ def record_ibm_stream_collide(
     Args:
         box_force, u_box: box-local (bx*by*bz,) vec3 arrays of the model precision, index
             ``(jj * bz + kk) * bx + ii``.
-        boxinfo: int32 device array (box origin, previous box origin, valid flag; see
+        boxinfo: vec4i device array (box origin, previous box origin and valid flag; see
             :mod:`lbib.ibm.fused`).
         box: (bx, by, bz).
         counter: uniform force density added everywhere (3 floats).

@@ -58,9 +58,12 @@ _SENT = 1 << 30
 _SUPPORTED = ("neo_hookean", "dihedral_bending", "volume", "area", "external_force")
 """Particle force terms that K1/K2 evaluate themselves (others: ``particle.compute_forces``)."""
 
-# boxinfo layout (int32): 0:3 box origin as the fluid kernel reads it (periodic axes wrapped into
-# [0, n)), 3:6 the previous step's, 6 previous valid, 8:11 box origin (unwrapped node index)
-BOXINFO_SIZE = 12
+# boxinfo layout (vec4i): [0] box origin as the fluid kernel reads it (periodic axes wrapped into
+# [0, n)), [1] the previous step's and (w) whether it is valid, [2] box origin (unwrapped node index)
+BOXINFO_SIZE = 3
+BLOCK = 32
+"""Threads per block of K1, K2, K4: a few hundred vertices spread over as many SMs as possible
+(their atomics and gathers are limited per SM, not by the memory system)."""
 
 
 def box_size(geometry, max_extent: float) -> tuple[int, int, int]:
@@ -90,6 +93,19 @@ def local_index(i: int, lo: int, n: int, bounded: int):
 
 
 @wp.func
+def pick4(w: wp.vec4d, i: int):
+    """``w[i]`` for a run-time ``i`` without a local-memory copy of ``w``."""
+    r = w[3]
+    if i == 0:
+        r = w[0]
+    elif i == 1:
+        r = w[1]
+    elif i == 2:
+        r = w[2]
+    return r
+
+
+@wp.func
 def bbox_add(bbox: wp.array(dtype=wp.int32), p: wp.vec3d):
     """Reduce the node-index position ``p`` into the integer bounding box."""
     for a in range(3):
@@ -103,7 +119,7 @@ def bbox_add(bbox: wp.array(dtype=wp.int32), p: wp.vec3d):
 # ------------------------------------------------------------------------------------------------
 @wp.kernel(enable_backward=False, name="ibm_refresh")
 def _refresh_kernel(bbox: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.float64),
-                    count: wp.array(dtype=wp.int32), boxinfo: wp.array(dtype=wp.int32),
+                    count: wp.array(dtype=wp.int32), boxinfo: wp.array(dtype=wp.vec4i),
                     acc: wp.array(dtype=Any), box_force: wp.array(dtype=Any),
                     toggles: wp.array(dtype=wp.int32)):
     t = wp.tid()
@@ -114,7 +130,7 @@ def _refresh_kernel(bbox: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.floa
         sums[0] = wp.float64(0.0)
         sums[1] = wp.float64(0.0)
         count[0] = 0
-        boxinfo[6] = 0
+        boxinfo[1] = wp.vec4i(0, 0, 0, 0)
     if t < acc.shape[0]:
         acc[t] = acc.dtype()
     if t < box_force.shape[0]:
@@ -297,12 +313,14 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
 # ------------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
 def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool):
-    """K2 for the delta kernel ``kid`` and one set of terms."""
+    """K2 for the delta kernel ``kid`` and one set of terms: ``width`` threads per vertex (one per
+    x plane of its stencil; each evaluates the vertex force, the first one stores it), then one
+    thread per node column of the box."""
     width = KERNEL_WIDTHS[kid]
 
     def finish(
         positions: wp.array(dtype=wp.vec3d),
-        acc: wp.array(dtype=Any),  # membrane forces of K1 (zeroed here after reading)
+        acc: wp.array(dtype=Any),  # membrane forces of K1 (zeroed by K4)
         forces: wp.array(dtype=Any),  # out: total vertex force (particle precision)
         tris: wp.array(dtype=wp.vec3i),
         vt_off: wp.array(dtype=wp.int32),  # CSR vertex -> (triangle, corner), triangles ascending
@@ -315,7 +333,7 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool):
         a0: wp.float64,
         f_each: Any,
         bbox_in: wp.array(dtype=wp.int32),
-        boxinfo: wp.array(dtype=wp.int32),
+        boxinfo: wp.array(dtype=wp.vec4i),
         marker_lo: wp.array(dtype=wp.int32),
         box_force: wp.array(dtype=Any),
         toggles: wp.array(dtype=wp.int32),
@@ -332,22 +350,19 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool):
         lo1 = box_lo(bbox_in, 1, n[1], box[1], 0)
         lo2 = box_lo(bbox_in, 2, n[2], box[2], 0)
         if t == 0:
-            boxinfo[0] = lo0
+            f0 = lo0
             if x_bounded == 0:
-                boxinfo[0] = wrap_index(lo0, n[0])
-            boxinfo[1] = wrap_index(lo1, n[1])
-            boxinfo[2] = wrap_index(lo2, n[2])
-            boxinfo[8] = lo0
-            boxinfo[9] = lo1
-            boxinfo[10] = lo2
+                f0 = wrap_index(lo0, n[0])
+            boxinfo[0] = wp.vec4i(f0, wrap_index(lo1, n[1]), wrap_index(lo2, n[2]), 0)
+            boxinfo[2] = wp.vec4i(lo0, lo1, lo2, 0)
             if wp.static(interior):
                 marker_lo[0] = lo0
                 marker_lo[1] = lo1
                 marker_lo[2] = lo2
-        if t < n_vert:
-            v = t
+        if t < n_vert * width:
+            v = t // width
+            ia = t - v * width
             fv = acc[v]
-            acc[v] = acc.dtype()
             if wp.static(vol):
                 # bead_model.particles.conservation._volume_force_kernel, gathered per vertex
                 s = -kv_over_v0 * type(kv_over_v0)(sums[0] - v0) / type(kv_over_v0)(6.0)
@@ -382,27 +397,27 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool):
                         fv = fv + wp.cross(a - b, nhat) * sa
             if wp.static(ext):
                 fv = fv + f_each
-            forces[v] = fv
-            # lbib.ibm.spread.spread_forces_kernel into the box
+            if ia == 0:
+                forces[v] = fv
+            # lbib.ibm.spread.spread_forces_kernel into the box, x plane ia of the stencil
             pos = positions[v] - origin
             bx, wx = axis_stencil(wp.static(kid), pos[0], n[0], x_bounded)
             by, wy = axis_stencil(wp.static(kid), pos[1], n[1], 0)
             bz, wz = axis_stencil(wp.static(kid), pos[2], n[2], 0)
             fd = wp.vec3d(fv)
-            for ia in range(wp.static(width)):
-                wa = wx[ia]
-                li = local_index(bx + ia, lo0, n[0], x_bounded)
-                if wa > wp.float64(0.0) and li >= 0 and li < box[0]:
-                    for ib in range(wp.static(width)):
-                        lj = local_index(by + ib, lo1, n[1], 0)
-                        wab = wa * wy[ib]
-                        for ic in range(wp.static(width)):
-                            lk = local_index(bz + ic, lo2, n[2], 0)
-                            if lj < box[1] and lk < box[2]:
-                                wp.atomic_add(box_force, (lj * box[2] + lk) * box[0] + li,
-                                              box_force.dtype(fd * (wab * wz[ic])))
+            wa = pick4(wx, ia)
+            li = local_index(bx + ia, lo0, n[0], x_bounded)
+            if wa > wp.float64(0.0) and li >= 0 and li < box[0]:
+                for ib in range(wp.static(width)):
+                    lj = local_index(by + ib, lo1, n[1], 0)
+                    wab = wa * wy[ib]
+                    for ic in range(wp.static(width)):
+                        lk = local_index(bz + ic, lo2, n[2], 0)
+                        if lj < box[1] and lk < box[2]:
+                            wp.atomic_add(box_force, (lj * box[2] + lk) * box[0] + li,
+                                          box_force.dtype(fd * (wab * wz[ic])))
         if wp.static(interior):
-            col = t - n_vert
+            col = t - n_vert * width
             if col >= 0 and col < box[1] * box[2]:
                 # lbib.ibm.inside._parity_kernel, loads in chunks of 8
                 run = int(0)
@@ -441,8 +456,9 @@ def move_kernel(kid: int, ab2: bool):
         pos_out: wp.array(dtype=wp.vec3d),
         vel_out: wp.array(dtype=wp.vec3d),
         vel_prev: wp.array(dtype=wp.vec3d),
+        facc: wp.array(dtype=Any),  # K1's membrane force accumulator: zeroed for the next step
         u_box: wp.array(dtype=Any),
-        boxinfo: wp.array(dtype=wp.int32),
+        boxinfo: wp.array(dtype=wp.vec4i),
         bbox_out: wp.array(dtype=wp.int32),
         sums: wp.array(dtype=wp.float64),
         origin: wp.vec3d,
@@ -453,15 +469,15 @@ def move_kernel(kid: int, ab2: bool):
     ):
         v = wp.tid()
         if v == 0:
-            boxinfo[3] = boxinfo[0]
-            boxinfo[4] = boxinfo[1]
-            boxinfo[5] = boxinfo[2]
-            boxinfo[6] = 1
+            b0 = boxinfo[0]
+            boxinfo[1] = wp.vec4i(b0[0], b0[1], b0[2], 1)
             sums[0] = wp.float64(0.0)
             sums[1] = wp.float64(0.0)
-        lo0 = boxinfo[8]
-        lo1 = boxinfo[9]
-        lo2 = boxinfo[10]
+        facc[v] = facc.dtype()
+        b2 = boxinfo[2]
+        lo0 = b2[0]
+        lo1 = b2[1]
+        lo2 = b2[2]
         x = pos_in[v]
         pos = x - origin
         bx, wx = axis_stencil(wp.static(kid), pos[0], n[0], x_bounded)
@@ -528,7 +544,7 @@ class FusedStep:
         T = p.dtype
         self.acc = wp.zeros(p.n_vertices, dtype=self.vec, device=d)
         self.sums = wp.zeros(2, dtype=wp.float64, device=d)
-        self.boxinfo = wp.zeros(BOXINFO_SIZE, dtype=wp.int32, device=d)
+        self.boxinfo = wp.zeros(BOXINFO_SIZE, dtype=wp.vec4i, device=d)
         self.box_force = wp.zeros(nbox, dtype=model.vec3, device=d)
         self.u_box = wp.zeros(nbox, dtype=model.vec3, device=d)  # finite everywhere, always
         self.toggles = wp.zeros(nbox if s.marker is not None else 0, dtype=wp.int32, device=d)
@@ -625,14 +641,15 @@ class FusedStep:
         launches = [wp.launch(k1, dim=max(1, nt + nh), inputs=[
             s_in.positions, self.acc, self.tris, *self._neo_args, *self._dih_args, self.sums, bb_in, bb_out,
             self.count, self.overflow, self.toggles, origin, n, box, g.x_bounded, nt, nh],
-            device=d, record_cmd=True)]
+            device=d, record_cmd=True, block_dim=BLOCK)]
         ncol = self.box[1] * self.box[2] if interior else 0
         k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior)
-        launches.append(wp.launch(k2, dim=max(1, p.n_vertices + ncol), inputs=[
+        width = KERNEL_WIDTHS[s.kernel]
+        launches.append(wp.launch(k2, dim=max(1, width * p.n_vertices + ncol), inputs=[
             s_in.positions, self.acc, s._forces, self.tris, *self._csr, self.sums, *self._vol_args,
             *self._area_args, self._f_each, bb_in, self.boxinfo, self.marker_lo, self.box_force,
             self.toggles, self.flags, self.count, origin, n, box, g.x_bounded, p.n_vertices],
-            device=d, record_cmd=True))
+            device=d, record_cmd=True, block_dim=BLOCK))
         from ..fluid import record_ibm_stream_collide
         launches.append(record_ibm_stream_collide(
             model, s_in.fluid, s_out.fluid, self.box_force, self.u_box, self.boxinfo, self.box,
@@ -644,8 +661,9 @@ class FusedStep:
         vel_prev = s._vel_prev if ab2 else s_out.velocities
         if p.n_vertices > 0:
             launches.append(wp.launch(move_kernel(s.kernel, ab2), dim=p.n_vertices, inputs=[
-                s_in.positions, s_out.positions, s_out.velocities, vel_prev, self.u_box, self.boxinfo, bb_out,
-                self.sums, origin, n, box, g.x_bounded, int(ab2 and not first)], device=d, record_cmd=True))
+                s_in.positions, s_out.positions, s_out.velocities, vel_prev, self.acc, self.u_box, self.boxinfo,
+                bb_out, self.sums, origin, n, box, g.x_bounded, int(ab2 and not first)], device=d, record_cmd=True,
+                block_dim=BLOCK))
         return launches
 
     def pre_launch(self, s_in) -> None:
