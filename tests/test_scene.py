@@ -175,3 +175,48 @@ def test_every_shipped_scene_validates():
     assert scenes, "no scenes shipped"
     for path in scenes:
         load_scene(path)
+
+
+# --- refused before any step (issue: hard cases and bad input) --------------------------------
+LBM_CAPSULE = {
+    "domain": {"walls": "two", "d": 20, "length_y": 28, "length_z": 28},
+    "flow": {"kind": "poiseuille", "u0": 0.02},
+    "particle": {"kind": "capsule", "n_vertices": 162, "center": [8.0, 14.0, 14.0]},
+    "solver": {"kind": "lbm", "tau": 1.0},
+    "run": {"steps": 10},
+}
+
+
+@pytest.mark.parametrize("change, key, words", [
+    ({"solver": {"kind": "lbm", "tau": 0.5001}}, "solver.tau", "unstable"),
+    ({"domain": {"walls": "two", "d": 4, "length_y": 28, "length_z": 28},
+      "particle": {"kind": "capsule", "n_vertices": 162, "center": [0.0, 14.0, 14.0]}}, "particle.center", "past the wall"),
+    ({"particle": {"kind": "capsule", "n_vertices": 162, "center": [16.0, 14.0, 14.0]}}, "particle.center", "past the wall"),
+    ({"particle": {"kind": "capsule", "n_vertices": 162, "center": [8.0, 30.0, 14.0]}}, "particle.center", "outside the periodic box"),
+    ({"particle": {"kind": "capsule", "n_vertices": 162, "center": [8.0, 14.0, -1.0]}}, "particle.center", "outside the periodic box"),
+])
+def test_lbm_scenes_that_cannot_run_are_refused_naming_the_key(change, key, words):
+    """tau too close to 1/2 (nu -> 0), a membrane closer than one node to a wall (its delta-kernel
+    support reaches past it), a centre outside the periodic box: refused with the key and value."""
+    with pytest.raises(SceneError) as exc:
+        scene_from_dict({**LBM_CAPSULE, **change})
+    assert any(k == key and words in r for k, v, r in exc.value.problems), exc.value.problems
+    scene_from_dict(LBM_CAPSULE)  # the unchanged scene is fine
+
+
+def test_unreadable_scene_file_is_a_scene_error(tmp_path):
+    with pytest.raises(SceneError, match="cannot read the scene file"):
+        load_scene(tmp_path / "missing.toml")
+
+
+def test_cli_check_refuses_what_run_would_refuse(tmp_path, capsys):
+    """The capsule's default bead radius is fine, the paper's a = 0.4 is not: lbib check says so
+    (exit 2, key named) without running, as lbib run would before its first step."""
+    from validation.cli import main
+    f = tmp_path / "s.toml"
+    f.write_text('[domain]\nwalls = "none"\n[particle]\nkind = "capsule"\nbead_radius = 0.4\n'
+                 '[solver]\nkind = "bead"\n[run]\nsteps = 5\n')
+    assert main(["check", str(f)]) == 2
+    assert "particle.bead_radius = 0.4" in capsys.readouterr().err
+    assert main(["check", str(tmp_path / "nope.toml")]) == 2
+    assert "cannot read the scene file" in capsys.readouterr().err

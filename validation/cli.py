@@ -14,6 +14,9 @@ def _cmd_check(args) -> int:
 
     try:
         scene = load_scene(args.scene)
+        from .sims import preflight
+
+        preflight(scene)  # what run checks before its first step, checked here too
     except SceneError as exc:
         print(exc, file=sys.stderr)
         return 2

@@ -27,6 +27,11 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from lbib.fluid import MAX_LATTICE_SPEED  # the fluid model's own limit on |u| (lattice units)
 
+#: smallest accepted LBM relaxation time: below it nu < 1.7e-3 and BGK/TRT blow up at any flow
+MIN_TAU = 0.505
+#: least distance [nodes] between an LBM membrane (rest shape) and a wall
+WALL_GAP = 1.0
+
 
 
 class SceneError(ValueError):
@@ -415,11 +420,31 @@ def _lbm_errors(s: Scene) -> list[tuple[str, Any, str]]:
         if flow.gammadot is not None and abs(flow.gammadot) * dom.d > MAX_LATTICE_SPEED:
             errs.append(("flow.gammadot", flow.gammadot,
                          f"wall speed |gammadot| d = {abs(flow.gammadot) * dom.d:.4g} over {MAX_LATTICE_SPEED}"))
+    if sol.tau < MIN_TAU:
+        errs.append(("solver.tau", sol.tau,
+                     f"below {MIN_TAU}: nu = (tau - 1/2)/3 = {(sol.tau - 0.5) / 3:.2g}, the collision is "
+                     "unstable at any finite lattice speed"))
     if p is None:
         return errs
     # the particle (plus the delta kernel's support) must fit in the periodic extents
     R = p.radius()
     support = {"2pt": 1.0, "3pt": 1.5, "4pt": 2.0}[sol.delta]
+    # near a wall the kernel's nodes beyond it are dropped and the weights renormalised; closer
+    # than one node spacing the dropped part grows past ~10 % of the 4-point kernel's weight and
+    # the membrane meets the bounce-back links: refused
+    cx = p.center[0]
+    gap = dom.d - abs(cx) - R if dom.walls == "two" else (cx - R + dom.d if dom.walls == "one" else math.inf)
+    if gap < WALL_GAP:
+        errs.append(("particle.center", list(p.center),
+                     f"the membrane (radius {R:.4g}) at x = {cx:.4g} comes within {gap:.3g} < {WALL_GAP:g} node "
+                     f"of a wall (x = +-{dom.d:.4g}): its {sol.delta} IBM support reaches past the wall"))
+    for i, (axis, length) in enumerate((("y", dom.length_y), ("z", dom.length_z)), start=1):
+        if not 0.0 <= p.center[i] < length:
+            errs.append(("particle.center", list(p.center),
+                         f"{axis} = {p.center[i]:.4g} outside the periodic box [0, {length}) along {axis}"))
+    if dom.walls == "none" and dom.length_x is not None and not -dom.length_x / 2 <= cx < dom.length_x / 2:
+        errs.append(("particle.center", list(p.center),
+                     f"x = {cx:.4g} outside the periodic box [-{dom.length_x / 2:g}, {dom.length_x / 2:g})"))
     for axis, length in (("y", dom.length_y), ("z", dom.length_z)):
         if 2 * (R + support) >= length:
             errs.append((f"domain.length_{axis}", length,
@@ -484,7 +509,11 @@ def load_scene(path: str | Path) -> Scene:
     """Read and validate a TOML scene file. Raises :class:`SceneError` (every problem at once)."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError([("(file)", str(path), f"cannot read the scene file: {exc}")], str(path)) from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SceneError([("(file)", str(path), f"not valid TOML: {exc}")], str(path)) from None
     return scene_from_dict(data, source=str(path))

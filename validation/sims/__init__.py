@@ -86,6 +86,17 @@ def assemble(scene: Scene, device: str) -> Simulation:
     return LBMSimulation(scene, device)
 
 
+def preflight(scene: Scene) -> None:
+    """Every check a run makes before its first step, without stepping (``lbib check``): raises
+    :class:`validation.scene.SceneError` naming the key. The scene's own validation covers the LBM
+    (lattice speeds, tau, the particle and its IBM support inside the box); the bead model adds
+    the positivity of its mobility matrix."""
+    if scene.solver.kind == "bead" and scene.particle is not None:
+        from .bead import preflight as bead_preflight
+
+        bead_preflight(scene)
+
+
 def built_effects(sim: Simulation) -> list[str]:
     """The effects read back off a constructed simulation (for the "only declared effects" test)."""
     return sim.built_effects()

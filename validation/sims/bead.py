@@ -27,20 +27,13 @@ class BeadSimulation:
 
     def __init__(self, scene: Scene, device: str):
         from bead_model.flows import PoiseuilleFlow, ShearFlow
-        from bead_model.mobility import Blake, Oseen, channel_walls, lower_wall
         from bead_model.solver import BeadSolver
 
         self.scene = scene
         dom, sol, flow = scene.domain, scene.solver, scene.flow
         self.particle = build_particle(scene, device)
         self._v0 = reference_volume(self.particle)
-        a = scene.particle.bead_radius
-        mob = scene.resolved_mobility()
-        if mob == "oseen":
-            mobility = Oseen(a=a, eta=sol.eta)
-        else:
-            walls = channel_walls(dom.d) if dom.walls == "two" else [lower_wall(dom.d)]
-            mobility = Blake(a=a, eta=sol.eta, walls=walls)
+        mobility = build_mobility(scene)
         imposed = None
         if flow.kind == "poiseuille":
             imposed = PoiseuilleFlow(u0=flow.u0, d=dom.d)
@@ -125,6 +118,24 @@ class BeadSimulation:
         eff += [TERM_EFFECTS[n] for n in self.particle.term_names]
         eff.append("mobility:blake" if walls else "mobility:oseen")
         return eff
+
+
+def build_mobility(scene: Scene):
+    """The declared mobility: Oseen (unbounded) or Blake with the declared walls (one wall at
+    x = -d, or two at x = +-d by superposition); bead radius ``particle.bead_radius``, ``solver.eta``."""
+    from bead_model.mobility import Blake, Oseen, channel_walls, lower_wall
+
+    a, eta, dom = scene.particle.bead_radius, scene.solver.eta, scene.domain
+    if scene.resolved_mobility() == "oseen":
+        return Oseen(a=a, eta=eta)
+    walls = channel_walls(dom.d) if dom.walls == "two" else [lower_wall(dom.d)]
+    return Blake(a=a, eta=eta, walls=walls)
+
+
+def preflight(scene: Scene) -> None:
+    """What a bead run checks before its first step, without building a solver: the mobility of
+    the initial shape is positive definite (:func:`check_positive_mobility`, on the CPU)."""
+    check_positive_mobility(scene, build_mobility(scene), build_particle(scene, "cpu"))
 
 
 def smallest_mobility_eigenvalue(mobility, positions: np.ndarray, iterations: int = 80) -> float:

@@ -148,6 +148,11 @@ class LBMSimulation:
         x = self.positions()
         if not np.all(np.isfinite(x)):
             return False, "non-finite membrane vertex positions"
+        if self.ibm is not None:
+            try:  # the IBM's own checks: the interior-marking / force box has not overflowed
+                self.ibm.check(self.a)
+            except RuntimeError as exc:
+                return False, str(exc)
         return True, ""
 
     def mark_good(self) -> None:
