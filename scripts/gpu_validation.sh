@@ -13,11 +13,11 @@ limit() { local secs=$1; shift; timeout --signal=INT "$secs" "$@"; echo "rc=$? f
 budget=${GPU_VALIDATION_SECONDS:-540}
 start=$(date +%s)
 left() { echo $(( budget - ($(date +%s) - start) )); }
-for c in comparison_quick fig6_equilibrium fig6a_trajectories upstream_threshold fig4_sedimentation_wall fig5_walls_poiseuille shear_cross_check fig3_unbounded_poiseuille; do
+for c in ${GPU_CAMPAIGNS:-comparison_quick fig6_equilibrium fig6a_trajectories upstream_threshold fig4_sedimentation_wall fig5_walls_poiseuille shear_cross_check fig3_unbounded_poiseuille}; do
   l=$(left); [ "$l" -gt 20 ] || break
   echo "== $c ($l s left)" | tee -a "$OUT/log.txt"
   limit "$l" python3 -m validation campaign "campaigns/$c.toml" --device cuda:0 --no-progress 2>&1 \
     | grep -v "^Module " | tee -a "$OUT/log.txt" | tail -40
 done
-tar czf "$OUT/validation_gpu.tgz" $(find out -maxdepth 2 \( -name "*.csv" -o -name "*.png" -o -name "*.pdf" -o -name "campaign.h5" -o -name "comparison.h5" -o -name "campaign.json" \) 2>/dev/null) $(find out -maxdepth 4 -name result.json 2>/dev/null)
+tar czf "$OUT/validation_gpu_${GPU_TAG:-1}.tgz" $(find out -maxdepth 2 \( -name "*.csv" -o -name "*.png" -o -name "*.pdf" -o -name "campaign.h5" -o -name "comparison.h5" -o -name "campaign.json" \) 2>/dev/null) $(find out -maxdepth 4 -name result.json 2>/dev/null)
 ls -la "$OUT"

@@ -11,7 +11,7 @@
   mean position (the force-induced velocity along the flow);
 - ``x_mean`` and ``x_mean_over_d`` over the window, ``D_mean``, ``D_vertices_mean``, ``theta_mean``
   (shape deformation and inclination), ``Ca_local`` = gammadot(x_mean) eta R / G (G the surface
-  shear modulus; signed like gammadot; NaN for rings), ``volume_drift`` max |V/V0 - 1|;
+  shear modulus; for a ring the spring constant k; signed like gammadot), ``volume_drift`` max |V/V0 - 1|;
 - the analytic force-induced drift at x_mean (``vm_leading``, ``vm_spheroid``, ``vm_triaxial``,
   ``vm_leading_triaxial``;
   :mod:`validation.analytic`) for capsules;
@@ -109,8 +109,10 @@ def summarize(traj: Trajectory, scene: Scene) -> dict:
     eta = scene_viscosity(scene)
     x_mean = float(fit.x_mean)
     gd = local_shear_rate(scene, x_mean)
-    G = getattr(p, "shear_modulus", None)
-    ca = gd * eta * R / G if (p.kind == "capsule" and G) else math.nan
+    # Ca on the membrane's surface shear modulus (capsule), on the spring constant (ring; the paper
+    # defines no Ca for the ring: docs/conventions.md §1); both are forces per length
+    G = p.shear_modulus if p.kind == "capsule" else p.spring_k
+    ca = gd * eta * R / G if G else math.nan
     out = {
         "vm": float(fit.v), "vm_se": float(fit.stderr), "t_start": float(fit.t_start), "t_end": float(fit.t_end),
         "n_fit": int(fit.n), "vm_tau_int": float(fit.tau_int),
