@@ -19,5 +19,5 @@ for c in ${GPU_CAMPAIGNS:-comparison_quick fig6_equilibrium fig6a_trajectories u
   limit "$l" python3 -m validation campaign "campaigns/$c.toml" --device cuda:0 --no-progress 2>&1 \
     | grep -v "^Module " | tee -a "$OUT/log.txt" | tail -40
 done
-tar czf "$OUT/validation_gpu_${GPU_TAG:-1}.tgz" $(find out -maxdepth 2 \( -name "*.csv" -o -name "*.png" -o -name "*.pdf" -o -name "campaign.h5" -o -name "comparison.h5" -o -name "campaign.json" \) 2>/dev/null) $(find out -maxdepth 4 -name result.json 2>/dev/null)
+tar czf "$OUT/validation_gpu_${GPU_TAG:-1}.tgz" $(find out -maxdepth 2 \( -name "*.csv" -o -name "*.png" -o -name "*.pdf" -o -name "campaign.h5" -o -name "comparison.h5" -o -name "campaign.json" -o -name "history.json" -o -name "equilibrium.csv" \) 2>/dev/null) $(find out -maxdepth 4 -name result.json 2>/dev/null)
 ls -la "$OUT"

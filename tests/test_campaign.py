@@ -474,3 +474,15 @@ def test_profile_sweep_replaces_the_swept_values_on_that_device_kind(tmp_path):
     f.write_text(f.read_text().replace("[profile.cuda.sweep]\nx_over_d", "[profile.cuda.sweep]\ny_over_d"))
     with pytest.raises(CampaignError, match=r"profile.cuda.sweep.y_over_d"):
         load_campaign(f)
+
+
+def test_every_invocation_is_logged_with_device_and_wall_time(tmp_path):
+    """history.json keeps where and how long each part of a campaign ran: a first invocation runs
+    everything, a second one skips it all; both are recorded."""
+    import json
+    path = write_campaign(tmp_path, SWEEP)
+    res = run(path)
+    run(path)
+    hist = json.loads((res.output_dir / "history.json").read_text())
+    assert [(h["n_done"], h["n_skipped"], h["device"]) for h in hist] == [(6, 0, "cpu"), (0, 6, "cpu")]
+    assert hist[0]["device_name"] and hist[0]["wall_seconds"] > 0 and hist[0]["executor"] == "local"

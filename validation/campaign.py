@@ -34,6 +34,7 @@ import itertools
 import json
 import math
 import os
+import platform
 import re
 import shutil
 import socket
@@ -951,6 +952,39 @@ def _cleanup_temporaries(output_dir: Path) -> None:
             p.unlink()
 
 
+def device_name(device: str) -> str:
+    """A readable name of the device a campaign ran on: the GPU's name for CUDA, the CPU model
+    (from /proc/cpuinfo where there is one) and its core count for the CPU."""
+    if device_kind(device) == "cuda":
+        import warp as wp
+
+        return str(wp.get_device(device).name)
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model} ({os.cpu_count()} cores)"
+
+
+def _log_invocation(out: Path, **fields) -> None:
+    """Append this invocation (device and its name, host, executor, counts, wall time, finish time)
+    to ``<out>/history.json``: the record of where and how long each part of a campaign ran."""
+    from .io.atomic import write_text_atomic
+
+    path = out / "history.json"
+    try:
+        history = json.loads(path.read_text()) if path.exists() else []
+    except (OSError, ValueError):
+        history = []
+    history.append({**fields, "device_name": device_name(fields["device"]), "host": socket.gethostname(),
+                    "finished": datetime.now(timezone.utc).isoformat(timespec="seconds")})
+    write_text_atomic(path, json.dumps(history, indent=2, default=str) + "\n")
+
+
 def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", executor: str | None = None,
                  workers: int | None = None, scheduler: str | None = None, output: str | Path | None = None,
                  retry_failed: bool = False, progress: bool = True, report: bool = True) -> CampaignResult:
@@ -1036,6 +1070,8 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     wall = time.perf_counter() - t0
     print(f"campaign {campaign.name}: {n_done} run(s) done, {n_skipped} skipped, {n_failed} failed "
           f"in {_fmt_seconds(wall)}; table {out / 'campaign.csv'}")
+    _log_invocation(out, device=device, executor=executor, workers=workers, n_done=n_done,
+                    n_skipped=n_skipped, n_failed=n_failed, wall_seconds=wall)
     result = CampaignResult(output_dir=out, rows=rows, n_done=n_done, n_skipped=n_skipped,
                             n_failed=n_failed, wall_seconds=wall, device=device)
     if report and campaign.report:
