@@ -173,7 +173,8 @@ def _shape_label(shape) -> str:
 def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=("float32", "float64"), steps=None,
                         collision: str = "trt", target_seconds: float = 1.0, copy_bandwidth: float | None = None,
                         block_dim: int = 256, shapes=(), lean: bool = True, min_blocks: int | None = None,
-                        repeats: int | None = None, force_field: bool = False) -> list[dict]:
+                        repeats: int | None = None, force_field: bool = False,
+                        graph_pairs: int = GRAPH_PAIRS) -> list[dict]:
     """Benchmark the fluid step on Poiseuille channels (walls at x = +-nx/2, body force along y).
 
     Args:
@@ -188,6 +189,7 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=("float32", "fl
         block_dim, lean, min_blocks: launch configuration (see :class:`lbib.fluid.FluidSolver`).
         repeats: timed repeats, the median is reported (default 5 on CUDA, 1 on CPU).
         force_field: with a (zero) dense per-node force field (+12 B per cell in float32).
+        graph_pairs: pairs of steps per captured graph on CUDA (with calibrated ``steps``).
 
     Returns:
         One dict per (lattice, precision) with keys: device, n (nx), shape, label, cells,
@@ -211,7 +213,7 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=("float32", "fl
                                force_field=force_field, dtype=prec, device=str(dev))
             solver = FluidSolver(model, block_dim=block_dim, lean=lean, min_blocks=min_blocks)
             a, b = solver.state_pair()
-            k = GRAPH_PAIRS if steps is None and dev.is_cuda else 1
+            k = int(graph_pairs) if steps is None and dev.is_cuda else 1
             pair = _step_pair(solver, a, b, dev.is_cuda, k)
             if steps is None:
                 calls = _calibrate(dev, pair, target_seconds / repeats)
@@ -228,7 +230,7 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=("float32", "fl
                      min_blocks=min_blocks, steps=nsteps, repeats=repeats, seconds=seconds, mlups=mlups,
                      bytes_per_cell=bytes_per_cell, bandwidth_GBs=bandwidth / 1e9,
                      copy_bandwidth_GBs=copy_bandwidth / 1e9, roofline_fraction=bandwidth / copy_bandwidth,
-                     us_per_step=seconds / nsteps * 1e6)
+                     us_per_step=seconds / nsteps * 1e6, steps_per_graph=2 * k if dev.is_cuda else 0)
             )
             del a, b, solver, model, pair
     return rows
@@ -242,6 +244,8 @@ def format_table(rows: list[dict]) -> str:
     lines = []
     for r in rows:
         launch = f"{r.get('block_dim', 256)}{' lean' if r.get('lean', False) else ''}"
+        if r.get("steps_per_graph") and r["steps_per_graph"] != 2 * GRAPH_PAIRS:
+            launch += f", {r['steps_per_graph']} steps/graph"
         if r.get("min_blocks"):
             launch += f" mb{r['min_blocks']}"
         lines.append(
@@ -445,12 +449,12 @@ def main(argv=None) -> int:
                                block_dim=args.block_dim, target_seconds=target, shapes=shapes, lean=lean,
                                repeats=args.repeats)
     if args.variants:
-        for bd, ln in ((128, True), (512, True), (256, False)):
-            if (bd, ln) == (args.block_dim, lean):
+        for bd, ln, gp in ((128, True, GRAPH_PAIRS), (512, True, GRAPH_PAIRS), (256, False, GRAPH_PAIRS), (256, True, 1)):
+            if (bd, ln, gp) == (args.block_dim, lean, GRAPH_PAIRS):
                 continue
             rows += run_fluid_benchmark(dev, sizes, args.precisions, args.steps, collision=args.collision,
                                         copy_bandwidth=copy_bw, block_dim=bd, target_seconds=target, shapes=shapes,
-                                        lean=ln, repeats=args.repeats)
+                                        lean=ln, repeats=args.repeats, graph_pairs=gp)
     table = format_table(rows)
     name = device_name(dev)
     cmd = "python -m lbib.bench " + " ".join(argv if argv is not None else __import__("sys").argv[1:])
