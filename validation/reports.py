@@ -236,7 +236,7 @@ def curves_report(campaign, result, device: str, stream=None) -> dict:
         x = np.abs(x) if opts.get("abs_x") else x
         y = np.array([r[yk] for r in sel], dtype=float)
         se = np.array([r.get(f"{yk}_se", np.nan) for r in sel], dtype=float)
-        ax.errorbar(x, y, yerr=None if np.all(np.isnan(se)) else se, marker="o", lw=1, capsize=3, label=key)
+        ax.errorbar(x, y, yerr=None if np.all(np.isnan(se)) else se, marker="o", lw=1, capsize=3, label=key or yk)
         lines += [f"{key:<40} {a:10.4g} {b:11.3e} {c:9.1e}" for a, b, c in zip(x, y, se)]
     print("\n".join(lines), file=stream)
     ax.axhline(0.0, color="k", lw=0.5)
