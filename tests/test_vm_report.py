@@ -115,3 +115,17 @@ def test_measure_run_on_a_bead_capsule_gives_the_force_induced_drift_of_the_anal
     assert p["v_odd"] > 5 * p["v_odd_se"]
     for ext in ("png", "pdf", "csv", "h5"):
         assert (tmp_path / "rep" / f"comparison.{ext}").stat().st_size > 100
+
+
+def test_settled_tells_an_approach_to_equilibrium_from_a_slow_creep():
+    """x(t) relaxing exponentially to x_eq has settled; a steady creep with the same total
+    displacement has not; a particle that never moves has (it started at its equilibrium)."""
+    from validation.vm import settled
+    t = np.linspace(0.0, 1000.0, 400)
+    relax = 10.0 + 2.0 * (1.0 - np.exp(-t / 100.0))
+    creep = 10.0 + 2.0 * t / t[-1]
+    still = np.full_like(t, 10.0) + 1e-9 * np.sin(t)
+    assert settled(t, relax, atol=0.05)[0]
+    ok, why = settled(t, creep, atol=0.05)
+    assert not ok and "creeping" in why
+    assert settled(t, still, atol=0.05)[0]

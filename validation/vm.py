@@ -183,8 +183,9 @@ def estimate(scene: dict, device: str) -> float:
 def measure_equilibrium(scene: dict, run_dir: Path, device: str) -> dict:
     """Campaign measurement of the stable lateral position: run ``scene`` long enough for the
     particle to settle, and find the plateau of x_c(t) (:func:`validation.measure.plateau_position`,
-    band 2 % of the particle radius). Returns ``x_eq``, ``x_eq_se``, ``x_eq_over_d``, ``settled``
-    (False, with x_eq = NaN, when x_c still creeps at the end: run longer), ``x_start_over_d``,
+    band 2 % of the particle radius) once :func:`settled` says it has come to rest. Returns ``x_eq``,
+    ``x_eq_se``, ``x_eq_over_d``, ``settled`` (False, with x_eq = NaN, when x_c still creeps at the
+    end: run longer), ``settle_check`` (the reason), ``x_start_over_d``,
     ``x_final_over_d``, ``D_final``, ``sim_seconds``, ``steps``. Writes ``run_dir/run.h5``."""
     import warp as wp
 
@@ -199,9 +200,42 @@ def measure_equilibrium(scene: dict, run_dir: Path, device: str) -> dict:
     out = {"x_start_over_d": float(x[0] / d), "x_final_over_d": float(x[-1] / d),
            "D_final": float(traj.taylor_deformation[-1]), "sim_seconds": float(traj.wall_seconds),
            "steps": int(traj.step[-1])}
-    try:
-        xe, se, _ = plateau_position(traj.time, x, atol=0.02 * R)
+    atol = 0.02 * R
+    ok, why = settled(traj.time, x, atol)
+    out["settle_check"] = why
+    if ok:
+        xe, se, _ = plateau_position(traj.time, x, atol=atol)
         out.update(x_eq=float(xe), x_eq_se=float(se), x_eq_over_d=float(xe / d), settled=True)
-    except ValueError:
+    else:
         out.update(x_eq=math.nan, x_eq_se=math.nan, x_eq_over_d=math.nan, settled=False)
     return out
+
+
+def settled(t: np.ndarray, x: np.ndarray, atol: float) -> tuple[bool, str]:
+    """Whether a trajectory x(t) has come to rest at a stable position: either it decelerated
+    (the drift over the last 30 % of the run is below 1/5 of the fastest drift along it, measured
+    over 10 windows, and the particle moved by more than ``atol``) or it never moved (the fastest
+    drift times the run's duration is below atol / 10: it started there); and
+    :func:`validation.measure.plateau_position` finds the plateau. A slow steady creep is not
+    settled. Returns (bool, reason)."""
+    from .measure import fit_drift, local_velocity, plateau_position
+
+    n = len(t)
+    window = max(24, n // 10)
+    if n < 2 * window:
+        return False, f"too few records ({n}) to judge"
+    _, v_loc, _ = local_velocity(t, x, window)
+    v_max = float(np.max(np.abs(v_loc)))
+    v_end = abs(fit_drift(t, x, start=int(0.7 * n), n_blocks=4, warn=False).v)
+    span = float(t[-1] - t[0])
+    if v_max * span < 0.1 * atol:
+        why = f"never moved (max drift {v_max:.3g} x duration {span:.3g} < atol/10)"
+    elif v_end < 0.2 * v_max and float(np.ptp(x)) > atol:
+        why = f"decelerated (final drift {v_end:.3g} < max drift {v_max:.3g} / 5)"
+    else:
+        return False, f"still creeping (final drift {v_end:.3g}, max drift {v_max:.3g}): run longer"
+    try:
+        plateau_position(t, x, atol=atol)
+    except ValueError as exc:
+        return False, f"no plateau: {exc}"
+    return True, why
