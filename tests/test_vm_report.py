@@ -129,3 +129,26 @@ def test_settled_tells_an_approach_to_equilibrium_from_a_slow_creep():
     ok, why = settled(t, creep, atol=0.05)
     assert not ok and "creeping" in why
     assert settled(t, still, atol=0.05)[0]
+
+
+def test_equilibrium_report_finds_the_stable_zero_the_centre_and_the_wall(tmp_path):
+    """Synthetic v_m(x_c) curves: v = -k (x - 0.6) (stable zero at 0.6 d), v < 0 everywhere (the
+    centre is stable: x_eq = 0), v > 0 at the largest x (drifts to the wall: NaN)."""
+    import io
+    from types import SimpleNamespace
+
+    from validation.reports import equilibrium_report
+    xs = [0.1, 0.3, 0.5, 0.7, 0.85]
+    rows = []
+    for u0, v in [(0.05, lambda x: -1e-5 * (x - 0.6)), (-0.1, lambda x: -1e-5 * x - 1e-6),
+                  (0.5, lambda x: 1e-5 * x)]:
+        rows += [{"status": "ok", "flow.u0": u0, "external_force.F_g": -1e-2, "x_mean_over_d": x,
+                  "vm": v(x), "vm_se": 1e-8} for x in xs]
+    camp = SimpleNamespace(report_options={}, name="eq", description="synthetic")
+    res = SimpleNamespace(rows=rows, output_dir=tmp_path)
+    out = equilibrium_report(camp, res, "cpu", stream=io.StringIO())
+    by_u0 = {r["flow.u0"]: r for r in out["records"]}
+    assert abs(by_u0[0.05]["x_eq_over_d"] - 0.6) < 1e-9 and by_u0[0.05]["how"] == "zero crossing"
+    assert by_u0[-0.1]["x_eq_over_d"] == 0.0
+    assert math.isnan(by_u0[0.5]["x_eq_over_d"]) and "wall" in by_u0[0.5]["how"]
+    assert (tmp_path / "equilibrium.png").stat().st_size > 1000
