@@ -13,9 +13,15 @@ One coupled step, dt = 1 lattice time unit (:meth:`IBMSolver.step`)::
     6. move        X_v^{n+1} = X_v^n + dt U_v                 (or Adams-Bashforth 2 with U of step n-1)
 
 No step reads anything back to the host: launch sizes and kernel arguments are fixed at
-construction, the number of enclosed nodes stays on the device, so on CUDA a pair of steps
-(A -> B -> A, which restores the buffer roles) is captured once into a CUDA graph and replayed
+construction, the number of enclosed nodes stays on the device, so on CUDA pairs of steps
+(A -> B -> A, which restores the buffer roles) are captured once into CUDA graphs and replayed
 (:meth:`IBMSolver.run`). Host reads happen only in :meth:`IBMSolver.check` and the output helpers.
+
+By default (``fused=True``) the steps above run as four launches with the force field and u only in a
+box around the particle (:mod:`lbib.ibm.fused`); the fluid state's ``force`` still holds the force of
+the last step everywhere, but its ``rho``/``u`` arrays are not written by the step (use
+``FluidSolver.macroscopic``/``fields`` or :meth:`IBMSolver.snapshot`, which evaluate them). ``fused=False``
+runs the steps one launch each as written (the reference formulation).
 
 Delta kernels and the wall treatment: see :mod:`lbib.ibm.delta` (nodes beyond a wall are dropped
 and the weights renormalised). Units: lattice units (dx = dt = 1, eta = rho (tau - 1/2) / 3).
