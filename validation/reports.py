@@ -228,22 +228,28 @@ def curves_report(campaign, result, device: str, stream=None) -> dict:
     for r in rows:
         key = ", ".join([r["variant"]] * bool(r["variant"]) + [f"{k}={r[k]}" for k in campaign.sweep if k != xsweep])
         groups.setdefault(key, []).append(r)
-    fig, ax = plt.subplots(figsize=(6.4, 4.4), constrained_layout=True)
+    import textwrap
+
+    fig, ax = plt.subplots(figsize=(9.0, 4.6), constrained_layout=True)
     lines = [f"{'curve':<40} {xk:>10} {yk:>11} {'se':>9}"]
-    for key, sel in groups.items():
+    variants = list(dict.fromkeys(r["variant"] for r in rows))
+    colours = plt.get_cmap("tab10" if len(groups) <= 10 else "tab20")
+    for i, (key, sel) in enumerate(groups.items()):
         sel.sort(key=lambda r: r[xk])
         x = np.array([r[xk] for r in sel], dtype=float)
         x = np.abs(x) if opts.get("abs_x") else x
         y = np.array([r[yk] for r in sel], dtype=float)
         se = np.array([r.get(f"{yk}_se", np.nan) for r in sel], dtype=float)
-        ax.errorbar(x, y, yerr=None if np.all(np.isnan(se)) else se, marker="o", lw=1, capsize=3, label=key or yk)
+        style = ["-", "--", ":", "-."][variants.index(sel[0]["variant"]) % 4]
+        ax.errorbar(x, y, yerr=None if np.all(np.isnan(se)) else se, marker="o", lw=1, ls=style, capsize=3,
+                    color=colours(i % colours.N), label=key or yk)
         lines += [f"{key:<40} {a:10.4g} {b:11.3e} {c:9.1e}" for a, b, c in zip(x, y, se)]
     print("\n".join(lines), file=stream)
     ax.axhline(0.0, color="k", lw=0.5)
     ax.set_xlabel(opts.get("xlabel", xk))
     ax.set_ylabel(opts.get("ylabel", yk))
-    ax.set_title(f"{campaign.name}: {campaign.description}", fontsize=9)
-    ax.legend(fontsize=6)
+    ax.set_title("\n".join(textwrap.wrap(f"{campaign.name}: {campaign.description}", 90)), fontsize=8)
+    ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return {"paths": save_figure(fig, result.output_dir, "curves")}
 
 
