@@ -31,20 +31,12 @@ def dihedral_angles(positions, hinges: np.ndarray) -> np.ndarray:
     return np.arctan2(np.sum(np.cross(n1, n2) * e, axis=1), np.sum(n1 * n2, axis=1))
 
 
-@wp.kernel
-def _dihedral_kernel(
-    x: wp.array(dtype=Any),
-    hinges: wp.array(dtype=wp.vec4i),
-    theta0: wp.array(dtype=Any),
-    kappa: Any,
-    f: wp.array(dtype=Any),
-):
-    t = wp.tid()
-    h = hinges[t]
-    xi = x[h[0]]
-    xj = x[h[1]]
-    xk = x[h[2]]
-    xl = x[h[3]]
+@wp.func
+def dihedral_hinge_forces(xi: Any, xj: Any, xk: Any, xl: Any, kappa: Any, theta0: Any):
+    """Forces ``(f_i, f_j, f_k, f_l)`` of the dihedral bending energy
+    ``kappa (1 - cos(theta - theta0))`` of one hinge (edge i->j, opposite vertices k and l). The
+    one implementation of the element, used by the particle kernel below and by the fused IBM step
+    (lbib.ibm.fused)."""
     E = xj - xi
     n1 = wp.cross(E, xk - xi)
     n2 = wp.cross(xi - xj, xl - xj)
@@ -67,11 +59,25 @@ def _dihedral_kernel(
     gi = -(gk * (one - ak) + gl * (one - al))
     gj = -(gk * ak + gl * al)
     # E_e = kappa (1 - cos(theta - theta0))  ->  F = -kappa sin(theta - theta0) grad theta
-    c = -kappa * wp.sin(theta - theta0[t])
-    wp.atomic_add(f, h[0], gi * c)
-    wp.atomic_add(f, h[1], gj * c)
-    wp.atomic_add(f, h[2], gk * c)
-    wp.atomic_add(f, h[3], gl * c)
+    c = -kappa * wp.sin(theta - theta0)
+    return gi * c, gj * c, gk * c, gl * c
+
+
+@wp.kernel
+def _dihedral_kernel(
+    x: wp.array(dtype=Any),
+    hinges: wp.array(dtype=wp.vec4i),
+    theta0: wp.array(dtype=Any),
+    kappa: Any,
+    f: wp.array(dtype=Any),
+):
+    t = wp.tid()
+    h = hinges[t]
+    fi, fj, fk, fl = dihedral_hinge_forces(x[h[0]], x[h[1]], x[h[2]], x[h[3]], kappa, theta0[t])
+    wp.atomic_add(f, h[0], fi)
+    wp.atomic_add(f, h[1], fj)
+    wp.atomic_add(f, h[2], fk)
+    wp.atomic_add(f, h[3], fl)
 
 
 def eval_dihedral_forces(term: "DihedralBending", positions: wp.array, forces: wp.array) -> None:

@@ -43,6 +43,32 @@ def reference_triangle_data(reference_positions: np.ndarray, triangles: np.ndarr
     return dm_inv, 0.5 * nn
 
 
+@wp.func
+def neo_hookean_triangle_forces(x0: Any, x1: Any, x2: Any, m: Any, area0: Any, g: Any):
+    """Minus the neo-Hookean forces on vertices 1 and 2 of one triangle, ``(h1, h2)`` (vertex 0
+    gets ``h1 + h2``): the gradient of ``A0 w`` (the docstring of :class:`NeoHookeanMembrane`)
+    with respect to x1 and x2. ``m`` = Dm^-1 as a vec4 (row-major 2x2), ``area0`` the reference
+    area, ``g`` the shear modulus. The one implementation of the element, used by the particle
+    kernel below and by the fused IBM step (lbib.ibm.fused)."""
+    e1 = x1 - x0
+    e2 = x2 - x0
+    # deformation gradient F = Ds Dm^-1 (3x2), columns c1, c2
+    c1 = e1 * m[0] + e2 * m[2]
+    c2 = e1 * m[1] + e2 * m[3]
+    C00 = wp.dot(c1, c1)
+    C01 = wp.dot(c1, c2)
+    C11 = wp.dot(c2, c2)
+    J2 = C00 * C11 - C01 * C01  # det C = (l1 l2)^2
+    s = type(g)(1.0) / (J2 * J2)
+    # dW/dF = A0 G (F - F adj(C) / det(C)^2)
+    p1 = (c1 - (c1 * C11 - c2 * C01) * s) * (area0 * g)
+    p2 = (c2 - (c2 * C00 - c1 * C01) * s) * (area0 * g)
+    # dW/dDs = P Dm^-T: gradient w.r.t. x1 and x2; x0 gets minus their sum
+    h1 = p1 * m[0] + p2 * m[1]
+    h2 = p1 * m[2] + p2 * m[3]
+    return h1, h2
+
+
 @wp.kernel
 def _neo_hookean_kernel(
     x: wp.array(dtype=Any),
@@ -56,23 +82,7 @@ def _neo_hookean_kernel(
     i0 = tris[t][0]
     i1 = tris[t][1]
     i2 = tris[t][2]
-    e1 = x[i1] - x[i0]
-    e2 = x[i2] - x[i0]
-    m = dm_inv[t]
-    # deformation gradient F = Ds Dm^-1 (3x2), columns c1, c2
-    c1 = e1 * m[0] + e2 * m[2]
-    c2 = e1 * m[1] + e2 * m[3]
-    C00 = wp.dot(c1, c1)
-    C01 = wp.dot(c1, c2)
-    C11 = wp.dot(c2, c2)
-    J2 = C00 * C11 - C01 * C01  # det C = (l1 l2)^2
-    s = type(g)(1.0) / (J2 * J2)
-    # dW/dF = A0 G (F - F adj(C) / det(C)^2)
-    p1 = (c1 - (c1 * C11 - c2 * C01) * s) * (area0[t] * g)
-    p2 = (c2 - (c2 * C00 - c1 * C01) * s) * (area0[t] * g)
-    # dW/dDs = P Dm^-T: gradient w.r.t. x1 and x2; x0 gets minus their sum
-    h1 = p1 * m[0] + p2 * m[1]
-    h2 = p1 * m[2] + p2 * m[3]
+    h1, h2 = neo_hookean_triangle_forces(x[i0], x[i1], x[i2], dm_inv[t], area0[t], g)
     wp.atomic_sub(f, i1, h1)
     wp.atomic_sub(f, i2, h2)
     wp.atomic_add(f, i0, h1 + h2)

@@ -49,6 +49,9 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+from bead_model.particles.bending import dihedral_hinge_forces
+from bead_model.particles.membrane import neo_hookean_triangle_forces
+
 from .delta import KERNEL_WIDTHS, axis_stencil, wrap_index
 from .inside import _accept, _edge, _owned
 
@@ -199,23 +202,8 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
             i1 = tri[1]
             i2 = tri[2]
             if wp.static(neo):
-                # bead_model.particles.membrane._neo_hookean_kernel
-                g = shear
-                x0 = acc.dtype(positions[i0])
-                e1 = acc.dtype(positions[i1]) - x0
-                e2 = acc.dtype(positions[i2]) - x0
-                m = dm_inv[t]
-                c1 = e1 * m[0] + e2 * m[2]
-                c2 = e1 * m[1] + e2 * m[3]
-                C00 = wp.dot(c1, c1)
-                C01 = wp.dot(c1, c2)
-                C11 = wp.dot(c2, c2)
-                J2 = C00 * C11 - C01 * C01
-                sj = type(g)(1.0) / (J2 * J2)
-                q1 = (c1 - (c1 * C11 - c2 * C01) * sj) * (area0[t] * g)
-                q2 = (c2 - (c2 * C00 - c1 * C01) * sj) * (area0[t] * g)
-                h1 = q1 * m[0] + q2 * m[1]
-                h2 = q1 * m[2] + q2 * m[3]
+                h1, h2 = neo_hookean_triangle_forces(acc.dtype(positions[i0]), acc.dtype(positions[i1]),
+                                                     acc.dtype(positions[i2]), dm_inv[t], area0[t], shear)
                 wp.atomic_sub(acc, i1, h1)
                 wp.atomic_sub(acc, i2, h2)
                 wp.atomic_add(acc, i0, h1 + h2)
@@ -272,36 +260,14 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
         if wp.static(dih):
             h = t - n_tri
             if h >= 0 and h < n_hinge:
-                # bead_model.particles.bending._dihedral_kernel
-                kap = kappa
                 hv = hinges[h]
-                xi = acc.dtype(positions[hv[0]])
-                xj = acc.dtype(positions[hv[1]])
-                xk = acc.dtype(positions[hv[2]])
-                xl = acc.dtype(positions[hv[3]])
-                E = xj - xi
-                n1 = wp.cross(E, xk - xi)
-                n2 = wp.cross(xi - xj, xl - xj)
-                el2 = wp.dot(E, E)
-                el = wp.sqrt(el2)
-                nn1 = wp.dot(n1, n1)
-                nn2 = wp.dot(n2, n2)
-                e = E / el
-                sin_t = wp.dot(wp.cross(n1, n2), e)
-                cos_t = wp.dot(n1, n2)
-                theta = wp.atan2(sin_t, cos_t)
-                gk = n1 * (-el / nn1)
-                gl = n2 * (-el / nn2)
-                ak = wp.dot(xk - xi, E) / el2
-                al = wp.dot(xl - xi, E) / el2
-                one = type(kap)(1.0)
-                gi = -(gk * (one - ak) + gl * (one - al))
-                gj = -(gk * ak + gl * al)
-                cc = -kap * wp.sin(theta - theta0[h])
-                wp.atomic_add(acc, hv[0], gi * cc)
-                wp.atomic_add(acc, hv[1], gj * cc)
-                wp.atomic_add(acc, hv[2], gk * cc)
-                wp.atomic_add(acc, hv[3], gl * cc)
+                fi, fj, fk, fl = dihedral_hinge_forces(
+                    acc.dtype(positions[hv[0]]), acc.dtype(positions[hv[1]]), acc.dtype(positions[hv[2]]),
+                    acc.dtype(positions[hv[3]]), kappa, theta0[h])
+                wp.atomic_add(acc, hv[0], fi)
+                wp.atomic_add(acc, hv[1], fj)
+                wp.atomic_add(acc, hv[2], fk)
+                wp.atomic_add(acc, hv[3], fl)
 
     name = "ibm_prep" + "".join(s for s, on in (("_neo_hookean", neo), ("_dihedral", dih), ("_volume", vol),
                                                 ("_area", area), ("_interior_mark", interior)) if on)
