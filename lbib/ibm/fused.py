@@ -53,7 +53,7 @@ from bead_model.particles.bending import dihedral_hinge_forces
 from bead_model.particles.membrane import neo_hookean_triangle_forces
 
 from .delta import KERNEL_WIDTHS, axis_stencil, wrap_index
-from .inside import _accept, _edge, _owned
+from .inside import mark_triangle_crossings
 
 MARGIN = 2
 """Nodes between the particle's bounding box and the box edge (the half-support of the kernels)."""
@@ -220,43 +220,12 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
                 nrm = wp.cross(acc.dtype(positions[i1]) - aa, acc.dtype(positions[i2]) - aa)
                 wp.atomic_add(sums, 1, wp.float64(wp.length(nrm)) / wp.float64(2.0))
             if wp.static(interior):
-                # lbib.ibm.inside._crossing_kernel with the box origin of this step
+                # the interior marking's ray crossings, with the box origin of this step
                 lo0 = box_lo(bbox_in, 0, n[0], box[0], x_bounded)
                 lo1 = box_lo(bbox_in, 1, n[1], box[1], 0)
                 lo2 = box_lo(bbox_in, 2, n[2], box[2], 0)
-                p0 = positions[i0]
-                p1 = positions[i1]
-                p2 = positions[i2]
-                j_first = int(wp.ceil(wp.min(wp.min(p0[1], p1[1]), p2[1]) - origin[1]))
-                j_last = int(wp.floor(wp.max(wp.max(p0[1], p1[1]), p2[1]) - origin[1]))
-                k_first = int(wp.ceil(wp.min(wp.min(p0[2], p1[2]), p2[2]) - origin[2]))
-                k_last = int(wp.floor(wp.max(wp.max(p0[2], p1[2]), p2[2]) - origin[2]))
-                for j in range(j_first, j_last + 1):
-                    jj = j - lo1
-                    if jj >= 0 and jj < box[1]:
-                        y = origin[1] + wp.float64(j)
-                        for k in range(k_first, k_last + 1):
-                            kk = k - lo2
-                            if kk >= 0 and kk < box[2]:
-                                z = origin[2] + wp.float64(k)
-                                e01 = _edge(p0, p1, i0, i1, y, z)
-                                e12 = _edge(p1, p2, i1, i2, y, z)
-                                e20 = _edge(p2, p0, i2, i0, y, z)
-                                ar = e01 + e12 + e20
-                                if ar != wp.float64(0.0):
-                                    sgn = wp.float64(1.0)
-                                    if ar < wp.float64(0.0):
-                                        sgn = wp.float64(-1.0)
-                                    ok = _accept(sgn * e01, _owned(p0, p1, sgn)) \
-                                        * _accept(sgn * e12, _owned(p1, p2, sgn)) \
-                                        * _accept(sgn * e20, _owned(p2, p0, sgn))
-                                    if ok == 1:
-                                        xs = (e12 * p0[0] + e20 * p1[0] + e01 * p2[0]) / ar
-                                        ii = int(wp.floor(xs - origin[0])) + 1 - lo0
-                                        if ii < 0:
-                                            ii = 0
-                                        if ii < box[0]:
-                                            wp.atomic_add(toggles, (jj * box[2] + kk) * box[0] + ii, 1)
+                mark_triangle_crossings(positions[i0], positions[i1], positions[i2], i0, i1, i2, origin,
+                                        wp.vec3i(lo0, lo1, lo2), box, toggles)
         if wp.static(dih):
             h = t - n_tri
             if h >= 0 and h < n_hinge:

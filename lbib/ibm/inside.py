@@ -103,19 +103,13 @@ def _accept(e: wp.float64, own: int):
     return res
 
 
-@wp.kernel(enable_backward=False)
-def _crossing_kernel(positions: wp.array(dtype=wp.vec3d), triangles: wp.array(dtype=wp.vec3i),
-                     lo: wp.array(dtype=wp.int32), origin: wp.vec3d, box: wp.vec3i,
-                     toggles: wp.array(dtype=wp.int32)):
-    # one thread per triangle, visiting only the node columns inside its (y, z) bounding box
-    t = wp.tid()
-    tri = triangles[t]
-    i0 = tri[0]
-    i1 = tri[1]
-    i2 = tri[2]
-    p0 = positions[i0]
-    p1 = positions[i1]
-    p2 = positions[i2]
+@wp.func
+def mark_triangle_crossings(p0: wp.vec3d, p1: wp.vec3d, p2: wp.vec3d, i0: int, i1: int, i2: int,
+                            origin: wp.vec3d, lo: wp.vec3i, box: wp.vec3i, toggles: wp.array(dtype=wp.int32)):
+    """Toggle, for every lattice node column (y, z) of the marking box inside the triangle's
+    (y, z) bounding box, the first node beyond the point where the ray along +x crosses the
+    triangle (exact edge-function test with a tie-break rule, barycentric x of the crossing).
+    The one implementation, used by :func:`_crossing_kernel` and by the fused IBM step."""
     j_first = int(wp.ceil(wp.min(wp.min(p0[1], p1[1]), p2[1]) - origin[1]))
     j_last = int(wp.floor(wp.max(wp.max(p0[1], p1[1]), p2[1]) - origin[1]))
     k_first = int(wp.ceil(wp.min(wp.min(p0[2], p1[2]), p2[2]) - origin[2]))
@@ -147,6 +141,20 @@ def _crossing_kernel(positions: wp.array(dtype=wp.vec3d), triangles: wp.array(dt
                                 ii = 0
                             if ii < box[0]:
                                 wp.atomic_add(toggles, (jj * box[2] + kk) * box[0] + ii, 1)
+
+
+@wp.kernel(enable_backward=False)
+def _crossing_kernel(positions: wp.array(dtype=wp.vec3d), triangles: wp.array(dtype=wp.vec3i),
+                     lo: wp.array(dtype=wp.int32), origin: wp.vec3d, box: wp.vec3i,
+                     toggles: wp.array(dtype=wp.int32)):
+    # one thread per triangle, visiting only the node columns inside its (y, z) bounding box
+    t = wp.tid()
+    tri = triangles[t]
+    i0 = tri[0]
+    i1 = tri[1]
+    i2 = tri[2]
+    mark_triangle_crossings(positions[i0], positions[i1], positions[i2], i0, i1, i2, origin,
+                            wp.vec3i(lo[0], lo[1], lo[2]), box, toggles)
 
 
 @wp.kernel(enable_backward=False)
