@@ -15,8 +15,10 @@ start=$(date +%s)
 left() { echo $(( budget - ($(date +%s) - start) )); }
 # the GPU correctness of what the campaigns run on: the fused IBM step against the reference
 # formulation and the coupled physics tests, on cuda:0 only
-timeout 100 python3 -m pytest -q -x -p no:cacheprovider -k "cuda" tests/test_ibm_fused.py \
-  2>&1 | tail -5 | tee "$OUT/gpu_tests.txt"
+if [ "${GPU_TESTS:-1}" = 1 ]; then
+  timeout 100 python3 -m pytest -q -x -p no:cacheprovider -k "cuda" tests/test_ibm_fused.py \
+    2>&1 | tail -5 | tee "$OUT/gpu_tests.txt"
+fi
 for c in ${GPU_CAMPAIGNS:-comparison_quick fig6_equilibrium fig6a_trajectories upstream_threshold fig4_sedimentation_wall fig5_walls_poiseuille shear_cross_check fig3_unbounded_poiseuille}; do
   l=$(left); [ "$l" -gt 20 ] || break
   echo "== $c ($l s left)" | tee -a "$OUT/log.txt"
