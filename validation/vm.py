@@ -51,7 +51,9 @@ def local_shear_rate(scene: Scene, x: float) -> float:
     """du_y/dx of the undisturbed flow at x: -2 u0 x / d^2 (Poiseuille), gammadot (shear), 0."""
     fl = scene.flow
     if fl.kind == "poiseuille":
-        return -2.0 * fl.u0 * x / scene.domain.d ** 2
+        from . import analytic
+
+        return float(analytic.local_shear_rate(x, fl.u0, scene.domain.d))
     if fl.kind == "shear":
         return float(fl.gammadot)
     return 0.0
@@ -140,22 +142,28 @@ def summarize(traj: Trajectory, scene: Scene) -> dict:
     return out
 
 
-def measure_run(scene: dict, run_dir: Path, device: str) -> dict:
-    """Campaign measurement: run ``scene`` (a scene dict) on ``device``, write ``run_dir/run.h5``
-    (trajectory, H5MD) and ``run_dir/vtk/`` (last state), return :func:`summarize`'s scalars."""
+def run_campaign_scene(scene: dict, run_dir: Path, device: str) -> tuple[Trajectory, Scene, str]:
+    """Run one campaign scene (a dict) on ``device`` with its trajectory written to
+    ``run_dir/run.h5`` (H5MD) and its last state to ``run_dir/vtk/``; returns (trajectory, the
+    validated scene, what was written as VTK). VTK goes through pyvista, a dependency that a bare GPU
+    machine may lack: then none is written and the returned string says so."""
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines from the campaign's workers
     sc = scene_from_dict(scene, source=str(run_dir))
     run_dir = Path(run_dir)
-    files = FileOutput(run_dir, ["hdf5"], sc.output.every, None)
-    ops = [files]
-    # VTK goes through pyvista, a dependency that a bare GPU machine may lack: say so in the table
+    ops = [FileOutput(run_dir, ["hdf5"], sc.output.every, None)]
     vtk = importlib.util.find_spec("pyvista") is not None
     if vtk:
         ops.append(FinalSnapshot(run_dir))
     traj = run(sc, device=device, operations=ops, out_dir=run_dir)
-    return summarize(traj, sc) | {"vtk": "vtk/series.pvd" if vtk else "not written (pyvista missing)"}
+    return traj, sc, "vtk/series.pvd" if vtk else "not written (pyvista missing)"
+
+
+def measure_run(scene: dict, run_dir: Path, device: str) -> dict:
+    """Campaign measurement: :func:`run_campaign_scene`, then :func:`summarize`'s scalars."""
+    traj, sc, vtk = run_campaign_scene(scene, run_dir, device)
+    return summarize(traj, sc) | {"vtk": vtk}
 
 
 #: seconds per unit of work, measured (docs/performance.md): LBM per lattice update (+ per vertex
@@ -186,20 +194,16 @@ def measure_equilibrium(scene: dict, run_dir: Path, device: str) -> dict:
     band 2 % of the particle radius) once :func:`settled` says it has come to rest. Returns ``x_eq``,
     ``x_eq_se``, ``x_eq_over_d``, ``settled`` (False, with x_eq = NaN, when x_c still creeps at the
     end: run longer), ``settle_check`` (the reason), ``x_start_over_d``,
-    ``x_final_over_d``, ``D_final``, ``sim_seconds``, ``steps``. Writes ``run_dir/run.h5``."""
-    import warp as wp
-
+    ``x_final_over_d``, ``D_final``, ``sim_seconds``, ``steps``. Writes what
+    :func:`run_campaign_scene` writes."""
     from .measure import plateau_position
 
-    wp.config.log_level = wp.LOG_WARNING
-    sc = scene_from_dict(scene, source=str(run_dir))
-    files = FileOutput(Path(run_dir), ["hdf5"], sc.output.every, None)
-    traj = run(sc, device=device, operations=[files], out_dir=run_dir)
+    traj, sc, vtk = run_campaign_scene(scene, run_dir, device)
     d, R = sc.domain.d, sc.particle.radius()
     x = traj.center_of_mass[:, 0]
     out = {"x_start_over_d": float(x[0] / d), "x_final_over_d": float(x[-1] / d),
            "D_final": float(traj.taylor_deformation[-1]), "sim_seconds": float(traj.wall_seconds),
-           "steps": int(traj.step[-1])}
+           "steps": int(traj.step[-1]), "vtk": vtk}
     atol = 0.02 * R
     ok, why = settled(traj.time, x, atol)
     out["settle_check"] = why
