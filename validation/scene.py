@@ -51,9 +51,10 @@ class SceneError(ValueError):
 
 
 class _Strict(BaseModel):
-    """Base of every scene section: unknown keys are errors, no silent type coercion of strings."""
+    """Base of every scene section: unknown keys are errors, no silent type coercion of strings,
+    no NaN or infinity in any number."""
 
-    model_config = ConfigDict(extra="forbid", strict=False, frozen=True)
+    model_config = ConfigDict(extra="forbid", strict=False, frozen=True, allow_inf_nan=False)
 
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]  # (x, y, z), paper frame
