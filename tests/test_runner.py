@@ -228,3 +228,16 @@ def test_progress_prints_the_estimated_wall_time(capsys):
     run(scene, operations=[Progress("ring", enabled=False, stream=stream)])
     text = stream.getvalue()
     assert "ms/step on cpu; estimated wall time" in text and "for 400 steps" in text
+
+
+def test_unwritable_output_directory_is_a_clear_error_before_any_step(tmp_path, capsys):
+    """An output directory that cannot be made (a file is in the way): exit 2 with the path named,
+    before the first step (nothing else is written)."""
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    scene = tmp_path / "s.toml"
+    scene.write_text('device = "cpu"\n[domain]\nwalls = "none"\n[particle]\nkind = "ring"\n'
+                     '[solver]\nkind = "bead"\ndt = 0.1\n[run]\nsteps = 20\n')
+    assert main(["run", str(scene), "--out", str(blocker / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write the outputs" in err and str(blocker) in err

@@ -46,6 +46,10 @@ def _cmd_run(args) -> int:
     except SimulationDiverged as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 3
+    except OSError as exc:  # an output directory that cannot be made or written, a full disk
+        print(f"error: cannot write the outputs ({exc.strerror or exc}: {exc.filename or args.out})",
+              file=sys.stderr)
+        return 2
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
