@@ -68,10 +68,25 @@ def test_assembled_bead_solver_has_exactly_the_declared_effects(data):
     assert built_effects(sim) == scene.effects()
 
 
-def test_diverging_run_stops_with_last_good_state(tmp_path):
+def test_time_step_beyond_the_explicit_limit_is_refused_before_any_step():
+    """dt above 2 / lambda_max(M K) of the particle at its initial shape: refused, naming solver.dt
+    and the limit (the springs' k / (6 pi eta a) sets it here: k = 1e3, a = 0.5 -> ~0.01)."""
+    from validation.scene import SceneError
+    from validation.sims import preflight
+    data = copy.deepcopy(RING)
+    data["particle"]["spring_k"] = 1e3
+    data["solver"] = {"kind": "bead", "dt": 5.0, "integrator": "euler"}
+    with pytest.raises(SceneError, match=r"solver.dt = 5.0: above the explicit stability limit"):
+        preflight(scene_from_dict(data))
+    data["solver"]["dt"] = 1e-3
+    preflight(scene_from_dict(data))
+
+
+def test_diverging_run_stops_with_last_good_state(tmp_path, capsys):
     data = copy.deepcopy(RING)
     data["particle"]["spring_k"] = 1e3  # explicit Euler far beyond its stability limit
-    data["solver"] = {"kind": "bead", "dt": 5.0, "integrator": "euler"}
+    # the prediction would refuse this scene; "warn" runs it, so that the run-time check is seen
+    data["solver"] = {"kind": "bead", "dt": 5.0, "integrator": "euler", "stability_check": "warn"}
     data["run"] = {"steps": 400, "check_every": 10}
     data["output"] = {"every": 10}
     scene = scene_from_dict(data)
@@ -81,6 +96,7 @@ def test_diverging_run_stops_with_last_good_state(tmp_path):
     assert 0 < err.step <= 400 and err.step % 10 == 0
     good = np.load(err.saved)
     assert np.all(np.isfinite(good["positions"])) and int(good["step"]) == err.step - 10
+    assert "above the explicit stability limit" in capsys.readouterr().err
     with h5py.File(tmp_path / "run.h5") as f:  # the trajectory up to the last good output, no NaN
         v = f["particles/particle/position/value"][:]
         assert np.all(np.isfinite(v)) and f["particles/particle/position/step"][-1] < err.step

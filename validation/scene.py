@@ -137,7 +137,7 @@ class Ring(_Strict):
 class Capsule(_Strict):
     """``[particle]`` with ``kind = "capsule"``: triangulated elastic capsule (paper §2).
 
-    ``n_vertices``: an icosphere size (12, 42, 162, 642, 2562, 10242); ``edge_length`` b: mean edge of
+    ``n_vertices``: an icosphere size (42, 162, 642, 2562, 10242); ``edge_length`` b: mean edge of
     the reference mesh, the radius follows from R = b sqrt((N - 2) sqrt(3) / (8 pi)) (R = 6.64 for
     N = 642, b = 1). ``shear_modulus`` G (Neo-Hookean, surface modulus [force/length]),
     ``bending`` kappa (dihedral, [energy]), ``volume_modulus`` k_v, ``area_modulus`` k_a: each
@@ -146,7 +146,7 @@ class Capsule(_Strict):
     """
 
     kind: Literal["capsule"]
-    n_vertices: Literal[12, 42, 162, 642, 2562, 10242] = 642
+    n_vertices: Literal[42, 162, 642, 2562, 10242] = 642
     edge_length: Annotated[float, Field(gt=0)] = 1.0
     shear_modulus: Annotated[float, Field(gt=0)] | None = 0.1
     bending: Annotated[float, Field(gt=0)] | None = 0.1
@@ -179,7 +179,10 @@ class BeadSolver(_Strict):
     """``[solver]`` with ``kind = "bead"``: Stokesian dynamics of the beads.
 
     ``mobility``: "oseen" (unbounded) or "blake" (no-slip walls, two walls by superposition);
-    ``eta`` viscosity; ``integrator`` "euler" or "heun" (2nd order); ``dt`` time step [time].
+    ``eta`` viscosity; ``integrator`` "euler" or "heun" (2nd order); ``dt`` time step [time];
+    ``stability_check``: what to do when ``dt`` exceeds the explicit limit 2 / lambda_max(M K)
+    predicted at the initial shape (:func:`validation.sims.bead.explicit_step_limit`): "refuse"
+    (default, before any step), "warn" (print it and run), "off".
     """
 
     kind: Literal["bead"]
@@ -187,6 +190,7 @@ class BeadSolver(_Strict):
     eta: Annotated[float, Field(gt=0)] = 1.0
     integrator: Literal["euler", "heun"] = "euler"
     dt: Annotated[float, Field(gt=0)] = 0.1
+    stability_check: Literal["refuse", "warn", "off"] = "refuse"
 
 
 class LBMSolver(_Strict):

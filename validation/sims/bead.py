@@ -6,6 +6,8 @@ Units: the bead model's own (the scene's: eta, d, F_g as given); time step ``sol
 """
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import warp as wp
 
@@ -42,6 +44,7 @@ class BeadSimulation:
         self.solver = BeadSolver(self.particle, mobility, imposed, integrator=sol.integrator, device=device)
         self.dt = sol.dt
         check_positive_mobility(scene, mobility, self.particle)
+        check_time_step(scene, mobility, self.particle)
         self.a = self.solver.new_state(offset=scene.particle.center)
         self.b = self.solver.new_state(offset=scene.particle.center)
 
@@ -134,8 +137,69 @@ def build_mobility(scene: Scene):
 
 def preflight(scene: Scene) -> None:
     """What a bead run checks before its first step, without building a solver: the mobility of
-    the initial shape is positive definite (:func:`check_positive_mobility`, on the CPU)."""
-    check_positive_mobility(scene, build_mobility(scene), build_particle(scene, "cpu"))
+    the initial shape is positive definite (:func:`check_positive_mobility`) and the time step is
+    inside the explicit stability limit (:func:`check_time_step`), both on the CPU."""
+    mobility, particle = build_mobility(scene), build_particle(scene, "cpu")
+    check_positive_mobility(scene, mobility, particle)
+    check_time_step(scene, mobility, particle)
+
+
+def explicit_step_limit(mobility, particle, positions: np.ndarray, iterations: int = 60) -> float:
+    """The explicit time-step limit 2 / lambda_max of the linearised bead dynamics
+    dx/dt = M F(x) about ``positions`` ((N, 3) float64): lambda_max is the largest eigenvalue of
+    M K, K = -dF/dx the stiffness of the particle's terms, by power iteration on matrix-free
+    products (K v by central differences of the forces, M by the Warp mobility). Forward Euler and
+    Heun (RK2) are both stable on the negative real axis for dt lambda <= 2. [time]"""
+    x0 = np.asarray(positions, dtype=np.float64)
+    n = len(x0)
+    dev = "cpu"
+    xw = wp.array(x0, dtype=wp.vec3d, device=dev)
+    fw = wp.zeros(n, dtype=wp.vec3d, device=dev)
+    uw = wp.zeros(n, dtype=wp.vec3d, device=dev)
+
+    def forces(x):
+        xw.assign(x)
+        particle.compute_forces(xw, fw)
+        return fw.numpy().copy()
+
+    def mk(v):
+        eps = 1e-6 / np.sqrt(np.mean(v * v))
+        kv = -(forces(x0 + eps * v) - forces(x0 - eps * v)) / (2.0 * eps)
+        xw.assign(x0)
+        fw.assign(kv)
+        mobility.velocities(xw, fw, uw)
+        return uw.numpy().copy()
+
+    v = np.random.default_rng(12345).standard_normal((n, 3))
+    lam = 0.0
+    for _ in range(iterations):
+        w = mk(v)
+        new = float(np.sum(w * v) / np.sum(v * v))
+        v = w / np.linalg.norm(w)
+        if abs(new - lam) <= 1e-3 * abs(new):
+            lam = new
+            break
+        lam = new
+    return 2.0 / lam if lam > 0 else float("inf")
+
+
+def check_time_step(scene: Scene, mobility, particle) -> None:
+    """Refuse (SceneError on ``solver.dt``) or warn, as ``solver.stability_check`` says, when the
+    time step exceeds :func:`explicit_step_limit` at the initial shape."""
+    mode = scene.solver.stability_check
+    if mode == "off":
+        return
+    base = particle if str(particle.device) == "cpu" else build_particle(scene, "cpu", with_external_force=False)
+    x = base.reference_positions + np.asarray(scene.particle.center, dtype=np.float64)
+    limit = explicit_step_limit(mobility, base, x)
+    dt = scene.solver.dt
+    if dt <= limit:
+        return
+    msg = (f"above the explicit stability limit 2 / lambda_max(M K) = {limit:.3g} of this particle's "
+           f"stiffness and mobility at its initial shape: the run would blow up; use dt <= {limit:.3g}")
+    if mode == "refuse":
+        raise SceneError([("solver.dt", dt, msg)], scene.meta.name)
+    print(f"warning: {scene.meta.name}: solver.dt = {dt!r} is {msg}", file=sys.stderr)
 
 
 def smallest_mobility_eigenvalue(mobility, positions: np.ndarray, iterations: int = 80) -> float:
