@@ -1,0 +1,133 @@
+"""Hard cases stay numerically stable, or stop with the watchdog's message and the last good state
+saved; the CI-sized suite (marker ``hard``; docs/reliability.md has the table with the numbers).
+
+Each case asserts the documented expectation: "bounded" cases check a physical bound (profile
+speed, volume, a wall not crossed, conserved volume at rest), "stops" cases check that the run ends
+with :class:`SimulationDiverged` naming the cause, or is refused before any step."""
+import copy
+
+import numpy as np
+import pytest
+
+from validation.runner import SimulationDiverged, run
+from validation.scene import MAX_LATTICE_SPEED, SceneError, scene_from_dict
+from validation.sims import assemble
+
+pytestmark = pytest.mark.hard
+
+
+@pytest.mark.parametrize("tau", [0.505, 0.51])
+@pytest.mark.parametrize("collision", ["trt", "bgk"])
+def test_lbm_at_small_tau_and_the_speed_limit_stays_bounded(tau, collision):
+    """Poiseuille flow at the validator's lattice-speed limit u0 = 0.1 with nu = 1.7e-3 / 3.3e-3:
+    3000 steps stay finite and below 1.05 u0 (started from the analytic profile)."""
+    data = {"domain": {"walls": "two", "d": 8, "length_y": 4, "length_z": 4},
+            "flow": {"kind": "poiseuille", "u0": MAX_LATTICE_SPEED},
+            "solver": {"kind": "lbm", "tau": tau, "collision": collision, "precision": "float32"},
+            "run": {"steps": 3000}, "device": "cpu"}
+    sim = assemble(scene_from_dict(data), "cpu")
+    sim.advance(3000)
+    assert sim.check()[0]
+    u = sim.fields()["arrays"]["u"]
+    assert np.all(np.isfinite(u)) and np.max(np.abs(u)) < 1.05 * MAX_LATTICE_SPEED
+
+
+def test_lbm_capsule_at_huge_ca_stops_with_the_force_box_named(tmp_path):
+    """Ca = 5.5 (G = 5e-4 in gammadot = 5e-3): the capsule stretches past its IBM box; the
+    watchdog stops the run at a check with that cause and the last good state saved."""
+    data = {"domain": {"walls": "two", "d": 10, "length_y": 20, "length_z": 20},
+            "flow": {"kind": "shear", "gammadot": 0.005},
+            "particle": {"kind": "capsule", "n_vertices": 162, "shear_modulus": 0.0005, "bending": 0.0005,
+                         "volume_modulus": 0.01, "center": [0.0, 10.0, 10.0]},
+            "solver": {"kind": "lbm", "tau": 1.0}, "run": {"steps": 3000, "check_every": 250},
+            "output": {"every": 250}, "device": "cpu"}
+    with pytest.raises(SimulationDiverged, match="force box") as exc:
+        run(scene_from_dict(data), out_dir=tmp_path)
+    good = np.load(exc.value.saved)
+    assert np.all(np.isfinite(good["positions"])) and int(good["step"]) < exc.value.step
+
+
+def test_lbm_capsule_one_and_a_half_nodes_from_a_wall_stays_bounded_and_moves_away():
+    """A capsule (R = 3.32) whose membrane starts 1.5 nodes from the wall at x = +10: no vertex
+    crosses the wall, the volume stays within 0.5 %, and the wall lift pushes it away."""
+    x0 = 10 - 3.33 - 1.5
+    data = {"domain": {"walls": "two", "d": 10, "length_y": 20, "length_z": 20},
+            "flow": {"kind": "poiseuille", "u0": 0.02},
+            "particle": {"kind": "capsule", "n_vertices": 162, "shear_modulus": 0.01, "bending": 0.0005,
+                         "volume_modulus": 0.01, "center": [x0, 10.0, 10.0]},
+            "external_force": {"F_g": -1e-3}, "solver": {"kind": "lbm", "tau": 1.0},
+            "run": {"steps": 2000}, "output": {"every": 250}, "device": "cpu"}
+    scene = scene_from_dict(data)
+    sim = assemble(scene, "cpu")
+    xmax = 0.0
+    for _ in range(8):
+        sim.advance(250)
+        xmax = max(xmax, sim.positions()[:, 0].max())
+    tr_v = sim.observables()["volume_ratio"][0]
+    assert xmax < 10.0 and abs(tr_v - 1.0) < 5e-3
+    assert sim.positions().mean(axis=0)[0] < x0 - 0.3
+
+
+def test_lbm_membrane_closer_than_one_node_to_a_wall_is_refused():
+    data = {"domain": {"walls": "two", "d": 10, "length_y": 20, "length_z": 20},
+            "particle": {"kind": "capsule", "n_vertices": 162, "center": [10 - 3.33 - 0.5, 10.0, 10.0]},
+            "solver": {"kind": "lbm"}, "run": {"steps": 10}}
+    with pytest.raises(SceneError, match=r"comes within 0.509 < 1 node of a wall"):
+        scene_from_dict(data)
+
+
+def test_bead_capsule_under_100_times_the_papers_force_stays_bounded():
+    """F_g = -1 (the paper's -0.01 x 100) on the 162-bead capsule in the paper's flow between walls:
+    2000 steps, volume within 0.5 %, deformation D < 0.5, nothing non-finite."""
+    data = {"domain": {"walls": "two", "d": 60.0}, "flow": {"kind": "poiseuille", "u0": 0.5},
+            "particle": {"kind": "capsule", "n_vertices": 162, "bead_radius": 0.2, "center": [30.0, 0.0, 0.0]},
+            "external_force": {"F_g": -1.0}, "solver": {"kind": "bead", "dt": 0.2, "integrator": "heun"},
+            "run": {"steps": 2000}, "output": {"every": 100}, "device": "cpu"}
+    tr = run(scene_from_dict(data))
+    assert np.max(np.abs(tr.volume_ratio - 1.0)) < 5e-3
+    assert np.all(tr.taylor_deformation < 0.5) and np.all(np.isfinite(tr.center_of_mass))
+
+
+def test_bead_ring_sedimenting_two_bead_radii_from_a_wall_never_reaches_it():
+    """The ring's nearest bead starts 1 = 2a from the wall (a = 0.5): sedimenting along the wall for
+    2000 steps, every bead stays more than a from it (the Blake mobility vanishes at the wall; the
+    run-time check would stop the run otherwise)."""
+    data = {"domain": {"walls": "two", "d": 60.0}, "flow": {"kind": "none"},
+            "particle": {"kind": "ring", "center": [-60.0 + 6.407 + 1.0, 0.0, 0.0]},
+            "external_force": {"F_g": -0.01}, "solver": {"kind": "bead", "dt": 0.1, "integrator": "heun"},
+            "run": {"steps": 2000}, "output": {"every": 100}, "device": "cpu"}
+    scene = scene_from_dict(data)
+    sim = assemble(scene, "cpu")
+    for _ in range(20):
+        sim.advance(100)
+        assert sim.positions()[:, 0].min() > -60.0 + 0.5
+    assert sim.check()[0]
+
+
+def test_coarsest_capsule_at_rest_conserves_its_volume_over_a_long_run():
+    """The 42-vertex capsule at rest (no flow, no force), 10^4 Heun steps: V/V0 = 1 within 1e-9 and
+    the shape stays the sphere (D < 1e-9): no spurious drift of the discrete mechanics."""
+    data = {"domain": {"walls": "none", "d": 60.0},
+            "particle": {"kind": "capsule", "n_vertices": 42, "bead_radius": 0.2, "center": [0.0, 0.0, 0.0]},
+            "solver": {"kind": "bead", "dt": 0.2, "integrator": "heun"},
+            "run": {"steps": 10000}, "output": {"every": 1000}, "device": "cpu"}
+    tr = run(scene_from_dict(data))
+    assert np.max(np.abs(tr.volume_ratio - 1.0)) < 1e-9 and np.max(tr.taylor_deformation) < 1e-9
+
+
+def test_stiff_bead_capsule_with_a_large_step_is_refused_or_stopped(tmp_path):
+    """kappa = 100, k_v = 1000 with dt = 1 (Euler): refused before any step with the limit named;
+    run anyway ("warn"), it stops at the first check with non-finite positions and the last good
+    state saved."""
+    from validation.sims import preflight
+    data = {"domain": {"walls": "two", "d": 60.0}, "flow": {"kind": "poiseuille", "u0": 0.5},
+            "particle": {"kind": "capsule", "n_vertices": 162, "bending": 100.0, "volume_modulus": 1000.0,
+                         "bead_radius": 0.2, "center": [30.0, 0.0, 0.0]},
+            "solver": {"kind": "bead", "dt": 1.0, "integrator": "euler"},
+            "run": {"steps": 500, "check_every": 50}, "output": {"every": 50}, "device": "cpu"}
+    with pytest.raises(SceneError, match="solver.dt = 1.0: above the explicit stability limit"):
+        preflight(scene_from_dict(data))
+    data["solver"]["stability_check"] = "warn"
+    with pytest.raises(SimulationDiverged, match="non-finite bead positions"):
+        run(scene_from_dict(data), out_dir=tmp_path)
+    assert (tmp_path / "last_good_state.npz").exists()
