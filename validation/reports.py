@@ -116,6 +116,10 @@ def comparison_report(output_dir: str | Path, rows: list[dict], sweep_keys: list
         lines.append(f"{p['variant']:<14} {p['x_over_d']:6.3f} {p['Ca_local']:7.4f} {p['D_mean']:6.3f} "
                      f"{p['v_odd']:11.3e} {p['v_odd_se']:9.1e} {p['v_even']:11.3e} {lead:11.3e} "
                      f"{p['v_odd'] / lead if lead else math.nan:8.3f}")
+    if all(p.get("Ca_local") is not None for p in pairs) and scene.get("flow", {}).get("kind") == "poiseuille":
+        for var, zs in heavy_equilibria(pairs).items():
+            where = ", ".join(f"{x:.3f} +- {se:.3f}" for x, se in zs) or "none in the sampled range"
+            lines.append(f"stable position of the heavy particle ({var}): x_eq/d = {where}")
     print("\n".join(lines), file=stream)
     csv = ",".join(cols) + "\n" + "\n".join(",".join(repr(p.get(c, "")) if not isinstance(p.get(c), str)
                                                      else p[c] for c in cols) for p in pairs) + "\n"
@@ -157,7 +161,8 @@ def comparison_figure(out: Path, pairs: list[dict], scene: dict, title: str = ""
     F = -abs(float(sc.external_force.F_g))
     d = float(sc.domain.d)
     shear = sc.flow.kind == "shear"
-    fig, ax = plt.subplots(figsize=(6.4, 4.4), constrained_layout=True)
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11.5, 4.4), constrained_layout=True,
+                                  gridspec_kw={"width_ratios": [1.35, 1.0]})
     if shear:
         cmax = min(0.95 * analytic.CA_MAX, 1.3 * max(abs(p["Ca_local"]) for p in pairs))
         xs = np.linspace(0.0, cmax, 200) * np.sign(sc.flow.gammadot)
@@ -193,7 +198,37 @@ def comparison_figure(out: Path, pairs: list[dict], scene: dict, title: str = ""
             transform=ax.transAxes, fontsize=7, va="bottom", ha="right",
             bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8})
     ax.legend(fontsize=7, loc="upper left")
+    # right: the total drift of the heavy particle (the paper's v_m; its stable zero is x_eq)
+    for var in dict.fromkeys(p["variant"] for p in pairs):
+        sel = sorted((p for p in pairs if p["variant"] == var), key=lambda p: abs(p[px]))
+        label, colour, marker = VARIANT_STYLE.get(var, (var, None, "o"))
+        ax2.errorbar([abs(p[px]) for p in sel], [p["vm_minus"] for p in sel], yerr=[p["vm_minus_se"] for p in sel],
+                     color=colour, marker=marker, ls="-", lw=1, capsize=3, label=label)
+    ax2.axhline(0.0, color="k", lw=0.5)
+    ax2.set_xlabel(ax.get_xlabel())
+    if not shear:
+        ax2.set_xlim(0.0, 1.0)
+    ax2.set_ylabel("total drift of the heavy particle v(-|F_g|)")
+    ax2.set_title("total drift (force-induced + F_g-independent): v = 0 where it settles", fontsize=8)
     return save_figure(fig, out, "comparison")
+
+
+def heavy_equilibria(pairs: list[dict]) -> dict:
+    """Per variant, the stable zeros of the heavy particle's total drift v(-|F_g|) against x_c/d
+    (:func:`validation.measure.zero_crossings`): the stable positions x_eq/d (empty: none inside the
+    sampled range)."""
+    from .measure import zero_crossings
+
+    out = {}
+    for var in dict.fromkeys(p["variant"] for p in pairs):
+        sel = sorted((p for p in pairs if p["variant"] == var), key=lambda p: p["x_over_d"])
+        if len(sel) < 2:
+            out[var] = []
+            continue
+        zs = zero_crossings([p["x_over_d"] for p in sel], [p["vm_minus"] for p in sel],
+                            [p["vm_minus_se"] for p in sel])
+        out[var] = [(x, se) for x, se, stable in zs if stable]
+    return out
 
 
 def campaign_report(campaign, result, device: str, stream=None) -> dict:
