@@ -168,6 +168,13 @@ class RunContext:
     steps: int
     out_dir: Path | None
     t0: float = 0.0
+    _obs: tuple = (None, None)
+
+    def observables(self, sim) -> dict:
+        """``sim.observables()`` of the current step, computed once however many operations ask."""
+        if self._obs[0] != sim.step:
+            self._obs = (sim.step, sim.observables())
+        return self._obs[1]
 
 
 class Recorder(Operation):
@@ -178,7 +185,7 @@ class Recorder(Operation):
         self.period = int(period)
 
     def __call__(self, sim, ctx) -> None:
-        ctx.trajectory.append(sim.step, sim.time, sim.observables())
+        ctx.trajectory.append(sim.step, sim.time, ctx.observables(sim))
 
 
 class Checker(Operation):
@@ -250,7 +257,7 @@ class FileOutput(Operation):
         if self.h5 is not None:
             if sim.has_particle:
                 self.h5.append_particles(sim.particle_name, step, sim.time, sim.positions())
-            for name, (value, unit) in sim.observables().items():
+            for name, (value, unit) in ctx.observables(sim).items():
                 self.h5.append_observable(name, step, sim.time, value, unit)
         if self.pvd is not None and sim.has_particle:
             path = _write_particle_vtk(sim, self.out / "vtk" / f"particle_{step:08d}.vtp")
