@@ -483,17 +483,21 @@ def _init_kernel(has_field: bool):
 # ----------------------------------------------------------------------------------------------
 # Launchers
 # ----------------------------------------------------------------------------------------------
+def _empty(model: FluidModel, dtype) -> wp.array:
+    # placeholder for an argument a kernel variant never reads (kept per model and dtype: no
+    # per-step allocation)
+    cache = model.__dict__.setdefault("_empties", {})
+    if dtype not in cache:
+        cache[dtype] = wp.empty(0, dtype=dtype, device=model.device)
+    return cache[dtype]
+
+
 def _empty_vec(model: FluidModel) -> wp.array:
-    # placeholder for an argument a kernel variant never reads (kept per model: no per-step allocation)
-    if getattr(model, "_empty_vec", None) is None:
-        model._empty_vec = wp.empty(0, dtype=model.vec3, device=model.device)
-    return model._empty_vec
+    return _empty(model, model.vec3)
 
 
 def _empty_scalar(model: FluidModel) -> wp.array:
-    if getattr(model, "_empty_scalar", None) is None:
-        model._empty_scalar = wp.empty(0, dtype=model.dtype, device=model.device)
-    return model._empty_scalar
+    return _empty(model, model.dtype)
 
 
 def _ensure_macro_arrays(model: FluidModel, state: FluidState) -> None:
@@ -504,15 +508,11 @@ def _ensure_macro_arrays(model: FluidModel, state: FluidState) -> None:
 
 
 def _empty_int(model: FluidModel) -> wp.array:
-    if getattr(model, "_empty_int", None) is None:
-        model._empty_int = wp.empty(0, dtype=wp.int32, device=model.device)
-    return model._empty_int
+    return _empty(model, wp.int32)
 
 
 def _empty_vec4i(model: FluidModel) -> wp.array:
-    if getattr(model, "_empty_vec4i", None) is None:
-        model._empty_vec4i = wp.empty(0, dtype=wp.vec4i, device=model.device)
-    return model._empty_vec4i
+    return _empty(model, wp.vec4i)
 
 
 def _launch_bounds(model: FluidModel, block_dim: int, min_blocks: int | None):

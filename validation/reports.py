@@ -184,12 +184,7 @@ def comparison_figure(out: Path, pairs: list[dict], scene: dict, title: str = ""
     for model, label in ANALYTIC_CURVES.items():
         ax.plot(xplot, curve[model], ls={"leading": "-", "spheroid": "--", "triaxial": ":"}[model],
                 color="C0", lw=1.5, label=label)
-    for var in dict.fromkeys(p["variant"] for p in pairs):
-        sel = sorted((p for p in pairs if p["variant"] == var), key=lambda p: abs(p[px]))
-        label, colour, marker = VARIANT_STYLE.get(var, (var, None, "o"))
-        ax.errorbar([abs(p[px]) for p in sel], [p["v_odd"] for p in sel], yerr=[p["v_odd_se"] for p in sel],
-                    color=colour, marker=marker, ls="-", lw=1, capsize=3, label=label)
-    ax.axhline(0.0, color="k", lw=0.5)
+    _plot_variants(ax, pairs, px, "v_odd")
     ax.set_ylabel(f"force-induced migration velocity v_m  [{'dx/dt' if sc.solver.kind == 'lbm' else 'L/T'}]")
     import textwrap
 
@@ -199,18 +194,23 @@ def comparison_figure(out: Path, pairs: list[dict], scene: dict, title: str = ""
             bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8})
     ax.legend(fontsize=7, loc="upper left")
     # right: the total drift of the heavy particle (the paper's v_m; its stable zero is x_eq)
-    for var in dict.fromkeys(p["variant"] for p in pairs):
-        sel = sorted((p for p in pairs if p["variant"] == var), key=lambda p: abs(p[px]))
-        label, colour, marker = VARIANT_STYLE.get(var, (var, None, "o"))
-        ax2.errorbar([abs(p[px]) for p in sel], [p["vm_minus"] for p in sel], yerr=[p["vm_minus_se"] for p in sel],
-                     color=colour, marker=marker, ls="-", lw=1, capsize=3, label=label)
-    ax2.axhline(0.0, color="k", lw=0.5)
+    _plot_variants(ax2, pairs, px, "vm_minus")
     ax2.set_xlabel(ax.get_xlabel())
     if not shear:
         ax2.set_xlim(0.0, 1.0)
     ax2.set_ylabel("total drift of the heavy particle v(-|F_g|)")
     ax2.set_title("total drift (force-induced + F_g-independent): v = 0 where it settles", fontsize=8)
     return save_figure(fig, out, "comparison")
+
+
+def _plot_variants(ax, pairs: list[dict], px: str, key: str) -> None:
+    """One curve per variant of ``key`` (with its ``<key>_se`` error bars) against |``px``|."""
+    for var in dict.fromkeys(p["variant"] for p in pairs):
+        sel = sorted((p for p in pairs if p["variant"] == var), key=lambda p: abs(p[px]))
+        label, colour, marker = VARIANT_STYLE.get(var, (var, None, "o"))
+        ax.errorbar([abs(p[px]) for p in sel], [p[key] for p in sel], yerr=[p[f"{key}_se"] for p in sel],
+                    color=colour, marker=marker, ls="-", lw=1, capsize=3, label=label)
+    ax.axhline(0.0, color="k", lw=0.5)
 
 
 def heavy_equilibria(pairs: list[dict]) -> dict:
