@@ -130,9 +130,9 @@ def summarize(traj: Trajectory, scene: Scene) -> dict:
     }
     ef = scene.external_force
     out["F_g"] = float(ef.F_g) if ef is not None else 0.0
-    if p.kind == "capsule" and ef is not None and scene.flow.kind != "none" and G and abs(ca) * 25 / 3 < 2:
-        from . import analytic
+    from . import analytic
 
+    if p.kind == "capsule" and ef is not None and scene.flow.kind != "none" and G and abs(ca) < analytic.CA_MAX:
         for model in ("leading", "spheroid", "triaxial", "leading_triaxial"):
             if scene.flow.kind == "poiseuille":
                 v = analytic.vm_poiseuille(x_mean, ef.F_g, scene.flow.u0, scene.domain.d, G, R, eta, model=model)
