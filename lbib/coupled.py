@@ -67,14 +67,20 @@ class IBMState:
     Attributes:
         fluid: the :class:`lbib.fluid.FluidState` (populations, force field, rho/u buffers).
         positions: ``(N,)`` ``wp.vec3d`` vertex positions, unwrapped paper frame, lattice units.
-        velocities: ``(N,)`` ``wp.vec3d`` interpolated vertex velocities of the last step.
+        velocities: ``(N,)`` ``wp.vec3d`` interpolated vertex velocities U^{n-1} of the last step
+            (lattice units); also the Adams-Bashforth history: an ``advection="ab2"`` step from this
+            state uses them as U^{n-1}, so the state holds all the particle's solver history.
         step: number of coupled steps done (host int; time = step in lattice units).
+        bbox: ``(6,)`` int32 integer bounding box of ``positions`` in node-index units (fused step:
+            ``ceil`` of the minima, then ``floor`` of the maxima; see :mod:`lbib.ibm.fused`), written
+            by the step that produced this state; None until a fused solver first uses the state.
     """
 
     fluid: Any
     positions: wp.array
     velocities: wp.array
     step: int = 0
+    bbox: wp.array | None = None
 
     @property
     def time(self) -> float:
@@ -169,7 +175,7 @@ class IBMSolver:
         self._pos_model = None
         if particle.vec_type is not wp.vec3d:
             self._pos_model = particle.zeros_forces()  # float32 copy of the positions
-        self._vel_prev = wp.zeros(n, dtype=wp.vec3d, device=self.device) if advection == "ab2" else None
+        self._ab2 = advection == "ab2"  # U^{n-1} is state_in.velocities (the state holds the history)
         self._graphs = {}
         self._plans = {}
         self._fused = FusedStep(self, ext) if self.fused else None
@@ -231,7 +237,7 @@ class IBMSolver:
         g, pos = self.geometry, s_in.positions
         plan = [interpolate_velocity(g, self.kernel, pos, s_out.fluid.u, s_out.velocities,
                                      record_cmd=True)]
-        prev = None if (self._vel_prev is None or first) else self._vel_prev
+        prev = s_in.velocities if (self._ab2 and not first) else None
         plan.append(advect_vertices(pos, s_out.velocities, s_out.positions, 1.0, vel_prev=prev,
                                     record_cmd=True))
         return [p for p in plan if p is not None]
@@ -267,13 +273,10 @@ class IBMSolver:
             entry[1] = self._post_fluid(s_in, s_out, first)
         for launch in entry[1]:
             launch.launch()
-        if self._vel_prev is not None:
-            # AB2 needs U of this step at the next one (the first step of a run is Euler)
-            wp.copy(self._vel_prev, s_out.velocities)
 
     def _fused_step(self, s_in: IBMState, s_out: IBMState, first: bool) -> None:
         # K1 prep, K2 finish + spread, K3 fluid, K4 interpolate + move (lbib.ibm.fused)
-        key = self._key(s_in, s_out, bool(first) and self._vel_prev is not None)
+        key = self._key(s_in, s_out, bool(first) and self._ab2)
         entry = self._plans.get(key)
         if entry is None:
             if len(self._plans) >= 8:
@@ -306,7 +309,7 @@ class IBMSolver:
         remaining = int(n_steps)
         if remaining > 0 and self._fused is not None:
             self._fused.refresh(cur)
-        if remaining > 0 and self._vel_prev is not None and cur.step == 0:
+        if remaining > 0 and self._ab2 and cur.step == 0:
             # AB2 starts with one Euler step (no previous velocity yet)
             self._step_kernels(cur, nxt, first=True)
             nxt.step = cur.step + 1

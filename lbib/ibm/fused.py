@@ -12,7 +12,8 @@
                   the per-node force is read inside the box only (plus F_g / n_inside on the
                   enclosed nodes and the uniform counter force), zeroed there after reading, and
                   u is written inside the box only
-    K4  move      one thread per vertex: interpolation of u^{n+1} at X^n, Euler or AB2 advection,
+    K4  move      one thread per vertex: interpolation of u^{n+1} at X^n, Euler or AB2 advection
+                  (U^{n-1} = the input state's velocities),
                   the integer bounding box of X^{n+1} for the next step
 
 instead of ~12-17 launches, a memset of the whole force field and a dense u/rho write every step
@@ -382,8 +383,9 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool):
 # K4: interpolation + advection (+ bounding box of the new positions)
 # ------------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
-def move_kernel(kid: int, ab2: bool):
-    """K4 for the delta kernel ``kid``; ``ab2`` keeps U in ``vel_prev`` for the next step."""
+def move_kernel(kid: int):
+    """K4 for the delta kernel ``kid``. With ``use_prev`` it advects by Adams-Bashforth 2 with
+    ``vel_prev`` = U^{n-1} (the input state's velocities, read only)."""
     width = KERNEL_WIDTHS[kid]
 
     def move(
@@ -435,8 +437,6 @@ def move_kernel(kid: int, ab2: bool):
         xn = x + dt * acc
         if use_prev != 0:
             xn = x + dt * (wp.float64(1.5) * acc - wp.float64(0.5) * vel_prev[v])
-        if wp.static(ab2):
-            vel_prev[v] = acc
         pos_out[v] = xn
         bbox_add(bbox_out, xn - origin)
 
@@ -493,7 +493,6 @@ class FusedStep:
             self.flags = wp.zeros(0, dtype=wp.int32, device=d)
             self.overflow = wp.zeros(1, dtype=wp.int32, device=d)
             self.marker_lo = wp.zeros(3, dtype=wp.int32, device=d)
-        self._bboxes = {}
         # per-term data (empty arrays where a term is absent)
         ei = wp.zeros(0, dtype=wp.int32, device=d)
         self._ei = ei
@@ -529,14 +528,20 @@ class FusedStep:
 
     # ---- per-state integer bounding boxes ----------------------------------------------------
     def bbox(self, state) -> wp.array:
-        key = state.positions.ptr
-        b = self._bboxes.get(key)
-        if b is None or b[1] is not state.positions:
-            if len(self._bboxes) >= 8:
-                self._bboxes.clear()
-            b = (wp.zeros(6, dtype=wp.int32, device=self.solver.device), state.positions)
-            self._bboxes[key] = b
-        return b[0]
+        """The state's ``(6,)`` int32 bounding box (:attr:`lbib.coupled.IBMState.bbox`), allocated on
+        first use."""
+        if state.bbox is None:
+            state.bbox = wp.zeros(6, dtype=wp.int32, device=self.solver.device)
+        return state.bbox
+
+    def scratch_arrays(self) -> dict:
+        """The solver-side buffers of the fused step that outlive a launch, by name (device arrays):
+        ``boxinfo`` ``(3,)`` vec4i (box origin as the fluid kernel reads it, the previous step's box
+        and its validity, the unwrapped box origin), ``box_force`` ``(B,)`` vec3 of the fluid dtype
+        (zero between steps), ``overflow`` ``(1,)`` int32 (sticky: the particle outgrew the box).
+        :meth:`refresh` recomputes all but ``overflow`` from the state at every ``run``/``step`` call,
+        so a trajectory does not depend on them; checkpoints save them for a complete picture."""
+        return {"boxinfo": self.boxinfo, "box_force": self.box_force, "overflow": self.overflow}
 
     def refresh(self, state) -> None:
         """Start of a run/step call: counters, bounding box of ``state``'s positions, the dense
@@ -592,10 +597,10 @@ class FusedStep:
             flags=self.flags if interior else None, count=self.count if interior else None,
             block_dim=s.fluid.block_dim, min_blocks=getattr(s.fluid, "min_blocks", None),
             lean=getattr(s.fluid, "lean", True)))
-        ab2 = s._vel_prev is not None
-        vel_prev = s._vel_prev if ab2 else s_out.velocities
+        ab2 = s._ab2  # U^{n-1} is the input state's velocities (read only: the state holds the history)
+        vel_prev = s_in.velocities
         if p.n_vertices > 0:
-            launches.append(wp.launch(move_kernel(s.kernel, ab2), dim=p.n_vertices, inputs=[
+            launches.append(wp.launch(move_kernel(s.kernel), dim=p.n_vertices, inputs=[
                 s_in.positions, s_out.positions, s_out.velocities, vel_prev, self.acc, self.u_box, self.boxinfo,
                 bb_out, self.sums, origin, n, box, g.x_bounded, int(ab2 and not first)], device=d, record_cmd=True,
                 block_dim=BLOCK))

@@ -1,0 +1,118 @@
+"""Run-time watchdog of the lattice: one device reduction over the populations (and the IBM box).
+
+:func:`eval_fluid_watch` launches one grid-stride kernel over the cells of a
+:class:`lbib.fluid.FluidState` that reads the 19 post-collision populations of each cell once and
+reduces, into columns of a watch array (``(S, M)`` float64, the layout of
+:mod:`bead_model.particles.watchdog`: slot ``t % S`` per thread, the host reduces the slots after its
+one copy), see :data:`FLUID_COLUMNS`:
+
+- ``nonfinite_cells`` (sum): cells whose density or momentum is NaN or infinite (a NaN or an
+  infinity in any population propagates into them);
+- ``speed2_max`` (max): the largest ``|u|^2`` of the finite cells, ``u = (sum_q c_q f*_q - F/2) / rho``
+  with ``F = g + force`` (the half-force corrected velocity of :meth:`FluidSolver.macroscopic`)
+  [(dx/dt)^2];
+- ``box_overflow`` (max): the fused IBM's sticky overflow flag (``1``: the particle outgrew its
+  marking/force box in some step since the solver was built), 0 without a box;
+- ``box_excess`` (max): for the current positions, ``max_a (extent_a - allowed_a)`` in nodes of the
+  integer bounding box (the state's ``bbox``) against the box (``B_a - 2 MARGIN``, or ``n_a`` when
+  the box spans the axis): > 0 means the next step's box cannot hold the particle; -1e300 without.
+
+The kernel is generic over the population dtype (float32/float64), accumulates in float64, and is
+built per static configuration (forcing, force field). Lattice units.
+"""
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import warp as wp
+
+from bead_model.particles.watchdog import MAX, SUM, watch_threads
+
+from .ibm.fused import MARGIN
+from .lattice import density_shift, momentum
+
+FLUID_COLUMNS = (("nonfinite_cells", SUM), ("speed2_max", MAX), ("box_overflow", MAX), ("box_excess", MAX))
+"""(name, reduction) of the columns :func:`eval_fluid_watch` writes, in order."""
+
+
+@functools.lru_cache(maxsize=None)
+def _fluid_watch_kernel(forcing: bool, has_field: bool):
+    def fluid_watch(f: wp.array2d(dtype=Any), force: wp.array(dtype=Any), g: Any, ncell: int, nthreads: int,
+                    bbox: wp.array(dtype=wp.int32), overflow: wp.array(dtype=wp.int32), box: wp.vec3i,
+                    n: wp.vec3i, values: wp.array2d(dtype=wp.float64), col: int):
+        t = wp.tid()
+        slot = t % values.shape[0]
+        zero = wp.float64(0.0)
+        bad = zero
+        u2max = zero
+        c = t
+        while c < ncell:
+            fl = wp.vector(length=19, dtype=f.dtype)
+            for q in range(wp.static(19)):
+                fl[q] = f[q, c]
+            drho = density_shift(fl)
+            mom = momentum(fl)
+            if wp.static(forcing):
+                F = g
+                if wp.static(has_field):
+                    F = F + force[c]
+                mom = mom - type(g[0])(0.5) * F
+            m = wp.vec3d(mom)
+            rho = wp.float64(1.0) + wp.float64(drho)
+            if wp.isfinite(rho) and wp.isfinite(m):
+                u2max = wp.max(u2max, wp.dot(m, m) / (rho * rho))
+            else:
+                bad = bad + wp.float64(1.0)
+            c += nthreads
+        if bad > zero:
+            wp.atomic_add(values, slot, col + 0, bad)
+        wp.atomic_max(values, slot, col + 1, u2max)
+        if t == 0:
+            if overflow.shape[0] > 0:
+                values[slot, col + 2] = wp.max(values[slot, col + 2], wp.float64(overflow[0]))
+            if bbox.shape[0] >= 6:
+                worst = int(-(1 << 30))
+                for a in range(3):
+                    lim = box[a] - 2 * MARGIN
+                    if box[a] >= n[a]:
+                        lim = n[a]
+                    worst = wp.max(worst, bbox[a + 3] - bbox[a] + 1 - lim)
+                values[slot, col + 3] = wp.max(values[slot, col + 3], wp.float64(worst))
+
+    return wp.kernel(fluid_watch, enable_backward=False, module="unique", name="fluid_watch")
+
+
+def eval_fluid_watch(model, state, values: wp.array, col: int, bbox: wp.array | None = None,
+                     overflow: wp.array | None = None, box=None) -> None:
+    """Reduce the watch quantities of ``state`` (a :class:`lbib.fluid.FluidState` of ``model``) into
+    columns ``col .. col + 3`` of ``values`` (``(S, M)`` float64 on the model's device, initialised
+    by :func:`bead_model.particles.watchdog.watch_init`). With an IBM box, ``bbox`` is the particle
+    state's ``(6,)`` int32 bounding box, ``overflow`` the solver's ``(1,)`` int32 flag and ``box`` the
+    box size ``(B_x, B_y, B_z)``; ``overflow`` alone (the unfused interior marker) sets the flag
+    column only. One launch, no host read; returns at once without cells."""
+    if model.ncell == 0:
+        return
+    d = model.device
+    n = watch_threads(model.ncell, d)
+    empty = wp.zeros(0, dtype=wp.int32, device=d)
+    force = state.force if model.force_field else wp.zeros(0, dtype=model.vec3, device=d)
+    wp.launch(_fluid_watch_kernel(model.forcing, model.force_field), dim=n,
+              inputs=[state.f, force, model.vec3(*model.body_force), model.ncell, n,
+                      bbox if bbox is not None and box is not None else empty,
+                      overflow if overflow is not None else empty,
+                      wp.vec3i(*(box if box is not None else (0, 0, 0))),
+                      wp.vec3i(model.nx, model.ny, model.nz), values, int(col)], device=d)
+
+
+def ibm_watch_arrays(ibm, state) -> dict:
+    """The keyword arguments of :func:`eval_fluid_watch` for the box of an
+    :class:`lbib.coupled.IBMSolver` and its state ``state``: the fused step's box, the state's
+    bounding box and the overflow flag; the interior marker's flag (unfused); nothing otherwise."""
+    fused = getattr(ibm, "_fused", None)
+    if fused is not None:
+        return {"bbox": fused.bbox(state), "overflow": fused.overflow, "box": fused.box}
+    if ibm.marker is not None:
+        return {"overflow": ibm.marker.overflow}
+    return {}
+
