@@ -9,6 +9,7 @@ import copy
 import numpy as np
 import pytest
 
+from validation.checkpoint import read_checkpoint
 from validation.runner import SimulationDiverged, run
 from validation.scene import MAX_LATTICE_SPEED, SceneError, scene_from_dict
 from validation.sims import assemble
@@ -43,8 +44,8 @@ def test_lbm_capsule_at_huge_ca_stops_with_the_force_box_named(tmp_path):
             "output": {"every": 250}, "device": "cpu"}
     with pytest.raises(SimulationDiverged, match="force box") as exc:
         run(scene_from_dict(data), out_dir=tmp_path)
-    good = np.load(exc.value.saved)
-    assert np.all(np.isfinite(good["positions"])) and int(good["step"]) < exc.value.step
+    good = read_checkpoint(exc.value.saved)
+    assert np.all(np.isfinite(good.arrays["ibm/positions"])) and good.step < exc.value.step
 
 
 def test_lbm_capsule_one_and_a_half_nodes_from_a_wall_stays_bounded_and_moves_away():
@@ -130,4 +131,4 @@ def test_stiff_bead_capsule_with_a_large_step_is_refused_or_stopped(tmp_path):
     data["solver"]["stability_check"] = "warn"
     with pytest.raises(SimulationDiverged, match="non-finite bead positions"):
         run(scene_from_dict(data), out_dir=tmp_path)
-    assert (tmp_path / "last_good_state.npz").exists()
+    assert (tmp_path / "last_good_state.h5").exists()

@@ -11,6 +11,7 @@ import pyvista as pv
 
 from validation.assemble import assemble, built_effects
 from validation.cli import main
+from validation.checkpoint import read_checkpoint
 from validation.runner import SimulationDiverged, run_scene
 from validation.scene import scene_from_dict
 
@@ -94,8 +95,8 @@ def test_diverging_run_stops_with_last_good_state(tmp_path, capsys):
         run_scene(scene, out_dir=tmp_path, progress=False)
     err = exc.value
     assert 0 < err.step <= 400 and err.step % 10 == 0
-    good = np.load(err.saved)
-    assert np.all(np.isfinite(good["positions"])) and int(good["step"]) == err.step - 10
+    good = read_checkpoint(err.saved)  # the last good state is a restartable checkpoint
+    assert np.all(np.isfinite(good.arrays["bead/positions"])) and good.step == err.step - 10
     assert "above the explicit stability limit" in capsys.readouterr().err
     with h5py.File(tmp_path / "run.h5") as f:  # the trajectory up to the last good output, no NaN
         v = f["particles/particle/position/value"][:]

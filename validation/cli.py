@@ -29,8 +29,11 @@ def _cmd_run(args) -> int:
     from .runner import SimulationDiverged, run_scene
     from .scene import SceneError, load_scene
 
+    if args.scene is None and args.restart is None:
+        print("error: lbib run needs a scene file or --restart CHECKPOINT.h5", file=sys.stderr)
+        return 2
     try:
-        scene = load_scene(args.scene)
+        scene = load_scene(args.scene) if args.scene is not None else None
     except SceneError as exc:
         print(exc, file=sys.stderr)
         return 2
@@ -39,7 +42,7 @@ def _cmd_run(args) -> int:
     wp.config.log_level = wp.LOG_INFO if args.verbose else wp.LOG_WARNING
     try:
         res = run_scene(scene, out_dir=args.out, device=args.device, steps=args.steps,
-                        progress=not args.no_progress)
+                        progress=not args.no_progress, restart=args.restart)
     except SceneError as exc:
         print(exc, file=sys.stderr)
         return 2
@@ -90,7 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="lbib", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run one scene and write its outputs")
-    r.add_argument("scene", help="scene TOML file")
+    r.add_argument("scene", nargs="?", help="scene TOML file (optional with --restart: the checkpoint's)")
+    r.add_argument("--restart", metavar="CHECKPOINT.h5",
+                   help="continue from a checkpoint (checkpoint.h5, last_good_state.h5) to --steps / run.steps")
     r.add_argument("--out", help="output directory (default: the scene's output.directory)")
     r.add_argument("--device", help="cpu, cuda:0 or auto (default: the scene's device)")
     r.add_argument("--steps", type=int, help="override run.steps")

@@ -4,11 +4,17 @@ HOOMD-style: :func:`run` assembles the :class:`validation.sims.Simulation` from 
 then repeats, in order,
 
 1. ``advance`` to the next step at which some operation is due (no host reads in between);
-2. the :class:`Checker` (finiteness and validity) whenever any operation is due, so that nothing
-   non-finite is ever recorded or written; a failed check saves the last good state and raises
-   :class:`SimulationDiverged` naming the step and the cause;
+2. the :class:`Checker` (the device watchdog, :mod:`validation.sims.watchdog`) every
+   ``run.check_every`` steps and whenever any operation is due, so that nothing non-finite is ever
+   recorded or written; a failed check writes the last good state as an HDF5 checkpoint
+   (``last_good_state.h5``) and raises :class:`SimulationDiverged` naming the checks, the step and
+   the values;
 3. every due operation in the order given: the :class:`Recorder` (observables into the in-memory
-   :class:`Trajectory`), writers (:class:`FileOutput`: H5MD + VTK; :class:`FinalSnapshot`), progress.
+   :class:`Trajectory`), writers (:class:`FileOutput`: H5MD + VTK; :class:`FinalSnapshot`;
+   :class:`Checkpoint`: the whole state, :mod:`validation.checkpoint`), progress.
+
+``run(..., restart=CHECKPOINT)`` continues a run from a checkpoint (the same trajectory, bitwise on
+the CPU; ``lbib run --restart``).
 
 :func:`run` returns the :class:`Trajectory`; :func:`run_scene` is ``run`` with the scene's own
 outputs attached (``<dir>/run.h5``, ``<dir>/vtk/series.pvd``, ``<dir>/trajectory.png``), which is what
@@ -28,8 +34,9 @@ from .scene import Scene
 
 
 class SimulationDiverged(RuntimeError):
-    """A run produced non-finite or invalid values. ``step`` (int), ``cause`` (str), ``saved`` (path
-    of the last good state, or None) are attributes."""
+    """A run produced non-finite or invalid values. ``step`` (int), ``cause`` (str: every failed
+    watchdog check with its values), ``saved`` (path of the last good state, an HDF5 checkpoint that
+    ``lbib run --restart`` accepts, or None) are attributes."""
 
     def __init__(self, step: int, cause: str, saved: Path | None):
         self.step, self.cause, self.saved = step, cause, saved
@@ -189,9 +196,10 @@ class Recorder(Operation):
 
 
 class Checker(Operation):
-    """Finiteness/validity check every ``period`` steps, and before any other operation runs. On
-    failure it writes ``last_good_state.npz`` (into ``ctx.out_dir``, when there is one) and raises
-    :class:`SimulationDiverged`; otherwise it marks the state as the last good one."""
+    """The watchdog every ``period`` steps, and before any other operation runs: ``sim.check()``
+    (device reductions and one small copy). On failure it writes the last good state as the HDF5
+    checkpoint ``last_good_state.h5`` (into ``ctx.out_dir``, when there is one) and raises
+    :class:`SimulationDiverged`; otherwise it keeps a device copy of the state as the last good one."""
 
     def __init__(self, period: int):
         self.period = int(period)
@@ -202,9 +210,24 @@ class Checker(Operation):
             saved = None
             if ctx.out_dir is not None:
                 ctx.out_dir.mkdir(parents=True, exist_ok=True)
-                saved = sim.save_last_good(ctx.out_dir / "last_good_state.npz")
+                saved = sim.save_last_good(ctx.out_dir / "last_good_state.h5")
             raise SimulationDiverged(sim.step, cause, saved)
         sim.mark_good()
+
+
+class Checkpoint(Operation):
+    """The whole state as an HDF5 checkpoint (:mod:`validation.checkpoint`) at ``path`` every
+    ``every`` steps and at the end, replacing the previous one atomically (temporary file, then
+    ``os.replace``). Runs after the check, so a checkpoint always holds a state that passed it."""
+
+    at_start = False
+
+    def __init__(self, path: Path, every: int):
+        self.path = Path(path)
+        self.period = int(every)
+
+    def __call__(self, sim, ctx) -> None:
+        sim.save_checkpoint(self.path)
 
 
 def _write_particle_vtk(sim, path: Path) -> Path:
@@ -219,8 +242,9 @@ class FileOutput(Operation):
     ``every`` steps; fluid fields every ``fields_every`` and at the end) and VTK (``vtk/``:
     ``particle_<step>.vtp``, ``fluid_<step>.vti``, ``series.pvd`` on one time axis)."""
 
-    def __init__(self, out_dir: Path, formats, every: int, fields_every: int | None):
+    def __init__(self, out_dir: Path, formats, every: int, fields_every: int | None, name: str = "run.h5"):
         self.out = Path(out_dir)
+        self.name = name
         self.formats = set(formats)
         self.period = int(every)
         self.fields_every = fields_every
@@ -239,7 +263,7 @@ class FileOutput(Operation):
     def attach(self, sim, ctx):
         self.out.mkdir(parents=True, exist_ok=True)
         if "hdf5" in self.formats:
-            self.h5 = H5MDWriter(self.out / "run.h5", scene=ctx.trajectory.scene | {"device": ctx.trajectory.device},
+            self.h5 = H5MDWriter(self.out / self.name, scene=ctx.trajectory.scene | {"device": ctx.trajectory.device},
                                  effects=ctx.trajectory.effects, units=sim.units)
             if sim.has_particle:
                 cells = sim.connectivity()
@@ -371,27 +395,52 @@ def gpu_sized_warning(scene: Scene, device: str, steps: int) -> str | None:
     return None
 
 
-def run(scene: Scene, device: str | None = None, steps: int | None = None, operations=(),
+def restart_scene(scene: Scene | None, restart) -> tuple[Scene, object]:
+    """The scene and the :class:`validation.checkpoint.Checkpoint` of a restart: ``scene`` None takes
+    the checkpoint's; a given scene may differ from it only in ``meta``, ``run``, ``output`` and
+    ``device`` (ValueError naming the sections otherwise)."""
+    from .checkpoint import Checkpoint as _Checkpoint, read_checkpoint, restart_mismatch
+
+    ck = restart if isinstance(restart, _Checkpoint) else read_checkpoint(restart)
+    if scene is None:
+        return ck.scene, ck
+    bad = restart_mismatch(ck.scene, scene)
+    if bad:
+        raise ValueError(f"restart from {ck.path}: the scene differs from the checkpoint's in {bad} "
+                         "(only meta, run, output and device may change)")
+    return scene, ck
+
+
+def run(scene: Scene | None, device: str | None = None, steps: int | None = None, operations=(),
         out_dir: str | Path | None = None, record_every: int | None = None,
-        progress: bool = False) -> Trajectory:
+        progress: bool = False, restart: str | Path | None = None) -> Trajectory:
     """Run ``scene`` and return its :class:`Trajectory`.
 
     Parameters
     ----------
-    scene : validated scene; device : overrides ``scene.device`` ("auto", "cpu", "cuda:0");
-    steps : overrides ``scene.run.steps``; operations : extra :class:`Operation` objects, run in
-    the given order after the recorder; out_dir : where a failed check saves its last good state
-    (None: nowhere); record_every : recording cadence of the trajectory (default
-    ``scene.output.every``); progress : a progress bar with the wall-time estimate.
+    scene : validated scene (None with ``restart``: the checkpoint's); device : overrides
+    ``scene.device`` ("auto", "cpu", "cuda:0"); steps : overrides ``scene.run.steps`` (the step to
+    stop at, counted from the start of the original run); operations : extra :class:`Operation`
+    objects, run in the given order after the recorder; out_dir : where a failed check saves its
+    last good state (None: nowhere); record_every : recording cadence of the trajectory (default
+    ``scene.output.every``); progress : a progress bar with the wall-time estimate; restart : an
+    HDF5 checkpoint (:class:`Checkpoint`, ``last_good_state.h5``) to continue from: the state, step
+    and time are restored and the run goes on to ``steps`` (the trajectory then starts there).
 
-    Raises :class:`SimulationDiverged` (with the last good state saved when ``out_dir`` is given) and
-    :class:`validation.scene.SceneError` for parameters refused at assembly (before any step).
+    Raises :class:`SimulationDiverged` (with the last good state saved when ``out_dir`` is given),
+    :class:`validation.scene.SceneError` for parameters refused at assembly (before any step) and
+    ValueError for a checkpoint that does not fit the scene.
     """
     from .sims import assemble
 
+    ck = None
+    if restart is not None:
+        scene, ck = restart_scene(scene, restart)
     dev = resolve_device(device or scene.device)
     n_steps = int(steps or scene.run.steps)
     sim = assemble(scene, dev)  # refuses bad parameters before any step or file
+    if ck is not None:
+        sim.load_state(ck.arrays, ck.step, ck.time)
     traj = Trajectory(scene=scene.resolved() | {"device": dev}, device=dev, effects=scene.effects(),
                       units=dict(sim.units))
     warn = gpu_sized_warning(scene, dev, n_steps)
@@ -452,14 +501,25 @@ class RunResult:
     trajectory: Trajectory | None = None
 
 
-def run_scene(scene: Scene, out_dir: str | Path | None = None, device: str | None = None,
-              steps: int | None = None, progress: bool = True) -> RunResult:
+def run_scene(scene: Scene | None, out_dir: str | Path | None = None, device: str | None = None,
+              steps: int | None = None, progress: bool = True, restart: str | Path | None = None) -> RunResult:
     """:func:`run` with the scene's outputs attached (``lbib run``): ``run.h5`` (H5MD), ``vtk/``
-    (``series.pvd``), ``trajectory.png``, in ``out_dir`` (default ``scene.output_directory()``).
-    A diverging run keeps its HDF5 up to the last good output and ``last_good_state.npz``."""
+    (``series.pvd``), ``trajectory.png``, ``checkpoint.h5`` (with ``output.checkpoint_every``), in
+    ``out_dir`` (default ``scene.output_directory()``). A diverging run keeps its HDF5 up to the last
+    good output and ``last_good_state.h5`` (a checkpoint). With ``restart`` (a checkpoint; ``scene``
+    None takes its scene) the run continues from it and writes its H5MD to ``run_from_<step>.h5``
+    (``run.h5`` of the first part is kept)."""
+    name, ck = "run.h5", None
+    if restart is not None:
+        scene, ck = restart_scene(scene, restart)
+        name = f"run_from_{ck.step:08d}.h5"
     out = Path(out_dir or scene.output_directory())
-    files = FileOutput(out, scene.output.formats, scene.output.every, scene.output.fields_every)
-    traj = run(scene, device=device, steps=steps, operations=[files], out_dir=out, progress=progress)
+    files = FileOutput(out, scene.output.formats, scene.output.every, scene.output.fields_every, name=name)
+    ops = [files]
+    if scene.output.checkpoint_every:
+        ops.append(Checkpoint(out / "checkpoint.h5", scene.output.checkpoint_every))
+    traj = run(scene, device=device, steps=steps, operations=ops, out_dir=out, progress=progress,
+               restart=ck if restart is not None else None)
     h5_path = getattr(files, "h5_path", None)
     figure = None
     if h5_path is not None and files.h5 is not None and traj.center_of_mass.shape[0] and \

@@ -230,12 +230,15 @@ class Run(_Strict):
 class Output(_Strict):
     """``[output]``: ``every`` cadence of particle output [steps]; ``fields_every`` cadence of LBM
     field output (absent: fields only at the end of an LBM run); ``formats`` any of "hdf5", "vtk";
-    ``directory`` where outputs go ("{name}" is replaced by ``meta.name``)."""
+    ``directory`` where outputs go ("{name}" is replaced by ``meta.name``); ``checkpoint_every``
+    cadence of the HDF5 checkpoint ``checkpoint.h5`` of the whole state (and at the end; absent: none;
+    ``lbib run --restart``)."""
 
     every: Annotated[int, Field(gt=0)] = 100
     fields_every: Annotated[int, Field(gt=0)] | None = None
     formats: list[Literal["hdf5", "vtk"]] = ["hdf5", "vtk"]
     directory: str = "out/{name}"
+    checkpoint_every: Annotated[int, Field(gt=0)] | None = None
 
 
 class Scene(_Strict):

@@ -61,9 +61,10 @@ def reduce_watch(values: np.ndarray, columns) -> dict:
     """Reduce a host copy of a watch array ``(S, M)`` over its slots: name -> float (sum/min/max as
     the column says; a min/max column nothing wrote stays at -+1e300)."""
     out = {}
-    for j, (name, op) in enumerate(columns):
-        col = values[:, j]
-        out[name] = float(col.sum() if op == SUM else (col.min() if op == MIN else col.max()))
+    with np.errstate(invalid="ignore", over="ignore"):  # a NaN/inf sum is a result, not an error
+        for j, (name, op) in enumerate(columns):
+            col = values[:, j]
+            out[name] = float(col.sum() if op == SUM else (col.min() if op == MIN else col.max()))
     return out
 
 

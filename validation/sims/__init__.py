@@ -65,13 +65,23 @@ class Simulation(Protocol):
         """Fluid fields for VTK/HDF5 (LBM), else None."""
 
     def check(self) -> tuple[bool, str]:
-        """(ok, cause): finiteness and solver-specific validity of the current state (host read)."""
+        """(ok, cause): the device watchdog (:mod:`validation.sims.watchdog`: one reduction per
+        layer, one small device -> host copy); ``cause`` names every failed check and its values."""
+
+    def state_arrays(self) -> dict:
+        """The whole per-step state: checkpoint name -> live device array (:mod:`validation.checkpoint`)."""
+
+    def load_state(self, arrays: dict, step: int, time: float) -> None:
+        """Overwrite the current state with host arrays (a checkpoint's) at ``step`` / ``time``."""
+
+    def save_checkpoint(self, path) -> object:
+        """Write the current state as an HDF5 checkpoint (atomically); returns the path."""
 
     def mark_good(self) -> None:
-        """Remember the current state as the last good one."""
+        """Remember the current state as the last good one (device copies, no host read)."""
 
     def save_last_good(self, path) -> object:
-        """Write the last good state to ``path`` (``.npz``); returns the path."""
+        """Write the last good state to ``path`` as an HDF5 checkpoint; returns the path."""
 
 
 def assemble(scene: Scene, device: str) -> Simulation:

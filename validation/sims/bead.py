@@ -13,11 +13,15 @@ import warp as wp
 
 from ..scene import Scene, SceneError
 from .particle import TERM_EFFECTS, build_particle, particle_observables, reference_volume, with_units
+from .state import StateMixin
+from .watchdog import WatchBuffer, WatchdogLimits, format_failures, particle_failures
 
 
-class BeadSimulation:
+class BeadSimulation(StateMixin):
     """A bead-model run of one scene: :class:`bead_model.solver.BeadSolver` + two states
-    (ping-pong). Implements :class:`validation.sims.Simulation`."""
+    (ping-pong). Implements :class:`validation.sims.Simulation`. The whole state is the bead
+    positions, the step and the time: Euler and Heun keep no history between steps (their scratch
+    is rewritten before it is read in every step)."""
 
     particle_name = "particle"
     has_particle = True
@@ -29,9 +33,11 @@ class BeadSimulation:
 
     def __init__(self, scene: Scene, device: str):
         from bead_model.flows import PoiseuilleFlow, ShearFlow
+        from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel
         from bead_model.solver import BeadSolver
 
         self.scene = scene
+        self.device = device
         dom, sol, flow = scene.domain, scene.solver, scene.flow
         self.particle = build_particle(scene, device)
         self._v0 = reference_volume(self.particle)
@@ -47,6 +53,10 @@ class BeadSimulation:
         check_time_step(scene, mobility, self.particle)
         self.a = self.solver.new_state(offset=scene.particle.center)
         self.b = self.solver.new_state(offset=scene.particle.center)
+        self.limits = WatchdogLimits()
+        self._pwatch = ParticleWatchModel(self.particle)
+        self._watch = WatchBuffer(device, [("particle", PARTICLE_COLUMNS)])
+        self.last_watch: dict = {}
 
     # --- the Simulation interface -----------------------------------------------------------------
     @property
@@ -91,23 +101,35 @@ class BeadSimulation:
         return None
 
     def check(self) -> tuple[bool, str]:
-        x = self.positions()
-        if not np.all(np.isfinite(x)):
-            return False, f"non-finite bead positions ({int((~np.isfinite(x)).any(axis=1).sum())} beads)"
-        try:
-            self.solver.mobility.check_positions(x)
-        except ValueError as exc:
-            return False, str(exc)
-        return True, ""
+        """The watchdog (:mod:`validation.sims.watchdog`): one device reduction over the beads
+        (finiteness, extent along x against the walls, the capsule's triangles and volume) and one
+        small copy. Returns (ok, cause); the reduced values are kept in ``last_watch``."""
+        from bead_model.particles.watchdog import eval_particle_watch
 
-    def mark_good(self) -> None:
-        """Remember the current state as the last good one (host copy: N x 3 floats)."""
-        self._good = {"step": np.int64(self.step), "time": np.float64(self.time), "positions": self.positions()}
+        w = self._watch
+        w.reset()
+        eval_particle_watch(self._pwatch, self.a.positions, w.values, w.col("particle"))
+        v = self.last_watch = w.read()["particle"]
+        fails = particle_failures(v, "bead", "beads", self._pwatch.volume0, self.limits)
+        if not fails:
+            mob = self.solver.mobility
+            for wall in mob.walls:
+                h = wall.heights(np.array([v["x_min"], v["x_max"]]))
+                k = int(np.argmin(h))
+                if h[k] <= mob.a:
+                    x = (v["x_min"], v["x_max"])[k]
+                    where = "is not in the fluid of" if h[k] <= 0.0 else f"overlaps (h = {h[k]:.4g} <= {mob.a:.4g})"
+                    fails.append(("walls", f"a bead at x = {x!r} {where} the wall at x = {wall.position}"))
+        return (not fails), format_failures(fails)
 
-    def save_last_good(self, path):
-        """Write the last good state to ``path`` (``.npz``: step, time, positions). Returns the path."""
-        np.savez(path, **self._good)
-        return path
+    # --- the whole state (validation.sims.state) ---------------------------------------------------
+    def state_arrays(self) -> dict:
+        """``bead/positions``: ``(N,)`` vec3d of the current state (the integrators keep no history)."""
+        return {"bead/positions": self.a.positions}
+
+    def _set_counters(self, step: int, time: float) -> None:
+        for s in (self.a, self.b):
+            s.step, s.time = step, time
 
     def built_effects(self) -> list[str]:
         """Effects read back off the constructed objects (see :func:`validation.sims.built_effects`)."""

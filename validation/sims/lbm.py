@@ -18,13 +18,17 @@ import warp as wp
 
 from ..scene import Scene
 from .particle import TERM_EFFECTS, build_particle, particle_observables, reference_volume, with_units
+from .state import StateMixin
+from .watchdog import WatchBuffer, WatchdogLimits, format_failures, particle_failures
 
 _DELTA = {"2pt": "trilinear", "3pt": "roma", "4pt": "peskin"}
 
 
-class LBMSimulation:
+class LBMSimulation(StateMixin):
     """An LBM run of one scene (fluid-only, or a capsule coupled by the IBM). Implements
-    :class:`validation.sims.Simulation`; ``dt`` = 1 (lattice time)."""
+    :class:`validation.sims.Simulation`; ``dt`` = 1 (lattice time). The whole state: the
+    populations, the force field, the vertex positions and interpolated velocities (the AB2
+    history), the fused IBM's bounding box and box buffers (:meth:`state_arrays`)."""
 
     particle_name = "particle"
     has_fields = True
@@ -37,7 +41,13 @@ class LBMSimulation:
         from lbib.fluid import FluidModel, FluidSolver
         from lbib.flows import poiseuille_body_force, poiseuille_profile, shear_profile, shear_wall_velocities
 
+        from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel
+        from lbib.watchdog import FLUID_COLUMNS
+
         self.scene = scene
+        self.device = device
+        self.limits = WatchdogLimits()
+        self.last_watch: dict = {}
         dom, flow, sol, p = scene.domain, scene.flow, scene.solver, scene.particle
         self.has_particle = p is not None
         nx, ny, nz = scene.lattice_shape()
@@ -69,6 +79,7 @@ class LBMSimulation:
         self._step = 0
         if p is None:
             self.fa, self.fb = fa, fb
+            self._watch = WatchBuffer(device, [("fluid", FLUID_COLUMNS)])
             return
         ef = scene.external_force
         interior = (0.0, ef.F_g, 0.0) if ef is not None and ef.apply == "interior" else None
@@ -78,6 +89,8 @@ class LBMSimulation:
         x0 = self.particle.reference_positions + np.asarray(p.center, dtype=np.float64)
         self.a = self.ibm.new_state(fa, x0)
         self.b = self.ibm.new_state(fb, x0)
+        self._pwatch = ParticleWatchModel(self.particle)
+        self._watch = WatchBuffer(device, [("fluid", FLUID_COLUMNS), ("particle", PARTICLE_COLUMNS)])
 
     # --- what the runner uses ---------------------------------------------------------------------
     @property
@@ -142,37 +155,60 @@ class LBMSimulation:
                 "units": {"rho": "rho0", "u": "dx/dt", "force": "rho0 dx/dt^2"}}
 
     def check(self) -> tuple[bool, str]:
-        total = wp.utils.array_sum(self._fluid_state().f.flatten())
-        if not np.isfinite(float(total.numpy()[0] if hasattr(total, "numpy") else total)):
-            return False, "non-finite lattice populations"
-        x = self.positions()
-        if not np.all(np.isfinite(x)):
-            return False, "non-finite membrane vertex positions"
+        """The watchdog (:mod:`validation.sims.watchdog`): one reduction over the lattice
+        (finiteness, max |u|, the IBM box), one over the membrane (finiteness, triangles, volume),
+        one small copy. Returns (ok, cause); the reduced values are kept in ``last_watch``."""
+        from bead_model.particles.watchdog import eval_particle_watch
+        from lbib.watchdog import eval_fluid_watch, ibm_watch_arrays
+
+        w = self._watch
+        w.reset()
+        box = {} if self.ibm is None else ibm_watch_arrays(self.ibm, self.a)
+        eval_fluid_watch(self.fluid_model, self._fluid_state(), w.values, w.col("fluid"), **box)
         if self.ibm is not None:
-            try:  # the IBM's own checks: the interior-marking / force box has not overflowed
-                self.ibm.check(self.a)
-            except RuntimeError as exc:
-                return False, str(exc)
-        return True, ""
+            eval_particle_watch(self._pwatch, self.a.positions, w.values, w.col("particle"))
+        v = self.last_watch = w.read()
+        fl, fails = v["fluid"], []
+        if fl["nonfinite_cells"] > 0:
+            fails.append(("populations_finite", f"non-finite lattice populations ({int(fl['nonfinite_cells'])} cells)"))
+        else:
+            speed = float(np.sqrt(fl["speed2_max"]))
+            if speed > self.limits.max_speed:
+                fails.append(("lattice_speed", f"max |u| = {speed:.4g} above the limit {self.limits.max_speed:.4g}"))
+        if self.ibm is not None:
+            fused = self.ibm._fused
+            size = fused.box if fused is not None else self.ibm.marker.box if self.ibm.marker is not None else None
+            if fl["box_overflow"] > 0:
+                fails.append(("ibm_box", f"the particle's bounding box exceeded the force box {size}; "
+                                         "increase max_extent"))
+            elif fl["box_excess"] > 0:
+                fails.append(("ibm_box", f"the particle's bounding box exceeds the force box {size} by "
+                                         f"{int(fl['box_excess'])} nodes"))
+            fails += particle_failures(v["particle"], "membrane vertex", "vertices", self._pwatch.volume0,
+                                       self.limits)
+        return (not fails), format_failures(fails)
 
-    def mark_good(self) -> None:
-        """Keep a device copy of the current state (populations, positions) as the last good one."""
-        st = self._fluid_state()
-        if not hasattr(self, "_good_f"):
-            self._good_f = wp.empty_like(st.f)
-            self._good_x = None if self.ibm is None else wp.empty_like(self.a.positions)
-        wp.copy(self._good_f, st.f)
-        if self._good_x is not None:
-            wp.copy(self._good_x, self.a.positions)
-        self._good_step = self._step
+    # --- the whole state (validation.sims.state) ---------------------------------------------------
+    def state_arrays(self) -> dict:
+        """The current state's device arrays by checkpoint name (:mod:`validation.checkpoint`)."""
+        if self.ibm is None:
+            return {"fluid/f": self.fa.f}
+        a = self.a
+        out = {"fluid/f": a.fluid.f, "fluid/force": a.fluid.force, "ibm/positions": a.positions,
+               "ibm/velocities": a.velocities}
+        fused = self.ibm._fused
+        if fused is not None:
+            out["ibm/bbox"] = fused.bbox(a)
+            out.update({f"ibm/fused/{k}": arr for k, arr in fused.scratch_arrays().items()})
+        elif self.ibm.marker is not None:
+            out["ibm/marker/overflow"] = self.ibm.marker.overflow
+        return out
 
-    def save_last_good(self, path):
-        """Write the last good state (``.npz``: step, populations f - w (19, ncell), positions)."""
-        data = {"step": np.int64(self._good_step), "populations_minus_weights": self._good_f.numpy()}
-        if self._good_x is not None:
-            data["positions"] = self._good_x.numpy()
-        np.savez(path, **data)
-        return path
+    def _set_counters(self, step: int, time: float) -> None:
+        self._step = step
+        states = [self.fa, self.fb] if self.ibm is None else [self.a, self.b, self.a.fluid, self.b.fluid]
+        for s in states:
+            s.step = step
 
     def built_effects(self) -> list[str]:
         """Effects read back off the constructed objects (see :func:`validation.assemble.built_effects`)."""
