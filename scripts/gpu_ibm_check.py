@@ -153,8 +153,9 @@ def taylor_table(device, quick):
 # sedimentation, periodic box
 # ------------------------------------------------------------------------------------------------
 def _hasimoto_U(Rh, L, F):
-    c = 4.0 * math.pi / 3.0 * Rh**3 / L**3
-    return F * (1 - 1.7601 * c ** (1 / 3) + c - 1.5593 * c**2) / (6 * math.pi * ETA * Rh)
+    from validation.analytic import hasimoto_velocity
+
+    return float(hasimoto_velocity(F, Rh, L, ETA))
 
 
 def sediment_case(device, n_vertices, L, F, delta, efolds=12.0, dtype=wp.float64):

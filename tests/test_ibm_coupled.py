@@ -17,7 +17,6 @@ import math
 import numpy as np
 import pytest
 import warp as wp
-from scipy.optimize import brentq
 
 from bead_model.particles import inclination_angle, taylor_deformation, volume, surface_area
 from bead_model.particles.model import build_capsule, build_ring
@@ -174,12 +173,9 @@ def test_hasimoto_sedimentation(device):
     same R_h. Measured (L = 16, 24, 32): 4.043, 4.048, 4.048 (R = 3.32): agreement 0.15 %, while
     the uncorrected Stokes law gives 11.8 and 7.5 at L = 16, 24. Tolerance 1 %; the neglected
     O(c^(8/3)) term is < 1 % of K at L = 16."""
+    from validation.analytic import hasimoto_radius
+
     F = 1e-3
-
-    def U_of(Rh, L, eta):
-        c = 4 * math.pi / 3 * Rh**3 / L**3
-        return F * (1 - 1.7601 * c ** (1 / 3) + c - 1.5593 * c**2) / (6 * math.pi * eta * Rh)
-
     radii = []
     for L in (16, 24):
         U, vx, R, eta, mom = _terminal_velocity(device, L, F)
@@ -187,7 +183,7 @@ def test_hasimoto_sedimentation(device):
         # no lateral drift by symmetry; the lattice breaks it slightly (measured 1.2e-4 U here at a
         # quarter-spacing offset, 6e-4 U with the trilinear kernel)
         assert abs(vx) < 5e-4 * U, vx / U
-        radii.append(brentq(lambda r: U_of(r, L, eta) - U, 0.5 * R, 2.5 * R))
+        radii.append(hasimoto_radius(U, F, L, eta))
         stokes = F / (6 * math.pi * eta * U)
         assert stokes > 1.5 * radii[-1]  # the periodic images matter at these sizes
     assert abs(radii[0] / radii[1] - 1) < 0.01, radii

@@ -604,6 +604,40 @@ def moves_upstream(F_g, x_c, u0, d, G, R, eta=1.0, model="spheroid"):
     return v * np.sign(u_p) < 0
 
 
+#: Hasimoto's (1959) coefficients of the drag of a simple cubic array of spheres:
+#: K(c)^-1 = 1 - 1.7601 c^(1/3) + c - 1.5593 c^2 + O(c^(8/3))
+HASIMOTO_COEFFS = (1.7601, 1.0, 1.5593)
+
+
+def hasimoto_velocity(F, R, L, eta=1.0):
+    """Settling speed [length/time] of a sphere of radius ``R`` under the force ``F`` in a simple
+    cubic periodic array of period ``L`` (the fluid's mean momentum held at zero by a uniform
+    counter force): ``U = F/(6 pi eta R) (1 - 1.7601 c^(1/3) + c - 1.5593 c^2)``, c = (4/3) pi R^3
+    / L^3 the volume fraction (Hasimoto 1959, J. Fluid Mech. 5, 317). Valid for small c (relative
+    error O(c^(8/3))). Signed like F; float64."""
+    _check_positive(R=R, L=L, eta=eta)
+    c = 4.0 * np.pi / 3.0 * np.asarray(R, dtype=np.float64) ** 3 / np.asarray(L, dtype=np.float64) ** 3
+    a1, a2, a3 = HASIMOTO_COEFFS
+    return np.asarray(F, dtype=np.float64) / (6.0 * np.pi * eta * R) * (1.0 - a1 * np.cbrt(c) + a2 * c - a3 * c * c)
+
+
+def hasimoto_radius(U, F, L, eta=1.0):
+    """The hydrodynamic radius R_h [length] of a body that settles at speed ``U`` under ``F`` in a
+    cubic periodic box of side ``L``: the root of :func:`hasimoto_velocity` (R_h, L, F) = U on
+    0 < R_h < 0.3 L (where the expansion is monotonic). ``U`` and ``F`` must have the same sign.
+    Raises ValueError when no root lies in that range."""
+    from scipy.optimize import brentq
+
+    U, F = float(U), float(F)
+    if not (np.isfinite(U) and np.isfinite(F)) or U * F <= 0:
+        raise ValueError(f"U = {U!r} and F = {F!r} must be finite, non-zero and of the same sign")
+    f = lambda r: float(hasimoto_velocity(abs(F), r, L, eta)) - abs(U)  # noqa: E731
+    lo, hi = 1e-6 * L, 0.3 * L
+    if f(lo) * f(hi) > 0:
+        raise ValueError(f"no hydrodynamic radius in (0, 0.3 L) for U = {U:g}, F = {F:g}, L = {L:g}")
+    return float(brentq(f, lo, hi, xtol=1e-12 * L))
+
+
 def _check_positive(**kw):
     for name, value in kw.items():
         v = np.asarray(value, dtype=np.float64)

@@ -115,10 +115,28 @@ def _force_sign(scene: dict, value) -> None:
     ef["F_g"] = float(value) * abs(float(ef["F_g"]))
 
 
-#: the one registry of derived keys: name -> function(scene_dict, value) -> None (edits in place)
+def _scale(scene: dict, value) -> None:
+    """``scale``: the LBM scene at s times the resolution, same physics
+    (:func:`validation.scaling.scale_scene`)."""
+    from .scaling import scale_scene
+
+    scale_scene(scene, value)
+
+
+def _repeat(scene: dict, value) -> None:
+    """``repeat``: an index (int >= 0) that changes nothing in the scene: identical runs, for the
+    spread of wall times."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError("must be an integer >= 0")
+
+
+#: the one registry of derived keys: name -> function(scene_dict, value) -> None (edits in place);
+#: applied after every plain key, layer by layer (x_over_d and scale commute: x_c / d is kept)
 DERIVED_KEYS: dict[str, Callable[[dict, Any], None]] = {
     "x_over_d": _x_over_d,
     "force_sign": _force_sign,
+    "scale": _scale,
+    "repeat": _repeat,
 }
 
 
@@ -595,8 +613,15 @@ def load_campaign(path: str | Path) -> Campaign:
                 problems.append((f"profile.{k}.sweep.{key}", values, "not a key of [sweep]"))
             elif not isinstance(values, list) or not values:
                 problems.append((f"profile.{k}.sweep.{key}", values, "a swept key takes a non-empty list of values"))
-            elif model.sweep.mode == "zip":
-                problems.append((f"profile.{k}.sweep.{key}", values, "per-device sweeps need mode = 'product'"))
+        if model.sweep.mode == "zip" and sw and all(isinstance(v, list) for v in sw.values()):
+            # zip: a per-device sweep replaces every zipped key, with lists of one length
+            lens = {key: len(v) for key, v in sw.items()}
+            missing = [key for key in sweep if key not in sw]
+            if missing or len(set(lens.values())) > 1:
+                for key, values in sw.items():
+                    problems.append((f"profile.{k}.sweep.{key}", values,
+                                     "with mode = 'zip' a per-device sweep gives every zipped key "
+                                     f"({', '.join(sweep)}), lists of one length"))
     if problems:
         raise CampaignError(problems, src)
     return Campaign(path=path, name=c.name, description=c.description, measure=c.measure,

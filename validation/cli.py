@@ -1,4 +1,5 @@
-"""Command line: ``lbib run SCENE``, ``lbib check SCENE``, ``lbib campaign FILE``, ``lbib info``, ``lbib bench fluid|bead``.
+"""Command line: ``lbib run SCENE``, ``lbib check SCENE``, ``lbib campaign FILE``, ``lbib study NAME``,
+``lbib info``, ``lbib bench fluid|bead``.
 
 Also reachable as ``python3 -m validation ...`` (no console-script shim needed).
 """
@@ -115,6 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .campaign import add_cli  # light import: no Warp, no solver code
 
     add_cli(sub)
+    from .study import add_cli as add_study_cli
+
+    add_study_cli(sub)
     return p
 
 

@@ -1,0 +1,218 @@
+"""The accuracy study (validation.study, validation.scaling): resolution scaling keeps every
+dimensionless group; Hasimoto's periodic drag; the settings table, the observed order and the
+recommendation on synthetic data with a known answer; the whole study end to end in reduced form."""
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+
+from validation import analytic, study
+from validation.campaign import load_campaign
+from validation.scaling import scale_scene
+from validation.scene import scene_from_dict
+
+SHEAR = {
+    "meta": {"name": "s"},
+    "domain": {"walls": "two", "d": 16, "length_y": 28, "length_z": 28},
+    "flow": {"kind": "shear", "gammadot": 0.002},
+    "particle": {"kind": "capsule", "n_vertices": 162, "edge_length": 1.0, "shear_modulus": 0.0221,
+                 "bending": 0.0055, "volume_modulus": 0.2, "area_modulus": 0.05, "center": [1.0, 14.0, 14.0]},
+    "external_force": {"F_g": -3e-3},
+    "solver": {"kind": "lbm", "tau": 1.0},
+    "run": {"steps": 8000},
+    "output": {"every": 25, "fields_every": 1000},
+}
+
+
+def _groups(sc):
+    """The dimensionless groups of a (validated) shear scene."""
+    p, dom = sc.particle, sc.domain
+    R, eta, nu = p.radius(), sc.solver.viscosity(), sc.solver.viscosity() / sc.solver.rho0
+    gd, G = sc.flow.gammadot, p.shear_modulus
+    return {"R/d": R / dom.d, "Ly/R": dom.length_y / R, "Lz/R": dom.length_z / R, "xc/d": p.center[0] / dom.d,
+            "Re_p": gd * R**2 / nu, "Ca": eta * gd * R / G, "kappa": p.bending / (G * R**2),
+            "k_v": p.volume_modulus * R / G, "k_a": p.area_modulus / G,
+            "F": sc.external_force.F_g / (eta * gd * R**2), "strain": gd * sc.run.steps,
+            "out": gd * sc.output.every, "fields": gd * sc.output.fields_every}
+
+
+@pytest.mark.parametrize("s", [1.5, 2.0, 4.0])
+def test_scale_keeps_every_dimensionless_group(s):
+    base = scene_from_dict(copy.deepcopy(SHEAR))
+    scaled = copy.deepcopy(SHEAR)
+    scale_scene(scaled, s)
+    sc = scene_from_dict(scaled)
+    g0, g1 = _groups(base), _groups(sc)
+    for k in g0:  # output cadences are whole steps: rounded up
+        assert g1[k] == pytest.approx(g0[k], rel=1e-12 if k not in ("out", "fields") else 0.02), k
+    assert sc.lattice_shape() == tuple(int(round(n * s)) for n in base.lattice_shape())
+
+
+def test_scale_refuses_bead_scenes_and_bad_factors():
+    bead = copy.deepcopy(SHEAR) | {"solver": {"kind": "bead"}}
+    with pytest.raises(ValueError, match="LBM scenes only"):
+        scale_scene(bead, 2.0)
+    for bad in (0, -1.0, float("nan"), True, "2"):
+        with pytest.raises(ValueError, match="scale must be a positive number"):
+            scale_scene(copy.deepcopy(SHEAR), bad)
+
+
+def test_campaign_derived_scale_key(tmp_path):
+    """``scale`` as a campaign sweep key gives the scaled scene; a bad value is refused naming it."""
+    from pathlib import Path
+
+    base = Path(__file__).resolve().parents[1] / "scenes" / "shear_capsule_lbm.toml"
+    path = tmp_path / "c.toml"
+    path.write_text(f"""
+[campaign]
+name = "c"
+measure = "validation.study:measure_accuracy"
+base = "{base}"
+[sweep]
+scale = [1.0, 2.0]
+""")
+    specs = load_campaign(path).expand("cpu", tmp_path / "out")
+    assert [s.scene["domain"]["d"] for s in specs] == [16.0, 32.0]
+    assert [s.scene["run"]["steps"] for s in specs] == [8000, 32000]
+    assert specs[1].scene["flow"]["gammadot"] == pytest.approx(0.0005)
+    path.write_text(path.read_text().replace("scale = [1.0, 2.0]", "scale = [1.0, -2.0]"))
+    with pytest.raises(Exception, match="scale"):
+        load_campaign(path).expand("cpu", tmp_path / "out")
+
+
+def test_hasimoto_limits_and_inverse():
+    F, eta = 1e-3, 1.0 / 6.0
+    stokes = F / (6 * math.pi * eta * 3.0)
+    # dilute limit: Stokes; the leading correction is -1.7601 c^(1/3) = -2.8373 R / L
+    for L in (1e3, 1e4):
+        u = float(analytic.hasimoto_velocity(F, 3.0, L, eta))
+        assert (u / stokes - 1) == pytest.approx(-1.7601 * (4 * math.pi / 3) ** (1 / 3) * 3.0 / L, rel=1e-3)
+    for R, L in ((3.3, 16.0), (4.0, 24.0), (1.0, 50.0)):
+        u = analytic.hasimoto_velocity(F, R, L, eta)
+        assert analytic.hasimoto_radius(u, F, L, eta) == pytest.approx(R, rel=1e-9)
+        assert analytic.hasimoto_radius(-u, -F, L, eta) == pytest.approx(R, rel=1e-9)  # signed alike
+    with pytest.raises(ValueError, match="same sign"):
+        analytic.hasimoto_radius(1e-5, -1e-3, 16.0, eta)
+
+
+def _row(variant, F, vm, D=0.1, Ca=0.05, sec=1e-3, steps=1000, **extra):
+    return {"status": "ok", "variant": variant, "F_g": F, "force_sign": 1 if F > 0 else -1, "vm": vm, "vm_se": 1e-9,
+            "x_mean_over_d": 0.0, "D_mean": D, "Ca_local": Ca, "D_ratio": D / (25 / 12 * Ca),
+            "vm_leading": 5 / 96 * abs(F) * Ca / (math.pi * (1 / 6) * 3.32) if F < 0 else -5 / 96 * abs(F) * Ca / (math.pi / 6 * 3.32),
+            "wall_seconds": 2.0, "sec_per_step": sec, "sec_per_step_min": 0.9 * sec, "sec_per_step_max": 1.1 * sec,
+            "steps": steps, "nodes": 100, "n_vertices": 162, "array_bytes": 1000, "device": "cpu"} | extra
+
+
+def test_settings_table_on_synthetic_rows():
+    """v_odd is the F-odd part of the pair; errors are against the knob's reference; the base
+    variant is a point of every knob; cost is seconds per step times steps."""
+    rows = [_row("base", -1e-3, 3e-6, D=0.1), _row("base", 1e-3, 1e-6, D=0.1),
+            _row("delta.2pt", -1e-3, 2.2e-6, D=0.09), _row("delta.2pt", 1e-3, 0.2e-6, D=0.09),
+            _row("precision.float64", -1e-3, 3.1e-6, D=0.1, sec=2e-3), _row("precision.float64", 1e-3, 1.1e-6, D=0.1, sec=2e-3)]
+    opts = {"base": {"delta": "4pt", "precision": "float32"}, "reference": {"precision": "float64"}}
+    st = study.settings_table(rows, ["force_sign"], opts, "synthetic")
+    by = {(s["knob"], s["value"]): s for s in st}
+    assert set(by) == {("delta", "4pt"), ("delta", "2pt"), ("precision", "float32"), ("precision", "float64")}
+    assert by["delta", "4pt"]["v_odd"] == pytest.approx(1e-6)  # (3e-6 - 1e-6) / 2
+    assert by["delta", "2pt"]["v_odd"] == pytest.approx(1e-6)
+    assert by["delta", "2pt"]["err_D_ratio"] == pytest.approx(0.09 / 0.1 - 1)  # reference: last listed = 4pt (base)
+    assert by["precision", "float32"]["err_v_odd"] == pytest.approx(0.0)
+    assert by["precision", "float32"]["err_D_ratio"] == pytest.approx(0.0)
+    assert by["delta", "2pt"]["err_D_ratio_theory"] == pytest.approx(0.09 / (25 / 12 * 0.05) - 1)
+    assert by["precision", "float64"]["compute_seconds"] == pytest.approx(2.0)
+    rec = study.recommend(st, tolerances=(0.05,))
+    d = next(r for r in rec if r["observable"] == "D_ratio")
+    assert d["setting"] in ("base", "precision.float64") and abs(d["err"]) <= 0.05
+    assert d["compute_seconds"] == pytest.approx(1.0)  # the cheaper of the two within 5 %
+
+
+def test_observed_order_recovers_a_known_power():
+    ser = [{"value": s, "D_ratio": 0.9 + 0.4 * s**-2.0} for s in (1.0, 1.5, 2.0, 3.0)]
+    p, f_inf = study.observed_order(ser, "D_ratio")
+    assert p == pytest.approx(2.0, rel=1e-6) and f_inf == pytest.approx(0.9, rel=1e-6)
+    ser = [{"value": s, "Rh_ratio": 1.0 + 0.7 / s} for s in (1.0, 2.0, 4.0)]
+    assert study.observed_order(ser, "Rh_ratio")[0] == pytest.approx(1.0, rel=1e-6)
+    assert math.isnan(study.observed_order(ser[:2], "Rh_ratio")[0])  # two points: no order
+
+
+def test_step_timer_medians_blocks_after_the_first():
+    from validation.probes import StepTimer
+
+    t = StepTimer(steps=100, device="cpu", n_blocks=5)
+    assert t.period == 20
+    t.marks = [(0, 0.0), (20, 5.0), (40, 5.2), (60, 5.5), (80, 5.7), (100, 6.1)]  # first block: compile
+    med, lo, hi = t.seconds_per_step()
+    assert (med, lo, hi) == pytest.approx((0.2 / 20 * 1.25, 0.01, 0.02))
+
+
+TINY = """
+[campaign]
+name = "tiny_sediment"
+measure = "validation.study:measure_sedimentation"
+report = "validation.study:accuracy_report"
+base = "{scene}"
+output = "out/{{name}}"
+[[variant]]
+name = "base"
+[[variant]]
+name = "delta.2pt"
+"solver.delta" = "2pt"
+[report]
+benchmark = "tiny"
+base = {{ delta = "4pt" }}
+"""
+
+
+def test_study_end_to_end_reduced(tmp_path, monkeypatch):
+    """A reduced study (a 42-vertex capsule sedimenting in a 10^3 periodic box, two kernels) runs
+    through ``lbib study``: tables, Pareto figure, recommendation, and the docs section. The 4-point
+    kernel's capsule is hydrodynamically larger than the 2-point one's (the kernel widens the
+    particle by about its half-width), and both are larger than the mesh radius."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    scene = tmp_path / "scene.toml"
+    text = (root / "scenes" / "sediment_capsule_lbm.toml").read_text()
+    text = (text.replace("n_vertices = 162", "n_vertices = 42").replace("edge_length = 1.0", "edge_length = 1.2")
+            .replace("length_x = 16", "length_x = 10").replace("length_y = 16", "length_y = 10")
+            .replace("length_z = 16", "length_z = 10").replace("center = [0.0, 8.0, 8.0]", "center = [0.0, 5.0, 5.0]")
+            .replace("steps = 1200", "steps = 400"))
+    scene.write_text(text)
+    sdir = tmp_path / "study"
+    sdir.mkdir()
+    (sdir / "tiny.toml").write_text(TINY.format(scene=scene))
+    monkeypatch.setitem(study.STUDIES, "tiny", sdir)
+    docs = tmp_path / "accuracy.md"
+    docs.write_text("# Accuracy\n\nhand-written text stays\n")
+    out = tmp_path / "out"
+    rc = study.main(["tiny", "--device", "cpu", "--out", str(out), "--docs", str(docs), "--executor", "local",
+                     "--no-progress"])
+    assert rc == 0
+    for f in ("accuracy.csv", "accuracy.h5", "pareto.png", "study.md", "recommendation.csv",
+              "tiny_sediment/settings.csv", "tiny_sediment/knobs_Rh_ratio.png"):
+        assert (out / f).exists(), f
+    import h5py
+
+    with h5py.File(out / "accuracy.h5") as f:
+        knobs = [k.decode() for k in f["knob"][...]]
+        ratio = f["Rh_ratio"][...]
+        values = [v.decode() for v in f["value"][...]]
+    assert knobs == ["delta", "delta"]
+    r = dict(zip(values, ratio))
+    assert 1.0 < r["2pt"] < r["4pt"] < 1.6, r
+    page = docs.read_text()
+    assert "hand-written text stays" in page and "<!-- study:cpu:begin -->" in page
+    # a second invocation replaces the section (nothing rerun) instead of appending another
+    assert study.main(["tiny", "--device", "cpu", "--out", str(out), "--docs", str(docs), "--executor", "local",
+                       "--no-progress"]) == 0
+    assert docs.read_text().count("<!-- study:cpu:begin -->") == 1
+
+
+def test_study_refuses_unknown_names(capsys):
+    assert study.main(["nonsense", "--device", "cpu"]) == 2
+    assert "study 'nonsense' unknown" in capsys.readouterr().err
+    assert study.main(["accuracy", "--device", "cpu", "--only", "nope"]) == 2
+    assert "nope" in capsys.readouterr().err
