@@ -5,6 +5,7 @@ Each case asserts the documented expectation: "bounded" cases check a physical b
 speed, volume, a wall not crossed, conserved volume at rest), "stops" cases check that the run ends
 with :class:`SimulationDiverged` naming the cause, or is refused before any step."""
 import copy
+import os
 
 import numpy as np
 import pytest
@@ -132,3 +133,96 @@ def test_stiff_bead_capsule_with_a_large_step_is_refused_or_stopped(tmp_path):
     with pytest.raises(SimulationDiverged, match="non-finite bead positions"):
         run(scene_from_dict(data), out_dir=tmp_path)
     assert (tmp_path / "last_good_state.h5").exists()
+
+
+# --- long runs: drift of volume, area and energy --------------------------------------------------
+LONG = os.environ.get("SOFTMIGRATION_LONG") == "1"
+long_only = pytest.mark.skipif(not LONG, reason="full-length run: set SOFTMIGRATION_LONG=1")
+
+BEAD_TANK_TREADING = {"domain": {"walls": "none", "d": 60.0}, "flow": {"kind": "shear", "gammadot": 0.006},
+                      "particle": {"kind": "capsule", "n_vertices": 42, "bead_radius": 0.2, "shear_modulus": 0.1,
+                                   "bending": 0.01, "volume_modulus": 3.0, "area_modulus": 1.0,
+                                   "center": [0.0, 0.0, 0.0]},
+                      "solver": {"kind": "bead", "dt": 0.2, "integrator": "heun"}, "run": {"steps": 1},
+                      "device": "cpu"}
+LBM_TANK_TREADING = {"domain": {"walls": "two", "d": 8, "length_y": 16, "length_z": 16},
+                     "flow": {"kind": "shear", "gammadot": 0.004},
+                     "particle": {"kind": "capsule", "n_vertices": 42, "shear_modulus": 0.01, "bending": 0.001,
+                                  "volume_modulus": 0.01, "area_modulus": 0.01, "center": [0.0, 8.0, 8.0]},
+                     "solver": {"kind": "lbm", "tau": 0.8}, "run": {"steps": 1}, "device": "cpu"}
+
+
+def drift_run(data, steps, chunk):
+    """Run ``steps`` in chunks (the watchdog after each) and return ``(M, 3)``: V/V0 - 1, A/A0 - 1 and
+    the membrane energy E (scene units) after each chunk, with the wall time [s]."""
+    import time
+
+    import warp as wp
+
+    from bead_model.particles import surface_area, volume
+
+    sim = assemble(scene_from_dict(data), "cpu")
+    p = sim.particle
+    tri = p.triangles_np
+    v0, a0 = volume(p.reference_positions, tri), surface_area(p.reference_positions, tri)
+    rows, t0 = [], time.perf_counter()
+    for _ in range(steps // chunk):
+        sim.advance(chunk)
+        ok, cause = sim.check()
+        assert ok, cause
+        x = sim.positions()
+        rows.append((volume(x, tri) / v0 - 1.0, surface_area(x, tri) / a0 - 1.0,
+                     p.energy(wp.array(x, dtype=wp.vec3d, device="cpu"))))
+    return np.array(rows), time.perf_counter() - t0
+
+
+def late_drift(r):
+    """Change of the mean of each column from the second to the last quarter of the records."""
+    m = len(r)
+    return np.abs(r[3 * m // 4:].mean(axis=0) - r[m // 4: m // 2].mean(axis=0))
+
+
+def _check_bead_drift(steps, chunk):
+    r, wall = drift_run(BEAD_TANK_TREADING, steps, chunk)
+    d = late_drift(r)
+    print(f"bead {steps} steps in {wall:.0f} s: max|V/V0-1| = {np.abs(r[:, 0]).max():.3g}, "
+          f"max|A/A0-1| = {np.abs(r[:, 1]).max():.3g}, late drift V {d[0]:.2g}, A {d[1]:.2g}, "
+          f"E {d[2] / r[:, 2].mean():.2g} (relative), E = {r[-1, 2]:.5g}")
+    assert np.abs(r[:, 0]).max() < 1e-2 and np.abs(r[:, 1]).max() < 2e-2
+    assert d[0] < 1e-4 and d[1] < 1e-4 and d[2] < 1e-2 * r[:, 2].mean()
+
+
+def _check_lbm_drift(steps, chunk, v_bound, a_bound, late):
+    r, wall = drift_run(LBM_TANK_TREADING, steps, chunk)
+    d = late_drift(r)
+    print(f"lbm {steps} steps in {wall:.0f} s: max|V/V0-1| = {np.abs(r[:, 0]).max():.3g}, "
+          f"max|A/A0-1| = {np.abs(r[:, 1]).max():.3g}, late drift V {d[0]:.2g}, A {d[1]:.2g}, "
+          f"E {d[2] / r[:, 2].mean():.2g} (relative), E = {r[-1, 2]:.5g}")
+    assert np.abs(r[:, 0]).max() < v_bound and np.abs(r[:, 1]).max() < a_bound
+    assert d[0] < late and d[1] < late and np.all(np.isfinite(r[:, 2]))
+
+
+def test_bead_capsule_tank_treading_keeps_volume_area_and_energy():
+    """42-bead capsule tank-treading in shear (Ca ~ 0.1), 5000 Heun steps (CI size): V and A within
+    1 % / 2 % of the reference and stationary (drift < 1e-4 between the second and last quarter),
+    the energy stationary to 1 %."""
+    _check_bead_drift(5000, 250)
+
+
+@long_only
+@pytest.mark.long
+def test_bead_capsule_tank_treading_over_a_million_steps():
+    """The same over 10^6 Heun steps (~100 tank-treading periods)."""
+    _check_bead_drift(1_000_000, 10_000)
+
+
+def test_lbm_capsule_tank_treading_keeps_volume_and_area():
+    """42-vertex capsule in LBM shear (16^3), 1000 steps (CI size): |V/V0 - 1| < 2 %, |A/A0 - 1| < 5 %."""
+    _check_lbm_drift(1000, 100, 0.02, 0.05, 0.02)
+
+
+@long_only
+@pytest.mark.long
+def test_lbm_capsule_tank_treading_over_1e5_steps():
+    """The same over 10^5 lattice steps: |V/V0 - 1| < 5 %, |A/A0 - 1| < 10 %, late drift < 1 %."""
+    _check_lbm_drift(100_000, 1000, 0.05, 0.1, 0.01)
