@@ -61,6 +61,50 @@ This is an approximation (the exact two-wall Green's function is not a superposi
 Jones 2004 finds it reasonable when the channel is more than about five particle sizes wide).
 An unbounded :class:`Oseen` mobility never evaluates any wall code.
 
+Rotne-Prager-Yamakawa (``RPY``; Rotne & Prager 1969, J. Chem. Phys. 50, 4831; Yamakawa 1970,
+J. Chem. Phys. 53, 436). The beads are spheres of radius ``a`` (the mobility of two spheres to
+O(a^2/r^2) beyond Oseen): ``M_ij = (1 + a^2/6 lap_i)(1 + a^2/6 lap_j) G(r_i - r_j)/(8 pi eta)``,
+i.e. for ``r >= 2a``::
+
+    M_ij = 1/(8 pi eta r) [ (1 + 2a^2/(3r^2)) I + (1 - 2a^2/r^2) rhat rhat ]
+         = M_Oseen + a^2/3 lap M_Oseen           (lap G = 2I/r^3 - 6 r r/r^5; lap^2 G = 0)
+
+and, for overlapping beads ``r < 2a`` (Rotne & Prager's regularisation: the average of the Oseen
+flow over the surface of the overlapping sphere)::
+
+    M_ij = 1/(6 pi eta a) [ (1 - 9r/(32a)) I + (3r/(32a)) rhat rhat ]
+
+The two branches meet with equal value and first derivative at ``r = 2a`` and the second one gives
+the self term ``I/(6 pi eta a)`` at ``r = 0``. The matrix is positive definite for any
+configuration, overlaps included (it is the Gram matrix of the surface-averaged Stokeslets of the
+beads; Wajnryb, Mizerski, Zuk & Szymczak 2013, J. Fluid Mech. 731 R3), so a capsule's bead radius
+is not bounded by the Oseen positivity limit below.
+
+RPY near a no-slip wall (``RPYWall``; Swan & Brady 2007, Phys. Fluids 19, 113306, App. C). The same
+Faxen operators applied to the Blake tensor: ``M_ij = M_RPY,ij + (1 + a^2/6 lap_i)(1 + a^2/6 lap_j)
+(M_Blake - M_Oseen)_ij``. In the local wall frame (wall at ``xl = 0``, normal ``n``), with
+``R = r_i - image(r_j)`` measured in units of ``a``, ``e = R/|R|``, ``e_n = e . n`` and
+``t = h_j / (xl_i + h_j)`` (the source's share of ``R_n``)::
+
+    8 pi eta a (M_SB - M_RPY)_ab = A d_ab + B e_a e_b + C e_a n_b + D n_a e_b + E n_a n_b
+    A = -[3 (1 + 2t(1-t) e_n^2)/R + 2 (1 - 3 e_n^2)/R^3 - 2 (1 - 5 e_n^2)/R^5] / 3
+    B = -[3 (1 - 6t(1-t) e_n^2)/R - 6 (1 - 5 e_n^2)/R^3 + 10 (1 - 7 e_n^2)/R^5] / 3
+    C = 2/3 e_n [3t (1 - 6(1-t) e_n^2)/R - 6 (1 - 5 e_n^2)/R^3 + 10 (2 - 7 e_n^2)/R^5]
+    D = 2/3 e_n [3t/R - 10/R^5]
+    E = -4/3 [3 t^2 e_n^2/R + 3 e_n^2/R^3 + (2 - 15 e_n^2)/R^5]
+
+At ``i = j`` (``R = 2h n``, ``t = 1/2``) this reduces to the self term with the Faxen/Lorentz wall
+corrections of a sphere to O((a/h)^5) at the RPY level, ``xi = a/h``::
+
+    6 pi eta a M_ii,parallel = 1 - 9/16 xi + 1/8 xi^3 - 1/16 xi^5
+    6 pi eta a M_ii,normal   = 1 - 9/8 xi  + 1/2 xi^3 - 1/8 xi^5
+
+(Faxen's exact parallel series has a further -45/256 xi^4 from the sphere's higher multipoles,
+outside the RPY approximation; tests/test_mobility_rpy.py checks both statements, and the whole
+closed form against finite-difference Laplacians of :class:`Blake`). The walls are mapped to the
+local frame and superposed exactly as for Blake: ``M = M_RPY + sum_w (M_SB,w - M_RPY)``. Beads must
+be more than ``a`` from every wall (the formula assumes the sphere does not cut the wall).
+
 Positivity. Unlike Rotne-Prager, the Oseen matrix with the point self term is not positive
 definite when beads are dense: for beads on a sphere its uniform-inflation mode has mobility about
 ``1/(6 pi eta a) - 1/(4 pi eta l)`` (``l`` the radius of a mesh cell; the continuum value is zero,
@@ -89,6 +133,10 @@ __all__ = [
     "Mobility",
     "Oseen",
     "Blake",
+    "RPY",
+    "RPYWall",
+    "MOBILITIES",
+    "make_mobility",
 ]
 
 
@@ -231,6 +279,111 @@ def _blake_kernel(
     _store_velocity(out, i, s, nsplit, acc * c_pair, f[i] * mu_self)
 
 
+@wp.func
+def _rpy_apply(r: Any, a: Any, f: Any):
+    """8 pi eta M_RPY(r) f for a pair at separation r = r_i - r_j (any |r| >= 0; |r| < 2a overlapping,
+    |r| = 0 gives the self term 4/(3a) f); a the bead radius."""
+    one = type(a)(1.0)
+    rn = wp.length(r)
+    out = f * type(a)(0.0)
+    if rn >= type(a)(2.0) * a:
+        inv_r = one / rn
+        s = a * a * inv_r * inv_r
+        out = (f * (one + (type(a)(2.0) / type(a)(3.0)) * s) + r * (wp.dot(r, f) * inv_r * inv_r * (one - type(a)(2.0) * s))) * inv_r
+    else:
+        inv_a = one / a
+        c = (type(a)(4.0) / type(a)(3.0)) * inv_a
+        out = f * (c * (one - (type(a)(9.0) / type(a)(32.0)) * rn * inv_a))
+        if rn > type(a)(0.0):
+            out = out + r * (wp.dot(r, f) * c * (type(a)(3.0) / type(a)(32.0)) * inv_a / rn)
+    return out
+
+
+@wp.func
+def _rpy_wall_correction_apply(R: Any, h: Any, a: Any, f: Any):
+    """8 pi eta (M_SwanBrady - M_RPY) f in the local wall frame (wall-normal component 0).
+
+    R = r_i - image of r_j (R[0] = xl_i + h > 0), h = height of the source bead, a the radius, f the
+    local force. The closed form of the module docstring (coefficients A..E), lengths in units of a.
+    """
+    one = type(h)(1.0)
+    two = type(h)(2.0)
+    three = type(h)(3.0)
+    inv_a = one / a
+    q = wp.length(R) * inv_a
+    iq = one / q
+    iq3 = iq * iq * iq
+    iq5 = iq3 * iq * iq
+    e = R * (inv_a * iq)
+    en = e[0]
+    en2 = en * en
+    t = h / R[0]
+    ca = -(three * (one + two * t * (one - t) * en2) * iq + two * (one - three * en2) * iq3
+           - two * (one - type(h)(5.0) * en2) * iq5) / three
+    cb = -(three * (one - type(h)(6.0) * t * (one - t) * en2) * iq - type(h)(6.0) * (one - type(h)(5.0) * en2) * iq3
+           + type(h)(10.0) * (one - type(h)(7.0) * en2) * iq5) / three
+    cc = (type(h)(2.0) / type(h)(3.0)) * en * (three * t * (one - type(h)(6.0) * (one - t) * en2) * iq
+                                     - type(h)(6.0) * (one - type(h)(5.0) * en2) * iq3
+                                     + type(h)(10.0) * (two - type(h)(7.0) * en2) * iq5)
+    cd = (type(h)(2.0) / type(h)(3.0)) * en * (three * t * iq - type(h)(10.0) * iq5)
+    ce = -(type(h)(4.0) / type(h)(3.0)) * (three * t * t * en2 * iq + three * en2 * iq3 + (two - type(h)(15.0) * en2) * iq5)
+    ef = wp.dot(e, f)
+    nvec = type(f)(one, type(h)(0.0), type(h)(0.0))
+    return (f * ca + e * (cb * ef + cc * f[0]) + nvec * (cd * ef + ce * f[0])) * inv_a
+
+
+@wp.kernel
+def _rpy_kernel(
+    x: wp.array(dtype=Any),
+    f: wp.array(dtype=Any),
+    a: Any,
+    mu_self: Any,
+    c_pair: Any,
+    nsplit: int,
+    out: wp.array(dtype=Any),
+):
+    i, s = wp.tid()
+    xi = x[i]
+    acc = f[i] * type(c_pair)(0.0)
+    for j in range(s, x.shape[0], nsplit):
+        if j != i:
+            acc = acc + _rpy_apply(xi - x[j], a, f[j])
+    _store_velocity(out, i, s, nsplit, acc * c_pair, f[i] * mu_self)
+
+
+@wp.kernel
+def _rpy_wall_kernel(
+    x: wp.array(dtype=Any),
+    f: wp.array(dtype=Any),
+    wall_pos: wp.array(dtype=Any),
+    wall_side: wp.array(dtype=Any),
+    a: Any,
+    mu_self: Any,
+    c_pair: Any,
+    nsplit: int,
+    out: wp.array(dtype=Any),
+):
+    # the wall correction of j = i (the self term's Faxen/Lorentz part) is the pair formula at
+    # R = 2 h n, so the wall loop runs over every j
+    i, s = wp.tid()
+    xi = x[i]
+    acc = f[i] * type(c_pair)(0.0)
+    for j in range(s, x.shape[0], nsplit):
+        fj = f[j]
+        xj = x[j]
+        if j != i:
+            acc = acc + _rpy_apply(xi - xj, a, fj)
+        for w in range(wall_pos.shape[0]):
+            sig = wall_side[w]
+            xw = wall_pos[w]
+            h = sig * (xj[0] - xw)
+            R = type(xi)(sig * (xi[0] - xw) + h, xi[1] - xj[1], xi[2] - xj[2])
+            fl = type(fj)(sig * fj[0], fj[1], fj[2])
+            ul = _rpy_wall_correction_apply(R, h, a, fl)
+            acc = acc + type(ul)(sig * ul[0], ul[1], ul[2])
+    _store_velocity(out, i, s, nsplit, acc * c_pair, f[i] * mu_self)
+
+
 _VEC_SCALAR = {wp.vec3d: wp.float64, wp.vec3f: wp.float32}
 
 
@@ -275,6 +428,10 @@ class Mobility(ABC):
     """
 
     walls: tuple = ()
+    #: registry name (the scene's ``solver.mobility``), see :data:`MOBILITIES`
+    name: str = ""
+    #: whether the mobility is built with walls (Blake, RPYWall) or without (Oseen, RPY)
+    needs_walls: bool = False
 
     def __init__(self, a: float, eta: float = 1.0, split: int | None = None):
         self.a = positive("a", a)
@@ -360,10 +517,14 @@ class Mobility(ABC):
         t = _as_positions(targets)
         src = _as_positions(sources)
         self.check_positions(src, min_height=0.0)
-        K = self._oseen_pairs(t, src)
+        K = self._pairs(t, src)
         for w in self.walls:
             K += self.wall_correction(t, src, w)
         return K
+
+    def _pairs(self, t: np.ndarray, src: np.ndarray) -> np.ndarray:
+        """``(T, 3, S, 3)`` unbounded pair blocks between targets and sources (Oseen here)."""
+        return self._oseen_pairs(t, src)
 
     def _oseen_pairs(self, t: np.ndarray, src: np.ndarray) -> np.ndarray:
         """``(T, 3, S, 3)`` Oseen blocks ``(delta_ab + r_a r_b / r^2) / (8 pi eta r)``, r = t - s."""
@@ -403,6 +564,8 @@ class Oseen(Mobility):
             :meth:`Mobility.source_split`).
     """
 
+    name = "oseen"
+
     def __repr__(self):
         return f"Oseen(a={self.a}, eta={self.eta})"
 
@@ -417,7 +580,73 @@ class Oseen(Mobility):
         return self._dense_unbounded(p).reshape(3 * n, 3 * n)
 
 
-class Blake(Mobility):
+class _WallMobility(Mobility):
+    """Common part of the wall-bounded mobilities (:class:`Blake`, :class:`RPYWall`): the walls,
+    their device arrays, and the dense matrix ``M_unbounded + sum_w wall_correction(w)``.
+    Subclasses give ``_dense_unbounded``, ``wall_correction`` and the kernel launch."""
+
+    needs_walls = True
+
+    def __init__(self, a: float, eta: float = 1.0, walls: Wall | Sequence[Wall] = (), split: int | None = None):
+        super().__init__(a, eta, split)
+        cls = type(self).__name__
+        if isinstance(walls, Wall):
+            walls = (walls,)
+        walls = tuple(walls)
+        if len(walls) == 0:
+            raise ValueError(f"{cls}: walls must contain at least one Wall (use the unbounded mobility for no walls), got ()")
+        for w in walls:
+            if not isinstance(w, Wall):
+                raise ValueError(f"{cls}: walls must be Wall objects, got {w!r}")
+        self.walls = walls
+        self._wall_arrays = {}
+
+    @classmethod
+    def one_wall(cls, a: float, eta: float = 1.0, d: float = 60.0, side: str = "lower"):
+        """One wall: ``side="lower"`` puts it at ``x = -d`` (fluid above), ``"upper"`` at ``x = +d``."""
+        if side == "lower":
+            return cls(a, eta, lower_wall(d))
+        if side == "upper":
+            return cls(a, eta, upper_wall(d))
+        raise ValueError(f"{cls.__name__}.one_wall: side must be 'lower' or 'upper', got {side!r}")
+
+    @classmethod
+    def channel(cls, a: float, eta: float = 1.0, d: float = 60.0):
+        """Two walls at ``x = -d`` and ``x = +d`` (superposition of the two single-wall corrections)."""
+        return cls(a, eta, channel_walls(d))
+
+    def __repr__(self):
+        return f"{type(self).__name__}(a={self.a}, eta={self.eta}, walls={list(self.walls)})"
+
+    def wall_arrays(self, dtype, device):
+        """Wall positions and fluid sides as ``(n_walls,)`` Warp arrays of ``dtype`` on ``device``
+        (cached per dtype and device)."""
+        key = (dtype, str(device))
+        if key not in self._wall_arrays:
+            pos = wp.array([w.position for w in self.walls], dtype=dtype, device=device)
+            side = wp.array([float(w.fluid_side) for w in self.walls], dtype=dtype, device=device)
+            self._wall_arrays[key] = (pos, side)
+        return self._wall_arrays[key]
+
+    def dense(self, positions: np.ndarray) -> np.ndarray:
+        """Full ``(3N, 3N)`` float64 matrix ``M_unbounded + sum_w (M_wall,w - M_unbounded)``.
+
+        Raises ValueError if a bead is within ``a`` of a wall (see :meth:`check_positions`).
+        """
+        p = _as_positions(positions)
+        self.check_positions(p)
+        n = p.shape[0]
+        M = self._dense_unbounded(p)
+        for w in self.walls:
+            M += self.wall_correction(p, p, w)
+        return M.reshape(3 * n, 3 * n)
+
+    @abstractmethod
+    def wall_correction(self, targets: np.ndarray, sources: np.ndarray, wall: Wall) -> np.ndarray:
+        """``M_wall,w - M_unbounded`` of one wall, ``(T, 3, S, 3)`` float64 (numpy reference)."""
+
+
+class Blake(_WallMobility):
     """Mobility near no-slip plane walls normal to x: Oseen plus the Blake (1971) image system
     of each wall, superposed for several walls (an approximation for a channel; Jones 2004).
 
@@ -433,62 +662,11 @@ class Blake(Mobility):
         split: as for :class:`Oseen`.
     """
 
-    def __init__(self, a: float, eta: float = 1.0, walls: Wall | Sequence[Wall] = (), split: int | None = None):
-        super().__init__(a, eta, split)
-        if isinstance(walls, Wall):
-            walls = (walls,)
-        walls = tuple(walls)
-        if len(walls) == 0:
-            raise ValueError("Blake: walls must contain at least one Wall (use Oseen for no walls), got ()")
-        for w in walls:
-            if not isinstance(w, Wall):
-                raise ValueError(f"Blake: walls must be Wall objects, got {w!r}")
-        self.walls = walls
-        self._wall_arrays = {}
-
-    @classmethod
-    def one_wall(cls, a: float, eta: float = 1.0, d: float = 60.0, side: str = "lower") -> "Blake":
-        """One wall: ``side="lower"`` puts it at ``x = -d`` (fluid above), ``"upper"`` at ``x = +d``."""
-        if side == "lower":
-            return cls(a, eta, lower_wall(d))
-        if side == "upper":
-            return cls(a, eta, upper_wall(d))
-        raise ValueError(f"Blake.one_wall: side must be 'lower' or 'upper', got {side!r}")
-
-    @classmethod
-    def channel(cls, a: float, eta: float = 1.0, d: float = 60.0) -> "Blake":
-        """Two walls at ``x = -d`` and ``x = +d`` (superposition of the two single-wall corrections)."""
-        return cls(a, eta, channel_walls(d))
-
-    def __repr__(self):
-        return f"Blake(a={self.a}, eta={self.eta}, walls={list(self.walls)})"
-
-    def wall_arrays(self, dtype, device):
-        """Wall positions and fluid sides as ``(n_walls,)`` Warp arrays of ``dtype`` on ``device``
-        (cached per dtype and device)."""
-        key = (dtype, str(device))
-        if key not in self._wall_arrays:
-            pos = wp.array([w.position for w in self.walls], dtype=dtype, device=device)
-            side = wp.array([float(w.fluid_side) for w in self.walls], dtype=dtype, device=device)
-            self._wall_arrays[key] = (pos, side)
-        return self._wall_arrays[key]
+    name = "blake"
 
     def velocities(self, positions: wp.array, forces: wp.array, out: wp.array) -> None:
         """Overwrite ``out`` with the wall-bounded velocities; see :meth:`Mobility.velocities`."""
         eval_blake_velocities(self, positions, forces, out)
-
-    def dense(self, positions: np.ndarray) -> np.ndarray:
-        """Full ``(3N, 3N)`` float64 matrix ``M_Oseen + sum_w (M_Blake,w - M_Oseen)``.
-
-        Raises ValueError if a bead is within ``a`` of a wall (see :meth:`check_positions`).
-        """
-        p = _as_positions(positions)
-        self.check_positions(p)
-        n = p.shape[0]
-        M = self._dense_unbounded(p)
-        for w in self.walls:
-            M += self.wall_correction(p, p, w)
-        return M.reshape(3 * n, 3 * n)
 
     def wall_correction(self, targets: np.ndarray, sources: np.ndarray, wall: Wall) -> np.ndarray:
         """``M_Blake,w - M_Oseen`` of one wall as a ``(T, 3, S, 3)`` float64 array (numpy reference),
@@ -530,6 +708,146 @@ class Blake(Mobility):
                         blk[a_, b] = -G + D - SD
                 out[i, :, j, :] = c * (P @ blk @ P)
         return out
+
+
+class _RPYPairs:
+    """The unbounded Rotne-Prager-Yamakawa pair blocks (numpy reference), shared by :class:`RPY` and
+    :class:`RPYWall`. Needs ``self.a``, ``self.eta``."""
+
+    def _pairs(self, t: np.ndarray, src: np.ndarray) -> np.ndarray:
+        """``(T, 3, S, 3)`` RPY blocks between targets ``t`` (T, 3) and sources ``src`` (S, 3), r = t - s:
+        ``(1 + 2a^2/3r^2) I + (1 - 2a^2/r^2) rhat rhat`` over ``8 pi eta r`` for ``r >= 2a``,
+        ``[(1 - 9r/32a) I + (3r/32a) rhat rhat] / (6 pi eta a)`` below (``I/(6 pi eta a)`` at r = 0)."""
+        a = self.a
+        r = t[:, None, :] - src[None, :, :]  # (T, S, 3)
+        rn = np.linalg.norm(r, axis=-1)
+        far = rn >= 2.0 * a
+        rs = np.where(rn > 0.0, rn, 1.0)
+        rr = r[..., :, None] * r[..., None, :] / rs[..., None, None] ** 2  # rhat rhat (0 at r = 0)
+        eye = np.eye(3)
+        c_far = 1.0 / (8.0 * math.pi * self.eta * rs)
+        K_far = c_far[..., None, None] * ((1.0 + 2.0 * a * a / (3.0 * rs * rs))[..., None, None] * eye
+                                          + (1.0 - 2.0 * a * a / (rs * rs))[..., None, None] * rr)
+        mu0 = 1.0 / (6.0 * math.pi * self.eta * a)
+        K_near = mu0 * ((1.0 - 9.0 * rn / (32.0 * a))[..., None, None] * eye
+                        + (3.0 * rn / (32.0 * a))[..., None, None] * rr)
+        K = np.where(far[..., None, None], K_far, K_near)
+        return np.transpose(K, (0, 2, 1, 3))
+
+    def _dense_unbounded(self, p: np.ndarray) -> np.ndarray:
+        """``(N, 3, N, 3)``: the RPY pair blocks, whose value at r = 0 is the self term."""
+        return self._pairs(p, p)
+
+
+class RPY(_RPYPairs, Mobility):
+    """Unbounded Rotne-Prager-Yamakawa mobility of beads of radius ``a`` (overlaps regularised):
+    positive definite for any configuration. Formulas in the module docstring.
+
+    Args:
+        a: bead radius (> 0), float [length].
+        eta: viscosity (> 0), float.
+        split: as for :class:`Oseen`.
+    """
+
+    name = "rpy"
+
+    def __repr__(self):
+        return f"RPY(a={self.a}, eta={self.eta})"
+
+    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array) -> None:
+        """Overwrite ``out`` with the RPY velocities; see :meth:`Mobility.velocities`."""
+        eval_rpy_velocities(self, positions, forces, out)
+
+    def dense(self, positions: np.ndarray) -> np.ndarray:
+        """Full ``(3N, 3N)`` float64 RPY matrix; see :meth:`Mobility.dense`."""
+        p = _as_positions(positions)
+        n = p.shape[0]
+        return self._dense_unbounded(p).reshape(3 * n, 3 * n)
+
+
+class RPYWall(_RPYPairs, _WallMobility):
+    """Rotne-Prager-Yamakawa mobility near no-slip plane walls normal to x (Swan & Brady 2007):
+    RPY between the beads plus each wall's Faxen-corrected Blake image system, superposed for
+    several walls as in :class:`Blake`. Formulas in the module docstring.
+
+    Args:
+        a: bead radius (> 0), float [length]; beads must stay more than ``a`` from every wall.
+        eta: viscosity (> 0), float.
+        walls: one :class:`Wall` or a non-empty sequence (:meth:`one_wall`, :meth:`channel`).
+        split: as for :class:`Oseen`.
+    """
+
+    name = "rpy_wall"
+
+    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array) -> None:
+        """Overwrite ``out`` with the wall-bounded RPY velocities; see :meth:`Mobility.velocities`."""
+        eval_rpy_wall_velocities(self, positions, forces, out)
+
+    def wall_correction(self, targets: np.ndarray, sources: np.ndarray, wall: Wall) -> np.ndarray:
+        """``M_SB,w - M_RPY`` of one wall, ``(T, 3, S, 3)`` float64 (numpy reference), targets (T, 3),
+        sources (S, 3), paper frame.
+
+        Pairs: ``(A I + B e e^T + C e n^T + D n e^T + E n n^T) / (8 pi eta a)`` in the local frame
+        (module docstring), then ``P . P`` with ``P = diag(fluid_side, 1, 1)``. A target equal to a
+        source gets the self term instead, written from its series: ``-(9/16 xi - 1/8 xi^3 +
+        1/16 xi^5)`` parallel and ``-(9/8 xi - 1/2 xi^3 + 1/8 xi^5)`` normal, times ``1/(6 pi eta a)``,
+        ``xi = a/h`` (the pair formula reaches the same values at R = 2h n; the kernels use it).
+        """
+        a = self.a
+        tl = _as_positions(targets).copy()
+        xl = _as_positions(sources).copy()
+        same = np.all(tl[:, None, :] == xl[None, :, :], axis=-1)  # (T, S)
+        sig = float(wall.fluid_side)
+        tl[:, 0] = sig * (tl[:, 0] - wall.position)
+        xl[:, 0] = sig * (xl[:, 0] - wall.position)
+        h = xl[:, 0]  # source heights (S,)
+        img = xl * np.array([-1.0, 1.0, 1.0])
+        R = (tl[:, None, :] - img[None, :, :]) / a  # (T, S, 3), units of a
+        q = np.linalg.norm(R, axis=-1)
+        e = R / q[..., None]
+        en = e[..., 0]
+        en2 = en * en
+        t = h[None, :] / (a * R[..., 0])
+        A = -(3 * (1 + 2 * t * (1 - t) * en2) / q + 2 * (1 - 3 * en2) / q**3 - 2 * (1 - 5 * en2) / q**5) / 3
+        B = -(3 * (1 - 6 * t * (1 - t) * en2) / q - 6 * (1 - 5 * en2) / q**3 + 10 * (1 - 7 * en2) / q**5) / 3
+        C = 2 / 3 * en * (3 * t * (1 - 6 * (1 - t) * en2) / q - 6 * (1 - 5 * en2) / q**3 + 10 * (2 - 7 * en2) / q**5)
+        D = 2 / 3 * en * (3 * t / q - 10 / q**5)
+        E = -4 / 3 * (3 * t * t * en2 / q + 3 * en2 / q**3 + (2 - 15 * en2) / q**5)
+        n = np.array([1.0, 0.0, 0.0])
+        blk = (A[..., None, None] * np.eye(3)
+               + B[..., None, None] * np.einsum("tsa,tsb->tsab", e, e)
+               + C[..., None, None] * np.einsum("tsa,b->tsab", e, n)
+               + D[..., None, None] * np.einsum("a,tsb->tsab", n, e)
+               + E[..., None, None] * np.outer(n, n))
+        blk = blk / (8.0 * math.pi * self.eta * a)
+        if np.any(same):
+            mu0 = self.self_mobility
+            for i, j in np.argwhere(same):
+                xi = a / h[j]
+                par = -mu0 * (9 / 16 * xi - 1 / 8 * xi**3 + 1 / 16 * xi**5)
+                nor = -mu0 * (9 / 8 * xi - 1 / 2 * xi**3 + 1 / 8 * xi**5)
+                blk[i, j] = np.diag([nor, par, par])
+        P = np.diag([sig, 1.0, 1.0])
+        blk = P @ blk @ P
+        return np.transpose(blk, (0, 2, 1, 3))
+
+
+#: the registry of bead mobilities: the scene's ``solver.mobility`` name -> class
+MOBILITIES: dict[str, type] = {cls.name: cls for cls in (Oseen, Blake, RPY, RPYWall)}
+
+
+def make_mobility(name: str, a: float, eta: float = 1.0, walls: Sequence[Wall] = ()) -> Mobility:
+    """The mobility registered as ``name`` (:data:`MOBILITIES`) for bead radius ``a`` and viscosity
+    ``eta``; ``walls`` must be non-empty for a wall-bounded one and empty for an unbounded one."""
+    if name not in MOBILITIES:
+        raise ValueError(f"unknown mobility {name!r}; known: {sorted(MOBILITIES)}")
+    cls = MOBILITIES[name]
+    walls = tuple(walls)
+    if cls.needs_walls:
+        return cls(a, eta, walls)
+    if walls:
+        raise ValueError(f"mobility {name!r} is unbounded; it takes no walls, got {list(walls)}")
+    return cls(a, eta)
 
 
 def _as_positions(positions) -> np.ndarray:
@@ -582,6 +900,49 @@ def eval_blake_velocities(mobility: Blake, positions: wp.array, forces: wp.array
         _blake_kernel,
         dim=(n, nsplit),
         inputs=[positions, forces, wall_pos, wall_side, mu_self, c_pair, nsplit],
+        outputs=[out],
+        device=positions.device,
+    )
+
+
+def eval_rpy_velocities(mobility: RPY, positions: wp.array, forces: wp.array, out: wp.array) -> None:
+    """Launch the RPY kernel: overwrite ``out`` (N,) with ``sum_j M^RPY_ij F_j`` on
+    ``positions.device``; returns at once for N = 0."""
+    _check_arrays(positions, forces, out)
+    n = positions.shape[0]
+    if n == 0:
+        return
+    st = _scalar_type(positions)
+    mu_self, c_pair = mobility._coefficients(st)
+    nsplit = mobility.source_split(n, positions.device)
+    if nsplit > 1:
+        out.zero_()
+    wp.launch(
+        _rpy_kernel,
+        dim=(n, nsplit),
+        inputs=[positions, forces, st(mobility.a), mu_self, c_pair, nsplit],
+        outputs=[out],
+        device=positions.device,
+    )
+
+
+def eval_rpy_wall_velocities(mobility: RPYWall, positions: wp.array, forces: wp.array, out: wp.array) -> None:
+    """Launch the wall RPY kernel: overwrite ``out`` (N,) with RPY + every wall's Swan-Brady
+    correction, on ``positions.device``; returns at once for N = 0."""
+    _check_arrays(positions, forces, out)
+    n = positions.shape[0]
+    if n == 0:
+        return
+    st = _scalar_type(positions)
+    mu_self, c_pair = mobility._coefficients(st)
+    wall_pos, wall_side = mobility.wall_arrays(st, positions.device)
+    nsplit = mobility.source_split(n, positions.device)
+    if nsplit > 1:
+        out.zero_()
+    wp.launch(
+        _rpy_wall_kernel,
+        dim=(n, nsplit),
+        inputs=[positions, forces, wall_pos, wall_side, st(mobility.a), mu_self, c_pair, nsplit],
         outputs=[out],
         device=positions.device,
     )

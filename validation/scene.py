@@ -178,7 +178,10 @@ class ExternalForce(_Strict):
 class BeadSolver(_Strict):
     """``[solver]`` with ``kind = "bead"``: Stokesian dynamics of the beads.
 
-    ``mobility``: "oseen" (unbounded) or "blake" (no-slip walls, two walls by superposition);
+    ``mobility``: "oseen" (unbounded, point beads), "blake" (no-slip walls, two walls by
+    superposition), "rpy" (unbounded Rotne-Prager-Yamakawa: beads of radius a, positive definite
+    for any bead radius) or "rpy_wall" (RPY near the walls, Swan & Brady 2007; superposed like
+    Blake); the registry is :data:`bead_model.mobility.MOBILITIES`;
     ``eta`` viscosity; ``integrator`` "euler" or "heun" (2nd order); ``dt`` time step [time];
     ``stability_check``: what to do when ``dt`` exceeds the explicit limit 2 / lambda_max(M K)
     predicted at the initial shape (:func:`validation.sims.bead.explicit_step_limit`): "refuse"
@@ -186,7 +189,7 @@ class BeadSolver(_Strict):
     """
 
     kind: Literal["bead"]
-    mobility: Literal["oseen", "blake"] | None = None
+    mobility: Literal["oseen", "blake", "rpy", "rpy_wall"] | None = None
     eta: Annotated[float, Field(gt=0)] = 1.0
     integrator: Literal["euler", "heun"] = "euler"
     dt: Annotated[float, Field(gt=0)] = 0.1
@@ -467,11 +470,13 @@ def _bead_errors(s: Scene) -> list[tuple[str, Any, str]]:
     dom, sol = s.domain, s.solver
     errs: list[tuple[str, Any, str]] = []
     mob = s.resolved_mobility()
-    if mob == "blake" and dom.walls == "none":
-        errs.append(("solver.mobility", "blake", "Blake mobility needs walls ('one' or 'two')"))
-    if mob == "oseen" and dom.walls != "none":
-        errs.append(("solver.mobility", "oseen",
-                     f"walls = {dom.walls!r} are declared but Oseen mobility ignores them; use 'blake' or walls = 'none'"))
+    walled = {"oseen": "blake", "rpy": "rpy_wall"}  # unbounded mobility -> its wall-bounded form
+    if mob in walled.values() and dom.walls == "none":
+        errs.append(("solver.mobility", mob, f"{mob!r} mobility needs walls ('one' or 'two')"))
+    if mob in walled and dom.walls != "none":
+        errs.append(("solver.mobility", mob,
+                     f"walls = {dom.walls!r} are declared but {mob!r} mobility ignores them; use "
+                     f"{walled[mob]!r} or walls = 'none'"))
     for key in ("length_x", "periodic"):
         if getattr(dom, key) is not None:
             errs.append((f"domain.{key}", getattr(dom, key), "only for solver.kind = 'lbm'"))
@@ -479,7 +484,7 @@ def _bead_errors(s: Scene) -> list[tuple[str, Any, str]]:
         errs.append(("flow.drive", s.flow.drive, "only for solver.kind = 'lbm' (the bead model imposes the profile)"))
     a, p = s.particle.bead_radius, s.particle
     spacing = p.bond_length if p.kind == "ring" else p.edge_length
-    if 2 * a > spacing:
+    if 2 * a > spacing and mob not in ("rpy", "rpy_wall"):  # RPY regularises overlaps
         errs.append(("particle.bead_radius", a,
                      f"beads overlap (2 a > bead spacing {spacing:.4g}); the Oseen tensor is not positive there"))
     return errs

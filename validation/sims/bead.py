@@ -1,5 +1,6 @@
 """The bead-model side of a scene: :class:`bead_model.solver.BeadSolver` built from the scene's
-effects only (mobility: Oseen or Blake with the declared walls; imposed flow only when declared;
+effects only (mobility: the declared one of :data:`bead_model.mobility.MOBILITIES`, Oseen/RPY
+unbounded or Blake/RPYWall with the declared walls; imposed flow only when declared;
 particle terms as declared), and the positivity check of the mobility before any step.
 
 Units: the bead model's own (the scene's: eta, d, F_g as given); time step ``solver.dt``.
@@ -141,20 +142,23 @@ class BeadSimulation(StateMixin):
             eff.append(f"flow:{self.solver.flow.name}")
         eff.append(f"particle:{self.particle.kind}")
         eff += [TERM_EFFECTS[n] for n in self.particle.term_names]
-        eff.append("mobility:blake" if walls else "mobility:oseen")
+        eff.append(f"mobility:{self.solver.mobility.name}")
         return eff
 
 
 def build_mobility(scene: Scene):
-    """The declared mobility: Oseen (unbounded) or Blake with the declared walls (one wall at
-    x = -d, or two at x = +-d by superposition); bead radius ``particle.bead_radius``, ``solver.eta``."""
-    from bead_model.mobility import Blake, Oseen, channel_walls, lower_wall
+    """The declared mobility (``scene.resolved_mobility()``, a name of the registry
+    :data:`bead_model.mobility.MOBILITIES`: "oseen", "rpy" unbounded; "blake", "rpy_wall" with the
+    declared walls, one at x = -d or two at x = +-d by superposition); bead radius
+    ``particle.bead_radius``, viscosity ``solver.eta``."""
+    from bead_model.mobility import MOBILITIES, channel_walls, lower_wall, make_mobility
 
     a, eta, dom = scene.particle.bead_radius, scene.solver.eta, scene.domain
-    if scene.resolved_mobility() == "oseen":
-        return Oseen(a=a, eta=eta)
-    walls = channel_walls(dom.d) if dom.walls == "two" else [lower_wall(dom.d)]
-    return Blake(a=a, eta=eta, walls=walls)
+    name = scene.resolved_mobility()
+    walls = []
+    if MOBILITIES[name].needs_walls:
+        walls = channel_walls(dom.d) if dom.walls == "two" else [lower_wall(dom.d)]
+    return make_mobility(name, a, eta, walls)
 
 
 def preflight(scene: Scene) -> None:
