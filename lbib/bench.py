@@ -8,9 +8,11 @@ Every run measures, on the same device and in the same process:
   120x100x100) and precision, the million lattice updates per second (MLUPS) of a Poiseuille
   channel (walls at x = +-nx/2, uniform body force; TRT by default, the production configuration),
   as the median over repeats of graph replays after a warm-up, timed with device events;
-- the bytes a step moves per cell, 2 * 19 * sizeof(float) (each population read once and written
-  once: 152 B in float32, 304 B in float64), the bandwidth this means, and its fraction of the
-  measured copy bandwidth (the roofline of a memory-bound kernel);
+- the bytes a step moves per cell, 2 * 19 * (bytes per stored population) (each population read
+  once and written once: 152 B in float32, 304 B in float64, 76 B for precision "float16", i.e.
+  float16 storage of the populations with float32 arithmetic, :mod:`lbib.storage`), the bandwidth
+  this means, and its fraction of the measured copy bandwidth (the roofline of a memory-bound
+  kernel);
 - optionally (``--variants``) the same cases for several launch configurations of the kernel
   (threads per block, Warp's lean launch or its grid-stride loop);
 - the coupled LBM + IBM step of the comparison scene (``--coupled``, default on CUDA): a 642-vertex
@@ -35,9 +37,10 @@ import time
 import numpy as np
 import warp as wp
 
-from .fluid import FluidModel, FluidSolver
+from .fluid import PRECISIONS, FluidModel, FluidSolver, precision_options
 
-_ITEMSIZE = {"float32": 4, "float64": 8}
+DEFAULT_PRECISIONS = ("float32", "float64", "float16")
+"""Precisions the fluid benchmark times by default ("float16": float16 storage, float32 arithmetic)."""
 COMPARISON_SHAPE = (120, 100, 100)
 """Lattice of the comparison scenes (scenes/fig7_lbm_capsule_*.toml)."""
 
@@ -170,7 +173,7 @@ def _shape_label(shape) -> str:
     return f"{nx}^3" if nx == ny == nz else f"{nx}x{ny}x{nz}"
 
 
-def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=("float32", "float64"), steps=None,
+def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISIONS, steps=None,
                         collision: str = "trt", target_seconds: float = 1.0, copy_bandwidth: float | None = None,
                         block_dim: int = 256, shapes=(), lean: bool = True, min_blocks: int | None = None,
                         repeats: int | None = None, force_field: bool = False,
@@ -181,7 +184,8 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=("float32", "fl
         device: Warp device ("cpu", "cuda:0").
         sizes: cube edges n (even), lattices n^3.
         shapes: further lattices (nx, ny, nz) (nx even).
-        precisions: subset of ("float32", "float64").
+        precisions: subset of ("float32", "float64", "float16") (:data:`lbib.fluid.PRECISIONS`;
+            "float16" stores the populations in float16 and computes in float32).
         steps: timed steps per repeat (rounded up to even); None calibrates to about
             ``target_seconds / repeats``.
         collision: "trt" or "bgk".
@@ -194,7 +198,8 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=("float32", "fl
     Returns:
         One dict per (lattice, precision) with keys: device, n (nx), shape, label, cells,
         precision, collision, block_dim, lean, min_blocks, steps, repeats, seconds (median per
-        repeat), mlups, bytes_per_cell (per step: 19 reads + 19 writes), bandwidth_GBs (effective,
+        repeat), mlups, bytes_per_cell (per step: 19 reads + 19 writes of a stored population:
+        152, 304 or 76 B), bandwidth_GBs (effective,
         1e9 B/s), copy_bandwidth_GBs, roofline_fraction (effective / copy bandwidth).
     """
     dev = wp.get_device(device)
@@ -207,10 +212,10 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=("float32", "fl
     rows = []
     for shape in lattices:
         for prec in precisions:
-            if prec not in _ITEMSIZE:
-                raise ValueError(f"precisions must be 'float32' or 'float64', got {prec!r}")
+            if prec not in PRECISIONS:
+                raise ValueError(f"precisions must be among {sorted(PRECISIONS)}, got {prec!r}")
             model = FluidModel(*shape, 0.8, collision=collision, walls="two", body_force=(0.0, 1e-6, 0.0),
-                               force_field=force_field, dtype=prec, device=str(dev))
+                               force_field=force_field, device=str(dev), **precision_options(prec))
             solver = FluidSolver(model, block_dim=block_dim, lean=lean, min_blocks=min_blocks)
             a, b = solver.state_pair()
             k = int(graph_pairs) if steps is None and dev.is_cuda else 1
@@ -221,7 +226,7 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=("float32", "fl
                 calls = max(1, (int(steps) + 1) // 2)
             seconds = _median_seconds(dev, pair, calls, repeats)
             nsteps = 2 * k * calls
-            bytes_per_cell = 2 * 19 * _ITEMSIZE[prec]
+            bytes_per_cell = model.bytes_per_cell
             mlups = model.ncell * nsteps / seconds / 1e6
             bandwidth = mlups * 1e6 * bytes_per_cell
             rows.append(
@@ -404,7 +409,7 @@ def _parse_shape(text: str) -> tuple[int, int, int]:
 
 def main(argv=None) -> int:
     """Command line: ``python -m lbib.bench [--device D] [--sizes 256] [--shapes 120x100x100]
-    [--precisions float32 float64] [--steps N] [--variants] [--coupled|--no-coupled] [--out PATH]``;
+    [--precisions float32 float64 float16] [--steps N] [--variants] [--coupled|--no-coupled] [--out PATH]``;
     prints the tables and writes them to docs/bench/fluid_<device>.md."""
     p = argparse.ArgumentParser(prog="python -m lbib.bench", description=__doc__.split("\n")[0])
     p.add_argument("--device", default="cpu")
@@ -412,14 +417,15 @@ def main(argv=None) -> int:
                    help="cube edges (default 32 64 on cpu, 256 on cuda)")
     p.add_argument("--shapes", type=_parse_shape, nargs="*", default=None,
                    help="further lattices NXxNYxNZ (default: the comparison lattice 120x100x100 on cuda)")
-    p.add_argument("--precisions", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
+    p.add_argument("--precisions", nargs="+", default=list(DEFAULT_PRECISIONS), choices=sorted(PRECISIONS),
+                   help="float16: float16 storage of the populations, float32 arithmetic (76 B/cell/step)")
     p.add_argument("--steps", type=int, default=None, help="timed steps per repeat (default: calibrated)")
     p.add_argument("--repeats", type=int, default=None, help="timed repeats, median reported (default 5 on cuda)")
     p.add_argument("--collision", default="trt", choices=["trt", "bgk"])
     p.add_argument("--block-dim", type=int, default=256, help="CUDA threads per block of the step")
     p.add_argument("--grid-stride", action="store_true", help="Warp's grid-stride launch instead of the lean one")
     p.add_argument("--variants", action="store_true",
-                   help="also time block sizes 128/512 and the grid-stride launch (float32 and float64)")
+                   help="also time block sizes 128/512 and the grid-stride launch (for each precision)")
     p.add_argument("--coupled", dest="coupled", action="store_true", default=None,
                    help="time the coupled IBM step of the comparison scene (default on cuda)")
     p.add_argument("--no-coupled", dest="coupled", action="store_false")
@@ -465,7 +471,8 @@ def main(argv=None) -> int:
         f"Copy bandwidth (device-to-device, read + write, best of 10): {copy_bw / 1e9:.1f} GB/s. Poiseuille channel, "
         f"{args.collision.upper()}, walls at x = +-nx/2, two lattices; MLUPS = median of {rows[0]['repeats']} "
         f"repeats of CUDA-graph replays ({2 * GRAPH_PAIRS} steps per graph on CUDA; the coupled step likewise, "
-        f"IBMSolver.run), device events.\n\n"
+        f"IBMSolver.run), device events. Precision float16: the populations stored in float16 (shifted by "
+        f"their weights, scaled by 2^15), float32 arithmetic, 76 B/cell/step.\n\n"
     )
     text = header + "## Fluid step\n\n" + table
     if coupled:

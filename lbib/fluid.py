@@ -16,7 +16,11 @@ position ``origin + (i, j, k)``; flat cell index ``c = (i * ny + j) * nz + k`` (
 
 Storage: ``f`` is a ``wp.array2d`` of shape (19, ncell) (structure of arrays) holding the
 *post-collision* populations of the last step, shifted by their weights (f_q - w_q, see
-:mod:`lbib.lattice`). One step is a single pass: every node pulls f_q from node x - c_q (or the
+:mod:`lbib.lattice`), in the model's storage format (:mod:`lbib.storage`): the arithmetic dtype
+itself (``storage="native"``, float32 or float64), or binary16 of (f_q - w_q) 2^15 loaded into
+float32 registers, collided in float32 and rounded back to nearest (``storage="float16"``, 76 B
+moved per cell and step instead of 152 B). rho, u and the force fields always have the arithmetic
+dtype. One step is a single pass: every node pulls f_q from node x - c_q (or the
 bounce-back/specular partner where x - c_q lies beyond a wall), computes rho and the
 half-force-corrected velocity
 
@@ -41,6 +45,7 @@ import warp as wp
 
 from .collision import get_collision
 from .lattice import CX, CY, CZ, MIRROR_X, OPP, Q, W, W_DEN, C, density_shift, equilibrium, momentum
+from .storage import BYTES_PER_POPULATION, get_storage
 
 MAX_LATTICE_SPEED = 0.1
 """Largest fluid speed (lattice units, Mach ~ 0.17) that a model accepts: wall speeds and the
@@ -52,6 +57,21 @@ WALLS = ("two", "one", "none")
 _DTYPES = {"float32": wp.float32, "float64": wp.float64}
 _VEC3 = {wp.float32: wp.vec3f, wp.float64: wp.vec3d}
 _NP = {wp.float32: np.float32, wp.float64: np.float64}
+
+PRECISIONS = {"float32": (wp.float32, "native"), "float64": (wp.float64, "native"),
+              "float16": (wp.float32, "float16")}
+"""Precision labels (scene ``solver.precision``, ``lbib.bench --precisions``) -> (arithmetic dtype,
+population storage) of :class:`FluidModel`: "float16" is float16 storage with float32 arithmetic."""
+
+
+def precision_options(precision: str) -> dict:
+    """The ``dtype`` and ``storage`` keyword arguments of :class:`FluidModel` for a precision label
+    of :data:`PRECISIONS`; ValueError naming the label otherwise."""
+    try:
+        dtype, storage = PRECISIONS[precision]
+    except (KeyError, TypeError):
+        raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got precision={precision!r}") from None
+    return {"dtype": dtype, "storage": storage}
 
 
 def _resolve_dtype(dtype) -> Any:
@@ -91,7 +111,12 @@ class FluidModel:
             node per step).
         force_field: allocate a per-node force density field (IBM, interior force) that every step
             adds to g.
-        dtype: wp.float32 or wp.float64 (populations, fields and arithmetic).
+        dtype: wp.float32 or wp.float64: the arithmetic precision of the kernels and the dtype of
+            rho, u and the force fields (and of the populations with ``storage="native"``).
+        storage: how the populations are stored (:mod:`lbib.storage`): "native" (default, in
+            ``dtype``) or "float16" (binary16 of (f_q - w_q) 2^15, float32 arithmetic; needs
+            ``dtype`` float32). :func:`precision_options` maps the labels "float32", "float64" and
+            "float16" to (dtype, storage).
         device: Warp device for every array of the states.
         rho0: reference density (> 0): the density of the moving-wall term rho_w, the default of
             :meth:`FluidSolver.init_equilibrium`, and eta = rho0 nu (populations are stored
@@ -104,6 +129,10 @@ class FluidModel:
         omega_plus, omega_minus (float): relaxation rates of the even and odd parts.
         forcing (bool): whether Guo forcing is compiled in (nonzero g or a force field).
         vec3: wp.vec3f or wp.vec3d matching dtype.
+        storage (str): "native" or "float16".  f_dtype: Warp dtype of the population arrays
+            (dtype, or wp.float16).  precision (str): "float32", "float64" or "float16" (the label of
+            :data:`PRECISIONS`).  bytes_per_cell (int): bytes one step moves per cell for the
+            populations, 2 x 19 x bytes per population (76, 152 or 304).
     """
 
     def __init__(
@@ -121,6 +150,7 @@ class FluidModel:
         dtype=wp.float64,
         device="cpu",
         rho0: float = 1.0,
+        storage: str = "native",
     ):
         for name, n in (("nx", nx), ("ny", ny), ("nz", nz)):
             if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
@@ -136,6 +166,13 @@ class FluidModel:
         self.magic = None if self.collision == "bgk" else (3.0 / 16.0 if magic is None else float(magic))
         self.dtype = _resolve_dtype(dtype)
         self.vec3 = _VEC3[self.dtype]
+        st = get_storage(storage)
+        if st.arithmetic is not None and self.dtype != st.arithmetic:
+            raise ValueError(f"storage={storage!r} computes in {st.arithmetic.__name__}, got dtype={dtype!r}")
+        self.storage = st.name
+        self.f_dtype = st.array_dtype(self.dtype)
+        self.precision = "float16" if st.name == "float16" else self.dtype.__name__
+        self.bytes_per_cell = 2 * Q * BYTES_PER_POPULATION[self.f_dtype]
         self.device = str(wp.get_device(device))
         if not isinstance(force_field, (bool, np.bool_)):
             raise ValueError(f"force_field must be True or False, got force_field={force_field!r}")
@@ -207,7 +244,7 @@ class FluidModel:
                 only when the model has ``force_field``. None allocates a zero field. Pass the field
                 of another state to share it (see :meth:`FluidSolver.state_pair`).
         """
-        f = wp.zeros((Q, self.ncell), dtype=self.dtype, device=self.device)
+        f = wp.zeros((Q, self.ncell), dtype=self.f_dtype, device=self.device)
         if self.force_field:
             if force is None:
                 force = wp.zeros(self.ncell, dtype=self.vec3, device=self.device)
@@ -226,8 +263,10 @@ class FluidState:
     """Per-step fluid data (lattice units).
 
     Attributes:
-        f: post-collision populations shifted by their weights, f_q - w_q; wp.array2d of the model
-            dtype, shape (19, ncell).
+        f: post-collision populations shifted by their weights, f_q - w_q, in the model's storage
+            format; wp.array2d of ``model.f_dtype`` (the model dtype, or wp.float16 holding
+            (f_q - w_q) 2^15, see :mod:`lbib.storage`), shape (19, ncell). Read it on the host
+            with :meth:`FluidSolver.populations`.
         force: force density field (per node, added to the uniform g), wp.array of vec3, shape
             (ncell,), or None when the model has no force field. The step reads ``state_in.force``;
             the two states of :meth:`FluidSolver.state_pair` share one array.
@@ -245,7 +284,8 @@ class FluidState:
 
 
 # ----------------------------------------------------------------------------------------------
-# Kernels (built per static configuration; every one is generic over float32/float64)
+# Kernels (built per static configuration and storage format; every one is generic over the
+# arithmetic dtype float32/float64; populations go through the storage's load/store functions)
 # ----------------------------------------------------------------------------------------------
 IBM_NONE, IBM_BOX, IBM_BOX_INTERIOR = 0, 1, 2
 """Force-field modes of the stream-collide kernel: the dense per-node field (or none); the immersed
@@ -255,7 +295,7 @@ the box plus the interior force on the enclosed nodes."""
 
 @functools.lru_cache(maxsize=None)
 def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: bool, write_macro: bool,
-                           ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False):
+                           ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False, storage: str = "native"):
     """The fused pull stream-collide kernel for one static configuration.
 
     ``ibm`` != IBM_NONE builds the immersed-boundary variant: the per-node force is read only
@@ -265,8 +305,12 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
     the previous step's box), so that it holds the force of the last step as in the dense mode;
     u is written only inside the box (``u_out`` box-local). Box origin: ``boxinfo`` (device).
     ``launch_bounds``: CUDA ``__launch_bounds__`` (threads, min blocks per SM) or None. ``lean``:
-    one thread per node without Warp's grid-stride loop (fewer instructions and registers)."""
+    one thread per node without Warp's grid-stride loop (fewer instructions and registers).
+    ``storage``: the population format of :mod:`lbib.storage` (every population is loaded into
+    the arithmetic precision, the type of ``om_p``, and stored back through it)."""
     op = get_collision(collision)
+    st = get_storage(storage)
+    load, store = st.load, st.store
     collide_fn = op.collide_forced if forcing else op.collide
     lo_wall = walls != "none"
     hi_bounce = walls == "two"
@@ -348,7 +392,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
                 if pi >= 0 and pi < box[0] and pj < box[1] and pk < box[2]:
                     in_prev = 1
 
-        fl = wp.vector(length=19, dtype=f_in.dtype)
+        fl = wp.vector(length=19, dtype=type(om_p))
         for q in range(wp.static(19)):
             off_yz = 0
             if wp.static(CY[q] == 1):
@@ -363,7 +407,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
                 # beyond x = -d: bounce-back of the partner at this node (+ moving-wall term)
                 qs = wp.where(at_lo, wp.static(OPP[q]), q)
                 src = wp.where(at_lo, c, c + ox_p + off_yz)
-                val = f_in[qs, src]
+                val = wp.static(load)(f_in, qs, src)
                 if wp.static(CY[q] != 0):
                     mw = type(om_p)(wp.static(6.0 * CY[q])) / type(om_p)(wp.static(W_DEN[q])) * uw_lo
                     val = val + wp.where(at_lo, mw, type(om_p)(0.0))
@@ -371,7 +415,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             elif wp.static(CX[q] == -1 and hi_bounce):
                 qs = wp.where(at_hi, wp.static(OPP[q]), q)
                 src = wp.where(at_hi, c, c + ox_m + off_yz)
-                val = f_in[qs, src]
+                val = wp.static(load)(f_in, qs, src)
                 if wp.static(CY[q] != 0):
                     mw = type(om_p)(wp.static(6.0 * CY[q])) / type(om_p)(wp.static(W_DEN[q])) * uw_hi
                     val = val + wp.where(at_hi, mw, type(om_p)(0.0))
@@ -380,14 +424,14 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
                 # beyond x = +d: specular reflection, the partner with cx = +1 from (i, j - cy, k - cz)
                 qs = wp.where(at_hi, wp.static(MIRROR_X[q]), q)
                 src = wp.where(at_hi, c + off_yz, c + ox_m + off_yz)
-                fl[q] = f_in[qs, src]
+                fl[q] = wp.static(load)(f_in, qs, src)
             else:
                 off = off_yz
                 if wp.static(CX[q] == 1):
                     off = off + ox_p
                 if wp.static(CX[q] == -1):
                     off = off + ox_m
-                fl[q] = f_in[q, c + off]
+                fl[q] = wp.static(load)(f_in, q, c + off)
 
         drho = density_shift(fl)
         rho = type(om_p)(1.0) + drho
@@ -405,7 +449,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             u = mom * inv_rho
             post = wp.static(collide_fn)(fl, drho, u, om_p, om_m)
         for q in range(wp.static(19)):
-            f_out[q, c] = post[q]
+            wp.static(store)(f_out, q, c, post[q])
         if wp.static(write_macro):
             rho_out[c] = rho
             u_out[c] = u
@@ -418,13 +462,17 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
                 force[c] = counter  # previous step's box: back to the uniform part
 
     name = "stream_collide" if ibm == IBM_NONE else "stream_collide_ibm_box"
+    if st.name != "native":
+        name += "_" + st.name
     return wp.kernel(stream_collide, enable_backward=False, module="unique", name=name,
                      launch_bounds=launch_bounds, grid_stride=not lean)
 
 
 @functools.lru_cache(maxsize=None)
-def _macroscopic_kernel(forcing: bool, has_field: bool):
-    """rho, u from stored post-collision populations: u = (sum c f* - F/2) / rho."""
+def _macroscopic_kernel(forcing: bool, has_field: bool, storage: str = "native"):
+    """rho, u from stored post-collision populations: u = (sum c f* - F/2) / rho (in the arithmetic
+    precision, the type of ``g``; populations loaded through the ``storage`` format)."""
+    load = get_storage(storage).load
 
     def macroscopic(
         f: wp.array2d(dtype=Any),
@@ -434,9 +482,9 @@ def _macroscopic_kernel(forcing: bool, has_field: bool):
         u_out: wp.array(dtype=Any),
     ):
         c = wp.tid()
-        fl = wp.vector(length=19, dtype=f.dtype)
+        fl = wp.vector(length=19, dtype=type(g[0]))
         for q in range(wp.static(19)):
-            fl[q] = f[q, c]
+            fl[q] = wp.static(load)(f, q, c)
         rho = type(g[0])(1.0) + density_shift(fl)
         mom = momentum(fl)
         if wp.static(forcing):
@@ -451,9 +499,11 @@ def _macroscopic_kernel(forcing: bool, has_field: bool):
 
 
 @functools.lru_cache(maxsize=None)
-def _init_kernel(has_field: bool):
+def _init_kernel(has_field: bool, storage: str = "native"):
     """Post-collision populations of a fluid at equilibrium with (rho, u) under the force F:
-    f* - w = f^eq(rho, u) - w + (3/2) w c.F (so that the first moment is rho u + F/2)."""
+    f* - w = f^eq(rho, u) - w + (3/2) w c.F (so that the first moment is rho u + F/2), computed in
+    the precision of ``rho`` and stored through the ``storage`` format."""
+    store = get_storage(storage).store
 
     def init_equilibrium(
         rho: wp.array(dtype=Any),
@@ -475,7 +525,7 @@ def _init_kernel(has_field: bool):
                 cF = cF + type(g[0])(wp.static(float(CY[q]))) * F[1]
             if wp.static(CZ[q] != 0):
                 cF = cF + type(g[0])(wp.static(float(CZ[q]))) * F[2]
-            f[q, c] = feq[q] + type(g[0])(1.5) / type(g[0])(wp.static(W_DEN[q])) * cF
+            wp.static(store)(f, q, c, feq[q] + type(g[0])(1.5) / type(g[0])(wp.static(W_DEN[q])) * cF)
 
     return wp.kernel(init_equilibrium, enable_backward=False, module="unique")
 
@@ -540,7 +590,7 @@ def eval_stream_collide(
         return None
     T = model.dtype
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, bool(write_macro),
-                                    IBM_NONE, _launch_bounds(model, block_dim, min_blocks), bool(lean))
+                                    IBM_NONE, _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage)
     if write_macro:
         _ensure_macro_arrays(model, state_out)
         rho_out, u_out = state_out.rho, state_out.u
@@ -608,7 +658,7 @@ def record_ibm_stream_collide(
     T = model.dtype
     mode = IBM_BOX if interior is None else IBM_BOX_INTERIOR
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, False, mode,
-                                    _launch_bounds(model, block_dim, min_blocks), bool(lean))
+                                    _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage)
     ei = _empty_int(model)
     return wp.launch(
         kernel,
@@ -647,7 +697,7 @@ def eval_macroscopic(model: FluidModel, state: FluidState) -> None:
     if model.ncell == 0:
         return
     _ensure_macro_arrays(model, state)
-    kernel = _macroscopic_kernel(model.forcing, model.force_field)
+    kernel = _macroscopic_kernel(model.forcing, model.force_field, model.storage)
     force = state.force if model.force_field else _empty_vec(model)
     wp.launch(
         kernel,
@@ -662,7 +712,7 @@ def eval_init_equilibrium(model: FluidModel, state: FluidState, rho: wp.array, u
     current force; rho: (ncell,) model dtype, u: (ncell,) vec3."""
     if model.ncell == 0:
         return
-    kernel = _init_kernel(model.force_field)
+    kernel = _init_kernel(model.force_field, model.storage)
     force = state.force if model.force_field else _empty_vec(model)
     wp.launch(
         kernel,
@@ -815,15 +865,26 @@ class FluidSolver:
             out["force"] = state.force.numpy().reshape(m.nx, m.ny, m.nz, 3)
         return out
 
+    def shifted_populations(self, state: FluidState) -> np.ndarray:
+        """Post-collision populations shifted by their weights, f_q - w_q, decoded from the storage
+        format: numpy float64 of shape (19, ncell) (exact: every stored value is a float64)."""
+        return get_storage(self.model.storage).decode(state.f.numpy())
+
+    def set_shifted_populations(self, state: FluidState, shifted: np.ndarray) -> None:
+        """Overwrite ``state.f`` with f_q - w_q given as an array of shape (19, ncell) (or (19, nx,
+        ny, nz)), rounded to the storage format (float16: to nearest, through float32)."""
+        m = self.model
+        arr = np.asarray(shifted, dtype=np.float64).reshape(Q, m.ncell)
+        state.f.assign(get_storage(m.storage).encode(arr, m.dtype))
+
     def populations(self, state: FluidState) -> np.ndarray:
         """Unshifted post-collision populations f_q, numpy float64 of shape (19, nx, ny, nz)."""
         m = self.model
-        return state.f.numpy().astype(np.float64).reshape(Q, m.nx, m.ny, m.nz) + W[:, None, None, None]
+        return self.shifted_populations(state).reshape(Q, m.nx, m.ny, m.nz) + W[:, None, None, None]
 
     def total_mass(self, state: FluidState) -> float:
         """Total mass sum over nodes of rho (lattice units), accumulated in float64 on the host."""
-        f = state.f.numpy().astype(np.float64)
-        return float(self.model.ncell + f.sum(dtype=np.float64))
+        return float(self.model.ncell + self.shifted_populations(state).sum(dtype=np.float64))
 
     def wall_forces(self, state: FluidState) -> dict[str, np.ndarray]:
         """Force exerted by the fluid on each wall during the next step, by momentum exchange.
@@ -846,7 +907,7 @@ class FluidSolver:
         planes = {"lo": (slice(0, nyz), -1, m.wall_velocity[0]), "hi": (slice(m.ncell - nyz, m.ncell), 1, m.wall_velocity[1])}
         f = state.f
         for name, (sl, sx, uw) in planes.items():
-            plane = f[:, sl.start : sl.stop].numpy().astype(np.float64) + W[:, None]
+            plane = get_storage(m.storage).decode(f[:, sl.start : sl.stop].numpy()) + W[:, None]
             qs = [q for q in range(Q) if CX[q] == sx]
             total = np.zeros(3)
             for q in qs:

@@ -17,8 +17,10 @@ one copy), see :data:`FLUID_COLUMNS`:
   integer bounding box (the state's ``bbox``) against the box (``B_a - 2 MARGIN``, or ``n_a`` when
   the box spans the axis): > 0 means the next step's box cannot hold the particle; -1e300 without.
 
-The kernel is generic over the population dtype (float32/float64), accumulates in float64, and is
-built per static configuration (forcing, force field). Lattice units.
+The kernel is generic over the arithmetic dtype (float32/float64), loads the populations through the
+model's storage format (:mod:`lbib.storage`: native, or float16, where a NaN stays a NaN and an
+overflow is stored as an infinity), accumulates in float64, and is built per static configuration
+(forcing, force field, storage). Lattice units.
 """
 from __future__ import annotations
 
@@ -31,13 +33,16 @@ from bead_model.particles.watchdog import MAX, SUM, watch_threads
 
 from .ibm.fused import MARGIN
 from .lattice import density_shift, momentum
+from .storage import get_storage
 
 FLUID_COLUMNS = (("nonfinite_cells", SUM), ("speed2_max", MAX), ("box_overflow", MAX), ("box_excess", MAX))
 """(name, reduction) of the columns :func:`eval_fluid_watch` writes, in order."""
 
 
 @functools.lru_cache(maxsize=None)
-def _fluid_watch_kernel(forcing: bool, has_field: bool):
+def _fluid_watch_kernel(forcing: bool, has_field: bool, storage: str = "native"):
+    load = get_storage(storage).load
+
     def fluid_watch(f: wp.array2d(dtype=Any), force: wp.array(dtype=Any), g: Any, ncell: int, nthreads: int,
                     bbox: wp.array(dtype=wp.int32), overflow: wp.array(dtype=wp.int32), box: wp.vec3i,
                     n: wp.vec3i, values: wp.array2d(dtype=wp.float64), col: int):
@@ -48,9 +53,9 @@ def _fluid_watch_kernel(forcing: bool, has_field: bool):
         u2max = zero
         c = t
         while c < ncell:
-            fl = wp.vector(length=19, dtype=f.dtype)
+            fl = wp.vector(length=19, dtype=type(g[0]))
             for q in range(wp.static(19)):
-                fl[q] = f[q, c]
+                fl[q] = wp.static(load)(f, q, c)
             drho = density_shift(fl)
             mom = momentum(fl)
             if wp.static(forcing):
@@ -97,7 +102,7 @@ def eval_fluid_watch(model, state, values: wp.array, col: int, bbox: wp.array | 
     n = watch_threads(model.ncell, d)
     empty = wp.zeros(0, dtype=wp.int32, device=d)
     force = state.force if model.force_field else wp.zeros(0, dtype=model.vec3, device=d)
-    wp.launch(_fluid_watch_kernel(model.forcing, model.force_field), dim=n,
+    wp.launch(_fluid_watch_kernel(model.forcing, model.force_field, model.storage), dim=n,
               inputs=[state.f, force, model.vec3(*model.body_force), model.ncell, n,
                       bbox if bbox is not None and box is not None else empty,
                       overflow if overflow is not None else empty,

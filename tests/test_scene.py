@@ -50,7 +50,7 @@ def problems(data):
     ({"solver__tau": 0.3}, "solver.tau", 0.3),
     ({"solver__collision": "mrt"}, "solver.collision", "mrt"),
     ({"solver__delta": "5pt"}, "solver.delta", "5pt"),
-    ({"solver__precision": "float16"}, "solver.precision", "float16"),
+    ({"solver__precision": "bfloat16"}, "solver.precision", "bfloat16"),
     ({"solver__kind": "dpd"}, "solver", {"kind": "dpd", "tau": 1.0}),
     ({"solver__bogus": 1}, "solver.bogus", 1),
     ({"particle__n_vertices": 100}, "particle.n_vertices", 100),

@@ -9,7 +9,8 @@ Layout (format ``softmigration-checkpoint``, version :data:`VERSION`)::
                         on reading), resolved (JSON of ``Scene.resolved()``, for people)
     /state/<name>       every per-step array of the simulation's states, at its own dtype, e.g.
         bead/positions          (N, 3) float64 bead positions (the integrators keep no history)
-        fluid/f                 (19, ncell) populations f_q - w_q (the model's float32 / float64)
+        fluid/f                 (19, ncell) populations f_q - w_q in the model's storage (float32 /
+                                float64, or float16 holding (f_q - w_q) 2^15, lbib.storage)
         fluid/force             (ncell, 3) force density of the last step (IBM runs)
         ibm/positions           (N, 3) float64 vertex positions
         ibm/velocities          (N, 3) float64 interpolated velocities U^{n-1} (the AB2 history)

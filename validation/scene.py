@@ -201,8 +201,9 @@ class LBMSolver(_Strict):
 
     ``tau`` relaxation time (> 1/2; nu = (tau - 1/2)/3), ``collision`` "bgk" or "trt", ``magic``
     TRT's Lambda, ``delta`` IBM kernel "2pt" (trilinear), "3pt" (Roma), "4pt" (Peskin),
-    ``precision`` of the populations, ``init`` "rest" or "equilibrium" (with the analytic profile),
-    ``rho0`` reference density.
+    ``precision`` of the populations ("float32", "float64", or "float16": float16 storage of the
+    populations with float32 arithmetic, :mod:`lbib.storage`), ``init`` "rest" or "equilibrium"
+    (with the analytic profile), ``rho0`` reference density.
     """
 
     kind: Literal["lbm"]
@@ -210,7 +211,7 @@ class LBMSolver(_Strict):
     collision: Literal["bgk", "trt"] = "bgk"
     magic: Annotated[float, Field(gt=0)] = 3.0 / 16.0
     delta: Literal["2pt", "3pt", "4pt"] = "4pt"
-    precision: Literal["float32", "float64"] = "float32"
+    precision: Literal["float32", "float64", "float16"] = "float32"
     init: Literal["rest", "equilibrium"] = "equilibrium"
     rho0: Annotated[float, Field(gt=0)] = 1.0
 

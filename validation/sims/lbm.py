@@ -9,12 +9,13 @@ Lattice units throughout (dx = dt = 1). Mapping of the scene onto the solvers:
 - ``fluid_force_field``: the per-node Guo force field, only with a particle;
 - ``external_force:surface``: the particle's UniformForce term; ``external_force:interior``: F_g on
   the enclosed fluid nodes (the particle is then built without the surface term);
-- ``solver.init = "equilibrium"``: populations at equilibrium with the analytic profile.
+- ``solver.init = "equilibrium"``: populations at equilibrium with the analytic profile;
+- ``solver.precision``: the fluid's dtype and population storage (:func:`lbib.fluid.precision_options`;
+  "float16" stores the populations in float16 and computes in float32).
 """
 from __future__ import annotations
 
 import numpy as np
-import warp as wp
 
 from ..scene import Scene
 from .particle import TERM_EFFECTS, build_particle, particle_observables, reference_volume, with_units
@@ -38,7 +39,7 @@ class LBMSimulation(StateMixin):
 
     def __init__(self, scene: Scene, device: str):
         from lbib.coupled import IBMSolver
-        from lbib.fluid import FluidModel, FluidSolver
+        from lbib.fluid import FluidModel, FluidSolver, precision_options
         from lbib.flows import poiseuille_body_force, poiseuille_profile, shear_profile, shear_wall_velocities
 
         from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel
@@ -51,7 +52,6 @@ class LBMSimulation(StateMixin):
         dom, flow, sol, p = scene.domain, scene.flow, scene.solver, scene.particle
         self.has_particle = p is not None
         nx, ny, nz = scene.lattice_shape()
-        dtype = wp.float32 if sol.precision == "float32" else wp.float64
         nu = (sol.tau - 0.5) / 3.0
         body = (0.0, 0.0, 0.0)
         walls_u = (0.0, 0.0)
@@ -66,7 +66,7 @@ class LBMSimulation(StateMixin):
         self.fluid_model = FluidModel(nx, ny, nz, tau=sol.tau, collision=sol.collision,
                                       magic=sol.magic if sol.collision == "trt" else None, walls=dom.walls,
                                       wall_velocity=walls_u, body_force=body, force_field=p is not None,
-                                      dtype=dtype, device=device)
+                                      device=device, **precision_options(sol.precision))
         self.fluid = FluidSolver(self.fluid_model)
         fa, fb = self.fluid.state_pair()
         u_init = None
