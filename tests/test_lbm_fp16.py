@@ -87,8 +87,10 @@ CASES = [
 def test_one_step_is_float32_arithmetic_rounded_once(device, collision, walls, uw, g, has_field):
     """Exactness of the arithmetic path: from the same float16-representable input, the float16
     kernel's output is the float32 kernel's output rounded to nearest binary16 (after the 2^15
-    scale), i.e. within half a binary16 ulp of it; rho and u (write_macro) equal float32's. Every
-    collision, wall and forcing variant of the stream-collide kernel; box 4 x 3 x 5."""
+    scale), i.e. within half a binary16 ulp of it; rho and u (write_macro) equal float32's (bit for
+    bit on the CPU; on CUDA within one binary16 ulp, as the compiler may fuse multiply-adds
+    differently in the two kernels). Every collision, wall and forcing variant of the stream-collide
+    kernel; box 4 x 3 x 5."""
     rng = np.random.default_rng(11)
     shape = (4, 3, 5)
     x = 0.2 * W[:, None] * rng.uniform(-1.0, 1.0, (19, int(np.prod(shape))))
@@ -109,11 +111,16 @@ def test_one_step_is_float32_arithmetic_rounded_once(device, collision, walls, u
     f32 = res["float32"][0]
     f16 = res["float16"][0]
     assert f16.dtype == np.float16
-    np.testing.assert_array_equal(f16, Float16Storage.encode(f32.astype(np.float64)))
     err = np.abs(Float16Storage.decode(f16) - f32)
-    assert np.all(err <= HALF_REL * np.abs(f32.astype(np.float64)))
-    np.testing.assert_array_equal(res["float16"][1], res["float32"][1])
-    np.testing.assert_array_equal(res["float16"][2], res["float32"][2])
+    if device == "cpu":  # one compiler, the same float32 code: bit for bit
+        np.testing.assert_array_equal(f16, Float16Storage.encode(f32.astype(np.float64)))
+        assert np.all(err <= HALF_REL * np.abs(f32.astype(np.float64)))
+        np.testing.assert_array_equal(res["float16"][1], res["float32"][1])
+        np.testing.assert_array_equal(res["float16"][2], res["float32"][2])
+    else:  # NVRTC may contract the two kernels' float32 arithmetic differently (FMA): one binary16 ulp
+        assert np.all(err <= 2.0 * HALF_REL * np.abs(f32.astype(np.float64)) + 2.0**-40)
+        np.testing.assert_allclose(res["float16"][1], res["float32"][1], rtol=1e-6)
+        np.testing.assert_allclose(res["float16"][2], res["float32"][2], rtol=0, atol=1e-7)
 
 
 def test_mass_conserved_to_float16_round_off(device):
