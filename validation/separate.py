@@ -4,7 +4,8 @@ get there, and how robust that operating point is (docs/separation.md).
 
 A *population* is a scene file (the scene format of ``docs/user_guide.md``; bead solver, Poiseuille
 flow between two walls, Blake mobility): its particle, its external force F_g (the density through
-gravity minus buoyancy) and the solver settings of its map runs. ``flow.u0`` and ``particle.center``
+gravity minus buoyancy) and the solver settings of its map runs (Blake mobility, or
+``rpy_wall``). ``flow.u0`` and ``particle.center``
 of the file are ignored: the designer sets them. The channel (d, the u0 range, the sampled lateral
 positions, ...) comes from an optional ``[separate]`` table (``--channel FILE``) and the
 command-line options, which take precedence (:class:`Channel`).
@@ -213,7 +214,7 @@ def _canonical_json(obj: Any) -> str:
 def load_population(path: str | Path, d: float | None = None, steps: int | None = None) -> Population:
     """Read a population scene (:func:`validation.scene.load_scene`: every problem named with its
     key and value, :class:`validation.scene.SceneError`) and check that the designer can use it:
-    bead solver, Poiseuille flow, two walls, Blake mobility. ``d``: the channel half-width that
+    bead solver, Poiseuille flow, two walls, a wall mobility (Blake, or RPY near walls). ``d``: the channel half-width that
     replaces ``domain.d`` [L]; ``steps``: replaces ``run.steps``. Raises :class:`SeparateError`
     (keys prefixed with the file name) or SceneError."""
     from .scene import load_scene, scene_from_dict
@@ -230,8 +231,9 @@ def load_population(path: str | Path, d: float | None = None, steps: int | None 
         problems.append(("domain.walls", scene.domain.walls, "the channel has two walls: domain.walls = 'two'"))
     if scene.particle is None:
         problems.append(("particle", None, "a population needs a particle"))
-    elif scene.solver.kind == "bead" and scene.resolved_mobility() != "blake":
-        problems.append(("solver.mobility", scene.resolved_mobility(), "walls need the Blake mobility"))
+    elif scene.solver.kind == "bead" and scene.resolved_mobility() not in ("blake", "rpy_wall"):
+        problems.append(("solver.mobility", scene.resolved_mobility(),
+                         "the channel's walls need a wall mobility ('blake' or 'rpy_wall')"))
     if problems:
         raise SeparateError([(f"{path.name}: {k}", v, r) for k, v, r in problems], src)
     data = tomllib.loads(path.read_text())
@@ -1308,6 +1310,9 @@ def separation_figure(res: SeparationResult) -> dict:
         ax.plot(tr[0], np.abs(tr[1]) / res.d, "-", color=col, lw=1.2)
         ax.plot(tr[0], tr[2] / res.d, "--", color=col, lw=0.8)
         ax.axhline(rec["x_eq_map_over_d"], color=col, lw=0.5, ls=":")
+    if not any(rec.get("_trajectory") is not None for rec in res.verify):
+        ax.text(0.5, 0.5, "no direct trajectories (--no-verify, or no separation)", ha="center", va="center",
+                transform=ax.transAxes, fontsize=8)
     ax.set_xlabel("t")
     ax.set_ylabel("|x_c| / d")
     ax.set_title("(c) direct trajectories (solid), map prediction (dashed), map x_eq (dotted)", fontsize=9)
