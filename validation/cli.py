@@ -1,5 +1,5 @@
 """Command line: ``lbib run SCENE``, ``lbib check SCENE``, ``lbib campaign FILE``, ``lbib study NAME``,
-``lbib info``, ``lbib bench fluid|bead``.
+``lbib separate A.toml B.toml``, ``lbib info``, ``lbib bench fluid|bead``.
 
 Also reachable as ``python3 -m validation ...`` (no console-script shim needed).
 """
@@ -119,6 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .study import add_cli as add_study_cli
 
     add_study_cli(sub)
+    from .separate import add_cli as add_separate_cli
+
+    add_separate_cli(sub)
     return p
 
 
