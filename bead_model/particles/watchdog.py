@@ -44,9 +44,11 @@ PARTICLE_COLUMNS = (
 
 
 def watch_threads(work: int, device) -> int:
-    """Threads of a grid-stride watch launch over ``work`` items: a few per slot on a CPU (Warp runs
-    CPU threads one after the other, so more threads only add atomics), up to 128 per slot on CUDA."""
-    per_slot = 128 if wp.get_device(device).is_cuda else 1
+    """Threads of a grid-stride watch launch over ``work`` items: one per slot on a CPU (Warp runs
+    CPU threads one after the other, so more threads only add atomics), up to 2048 per slot on CUDA
+    (65,536 threads: enough loads in flight to read a lattice at the memory bandwidth; with 128 per
+    slot, 4,096 threads, a 128^3 check took 8 step times on an H100, latency-bound)."""
+    per_slot = 2048 if wp.get_device(device).is_cuda else 1
     return max(1, min(int(work), WATCH_SLOTS * per_slot))
 
 
