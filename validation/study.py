@@ -487,11 +487,12 @@ def study_campaigns(name: str, only: list[str] | None = None) -> list[Path]:
 
 def run_study(name: str = "accuracy", device: str = "auto", out: str | Path = "out/study_accuracy",
               only: list[str] | None = None, executor: str | None = None, workers: int | None = None,
-              docs: str | Path | None = None, progress: bool = True) -> dict:
+              docs: str | Path | None = None, progress: bool = True, retry_failed: bool = False) -> dict:
     """Run every campaign of the study (each into ``out/<campaign name>``, resumable), gather the
     settings into ``out/accuracy.csv``/``.h5``, the Pareto figure ``out/pareto.png``, the
     recommendation table ``out/recommendation.csv``, and ``out/study.md`` (all tables); with ``docs``
-    also write that Markdown into the device kind's section of the docs page. Returns a dict with
+    also write that Markdown into the device kind's section of the docs page. ``retry_failed``:
+    rerun the runs recorded as failed (finished runs are never rerun). Returns a dict with
     the settings, the recommendations, the paths and the device name."""
     from .campaign import device_kind, device_name, load_campaign, resolve_device, run_campaign
 
@@ -506,7 +507,7 @@ def run_study(name: str = "accuracy", device: str = "auto", out: str | Path = "o
     settings, errors = [], []
     for c in campaigns:
         res = run_campaign(c, device=device, executor=executor, workers=workers, output=out / c.name,
-                           progress=progress, report=True)
+                           progress=progress, report=True, retry_failed=retry_failed)
         if res.report_error:
             errors.append(f"{c.name}: {res.report_error}")
         if res.report:
@@ -604,6 +605,7 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--docs", default=None, help="write the tables into this Markdown page (e.g. docs/accuracy.md)")
     p.add_argument("--dry-run", action="store_true", help="list the runs of every campaign; run nothing")
+    p.add_argument("--retry-failed", action="store_true", help="rerun the runs recorded as failed")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -622,7 +624,8 @@ def _cmd_study(args) -> int:
                 campaign_main([str(f), "--dry-run", "--device", device, "--out", str(Path(out) / load_campaign(f).name)])
             return 0
         res = run_study(args.name, device=device, out=out, only=args.only, executor=args.executor,
-                        workers=args.workers, docs=args.docs, progress=not args.no_progress)
+                        workers=args.workers, docs=args.docs, progress=not args.no_progress,
+                        retry_failed=args.retry_failed)
     except (SceneError, CampaignError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
