@@ -118,15 +118,23 @@ def test_settings_table_on_synthetic_rows():
     assert set(by) == {("delta", "4pt"), ("delta", "2pt"), ("precision", "float32"), ("precision", "float64")}
     assert by["delta", "4pt"]["v_odd"] == pytest.approx(1e-6)  # (3e-6 - 1e-6) / 2
     assert by["delta", "2pt"]["v_odd"] == pytest.approx(1e-6)
-    assert by["delta", "2pt"]["err_D_ratio"] == pytest.approx(0.09 / 0.1 - 1)  # reference: last listed = 4pt (base)
+    assert by["delta", "2pt"]["err_D_ratio"] == pytest.approx(0.09 / 0.1 - 1)  # reference: the base value, 4pt
     assert by["precision", "float32"]["err_v_odd"] == pytest.approx(0.0)
     assert by["precision", "float32"]["err_D_ratio"] == pytest.approx(0.0)
     assert by["delta", "2pt"]["err_D_ratio_theory"] == pytest.approx(0.09 / (25 / 12 * 0.05) - 1)
     assert by["precision", "float64"]["compute_seconds"] == pytest.approx(2.0)
+    assert {x["primary"] for x in st} == {"v_odd"}  # the first observable every setting has
+    st = study.settings_table(rows, ["force_sign"], opts | {"primary": "D_ratio"}, "synthetic")
     rec = study.recommend(st, tolerances=(0.05,))
-    d = next(r for r in rec if r["observable"] == "D_ratio")
+    assert [r["observable"] for r in rec] == ["D_ratio"]
+    d = rec[0]
     assert d["setting"] in ("base", "precision.float64") and abs(d["err"]) <= 0.05
     assert d["compute_seconds"] == pytest.approx(1.0)  # the cheaper of the two within 5 %
+
+
+def test_settings_table_refuses_an_unknown_primary():
+    with pytest.raises(ValueError, match="primary"):
+        study.settings_table([], [], {"primary": "vm"}, "x")
 
 
 def test_observed_order_recovers_a_known_power():

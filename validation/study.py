@@ -9,7 +9,7 @@ resolution factor ``scale``). The variant named ``base`` is the benchmark's base
 as one point of every knob, at the value ``[report.base]`` gives for that knob. Each setting gets:
 
 * its observables: ``v_odd`` (force-induced migration velocity, the F_g-odd part of the +-F_g
-  pair, :func:`validation.reports.pair_runs`), ``D_ratio`` = D / ((25/12) |Ca|) (shape Taylor
+  pair), ``D_ratio`` = D / ((25/12) |Ca|) (shape Taylor
   deformation over the small-deformation theory, Ca on the surface shear modulus G_s),
   ``Rh_ratio`` = R_h / R (hydrodynamic radius of a sedimenting capsule from Hasimoto's periodic
   drag, over the mesh radius: the IBM's widening);
@@ -162,20 +162,22 @@ def settings_table(rows: list[dict], sweep_keys: list[str], opts: dict, benchmar
     their errors against the knob's reference and against theory, and the cost.
 
     ``rows``: the campaign table's rows; ``sweep_keys``: its sweep keys; ``opts``: its ``[report]``
-    table (``knob``, ``base`` {knob: value of the base variant}, ``reference`` {knob: value});
+    table (``knob``, ``base`` {knob: value of the base variant}, ``reference`` {knob: value},
+    ``primary``: the observable the Pareto figure and the recommendation use; default the first of
+    :data:`OBSERVABLES` that every setting has);
     ``benchmark``: a name for the table. Returns a list of flat dicts (numbers as float).
     """
-    from .reports import FORCE_KEYS, pair_runs
+    from .measure import odd_even
+    from .reports import FORCE_KEYS
 
     others = [k for k in sweep_keys if k not in FORCE_KEYS and k != "repeat"]
+    primary = opts.get("primary")
+    if primary is not None and primary not in OBSERVABLES:
+        raise ValueError(f"[report] primary = {primary!r}: one of {', '.join(OBSERVABLES)}")
     ok = [r for r in rows if r.get("status") == "ok"]
     groups: dict[tuple, list[dict]] = {}
     for r in ok:
         groups.setdefault((r["variant"],) + tuple(r[k] for k in others), []).append(r)
-    pairs = {}
-    if any(k in sweep_keys for k in FORCE_KEYS):
-        for p in pair_runs([r for r in ok if r.get("repeat", 0) in (0, None)], [k for k in sweep_keys if k != "repeat"]):
-            pairs[(p["variant"],) + tuple(p[k] for k in others)] = p
     base_values = dict(opts.get("base", {}))
     settings = []
     for key, runs in groups.items():
@@ -195,17 +197,26 @@ def settings_table(rows: list[dict], sweep_keys: list[str], opts: dict, benchmar
                "device": first.get("device", "")}
         # the stepping cost without compilation and set-up: what a long production run pays
         rec["compute_seconds"] = rec["sec_per_step"] * rec["steps"]
-        p = pairs.get(key)
-        if p is not None:
-            rec["v_odd"], rec["v_odd_se"] = p["v_odd"], p["v_odd_se"]
-            rec["v_leading"] = p.get("analytic_leading", math.nan)
-            rec["Ca_local"] = p["Ca_local"]
+        # the +-F_g pair (first repeat): v_odd = (v(-|F|) - v(+|F|)) / 2, the force-induced drift
+        heavy = [r for r in runs if float(r.get("F_g", 0.0)) < 0 and r.get("repeat", 0) in (0, None)]
+        light = [r for r in runs if float(r.get("F_g", 0.0)) > 0 and r.get("repeat", 0) in (0, None)]
+        if heavy and light and "vm" in heavy[0]:
+            m, p = heavy[0], light[0]
+            vo, so, _, _ = odd_even(m["vm"], m["vm_se"], p["vm"], p["vm_se"])
+            rec["v_odd"], rec["v_odd_se"] = float(vo), float(so)
+            rec["v_leading"] = float(m.get("vm_leading", math.nan))
+            rec["Ca_local"] = float(m["Ca_local"])
+        rec["primary"] = primary
         for name in ("D_ratio", "Rh_ratio"):
             vals = [float(r[name]) for r in runs if name in r and r[name] is not None]
             vals = [v for v in vals if math.isfinite(v)]
             if vals:
                 rec[name] = float(np.mean(vals))
         settings.append(rec)
+    if primary is None:  # the first observable every setting has
+        primary = next((o for o in OBSERVABLES if settings and all(o in st for st in settings)), "")
+        for st in settings:
+            st["primary"] = primary
     # the base setting is a point of every knob
     expanded = []
     knobs = list(dict.fromkeys(s["knob"] for s in settings if s["knob"] != "base"))
@@ -388,22 +399,21 @@ def _knob_figures(out: Path, settings: list[dict], bench: str) -> dict:
 # --------------------------------------------------------------------------------------------------
 # the whole study
 def _primary_error(s: dict) -> tuple[str, float]:
-    for obs in OBSERVABLES:
-        e = s.get(f"err_{obs}")
-        if e is not None and math.isfinite(e):
-            return obs, float(e)
-    return "", math.nan
+    obs = s.get("primary", "")
+    e = s.get(f"err_{obs}")
+    if obs and e is not None and math.isfinite(e):
+        return obs, float(e)
+    return obs, math.nan
 
 
 def recommend(settings: list[dict], tolerances=TOLERANCES) -> list[dict]:
-    """For each benchmark, observable and tolerance: the cheapest setting (median wall time of a run)
-    whose error against its knob's reference is within the tolerance, and the reference it is
-    measured against. Returns a list of dicts (benchmark, observable, tol, setting, knob, value,
+    """For each benchmark (its primary observable) and tolerance: the cheapest setting (stepping time
+    of a run) whose error against its knob's reference is within the tolerance. Returns a list of dicts (benchmark, observable, tol, setting, knob, value,
     err, wall_median, sec_per_step, device)."""
     out = []
     for bench in dict.fromkeys(s["benchmark"] for s in settings):
         rows = [s for s in settings if s["benchmark"] == bench]
-        for obs in OBSERVABLES:
+        for obs in dict.fromkeys(s.get("primary", "") for s in rows):
             cand = [s for s in rows if math.isfinite(s.get(f"err_{obs}", math.nan))]
             if not cand:
                 continue
@@ -423,8 +433,8 @@ def recommend(settings: list[dict], tolerances=TOLERANCES) -> list[dict]:
 
 
 def pareto_figure(out: Path, settings: list[dict], device_label: str) -> dict:
-    """Error against the knob's reference (primary observable: v_odd, else D/(25/12 Ca), else
-    R_h/R) versus the median wall time of a run, one marker per setting, benchmarks by marker, knobs
+    """Error against the knob's reference (of each setting's primary observable) versus the
+    stepping time of a run, one marker per setting, benchmarks by marker, knobs
     by colour; the Pareto front of each benchmark drawn as a line. Writes ``pareto.png``/``.pdf``."""
     import matplotlib
 
