@@ -144,6 +144,9 @@ def test_observed_order_recovers_a_known_power():
     ser = [{"value": s, "Rh_ratio": 1.0 + 0.7 / s} for s in (1.0, 2.0, 4.0)]
     assert study.observed_order(ser, "Rh_ratio")[0] == pytest.approx(1.0, rel=1e-6)
     assert math.isnan(study.observed_order(ser[:2], "Rh_ratio")[0])  # two points: no order
+    # increments that grow with resolution: not in the asymptotic range, no order reported
+    ser = [{"value": 1.0, "D_ratio": 1.05}, {"value": 1.5, "D_ratio": 1.03}, {"value": 2.0, "D_ratio": 0.989}]
+    assert math.isnan(study.observed_order(ser, "D_ratio")[0])
 
 
 def test_step_timer_medians_blocks_after_the_first():

@@ -253,7 +253,9 @@ def observed_order(series: list[dict], obs: str) -> tuple[float, float]:
     """Observed order p and the extrapolated value f_inf of a resolution series (knob ``scale``):
     the least-squares fit of f(s) = f_inf + C s^(-p) (h = 1/s the lattice spacing in units of the
     base's) to the settings' values of ``obs``; 3 or more distinct scales needed (exact for 3).
-    Returns (p, f_inf); NaNs when undefined or when the fit does not converge to 0 < p < 10."""
+    Returns (p, f_inf); NaNs when undefined, when the fit does not converge to 0.3 < p < 10, or when
+    its limit lies more than twice the values' spread beyond the finest value (the series is not in
+    its asymptotic range)."""
     from scipy.optimize import curve_fit
 
     pts = sorted({float(s["value"]): s[obs] for s in series
@@ -271,7 +273,10 @@ def observed_order(series: list[dict], obs: str) -> tuple[float, float]:
         except (RuntimeError, ValueError):
             continue
         res = float(np.sum((model(sc, *par) - f) ** 2))
-        if 0.0 < par[2] < 10.0 and (best is None or res < best[0]):
+        span = float(np.ptp(f)) or abs(float(f[-1])) or 1.0
+        # an asymptotic fit only: a real order, and a limit near the finest values (increments
+        # that grow with resolution fit p -> 0 and a limit far off: not converging yet)
+        if 0.3 < par[2] < 10.0 and abs(par[0] - f[-1]) <= 2.0 * span and (best is None or res < best[0]):
             best = (res, par)
     if best is None:
         return math.nan, math.nan
@@ -443,10 +448,10 @@ def pareto_figure(out: Path, settings: list[dict], device_label: str) -> dict:
 
     from .reports import save_figure
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    fig, ax = plt.subplots(figsize=(8.4, 4.6))
     markers = "osD^vP*X"
     knobs = list(dict.fromkeys(s["knob"] for s in settings))
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = [plt.cm.tab20(i % 20) for i in range(20)]  # one colour per knob (up to 20)
     for bi, bench in enumerate(dict.fromkeys(s["benchmark"] for s in settings)):
         pts = []
         for s in settings:
@@ -475,7 +480,7 @@ def pareto_figure(out: Path, settings: list[dict], device_label: str) -> dict:
     ax.set_xlabel("stepping time of one run [s] (median s/step x steps)")
     ax.set_ylabel("|relative error| against the knob's reference")
     ax.set_title(f"accuracy vs cost on {device_label}", fontsize=10)
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(fontsize=7, ncol=1, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     fig.tight_layout()
     return save_figure(fig, out, "pareto")
 
@@ -514,10 +519,11 @@ def run_study(name: str = "accuracy", device: str = "auto", out: str | Path = "o
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    settings, errors = [], []
+    settings, errors, run_seconds = [], [], 0.0
     for c in campaigns:
         res = run_campaign(c, device=device, executor=executor, workers=workers, output=out / c.name,
                            progress=progress, report=True, retry_failed=retry_failed)
+        run_seconds += sum(float(r.get("wall_seconds") or 0.0) for r in res.rows if r.get("status") == "ok")
         if res.report_error:
             errors.append(f"{c.name}: {res.report_error}")
         if res.report:
@@ -530,7 +536,7 @@ def run_study(name: str = "accuracy", device: str = "auto", out: str | Path = "o
     rec = recommend(settings)
     _write_records(out / "recommendation", rec) if rec else None
     fig = pareto_figure(out, settings, dname) if settings else {}
-    text = study_markdown(name, settings, rec, dname, device, wall, files)
+    text = study_markdown(name, settings, rec, dname, device, wall, files, run_seconds)
     from .io.atomic import write_text_atomic
 
     write_text_atomic(out / "study.md", text)
@@ -540,11 +546,11 @@ def run_study(name: str = "accuracy", device: str = "auto", out: str | Path = "o
             "wall_seconds": wall, "markdown": text}
 
 
-def study_markdown(name, settings, rec, dname, device, wall, files) -> str:
+def study_markdown(name, settings, rec, dname, device, wall, files, run_seconds=math.nan) -> str:
     """The study's tables as Markdown (settings; observed orders; recommendations)."""
-    lines = [f"Measured on **{dname}** (`{device}`), {time.strftime('%Y-%m-%d')}, "
-             f"{len(settings)} settings in {wall / 60:.1f} min of wall time for this invocation "
-             f"(runs already done were not redone); command: `python3 -m validation study {name} "
+    lines = [f"Measured on **{dname}** (`{device}`), {time.strftime('%Y-%m-%d')}: {len(settings)} settings; "
+             f"the runs' wall times add up to {run_seconds / 60:.1f} min (this invocation {wall / 60:.1f} min; "
+             f"finished runs are not redone); command: `python3 -m validation study {name} "
              f"--device {device}`; campaigns: {', '.join(f.stem for f in files)}.", "",
              format_settings(settings), ""]
     orders = []
