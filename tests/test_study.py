@@ -205,14 +205,11 @@ def test_study_end_to_end_reduced(tmp_path, monkeypatch):
     for f in ("accuracy.csv", "accuracy.h5", "pareto.png", "study.md", "recommendation.csv",
               "tiny_sediment/settings.csv", "tiny_sediment/knobs_Rh_ratio.png"):
         assert (out / f).exists(), f
-    import h5py
+    from validation.campaign import load_table
 
-    with h5py.File(out / "accuracy.h5") as f:
-        knobs = [k.decode() for k in f["knob"][...]]
-        ratio = f["Rh_ratio"][...]
-        values = [v.decode() for v in f["value"][...]]
-    assert knobs == ["delta", "delta"]
-    r = dict(zip(values, ratio))
+    table = load_table(out / "accuracy.h5")
+    assert [t["knob"] for t in table] == ["delta", "delta"]
+    r = {t["value"]: t["Rh_ratio"] for t in table}
     assert 1.0 < r["2pt"] < r["4pt"] < 1.6, r
     page = docs.read_text()
     assert "hand-written text stays" in page and "<!-- study:cpu:begin -->" in page

@@ -910,6 +910,26 @@ def _write_h5(path: Path, columns: list[str], kinds: dict[str, str], rows: list[
             f.create_dataset("campaign", data=campaign_json, dtype=h5py.string_dtype())
 
 
+def write_records(stem: str | Path, records: list[dict], meta: str = "{}") -> None:
+    """Write a list of flat dicts (str/int/float/bool values; keys may differ between records) as
+    ``<stem>.csv`` and ``<stem>.h5`` in the layout of the campaign table (columns in first-seen
+    order, one typed dataset per column under ``table/``, missing numbers NaN, missing strings
+    empty; ``meta``: a JSON string stored beside it), atomically. :func:`load_table` reads the
+    ``.h5`` back."""
+    from .io.atomic import write_text_atomic
+
+    stem = Path(stem)
+    columns: list[str] = []
+    for r in records:
+        columns += [k for k in r if k not in columns]
+    kinds, cells = {}, {}
+    for c in columns:
+        kinds[c], cells[c] = _typed_column([r.get(c, _MISSING) for r in records])
+    rows = [{c: cells[c][i] for c in columns} for i in range(len(records))]
+    write_text_atomic(stem.with_suffix(".csv"), _csv_text(columns, kinds, rows))
+    _write_h5(stem.with_suffix(".h5"), columns, kinds, rows, meta)
+
+
 def load_table(output_dir: str | Path) -> list[dict]:
     """The results table of a campaign output directory (or of a ``campaign.h5`` path): a list of
     row dicts in table order, keys in column order; values are Python str, int, float (NaN where a

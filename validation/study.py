@@ -288,50 +288,17 @@ def accuracy_report(campaign, result, device: str, stream=None) -> dict:
     written as ``settings.csv``/``settings.h5`` in the campaign's output directory, and one
     figure per observable (``knobs_<obs>.png``/``.pdf``: the observable against each knob's
     value). Returns {"settings": [...], "figures": {...}}."""
+    from .campaign import write_records
+
     stream = stream or sys.stdout
     opts = campaign.report_options
     bench = str(opts.get("benchmark", campaign.name))
     settings = settings_table(result.rows, list(campaign.sweep), opts, bench)
     out = Path(result.output_dir)
-    _write_records(out / "settings", settings)
+    write_records(out / "settings", settings)
     print(format_settings(settings), file=stream)
     figs = _knob_figures(out, settings, bench)
     return {"settings": settings, "figures": {k: str(v["png"]) for k, v in figs.items()}}
-
-
-def _columns(records: list[dict]) -> list[str]:
-    cols: list[str] = []
-    for r in records:
-        for k in r:
-            if k not in cols:
-                cols.append(k)
-    return cols
-
-
-def _write_records(stem: Path, records: list[dict]) -> None:
-    """``<stem>.csv`` and ``<stem>.h5`` (one dataset per column) of a list of flat dicts."""
-    import csv
-    import io
-
-    import h5py
-
-    from .io.atomic import atomic_path, write_text_atomic
-
-    cols = _columns(records)
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore")
-    w.writeheader()
-    for r in records:
-        w.writerow({k: r.get(k, "") for k in cols})
-    write_text_atomic(stem.with_suffix(".csv"), buf.getvalue())
-    with atomic_path(stem.with_suffix(".h5")) as tmp:
-        with h5py.File(tmp, "w") as f:
-            for c in cols:
-                vals = [r.get(c) for r in records]
-                if all(isinstance(v, (int, float, bool)) or v is None for v in vals):
-                    f[c] = np.array([math.nan if v is None else float(v) for v in vals])
-                else:
-                    f[c] = np.array(["" if v is None else str(v) for v in vals], dtype=h5py.string_dtype())
 
 
 def _fmt(v, spec=".3g") -> str:
@@ -509,7 +476,7 @@ def run_study(name: str = "accuracy", device: str = "auto", out: str | Path = "o
     also write that Markdown into the device kind's section of the docs page. ``retry_failed``:
     rerun the runs recorded as failed (finished runs are never rerun). Returns a dict with
     the settings, the recommendations, the paths and the device name."""
-    from .campaign import device_kind, device_name, load_campaign, resolve_device, run_campaign
+    from .campaign import device_kind, device_name, load_campaign, resolve_device, run_campaign, write_records
 
     files = study_campaigns(name, only)
     campaigns = [load_campaign(f) for f in files]  # every file validated before any run
@@ -532,9 +499,10 @@ def run_study(name: str = "accuracy", device: str = "auto", out: str | Path = "o
         raise RuntimeError("study reports failed: " + "; ".join(errors))
     wall = time.perf_counter() - t0
     dname = device_name(device)
-    _write_records(out / "accuracy", settings)
+    write_records(out / "accuracy", settings)
     rec = recommend(settings)
-    _write_records(out / "recommendation", rec) if rec else None
+    if rec:
+        write_records(out / "recommendation", rec)
     fig = pareto_figure(out, settings, dname) if settings else {}
     text = study_markdown(name, settings, rec, dname, device, wall, files, run_seconds)
     from .io.atomic import write_text_atomic
