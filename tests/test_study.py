@@ -224,3 +224,14 @@ def test_study_refuses_unknown_names(capsys):
     assert "study 'nonsense' unknown" in capsys.readouterr().err
     assert study.main(["accuracy", "--device", "cpu", "--only", "nope"]) == 2
     assert "nope" in capsys.readouterr().err
+
+
+def test_lbib_command_has_study_and_separate(capsys):
+    """``lbib study`` and ``lbib separate`` are subcommands of the one command line, and refuse bad
+    input with exit code 2 and a message naming it."""
+    from validation import cli
+
+    assert cli.main(["study", "nonsense", "--device", "cpu"]) == 2
+    assert "nonsense" in capsys.readouterr().err
+    assert cli.main(["separate", "/nonexistent/a.toml", "/nonexistent/b.toml", "--device", "cpu"]) == 2
+    assert "/nonexistent/a.toml" in capsys.readouterr().err
