@@ -327,7 +327,8 @@ def _safe(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.,=+-]", "_", text)
 
 
-def _canonical(obj: Any) -> str:
+def canonical_json(obj: Any) -> str:
+    """The JSON text that identifies ``obj`` (sorted keys, no spaces): what run ids are hashed from."""
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
 
 
@@ -468,7 +469,7 @@ class Campaign:
                 if errs:
                     n_bad += 1
                     problems += [(f"{label}: {k}", v, r) for k, v, r in errs]
-                run_id = hashlib.sha1(_canonical({"scene": scene, "measure": self.measure,
+                run_id = hashlib.sha1(canonical_json({"scene": scene, "measure": self.measure,
                                                   "device": kind}).encode()).hexdigest()[:16]
                 specs.append(RunSpec(index=len(specs), run_id=run_id, label=label,
                                      variant=variant.name, sweep=dict(point), scene=scene,
@@ -502,10 +503,13 @@ class Campaign:
 
 
 # --------------------------------------------------------------------------------------------------
-def _pydantic_problems(exc: ValidationError) -> list[tuple[str, Any, str]]:
+def pydantic_problems(exc: ValidationError, prefix: str = "") -> list[tuple[str, Any, str]]:
+    """``(dotted key, offending value, reason)`` for every error of a pydantic ValidationError; keys
+    under ``prefix`` (a table name) when given, ``"(file)"`` for an error of the whole document."""
     out = []
     for e in exc.errors():
-        key = ".".join(str(x) for x in e["loc"]) or "(file)"
+        key = ".".join(str(x) for x in e["loc"])
+        key = f"{prefix}.{key}" if prefix and key else (key or prefix or "(file)")
         out.append((key, None if e["type"] == "missing" else e.get("input"), e["msg"]))
     return out
 
@@ -536,7 +540,7 @@ def load_campaign(path: str | Path) -> Campaign:
     try:
         model = _CampaignFile.model_validate(raw)
     except ValidationError as exc:
-        raise CampaignError(_pydantic_problems(exc), src) from None
+        raise CampaignError(pydantic_problems(exc), src) from None
 
     problems: list[tuple[str, Any, str]] = []
     c = model.campaign

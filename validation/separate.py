@@ -57,6 +57,8 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from .campaign import canonical_json, pydantic_problems
+
 #: the measure of the map runs and of the verification trajectories
 MAP_MEASURE = "validation.separate:measure_point"
 TRAJECTORY_MEASURE = "validation.separate:measure_trajectory"
@@ -124,15 +126,6 @@ class Channel(BaseModel):
         return neg + pos
 
 
-def _pydantic_problems(exc: ValidationError, prefix: str) -> list[tuple[str, Any, str]]:
-    out = []
-    for e in exc.errors():
-        key = ".".join(str(x) for x in e["loc"])
-        out.append((f"{prefix}.{key}" if key else prefix, None if e["type"] == "missing" else e.get("input"),
-                    e["msg"]))
-    return out
-
-
 def load_channel(path: str | Path | None, overrides: dict | None = None) -> Channel:
     """The :class:`Channel` of a TOML file's ``[separate]`` table (None: no file) with
     ``overrides`` (options given on the command line; None values ignored) on top. Raises
@@ -155,7 +148,7 @@ def load_channel(path: str | Path | None, overrides: dict | None = None) -> Chan
     try:
         ch = Channel.model_validate(table)
     except ValidationError as exc:
-        problems += _pydantic_problems(exc, "separate")
+        problems += pydantic_problems(exc, "separate")
         ch = None
     if ch is not None:
         if ch.u0_min >= ch.u0_max:
@@ -207,10 +200,6 @@ class Population:
         return "parallel" if u0 * self.F_g > 0 else "antiparallel"
 
 
-def _canonical_json(obj: Any) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
-
-
 def load_population(path: str | Path, d: float | None = None, steps: int | None = None) -> Population:
     """Read a population scene (:func:`validation.scene.load_scene`: every problem named with its
     key and value, :class:`validation.scene.SceneError`) and check that the designer can use it:
@@ -255,7 +244,7 @@ def load_population(path: str | Path, d: float | None = None, steps: int | None 
     if sc.external_force is not None:
         canon["external_force"]["F_g"] = -abs(F)
     canon = scene_from_dict(canon, source=src).model_dump(mode="json")  # defaults filled: one key per physics
-    key = hashlib.sha1(_canonical_json(canon).encode()).hexdigest()[:8]
+    key = hashlib.sha1(canonical_json(canon).encode()).hexdigest()[:8]
     return Population(name=path.stem, path=path, scene=data, radius=float(sc.particle.radius()), F_g=F,
                       eta=float(sc.solver.eta), dt=float(sc.solver.dt), key=key, canonical=canon)
 
