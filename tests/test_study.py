@@ -235,3 +235,23 @@ def test_lbib_command_has_study_and_separate(capsys):
     assert "nonsense" in capsys.readouterr().err
     assert cli.main(["separate", "/nonexistent/a.toml", "/nonexistent/b.toml", "--device", "cpu"]) == 2
     assert "/nonexistent/a.toml" in capsys.readouterr().err
+
+
+def test_memory_probe_counts_the_bytes_of_live_arrays():
+    """Allocating one more array of a known size raises the count by exactly that size; a view of
+    it (same address) is not counted twice."""
+    import warp as wp
+
+    from validation.probes import MemoryProbe
+
+    def count():
+        p = MemoryProbe("cpu")
+        p.attach(None, None)
+        return p.array_bytes
+
+    before = count()
+    a = wp.zeros(12345, dtype=wp.float64, device="cpu")
+    view = a[:]  # noqa: F841 - a second wp.array object on the same allocation
+    assert count() - before == 12345 * 8
+    del a, view
+    assert count() == before
