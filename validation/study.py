@@ -137,14 +137,12 @@ def measure_sedimentation(scene: dict, run_dir: Path, device: str) -> dict:
 # --------------------------------------------------------------------------------------------------
 # settings: from a campaign's rows to one record per setting
 def _knob_of(variant: str, opts: dict, row: dict) -> tuple[str, Any]:
+    """(knob, value) of a run: the variant name "<knob>.<value>"; else the swept key that
+    ``[report] knob`` names; else the base setting ("base") or a knob named after the variant."""
     knob_key = opts.get("knob")
-    if knob_key and knob_key in row and variant in ("", "base"):
-        return str(knob_key), row[knob_key]
     if "." in variant:
         k, v = variant.split(".", 1)
         return k, v
-    if variant == "base":
-        return "base", "base"
     if knob_key and knob_key in row:
         return str(knob_key), row[knob_key]
     return variant or "base", "base"
