@@ -1,5 +1,7 @@
 """Hard cases stay numerically stable, or stop with the watchdog's message and the last good state
 saved; the CI-sized suite (marker ``hard``; docs/reliability.md has the table with the numbers).
+The LBM cases take the ``device`` fixture: on a GPU machine ``pytest -m hard -k cuda`` runs them on
+cuda:0.
 
 Each case asserts the documented expectation: "bounded" cases check a physical bound (profile
 speed, volume, a wall not crossed, conserved volume at rest), "stops" cases check that the run ends
@@ -20,21 +22,21 @@ pytestmark = pytest.mark.hard
 
 @pytest.mark.parametrize("tau", [0.505, 0.51])
 @pytest.mark.parametrize("collision", ["trt", "bgk"])
-def test_lbm_at_small_tau_and_the_speed_limit_stays_bounded(tau, collision):
+def test_lbm_at_small_tau_and_the_speed_limit_stays_bounded(tau, collision, device):
     """Poiseuille flow at the validator's lattice-speed limit u0 = 0.1 with nu = 1.7e-3 / 3.3e-3:
     3000 steps stay finite and below 1.05 u0 (started from the analytic profile)."""
     data = {"domain": {"walls": "two", "d": 8, "length_y": 4, "length_z": 4},
             "flow": {"kind": "poiseuille", "u0": MAX_LATTICE_SPEED},
             "solver": {"kind": "lbm", "tau": tau, "collision": collision, "precision": "float32"},
             "run": {"steps": 3000}, "device": "cpu"}
-    sim = assemble(scene_from_dict(data), "cpu")
+    sim = assemble(scene_from_dict(data), device)
     sim.advance(3000)
     assert sim.check()[0]
     u = sim.fields()["arrays"]["u"]
     assert np.all(np.isfinite(u)) and np.max(np.abs(u)) < 1.05 * MAX_LATTICE_SPEED
 
 
-def test_lbm_capsule_at_huge_ca_stops_with_the_force_box_named(tmp_path):
+def test_lbm_capsule_at_huge_ca_stops_with_the_force_box_named(tmp_path, device):
     """Ca = 5.5 (G = 5e-4 in gammadot = 5e-3): the capsule stretches past its IBM box; the
     watchdog stops the run at a check with that cause and the last good state saved."""
     data = {"domain": {"walls": "two", "d": 10, "length_y": 20, "length_z": 20},
@@ -44,12 +46,12 @@ def test_lbm_capsule_at_huge_ca_stops_with_the_force_box_named(tmp_path):
             "solver": {"kind": "lbm", "tau": 1.0}, "run": {"steps": 3000, "check_every": 250},
             "output": {"every": 250}, "device": "cpu"}
     with pytest.raises(SimulationDiverged, match="force box") as exc:
-        run(scene_from_dict(data), out_dir=tmp_path)
+        run(scene_from_dict(data), device=device, out_dir=tmp_path)
     good = read_checkpoint(exc.value.saved)
     assert np.all(np.isfinite(good.arrays["ibm/positions"])) and good.step < exc.value.step
 
 
-def test_lbm_capsule_one_and_a_half_nodes_from_a_wall_stays_bounded_and_moves_away():
+def test_lbm_capsule_one_and_a_half_nodes_from_a_wall_stays_bounded_and_moves_away(device):
     """A capsule (R = 3.32) whose membrane starts 1.5 nodes from the wall at x = +10: no vertex
     crosses the wall, the volume stays within 0.5 %, and the wall lift pushes it away."""
     x0 = 10 - 3.33 - 1.5
@@ -60,7 +62,7 @@ def test_lbm_capsule_one_and_a_half_nodes_from_a_wall_stays_bounded_and_moves_aw
             "external_force": {"F_g": -1e-3}, "solver": {"kind": "lbm", "tau": 1.0},
             "run": {"steps": 2000}, "output": {"every": 250}, "device": "cpu"}
     scene = scene_from_dict(data)
-    sim = assemble(scene, "cpu")
+    sim = assemble(scene, device)
     xmax = 0.0
     for _ in range(8):
         sim.advance(250)
