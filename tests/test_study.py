@@ -255,3 +255,28 @@ def test_memory_probe_counts_the_bytes_of_live_arrays():
     assert count() - before == 12345 * 8
     del a, view
     assert count() == before
+
+
+def test_repeat_makes_identical_scenes_distinct_runs(tmp_path):
+    """``repeat`` changes nothing in the scene but gives each repeat its own run; without it the
+    same scene twice is refused."""
+    from pathlib import Path
+
+    from validation.campaign import CampaignError
+
+    base = Path(__file__).resolve().parents[1] / "scenes" / "sediment_capsule_lbm.toml"
+    path = tmp_path / "c.toml"
+    path.write_text(f"""
+[campaign]
+name = "c"
+measure = "validation.study:measure_sedimentation"
+base = "{base}"
+[sweep]
+repeat = [0, 1, 2]
+""")
+    specs = load_campaign(path).expand("cpu", tmp_path / "out")
+    assert len({s.run_id for s in specs}) == 3
+    assert specs[0].scene == specs[1].scene == specs[2].scene
+    path.write_text(path.read_text().replace("repeat = [0, 1, 2]", '"run.steps" = [1200, 1200]'))
+    with pytest.raises(CampaignError, match="same scene"):
+        load_campaign(path).expand("cpu", tmp_path / "out")

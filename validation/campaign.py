@@ -469,8 +469,10 @@ class Campaign:
                 if errs:
                     n_bad += 1
                     problems += [(f"{label}: {k}", v, r) for k, v, r in errs]
-                run_id = hashlib.sha1(canonical_json({"scene": scene, "measure": self.measure,
-                                                  "device": kind}).encode()).hexdigest()[:16]
+                ident = {"scene": scene, "measure": self.measure, "device": kind}
+                if "repeat" in point:  # identical scenes, distinct runs (timing repeats)
+                    ident["repeat"] = point["repeat"]
+                run_id = hashlib.sha1(canonical_json(ident).encode()).hexdigest()[:16]
                 specs.append(RunSpec(index=len(specs), run_id=run_id, label=label,
                                      variant=variant.name, sweep=dict(point), scene=scene,
                                      run_dir=out / "runs" / f"{label[:MAX_LABEL_IN_PATH]}-{run_id[:8]}",
