@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from .fluid import MAX_LATTICE_SPEED, FluidModel
+from .fluid import MAX_LATTICE_SPEED, FluidModel, FluidSolver, precision_options
 
 
 def _positive(name: str, value) -> float:
@@ -102,3 +102,29 @@ def shear_model(d: int, gammadot: float, tau: float, ny: int = 1, nz: int = 1, *
     """A :class:`FluidModel` of linear shear u_y = gammadot x between walls at +-d moving at
     -+gammadot d; ``kwargs`` go to FluidModel."""
     return FluidModel(2 * int(d), ny, nz, tau, walls="two", wall_velocity=shear_wall_velocities(gammadot, d), **kwargs)
+
+
+def shear_wave_decay_rate(precision: str = "float32", device="cpu", L: int = 32, tau: float = 0.8,
+                          A: float = 0.05, steps: int = 300) -> tuple[float, float]:
+    """Measured and analytic decay rate [1/step] of a periodic shear wave u_y = A sin(k x),
+    k = 2 pi / L, on an L x 1 x 1 fully periodic lattice (TRT, relaxation time ``tau``, population
+    storage ``precision`` as in :func:`lbib.fluid.precision_options`): the amplitude, projected on
+    sin(k x), decays as exp(-nu k^2 t). Started at equilibrium with the wave; returns
+    (ln(A(0) / A(steps)) / steps, nu k^2), float64."""
+    k = 2.0 * math.pi / L
+    m = FluidModel(L, 1, 1, tau, walls="none", device=device, **precision_options(precision))
+    s = FluidSolver(m)
+    x = m.x_coordinates()
+    u = np.zeros((L, 3))
+    u[:, 1] = A * np.sin(k * x)
+    a, b = s.state_pair()
+    s.init_equilibrium(a, u=u)
+
+    def amp(state):
+        return 2.0 / L * np.sum(s.fields(state)["u"][:, 0, 0, 1].astype(np.float64) * np.sin(k * x))
+
+    a0 = amp(a)
+    for _ in range(steps):
+        s.step(a, b)
+        a, b = b, a
+    return math.log(a0 / amp(a)) / steps, m.nu * k**2

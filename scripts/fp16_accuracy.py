@@ -19,7 +19,7 @@ import numpy as np
 import warp as wp
 
 from lbib import flows
-from lbib.fluid import FluidModel, FluidSolver, precision_options
+from lbib.fluid import FluidSolver, precision_options
 
 
 def poiseuille_error(d, u0, tau, precision, device, from_rest, efolds=20.0):
@@ -33,26 +33,6 @@ def poiseuille_error(d, u0, tau, precision, device, from_rest, efolds=20.0):
         a, b = b, a
     u = solver.fields(a)["u"][:, 0, 0, 1].astype(np.float64)
     return np.abs(u - exact).max() / u0
-
-
-def shear_wave_rate(precision, device, L=32, tau=0.8, A=0.05, steps=300):
-    k = 2.0 * math.pi / L
-    m = FluidModel(L, 1, 1, tau, walls="none", device=device, **precision_options(precision))
-    s = FluidSolver(m)
-    x = m.x_coordinates()
-    u = np.zeros((L, 3))
-    u[:, 1] = A * np.sin(k * x)
-    a, b = s.state_pair()
-    s.init_equilibrium(a, u=u)
-
-    def amp(state):
-        return 2.0 / L * np.sum(s.fields(state)["u"][:, 0, 0, 1].astype(np.float64) * np.sin(k * x))
-
-    a0 = amp(a)
-    for _ in range(steps):
-        s.step(a, b)
-        a, b = b, a
-    return math.log(a0 / amp(a)) / steps, m.nu * k**2
 
 
 def compare_runs(root: Path) -> None:
@@ -90,8 +70,8 @@ def main(argv=None) -> int:
             e = [poiseuille_error(d, 0.05, 0.8, prec, args.device, from_rest) for prec in ("float32", "float16")]
             print(f"| {d} | {'rest' if from_rest else 'exact profile'} | {e[0]:.2e} | {e[1]:.2e} | "
                   f"{2.0**-12 * d * d / (2 * nu):.3f} |")
-    r32, nk2 = shear_wave_rate("float32", args.device)
-    r16, _ = shear_wave_rate("float16", args.device)
+    r32, nk2 = flows.shear_wave_decay_rate("float32", args.device)
+    r16, _ = flows.shear_wave_decay_rate("float16", args.device)
     print(f"shear wave L = 32: rate / (nu k^2) - 1: float32 {r32 / nk2 - 1:+.2e}, float16 {r16 / nk2 - 1:+.2e}, "
           f"float16 / float32 - 1: {r16 / r32 - 1:+.2e}")
     if args.runs is not None:

@@ -192,25 +192,12 @@ def test_shear_wave_decays_at_nu_k2(device):
     within 0.5 % of float32's rate. Estimate: a step takes nu k^2 A = 3.9e-3 A off the amplitude
     and rounds it by up to 2^-12 A, 6 % of the decrement if that rounding were systematic; over
     300 steps and 32 nodes it averages down to ~ 0.06 / sqrt(9600) = 6e-4 (measured -1.2e-3)."""
-    L, tau, A = 32, 0.8, 0.05
-    k = 2.0 * math.pi / L
+    from lbib.flows import shear_wave_decay_rate
+
     rates = {}
     for prec in ("float32", "float16"):
-        m = FluidModel(L, 1, 1, tau, walls="none", device=device, **precision_options(prec))
-        s = FluidSolver(m)
-        x = m.x_coordinates()
-        u = np.zeros((L, 3))
-        u[:, 1] = A * np.sin(k * x)
-        a, b = s.state_pair()
-        s.init_equilibrium(a, u=u)
-
-        def amp(state):
-            return 2.0 / L * np.sum(s.fields(state)["u"][:, 0, 0, 1].astype(np.float64) * np.sin(k * x))
-
-        a0 = amp(a)
-        a, b = _run(s, a, b, 300)
-        rates[prec] = math.log(a0 / amp(a)) / 300
-    nu_k2 = (tau - 0.5) / 3.0 * k**2
+        rates[prec], nu_k2 = shear_wave_decay_rate(prec, device, L=32, tau=0.8, A=0.05, steps=300)
+    assert nu_k2 == pytest.approx((0.8 - 0.5) / 3.0 * (2.0 * math.pi / 32) ** 2, rel=1e-12)
     assert rates["float32"] == pytest.approx(nu_k2, rel=1e-2)
     assert rates["float16"] == pytest.approx(rates["float32"], rel=5e-3)
 

@@ -556,7 +556,7 @@ def approach(curves: list[dict], d: float, u0: float, n_inlet: int = 400, fracti
         n_inlet: particles per population, at the midpoints of n_inlet equal bins of [0, x_max].
         fraction: t_90 / L_90 level (0.9).
     """
-    paths, ends, axial = [], [], []
+    paths, ends = [], []
     for c in curves:
         X, V = _nodes(c["x"], c["v"], c["x_max"])
         x0 = (np.arange(n_inlet) + 0.5) / n_inlet * c["x_max"]
