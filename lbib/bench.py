@@ -440,6 +440,8 @@ def main(argv=None) -> int:
     else:
         sizes = args.sizes if args.sizes is not None else ([256] if dev.is_cuda else [32, 64])
     shapes = args.shapes if args.shapes is not None else ([COMPARISON_SHAPE] if dev.is_cuda and not args.quick else [])
+    if not sizes and not shapes:
+        p.error("--sizes/--shapes: no lattice to time (name at least one)")
     for n in sizes:
         if n < 2 or n % 2:
             p.error(f"--sizes: each size must be even and >= 2, got {n}")

@@ -883,8 +883,18 @@ class FluidSolver:
         return self.shifted_populations(state).reshape(Q, m.nx, m.ny, m.nz) + W[:, None, None, None]
 
     def total_mass(self, state: FluidState) -> float:
-        """Total mass sum over nodes of rho (lattice units), accumulated in float64 on the host."""
-        return float(self.model.ncell + self.shifted_populations(state).sum(dtype=np.float64))
+        """Total mass sum over nodes of rho (lattice units), float64: one device reduction (the
+        watchdog's ``density_shift_sum``, each cell's 19 stored values f_q - w_q summed in float64)
+        and a copy of (32, 5) float64 — not the lattice, whose copy and host sum cost ~0.15 s at
+        120 x 100 x 100 and were most of a campaign run's time when recorded every 250 steps."""
+        from bead_model.particles.watchdog import reduce_watch, watch_init
+
+        from .watchdog import FLUID_COLUMNS, eval_fluid_watch
+
+        m = self.model
+        values = wp.array(watch_init(FLUID_COLUMNS), dtype=wp.float64, device=m.device)
+        eval_fluid_watch(m, state, values, 0)
+        return float(m.ncell + reduce_watch(values.numpy(), FLUID_COLUMNS)["density_shift_sum"])
 
     def wall_forces(self, state: FluidState) -> dict[str, np.ndarray]:
         """Force exerted by the fluid on each wall during the next step, by momentum exchange.

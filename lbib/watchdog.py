@@ -15,7 +15,11 @@ one copy), see :data:`FLUID_COLUMNS`:
   marking/force box in some step since the solver was built), 0 without a box;
 - ``box_excess`` (max): for the current positions, ``max_a (extent_a - allowed_a)`` in nodes of the
   integer bounding box (the state's ``bbox``) against the box (``B_a - 2 MARGIN``, or ``n_a`` when
-  the box spans the axis): > 0 means the next step's box cannot hold the particle; -1e300 without.
+  the box spans the axis): > 0 means the next step's box cannot hold the particle; -1e300 without;
+- ``density_shift_sum`` (sum): ``sum_cells (rho - 1)`` over all cells (NaN when any cell is), each
+  cell's 19 stored values summed in float64, so that ``ncell + density_shift_sum`` is the total mass
+  to float64 round-off: what :meth:`lbib.fluid.FluidSolver.total_mass` reads instead of copying the
+  lattice to the host (that copy cost ~0.15 s per record at 120 x 100 x 100 on an H100).
 
 The kernel is generic over the arithmetic dtype (float32/float64), loads the populations through the
 model's storage format (:mod:`lbib.storage`: native, or float16, where a NaN stays a NaN and an
@@ -35,7 +39,8 @@ from .ibm.fused import MARGIN
 from .lattice import density_shift, momentum
 from .storage import get_storage
 
-FLUID_COLUMNS = (("nonfinite_cells", SUM), ("speed2_max", MAX), ("box_overflow", MAX), ("box_excess", MAX))
+FLUID_COLUMNS = (("nonfinite_cells", SUM), ("speed2_max", MAX), ("box_overflow", MAX), ("box_excess", MAX),
+                 ("density_shift_sum", SUM))
 """(name, reduction) of the columns :func:`eval_fluid_watch` writes, in order."""
 
 
@@ -51,11 +56,13 @@ def _fluid_watch_kernel(forcing: bool, has_field: bool, storage: str = "native")
         zero = wp.float64(0.0)
         bad = zero
         u2max = zero
+        dsum = zero
         c = t
         while c < ncell:
             fl = wp.vector(length=19, dtype=type(g[0]))
             for q in range(wp.static(19)):
                 fl[q] = wp.static(load)(f, q, c)
+                dsum = dsum + wp.float64(fl[q])
             drho = density_shift(fl)
             mom = momentum(fl)
             if wp.static(forcing):
@@ -73,6 +80,7 @@ def _fluid_watch_kernel(forcing: bool, has_field: bool, storage: str = "native")
         if bad > zero:
             wp.atomic_add(values, slot, col + 0, bad)
         wp.atomic_max(values, slot, col + 1, u2max)
+        wp.atomic_add(values, slot, col + 4, dsum)
         if t == 0:
             if overflow.shape[0] > 0:
                 values[slot, col + 2] = wp.max(values[slot, col + 2], wp.float64(overflow[0]))
@@ -91,7 +99,7 @@ def _fluid_watch_kernel(forcing: bool, has_field: bool, storage: str = "native")
 def eval_fluid_watch(model, state, values: wp.array, col: int, bbox: wp.array | None = None,
                      overflow: wp.array | None = None, box=None) -> None:
     """Reduce the watch quantities of ``state`` (a :class:`lbib.fluid.FluidState` of ``model``) into
-    columns ``col .. col + 3`` of ``values`` (``(S, M)`` float64 on the model's device, initialised
+    columns ``col .. col + 4`` of ``values`` (``(S, M)`` float64 on the model's device, initialised
     by :func:`bead_model.particles.watchdog.watch_init`). With an IBM box, ``bbox`` is the particle
     state's ``(6,)`` int32 bounding box, ``overflow`` the solver's ``(1,)`` int32 flag and ``box`` the
     box size ``(B_x, B_y, B_z)``; ``overflow`` alone (the unfused interior marker) sets the flag

@@ -1,18 +1,44 @@
 #!/usr/bin/env bash
-# The GPU checks still open after 2026-12-13, in one device call (after ../shared/device/stage.sh's
-# two calls), each limited in time so that the whole stays under ~540 s; logs and tables come back
-# in $OUT:
-#   1. the watchdog's cost with the 65,536-thread launch (issue 11: < 2 % at K = 100);
-#   2. the watchdog tripping and the LBM hard cases on cuda:0 (pytest -k cuda);
-#   3. the accuracy study's resolution series (issue 10), resumable (scripts/gpu_study.sh).
+# The open GPU checks in one device call (after ../shared/device/stage.sh's two calls). Each step is
+# limited in time and writes its log/table into $OUT at once (a call killed at its limit keeps what
+# was done); GPU_CHECKS picks and orders the steps (default: all, in this order):
+#   watchdog  the watchdog's cost at K = 1/10/100/1000 (issue 11: < 2 % at K = 100)
+#   profile   the coupled step of the comparison scene: fused/fluid ratio and each kernel's time (issue 12)
+#   campaign  the main job at the paper's parameters, whole-campaign wall time (issue 12: 15 min on
+#             one H100), resumable; small results (csv/json/h5/png) packed into $OUT
+#   pytest    the watchdog tripping and the LBM hard cases on cuda:0 (pytest -k cuda)
+#   study     the accuracy study's resolution series (scripts/gpu_study.sh)
 #   usage (device call 2): bash .device/p2/recv.sh && export PYTHONPATH=/root/site:$PWD && bash scripts/gpu_checks.sh
 set -u
 export PYTHONPATH=/root/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
+budget=${GPU_SECONDS:-540}
+start=$(date +%s)
+left() { echo $(( budget - ($(date +%s) - start) )); }
+cap() { local want=$1 l; l=$(left); [ "$want" -lt "$l" ] && echo "$want" || echo "$l"; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
-timeout 60 python3 -m lbib.bench_watchdog --device cuda:0 --sizes 128 192 --out "$OUT/watchdog_cuda.md" \
-  > "$OUT/watchdog.log" 2>&1; echo "watchdog bench rc=$?"; tail -8 "$OUT/watchdog_cuda.md" 2>/dev/null
-timeout 120 python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_watchdog.py tests/test_hard_cases.py \
-  2>&1 | tail -6 | tee "$OUT/pytest_cuda.txt"
-GPU_STUDY_SECONDS=${GPU_STUDY_SECONDS:-300} bash scripts/gpu_study.sh
+for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
+  [ "$(left)" -gt 15 ] || { echo "no time left for $step"; break; }
+  t0=$(date +%s)
+  case $step in
+    watchdog) timeout "$(cap 70)" python3 -m lbib.bench_watchdog --device cuda:0 --sizes 128 192 \
+                --out "$OUT/watchdog_cuda.md" > "$OUT/watchdog.log" 2>&1; echo "rc=$?"
+              tail -12 "$OUT/watchdog_cuda.md" 2>/dev/null ;;
+    profile)  timeout "$(cap 90)" python3 -m lbib.bench --device cuda:0 --sizes --precisions float32 \
+                --coupled --profile --out "$OUT/coupled_profile.md" > "$OUT/profile.log" 2>&1; echo "rc=$?"
+              grep "|" "$OUT/coupled_profile.md" 2>/dev/null | tail -30 ;;
+    campaign) c=${GPU_CAMPAIGN:-comparison_quick}
+              timeout --signal=INT "$(cap ${GPU_CAMPAIGN_SECONDS:-330})" python3 -m validation campaign \
+                "campaigns/$c.toml" --device cuda:0 --no-progress > "$OUT/campaign_$c.log" 2>&1; echo "rc=$?"
+              grep -v "^Module \|^Warp " "$OUT/campaign_$c.log" | tail -25
+              tar czf "$OUT/campaign_$c.tgz" $(find "out/$c" -maxdepth 4 \( -name "*.csv" -o -name "*.png" \
+                -o -name "campaign.h5" -o -name "comparison.h5" -o -name "*.json" \) 2>/dev/null) ;;
+    pytest)   timeout "$(cap 120)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_watchdog.py \
+                tests/test_hard_cases.py 2>&1 | tail -6 | tee "$OUT/pytest_cuda.txt" ;;
+    study)    GPU_STUDY_SECONDS=$(cap 300) bash scripts/gpu_study.sh ;;
+    *)        echo "unknown step $step" ;;
+  esac
+  echo "== $step took $(( $(date +%s) - t0 )) s, $(left) s left" | tee -a "$OUT/steps.txt"
+done
+ls -la "$OUT"

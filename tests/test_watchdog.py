@@ -81,7 +81,7 @@ def test_speed_above_the_limit_trips(lbm):
 
 def test_an_untripped_check_is_one_small_copy(lbm, monkeypatch):
     """Every host read of a Warp array goes through wp.array.numpy: a check makes exactly one, of
-    the (32, 12) float64 watch array (3 KiB)."""
+    the (32, 13) float64 watch array (3.3 KiB)."""
     lbm.check()  # kernels built
     reads = []
     orig = wp.array.numpy
@@ -92,7 +92,31 @@ def test_an_untripped_check_is_one_small_copy(lbm, monkeypatch):
 
     monkeypatch.setattr(wp.array, "numpy", counting)
     assert lbm.check()[0]
-    assert reads == [((32, 12), wp.float64)]
+    assert reads == [((32, 13), wp.float64)]
+
+
+def test_total_mass_is_the_host_sum_read_from_one_small_copy(lbm, monkeypatch):
+    """FluidSolver.total_mass reduces on the device (float64 per cell): it equals the float64 host
+    sum of the decoded populations to round-off, copies only the (32, 5) watch array, and a NaN in
+    one population makes it NaN (it is not silently skipped)."""
+    fluid, state = lbm.fluid, lbm._fluid_state()
+    host = lbm.fluid_model.ncell + fluid.shifted_populations(state).sum(dtype=np.float64)
+    assert abs(fluid.total_mass(state) - host) < 1e-12 * host
+    assert abs(host / lbm.fluid_model.ncell - 1.0) < 1e-5  # a real density, not the shift alone
+    reads = []
+    orig = wp.array.numpy
+    monkeypatch.setattr(wp.array, "numpy", lambda self: (reads.append(self.shape), orig(self))[1])
+    fluid.total_mass(state)
+    assert reads == [(32, 5)]
+    monkeypatch.undo()
+    f = state.f.numpy()
+    keep = f.copy()
+    f[3, 77] = np.nan
+    state.f.assign(f)
+    try:
+        assert np.isnan(fluid.total_mass(state))
+    finally:
+        state.f.assign(keep)
 
 
 def test_bead_watchdog_trips_on_nan_inversion_and_volume_but_not_when_healthy():
