@@ -1,7 +1,12 @@
 """Global volume and area conservation of a closed triangulated capsule.
 
-Each term is one launch pair: a reduction kernel (atomic add of per-triangle contributions into a
-one-element device array) followed by a force kernel that reads it; no host synchronisation.
+Each term is one launch pair, no host synchronisation: a per-triangle kernel that reduces the
+triangle sum Q (volume or area; float64 atomics into a one-element array) and accumulates the
+per-vertex gradient dQ/dx (its triangle parts, atomics into an (N,) array), then a per-vertex
+kernel that adds ``-(k/Q0)(Q - Q0) dQ/dx_v`` and clears the gradient for the next call. The
+per-triangle parts are the ``wp.func`` :func:`volume_triangle` and :func:`area_triangle`, which the
+fused IBM step (:mod:`lbib.ibm.fused`) calls as well, so both apply the same arithmetic in the same
+order (bitwise on the CPU).
 """
 from __future__ import annotations
 
@@ -10,60 +15,59 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from ._common import ForceTerm, check_arrays, check_dtype, host_positions, positive, recorded_launches
+from ._common import VEC_TYPES, ForceTerm, check_arrays, check_dtype, host_positions, positive, recorded_launches
 from .geometry import surface_area, volume
 
 
+@wp.func
+def volume_triangle(a: Any, b: Any, c: Any):
+    """Triangle part of the enclosed volume, with a, b, c its corners relative to a fixed point p
+    (vec3, either precision): ``(dV, g_a, g_b, g_c)`` with ``dV = a . (b x c) / 6`` (float64) and
+    ``g = 6 dV/dx`` of each corner, ``(b x c, c x a, a x b)``; summed over the triangles, V and
+    6 grad V (the divergence theorem; :func:`geometry.volume`)."""
+    return wp.float64(wp.dot(a, wp.cross(b, c))) / wp.float64(6.0), wp.cross(b, c), wp.cross(c, a), wp.cross(a, b)
+
+
 @wp.kernel
-def _volume_sum_kernel(x: wp.array(dtype=Any), tris: wp.array(dtype=wp.vec3i), out: wp.array(dtype=wp.float64)):
+def _volume_sum_kernel(x: wp.array(dtype=Any), tris: wp.array(dtype=wp.vec3i), out: wp.array(dtype=wp.float64),
+                       grad: wp.array(dtype=Any)):
     t = wp.tid()
+    tri = tris[t]
     p = x[0]  # any fixed point gives the same closed-surface volume; a vertex avoids cancellation
-    a = x[tris[t][0]] - p
-    b = x[tris[t][1]] - p
-    c = x[tris[t][2]] - p
-    # accumulate in float64 whatever the position type: V - V0 is a small difference of large sums
-    wp.atomic_add(out, 0, wp.float64(wp.dot(a, wp.cross(b, c))) / wp.float64(6.0))
+    # accumulate V in float64 whatever the position type: V - V0 is a small difference of large sums
+    dv, g0, g1, g2 = volume_triangle(x[tri[0]] - p, x[tri[1]] - p, x[tri[2]] - p)
+    wp.atomic_add(out, 0, dv)
+    wp.atomic_add(grad, tri[0], g0)
+    wp.atomic_add(grad, tri[1], g1)
+    wp.atomic_add(grad, tri[2], g2)
 
 
 @wp.kernel
-def _volume_force_kernel(
-    x: wp.array(dtype=Any),
-    tris: wp.array(dtype=wp.vec3i),
-    vol: wp.array(dtype=wp.float64),
-    kv_over_v0: Any,
-    v0: wp.float64,
-    f: wp.array(dtype=Any),
-):
-    t = wp.tid()
-    i0 = tris[t][0]
-    i1 = tris[t][1]
-    i2 = tris[t][2]
-    p = x[0]
-    a = x[i0] - p
-    b = x[i1] - p
-    c = x[i2] - p
-    # E = k_v (V - V0)^2 / (2 V0);  F_i = -(k_v/V0)(V - V0) dV/dx_i,  dV/dx_a = (b x c)/6 (cyclic)
-    s = -kv_over_v0 * type(kv_over_v0)(vol[0] - v0) / type(kv_over_v0)(6.0)
-    wp.atomic_add(f, i0, wp.cross(b, c) * s)
-    wp.atomic_add(f, i1, wp.cross(c, a) * s)
-    wp.atomic_add(f, i2, wp.cross(a, b) * s)
+def _constraint_force_kernel(grad: wp.array(dtype=Any), q: wp.array(dtype=wp.float64), k_over_q0: Any,
+                             q0: wp.float64, denominator: Any, f: wp.array(dtype=Any)):
+    v = wp.tid()
+    # E = k (Q - Q0)^2 / (2 Q0);  F_v = -(k/Q0)(Q - Q0) dQ/dx_v,  dQ/dx_v = grad_v / denominator
+    s = -k_over_q0 * type(k_over_q0)(q[0] - q0) / denominator
+    f[v] = f[v] + grad[v] * s
+    grad[v] = grad.dtype()  # zero for the next call
 
 
-def _eval_global_constraint(term, positions: wp.array, forces: wp.array, sum_kernel, force_kernel,
-                            reference: float) -> None:
+def _eval_global_constraint(term, positions: wp.array, forces: wp.array, sum_kernel, reference: float,
+                            denominator: float) -> None:
     """Forces of a global quadratic constraint ``k (Q - Q0)^2 / (2 Q0)`` on a triangle sum Q:
-    ``sum_kernel`` reduces Q into ``term.scratch``, then ``force_kernel`` adds ``-(k/Q0)(Q - Q0) dQ/dx``
-    (one thread per triangle each; no host synchronisation)."""
+    ``sum_kernel`` (one thread per triangle) reduces Q into ``term.scratch`` and ``denominator dQ/dx``
+    into ``term.gradient``, then one thread per vertex adds ``-(k/Q0)(Q - Q0) dQ/dx`` and clears the
+    gradient (no host synchronisation)."""
     if term.count == 0:
         return
 
     def record(x, f):
         return [
-            wp.launch(sum_kernel, dim=term.count, inputs=[x, term.triangles], outputs=[term.scratch],
+            wp.launch(sum_kernel, dim=term.count, inputs=[x, term.triangles], outputs=[term.scratch, term.gradient],
                       device=x.device, record_cmd=True),
-            wp.launch(force_kernel, dim=term.count,
-                      inputs=[x, term.triangles, term.scratch, term.dtype(term.modulus / reference),
-                              wp.float64(reference)],
+            wp.launch(_constraint_force_kernel, dim=term.n_vertices,
+                      inputs=[term.gradient, term.scratch, term.dtype(term.modulus / reference),
+                              wp.float64(reference), term.dtype(denominator)],
                       outputs=[f], device=x.device, record_cmd=True),
         ]
 
@@ -73,8 +77,9 @@ def _eval_global_constraint(term, positions: wp.array, forces: wp.array, sum_ker
 
 
 def eval_volume_forces(term: "VolumeConservation", positions: wp.array, forces: wp.array) -> None:
-    """Accumulate the volume-conservation forces: volume reduction, then force (one thread per triangle)."""
-    _eval_global_constraint(term, positions, forces, _volume_sum_kernel, _volume_force_kernel, term.v0)
+    """Accumulate the volume-conservation forces: volume and gradient (one thread per triangle), then
+    the force (one thread per vertex)."""
+    _eval_global_constraint(term, positions, forces, _volume_sum_kernel, term.v0, 6.0)
 
 
 class VolumeConservation(ForceTerm):
@@ -90,7 +95,8 @@ class VolumeConservation(ForceTerm):
     Attributes:
         name: ``"volume"``; modulus: k_v [energy / volume]; v0: V0 [volume].
         triangles: wp.array(dtype=wp.vec3i) (F,); scratch: wp.array(dtype=wp.float64) (1,), the current
-        volume after an ``eval_forces`` call (float64 accumulation for either dtype); n_vertices; count (= F); dtype; device.
+        volume after an ``eval_forces`` call (float64 accumulation for either dtype); gradient: (N,) vec3 of dtype, scratch
+        (6 dV/dx while a call runs, zero between calls); n_vertices; count (= F); dtype; device.
     """
 
     name = "volume"
@@ -106,6 +112,7 @@ class VolumeConservation(ForceTerm):
         self.count = len(self.triangles_np)
         self.triangles = wp.array(self.triangles_np, dtype=wp.vec3i, device=self.device)
         self.scratch = wp.zeros(1, dtype=wp.float64, device=self.device)
+        self.gradient = wp.zeros(self.n_vertices, dtype=VEC_TYPES[self.dtype], device=self.device)
         self._freeze()
 
     def eval_forces(self, positions: wp.array, forces: wp.array) -> None:
@@ -119,41 +126,33 @@ class VolumeConservation(ForceTerm):
         return float(0.5 * self.modulus * (v - self.v0) ** 2 / self.v0)
 
 
-@wp.kernel
-def _area_sum_kernel(x: wp.array(dtype=Any), tris: wp.array(dtype=wp.vec3i), out: wp.array(dtype=wp.float64)):
-    t = wp.tid()
-    a = x[tris[t][0]]
-    n = wp.cross(x[tris[t][1]] - a, x[tris[t][2]] - a)
-    wp.atomic_add(out, 0, wp.float64(wp.length(n)) / wp.float64(2.0))
+@wp.func
+def area_triangle(a: Any, b: Any, c: Any):
+    """Triangle part of the surface area, corners a, b, c (vec3, either precision):
+    ``(dA, g_a, g_b, g_c)`` with ``dA = |(b - a) x (c - a)| / 2`` (float64) and ``g = 2 dA/dx`` of
+    each corner, ``((b - c) x n, (c - a) x n, (a - b) x n)`` with n the unit normal."""
+    nrm = wp.cross(b - a, c - a)
+    nhat = wp.normalize(nrm)
+    return (wp.float64(wp.length(nrm)) / wp.float64(2.0), wp.cross(b - c, nhat), wp.cross(c - a, nhat),
+            wp.cross(a - b, nhat))
 
 
 @wp.kernel
-def _area_force_kernel(
-    x: wp.array(dtype=Any),
-    tris: wp.array(dtype=wp.vec3i),
-    area: wp.array(dtype=wp.float64),
-    ka_over_a0: Any,
-    a0: wp.float64,
-    f: wp.array(dtype=Any),
-):
+def _area_sum_kernel(x: wp.array(dtype=Any), tris: wp.array(dtype=wp.vec3i), out: wp.array(dtype=wp.float64),
+                     grad: wp.array(dtype=Any)):
     t = wp.tid()
-    i0 = tris[t][0]
-    i1 = tris[t][1]
-    i2 = tris[t][2]
-    a = x[i0]
-    b = x[i1]
-    c = x[i2]
-    nhat = wp.normalize(wp.cross(b - a, c - a))
-    # E = k_a (A - A0)^2 / (2 A0); dA_t/dx_a = (x_b - x_c) x nhat / 2 (cyclic)
-    s = -ka_over_a0 * type(ka_over_a0)(area[0] - a0) / type(ka_over_a0)(2.0)
-    wp.atomic_add(f, i0, wp.cross(b - c, nhat) * s)
-    wp.atomic_add(f, i1, wp.cross(c - a, nhat) * s)
-    wp.atomic_add(f, i2, wp.cross(a - b, nhat) * s)
+    tri = tris[t]
+    da, g0, g1, g2 = area_triangle(x[tri[0]], x[tri[1]], x[tri[2]])
+    wp.atomic_add(out, 0, da)
+    wp.atomic_add(grad, tri[0], g0)
+    wp.atomic_add(grad, tri[1], g1)
+    wp.atomic_add(grad, tri[2], g2)
 
 
 def eval_area_forces(term: "AreaConservation", positions: wp.array, forces: wp.array) -> None:
-    """Accumulate the area-conservation forces: area reduction, then force (one thread per triangle)."""
-    _eval_global_constraint(term, positions, forces, _area_sum_kernel, _area_force_kernel, term.a0)
+    """Accumulate the area-conservation forces: area and gradient (one thread per triangle), then the
+    force (one thread per vertex)."""
+    _eval_global_constraint(term, positions, forces, _area_sum_kernel, term.a0, 2.0)
 
 
 class AreaConservation(ForceTerm):
@@ -164,7 +163,8 @@ class AreaConservation(ForceTerm):
 
     Attributes:
         name: ``"area"``; modulus: k_a [energy / area]; a0: A0 [area]; triangles; scratch (1,) float64, the
-        current area after ``eval_forces``; n_vertices; count (= F); dtype; device.
+        current area after ``eval_forces``; gradient: (N,) vec3 scratch (2 dA/dx while a call runs, zero between
+        calls); n_vertices; count (= F); dtype; device.
     """
 
     name = "area"
@@ -180,6 +180,7 @@ class AreaConservation(ForceTerm):
         self.count = len(self.triangles_np)
         self.triangles = wp.array(self.triangles_np, dtype=wp.vec3i, device=self.device)
         self.scratch = wp.zeros(1, dtype=wp.float64, device=self.device)
+        self.gradient = wp.zeros(self.n_vertices, dtype=VEC_TYPES[self.dtype], device=self.device)
         self._freeze()
 
     def eval_forces(self, positions: wp.array, forces: wp.array) -> None:

@@ -3,11 +3,13 @@
 :class:`lbib.coupled.IBMSolver` (``fused=True``, the default) advances a step as
 
     K1  prep      one thread per triangle and per hinge: the membrane terms with per-element
-                  atomics (neo-Hookean, dihedral bending), the volume/area reductions, the
-                  ray crossings of the interior marking; thread 0 resets the step's counters
-    K2  finish    one thread per vertex: the global-constraint and external forces (gathered over
-                  the vertex's triangles), the vertex force, spread into the box-local force field;
-                  one thread per node column of the box: inside flags and their count
+                  atomics (neo-Hookean, dihedral bending), the volume/area reductions and their
+                  per-vertex gradients (atomics), the ray crossings of the interior marking;
+                  thread 0 resets the step's counters
+    K2  finish    ``width`` threads per vertex: the global-constraint forces (the gradient of K1
+                  times the now known prefactor) and the external force, the vertex force, spread
+                  into the box-local force field; one thread per node column of the box: inside
+                  flags and their count
     K3  fluid     the stream-collide kernel in its IBM mode (:func:`lbib.fluid.record_ibm_stream_collide`):
                   the per-node force is read inside the box only (plus F_g / n_inside on the
                   enclosed nodes and the uniform counter force), zeroed there after reading, and
@@ -47,10 +49,10 @@ import functools
 import math
 from typing import Any
 
-import numpy as np
 import warp as wp
 
 from bead_model.particles.bending import dihedral_hinge_forces
+from bead_model.particles.conservation import area_triangle, volume_triangle
 from bead_model.particles.membrane import neo_hookean_triangle_forces
 
 from .delta import KERNEL_WIDTHS, axis_stencil, wrap_index
@@ -125,7 +127,7 @@ def bbox_add(bbox: wp.array(dtype=wp.int32), p: wp.vec3d):
 def _refresh_kernel(bbox: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.float64),
                     count: wp.array(dtype=wp.int32), boxinfo: wp.array(dtype=wp.vec4i),
                     acc: wp.array(dtype=Any), box_force: wp.array(dtype=Any),
-                    toggles: wp.array(dtype=wp.int32)):
+                    toggles: wp.array(dtype=wp.int32), gvol: wp.array(dtype=Any), garea: wp.array(dtype=Any)):
     t = wp.tid()
     if t < 3:
         bbox[t] = _SENT
@@ -137,6 +139,10 @@ def _refresh_kernel(bbox: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.floa
         boxinfo[1] = wp.vec4i(0, 0, 0, 0)
     if t < acc.shape[0]:
         acc[t] = acc.dtype()
+    if t < gvol.shape[0]:
+        gvol[t] = gvol.dtype()
+    if t < garea.shape[0]:
+        garea[t] = garea.dtype()
     if t < box_force.shape[0]:
         box_force[t] = box_force.dtype()
     if t < toggles.shape[0]:
@@ -173,6 +179,8 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
         theta0: wp.array(dtype=Any),
         kappa: Any,
         sums: wp.array(dtype=wp.float64),  # (volume, area), zero on entry
+        gvol: wp.array(dtype=Any),  # (N,) 6 dV/dx, zero on entry (K4 clears it)
+        garea: wp.array(dtype=Any),  # (N,) 2 dA/dx, zero on entry
         bbox_in: wp.array(dtype=wp.int32),
         bbox_out: wp.array(dtype=wp.int32),
         count: wp.array(dtype=wp.int32),
@@ -209,17 +217,22 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
                 wp.atomic_sub(acc, i2, h2)
                 wp.atomic_add(acc, i0, h1 + h2)
             if wp.static(vol):
-                # bead_model.particles.conservation._volume_sum_kernel (float64 accumulation)
+                # bead_model.particles.conservation._volume_sum_kernel: V and 6 dV/dx
                 vp = acc.dtype(positions[0])
-                va = acc.dtype(positions[i0]) - vp
-                vb = acc.dtype(positions[i1]) - vp
-                vc = acc.dtype(positions[i2]) - vp
-                wp.atomic_add(sums, 0, wp.float64(wp.dot(va, wp.cross(vb, vc))) / wp.float64(6.0))
+                dv, g0, g1, g2 = volume_triangle(acc.dtype(positions[i0]) - vp, acc.dtype(positions[i1]) - vp,
+                                                 acc.dtype(positions[i2]) - vp)
+                wp.atomic_add(sums, 0, dv)
+                wp.atomic_add(gvol, i0, g0)
+                wp.atomic_add(gvol, i1, g1)
+                wp.atomic_add(gvol, i2, g2)
             if wp.static(area):
-                # _area_sum_kernel
-                aa = acc.dtype(positions[i0])
-                nrm = wp.cross(acc.dtype(positions[i1]) - aa, acc.dtype(positions[i2]) - aa)
-                wp.atomic_add(sums, 1, wp.float64(wp.length(nrm)) / wp.float64(2.0))
+                # _area_sum_kernel: A and 2 dA/dx
+                da, e0, e1, e2 = area_triangle(acc.dtype(positions[i0]), acc.dtype(positions[i1]),
+                                               acc.dtype(positions[i2]))
+                wp.atomic_add(sums, 1, da)
+                wp.atomic_add(garea, i0, e0)
+                wp.atomic_add(garea, i1, e1)
+                wp.atomic_add(garea, i2, e2)
             if wp.static(interior):
                 # the interior marking's ray crossings, with the box origin of this step
                 lo0 = box_lo(bbox_in, 0, n[0], box[0], x_bounded)
@@ -258,10 +271,8 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool):
         positions: wp.array(dtype=wp.vec3d),
         acc: wp.array(dtype=Any),  # membrane forces of K1 (zeroed by K4)
         forces: wp.array(dtype=Any),  # out: total vertex force (particle precision)
-        tris: wp.array(dtype=wp.vec3i),
-        vt_off: wp.array(dtype=wp.int32),  # CSR vertex -> (triangle, corner), triangles ascending
-        vt_tri: wp.array(dtype=wp.int32),
-        vt_corner: wp.array(dtype=wp.int32),
+        gvol: wp.array(dtype=Any),  # K1's 6 dV/dx and 2 dA/dx per vertex
+        garea: wp.array(dtype=Any),
         sums: wp.array(dtype=wp.float64),
         kv_over_v0: Any,
         v0: wp.float64,
@@ -300,37 +311,13 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool):
             ia = t - v * width
             fv = acc[v]
             if wp.static(vol):
-                # bead_model.particles.conservation._volume_force_kernel, gathered per vertex
+                # bead_model.particles.conservation._constraint_force_kernel (volume)
                 s = -kv_over_v0 * type(kv_over_v0)(sums[0] - v0) / type(kv_over_v0)(6.0)
-                p = acc.dtype(positions[0])
-                for e in range(vt_off[v], vt_off[v + 1]):
-                    tri = tris[vt_tri[e]]
-                    a = acc.dtype(positions[tri[0]]) - p
-                    b = acc.dtype(positions[tri[1]]) - p
-                    c = acc.dtype(positions[tri[2]]) - p
-                    corner = vt_corner[e]
-                    if corner == 0:
-                        fv = fv + wp.cross(b, c) * s
-                    elif corner == 1:
-                        fv = fv + wp.cross(c, a) * s
-                    else:
-                        fv = fv + wp.cross(a, b) * s
+                fv = fv + gvol[v] * s
             if wp.static(area):
-                # _area_force_kernel, gathered per vertex
+                # the same for the area
                 sa = -ka_over_a0 * type(ka_over_a0)(sums[1] - a0) / type(ka_over_a0)(2.0)
-                for e in range(vt_off[v], vt_off[v + 1]):
-                    tri = tris[vt_tri[e]]
-                    a = acc.dtype(positions[tri[0]])
-                    b = acc.dtype(positions[tri[1]])
-                    c = acc.dtype(positions[tri[2]])
-                    nhat = wp.normalize(wp.cross(b - a, c - a))
-                    corner = vt_corner[e]
-                    if corner == 0:
-                        fv = fv + wp.cross(b - c, nhat) * sa
-                    elif corner == 1:
-                        fv = fv + wp.cross(c - a, nhat) * sa
-                    else:
-                        fv = fv + wp.cross(a - b, nhat) * sa
+                fv = fv + garea[v] * sa
             if wp.static(ext):
                 fv = fv + f_each
             if ia == 0:
@@ -394,6 +381,8 @@ def move_kernel(kid: int):
         vel_out: wp.array(dtype=wp.vec3d),
         vel_prev: wp.array(dtype=wp.vec3d),
         facc: wp.array(dtype=Any),  # K1's membrane force accumulator: zeroed for the next step
+        gvol: wp.array(dtype=Any),  # K1's constraint gradients: zeroed for the next step
+        garea: wp.array(dtype=Any),
         u_box: wp.array(dtype=Any),
         boxinfo: wp.array(dtype=wp.vec4i),
         bbox_out: wp.array(dtype=wp.int32),
@@ -411,6 +400,10 @@ def move_kernel(kid: int):
             sums[0] = wp.float64(0.0)
             sums[1] = wp.float64(0.0)
         facc[v] = facc.dtype()
+        if gvol.shape[0] > 0:
+            gvol[v] = gvol.dtype()
+        if garea.shape[0] > 0:
+            garea[v] = garea.dtype()
         b2 = boxinfo[2]
         lo0 = b2[0]
         lo1 = b2[1]
@@ -441,20 +434,6 @@ def move_kernel(kid: int):
         bbox_add(bbox_out, xn - origin)
 
     return wp.kernel(move, enable_backward=False, module="unique", name="ibm_interp_advect")
-
-
-def vertex_triangles(triangles: np.ndarray, n_vertices: int):
-    """CSR of the triangles around each vertex, ascending triangle index: ``(offsets (N+1,),
-    triangle (3F,), corner (3F,))`` int32 numpy arrays (corner = position of the vertex in the
-    triangle)."""
-    tri = np.asarray(triangles, dtype=np.int64)
-    v = tri.reshape(-1)
-    t = np.repeat(np.arange(len(tri)), 3)
-    corner = np.tile(np.arange(3), len(tri))
-    order = np.lexsort((t, v))
-    counts = np.bincount(v, minlength=n_vertices)
-    off = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
-    return off, t[order].astype(np.int32), corner[order].astype(np.int32)
 
 
 class FusedStep:
@@ -508,12 +487,9 @@ class FusedStep:
         self._dih_args = ([dih.hinges, dih.theta0, T(dih.kappa)] if dih is not None else
                           [wp.zeros(0, dtype=wp.vec4i, device=d), wp.zeros(0, dtype=T, device=d), T(0.0)])
         self.n_hinge = dih.count if dih is not None else 0
-        if vol is not None or area is not None:
-            off, tt, cc = vertex_triangles(p.triangles_np, p.n_vertices)
-            self._csr = [wp.array(off, dtype=wp.int32, device=d), wp.array(tt, dtype=wp.int32, device=d),
-                         wp.array(cc, dtype=wp.int32, device=d)]
-        else:
-            self._csr = [ei, ei, ei]
+        # per-vertex constraint gradients of K1 (6 dV/dx, 2 dA/dx), read by K2, cleared by K4
+        self.gvol = wp.zeros(p.n_vertices if vol is not None else 0, dtype=self.vec, device=d)
+        self.garea = wp.zeros(p.n_vertices if area is not None else 0, dtype=self.vec, device=d)
         self._vol_args = ([T(vol.modulus / vol.v0), wp.float64(vol.v0)] if vol is not None else
                           [T(0.0), wp.float64(0.0)])
         self._area_args = ([T(area.modulus / area.a0), wp.float64(area.a0)] if area is not None else
@@ -551,7 +527,7 @@ class FusedStep:
         bb = self.bbox(state)
         n = max(6, s.particle.n_vertices, self.nbox)
         wp.launch(_refresh_kernel, dim=n, inputs=[bb, self.sums, self.count, self.boxinfo, self.acc,
-                                                  self.box_force, self.toggles], device=d)
+                                                  self.box_force, self.toggles, self.gvol, self.garea], device=d)
         if s.particle.n_vertices > 0:
             wp.launch(_bbox_kernel, dim=s.particle.n_vertices,
                       inputs=[state.positions, s.geometry.origin_vec, bb], device=d)
@@ -579,14 +555,15 @@ class FusedStep:
         nh = self.n_hinge if dih else 0
         k1 = prep_kernel(neo, dih, vol, area, interior)
         launches = [wp.launch(k1, dim=max(1, nt + nh), inputs=[
-            s_in.positions, self.acc, self.tris, *self._neo_args, *self._dih_args, self.sums, bb_in, bb_out,
+            s_in.positions, self.acc, self.tris, *self._neo_args, *self._dih_args, self.sums, self.gvol,
+            self.garea, bb_in, bb_out,
             self.count, self.overflow, self.toggles, origin, n, box, g.x_bounded, nt, nh],
             device=d, record_cmd=True, block_dim=BLOCK)]
         ncol = self.box[1] * self.box[2] if interior else 0
         k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior)
         width = KERNEL_WIDTHS[s.kernel]
         launches.append(wp.launch(k2, dim=max(1, width * p.n_vertices + ncol), inputs=[
-            s_in.positions, self.acc, s._forces, self.tris, *self._csr, self.sums, *self._vol_args,
+            s_in.positions, self.acc, s._forces, self.gvol, self.garea, self.sums, *self._vol_args,
             *self._area_args, self._f_each, bb_in, self.boxinfo, self.marker_lo, self.box_force,
             self.toggles, self.flags, self.count, origin, n, box, g.x_bounded, p.n_vertices],
             device=d, record_cmd=True, block_dim=BLOCK))
@@ -601,7 +578,8 @@ class FusedStep:
         vel_prev = s_in.velocities
         if p.n_vertices > 0:
             launches.append(wp.launch(move_kernel(s.kernel), dim=p.n_vertices, inputs=[
-                s_in.positions, s_out.positions, s_out.velocities, vel_prev, self.acc, self.u_box, self.boxinfo,
+                s_in.positions, s_out.positions, s_out.velocities, vel_prev, self.acc, self.gvol, self.garea,
+                self.u_box, self.boxinfo,
                 bb_out, self.sums, origin, n, box, g.x_bounded, int(ab2 and not first)], device=d, record_cmd=True,
                 block_dim=BLOCK))
         return launches
