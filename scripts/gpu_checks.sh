@@ -8,6 +8,8 @@
 #             one H100), resumable; small results (csv/json/h5/png) packed into $OUT
 #   pytest    the watchdog tripping and the LBM hard cases on cuda:0 (pytest -k cuda)
 #   study     the accuracy study's resolution series (scripts/gpu_study.sh)
+#   peers     lbib, lbmpy 2.1.1 and XLB 0.3.1 side by side (scripts/peers/run_peers.sh; needs the wheels
+#             of scripts/peers/stage_peers.sh installed first: bash .device/peers/recv_peers.sh)
 #   usage (device call 2): bash .device/p2/recv.sh && export PYTHONPATH=/root/site:$PWD && bash scripts/gpu_checks.sh
 set -u
 export PYTHONPATH=/root/site:$PWD PYTHONUNBUFFERED=1
@@ -37,6 +39,8 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
     pytest)   timeout "$(cap 120)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_watchdog.py \
                 tests/test_hard_cases.py 2>&1 | tail -6 | tee "$OUT/pytest_cuda.txt" ;;
     study)    GPU_STUDY_SECONDS=$(cap 300) bash scripts/gpu_study.sh ;;
+    peers)    OUT="$OUT/peers" PEERS_SECONDS=$(cap 420) bash scripts/peers/run_peers.sh > /dev/null 2>&1; echo "rc=$?"
+              cat "$OUT/peers/summary.md" 2>/dev/null | tail -20 ;;
     *)        echo "unknown step $step" ;;
   esac
   echo "== $step took $(( $(date +%s) - t0 )) s, $(left) s left" | tee -a "$OUT/steps.txt"
