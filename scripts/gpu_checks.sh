@@ -6,6 +6,7 @@
 #   profile   the coupled step of the comparison scene: fused/fluid ratio and each kernel's time (issue 12)
 #   campaign  the main job at the paper's parameters, whole-campaign wall time (issue 12: 15 min on
 #             one H100), resumable; small results (csv/json/h5/png) packed into $OUT
+#   bead      the bead capsule step (N = 642, two walls; issue 12: <= 100 us): python3 -m bead_model.bench
 #   pytest    the watchdog tripping and the LBM hard cases on cuda:0 (pytest -k cuda)
 #   study     the accuracy study's resolution series (scripts/gpu_study.sh)
 #   peers     lbib, lbmpy 2.1.1 and XLB 0.3.1 side by side (scripts/peers/run_peers.sh; needs the wheels
@@ -36,6 +37,8 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
               grep -v "^Module \|^Warp " "$OUT/campaign_$c.log" | tail -25
               tar czf "$OUT/campaign_$c.tgz" $(find "out/$c" -maxdepth 4 \( -name "*.csv" -o -name "*.png" \
                 -o -name "campaign.h5" -o -name "comparison.h5" -o -name "*.json" \) 2>/dev/null) ;;
+    bead)     timeout "$(cap 60)" python3 -m bead_model.bench --device cuda:0 --out "$OUT/bead_cuda.md" \
+                > "$OUT/bead.log" 2>&1; echo "rc=$?"; grep "|" "$OUT/bead_cuda.md" 2>/dev/null | tail -12 ;;
     pytest)   timeout "$(cap 120)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_watchdog.py \
                 tests/test_hard_cases.py 2>&1 | tail -6 | tee "$OUT/pytest_cuda.txt" ;;
     study)    GPU_STUDY_SECONDS=$(cap 300) bash scripts/gpu_study.sh ;;
