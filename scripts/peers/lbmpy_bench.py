@@ -24,9 +24,7 @@ device, so that the timed kernel is known to compute a viscous flow.
 
 The benchmark runs in a child process; this process stops it after ``--seconds`` and writes a row
 with the reason for every case that did not finish (time limit, crash, import error), so the table
-always comes out. Rows are printed and written to ``--out`` (markdown) as they come. That
-supervision, the table, the timing loop, the shear-wave check's arithmetic and the shared options
-live in scripts/peers/peerbench.py (shared with xlb_bench.py); this file holds what is lbmpy's.
+always comes out. Rows are printed and written to ``--out`` (markdown) as they come.
 
     python3 scripts/peers/lbmpy_bench.py --device cpu --shapes 32x32x32 --out /tmp/lbmpy_cpu.md
     python3 scripts/peers/lbmpy_bench.py --device cuda:0 --shapes 256x256x256 120x100x100 --out $OUT/lbmpy.md

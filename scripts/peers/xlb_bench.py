@@ -32,9 +32,7 @@ stores, lbib's count; XLB's kernel also reads a uint8 boundary id and 19 bytes o
 cell). A shear-wave check (32^3, decay rate against nu k^2, mass) runs first on the same device.
 
 The benchmark runs in a child process; this process stops it after ``--seconds`` and writes a row
-with the exact reason for every case that did not finish (import error, time limit, crash). That
-supervision, the table, the timing loop, the shear-wave check's arithmetic and the shared options
-live in scripts/peers/peerbench.py (shared with lbmpy_bench.py); this file holds what is XLB's.
+with the exact reason for every case that did not finish (import error, time limit, crash).
 
     python3 scripts/peers/xlb_bench.py --device cpu --shapes 32x32x32 --out /tmp/xlb_cpu.md
     python3 scripts/peers/xlb_bench.py --device cuda:0 --shapes 256x256x256 120x100x100 --out $OUT/xlb.md
