@@ -42,13 +42,19 @@ def _volume_sum_kernel(x: wp.array(dtype=Any), tris: wp.array(dtype=wp.vec3i), o
     wp.atomic_add(grad, tri[2], g2)
 
 
+@wp.func
+def constraint_scale(k_over_q0: Any, q: wp.float64, q0: wp.float64, denominator: Any):
+    """The factor of a global constraint's accumulated gradient: E = k (Q - Q0)^2 / (2 Q0) gives
+    F_v = -(k/Q0)(Q - Q0) dQ/dx_v with dQ/dx_v = grad_v / denominator (6 for the volume, 2 for the
+    area), so F_v = grad_v * constraint_scale (in the precision of ``k_over_q0``)."""
+    return -k_over_q0 * type(k_over_q0)(q - q0) / denominator
+
+
 @wp.kernel
 def _constraint_force_kernel(grad: wp.array(dtype=Any), q: wp.array(dtype=wp.float64), k_over_q0: Any,
                              q0: wp.float64, denominator: Any, f: wp.array(dtype=Any)):
     v = wp.tid()
-    # E = k (Q - Q0)^2 / (2 Q0);  F_v = -(k/Q0)(Q - Q0) dQ/dx_v,  dQ/dx_v = grad_v / denominator
-    s = -k_over_q0 * type(k_over_q0)(q[0] - q0) / denominator
-    f[v] = f[v] + grad[v] * s
+    f[v] = f[v] + grad[v] * constraint_scale(k_over_q0, q[0], q0, denominator)
     grad[v] = grad.dtype()  # zero for the next call
 
 

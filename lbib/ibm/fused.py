@@ -52,7 +52,7 @@ from typing import Any
 import warp as wp
 
 from bead_model.particles.bending import dihedral_hinge_forces
-from bead_model.particles.conservation import area_triangle, volume_triangle
+from bead_model.particles.conservation import area_triangle, constraint_scale, volume_triangle
 from bead_model.particles.membrane import neo_hookean_triangle_forces
 
 from .delta import KERNEL_WIDTHS, axis_stencil, wrap_index
@@ -311,13 +311,10 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool):
             ia = t - v * width
             fv = acc[v]
             if wp.static(vol):
-                # bead_model.particles.conservation._constraint_force_kernel (volume)
-                s = -kv_over_v0 * type(kv_over_v0)(sums[0] - v0) / type(kv_over_v0)(6.0)
-                fv = fv + gvol[v] * s
+                # bead_model.particles.conservation._constraint_force_kernel (volume, then area)
+                fv = fv + gvol[v] * constraint_scale(kv_over_v0, sums[0], v0, type(kv_over_v0)(6.0))
             if wp.static(area):
-                # the same for the area
-                sa = -ka_over_a0 * type(ka_over_a0)(sums[1] - a0) / type(ka_over_a0)(2.0)
-                fv = fv + garea[v] * sa
+                fv = fv + garea[v] * constraint_scale(ka_over_a0, sums[1], a0, type(ka_over_a0)(2.0))
             if wp.static(ext):
                 fv = fv + f_each
             if ia == 0:
