@@ -6,24 +6,18 @@ import numpy as np
 import pytest
 import warp as wp
 
+from mobility_fixtures import kernel_velocities
+
 from bead_model.mobility import Blake, Oseen, Wall, channel_walls, lower_wall, upper_wall
 
 A = 0.5
 ETA = 1.3  # not 1, so that a missing eta would show
 
 
-def _kernel_velocities(mob, p, F, device, vec=wp.vec3d):
-    x = wp.array(p, dtype=vec, device=device)
-    f = wp.array(F, dtype=vec, device=device)
-    out = wp.empty(len(p), dtype=vec, device=device)
-    mob.velocities(x, f, out)
-    return out.numpy().astype(np.float64)
-
-
 def test_stokes_drag_one_bead(device):
     """A single bead in unbounded fluid moves with F / (6 pi eta a)."""
     F = np.array([[0.3, -1.0, 2.0]])
-    u = _kernel_velocities(Oseen(A, ETA), np.array([[1.0, 2.0, 3.0]]), F, device)
+    u = kernel_velocities(Oseen(A, ETA), np.array([[1.0, 2.0, 3.0]]), F, device)
     np.testing.assert_allclose(u, F / (6 * math.pi * ETA * A), rtol=1e-14)
 
 
@@ -36,8 +30,8 @@ def test_oseen_pair_sedimentation(device, r):
     F = np.array([[0.0, -0.7, 0.0], [0.0, -0.7, 0.0]])
     above = np.array([[1.0, 0.0, 0.0], [1.0, r, 0.0]])
     side = np.array([[1.0, 0.0, 0.0], [1.0 + r, 0.0, 0.0]])
-    u_par = _kernel_velocities(mob, above, F, device)
-    u_perp = _kernel_velocities(mob, side, F, device)
+    u_par = kernel_velocities(mob, above, F, device)
+    u_perp = kernel_velocities(mob, side, F, device)
     mu0 = 1 / (6 * math.pi * ETA * A)
     np.testing.assert_allclose(u_par, F * (mu0 + 1 / (4 * math.pi * ETA * r)), rtol=1e-13, atol=1e-16)
     np.testing.assert_allclose(u_perp, F * (mu0 + 1 / (8 * math.pi * ETA * r)), rtol=1e-13, atol=1e-16)
@@ -70,13 +64,13 @@ def test_kernel_matches_dense(device, name):
     p = _random_beads(rng, 23, 5.0)
     F = rng.normal(size=p.shape)
     ref = (mob.dense(p) @ F.ravel()).reshape(-1, 3)
-    u = _kernel_velocities(mob, p, F, device)
+    u = kernel_velocities(mob, p, F, device)
     np.testing.assert_allclose(u, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
-    u32 = _kernel_velocities(mob, p, F, device, vec=wp.vec3f)
+    u32 = kernel_velocities(mob, p, F, device, vec=wp.vec3f)
     np.testing.assert_allclose(u32, ref, rtol=0, atol=2e-5 * np.abs(ref).max())
     # the source sum shared by 5 threads per target (atomic adds; the GPU default path)
     mob.split = 5
-    u_split = _kernel_velocities(mob, p, F, device)
+    u_split = kernel_velocities(mob, p, F, device)
     np.testing.assert_allclose(u_split, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
 
 
@@ -204,7 +198,7 @@ def test_unbounded_touches_no_wall_code(monkeypatch):
     monkeypatch.setattr(mm, "eval_blake_velocities", boom)
     monkeypatch.setattr(mm.Blake, "wall_arrays", boom)
     p = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
-    u = _kernel_velocities(Oseen(A, ETA), p, np.ones((2, 3)), "cpu")
+    u = kernel_velocities(Oseen(A, ETA), p, np.ones((2, 3)), "cpu")
     assert np.all(np.isfinite(u))
 
 

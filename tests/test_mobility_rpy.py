@@ -9,19 +9,13 @@ import numpy as np
 import pytest
 import warp as wp
 
+from mobility_fixtures import kernel_velocities
+
 from bead_model.mobility import (MOBILITIES, RPY, Blake, Oseen, RPYWall, Wall, channel_walls, lower_wall,
                                  make_mobility, upper_wall)
 
 A = 0.4
 ETA = 1.3  # not 1, so that a missing eta would show
-
-
-def _kernel_velocities(mob, p, F, device, vec=wp.vec3d):
-    x = wp.array(p, dtype=vec, device=device)
-    f = wp.array(F, dtype=vec, device=device)
-    out = wp.empty(len(p), dtype=vec, device=device)
-    mob.velocities(x, f, out)
-    return out.numpy().astype(np.float64)
 
 
 def _pair(mob, r):
@@ -47,7 +41,7 @@ def test_rpy_self_mobility(device):
     """One bead: u = F / (6 pi eta a), kernel and dense (the r -> 0 value of the overlap branch)."""
     F = np.array([[0.3, -1.0, 2.0]])
     mob = RPY(A, ETA)
-    u = _kernel_velocities(mob, np.array([[1.0, 2.0, 3.0]]), F, device)
+    u = kernel_velocities(mob, np.array([[1.0, 2.0, 3.0]]), F, device)
     np.testing.assert_allclose(u, F / (6 * math.pi * ETA * A), rtol=1e-14)
     np.testing.assert_allclose(mob.dense(np.zeros((1, 3))), np.eye(3) / (6 * math.pi * ETA * A), rtol=1e-15)
     # two coincident beads: each moves as if it carried both forces
@@ -152,7 +146,7 @@ def test_rpy_wall_self_mobility_series(device, wall):
         for k in range(3):
             F = np.zeros((1, 3))
             F[0, k] = 1.0
-            u = _kernel_velocities(mob, p, F, device)[0] / mu0
+            u = kernel_velocities(mob, p, F, device)[0] / mu0
             np.testing.assert_allclose(u[k], [nor, par, par][k], rtol=1e-13)
         blake = Blake(A, ETA, wall).dense(p) / mu0
         np.testing.assert_allclose(blake[1, 1], 1 - 9 / 16 * xi, rtol=1e-13)
@@ -284,12 +278,12 @@ def test_rpy_kernel_matches_dense(device, name):
     p = _beads_in_channel(rng, 23, 5.0, A)
     F = rng.normal(size=p.shape)
     ref = (mob.dense(p) @ F.ravel()).reshape(-1, 3)
-    u = _kernel_velocities(mob, p, F, device)
+    u = kernel_velocities(mob, p, F, device)
     np.testing.assert_allclose(u, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
-    u32 = _kernel_velocities(mob, p, F, device, vec=wp.vec3f)
+    u32 = kernel_velocities(mob, p, F, device, vec=wp.vec3f)
     np.testing.assert_allclose(u32, ref, rtol=0, atol=2e-5 * np.abs(ref).max())
     mob.split = 5
-    np.testing.assert_allclose(_kernel_velocities(mob, p, F, device), ref, rtol=0, atol=1e-13 * np.abs(ref).max())
+    np.testing.assert_allclose(kernel_velocities(mob, p, F, device), ref, rtol=0, atol=1e-13 * np.abs(ref).max())
 
 
 # --------------------------------------------------------------------------------------------
