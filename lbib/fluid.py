@@ -44,7 +44,8 @@ import numpy as np
 import warp as wp
 
 from .collision import get_collision
-from .lattice import CX, CY, CZ, MIRROR_X, OPP, Q, W, W_DEN, C, density_shift, equilibrium, momentum
+from .lattice import (CX, CY, CZ, MIRROR_X, OPP, Q, W, W_DEN, C, density_shift, equilibrium, half_force_momentum,
+                      momentum)
 from .storage import BYTES_PER_POPULATION, get_storage
 
 MAX_LATTICE_SPEED = 0.1
@@ -469,7 +470,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
 
 
 @functools.lru_cache(maxsize=None)
-def _macroscopic_kernel(forcing: bool, has_field: bool, storage: str = "native"):
+def _macroscopic_kernel(forcing: bool, storage: str = "native"):
     """rho, u from stored post-collision populations: u = (sum c f* - F/2) / rho (in the arithmetic
     precision, the type of ``g``; populations loaded through the ``storage`` format)."""
     load = get_storage(storage).load
@@ -488,10 +489,7 @@ def _macroscopic_kernel(forcing: bool, has_field: bool, storage: str = "native")
         rho = type(g[0])(1.0) + density_shift(fl)
         mom = momentum(fl)
         if wp.static(forcing):
-            F = g
-            if wp.static(has_field):
-                F = F + force[c]
-            mom = mom - type(g[0])(0.5) * F
+            mom = half_force_momentum(mom, g, force, c)
         rho_out[c] = rho
         u_out[c] = mom / rho
 
@@ -697,7 +695,7 @@ def eval_macroscopic(model: FluidModel, state: FluidState) -> None:
     if model.ncell == 0:
         return
     _ensure_macro_arrays(model, state)
-    kernel = _macroscopic_kernel(model.forcing, model.force_field, model.storage)
+    kernel = _macroscopic_kernel(model.forcing, model.storage)
     force = state.force if model.force_field else _empty_vec(model)
     wp.launch(
         kernel,

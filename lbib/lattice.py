@@ -137,6 +137,18 @@ def momentum(fl: Any):
 
 
 @wp.func
+def half_force_momentum(mom: Any, g: Any, force: wp.array(dtype=Any), c: int):
+    """``mom - F/2`` with ``F = g + force[c]`` (``force`` empty: ``F = g``): the momentum of the
+    half-force corrected velocity ``u = (sum_q c_q f*_q - F/2) / rho`` of a cell's post-collision
+    populations (Guo forcing; ``mom`` from :func:`momentum`, ``g`` the body force, ``force`` the
+    per-node force field, ``c`` the cell). Lattice units."""
+    F = g
+    if force.shape[0] > 0:
+        F = F + force[c]
+    return mom - type(g[0])(0.5) * F
+
+
+@wp.func
 def equilibrium(drho: Any, u: Any):
     """Shifted second-order equilibrium f_q^eq(rho, u) - w_q, rho = 1 + drho (vec19 of the
     precision of ``drho``):

@@ -24,7 +24,7 @@ one copy), see :data:`FLUID_COLUMNS`:
 The kernel is generic over the arithmetic dtype (float32/float64), loads the populations through the
 model's storage format (:mod:`lbib.storage`: native, or float16, where a NaN stays a NaN and an
 overflow is stored as an infinity), accumulates in float64, and is built per static configuration
-(forcing, force field, storage). Lattice units.
+(forcing, storage; the force field is read when one is passed). Lattice units.
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ import warp as wp
 from bead_model.particles.watchdog import MAX, SUM, watch_threads
 
 from .ibm.fused import MARGIN
-from .lattice import density_shift, momentum
+from .lattice import density_shift, half_force_momentum, momentum
 from .storage import get_storage
 
 FLUID_COLUMNS = (("nonfinite_cells", SUM), ("speed2_max", MAX), ("box_overflow", MAX), ("box_excess", MAX),
@@ -45,7 +45,7 @@ FLUID_COLUMNS = (("nonfinite_cells", SUM), ("speed2_max", MAX), ("box_overflow",
 
 
 @functools.lru_cache(maxsize=None)
-def _fluid_watch_kernel(forcing: bool, has_field: bool, storage: str = "native"):
+def _fluid_watch_kernel(forcing: bool, storage: str = "native"):
     load = get_storage(storage).load
 
     def fluid_watch(f: wp.array2d(dtype=Any), force: wp.array(dtype=Any), g: Any, ncell: int, nthreads: int,
@@ -66,10 +66,7 @@ def _fluid_watch_kernel(forcing: bool, has_field: bool, storage: str = "native")
             drho = density_shift(fl)
             mom = momentum(fl)
             if wp.static(forcing):
-                F = g
-                if wp.static(has_field):
-                    F = F + force[c]
-                mom = mom - type(g[0])(0.5) * F
+                mom = half_force_momentum(mom, g, force, c)
             m = wp.vec3d(mom)
             rho = wp.float64(1.0) + wp.float64(drho)
             if wp.isfinite(rho) and wp.isfinite(m):
@@ -110,7 +107,7 @@ def eval_fluid_watch(model, state, values: wp.array, col: int, bbox: wp.array | 
     n = watch_threads(model.ncell, d)
     empty = wp.zeros(0, dtype=wp.int32, device=d)
     force = state.force if model.force_field else wp.zeros(0, dtype=model.vec3, device=d)
-    wp.launch(_fluid_watch_kernel(model.forcing, model.force_field, model.storage), dim=n,
+    wp.launch(_fluid_watch_kernel(model.forcing, model.storage), dim=n,
               inputs=[state.f, force, model.vec3(*model.body_force), model.ncell, n,
                       bbox if bbox is not None and box is not None else empty,
                       overflow if overflow is not None else empty,
