@@ -14,7 +14,8 @@ Every run measures, on the same device and in the same process:
   this means, and its fraction of the measured copy bandwidth (the roofline of a memory-bound
   kernel);
 - optionally (``--variants``) the same cases for several launch configurations of the kernel
-  (threads per block, Warp's lean launch or its grid-stride loop);
+  (threads per block, Warp's lean launch or its grid-stride loop, and on CUDA the grid-stride loop
+  on a persistent grid of ``max_blocks`` = 4 and 8 blocks per SM);
 - the coupled LBM + IBM step of the comparison scene (``--coupled``, default on CUDA): a 642-vertex
   capsule (neo-Hookean, bending, volume; 4-point kernel) in the BGK float32 Poiseuille channel
   120x100x100 with F_g on the surface or on the enclosed nodes, as microseconds per step (median
@@ -37,12 +38,15 @@ import time
 import numpy as np
 import warp as wp
 
-from .fluid import PRECISIONS, FluidModel, FluidSolver, precision_options
+from .fluid import MAX_BLOCKS_LIMIT, PRECISIONS, FluidModel, FluidSolver, precision_options
 
 DEFAULT_PRECISIONS = ("float32", "float64", "float16")
 """Precisions the fluid benchmark times by default ("float16": float16 storage, float32 arithmetic)."""
 COMPARISON_SHAPE = (120, 100, 100)
 """Lattice of the comparison scenes (scenes/fig7_lbm_capsule_*.toml)."""
+PERSISTENT_BLOCKS_PER_SM = (4, 8)
+"""``--variants`` on CUDA: grid-stride launches capped at ``max_blocks`` = k * (number of SMs) for
+these k (a persistent grid, without the tail of a last partial wave of blocks)."""
 
 
 def device_name(device) -> str:
@@ -62,6 +66,12 @@ def device_name(device) -> str:
 
 def _sync(device) -> None:
     wp.synchronize_device(device)
+
+
+def _sm_count(device) -> int:
+    """Number of streaming multiprocessors of a CUDA device (0 on the CPU)."""
+    dev = wp.get_device(device)
+    return int(getattr(dev, "sm_count", 0) or 0) if dev.is_cuda else 0
 
 
 class _Timer:
@@ -177,7 +187,7 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
                         collision: str = "trt", target_seconds: float = 1.0, copy_bandwidth: float | None = None,
                         block_dim: int = 256, shapes=(), lean: bool = True, min_blocks: int | None = None,
                         repeats: int | None = None, force_field: bool = False,
-                        graph_pairs: int = GRAPH_PAIRS) -> list[dict]:
+                        graph_pairs: int = GRAPH_PAIRS, max_blocks: int | None = None) -> list[dict]:
     """Benchmark the fluid step on Poiseuille channels (walls at x = +-nx/2, body force along y).
 
     Args:
@@ -190,14 +200,16 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
             ``target_seconds / repeats``.
         collision: "trt" or "bgk".
         copy_bandwidth: bytes/s to compare with; None measures it first (same run, same device).
-        block_dim, lean, min_blocks: launch configuration (see :class:`lbib.fluid.FluidSolver`).
+        block_dim, lean, min_blocks, max_blocks: launch configuration (see
+            :class:`lbib.fluid.FluidSolver`); ``max_blocks`` (CUDA blocks of ``block_dim`` threads,
+            None = one thread per node) needs ``lean=False``.
         repeats: timed repeats, the median is reported (default 5 on CUDA, 1 on CPU).
         force_field: with a (zero) dense per-node force field (+12 B per cell in float32).
         graph_pairs: pairs of steps per captured graph on CUDA (with calibrated ``steps``).
 
     Returns:
         One dict per (lattice, precision) with keys: device, n (nx), shape, label, cells,
-        precision, collision, block_dim, lean, min_blocks, steps, repeats, seconds (median per
+        precision, collision, block_dim, lean, min_blocks, max_blocks, steps, repeats, seconds (median per
         repeat), mlups, bytes_per_cell (per step: 19 reads + 19 writes of a stored population:
         152, 304 or 76 B), bandwidth_GBs (effective,
         1e9 B/s), copy_bandwidth_GBs, roofline_fraction (effective / copy bandwidth).
@@ -216,7 +228,7 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
                 raise ValueError(f"precisions must be among {sorted(PRECISIONS)}, got {prec!r}")
             model = FluidModel(*shape, 0.8, collision=collision, walls="two", body_force=(0.0, 1e-6, 0.0),
                                force_field=force_field, device=str(dev), **precision_options(prec))
-            solver = FluidSolver(model, block_dim=block_dim, lean=lean, min_blocks=min_blocks)
+            solver = FluidSolver(model, block_dim=block_dim, lean=lean, min_blocks=min_blocks, max_blocks=max_blocks)
             a, b = solver.state_pair()
             k = int(graph_pairs) if steps is None and dev.is_cuda else 1
             pair = _step_pair(solver, a, b, dev.is_cuda, k)
@@ -232,7 +244,8 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
             rows.append(
                 dict(device=name, n=shape[0], shape=shape, label=_shape_label(shape), cells=model.ncell,
                      precision=prec, collision=collision, block_dim=block_dim, lean=bool(lean),
-                     min_blocks=min_blocks, steps=nsteps, repeats=repeats, seconds=seconds, mlups=mlups,
+                     min_blocks=min_blocks, max_blocks=max_blocks, steps=nsteps, repeats=repeats, seconds=seconds,
+                     mlups=mlups,
                      bytes_per_cell=bytes_per_cell, bandwidth_GBs=bandwidth / 1e9,
                      copy_bandwidth_GBs=copy_bandwidth / 1e9, roofline_fraction=bandwidth / copy_bandwidth,
                      us_per_step=seconds / nsteps * 1e6, steps_per_graph=2 * k if dev.is_cuda else 0)
@@ -248,7 +261,9 @@ def format_table(rows: list[dict]) -> str:
     head += "|---|---:|---|---|---|---:|---:|---:|---:|---:|---:|\n"
     lines = []
     for r in rows:
-        launch = f"{r.get('block_dim', 256)}{' lean' if r.get('lean', False) else ''}"
+        launch = f"{r.get('block_dim', 256)} {'lean' if r.get('lean', False) else 'grid-stride'}"
+        if r.get("max_blocks"):
+            launch += f" x{r['max_blocks']} blocks"
         if r.get("steps_per_graph") and r["steps_per_graph"] != 2 * GRAPH_PAIRS:
             launch += f", {r['steps_per_graph']} steps/graph"
         if r.get("min_blocks"):
@@ -409,7 +424,8 @@ def _parse_shape(text: str) -> tuple[int, int, int]:
 
 def main(argv=None) -> int:
     """Command line: ``python -m lbib.bench [--device D] [--sizes 256] [--shapes 120x100x100]
-    [--precisions float32 float64 float16] [--steps N] [--variants] [--coupled|--no-coupled] [--out PATH]``;
+    [--precisions float32 float64 float16] [--steps N] [--grid-stride] [--max-blocks N] [--variants]
+    [--coupled|--no-coupled] [--out PATH]``;
     prints the tables and writes them to docs/bench/fluid_<device>.md."""
     p = argparse.ArgumentParser(prog="python -m lbib.bench", description=__doc__.split("\n")[0])
     p.add_argument("--device", default="cpu")
@@ -424,8 +440,12 @@ def main(argv=None) -> int:
     p.add_argument("--collision", default="trt", choices=["trt", "bgk"])
     p.add_argument("--block-dim", type=int, default=256, help="CUDA threads per block of the step")
     p.add_argument("--grid-stride", action="store_true", help="Warp's grid-stride launch instead of the lean one")
+    p.add_argument("--max-blocks", type=int, default=None, metavar="N",
+                   help="cap the step's launch at N CUDA blocks (a persistent grid; implies --grid-stride; "
+                        "ignored by Warp on the cpu)")
     p.add_argument("--variants", action="store_true",
-                   help="also time block sizes 128/512 and the grid-stride launch (for each precision)")
+                   help="also time block sizes 128/512, the grid-stride launch and (on cuda) the grid-stride "
+                        "launch on 4 and 8 blocks per SM (for each precision)")
     p.add_argument("--coupled", dest="coupled", action="store_true", default=None,
                    help="time the coupled IBM step of the comparison scene (default on cuda)")
     p.add_argument("--no-coupled", dest="coupled", action="store_false")
@@ -448,21 +468,29 @@ def main(argv=None) -> int:
     for s in shapes:
         if s[0] < 2 or s[0] % 2 or min(s) < 1:
             p.error(f"--shapes: nx must be even and >= 2, got {s}")
+    if args.max_blocks is not None and not 1 <= args.max_blocks <= MAX_BLOCKS_LIMIT:
+        p.error(f"--max-blocks: must be an int in [1, 2**31 - 1], got {args.max_blocks}")
+    if args.block_dim < 32 or args.block_dim > 1024 or args.block_dim % 32:
+        p.error(f"--block-dim: must be a multiple of 32 in [32, 1024], got {args.block_dim}")
     coupled = dev.is_cuda if args.coupled is None else args.coupled
     target = 0.2 if args.quick else 1.0
     t_start = time.time()
     copy_bw = measure_copy_bandwidth(dev)
-    lean = not args.grid_stride
+    lean = not args.grid_stride and args.max_blocks is None
     rows = run_fluid_benchmark(dev, sizes, args.precisions, args.steps, collision=args.collision, copy_bandwidth=copy_bw,
                                block_dim=args.block_dim, target_seconds=target, shapes=shapes, lean=lean,
-                               repeats=args.repeats)
+                               repeats=args.repeats, max_blocks=args.max_blocks)
     if args.variants:
-        for bd, ln, gp in ((128, True, GRAPH_PAIRS), (512, True, GRAPH_PAIRS), (256, False, GRAPH_PAIRS), (256, True, 1)):
-            if (bd, ln, gp) == (args.block_dim, lean, GRAPH_PAIRS):
+        variants = [(128, True, GRAPH_PAIRS, None), (512, True, GRAPH_PAIRS, None), (256, False, GRAPH_PAIRS, None),
+                    (256, True, 1, None)]
+        variants += [(256, False, GRAPH_PAIRS, k * n_sm) for k in PERSISTENT_BLOCKS_PER_SM
+                     for n_sm in [_sm_count(dev)] if n_sm > 0]
+        for bd, ln, gp, mb in variants:
+            if (bd, ln, gp, mb) == (args.block_dim, lean, GRAPH_PAIRS, args.max_blocks):
                 continue
             rows += run_fluid_benchmark(dev, sizes, args.precisions, args.steps, collision=args.collision,
                                         copy_bandwidth=copy_bw, block_dim=bd, target_seconds=target, shapes=shapes,
-                                        lean=ln, repeats=args.repeats, graph_pairs=gp)
+                                        lean=ln, repeats=args.repeats, graph_pairs=gp, max_blocks=mb)
     table = format_table(rows)
     name = device_name(dev)
     cmd = "python -m lbib.bench " + " ".join(argv if argv is not None else __import__("sys").argv[1:])

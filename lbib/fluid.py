@@ -567,6 +567,31 @@ def _launch_bounds(model: FluidModel, block_dim: int, min_blocks: int | None):
     return None if not min_blocks else (int(block_dim), int(min_blocks))
 
 
+MAX_BLOCKS_LIMIT = 2**31 - 1
+"""Largest ``max_blocks`` (Warp passes it to its CUDA launcher as a C int)."""
+
+
+def check_max_blocks(max_blocks: int | None, lean: bool) -> int:
+    """Validate the ``max_blocks`` launch knob and return the value for ``wp.launch`` (0 = no cap).
+
+    ``max_blocks``: None (one thread per node, as many blocks as the lattice needs) or an int in
+    [1, 2**31 - 1], the cap on the number of CUDA blocks of the stream-collide launch (a persistent
+    grid: each thread then loops over ceil(ncell / (max_blocks * block_dim)) nodes). It needs the
+    grid-stride form of the kernel (``lean=False``): the lean kernel has no loop, a capped grid
+    would leave nodes unvisited, so ``lean=True`` with a ``max_blocks`` raises ValueError (Warp itself
+    raises RuntimeError there on CUDA only and ignores ``max_blocks`` on the CPU)."""
+    if max_blocks is None:
+        return 0
+    if isinstance(max_blocks, bool) or not isinstance(max_blocks, (int, np.integer)) \
+            or not 1 <= int(max_blocks) <= MAX_BLOCKS_LIMIT:
+        raise ValueError(f"max_blocks must be None or an int in [1, 2**31 - 1] (CUDA blocks of the "
+                         f"stream-collide launch), got max_blocks={max_blocks!r}")
+    if lean:
+        raise ValueError(f"max_blocks={max_blocks!r} needs the grid-stride kernel (lean=False): the lean kernel "
+                         f"has one thread per node and no loop, a capped grid would skip nodes")
+    return int(max_blocks)
+
+
 def eval_stream_collide(
     model: FluidModel,
     state_in: FluidState,
@@ -576,14 +601,20 @@ def eval_stream_collide(
     block_dim: int = 256,
     min_blocks: int | None = None,
     lean: bool = False,
+    max_blocks: int | None = None,
 ):
     """One fused pull stream-collide step from ``state_in.f`` to ``state_out.f`` (and, with
     ``write_macro``, rho and u of the collided populations into ``state_out.rho``/``state_out.u``).
 
     With ``record_cmd`` nothing runs and the recorded ``wp.Launch`` is returned for fast replay
-    (the generic-overload resolution of ``wp.launch`` costs far more than a small lattice step).
+    (the generic-overload resolution of ``wp.launch`` costs far more than a small lattice step;
+    the recorded launch keeps ``max_blocks``).
     ``min_blocks``: CUDA launch bounds (blocks of ``block_dim`` per SM the compiler must fit, which
-    caps the registers per thread), or None for the compiler's choice."""
+    caps the registers per thread), or None for the compiler's choice. ``max_blocks``: cap on the
+    number of CUDA blocks (of ``block_dim`` threads) of the launch, each thread looping over
+    several nodes; None for one thread per node; needs ``lean=False`` (see
+    :func:`check_max_blocks`; ignored by Warp on the CPU)."""
+    mb = check_max_blocks(max_blocks, lean)
     if model.ncell == 0:
         return None
     T = model.dtype
@@ -618,6 +649,7 @@ def eval_stream_collide(
         device=model.device,
         record_cmd=record_cmd,
         block_dim=block_dim,
+        max_blocks=mb,
     )
 
 
@@ -636,10 +668,13 @@ def record_ibm_stream_collide(
     block_dim: int = 256,
     min_blocks: int | None = None,
     lean: bool = True,
+    max_blocks: int | None = None,
 ):
     """The recorded (``wp.Launch``) immersed-boundary stream-collide step (see
     :func:`_stream_collide_kernel`, ``ibm`` modes): force from the particle's box, the dense field
     ``state_in.force`` written with the force this step uses, u into the box-local ``u_box``.
+    ``block_dim``, ``min_blocks``, ``lean``, ``max_blocks``: the launch configuration, as in
+    :func:`eval_stream_collide` (``max_blocks`` needs ``lean=False``).
 
     Args:
         box_force, u_box: box-local (bx*by*bz,) vec3 arrays of the model precision, index
@@ -653,6 +688,7 @@ def record_ibm_stream_collide(
     """
     if not model.force_field:
         raise ValueError("record_ibm_stream_collide: the model has no force field")
+    mb = check_max_blocks(max_blocks, lean)
     T = model.dtype
     mode = IBM_BOX if interior is None else IBM_BOX_INTERIOR
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, False, mode,
@@ -686,6 +722,7 @@ def record_ibm_stream_collide(
         device=model.device,
         record_cmd=True,
         block_dim=block_dim,
+        max_blocks=mb,
     )
 
 
@@ -736,13 +773,20 @@ class FluidSolver:
             s0, s1 = s1, s0
     """
 
-    def __init__(self, model: FluidModel, block_dim: int = 256, min_blocks: int | None = None, lean: bool = True):
+    def __init__(self, model: FluidModel, block_dim: int = 256, min_blocks: int | None = None, lean: bool = True,
+                 max_blocks: int | None = None):
         """Args: model; block_dim: CUDA threads per block of the stream-collide launch (a tuning knob);
         min_blocks: CUDA launch bounds, the number of such blocks per SM the compiler must fit (caps
         the registers per thread at 65536 / (block_dim * min_blocks)), or None (the compiler's
         choice); lean: one thread per node, no grid-stride loop (on sm_90 the float32 TRT kernel
         then needs 56 registers instead of 80, float64 122 instead of 158; False restores Warp's
-        default grid-stride launch). CPU runs are unaffected by all three."""
+        default grid-stride launch); max_blocks: with lean=False, the cap on the number of CUDA
+        blocks of block_dim threads of the launch (a persistent grid, e.g. a small multiple of the
+        device's SM count: each thread loops over ceil(ncell / (max_blocks * block_dim)) nodes,
+        which removes the tail of a last partial wave), or None (one thread per node); giving it
+        with lean=True raises ValueError. The IBM's fused step (:mod:`lbib.ibm.fused`) reads these
+        attributes for its stream-collide launch. CPU runs are unaffected by all four (Warp ignores
+        max_blocks there; the grid-stride and lean kernels give bitwise the same populations)."""
         if not isinstance(model, FluidModel):
             raise ValueError(f"model must be a FluidModel, got model={model!r}")
         if isinstance(block_dim, bool) or not isinstance(block_dim, int) or not 32 <= block_dim <= 1024 or block_dim % 32:
@@ -751,10 +795,12 @@ class FluidSolver:
                                        or not 1 <= min_blocks <= 32 or min_blocks * block_dim > 2048):
             raise ValueError(f"min_blocks must be None or an int >= 1 with min_blocks * block_dim <= 2048, "
                              f"got min_blocks={min_blocks!r}")
+        check_max_blocks(max_blocks, bool(lean))
         self.model = model
         self.block_dim = block_dim
         self.min_blocks = min_blocks
         self.lean = bool(lean)
+        self.max_blocks = None if max_blocks is None else int(max_blocks)
         self._launches: dict[tuple, Any] = {}  # recorded stream-collide launches per array set
 
     def state_pair(self) -> tuple[FluidState, FluidState]:
@@ -794,7 +840,7 @@ class FluidSolver:
                 self._launches.clear()
             cmd = eval_stream_collide(
                 self.model, state_in, state_out, write_macro=macroscopic, record_cmd=True, block_dim=self.block_dim,
-                min_blocks=self.min_blocks, lean=self.lean,
+                min_blocks=self.min_blocks, lean=self.lean, max_blocks=self.max_blocks,
             )
             self._launches[key] = cmd
         if cmd is not None:

@@ -1,0 +1,153 @@
+"""Launch configurations of the stream-collide kernel (``FluidSolver`` knobs block_dim, min_blocks,
+lean, max_blocks) change how the work is spread over the device, never the result.
+
+``max_blocks`` caps the number of CUDA blocks of the grid-stride launch (a persistent grid, each
+thread looping over several nodes); Warp ignores it on the CPU (the recorded ``wp.Launch`` keeps
+max_blocks = 0 there and every node is one task), so on the CPU these tests check the grid-stride
+kernel against the lean one and the knob plumbing; under the device tool (cuda:0) they check the
+capped grid itself: 3 blocks of 32 threads for 960 nodes, 10 nodes per thread.
+"""
+import numpy as np
+import pytest
+import warp as wp
+
+from lbib import bench, flows
+from lbib.fluid import FluidSolver, check_max_blocks, eval_stream_collide, record_ibm_stream_collide
+
+SHAPE = (12, 10, 8)  # walls at x = +-6
+STEPS = 4
+
+
+def channel(device, **kwargs):
+    """Poiseuille channel 12x10x8 (TRT, float32, walls at x = +-6, body force along y)."""
+    return flows.poiseuille_model(SHAPE[0] // 2, 0.02, 0.8, ny=SHAPE[1], nz=SHAPE[2], collision="trt",
+                                  dtype=wp.float32, device=device, **kwargs)
+
+
+def perturbed_start(model, seed=1):
+    """Equilibrium at a random small velocity field (so every population and wall term matters)."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-0.01, 0.01, size=(model.nx, model.ny, model.nz, 3))
+
+
+def advance(solver, steps=STEPS):
+    """``steps`` steps from the perturbed start, the last one also writing rho and u; returns
+    (populations, rho, u) of the final state as numpy arrays."""
+    a, b = solver.state_pair()
+    solver.init_equilibrium(a, u=perturbed_start(solver.model))
+    for n in range(steps):
+        solver.step(a, b, macroscopic=n == steps - 1)
+        a, b = b, a
+    return a.f.numpy().copy(), a.rho.numpy().copy(), a.u.numpy().copy()
+
+
+def test_capped_grid_stride_matches_lean_bitwise(device):
+    """Grid-stride launch with max_blocks = 3 blocks of 32 threads (960 nodes: 10 per thread on
+    CUDA), the uncapped grid-stride launch and the lean launch give bitwise the same populations,
+    rho and u after 4 steps of the walled Poiseuille channel; the solver's recorded launch carries
+    the cap on CUDA (Warp drops it on the CPU)."""
+    model = channel(device)
+    lean = advance(FluidSolver(model, block_dim=32, lean=True))
+    capped_solver = FluidSolver(model, block_dim=32, lean=False, max_blocks=3)
+    capped = advance(capped_solver)
+    uncapped = advance(FluidSolver(model, block_dim=32, lean=False))
+    for x, y, z in zip(lean, capped, uncapped):
+        assert np.all(np.isfinite(x))
+        assert np.array_equal(x, y) and np.array_equal(x, z)
+    cmds = [c for c in capped_solver._launches.values() if c is not None]
+    assert cmds and all(c.max_blocks == (3 if wp.get_device(device).is_cuda else 0) for c in cmds)
+
+
+def ibm_step(model, a, b, lean, max_blocks, seed):
+    """One recorded IBM-mode step with a 3x3x3 box at the origin carrying a random force."""
+    dev = model.device
+    box = (3, 3, 3)
+    rng = np.random.default_rng(seed)
+    box_force = wp.array(rng.uniform(-1e-4, 1e-4, size=(27, 3)).astype(np.float32), dtype=wp.vec3f, device=dev)
+    u_box = wp.zeros(27, dtype=wp.vec3f, device=dev)
+    boxinfo = wp.zeros(3, dtype=wp.vec4i, device=dev)
+    cmd = record_ibm_stream_collide(model, a, b, box_force, u_box, boxinfo, box, counter=(0.0, 1e-6, 0.0),
+                                    block_dim=32, lean=lean, max_blocks=max_blocks)
+    cmd.launch()
+    return cmd, u_box.numpy()
+
+
+def test_ibm_recorded_launch_honours_max_blocks(device):
+    """The IBM-mode recorded launch (used by lbib.ibm.fused) with max_blocks = 3 on the grid-stride
+    kernel: bitwise the lean launch's populations, box velocities and dense force field; the
+    recorded wp.Launch keeps max_blocks on CUDA."""
+    model = channel(device, force_field=True)
+    results = []
+    for lean, mb in ((True, None), (False, 3)):
+        solver = FluidSolver(model)
+        a, b = solver.state_pair()
+        solver.init_equilibrium(a, u=perturbed_start(model))
+        u_boxes = []
+        for n in range(3):
+            cmd, u_box = ibm_step(model, a, b, lean, mb, seed=n)
+            u_boxes.append(u_box)
+            a, b = b, a
+        if mb is not None:
+            assert cmd.max_blocks == (3 if wp.get_device(device).is_cuda else 0)
+        results.append((a.f.numpy().copy(), a.force.numpy().copy(), np.array(u_boxes)))
+    for x, y in zip(*results):
+        assert np.all(np.isfinite(x)) and np.array_equal(x, y)
+
+
+@pytest.mark.parametrize("kwargs,key", [
+    (dict(max_blocks=0, lean=False), "max_blocks=0"),
+    (dict(max_blocks=-4, lean=False), "max_blocks=-4"),
+    (dict(max_blocks=2.5, lean=False), "max_blocks=2.5"),
+    (dict(max_blocks=True, lean=False), "max_blocks=True"),
+    (dict(max_blocks="8", lean=False), "max_blocks='8'"),
+    (dict(max_blocks=2**31, lean=False), f"max_blocks={2**31}"),
+    (dict(max_blocks=8), "max_blocks=8"),  # lean=True (the default): no loop, nodes would be skipped
+    (dict(max_blocks=8, lean=True), "max_blocks=8"),
+    (dict(block_dim=48), "block_dim=48"),
+    (dict(block_dim=2048), "block_dim=2048"),
+    (dict(min_blocks=0), "min_blocks=0"),
+    (dict(block_dim=1024, min_blocks=4), "min_blocks=4"),
+])
+def test_bad_launch_knobs_raise(kwargs, key):
+    model = channel("cpu")
+    with pytest.raises(ValueError, match=key.replace("(", r"\(").replace("*", r"\*")):
+        FluidSolver(model, **kwargs)
+
+
+def test_max_blocks_checked_by_the_launch_functions():
+    """eval_stream_collide and record_ibm_stream_collide refuse max_blocks with the lean kernel
+    (record_ibm_stream_collide's default) and bad values, before any launch; good values pass."""
+    model = channel("cpu", force_field=True)
+    a, b = FluidSolver(model).state_pair()
+    with pytest.raises(ValueError, match="max_blocks=5"):
+        eval_stream_collide(model, a, b, record_cmd=True, lean=True, max_blocks=5)
+    with pytest.raises(ValueError, match="max_blocks=0"):
+        eval_stream_collide(model, a, b, record_cmd=True, lean=False, max_blocks=0)
+    z = wp.zeros(27, dtype=wp.vec3f, device="cpu")
+    info = wp.zeros(3, dtype=wp.vec4i, device="cpu")
+    with pytest.raises(ValueError, match="max_blocks=5"):
+        record_ibm_stream_collide(model, a, b, z, z, info, (3, 3, 3), max_blocks=5)
+    assert check_max_blocks(None, True) == 0 and check_max_blocks(None, False) == 0
+    assert check_max_blocks(1056, False) == 1056 and check_max_blocks(np.int64(7), False) == 7
+
+
+def test_bench_max_blocks_row_and_cli(tmp_path):
+    """run_fluid_benchmark passes max_blocks to the solver and shows it in the launch column;
+    --max-blocks implies the grid-stride launch; bad values are argparse errors."""
+    (row,) = bench.run_fluid_benchmark("cpu", sizes=(8,), precisions=("float32",), steps=2, copy_bandwidth=1e9,
+                                       lean=False, max_blocks=5)
+    assert row["max_blocks"] == 5 and row["lean"] is False
+    assert "| 256 grid-stride x5 blocks |" in bench.format_table([row])
+    (row,) = bench.run_fluid_benchmark("cpu", sizes=(8,), precisions=("float32",), steps=2, copy_bandwidth=1e9)
+    assert row["max_blocks"] is None and "| 256 lean |" in bench.format_table([row])
+    with pytest.raises(ValueError, match="max_blocks=5"):
+        bench.run_fluid_benchmark("cpu", sizes=(8,), precisions=("float32",), steps=2, copy_bandwidth=1e9,
+                                  max_blocks=5)  # lean=True
+    out = tmp_path / "fluid.md"
+    assert bench.main(["--device", "cpu", "--sizes", "8", "--precisions", "float32", "--steps", "2",
+                       "--max-blocks", "7", "--no-coupled", "--out", str(out)]) == 0
+    assert "256 grid-stride x7 blocks" in out.read_text()
+    for bad in (["--max-blocks", "0"], ["--max-blocks", "-3"], ["--max-blocks", "x"], ["--block-dim", "100"]):
+        with pytest.raises(SystemExit) as exc:
+            bench.main(["--device", "cpu", "--sizes", "8", "--steps", "2", "--out", str(out)] + bad)
+        assert exc.value.code == 2
