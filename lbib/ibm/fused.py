@@ -112,6 +112,47 @@ def pick4(w: wp.vec4d, i: int):
 
 
 @wp.func
+def block_sum_add(out: wp.array(dtype=wp.float64), i: int, value: wp.float64, lane: int):
+    """``out[i] += sum of value over the thread block`` with one atomic per block (every thread of
+    the block must call it; ``lane`` = thread index in the block). Many threads adding to one
+    address serialise in the L2; a block reduction first cuts that to one atomic per block. On the
+    CPU a block is one thread, so the sum is the thread's own value and the order of the additions
+    is the serial one (the fused step stays bit for bit equal to the reference there)."""
+    s = wp.tile_sum(wp.tile(value))
+    if lane == 0:
+        wp.atomic_add(out, i, s[0])
+
+
+@wp.func
+def block_bbox_add(bbox: wp.array(dtype=wp.int32), p: wp.vec3d, valid: int, lane: int):
+    """:func:`bbox_add` of the node-index position ``p`` reduced over the thread block first (one
+    atomic min and max per axis and block; threads with ``valid == 0`` add nothing; every thread of
+    the block must call it)."""
+    for a in range(3):
+        s = wp.clamp(p[a], wp.float64(-1.0e9), wp.float64(1.0e9))
+        lo = int(wp.ceil(s))
+        hi = int(wp.floor(s))
+        if valid == 0:
+            lo = _SENT
+            hi = -_SENT
+        tlo = wp.tile_min(wp.tile(lo))
+        thi = wp.tile_max(wp.tile(hi))
+        if lane == 0:
+            wp.atomic_min(bbox, a, tlo[0])
+            wp.atomic_max(bbox, a + 3, thi[0])
+
+
+def block_dim_round(threads: int, device) -> int:
+    """Launch size for the block reductions: ``threads`` rounded up to whole blocks of
+    :data:`BLOCK` on CUDA (every thread of a block must reach a tile operation); unchanged on the
+    CPU, where a block is one thread. At least 1."""
+    threads = max(1, int(threads))
+    if wp.get_device(device).is_cuda:
+        return -(-threads // BLOCK) * BLOCK
+    return threads
+
+
+@wp.func
 def bbox_add(bbox: wp.array(dtype=wp.int32), p: wp.vec3d):
     """Reduce the node-index position ``p`` into the integer bounding box."""
     for a in range(3):
@@ -194,6 +235,9 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
         n_hinge: int,
     ):
         t = wp.tid()
+        lane = t % wp.block_dim()
+        dv = wp.float64(0.0)
+        da = wp.float64(0.0)
         if t == 0:
             for a in range(3):
                 bbox_out[a] = _SENT
@@ -221,7 +265,6 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
                 vp = acc.dtype(positions[0])
                 dv, g0, g1, g2 = volume_triangle(acc.dtype(positions[i0]) - vp, acc.dtype(positions[i1]) - vp,
                                                  acc.dtype(positions[i2]) - vp)
-                wp.atomic_add(sums, 0, dv)
                 wp.atomic_add(gvol, i0, g0)
                 wp.atomic_add(gvol, i1, g1)
                 wp.atomic_add(gvol, i2, g2)
@@ -229,7 +272,6 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
                 # _area_sum_kernel: A and 2 dA/dx
                 da, e0, e1, e2 = area_triangle(acc.dtype(positions[i0]), acc.dtype(positions[i1]),
                                                acc.dtype(positions[i2]))
-                wp.atomic_add(sums, 1, da)
                 wp.atomic_add(garea, i0, e0)
                 wp.atomic_add(garea, i1, e1)
                 wp.atomic_add(garea, i2, e2)
@@ -251,6 +293,11 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
                 wp.atomic_add(acc, hv[1], fj)
                 wp.atomic_add(acc, hv[2], fk)
                 wp.atomic_add(acc, hv[3], fl)
+        # V and A: one atomic per block instead of one per triangle on the same two addresses
+        if wp.static(vol):
+            block_sum_add(sums, 0, dv, lane)
+        if wp.static(area):
+            block_sum_add(sums, 1, da, lane)
 
     name = "ibm_prep" + "".join(s for s, on in (("_neo_hookean", neo), ("_dihedral", dih), ("_volume", vol),
                                                 ("_area", area), ("_interior_mark", interior)) if on)
@@ -261,10 +308,13 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
 # K2: per vertex (forces, spreading) and per node column of the box (inside flags)
 # ------------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
-def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool):
+def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, coop: bool = False):
     """K2 for the delta kernel ``kid`` and one set of terms: ``width`` threads per vertex (one per
-    x plane of its stencil; each evaluates the vertex force, the first one stores it), then one
-    thread per node column of the box."""
+    x plane of its stencil; each evaluates the vertex force, the first one stores it) in the first
+    ``vert_threads`` threads, then the node columns of the box: one thread per column (``coop``
+    False, the CPU form) or one block of :data:`BLOCK` threads per column (``coop`` True, CUDA: each
+    thread takes a contiguous run of the column, an exclusive block scan of the runs' crossing counts
+    gives each its starting parity; a serial walk of a 120-node column is a chain of dependent loads)."""
     width = KERNEL_WIDTHS[kid]
 
     def finish(
@@ -291,6 +341,7 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool):
         box: wp.vec3i,
         x_bounded: int,
         n_vert: int,
+        vert_threads: int,
     ):
         t = wp.tid()
         lo0 = box_lo(bbox_in, 0, n[0], box[0], x_bounded)
@@ -337,27 +388,56 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool):
                             wp.atomic_add(box_force, (lj * box[2] + lk) * box[0] + li,
                                           box_force.dtype(fd * (wab * wz[ic])))
         if wp.static(interior):
-            col = t - n_vert * width
-            if col >= 0 and col < box[1] * box[2]:
-                # lbib.ibm.inside._parity_kernel, loads in chunks of 8
-                run = int(0)
-                n_in = int(0)
-                for i0 in range(0, box[0], 8):
-                    for u in range(wp.static(8)):
-                        ii = i0 + u
-                        if ii < box[0]:
-                            idx = col * box[0] + ii
-                            run += toggles[idx]
-                            toggles[idx] = 0
-                            inside = run % 2
-                            if x_bounded != 0:
-                                gi = lo0 + ii
-                                if gi < 0 or gi >= n[0]:
-                                    inside = 0
-                            flags[idx] = inside
-                            n_in += inside
-                if n_in > 0:
-                    wp.atomic_add(count, 0, n_in)
+            c = t - vert_threads
+            if wp.static(coop):
+                # vert_threads is a whole number of blocks, so this branch is uniform per block
+                if c >= 0:
+                    col = c // wp.static(BLOCK)
+                    lane = c - col * wp.static(BLOCK)
+                    chunk = (box[0] + wp.static(BLOCK) - 1) // wp.static(BLOCK)
+                    i_beg = wp.min(lane * chunk, box[0])
+                    i_end = wp.min(i_beg + chunk, box[0])
+                    part = int(0)
+                    for ii in range(i_beg, i_end):
+                        part += toggles[col * box[0] + ii]
+                    run = wp.untile(wp.tile_scan_exclusive(wp.tile(part)))
+                    n_in = int(0)
+                    for ii in range(i_beg, i_end):
+                        idx = col * box[0] + ii
+                        run += toggles[idx]
+                        toggles[idx] = 0
+                        inside = run % 2
+                        if x_bounded != 0:
+                            gi = lo0 + ii
+                            if gi < 0 or gi >= n[0]:
+                                inside = 0
+                        flags[idx] = inside
+                        n_in += inside
+                    tot = wp.tile_sum(wp.tile(n_in))
+                    if lane == 0 and tot[0] > 0:
+                        wp.atomic_add(count, 0, tot[0])
+            else:
+                col = c
+                if col >= 0 and col < box[1] * box[2]:
+                    # lbib.ibm.inside._parity_kernel, loads in chunks of 8
+                    run = int(0)
+                    n_in = int(0)
+                    for i0 in range(0, box[0], 8):
+                        for u in range(wp.static(8)):
+                            ii = i0 + u
+                            if ii < box[0]:
+                                idx = col * box[0] + ii
+                                run += toggles[idx]
+                                toggles[idx] = 0
+                                inside = run % 2
+                                if x_bounded != 0:
+                                    gi = lo0 + ii
+                                    if gi < 0 or gi >= n[0]:
+                                        inside = 0
+                                flags[idx] = inside
+                                n_in += inside
+                    if n_in > 0:
+                        wp.atomic_add(count, 0, n_in)
 
     name = "ibm_finish_spread" + ("_uniform_force" if ext else "") + ("_interior" if interior else "")
     return wp.kernel(finish, enable_backward=False, module="unique", name=name)
@@ -389,46 +469,52 @@ def move_kernel(kid: int):
         box: wp.vec3i,
         x_bounded: int,
         use_prev: int,
+        n_vert: int,
     ):
         v = wp.tid()
+        lane = v % wp.block_dim()
+        xn = wp.vec3d()
         if v == 0:
             b0 = boxinfo[0]
             boxinfo[1] = wp.vec4i(b0[0], b0[1], b0[2], 1)
             sums[0] = wp.float64(0.0)
             sums[1] = wp.float64(0.0)
-        facc[v] = facc.dtype()
-        if gvol.shape[0] > 0:
-            gvol[v] = gvol.dtype()
-        if garea.shape[0] > 0:
-            garea[v] = garea.dtype()
-        b2 = boxinfo[2]
-        lo0 = b2[0]
-        lo1 = b2[1]
-        lo2 = b2[2]
-        x = pos_in[v]
-        pos = x - origin
-        bx, wx = axis_stencil(wp.static(kid), pos[0], n[0], x_bounded)
-        by, wy = axis_stencil(wp.static(kid), pos[1], n[1], 0)
-        bz, wz = axis_stencil(wp.static(kid), pos[2], n[2], 0)
-        # lbib.ibm.interpolate.interpolate_velocity_kernel over the box (unrolled, no branch: a node
-        # beyond a wall has weight 0 and reads a finite box entry)
-        acc = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
-        for ia in range(wp.static(width)):
-            wa = wx[ia]
-            li = wp.clamp(local_index(bx + ia, lo0, n[0], x_bounded), 0, box[0] - 1)
-            for ib in range(wp.static(width)):
-                lj = wp.min(local_index(by + ib, lo1, n[1], 0), box[1] - 1)
-                wab = wa * wy[ib]
-                for ic in range(wp.static(width)):
-                    lk = wp.min(local_index(bz + ic, lo2, n[2], 0), box[2] - 1)
-                    acc = acc + wp.vec3d(u_box[(lj * box[2] + lk) * box[0] + li]) * (wab * wz[ic])
-        vel_out[v] = acc
-        dt = wp.float64(1.0)
-        xn = x + dt * acc
-        if use_prev != 0:
-            xn = x + dt * (wp.float64(1.5) * acc - wp.float64(0.5) * vel_prev[v])
-        pos_out[v] = xn
-        bbox_add(bbox_out, xn - origin)
+        if v < n_vert:
+            facc[v] = facc.dtype()
+            if gvol.shape[0] > 0:
+                gvol[v] = gvol.dtype()
+            if garea.shape[0] > 0:
+                garea[v] = garea.dtype()
+            b2 = boxinfo[2]
+            lo0 = b2[0]
+            lo1 = b2[1]
+            lo2 = b2[2]
+            x = pos_in[v]
+            pos = x - origin
+            bx, wx = axis_stencil(wp.static(kid), pos[0], n[0], x_bounded)
+            by, wy = axis_stencil(wp.static(kid), pos[1], n[1], 0)
+            bz, wz = axis_stencil(wp.static(kid), pos[2], n[2], 0)
+            # lbib.ibm.interpolate.interpolate_velocity_kernel over the box (unrolled, no branch: a node
+            # beyond a wall has weight 0 and reads a finite box entry)
+            acc = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
+            for ia in range(wp.static(width)):
+                wa = wx[ia]
+                li = wp.clamp(local_index(bx + ia, lo0, n[0], x_bounded), 0, box[0] - 1)
+                for ib in range(wp.static(width)):
+                    lj = wp.min(local_index(by + ib, lo1, n[1], 0), box[1] - 1)
+                    wab = wa * wy[ib]
+                    for ic in range(wp.static(width)):
+                        lk = wp.min(local_index(bz + ic, lo2, n[2], 0), box[2] - 1)
+                        acc = acc + wp.vec3d(u_box[(lj * box[2] + lk) * box[0] + li]) * (wab * wz[ic])
+            vel_out[v] = acc
+            dt = wp.float64(1.0)
+            xn = x + dt * acc
+            if use_prev != 0:
+                xn = x + dt * (wp.float64(1.5) * acc - wp.float64(0.5) * vel_prev[v])
+            pos_out[v] = xn
+            xn = xn - origin
+        # the next step's integer bounding box: one atomic per axis, bound and block
+        block_bbox_add(bbox_out, xn, int(v < n_vert), lane)
 
     return wp.kernel(move, enable_backward=False, module="unique", name="ibm_interp_advect")
 
@@ -551,18 +637,21 @@ class FusedStep:
         nt = self.n_tri if (neo or vol or area or interior) else 0
         nh = self.n_hinge if dih else 0
         k1 = prep_kernel(neo, dih, vol, area, interior)
-        launches = [wp.launch(k1, dim=max(1, nt + nh), inputs=[
+        launches = [wp.launch(k1, dim=block_dim_round(nt + nh, d), inputs=[
             s_in.positions, self.acc, self.tris, *self._neo_args, *self._dih_args, self.sums, self.gvol,
             self.garea, bb_in, bb_out,
             self.count, self.overflow, self.toggles, origin, n, box, g.x_bounded, nt, nh],
             device=d, record_cmd=True, block_dim=BLOCK)]
         ncol = self.box[1] * self.box[2] if interior else 0
-        k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior)
+        coop = wp.get_device(d).is_cuda
+        k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior, coop)
         width = KERNEL_WIDTHS[s.kernel]
-        launches.append(wp.launch(k2, dim=max(1, width * p.n_vertices + ncol), inputs=[
+        vert_threads = block_dim_round(width * p.n_vertices, d)
+        col_threads = ncol * (BLOCK if coop else 1)
+        launches.append(wp.launch(k2, dim=max(1, vert_threads + col_threads), inputs=[
             s_in.positions, self.acc, s._forces, self.gvol, self.garea, self.sums, *self._vol_args,
             *self._area_args, self._f_each, bb_in, self.boxinfo, self.marker_lo, self.box_force,
-            self.toggles, self.flags, self.count, origin, n, box, g.x_bounded, p.n_vertices],
+            self.toggles, self.flags, self.count, origin, n, box, g.x_bounded, p.n_vertices, vert_threads],
             device=d, record_cmd=True, block_dim=BLOCK))
         from ..fluid import record_ibm_stream_collide
         launches.append(record_ibm_stream_collide(
@@ -570,14 +659,15 @@ class FusedStep:
             counter=self._counter, interior=None if not interior else tuple(s.interior_force),
             flags=self.flags if interior else None, count=self.count if interior else None,
             block_dim=s.fluid.block_dim, min_blocks=getattr(s.fluid, "min_blocks", None),
-            lean=getattr(s.fluid, "lean", True)))
+            lean=getattr(s.fluid, "lean", True), max_blocks=getattr(s.fluid, "max_blocks", None)))
         ab2 = s._ab2  # U^{n-1} is the input state's velocities (read only: the state holds the history)
         vel_prev = s_in.velocities
         if p.n_vertices > 0:
-            launches.append(wp.launch(move_kernel(s.kernel), dim=p.n_vertices, inputs=[
+            launches.append(wp.launch(move_kernel(s.kernel), dim=block_dim_round(p.n_vertices, d), inputs=[
                 s_in.positions, s_out.positions, s_out.velocities, vel_prev, self.acc, self.gvol, self.garea,
                 self.u_box, self.boxinfo,
-                bb_out, self.sums, origin, n, box, g.x_bounded, int(ab2 and not first)], device=d, record_cmd=True,
+                bb_out, self.sums, origin, n, box, g.x_bounded, int(ab2 and not first), p.n_vertices], device=d,
+                record_cmd=True,
                 block_dim=BLOCK))
         return launches
 
