@@ -7,7 +7,10 @@
 #   campaign  the main job at the paper's parameters, whole-campaign wall time (issue 12: 15 min on
 #             one H100), resumable; small results (csv/json/h5/png) packed into $OUT
 #   bead      the bead capsule step (N = 642, two walls; issue 12: <= 100 us): python3 -m bead_model.bench
-#   pytest    the watchdog tripping and the LBM hard cases on cuda:0 (pytest -k cuda)
+#   pytest    the watchdog tripping, the LBM hard cases, fused == reference, the launch knobs on cuda:0
+#   fused     only tests/test_ibm_fused.py on cuda:0 (fused coupled step == reference step)
+#   baseline  the coupled profile of an older snapshot (directory GPU_BASELINE) in the same call
+#   fluidvar  the fluid step's launch variants on 120x100x100 (block sizes, grid-stride, max_blocks)
 #   study     the accuracy study's resolution series (scripts/gpu_study.sh)
 #   peers     lbib, lbmpy 2.1.1 and XLB 0.3.1 side by side (scripts/peers/run_peers.sh; needs the wheels
 #             of scripts/peers/stage_peers.sh installed first: bash .device/peers/recv_peers.sh)
@@ -39,8 +42,23 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
                 -o -name "campaign.h5" -o -name "comparison.h5" -o -name "*.json" \) 2>/dev/null) ;;
     bead)     timeout "$(cap 60)" python3 -m bead_model.bench --device cuda:0 --out "$OUT/bead_cuda.md" \
                 > "$OUT/bead.log" 2>&1; echo "rc=$?"; grep "|" "$OUT/bead_cuda.md" 2>/dev/null | tail -12 ;;
-    pytest)   timeout "$(cap 120)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_watchdog.py \
-                tests/test_hard_cases.py 2>&1 | tail -6 | tee "$OUT/pytest_cuda.txt" ;;
+    pytest)   timeout "$(cap 150)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_watchdog.py \
+                tests/test_hard_cases.py tests/test_ibm_fused.py tests/test_fluid_launch.py 2>&1 | tail -8 \
+                | tee "$OUT/pytest_cuda.txt" ;;
+    fused)    timeout "$(cap 60)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_ibm_fused.py \
+                2>&1 | tail -6 | tee "$OUT/pytest_fused_cuda.txt" ;;
+    baseline) # the coupled profile of an older commit's snapshot (GPU_BASELINE: its directory), same call
+              [ -d "${GPU_BASELINE:-}" ] && (cd "$GPU_BASELINE" && timeout "$(cap 60)" python3 -m lbib.bench \
+                --device cuda:0 --sizes --precisions float32 --coupled --profile \
+                --out "$OUT/coupled_profile_baseline.md" > "$OUT/baseline.log" 2>&1; echo "rc=$?")
+              grep "|" "$OUT/coupled_profile_baseline.md" 2>/dev/null | grep -v reference | tail -14 ;;
+    fluidvar) # launch variants of the fluid step on the comparison lattice (persistent grid-stride included)
+              timeout "$(cap 120)" python3 -m lbib.bench --device cuda:0 --sizes --shapes 120x100x100 \
+                --precisions float32 --variants --no-coupled --out "$OUT/fluid_variants.md" > "$OUT/fluidvar.log" 2>&1
+              echo "rc=$?"; for mb in 396 264; do timeout "$(cap 40)" python3 -m lbib.bench --device cuda:0 --sizes \
+                --shapes 120x100x100 --precisions float32 --max-blocks $mb --no-coupled \
+                --out "$OUT/fluid_maxblocks_$mb.md" >> "$OUT/fluidvar.log" 2>&1; done
+              grep -h "|" "$OUT"/fluid_variants.md "$OUT"/fluid_maxblocks_*.md 2>/dev/null | grep -v "^| device\|---" ;;
     study)    GPU_STUDY_SECONDS=$(cap 300) bash scripts/gpu_study.sh ;;
     peers)    OUT="$OUT/peers" PEERS_SECONDS=$(cap 420) bash scripts/peers/run_peers.sh > /dev/null 2>&1; echo "rc=$?"
               cat "$OUT/peers/summary.md" 2>/dev/null | tail -20 ;;
