@@ -375,6 +375,8 @@ def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fuse
             plan = s._plans[next(iter(s._plans))]
             if fused:
                 launches = list(plan[0])
+                if dev.is_cuda:  # for comparison: K4 in its one-thread-per-vertex (CPU) form
+                    launches.append(s._fused.move_launch(a, b, False, split=False))
             else:  # spread [+ marking, interior force] | the fluid step (writes u, rho) | interpolate, move
                 launches = list(plan[0]) + [c for c in s.fluid._launches.values() if c is not None][:1] \
                     + list(plan[1] or [])

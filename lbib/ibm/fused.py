@@ -447,10 +447,17 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
 # K4: interpolation + advection (+ bounding box of the new positions)
 # ------------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
-def move_kernel(kid: int):
+def move_kernel(kid: int, split: bool = False):
     """K4 for the delta kernel ``kid``. With ``use_prev`` it advects by Adams-Bashforth 2 with
-    ``vel_prev`` = U^{n-1} (the input state's velocities, read only)."""
+    ``vel_prev`` = U^{n-1} (the input state's velocities, read only).
+
+    ``split`` False: one thread per vertex sums its ``width^3`` nodes (the reference order; the CPU
+    form). ``split`` True (CUDA): ``width`` threads per vertex, one per x plane of the stencil, each
+    sums its ``width^2`` nodes and a block reduction adds the planes, so the gathers of one vertex
+    are in flight on four threads instead of one; the first thread of each vertex stores the result.
+    The order of the additions differs from the reference (round-off only)."""
     width = KERNEL_WIDTHS[kid]
+    tpv = width if split else 1
 
     def move(
         pos_in: wp.array(dtype=wp.vec3d),
@@ -471,20 +478,28 @@ def move_kernel(kid: int):
         use_prev: int,
         n_vert: int,
     ):
-        v = wp.tid()
-        lane = v % wp.block_dim()
+        tid = wp.tid()
+        lane = tid % wp.block_dim()
+        v = tid
+        ia0 = int(0)
+        if wp.static(split):
+            v = tid // wp.static(tpv)
+            ia0 = tid - v * wp.static(tpv)
         xn = wp.vec3d()
-        if v == 0:
+        part = wp.vec3d()
+        x = wp.vec3d()
+        if tid == 0:
             b0 = boxinfo[0]
             boxinfo[1] = wp.vec4i(b0[0], b0[1], b0[2], 1)
             sums[0] = wp.float64(0.0)
             sums[1] = wp.float64(0.0)
         if v < n_vert:
-            facc[v] = facc.dtype()
-            if gvol.shape[0] > 0:
-                gvol[v] = gvol.dtype()
-            if garea.shape[0] > 0:
-                garea[v] = garea.dtype()
+            if ia0 == 0:
+                facc[v] = facc.dtype()
+                if gvol.shape[0] > 0:
+                    gvol[v] = gvol.dtype()
+                if garea.shape[0] > 0:
+                    garea[v] = garea.dtype()
             b2 = boxinfo[2]
             lo0 = b2[0]
             lo1 = b2[1]
@@ -497,8 +512,9 @@ def move_kernel(kid: int):
             # lbib.ibm.interpolate.interpolate_velocity_kernel over the box (unrolled, no branch: a node
             # beyond a wall has weight 0 and reads a finite box entry)
             acc = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
-            for ia in range(wp.static(width)):
-                wa = wx[ia]
+            for ja in range(wp.static(width // tpv)):
+                ia = ja + ia0
+                wa = pick4(wx, ia)
                 li = wp.clamp(local_index(bx + ia, lo0, n[0], x_bounded), 0, box[0] - 1)
                 for ib in range(wp.static(width)):
                     lj = wp.min(local_index(by + ib, lo1, n[1], 0), box[1] - 1)
@@ -506,17 +522,33 @@ def move_kernel(kid: int):
                     for ic in range(wp.static(width)):
                         lk = wp.min(local_index(bz + ic, lo2, n[2], 0), box[2] - 1)
                         acc = acc + wp.vec3d(u_box[(lj * box[2] + lk) * box[0] + li]) * (wab * wz[ic])
-            vel_out[v] = acc
+            part = acc
+        if wp.static(split):
+            # the planes of each vertex, added in plane order from the block's tile of partial sums
+            planes = wp.tile(part)  # shape (3, block): component, lane
+            first_lane = lane - ia0
+            tot = wp.vec3d(wp.tile_extract(planes, 0, first_lane), wp.tile_extract(planes, 1, first_lane),
+                           wp.tile_extract(planes, 2, first_lane))
+            for k in range(1, wp.static(tpv)):
+                j = first_lane + k
+                tot = tot + wp.vec3d(wp.tile_extract(planes, 0, j), wp.tile_extract(planes, 1, j),
+                                     wp.tile_extract(planes, 2, j))
+            part = tot
+        valid = int(0)
+        if v < n_vert and ia0 == 0:
+            valid = 1
+            vel_out[v] = part
             dt = wp.float64(1.0)
-            xn = x + dt * acc
+            xn = x + dt * part
             if use_prev != 0:
-                xn = x + dt * (wp.float64(1.5) * acc - wp.float64(0.5) * vel_prev[v])
+                xn = x + dt * (wp.float64(1.5) * part - wp.float64(0.5) * vel_prev[v])
             pos_out[v] = xn
             xn = xn - origin
         # the next step's integer bounding box: one atomic per axis, bound and block
-        block_bbox_add(bbox_out, xn, int(v < n_vert), lane)
+        block_bbox_add(bbox_out, xn, valid, lane)
 
-    return wp.kernel(move, enable_backward=False, module="unique", name="ibm_interp_advect")
+    return wp.kernel(move, enable_backward=False, module="unique",
+                     name="ibm_interp_advect" + ("_split" if split else ""))
 
 
 class FusedStep:
@@ -660,16 +692,27 @@ class FusedStep:
             flags=self.flags if interior else None, count=self.count if interior else None,
             block_dim=s.fluid.block_dim, min_blocks=getattr(s.fluid, "min_blocks", None),
             lean=getattr(s.fluid, "lean", True), max_blocks=getattr(s.fluid, "max_blocks", None)))
+        if p.n_vertices > 0:
+            launches.append(self.move_launch(s_in, s_out, first, split=wp.get_device(d).is_cuda))
+        return launches
+
+    def move_launch(self, s_in, s_out, first: bool, split: bool):
+        """The recorded K4 of ``s_in -> s_out`` (``split``: :func:`move_kernel`'s CUDA form)."""
+        s = self.solver
+        g = s.geometry
+        d = s.device
+        p = s.particle
+        n = wp.vec3i(g.nx, g.ny, g.nz)
+        box = wp.vec3i(*self.box)
+        origin = g.origin_vec
         ab2 = s._ab2  # U^{n-1} is the input state's velocities (read only: the state holds the history)
         vel_prev = s_in.velocities
-        if p.n_vertices > 0:
-            launches.append(wp.launch(move_kernel(s.kernel), dim=block_dim_round(p.n_vertices, d), inputs=[
-                s_in.positions, s_out.positions, s_out.velocities, vel_prev, self.acc, self.gvol, self.garea,
-                self.u_box, self.boxinfo,
-                bb_out, self.sums, origin, n, box, g.x_bounded, int(ab2 and not first), p.n_vertices], device=d,
-                record_cmd=True,
-                block_dim=BLOCK))
-        return launches
+        bb_out = self.bbox(s_out)
+        threads = p.n_vertices * (KERNEL_WIDTHS[s.kernel] if split else 1)
+        return wp.launch(move_kernel(s.kernel, split), dim=block_dim_round(threads, d), inputs=[
+            s_in.positions, s_out.positions, s_out.velocities, vel_prev, self.acc, self.gvol, self.garea,
+            self.u_box, self.boxinfo, bb_out, self.sums, origin, n, box, g.x_bounded, int(ab2 and not first),
+            p.n_vertices], device=d, record_cmd=True, block_dim=BLOCK)
 
     def pre_launch(self, s_in) -> None:
         """Force terms K1/K2 do not evaluate: ``particle.compute_forces`` into the accumulator."""

@@ -1,0 +1,70 @@
+"""The CUDA-only forms of the fused IBM kernels build for sm_90 (H100/H200), also without a GPU.
+
+K1, K2 and K4 of :mod:`lbib.ibm.fused` reduce over thread blocks on CUDA (block tiles of
+:data:`lbib.ibm.fused.BLOCK` threads), and K2 (``coop``: one block per node column, a block scan)
+and K4 (``split``: one thread per x plane of a vertex's stencil) have forms that only run there. CI
+has no GPU, so without this file a mistake in those forms would first show on the device machine.
+Warp compiles CUDA through NVRTC without a driver: every such kernel is built here for sm_90 with
+the argument types the CPU launches of tests/test_ibm_fused.py use, with 32 threads per block
+(tile shapes are fixed at compile time). That they compute the same as the reference is checked on
+the GPU by tests/test_ibm_fused.py (cuda:0 cases).
+"""
+import pytest
+import warp as wp
+
+from lbib.coupled import IBMSolver
+from lbib.fluid import FluidSolver
+from lbib.ibm import fused
+
+from test_ibm_fused import _scene
+
+
+def _nvrtc_archs():
+    wp.init()
+    rt = wp._src.context.runtime
+    return set(getattr(rt, "nvrtc_supported_archs", None) or ())
+
+
+def _overload_like(src, dst):
+    """Concrete overloads of ``dst`` with the argument types of each overload of ``src``."""
+    for ov in src.overloads.values():
+        wp.overload(dst, {a.label: a.type for a in ov.adj.args})
+
+
+def _cpu_and_cuda_forms(case):
+    """(CPU form, CUDA form) of K1, K2, K4 of one scene of tests/test_ibm_fused.py, after two CPU
+    steps (which create the CPU forms' concrete overloads)."""
+    model, cap, kw, x0, u0, _ = _scene("cpu", case)
+    fs = FluidSolver(model)
+    s = IBMSolver(fs, cap, fused=True, **kw)
+    a, b = s.state_pair(x0)
+    fs.init_equilibrium(a.fluid, u=u0)
+    s.run(a, b, 2)
+    st = s._fused
+    neo, dih, vol, area = st.flags_terms
+    interior = s.marker is not None
+    k1 = fused.prep_kernel(neo, dih, vol, area, interior)
+    return [(k1, k1),
+            (fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, False),
+             fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, True)),
+            (fused.move_kernel(s.kernel, False), fused.move_kernel(s.kernel, True))]
+
+
+@pytest.mark.skipif(90 not in _nvrtc_archs(), reason="this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
+@pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2", "onewall_interior_f64"])
+def test_cuda_forms_of_the_fused_kernels_build(case, tmp_path):
+    for cpu_form, cuda_form in _cpu_and_cuda_forms(case):
+        if cuda_form is not cpu_form:
+            _overload_like(cpu_form, cuda_form)
+        assert cuda_form.overloads, cuda_form.key
+        opts = cuda_form.module.options
+        had, old = "block_dim" in opts, opts.get("block_dim")
+        opts["block_dim"] = fused.BLOCK  # tile shapes are fixed at build time
+        try:
+            paths = wp.compile_aot_module(cuda_form.module, arch=90, module_dir=str(tmp_path / cuda_form.key))
+        finally:
+            if had:
+                opts["block_dim"] = old
+            else:
+                del opts["block_dim"]
+        assert paths and all(p.exists() and p.stat().st_size > 0 for p in paths), cuda_form.key
