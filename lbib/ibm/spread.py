@@ -16,7 +16,8 @@ from typing import Any
 
 import warp as wp
 
-from .delta import axis_stencil, delta_width, kernel_id, wrap_index
+from ..box import wrap_index
+from .delta import axis_stencil, delta_width, kernel_id
 from .geometry import LatticeGeometry
 
 
