@@ -14,6 +14,7 @@ from scipy.signal import lfilter
 
 from validation.measure import (
     DriftFit,
+    equilibria,
     equilibrium_position,
     fit_drift,
     integrated_autocorrelation_time,
@@ -201,6 +202,143 @@ def test_equilibrium_position_of_linear_curve_and_its_error():
     assert equilibrium_position(x2, v2, prefer="first")[0] == pytest.approx(0.0, abs=1e-12)
     with pytest.raises(ValueError, match="never changes sign"):
         equilibrium_position(x, np.abs(v) + 1e-9)
+
+
+# ------------------------------------------------------------------------------ equilibria (x_eq rule)
+#: a channel of half-width d = 20 (lattice units), positions x_c > 0 as the campaigns sample them
+D_HALF = 20.0
+X_SAMPLES = np.array([2.0, 6.0, 10.0, 14.0, 17.0])
+
+
+def test_equilibria_linear_stable_curve_one_stable_point_and_its_error():
+    """v = -k (x - x0): one stable zero at x0 (exact for a linear curve), the centre unstable
+    (v > 0 near it), no wall; the error is the propagated one of the bracketing pair; the sample
+    order does not matter."""
+    k, x0, s = 1e-6, 11.3, 2e-7
+    v = -k * (X_SAMPLES - x0)
+    eq = equilibria(X_SAMPLES[::-1], v[::-1], np.full(5, s))
+    assert eq.how == "zero crossing" and eq.x_eq == pytest.approx(x0, abs=1e-12)
+    assert eq.stable == pytest.approx((x0,)) and eq.unstable == (0.0,) and eq.centre == "unstable"
+    assert not eq.wall and eq.n_used == 5 and eq.n_dropped == 0
+    # bracket [10, 14]: se = hypot((14 - x0) s, (x0 - 10) s) / |v(14) - v(10)|
+    assert eq.x_eq_se == pytest.approx(math.hypot((14 - x0) * s, (x0 - 10) * s) / (4 * k), rel=1e-12)
+    assert [z[0] for z in eq.zeros] == pytest.approx([0.0, x0]) and isinstance(eq.x_eq, float)
+
+
+def test_equilibria_linear_unstable_curve_centre_and_wall():
+    """v = +k (x - x0): x0 is unstable, the centre stable (v < 0 below x0) and v > 0 at the largest
+    sample (drift to the wall): the quoted x_eq is the wall (NaN), both attractors are listed."""
+    v = 1e-6 * (X_SAMPLES - 11.3)
+    eq = equilibria(X_SAMPLES, v, np.full(5, 1e-8))
+    assert eq.unstable == pytest.approx((11.3,)) and eq.stable == (0.0,) and eq.centre == "stable"
+    assert eq.wall and eq.how == "wall" and math.isnan(eq.x_eq) and math.isnan(eq.x_eq_se)
+
+
+def test_equilibria_odd_curve_on_the_positive_half_has_the_centre_by_symmetry():
+    """v odd in x, sampled at x > 0 only: the centre is a zero by symmetry, stable when v < 0 at
+    the samples (x_eq = 0, error 0 exactly), unstable when v > 0; a measured v at x = 0 is noise
+    about the exact 0 and does not create a zero next to the centre."""
+    eq = equilibria(X_SAMPLES, -1e-6 * X_SAMPLES)
+    assert eq.how == "centre" and eq.x_eq == 0.0 and eq.x_eq_se == 0.0 and eq.zeros == ((0.0, 0.0, "stable"),)
+    up = equilibria(X_SAMPLES, 1e-6 * X_SAMPLES)
+    assert up.centre == "unstable" and up.wall and up.stable == () and up.how == "wall"
+    xs0 = np.concatenate([[0.0], X_SAMPLES])
+    noisy = equilibria(xs0, np.concatenate([[3e-9], -1e-6 * X_SAMPLES]), np.full(6, 1e-8))
+    assert noisy.how == "centre" and noisy.zeros == ((0.0, 0.0, "stable"),) and noisy.n_used == 5
+    # v = x (x0 - x) / d: unstable centre, stable x0 (the zero_crossings test curve, on x >= 0 only)
+    x = np.linspace(1.0, 19.0, 10)
+    eq = equilibria(x, x * (17.0 - x) / D_HALF * 1e-6)
+    assert eq.unstable == (0.0,) and eq.stable == pytest.approx((17.0,)) and eq.how == "zero crossing"
+
+
+def test_equilibria_folds_samples_below_the_centreline():
+    """Samples at x < 0 are the same curve seen from the other wall: (x, v) -> (-x, -v). A curve
+    sampled on both sides gives the answer of its x > 0 half; the same |x| on both sides is one
+    sample with the mean v and the error of a mean."""
+    k, x0 = 1e-6, 11.3
+    odd = lambda x: -k * (np.abs(x) - x0) * np.sign(x)  # noqa: E731  stable at +-x0, centre unstable
+    half = equilibria(X_SAMPLES, odd(X_SAMPLES), np.full(5, 1e-7))
+    both = np.concatenate([-X_SAMPLES[:2], X_SAMPLES[2:]])
+    eq = equilibria(both, odd(both), np.full(5, 1e-7))
+    assert eq.zeros == half.zeros and eq.x_eq == pytest.approx(x0)
+    twice = np.concatenate([-X_SAMPLES, X_SAMPLES])
+    eq2 = equilibria(twice, odd(twice), np.full(10, 1e-7))
+    assert eq2.n_used == 5 and eq2.x_eq == pytest.approx(x0)
+    assert eq2.x_eq_se == pytest.approx(half.x_eq_se / math.sqrt(2), rel=1e-12)
+    # a stable crossing at x < 0 cannot be: v(0) = 0; folded, v < 0 everywhere at x > 0 -> centre
+    x = np.array([-6.0, 4.0, 12.0])
+    assert equilibria(x, -1e-6 * (x + 2.0)).how == "centre"
+
+
+def test_equilibria_few_samples():
+    """One sample at x > 0 and (0, 0) by symmetry make a two-point curve: v < 0 -> centre, v > 0
+    -> wall, v = 0 -> v vanishes on the whole segment (neutral, no stable zero); no sample at
+    x > 0 (none, only x = 0, or only NaN) -> "too few samples"."""
+    assert equilibria([10.0], [-1e-6]).how == "centre"
+    w = equilibria([10.0], [1e-6])
+    assert w.how == "wall" and w.wall and w.centre == "unstable"
+    z = equilibria([10.0], [0.0])
+    assert z.how == "no stable zero" and len(z.zeros) == 1 and z.zeros[0][::2] == (0.0, "neutral")
+    for x, v in (([], []), ([0.0], [1e-6]), ([3.0, 9.0], [math.nan, math.nan])):
+        eq = equilibria(x, v)
+        assert eq.how == "too few samples" and eq.zeros == () and eq.centre is None and not eq.wall
+        assert math.isnan(eq.x_eq) and math.isnan(eq.x_eq_se)
+
+
+def test_equilibria_sample_exactly_zero():
+    """A sample with v exactly 0 is a zero at its x, typed by the signs of its neighbours: a sign
+    change + 0 - is stable there (error se / |slope|); a touch - 0 - is half-stable (not a stable
+    position, whatever the asymmetry of the neighbours), so the centre stays the attractor."""
+    k, s = 1e-6, 1e-8
+    x = np.array([2.0, 6.0, 10.0, 14.0])
+    eq = equilibria(x, -k * (x - 10.0), np.full(4, s))
+    assert eq.how == "zero crossing" and eq.x_eq == 10.0 and eq.x_eq_se == pytest.approx(s / k)
+    for xs in ([2.0, 6.0, 10.0, 11.0], [2.0, 9.0, 10.0, 14.0]):  # both asymmetries
+        xs = np.array(xs)
+        touch = equilibria(xs, -k * (xs - 10.0) ** 2)
+        assert [z[2] for z in touch.zeros] == ["stable", "half-stable"] and touch.zeros[1][0] == 10.0
+        assert touch.stable == (0.0,) and touch.how == "centre" and touch.x_eq == 0.0
+    # a zero at the largest sample after v > 0: particles from below stop there (judged from below)
+    end = equilibria(x, [3e-6, 2e-6, 1e-6, 0.0])
+    assert end.how == "zero crossing" and end.x_eq == 14.0 and not end.wall
+    # ... after v < 0 it repels: the centre is the attractor
+    assert equilibria(x, [-1e-6, -2e-6, -1e-6, 0.0]).how == "centre"
+
+
+def test_equilibria_drops_nan_samples():
+    """NaN/inf in x or v is a failed measurement: dropped, the curve joined across it (as if not
+    sampled); a NaN error only makes the errors that use it NaN."""
+    k, x0 = 1e-6, 11.3
+    v = -k * (X_SAMPLES - x0)
+    ref = equilibria(np.delete(X_SAMPLES, 1), np.delete(v, 1), np.full(4, 1e-8))
+    for xx, vv in ((X_SAMPLES, np.where(np.arange(5) == 1, np.nan, v)),
+                   (np.where(np.arange(5) == 1, np.inf, X_SAMPLES), v)):
+        eq = equilibria(xx, vv, np.full(5, 1e-8))
+        assert eq.n_dropped == 1 and eq.n_used == 4 and eq.zeros == ref.zeros and eq.how == "zero crossing"
+    se = np.full(5, 1e-8)
+    se[3] = np.nan  # x = 14: one end of the bracket [10, 14]
+    eq = equilibria(X_SAMPLES, v, se)
+    assert eq.x_eq == pytest.approx(x0) and math.isnan(eq.x_eq_se) and eq.zeros[0][1] == 0.0
+
+
+def test_equilibria_input_shapes():
+    with pytest.raises(ValueError, match="x_c must be 1-D"):
+        equilibria(np.ones((2, 3)), np.ones((2, 3)))
+    with pytest.raises(ValueError, match="v must have the length of x_c"):
+        equilibria([1.0, 2.0], [1.0])
+    with pytest.raises(ValueError, match="se must have the length"):
+        equilibria([1.0, 2.0], [1.0, -1.0], [0.1])
+
+
+def test_zero_crossings_zero_samples_follow_the_sign_change_rule():
+    """Without symmetry: a touch (same sign on both sides) is a zero but not stable, whatever the
+    asymmetry; a run of exact zeros between + and - is one stable zero at its midpoint."""
+    x = np.array([0.0, 1.0, 2.0, 2.5])
+    for v in ([-4.0, -1.0, 0.0, -0.25], [-0.25, -1.0, 0.0, -4.0]):
+        zs = zero_crossings(x, v)
+        assert len(zs) == 1 and zs[0][0] == 2.0 and zs[0][2] is False
+    zs = zero_crossings([0.0, 1.0, 2.0, 3.0], [1.0, 0.0, 0.0, -1.0], [0.1] * 4)
+    assert len(zs) == 1 and zs[0][0] == 1.5 and zs[0][2] and zs[0][1] == pytest.approx(math.hypot(0.5, 0.1 / (2 / 3)))
 
 
 def test_input_validation_names_the_argument():

@@ -128,6 +128,36 @@ def test_equilibrium_rules_on_known_curves():
     assert w["how"] == "wall" and math.isnan(w["x_eq"])
     two = sep.equilibrium_from_samples(x, [-1, 2, -1, -3])  # centre and an off-centre position
     assert two["n_stable"] == 2 and two["stable"][0] == 0.0 and two["how"].startswith("zero crossing")
+    assert two["how"] == "zero crossing (centre also stable)"
+
+
+def test_equilibrium_rules_edge_cases_share_the_measure_rule():
+    """The edge cases of validation.measure.equilibria, through the designer's labels: one sample
+    is a curve with (0, 0) (centre or wall, no longer "too few samples"); a NaN sample (a failed
+    run) is dropped instead of raising; a touch of zero (- 0 -) is not a stable position; centre
+    and wall both stable (- +): the wall is quoted, both are listed."""
+    c = sep.equilibrium_from_samples([0.5], [-1.0], [0.1])
+    assert c["how"] == "centre" and c["x_eq"] == 0.0 and c["x_eq_se"] == 0.0 and c["stable"] == [0.0]
+    w = sep.equilibrium_from_samples([0.5], [1.0])
+    assert w["how"] == "wall" and math.isnan(w["x_eq"]) and w["stable"] == [math.inf]
+    none = sep.equilibrium_from_samples([], [])
+    assert none["how"] == "too few samples" and none["n_stable"] == 0
+    x = [0.1, 0.3, 0.5, 0.7]
+    nan = sep.equilibrium_from_samples(x, [1, math.nan, -1, -3], [0.1] * 4)
+    assert nan["how"] == "zero crossing" and nan["x_eq"] == pytest.approx(0.3)  # joined 0.1 -> 0.5
+    touch = sep.equilibrium_from_samples(x, [-1, -1, 0, -2])
+    assert touch["how"] == "centre" and touch["stable"] == [0.0]
+    both = sep.equilibrium_from_samples(x, [-1, -1, 1, 2])
+    assert both["how"] == "wall" and both["stable"] == [0.0, math.inf] and both["n_stable"] == 2
+    unsorted = sep.equilibrium_from_samples(x[::-1], [-3, -1, 2, 1], [0.1] * 4)
+    assert unsorted["x_eq"] == pytest.approx(0.3 + 0.2 * 2 / 3)
+    # the refinement brackets the same x_eq, NaN samples dropped as well
+    g = lambda x: 1e-5 * (1.0 - np.exp(4.0 * (np.asarray(x) - 0.6)))  # noqa: E731
+    xs = np.array([0.25, 0.4, 0.5, 0.75])
+    vs = np.where(xs == 0.4, np.nan, g(xs))
+    new = sep.refine_positions(xs, vs, 0.0, 1.0)
+    assert len(new) == 3 and all(0.5 < p < 0.75 for p in new)
+    assert sep.refine_positions([0.2, 0.6], [1.0, 0.0], 0.0, 1.0) == []  # a sample at the zero
 
 
 def test_zero_refinement_converges_on_a_convex_curve():

@@ -152,3 +152,31 @@ def test_equilibrium_report_finds_the_stable_zero_the_centre_and_the_wall(tmp_pa
     assert by_u0[-0.1]["x_eq_over_d"] == 0.0
     assert math.isnan(by_u0[0.5]["x_eq_over_d"]) and "wall" in by_u0[0.5]["how"]
     assert (tmp_path / "equilibrium.png").stat().st_size > 1000
+
+
+def test_equilibrium_report_edge_cases_follow_the_measure_rule(tmp_path):
+    """The report's rule is validation.measure.equilibria: a curve with a failed (NaN) sample is
+    joined across it instead of failing the whole report; one sample makes a curve with (0, 0)
+    by symmetry; a touch of zero is not a stable zero; heavy_equilibria (the comparison report's
+    line) lists the same stable zeros at x > 0."""
+    import io
+    from types import SimpleNamespace
+
+    from validation.reports import equilibrium_report, heavy_equilibria
+    curves = {0.05: ([0.1, 0.3, 0.5, 0.7], [1e-6, math.nan, -1e-6, -2e-6]),  # NaN at 0.3: zero at 0.3
+              0.1: ([0.4], [-1e-6]), 0.2: ([0.4], [1e-6]),
+              0.3: ([0.1, 0.3, 0.5, 0.7], [-1e-6, -1e-6, 0.0, -2e-6])}
+    rows = [{"status": "ok", "flow.u0": u0, "external_force.F_g": -1e-2, "x_mean_over_d": x,
+             "vm": v, "vm_se": 1e-8} for u0, (xs, vs) in curves.items() for x, v in zip(xs, vs)]
+    out = equilibrium_report(SimpleNamespace(report_options={}, name="eq", description="edge"),
+                             SimpleNamespace(rows=rows, output_dir=tmp_path), "cpu", stream=io.StringIO())
+    by_u0 = {r["flow.u0"]: r for r in out["records"]}
+    assert by_u0[0.05]["how"] == "zero crossing" and by_u0[0.05]["x_eq_over_d"] == pytest.approx(0.3)
+    assert by_u0[0.1]["how"].startswith("centre") and by_u0[0.1]["x_eq_over_d"] == 0.0
+    assert by_u0[0.2]["how"].startswith("wall") and math.isnan(by_u0[0.2]["x_eq_over_d"])
+    assert by_u0[0.3]["how"].startswith("centre") and by_u0[0.3]["x_eq_over_d"] == 0.0
+    pairs = [{"variant": f"u{u0}", "x_over_d": x, "vm_minus": v, "vm_minus_se": 1e-8}
+             for u0, (xs, vs) in curves.items() for x, v in zip(xs, vs)]
+    heavy = heavy_equilibria(pairs)
+    assert [x for x, _ in heavy["u0.05"]] == pytest.approx([0.3])
+    assert heavy["u0.1"] == heavy["u0.2"] == heavy["u0.3"] == []

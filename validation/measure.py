@@ -13,6 +13,8 @@ that is honest for correlated residuals:
 * :func:`local_velocity`: v_m along one long trajectory from local fits over sliding windows;
 * :func:`odd_even`: the force-induced (odd in F_g) and F_g-independent (even) parts of +-F_g runs;
 * :func:`equilibrium_position` / :func:`zero_crossings`: zeros of a sampled v_m(x_c) curve;
+  :func:`equilibria`: the stable and unstable positions of the curve of a channel symmetric under
+  x -> -x (the centre by symmetry, the wall, the x_eq a report quotes), the one rule of every x_eq;
   :func:`plateau_position`: the settled position of a long trajectory.
 
 Units are whatever the inputs carry (lattice units for lbib, the paper's units for the bead model):
@@ -39,6 +41,8 @@ __all__ = [
     "odd_even",
     "zero_crossings",
     "equilibrium_position",
+    "Equilibria",
+    "equilibria",
     "plateau_position",
     "integrated_autocorrelation_time",
 ]
@@ -426,15 +430,75 @@ def odd_even(v_plus, se_plus, v_minus, se_minus):
     return out
 
 
+def _kind(left: float, right: float) -> str:
+    """The type of a zero from the signs of v just below (``left``) and just above (``right``) it
+    (+1, -1, or 0 where nothing was sampled on that side): + -> - stable, - -> + unstable, equal
+    signs half-stable (v touches 0 and keeps its sign), nothing on either side neutral; with one
+    side only, judged from that side (v > 0 below or v < 0 above: migration towards it)."""
+    if left and right:
+        return "stable" if left > 0 > right else "unstable" if left < 0 < right else "half-stable"
+    if left or right:
+        return "stable" if left > 0 or right < 0 else "unstable"
+    return "neutral"
+
+
+def _zeros(x: np.ndarray, v: np.ndarray, s: np.ndarray) -> list[tuple[float, float, str]]:
+    """The zeros of the piecewise-linear curve through (x, v): x (m,) ascending and distinct, v (m,)
+    finite, s (m,) errors of v (NaN: unknown). Returns ``(x0, se_x0, kind)`` in increasing x0,
+    kind as :func:`_kind`. This is the one place where the sign-change rule lives
+    (:func:`zero_crossings`, :func:`equilibria`).
+
+    * v_i v_{i+1} < 0: ``x0 = x_i - v_i (x_{i+1} - x_i) / (v_{i+1} - v_i)``, ``se_x0 =
+      sqrt(((x_{i+1} - x0) s_i)^2 + ((x0 - x_i) s_{i+1})^2) / |v_{i+1} - v_i|``; stable when v_i > 0.
+    * a maximal run of samples i..j with v exactly 0 (usually one sample): one zero at its midpoint
+      ``(x_i + x_j) / 2``, its type from the nearest non-zero samples on either side, ``se_x0 =
+      hypot((x_j - x_i) / 2, max(s_i, s_j) / |g|)`` with g the slope between those neighbours (the
+      run itself where a side has none).
+    """
+    m = len(x)
+    out: list[tuple[float, float, str]] = []
+    i = 0
+    while i < m:
+        if v[i] == 0.0:
+            j = i
+            while j + 1 < m and v[j + 1] == 0.0:
+                j += 1
+            lo, hi = (i - 1 if i > 0 else i), (j + 1 if j + 1 < m else j)
+            kind = _kind(float(np.sign(v[lo])), float(np.sign(v[hi])))
+            g = (v[hi] - v[lo]) / (x[hi] - x[lo]) if hi > lo else 0.0
+            s_end = max(abs(s[i]), abs(s[j])) if not (math.isnan(s[i]) or math.isnan(s[j])) else math.nan
+            if math.isnan(s_end):
+                se_pos = math.nan
+            elif g != 0.0:
+                se_pos = s_end / abs(g)
+            else:
+                se_pos = 0.0 if s_end == 0.0 else math.inf
+            out.append((float(0.5 * (x[i] + x[j])), float(math.hypot(0.5 * (x[j] - x[i]), se_pos)), kind))
+            i = j + 1
+            continue
+        if i + 1 < m and v[i] * v[i + 1] < 0:
+            x0, x1, v0, v1, s0, s1 = x[i], x[i + 1], v[i], v[i + 1], s[i], s[i + 1]
+            dv = v1 - v0
+            xz = x0 - v0 * (x1 - x0) / dv
+            sez = math.hypot((x1 - xz) * s0, (xz - x0) * s1) / abs(dv)
+            out.append((float(xz), float(sez), "stable" if v0 > 0 else "unstable"))
+        i += 1
+    return out
+
+
 def zero_crossings(x_c, v, se=None) -> list[tuple[float, float, bool]]:
     """All zeros of a sampled curve v(x_c), by linear interpolation between bracketing samples.
 
     The samples are sorted by x_c. Between neighbours i, i+1 with ``v_i v_{i+1} < 0`` the zero is
     ``x0 = x_i - v_i (x_{i+1} - x_i) / (v_{i+1} - v_i)``; a sample with v exactly 0 is a zero at
-    its x. Its error, propagated from independent errors of the two v's, is
+    its x (a run of such samples: one zero at the run's midpoint). Its error, propagated from
+    independent errors of the two v's, is
     ``se_x0 = sqrt(((x_{i+1} - x0) se_i)^2 + ((x0 - x_i) se_{i+1})^2) / |v_{i+1} - v_i|``
-    (NaN when ``se`` is None). It is stable when ``dv/dx < 0`` there (a particle displaced to
-    larger x drifts back).
+    (NaN when ``se`` is None). It is stable when v changes sign from + to - with increasing x (a
+    particle displaced to larger x drifts back); a zero sample is judged by the signs of its
+    nearest non-zero neighbours (same sign on both sides: v only touches 0, not stable; at an end
+    of the sampled range: from the one side sampled). No symmetry is assumed: for the curve of a
+    channel symmetric under x -> -x use :func:`equilibria`.
 
     Args:
         x_c: (m,) distinct positions; v: (m,) velocities there; se: optional (m,) errors of v.
@@ -451,25 +515,7 @@ def zero_crossings(x_c, v, se=None) -> list[tuple[float, float, bool]]:
     x, vv, s = x[order], vv[order], s[order]
     if np.any(np.diff(x) == 0):
         raise ValueError("x_c must hold distinct positions")
-    out = []
-    for i in range(len(x) - 1):
-        x0, x1, v0, v1, s0, s1 = x[i], x[i + 1], vv[i], vv[i + 1], s[i], s[i + 1]
-        if v0 == 0.0:
-            if i == 0 or vv[i - 1] != 0.0:
-                slope = v1 - (vv[i - 1] if i > 0 else v0)
-                dx = x1 - (x[i - 1] if i > 0 else x0)
-                g = slope / dx
-                out.append((float(x0), float(abs(s0 / g)) if g != 0 else math.inf, bool(g < 0)))
-            continue
-        if v0 * v1 < 0:
-            dv = v1 - v0
-            xz = x0 - v0 * (x1 - x0) / dv
-            sez = math.hypot((x1 - xz) * s0, (xz - x0) * s1) / abs(dv)
-            out.append((float(xz), float(sez), bool(dv / (x1 - x0) < 0)))
-    if vv[-1] == 0.0 and len(x) > 1 and vv[-2] != 0.0:
-        g = (vv[-1] - vv[-2]) / (x[-1] - x[-2])
-        out.append((float(x[-1]), float(abs(s[-1] / g)), bool(g < 0)))
-    return out
+    return [(x0, se0, kind == "stable") for x0, se0, kind in _zeros(x, vv, s)]
 
 
 def equilibrium_position(x_c, v, se=None, *, prefer: str = "stable") -> tuple[float, float, bool]:
@@ -499,6 +545,151 @@ def equilibrium_position(x_c, v, se=None, *, prefer: str = "stable") -> tuple[fl
             if z[2]:
                 return z
     return zs[0]
+
+
+@dataclass(frozen=True)
+class Equilibria:
+    """The equilibrium positions of a migration-velocity curve v_m(x_c) of a channel symmetric
+    under x -> -x (:func:`equilibria`); positions in the units of the input x (>= 0).
+
+    Attributes:
+        zeros: every zero of the completed curve at x >= 0, ``(x0, se_x0, kind)`` in increasing
+            x0, kind "stable" | "unstable" | "half-stable" | "neutral"; the centre x0 = 0 is the
+            first one (always a zero, by symmetry) unless ``how`` is "too few samples".
+        centre: the kind of the centre zero, or None ("too few samples").
+        wall: v_m > 0 at the largest sampled x: a particle there drifts out of the sampled range,
+            towards the wall at x = +d.
+        x_eq, x_eq_se, how: the one position a report quotes. Rules, in order: the first
+            (smallest x) stable zero at x > 0 -> "zero crossing"; else ``wall`` -> NaN, "wall";
+            else a stable centre -> 0.0 (error 0: fixed by symmetry), "centre"; else NaN,
+            "no stable zero" (only a curve that is exactly 0 everywhere, or one whose only
+            attractors are half-stable). No usable sample at x > 0 -> NaN, "too few samples".
+        x, v: the samples used ((n_used,) float64, x > 0 ascending; folded, merged, finite).
+        n_dropped: samples dropped because x or v is not finite (failed measurements).
+    """
+
+    zeros: tuple
+    centre: str | None
+    wall: bool
+    x_eq: float
+    x_eq_se: float
+    how: str
+    x: np.ndarray
+    v: np.ndarray
+    n_dropped: int
+
+    @property
+    def stable(self) -> tuple:
+        """The stable positions x0 (the centre 0.0 included when it is stable), increasing."""
+        return tuple(z[0] for z in self.zeros if z[2] == "stable")
+
+    @property
+    def unstable(self) -> tuple:
+        """The unstable positions x0 (the centre included when it is unstable), increasing."""
+        return tuple(z[0] for z in self.zeros if z[2] == "unstable")
+
+    @property
+    def n_used(self) -> int:
+        return len(self.x)
+
+
+def equilibria(x_c, v, se=None) -> Equilibria:
+    """Stable and unstable equilibrium positions of a sampled migration velocity v_m(x_c) between two
+    walls, the rule shared by every x_eq taken from a sampled curve (:func:`validation.separate.
+    equilibrium_from_samples`, :func:`validation.reports.equilibrium_report`,
+    :func:`validation.reports.heavy_equilibria`).
+
+    Frame and units: the paper's frame, walls at x = -d and x = +d, x_c the capsule's centre of
+    mass, v_m = dx_c/dt its lateral drift; lattice units (x in lattice spacings, v in spacings per
+    step) or any consistent units (x may also be x_c/d): the positions come back in the units of
+    ``x_c``, their errors in those of ``x_c`` too. The channel is symmetric under x -> -x (F_g along
+    the flow, y), so v_m is odd: v_m(-x) = -v_m(x), and v_m(0) = 0.
+
+    The rule: a zero of v_m is **stable** where v_m changes sign from + to - with increasing x
+    (migration towards it from both sides), **unstable** from - to +; v_m is joined linearly
+    between samples (:func:`zero_crossings`' interpolation and error propagation). Cases:
+
+    * the samples are completed by symmetry: a sample at x < 0 is folded onto -x with -v (the
+      same capsule seen from the other wall), a sample at x = 0 is replaced by the exact v_m = 0,
+      the point (0, 0) is added and the curve mirrored, so that the centre is judged by the sign
+      change across it: stable when v_m < 0 at the first sample with v_m != 0 (the particle comes
+      back to x = 0 from either side), unstable when > 0. Without this a crossing at x <= 0 would
+      come from noise alone, and the centre could only be inferred, not found;
+    * x in any order (sorted); samples at the same x (also after folding) are merged: v their
+      mean, se ``sqrt(sum se^2) / k``;
+    * NaN or inf in x or v: the sample is a failed measurement and is dropped (``n_dropped``),
+      as if it had not been sampled (the curve is joined across it); a NaN se only makes the
+      errors that depend on it NaN;
+    * a sample with v exactly 0 is a zero at its x (a run of them: one zero at the run's
+      midpoint), typed by the signs of the nearest non-zero samples on either side: + then -
+      stable, - then + unstable, equal signs "half-stable" (v_m touches 0 without changing sign:
+      it attracts from one side only, and a particle from that side would cross it at the
+      slightest perturbation; not a stable position); at the largest sample, judged from below
+      (v_m > 0 below: stable, as the wall rule judges the range beyond the last sample). Zeros
+      at the smallest samples join the centre's (0, 0): mirrored, one run about 0, i.e. the
+      centre, typed by the first non-zero sample, its error the run's half-width (v_m = 0 on the
+      whole band, where the particle stops in it is not determined);
+    * fewer than 2 points: one measured sample at x > 0 is enough, because (0, 0) is a point of
+      the curve by symmetry (the same inference as "v_m < 0 at every sample -> centre"); no
+      usable sample at x > 0 -> "too few samples" (no zeros, ``centre`` None).
+
+    The attractor beyond the sampled range is not a zero: ``wall`` says v_m > 0 at the largest
+    sample. See :class:`Equilibria` for which position ``x_eq`` quotes when there are several
+    (a curve with several attractors is bistable: where the particle ends depends on its start).
+
+    Args:
+        x_c: (m,) positions, float (converted to float64); v: (m,) migration velocities there;
+            se: optional (m,) standard errors of v (None: the position errors are NaN, except
+            the centre's, 0 by symmetry).
+
+    Returns:
+        :class:`Equilibria` (positions and errors as Python floats, ``x``/``v`` float64 arrays).
+
+    Raises:
+        ValueError if x_c, v, se are not 1-D or differ in length (never for the values).
+    """
+    def arr(name, a, n=None):
+        try:
+            out = np.array(a, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be a 1-D array of numbers, got {type(a).__name__}") from None
+        if out.ndim != 1:
+            raise ValueError(f"{name} must be 1-D, got shape {out.shape}")
+        if n is not None and len(out) != n:
+            raise ValueError(f"{name} must have the length of x_c ({n}), got length {len(out)}")
+        return out
+
+    x = arr("x_c", x_c)
+    vv = arr("v", v, len(x))
+    s = np.full(len(x), np.nan) if se is None else np.abs(arr("se", se, len(x)))
+    keep = np.isfinite(x) & np.isfinite(vv)
+    n_dropped = int(len(x) - keep.sum())
+    x, vv, s = x[keep], vv[keep], s[keep]
+    neg = x < 0
+    x[neg], vv[neg] = -x[neg], -vv[neg]
+    ux, inv, counts = np.unique(x, return_inverse=True, return_counts=True)
+    uv = np.bincount(inv, weights=vv, minlength=len(ux)) / counts
+    us = np.sqrt(np.bincount(inv, weights=s * s, minlength=len(ux))) / counts
+    pos = ux > 0
+    xp, vp, sp = ux[pos], uv[pos], us[pos]
+    if len(xp) == 0:
+        return Equilibria((), None, False, math.nan, math.nan, "too few samples", xp, vp, n_dropped)
+    xf = np.concatenate([-xp[::-1], [0.0], xp])
+    vf = np.concatenate([-vp[::-1], [0.0], vp])
+    sf = np.concatenate([sp[::-1], [0.0], sp])
+    zeros = tuple(z for z in _zeros(xf, vf, sf) if z[0] >= 0.0)
+    centre = zeros[0][2]  # the zero at x = 0 (a point or a run symmetric about it)
+    wall = bool(vp[-1] > 0)
+    first = next((z for z in zeros if z[0] > 0 and z[2] == "stable"), None)
+    if first is not None:
+        x_eq, x_se, how = first[0], first[1], "zero crossing"
+    elif wall:
+        x_eq, x_se, how = math.nan, math.nan, "wall"
+    elif centre == "stable":
+        x_eq, x_se, how = 0.0, zeros[0][1], "centre"
+    else:
+        x_eq, x_se, how = math.nan, math.nan, "no stable zero"
+    return Equilibria(zeros, centre, wall, float(x_eq), float(x_se), how, xp, vp, n_dropped)
 
 
 def plateau_position(t, x, atol: float, *, n_sigma: float = 3.0, n_blocks: int = 50,

@@ -215,19 +215,17 @@ def _plot_variants(ax, pairs: list[dict], px: str, key: str) -> None:
 
 def heavy_equilibria(pairs: list[dict]) -> dict:
     """Per variant, the stable zeros of the heavy particle's total drift v(-|F_g|) against x_c/d
-    (:func:`validation.measure.zero_crossings`): the stable positions x_eq/d (empty: none inside the
-    sampled range)."""
-    from .measure import zero_crossings
+    (:func:`validation.measure.equilibria`: v odd in x, joined linearly, NaN samples dropped): the
+    stable positions ``(x_eq/d, se)`` at x > 0, increasing (empty: none inside the sampled range;
+    the centre is not listed)."""
+    from .measure import equilibria
 
     out = {}
     for var in dict.fromkeys(p["variant"] for p in pairs):
-        sel = sorted((p for p in pairs if p["variant"] == var), key=lambda p: p["x_over_d"])
-        if len(sel) < 2:
-            out[var] = []
-            continue
-        zs = zero_crossings([p["x_over_d"] for p in sel], [p["vm_minus"] for p in sel],
-                            [p["vm_minus_se"] for p in sel])
-        out[var] = [(x, se) for x, se, stable in zs if stable]
+        sel = [p for p in pairs if p["variant"] == var]
+        eq = equilibria([p["x_over_d"] for p in sel], [p["vm_minus"] for p in sel],
+                        [p["vm_minus_se"] for p in sel])
+        out[var] = [(x, se) for x, se, kind in eq.zeros if kind == "stable" and x > 0]
     return out
 
 
@@ -322,12 +320,14 @@ def trajectories_report(campaign, result, device: str, stream=None) -> dict:
 
 def equilibrium_report(campaign, result, device: str, stream=None) -> dict:
     """x_eq from the zero crossings of sampled v_m(x_c) curves: one curve per combination of the
-    sweep keys other than ``x_over_d``; per curve the first stable zero
-    (:func:`validation.measure.equilibrium_position`), x_eq = 0 when v_m < 0 at every sampled
-    x_c > 0 (the centre is the stable position), NaN (printed "wall") when v_m > 0 at the largest
-    sampled x_c (the particle drifts to the wall). Options (``[report]``): ``x`` the sweep key
-    on the figure's abscissa (default "flow.u0"), ``group`` the key of the separate curves
-    (default "external_force.F_g"). Writes ``equilibrium.csv`` and ``equilibrium.png``/``.pdf``."""
+    sweep keys other than ``x_over_d``; per curve the rule of :func:`validation.measure.equilibria`
+    (v_m(0) = 0 by symmetry, linear interpolation, NaN samples dropped): the first stable zero at
+    x_c > 0, else NaN (printed "wall") when v_m > 0 at the largest sampled x_c (the particle drifts
+    to the wall), else x_eq = 0 when the centre is stable (v_m < 0 at every sampled x_c > 0, exact
+    zeros aside), else NaN "no stable zero" ("too few samples": no finite sample). Options
+    (``[report]``): ``x`` the sweep key on the figure's abscissa (default "flow.u0"), ``group``
+    the key of the separate curves (default "external_force.F_g"). Writes ``equilibrium.csv`` and
+    ``equilibrium.png``/``.pdf``."""
     import sys
 
     import matplotlib
@@ -335,11 +335,12 @@ def equilibrium_report(campaign, result, device: str, stream=None) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .measure import zero_crossings
+    from .measure import equilibria
 
     stream = stream or sys.stdout
     opts = dict(getattr(campaign, "report_options", {}) or {})
     xk, gk = opts.get("x", "flow.u0"), opts.get("group", "external_force.F_g")
+    labels = {"centre": "centre (v_m < 0 everywhere)", "wall": "wall (v_m > 0 at the largest x_c)"}
     curves: dict[tuple, list] = {}
     for r in result.rows:
         if r.get("status") == "ok":
@@ -350,15 +351,8 @@ def equilibrium_report(campaign, result, device: str, stream=None) -> dict:
         x = np.array([r["x_mean_over_d"] for r in sel])
         v = np.array([r["vm"] for r in sel])
         se = np.array([r["vm_se"] for r in sel])
-        stable = [z for z in (zero_crossings(x, v, se) if len(x) > 1 else []) if z[2]]
-        if stable:
-            x_eq, x_se, how = stable[0][0], stable[0][1], "zero crossing"
-        elif np.all(v < 0):
-            x_eq, x_se, how = 0.0, 0.0, "centre (v_m < 0 everywhere)"
-        elif v[-1] > 0:
-            x_eq, x_se, how = math.nan, math.nan, "wall (v_m > 0 at the largest x_c)"
-        else:
-            x_eq, x_se, how = math.nan, math.nan, "no stable zero"
+        eq = equilibria(x, v, se)
+        x_eq, x_se, how = eq.x_eq, eq.x_eq_se, labels.get(eq.how, eq.how)
         recs.append({gk: g, xk: xv, "x_eq_over_d": x_eq, "x_eq_se": x_se, "how": how, "n": len(x)})
     lines = [f"{gk:>20} {xk:>10} {'x_eq/d':>8} {'se':>7}  how"]
     lines += [f"{r[gk]:>20} {r[xk]:>10} {r['x_eq_over_d']:8.3f} {r['x_eq_se']:7.3f}  {r['how']}" for r in recs]

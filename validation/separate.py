@@ -16,11 +16,11 @@ when the scenes are written in them), positions as |x| (the problem is symmetric
 1. **Map.** For each population and each u0 of a signed geometric grid (both flow directions), short
    runs at the lateral positions ``x_over_d`` measure the total cross-stream drift v_x(x_c)
    (:func:`validation.vm.measure_run`, through :mod:`validation.campaign`: resumable, process pool);
-   x_eq(u0) is the stable zero of the sampled curve (:func:`equilibrium_from_samples`: linear
-   interpolation as :func:`validation.measure.zero_crossings`, v_x(0) = 0 by symmetry; the centre
-   when v_x < 0 at every sample; "wall" when v_x > 0 at the largest sample). Mirror symmetry
-   y -> -y makes the run at (u0, F_g) the run at (-u0, -F_g): runs are made at F_g <= 0 only, so
-   two populations that differ only in the sign of F_g share every run.
+   x_eq(u0) is the stable zero of the sampled curve (:func:`equilibrium_from_samples`, the rule of
+   :func:`validation.measure.equilibria`: linear interpolation, v_x(0) = 0 by symmetry; "wall"
+   when v_x > 0 at the largest sample; the centre when it is the only stable position). Mirror
+   symmetry y -> -y makes the run at (u0, F_g) the run at (-u0, -F_g): runs are made at F_g <= 0
+   only, so two populations that differ only in the sign of F_g share every run.
 2. **Refinement.** The separation S(u0) = |x_eq,A - x_eq,B| / d is maximised over the map; u0 is
    refined geometrically on both sides of the best point, then x_c is refined inside each
    population's bracketing interval (:func:`refine_positions`).
@@ -277,44 +277,29 @@ def check_pair(a: Population, b: Population, channel: Channel) -> None:
 def equilibrium_from_samples(x, v, se=None) -> dict:
     """The stable lateral position of a sampled total drift v_x(x_c), x_c > 0.
 
-    The samples are completed by v_x(0) = 0 (v_x is odd in x by the x -> -x symmetry) and joined
-    linearly (:func:`validation.measure.zero_crossings`). Rules, in order: the first stable zero
-    (dv/dx < 0) at x > 0 -> "zero crossing"; v_x < 0 at every sample -> x_eq = 0, "centre"; v_x > 0
-    at the largest sample -> x_eq = NaN, "wall"; else NaN, "no stable zero". The centre is also a
-    stable point when the smallest sample has v_x < 0; ``stable`` lists every stable position
-    (the centre included), ``n_stable`` their number (two or more: the outcome depends on the inlet).
+    The rule is :func:`validation.measure.equilibria` (shared with the reports): the samples are
+    completed by v_x(0) = 0 (v_x is odd in x by the x -> -x symmetry; a sample at x < 0 is folded
+    onto -x with -v_x), joined linearly, and NaN samples are dropped. Rules, in order: the first
+    stable zero (v_x from + to -) at x > 0 -> "zero crossing"; v_x > 0 at the largest sample ->
+    x_eq = NaN, "wall"; a stable centre (v_x < 0 at the first sample with v_x != 0) -> x_eq = 0,
+    "centre"; else NaN, "no stable zero"; no finite sample at x > 0 -> NaN, "too few samples" (one
+    sample is enough: with v_x(0) = 0 it makes a two-point curve). The centre is also a stable
+    point in the first two cases when it is stable ("zero crossing (centre also stable)");
+    ``stable`` lists every stable position (the centre 0.0 included, ``inf`` for the wall),
+    ``n_stable`` their number (two or more: the outcome depends on the inlet).
 
-    Args: x (m,) positions [L] > 0, distinct; v (m,) drifts [L/T]; se (m,) their errors or None.
+    Args: x (m,) positions [L] > 0, any order; v (m,) drifts [L/T]; se (m,) their errors or None.
     Returns: dict with ``x_eq`` [L] float, ``x_eq_se`` [L] (NaN without ``se``), ``how`` str,
     ``stable`` list[float] [L], ``n_stable`` int.
     """
-    from .measure import zero_crossings
+    from .measure import equilibria
 
-    x = np.asarray(x, dtype=np.float64)
-    v = np.asarray(v, dtype=np.float64)
-    se = None if se is None else np.asarray(se, dtype=np.float64)
-    if len(x) < 2:
-        return {"x_eq": math.nan, "x_eq_se": math.nan, "how": "too few samples", "stable": [], "n_stable": 0}
-    order = np.argsort(x)
-    x, v = x[order], v[order]
-    se = None if se is None else se[order]
-    stable = [0.0] if v[0] < 0 else []
-    zs = [z for z in zero_crossings(x, v, se) if z[0] > 0]
-    stable += [z[0] for z in zs if z[2]]
-    if v[-1] > 0:
-        stable.append(math.inf)  # the wall
-    first = next((z for z in zs if z[2]), None)
-    if first is not None:
-        x_eq, x_se, how = first[0], first[1], "zero crossing"
-        if v[0] < 0:
-            how = "zero crossing (centre also stable)"
-    elif np.all(v < 0):
-        x_eq, x_se, how = 0.0, 0.0, "centre"
-    elif v[-1] > 0:
-        x_eq, x_se, how = math.nan, math.nan, "wall"
-    else:
-        x_eq, x_se, how = math.nan, math.nan, "no stable zero"
-    return {"x_eq": float(x_eq), "x_eq_se": float(x_se) if se is not None else math.nan, "how": how,
+    eq = equilibria(x, v, se)
+    how = eq.how
+    if how == "zero crossing" and eq.centre == "stable":
+        how = "zero crossing (centre also stable)"
+    stable = list(eq.stable) + ([math.inf] if eq.wall else [])
+    return {"x_eq": eq.x_eq, "x_eq_se": eq.x_eq_se if se is not None else math.nan, "how": how,
             "stable": stable, "n_stable": len(stable)}
 
 
@@ -347,20 +332,15 @@ def refine_positions(x, v, lo: float, hi: float, fraction: float = 0.125, min_wi
     Args: x (m,) positions [L]; v (m,) drifts; lo, hi: admissible range [L]; min_width [L].
     Returns: list of positions [L] (float), ascending.
     """
-    from .measure import zero_crossings
+    from .measure import equilibria
 
-    x = np.asarray(x, dtype=np.float64)
-    v = np.asarray(v, dtype=np.float64)
-    order = np.argsort(x)
-    x, v = x[order], v[order]
-    zs = [z for z in zero_crossings(x, v) if z[2] and z[0] > 0]
-    if not zs:
+    eq = equilibria(x, v)  # the x_eq of equilibrium_from_samples, on the samples it used
+    if eq.how != "zero crossing":
         return []
-    xz = zs[0][0]
-    hit = np.nonzero(x == xz)[0]
-    if len(hit):  # a sample exactly at the zero: nothing to refine
-        return []
+    x, v, xz = eq.x, eq.v, eq.x_eq
     i = int(np.searchsorted(x, xz)) - 1
+    if i < 0 or i + 1 >= len(x) or v[i] * v[i + 1] >= 0:  # a sample exactly at the zero: nothing to refine
+        return []
     w = x[i + 1] - x[i]
     if w <= min_width:
         return []
