@@ -284,7 +284,8 @@ class IBMSolver:
             entry = [self._fused.plan(s_in, s_out, first), s_in, s_out]  # keeps the arrays alive
             self._plans[key] = entry
         self._fused.pre_launch(s_in)
-        self._fused.execute(entry[0])
+        for launch in entry[0]:
+            launch.launch()
         s_out.fluid.step = s_in.fluid.step + 1
 
     graph_pairs = 8

@@ -43,7 +43,6 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from .box import box_origin
 from .collision import get_collision
 from .lattice import (CX, CY, CZ, MIRROR_X, OPP, Q, W, W_DEN, C, density_shift, equilibrium, half_force_momentum,
                       momentum)
@@ -293,17 +292,11 @@ IBM_NONE, IBM_BOX, IBM_BOX_INTERIOR = 0, 1, 2
 """Force-field modes of the stream-collide kernel: the dense per-node field (or none); the immersed
 boundary's box (the field lives in a small box around the particle, see :mod:`lbib.ibm.fused`);
 the box plus the interior force on the enclosed nodes."""
-IBM_PARTS = ("outside", "box")
-"""The two launches of an immersed-boundary step: every node outside the particle's box (one
-thread per lattice node, those in the box return at once; needs only the bounding box of the
-particle's positions, so on CUDA it runs while the particle's forces are still being computed),
-then the box's nodes (one thread per box node, after the forces are spread)."""
 
 
 @functools.lru_cache(maxsize=None)
 def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: bool, write_macro: bool,
-                           ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False, storage: str = "native",
-                           part: str = "outside"):
+                           ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False, storage: str = "native"):
     """The fused pull stream-collide kernel for one static configuration.
 
     ``ibm`` != IBM_NONE builds the immersed-boundary variant: the per-node force is read only
@@ -311,10 +304,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
     ``interior / count`` on the enclosed nodes flagged in ``flags``, plus the uniform ``counter``
     force everywhere); the dense field ``force`` is *written* there (and reset to ``counter`` in
     the previous step's box), so that it holds the force of the last step as in the dense mode;
-    u is written only inside the box (``u_out`` box-local). ``part`` (:data:`IBM_PARTS`): which
-    nodes the launch updates; "outside" takes the box origin from the particle's bounding box
-    ``bbox`` (:func:`lbib.box.box_origin`), "box" from ``boxinfo[0]`` (written by the particle's
-    spreading kernel from the same bounding box), so both agree on the box.
+    u is written only inside the box (``u_out`` box-local). Box origin: ``boxinfo`` (device).
     ``launch_bounds``: CUDA ``__launch_bounds__`` (threads, min blocks per SM) or None. ``lean``:
     one thread per node without Warp's grid-stride loop (fewer instructions and registers).
     ``storage``: the population format of :mod:`lbib.storage` (every population is loaded into
@@ -349,32 +339,12 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         box: wp.vec3i,  # IBM: box size
         interior: wp.vec3d,  # IBM interior: total interior force F_g
         counter: Any,  # IBM: uniform counter force (zero if none)
-        bbox: wp.array(dtype=wp.int32),  # IBM, part "outside": the particle's integer bounding box
     ):
         c = wp.tid()
         k = c % nz
         t = c // nz
         j = t % ny
         i = t // ny
-        lidx = int(-1)
-        if wp.static(ibm != 0 and part == "box"):
-            # one thread per box node, z fastest (the lattice's fastest index: coalesced pulls)
-            b0 = boxinfo[0]
-            kk = c % box[2]
-            r = c // box[2]
-            jj = r % box[1]
-            ii = r // box[1]
-            i = b0[0] + ii
-            if wp.static(x_periodic):
-                i = wp.where(i >= nx, i - nx, i)
-            elif i < 0 or i >= nx:
-                return  # a box narrower than a walled x axis may reach beyond the last node
-            j = b0[1] + jj
-            j = wp.where(j >= ny, j - ny, j)
-            k = b0[2] + kk
-            k = wp.where(k >= nz, k - nz, k)
-            c = (i * ny + j) * nz + k
-            lidx = (jj * box[2] + kk) * box[0] + ii
         syz = ny * nz
         # offsets c(source) - c of the pull x - c_q along each axis, periodic wrap without '%'
         oz_p = wp.where(k == 0, nz - 1, -1)  # cz = +1: source k - 1
@@ -389,19 +359,14 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         at_lo = i == 0
         at_hi = i == nx - 1
 
+        lidx = int(-1)
         in_prev = int(0)
         field = counter
-        if wp.static(ibm != 0 and part == "box"):
+        if wp.static(ibm != 0):
             # first, so that these loads overlap the populations' (a dependent load after the pull
-            # would lengthen every thread's life)
-            fb = box_force[lidx]
-            if wp.static(ibm == 2):
-                if flags[lidx] == 1:
-                    fb = fb + type(fb)(interior / wp.float64(count[0]))
-            field = fb + counter
-        if wp.static(ibm != 0 and part == "outside"):
-            # box origin from the bounding box (periodic axes wrapped), the previous step's box
-            b0 = box_origin(bbox, wp.vec3i(nx, ny, nz), box, wp.static(0 if x_periodic else 1))
+            # would lengthen every thread's life): box-local index of this node (box origin from the
+            # device, periodic axes stored wrapped), its force, the previous step's box
+            b0 = boxinfo[0]
             b1 = boxinfo[1]
             li = i - b0[0]
             if wp.static(x_periodic):
@@ -411,8 +376,13 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             lk = k - b0[2]
             lk = wp.where(lk < 0, lk + nz, lk)
             if li >= 0 and li < box[0] and lj < box[1] and lk < box[2]:
-                return  # the box launch updates this node
-            if b1[3] != 0:
+                lidx = (lj * box[2] + lk) * box[0] + li
+                fb = box_force[lidx]
+                if wp.static(ibm == 2):
+                    if flags[lidx] == 1:
+                        fb = fb + type(fb)(interior / wp.float64(count[0]))
+                field = fb + counter
+            elif b1[3] != 0:
                 pi = i - b1[0]
                 if wp.static(x_periodic):
                     pi = wp.where(pi < 0, pi + nx, pi)
@@ -492,7 +462,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             elif in_prev != 0:
                 force[c] = counter  # previous step's box: back to the uniform part
 
-    name = "stream_collide" if ibm == IBM_NONE else "stream_collide_ibm_" + part
+    name = "stream_collide" if ibm == IBM_NONE else "stream_collide_ibm_box"
     if st.name != "native":
         name += "_" + st.name
     return wp.kernel(stream_collide, enable_backward=False, module="unique", name=name,
@@ -675,7 +645,6 @@ def eval_stream_collide(
             T(model.rho0 * model.wall_velocity[0]),  # the kernel takes the wall momentum rho_w u_w
             T(model.rho0 * model.wall_velocity[1]),
             _empty_vec(model), ei, ei, _empty_vec4i(model), wp.vec3i(0, 0, 0), wp.vec3d(0.0, 0.0, 0.0), model.vec3(),
-            ei,
         ],
         device=model.device,
         record_cmd=record_cmd,
@@ -692,8 +661,6 @@ def record_ibm_stream_collide(
     u_box: wp.array,
     boxinfo: wp.array,
     box: tuple[int, int, int],
-    part: str,
-    bbox: wp.array | None = None,
     counter=(0.0, 0.0, 0.0),
     interior=None,
     flags: wp.array | None = None,
@@ -715,12 +682,6 @@ def record_ibm_stream_collide(
         boxinfo: vec4i device array (box origin, previous box origin and valid flag; see
             :mod:`lbib.ibm.fused`).
         box: (bx, by, bz).
-        part: "outside" (every node not in the box; one thread per lattice node) or "box" (the box's
-            nodes, one thread each); a step is the two launches, in either order on the CPU, "box"
-            after the spreading on CUDA (see :data:`IBM_PARTS`).
-        bbox: part "outside": the particle's (6,) int32 integer bounding box, from which the
-            launch derives the box origin (:func:`lbib.box.box_origin`); the spreading kernel writes
-            the same origin into ``boxinfo[0]`` for the "box" launch.
         counter: uniform force density added everywhere (3 floats).
         interior: total interior force (3 floats) spread as interior / count over the nodes with
             ``flags == 1``, or None.
@@ -728,18 +689,14 @@ def record_ibm_stream_collide(
     if not model.force_field:
         raise ValueError("record_ibm_stream_collide: the model has no force field")
     mb = check_max_blocks(max_blocks, lean)
-    if part not in IBM_PARTS:
-        raise ValueError(f"record_ibm_stream_collide: part must be one of {IBM_PARTS}, got part={part!r}")
-    if part == "outside" and (bbox is None or bbox.shape[0] != 6):
-        raise ValueError("record_ibm_stream_collide: part='outside' needs the (6,) int32 bounding box bbox")
     T = model.dtype
     mode = IBM_BOX if interior is None else IBM_BOX_INTERIOR
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, False, mode,
-                                    _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage, part)
+                                    _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage)
     ei = _empty_int(model)
     return wp.launch(
         kernel,
-        dim=model.ncell if part == "outside" else int(box[0]) * int(box[1]) * int(box[2]),
+        dim=model.ncell,
         inputs=[
             state_in.f,
             state_out.f,
@@ -761,7 +718,6 @@ def record_ibm_stream_collide(
             wp.vec3i(*box),
             wp.vec3d(*(interior if interior is not None else (0.0, 0.0, 0.0))),
             model.vec3(*[float(v) for v in counter]),
-            ei if bbox is None else bbox,
         ],
         device=model.device,
         record_cmd=True,

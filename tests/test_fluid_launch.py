@@ -65,14 +65,11 @@ def ibm_step(model, a, b, lean, max_blocks, seed):
     rng = np.random.default_rng(seed)
     box_force = wp.array(rng.uniform(-1e-4, 1e-4, size=(27, 3)).astype(np.float32), dtype=wp.vec3f, device=dev)
     u_box = wp.zeros(27, dtype=wp.vec3f, device=dev)
-    boxinfo = wp.zeros(3, dtype=wp.vec4i, device=dev)  # box origin 0 for the "box" launch
-    bbox = wp.array([2, 2, 2, 2, 2, 2], dtype=wp.int32, device=dev)  # origin 2 - MARGIN = 0 for "outside"
-    cmds = [record_ibm_stream_collide(model, a, b, box_force, u_box, boxinfo, box, part, bbox=bbox,
-                                      counter=(0.0, 1e-6, 0.0), block_dim=32, lean=lean, max_blocks=max_blocks)
-            for part in ("outside", "box")]
-    for cmd in cmds:
-        cmd.launch()
-    return cmds[0], u_box.numpy()
+    boxinfo = wp.zeros(3, dtype=wp.vec4i, device=dev)
+    cmd = record_ibm_stream_collide(model, a, b, box_force, u_box, boxinfo, box, counter=(0.0, 1e-6, 0.0),
+                                    block_dim=32, lean=lean, max_blocks=max_blocks)
+    cmd.launch()
+    return cmd, u_box.numpy()
 
 
 def test_ibm_recorded_launch_honours_max_blocks(device):
@@ -129,9 +126,7 @@ def test_max_blocks_checked_by_the_launch_functions():
     z = wp.zeros(27, dtype=wp.vec3f, device="cpu")
     info = wp.zeros(3, dtype=wp.vec4i, device="cpu")
     with pytest.raises(ValueError, match="max_blocks=5"):
-        record_ibm_stream_collide(model, a, b, z, z, info, (3, 3, 3), "box", max_blocks=5)
-    with pytest.raises(ValueError, match="part='inside'"):
-        record_ibm_stream_collide(model, a, b, z, z, info, (3, 3, 3), "inside")
+        record_ibm_stream_collide(model, a, b, z, z, info, (3, 3, 3), max_blocks=5)
     assert check_max_blocks(None, True) == 0 and check_max_blocks(None, False) == 0
     assert check_max_blocks(1056, False) == 1056 and check_max_blocks(np.int64(7), False) == 7
 

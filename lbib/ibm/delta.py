@@ -44,7 +44,6 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-
 #: Kernel names accepted in scenes and by :func:`kernel_id`, mapped to integer ids used in kernels.
 KERNEL_IDS = {"trilinear": 0, "roma": 1, "peskin": 2}
 #: Width (number of nodes per axis in the support) of each kernel id.
@@ -208,3 +207,10 @@ def axis_stencil(kind: int, s: wp.float64, n: int, bounded: int):
     return base, wp.vec4d(w0 * inv, w1 * inv, w2 * inv, w3 * inv)
 
 
+@wp.func
+def wrap_index(i: int, n: int):
+    """``i mod n`` in [0, n) for negative ``i`` too."""
+    r = i % n
+    if r < 0:
+        r += n
+    return r

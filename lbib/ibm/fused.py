@@ -1,30 +1,26 @@
-"""The coupled IBM step in five launches, with the force field only where the particle is.
+"""The coupled IBM step in four launches, with the force field only where the particle is.
 
 :class:`lbib.coupled.IBMSolver` (``fused=True``, the default) advances a step as
 
     K1  prep      one thread per triangle and per hinge: the membrane terms with per-element
-                  atomics (neo-Hookean, dihedral bending), the volume/area reductions (one atomic
-                  per thread block) and their per-vertex gradients (atomics), the ray crossings of
-                  the interior marking; thread 0 resets the step's counters
+                  atomics (neo-Hookean, dihedral bending), the volume/area reductions and their
+                  per-vertex gradients (atomics), the ray crossings of the interior marking;
+                  thread 0 resets the step's counters
     K2  finish    ``width`` threads per vertex: the global-constraint forces (the gradient of K1
                   times the now known prefactor) and the external force, the vertex force, spread
-                  into the box-local force field; then the node columns of the box (one thread, or
-                  on CUDA one block, per column): inside flags and their count
-    K3  fluid     the stream-collide kernel in its IBM mode (:func:`lbib.fluid.record_ibm_stream_collide`),
-                  as two launches: every node outside the box (which needs only the bounding box of
-                  X^n), then the box's nodes, where the per-node force is read (plus F_g / n_inside
-                  on the enclosed nodes and the uniform counter force), zeroed after reading, and u
-                  is written; the previous step's box is reset to the counter force
-    K4  move      one thread per vertex (on CUDA one per x plane of its stencil): interpolation of
-                  u^{n+1} at X^n, Euler or AB2 advection (U^{n-1} = the input state's velocities),
-                  the integer bounding box of X^{n+1} for the next step (one atomic per block)
+                  into the box-local force field; one thread per node column of the box: inside
+                  flags and their count
+    K3  fluid     the stream-collide kernel in its IBM mode (:func:`lbib.fluid.record_ibm_stream_collide`):
+                  the per-node force is read inside the box only (plus F_g / n_inside on the
+                  enclosed nodes and the uniform counter force), zeroed there after reading, and
+                  u is written inside the box only
+    K4  move      one thread per vertex: interpolation of u^{n+1} at X^n, Euler or AB2 advection
+                  (U^{n-1} = the input state's velocities),
+                  the integer bounding box of X^{n+1} for the next step
 
 instead of ~12-17 launches, a memset of the whole force field and a dense u/rho write every step
 (the *reference* formulation, ``fused=False``, kept for comparison and for particles whose force
-terms K1/K2 do not know: those fall back to ``particle.compute_forces`` before K1). On CUDA, K1 and
-K2 run on a second stream while K3's launch over the nodes outside the box streams the bulk of the
-lattice (:meth:`FusedStep.execute`): the particle's forces overlap the fluid step instead of
-preceding it (timings: docs/performance.md).
+terms K1/K2 do not know: those fall back to ``particle.compute_forces`` before K1).
 
 The box. Per step the particle's vertices have the integer bounding box
 ``cmin_a = min_v ceil(X_v,a - o_a)``, ``fmax_a = max_v floor(X_v,a - o_a)`` (node-index units,
@@ -59,10 +55,11 @@ from bead_model.particles.bending import dihedral_hinge_forces
 from bead_model.particles.conservation import area_triangle, constraint_scale, volume_triangle
 from bead_model.particles.membrane import neo_hookean_triangle_forces
 
-from ..box import MARGIN, box_lo, box_origin, wrap_index
-from .delta import KERNEL_WIDTHS, axis_stencil
+from .delta import KERNEL_WIDTHS, axis_stencil, wrap_index
 from .inside import mark_triangle_crossings
 
+MARGIN = 2
+"""Nodes between the particle's bounding box and the box edge (the half-support of the kernels)."""
 _SENT = 1 << 30
 _SUPPORTED = ("neo_hookean", "dihedral_bending", "volume", "area", "external_force")
 """Particle force terms that K1/K2 evaluate themselves (others: ``particle.compute_forces``)."""
@@ -79,6 +76,17 @@ def box_size(geometry, max_extent: float) -> tuple[int, int, int]:
     """Nodes per axis of the particle box: ``min(ceil(max_extent) + 2 + 2 MARGIN, n)``."""
     n = int(math.ceil(max_extent)) + 2 + 2 * MARGIN
     return (min(n, geometry.nx), min(n, geometry.ny), min(n, geometry.nz))
+
+
+@wp.func
+def box_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounded: int):
+    """Unwrapped first node of the box along axis ``a`` (see the module docstring)."""
+    lo = bbox[a]
+    if b < n:
+        lo = lo - MARGIN
+    elif bounded != 0:
+        lo = 0
+    return lo
 
 
 @wp.func
@@ -340,8 +348,10 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
         lo1 = box_lo(bbox_in, 1, n[1], box[1], 0)
         lo2 = box_lo(bbox_in, 2, n[2], box[2], 0)
         if t == 0:
-            b0 = box_origin(bbox_in, n, box, x_bounded)
-            boxinfo[0] = wp.vec4i(b0[0], b0[1], b0[2], 0)
+            f0 = lo0
+            if x_bounded == 0:
+                f0 = wrap_index(lo0, n[0])
+            boxinfo[0] = wp.vec4i(f0, wrap_index(lo1, n[1]), wrap_index(lo2, n[2]), 0)
             boxinfo[2] = wp.vec4i(lo0, lo1, lo2, 0)
             if wp.static(interior):
                 marker_lo[0] = lo0
@@ -606,9 +616,6 @@ class FusedStep:
         self._pos_model = None
         if not self.native and p.vec_type is not wp.vec3d:
             self._pos_model = p.zeros_forces()
-        # CUDA: the stream on which K1/K2 overlap the bulk fluid launch (see :meth:`execute`);
-        # high priority, so that their few blocks are scheduled ahead of the lattice's
-        self.side = wp.Stream(d, priority=-1) if wp.get_device(d).is_cuda else None
 
     # ---- per-state integer bounding boxes ----------------------------------------------------
     def bbox(self, state) -> wp.array:
@@ -678,14 +685,13 @@ class FusedStep:
             *self._area_args, self._f_each, bb_in, self.boxinfo, self.marker_lo, self.box_force,
             self.toggles, self.flags, self.count, origin, n, box, g.x_bounded, p.n_vertices, vert_threads],
             device=d, record_cmd=True, block_dim=BLOCK))
-        from ..fluid import IBM_PARTS, record_ibm_stream_collide
-        for part in IBM_PARTS:  # K3: the nodes outside the box, then the box's
-            launches.append(record_ibm_stream_collide(
-                model, s_in.fluid, s_out.fluid, self.box_force, self.u_box, self.boxinfo, self.box, part,
-                bbox=bb_in, counter=self._counter, interior=None if not interior else tuple(s.interior_force),
-                flags=self.flags if interior else None, count=self.count if interior else None,
-                block_dim=s.fluid.block_dim, min_blocks=getattr(s.fluid, "min_blocks", None),
-                lean=getattr(s.fluid, "lean", True), max_blocks=getattr(s.fluid, "max_blocks", None)))
+        from ..fluid import record_ibm_stream_collide
+        launches.append(record_ibm_stream_collide(
+            model, s_in.fluid, s_out.fluid, self.box_force, self.u_box, self.boxinfo, self.box,
+            counter=self._counter, interior=None if not interior else tuple(s.interior_force),
+            flags=self.flags if interior else None, count=self.count if interior else None,
+            block_dim=s.fluid.block_dim, min_blocks=getattr(s.fluid, "min_blocks", None),
+            lean=getattr(s.fluid, "lean", True), max_blocks=getattr(s.fluid, "max_blocks", None)))
         if p.n_vertices > 0:
             launches.append(self.move_launch(s_in, s_out, first, split=wp.get_device(d).is_cuda))
         return launches
@@ -707,28 +713,6 @@ class FusedStep:
             s_in.positions, s_out.positions, s_out.velocities, vel_prev, self.acc, self.gvol, self.garea,
             self.u_box, self.boxinfo, bb_out, self.sums, origin, n, box, g.x_bounded, int(ab2 and not first),
             p.n_vertices], device=d, record_cmd=True, block_dim=BLOCK)
-
-    def execute(self, launches: list) -> None:
-        """Issue one step's recorded launches (:meth:`plan`: K1, K2, K3 outside, K3 box[, K4]).
-
-        On the CPU in that order. On CUDA, K1 and K2 go to a second, high-priority stream forked
-        from the current one, so they run while K3's launch over the nodes outside the box (which
-        needs only the bounding box of X^n, known since the previous K4) streams the bulk of the
-        lattice; the box's nodes and K4 follow on the current stream once both are done. In a CUDA
-        graph capture the fork and join become graph edges. Every node's update is the same
-        arithmetic in either order, so the two orders give the same state."""
-        if self.side is None:
-            for launch in launches:
-                launch.launch()
-            return
-        main = wp.get_stream(self.solver.device)
-        self.side.wait_stream(main)  # K1 reads X^n, written by the previous K4
-        launches[0].launch(stream=self.side)
-        launches[1].launch(stream=self.side)
-        launches[2].launch(stream=main)
-        main.wait_stream(self.side)  # the box's nodes read K2's spread force
-        for launch in launches[3:]:
-            launch.launch(stream=main)
 
     def pre_launch(self, s_in) -> None:
         """Force terms K1/K2 do not evaluate: ``particle.compute_forces`` into the accumulator."""

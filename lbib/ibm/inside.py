@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from ..box import wrap_index
+from .delta import wrap_index
 from .geometry import LatticeGeometry
 
 

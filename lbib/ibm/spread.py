@@ -16,8 +16,7 @@ from typing import Any
 
 import warp as wp
 
-from ..box import wrap_index
-from .delta import axis_stencil, delta_width, kernel_id
+from .delta import axis_stencil, delta_width, kernel_id, wrap_index
 from .geometry import LatticeGeometry
 
 
