@@ -123,23 +123,13 @@ def block_sum_add(out: wp.array(dtype=wp.float64), i: int, value: wp.float64, la
         wp.atomic_add(out, i, s[0])
 
 
-@wp.func
-def block_bbox_add(bbox: wp.array(dtype=wp.int32), p: wp.vec3d, valid: int, lane: int):
-    """:func:`bbox_add` of the node-index position ``p`` reduced over the thread block first (one
-    atomic min and max per axis and block; threads with ``valid == 0`` add nothing; every thread of
-    the block must call it)."""
-    for a in range(3):
-        s = wp.clamp(p[a], wp.float64(-1.0e9), wp.float64(1.0e9))
-        lo = int(wp.ceil(s))
-        hi = int(wp.floor(s))
-        if valid == 0:
-            lo = _SENT
-            hi = -_SENT
-        tlo = wp.tile_min(wp.tile(lo))
-        thi = wp.tile_max(wp.tile(hi))
-        if lane == 0:
-            wp.atomic_min(bbox, a, tlo[0])
-            wp.atomic_max(bbox, a + 3, thi[0])
+def move_threads(n_vert: int, kid: int, split: bool, device) -> int:
+    """Launch size of :func:`move_kernel`: ``n_vert`` threads, or with ``split`` whole blocks of
+    :data:`BLOCK` threads holding ``BLOCK // width`` vertices each."""
+    if not split:
+        return block_dim_round(n_vert, device)
+    per_block = BLOCK // KERNEL_WIDTHS[kid]
+    return max(1, -(-int(n_vert) // per_block)) * BLOCK
 
 
 def block_dim_round(threads: int, device) -> int:
@@ -453,11 +443,15 @@ def move_kernel(kid: int, split: bool = False):
 
     ``split`` False: one thread per vertex sums its ``width^3`` nodes (the reference order; the CPU
     form). ``split`` True (CUDA): ``width`` threads per vertex, one per x plane of the stencil, each
-    sums its ``width^2`` nodes and a block reduction adds the planes, so the gathers of one vertex
-    are in flight on four threads instead of one; the first thread of each vertex stores the result.
-    The order of the additions differs from the reference (round-off only)."""
+    sums its ``width^2`` nodes and the first thread of the vertex adds the planes from the block's
+    tile, so the gathers of one vertex are in flight on ``width`` threads instead of one (a block of
+    :data:`BLOCK` threads holds ``BLOCK // width`` whole vertices, the remaining lanes idle; launch
+    size :func:`move_threads`). The order of the additions differs from the reference (round-off).
+    The next bounding box is reduced with per-vertex atomics: on the H100 a block reduction of the
+    six bounds cost 1.5 us more than the atomics (docs/performance.md)."""
     width = KERNEL_WIDTHS[kid]
     tpv = width if split else 1
+    per_block = BLOCK // tpv
 
     def move(
         pos_in: wp.array(dtype=wp.vec3d),
@@ -483,9 +477,11 @@ def move_kernel(kid: int, split: bool = False):
         v = tid
         ia0 = int(0)
         if wp.static(split):
-            v = tid // wp.static(tpv)
-            ia0 = tid - v * wp.static(tpv)
-        xn = wp.vec3d()
+            sub = lane // wp.static(tpv)  # vertex within the block
+            ia0 = lane - sub * wp.static(tpv)
+            v = (tid // wp.static(BLOCK)) * wp.static(per_block) + sub
+            if sub >= wp.static(per_block):
+                v = n_vert  # idle lane
         part = wp.vec3d()
         x = wp.vec3d()
         if tid == 0:
@@ -530,22 +526,18 @@ def move_kernel(kid: int, split: bool = False):
             tot = wp.vec3d(wp.tile_extract(planes, 0, first_lane), wp.tile_extract(planes, 1, first_lane),
                            wp.tile_extract(planes, 2, first_lane))
             for k in range(1, wp.static(tpv)):
-                j = first_lane + k
+                j = wp.min(first_lane + k, wp.static(BLOCK - 1))  # idle lanes read in range, unused
                 tot = tot + wp.vec3d(wp.tile_extract(planes, 0, j), wp.tile_extract(planes, 1, j),
                                      wp.tile_extract(planes, 2, j))
             part = tot
-        valid = int(0)
         if v < n_vert and ia0 == 0:
-            valid = 1
             vel_out[v] = part
             dt = wp.float64(1.0)
             xn = x + dt * part
             if use_prev != 0:
                 xn = x + dt * (wp.float64(1.5) * part - wp.float64(0.5) * vel_prev[v])
             pos_out[v] = xn
-            xn = xn - origin
-        # the next step's integer bounding box: one atomic per axis, bound and block
-        block_bbox_add(bbox_out, xn, valid, lane)
+            bbox_add(bbox_out, xn - origin)  # the next step's integer bounding box
 
     return wp.kernel(move, enable_backward=False, module="unique",
                      name="ibm_interp_advect" + ("_split" if split else ""))
@@ -708,8 +700,7 @@ class FusedStep:
         ab2 = s._ab2  # U^{n-1} is the input state's velocities (read only: the state holds the history)
         vel_prev = s_in.velocities
         bb_out = self.bbox(s_out)
-        threads = p.n_vertices * (KERNEL_WIDTHS[s.kernel] if split else 1)
-        return wp.launch(move_kernel(s.kernel, split), dim=block_dim_round(threads, d), inputs=[
+        return wp.launch(move_kernel(s.kernel, split), dim=move_threads(p.n_vertices, s.kernel, split, d), inputs=[
             s_in.positions, s_out.positions, s_out.velocities, vel_prev, self.acc, self.gvol, self.garea,
             self.u_box, self.boxinfo, bb_out, self.sums, origin, n, box, g.x_bounded, int(ab2 and not first),
             p.n_vertices], device=d, record_cmd=True, block_dim=BLOCK)
