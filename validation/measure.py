@@ -49,16 +49,18 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------------- input checks
-def _series(name: str, values, n: int | None = None) -> np.ndarray:
+def _series(name: str, values, n: int | None = None, finite: bool = True, length_of: str = "t") -> np.ndarray:
+    """``values`` as a 1-D float64 array (a copy), of length ``n`` (that of ``length_of``) if given;
+    NaN/inf refused unless ``finite`` is False."""
     try:
-        a = np.asarray(values, dtype=np.float64)
+        a = np.array(values, dtype=np.float64)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be a 1-D array of numbers, got {type(values).__name__}") from None
     if a.ndim != 1:
         raise ValueError(f"{name} must be 1-D, got shape {a.shape}")
     if n is not None and len(a) != n:
-        raise ValueError(f"{name} must have the length of t ({n}), got length {len(a)}")
-    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must have the length of {length_of} ({n}), got length {len(a)}")
+    if finite and not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be finite (found NaN or inf at index {int(np.argmin(np.isfinite(a)))})")
     return a
 
@@ -507,8 +509,8 @@ def zero_crossings(x_c, v, se=None) -> list[tuple[float, float, bool]]:
         list of ``(x0, se_x0, stable)`` in increasing x0.
     """
     x = _series("x_c", x_c)
-    vv = _series("v", v, len(x))
-    s = np.full(len(x), np.nan) if se is None else _series("se", se, len(x))
+    vv = _series("v", v, len(x), length_of="x_c")
+    s = np.full(len(x), np.nan) if se is None else _series("se", se, len(x), length_of="x_c")
     if len(x) < 2:
         raise ValueError("x_c must hold at least 2 samples")
     order = np.argsort(x, kind="stable")
@@ -648,20 +650,9 @@ def equilibria(x_c, v, se=None) -> Equilibria:
     Raises:
         ValueError if x_c, v, se are not 1-D or differ in length (never for the values).
     """
-    def arr(name, a, n=None):
-        try:
-            out = np.array(a, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must be a 1-D array of numbers, got {type(a).__name__}") from None
-        if out.ndim != 1:
-            raise ValueError(f"{name} must be 1-D, got shape {out.shape}")
-        if n is not None and len(out) != n:
-            raise ValueError(f"{name} must have the length of x_c ({n}), got length {len(out)}")
-        return out
-
-    x = arr("x_c", x_c)
-    vv = arr("v", v, len(x))
-    s = np.full(len(x), np.nan) if se is None else np.abs(arr("se", se, len(x)))
+    x = _series("x_c", x_c, finite=False)
+    vv = _series("v", v, len(x), finite=False, length_of="x_c")
+    s = np.full(len(x), np.nan) if se is None else np.abs(_series("se", se, len(x), finite=False, length_of="x_c"))
     keep = np.isfinite(x) & np.isfinite(vv)
     n_dropped = int(len(x) - keep.sum())
     x, vv, s = x[keep], vv[keep], s[keep]

@@ -56,7 +56,7 @@ from bead_model.particles.conservation import area_triangle, constraint_scale, v
 from bead_model.particles.membrane import neo_hookean_triangle_forces
 
 from .delta import KERNEL_WIDTHS, axis_stencil, wrap_index
-from .inside import mark_triangle_crossings
+from .inside import mark_triangle_crossings, parity_step
 
 MARGIN = 2
 """Nodes between the particle's bounding box and the box edge (the half-support of the kernels)."""
@@ -393,15 +393,7 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                     run = wp.untile(wp.tile_scan_exclusive(wp.tile(part)))
                     n_in = int(0)
                     for ii in range(i_beg, i_end):
-                        idx = col * box[0] + ii
-                        run += toggles[idx]
-                        toggles[idx] = 0
-                        inside = run % 2
-                        if x_bounded != 0:
-                            gi = lo0 + ii
-                            if gi < 0 or gi >= n[0]:
-                                inside = 0
-                        flags[idx] = inside
+                        run, inside = parity_step(toggles, flags, col * box[0] + ii, run, lo0 + ii, n[0], x_bounded)
                         n_in += inside
                     tot = wp.tile_sum(wp.tile(n_in))
                     if lane == 0 and tot[0] > 0:
@@ -416,15 +408,8 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                         for u in range(wp.static(8)):
                             ii = i0 + u
                             if ii < box[0]:
-                                idx = col * box[0] + ii
-                                run += toggles[idx]
-                                toggles[idx] = 0
-                                inside = run % 2
-                                if x_bounded != 0:
-                                    gi = lo0 + ii
-                                    if gi < 0 or gi >= n[0]:
-                                        inside = 0
-                                flags[idx] = inside
+                                run, inside = parity_step(toggles, flags, col * box[0] + ii, run, lo0 + ii, n[0],
+                                                          x_bounded)
                                 n_in += inside
                     if n_in > 0:
                         wp.atomic_add(count, 0, n_in)

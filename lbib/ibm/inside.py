@@ -157,6 +157,23 @@ def _crossing_kernel(positions: wp.array(dtype=wp.vec3d), triangles: wp.array(dt
                             wp.vec3i(lo[0], lo[1], lo[2]), box, toggles)
 
 
+@wp.func
+def parity_step(toggles: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), idx: int, run: int,
+                gi: int, nx: int, x_bounded: int):
+    """One node of a column's parity walk: add the node's crossing count ``toggles[idx]`` to the
+    running count ``run``, clear it for the next marking, flag the node inside when the count is
+    odd (never beyond a wall: ``gi`` is its x node index on a walled axis); returns
+    ``(run, inside)``."""
+    r = run + toggles[idx]
+    toggles[idx] = 0
+    inside = r % 2
+    if x_bounded != 0:
+        if gi < 0 or gi >= nx:
+            inside = 0
+    flags[idx] = inside
+    return r, inside
+
+
 @wp.kernel(enable_backward=False)
 def _parity_kernel(toggles: wp.array(dtype=wp.int32), lo: wp.array(dtype=wp.int32), box: wp.vec3i,
                    nx: int, x_bounded: int, flags: wp.array(dtype=wp.int32),
@@ -165,15 +182,7 @@ def _parity_kernel(toggles: wp.array(dtype=wp.int32), lo: wp.array(dtype=wp.int3
     run = int(0)
     n_in = int(0)
     for ii in range(box[0]):
-        idx = col * box[0] + ii
-        run += toggles[idx]
-        toggles[idx] = 0
-        inside = run % 2
-        if x_bounded != 0:
-            gi = lo[0] + ii
-            if gi < 0 or gi >= nx:
-                inside = 0
-        flags[idx] = inside
+        run, inside = parity_step(toggles, flags, col * box[0] + ii, run, lo[0] + ii, nx, x_bounded)
         n_in += inside
     if n_in > 0:
         wp.atomic_add(count, 0, n_in)
