@@ -3,20 +3,24 @@
 :class:`lbib.coupled.IBMSolver` (``fused=True``, the default) advances a step as
 
     K1  prep      one thread per triangle and per hinge: the membrane terms with per-element
-                  atomics (neo-Hookean, dihedral bending), the volume/area reductions and their
-                  per-vertex gradients (atomics), the ray crossings of the interior marking;
-                  thread 0 resets the step's counters
+                  atomics (neo-Hookean, dihedral bending), the volume/area sums (one atomic per
+                  thread block) and their per-vertex gradients (atomics), the ray crossings of
+                  the interior marking; thread 0 resets the step's counters
     K2  finish    ``width`` threads per vertex: the global-constraint forces (the gradient of K1
                   times the now known prefactor) and the external force, the vertex force, spread
-                  into the box-local force field; one thread per node column of the box: inside
-                  flags and their count
+                  into the box-local force field; one thread (on CUDA one block with a scan) per
+                  node column of the box: inside flags and their count
     K3  fluid     the stream-collide kernel in its IBM mode (:func:`lbib.fluid.record_ibm_stream_collide`):
                   the per-node force is read inside the box only (plus F_g / n_inside on the
                   enclosed nodes and the uniform counter force), zeroed there after reading, and
                   u is written inside the box only
-    K4  move      one thread per vertex: interpolation of u^{n+1} at X^n, Euler or AB2 advection
-                  (U^{n-1} = the input state's velocities),
-                  the integer bounding box of X^{n+1} for the next step
+    K4  move      one thread per vertex (on CUDA one per x plane of its stencil): interpolation
+                  of u^{n+1} at X^n, Euler or AB2 advection (U^{n-1} = the input state's
+                  velocities), the integer bounding box of X^{n+1} for the next step
+
+The CUDA forms (block reductions, the column scan, the split K4) cannot run on the CPU, where a
+thread block is one thread; there each kernel is the serial form, whose arithmetic order is the
+reference's. tests/test_ibm_fused_cuda_build.py builds the CUDA forms for sm_90 without a GPU.
 
 instead of ~12-17 launches, a memset of the whole force field and a dense u/rho write every step
 (the *reference* formulation, ``fused=False``, kept for comparison and for particles whose force
