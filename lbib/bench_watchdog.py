@@ -5,8 +5,8 @@ For each case (a fluid-only lattice; a capsule coupled by the fused IBM) it meas
 - ``step``: the time of one step (fluid: ``FluidSolver.step``; IBM: ``IBMSolver.run``, CUDA graphs on
   a GPU), from a timed stretch of steps ended by a device synchronisation;
 - ``check``: one untripped watchdog check as :meth:`validation.sims.LBMSimulation.check` makes it:
-  the watch array reset (one device copy), :func:`lbib.watchdog.eval_fluid_watch` and (IBM)
-  :func:`bead_model.particles.watchdog.eval_particle_watch`, and the one device -> host copy of the
+  the watch array reset (one device copy), :func:`lbib.watchdog.eval_lbm_watch` (the lattice and, IBM,
+  the membrane reductions), and the one device -> host copy of the
   (32, M) float64 array (which waits for the device);
 - ``keep``: the device copy of the whole state kept as the last good one (``mark_good``);
 - ``in loop``: the measured extra wall time per check of ``K`` steps + a check against ``K`` steps
@@ -26,11 +26,11 @@ import numpy as np
 import warp as wp
 
 from bead_model.particles import build_capsule
-from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel, eval_particle_watch, watch_init
+from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel, watch_init
 
 from .coupled import IBMSolver
 from .fluid import FluidModel, FluidSolver
-from .watchdog import FLUID_COLUMNS, eval_fluid_watch, ibm_watch_arrays
+from .watchdog import FLUID_COLUMNS, eval_lbm_watch
 
 K = 100
 
@@ -85,10 +85,9 @@ class _Case:
     def check(self):
         wp.copy(self.values, self.init)
         if self.ibm is None:
-            eval_fluid_watch(self.model, self.fa, self.values, 0)
+            eval_lbm_watch(self.model, self.fa, self.values, 0)
         else:
-            eval_fluid_watch(self.model, self.a.fluid, self.values, 0, **ibm_watch_arrays(self.ibm, self.a))
-            eval_particle_watch(self.pwatch, self.a.positions, self.values, len(FLUID_COLUMNS))
+            eval_lbm_watch(self.model, self.a.fluid, self.values, 0, self.ibm, self.a, self.pwatch, len(FLUID_COLUMNS))
         return self.values.numpy()
 
     def keep(self):

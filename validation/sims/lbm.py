@@ -158,15 +158,15 @@ class LBMSimulation(StateMixin):
         """The watchdog (:mod:`validation.sims.watchdog`): one reduction over the lattice
         (finiteness, max |u|, the IBM box), one over the membrane (finiteness, triangles, volume),
         one small copy. Returns (ok, cause); the reduced values are kept in ``last_watch``."""
-        from bead_model.particles.watchdog import eval_particle_watch
-        from lbib.watchdog import eval_fluid_watch, ibm_watch_arrays
+        from lbib.watchdog import eval_lbm_watch
 
         w = self._watch
         w.reset()
-        box = {} if self.ibm is None else ibm_watch_arrays(self.ibm, self.a)
-        eval_fluid_watch(self.fluid_model, self._fluid_state(), w.values, w.col("fluid"), **box)
-        if self.ibm is not None:
-            eval_particle_watch(self._pwatch, self.a.positions, w.values, w.col("particle"))
+        if self.ibm is None:
+            eval_lbm_watch(self.fluid_model, self._fluid_state(), w.values, w.col("fluid"))
+        else:
+            eval_lbm_watch(self.fluid_model, self._fluid_state(), w.values, w.col("fluid"), self.ibm, self.a,
+                           self._pwatch, w.col("particle"))
         v = self.last_watch = w.read()
         fl, fails = v["fluid"], []
         if fl["nonfinite_cells"] > 0:
