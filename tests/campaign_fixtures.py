@@ -90,12 +90,17 @@ def write_bead_scene(path: Path, name: str = "ring", d: float = 60.0, steps: int
 
 
 def write_campaign(directory: Path, body: str, measure: str = "campaign_fixtures:measure_ok",
-                   name: str = "camp", extra: str = "", filename: str = "campaign.toml") -> Path:
-    """``directory/campaign.toml`` with a [campaign] table (base ``scenes/ring.toml``, which is
-    written too, output ``<directory>/out``) followed by ``body``."""
+                   name: str = "camp", extra: str = "", filename: str = "campaign.toml",
+                   base: Path | None = None) -> Path:
+    """``directory/campaign.toml`` with a [campaign] table (base ``base``, or ``scenes/ring.toml``,
+    which is written too; output ``<directory>/out``) followed by ``body``."""
     directory = Path(directory)
-    write_bead_scene(directory / "scenes" / "ring.toml")
-    head = (f'[campaign]\nname = "{name}"\nmeasure = "{measure}"\nbase = "scenes/ring.toml"\n'
+    if base is None:
+        write_bead_scene(directory / "scenes" / "ring.toml")
+        base = "scenes/ring.toml"
+    else:
+        base = Path(base).as_posix()
+    head = (f'[campaign]\nname = "{name}"\nmeasure = "{measure}"\nbase = "{base}"\n'
             f'output = "{(directory / "out").as_posix()}"\n{extra}\n')
     path = directory / filename
     path.write_text(head + body)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import math
+from pathlib import Path
 
 import pytest
 
@@ -12,6 +13,10 @@ from validation import analytic, study
 from validation.campaign import load_campaign
 from validation.scaling import scale_scene
 from validation.scene import scene_from_dict
+
+from campaign_fixtures import write_campaign
+
+SCENES = Path(__file__).resolve().parents[1] / "scenes"
 
 SHEAR = {
     "meta": {"name": "s"},
@@ -61,18 +66,8 @@ def test_scale_refuses_bead_scenes_and_bad_factors():
 
 def test_campaign_derived_scale_key(tmp_path):
     """``scale`` as a campaign sweep key gives the scaled scene; a bad value is refused naming it."""
-    from pathlib import Path
-
-    base = Path(__file__).resolve().parents[1] / "scenes" / "shear_capsule_lbm.toml"
-    path = tmp_path / "c.toml"
-    path.write_text(f"""
-[campaign]
-name = "c"
-measure = "validation.study:measure_accuracy"
-base = "{base}"
-[sweep]
-scale = [1.0, 2.0]
-""")
+    path = write_campaign(tmp_path, "[sweep]\nscale = [1.0, 2.0]\n", name="c",
+                          measure="validation.study:measure_accuracy", base=SCENES / "shear_capsule_lbm.toml")
     specs = load_campaign(path).expand("cpu", tmp_path / "out")
     assert [s.scene["domain"]["d"] for s in specs] == [16.0, 32.0]
     assert [s.scene["run"]["steps"] for s in specs] == [8000, 32000]
@@ -181,11 +176,8 @@ def test_study_end_to_end_reduced(tmp_path, monkeypatch):
     through ``lbib study``: tables, Pareto figure, recommendation, and the docs section. The 4-point
     kernel's capsule is hydrodynamically larger than the 2-point one's (the kernel widens the
     particle by about its half-width), and both are larger than the mesh radius."""
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
     scene = tmp_path / "scene.toml"
-    text = (root / "scenes" / "sediment_capsule_lbm.toml").read_text()
+    text = (SCENES / "sediment_capsule_lbm.toml").read_text()
     text = (text.replace("n_vertices = 162", "n_vertices = 42").replace("edge_length = 1.0", "edge_length = 1.2")
             .replace("length_x = 16", "length_x = 10").replace("length_y = 16", "length_y = 10")
             .replace("length_z = 16", "length_z = 10").replace("center = [0.0, 8.0, 8.0]", "center = [0.0, 5.0, 5.0]")
@@ -259,20 +251,10 @@ def test_memory_probe_counts_the_bytes_of_live_arrays():
 def test_repeat_makes_identical_scenes_distinct_runs(tmp_path):
     """``repeat`` changes nothing in the scene but gives each repeat its own run; without it the
     same scene twice is refused."""
-    from pathlib import Path
-
     from validation.campaign import CampaignError
 
-    base = Path(__file__).resolve().parents[1] / "scenes" / "sediment_capsule_lbm.toml"
-    path = tmp_path / "c.toml"
-    path.write_text(f"""
-[campaign]
-name = "c"
-measure = "validation.study:measure_sedimentation"
-base = "{base}"
-[sweep]
-repeat = [0, 1, 2]
-""")
+    path = write_campaign(tmp_path, "[sweep]\nrepeat = [0, 1, 2]\n", name="c",
+                          measure="validation.study:measure_sedimentation", base=SCENES / "sediment_capsule_lbm.toml")
     specs = load_campaign(path).expand("cpu", tmp_path / "out")
     assert len({s.run_id for s in specs}) == 3
     assert specs[0].scene == specs[1].scene == specs[2].scene
