@@ -38,7 +38,7 @@ import time
 import numpy as np
 import warp as wp
 
-from .fluid import MAX_BLOCKS_LIMIT, PRECISIONS, FluidModel, FluidSolver, precision_options
+from .fluid import MAX_BLOCKS_LIMIT, PRECISIONS, SWEEPS, FluidModel, FluidSolver, precision_options
 
 DEFAULT_PRECISIONS = ("float32", "float64", "float16")
 """Precisions the fluid benchmark times by default ("float16": float16 storage, float32 arithmetic)."""
@@ -187,7 +187,8 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
                         collision: str = "trt", target_seconds: float = 1.0, copy_bandwidth: float | None = None,
                         block_dim: int = 256, shapes=(), lean: bool = True, min_blocks: int | None = None,
                         repeats: int | None = None, force_field: bool = False,
-                        graph_pairs: int = GRAPH_PAIRS, max_blocks: int | None = None) -> list[dict]:
+                        graph_pairs: int = GRAPH_PAIRS, max_blocks: int | None = None,
+                        sweep: str = "alternate") -> list[dict]:
     """Benchmark the fluid step on Poiseuille channels (walls at x = +-nx/2, body force along y).
 
     Args:
@@ -200,16 +201,16 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
             ``target_seconds / repeats``.
         collision: "trt" or "bgk".
         copy_bandwidth: bytes/s to compare with; None measures it first (same run, same device).
-        block_dim, lean, min_blocks, max_blocks: launch configuration (see
+        block_dim, lean, min_blocks, max_blocks, sweep: launch configuration (see
             :class:`lbib.fluid.FluidSolver`); ``max_blocks`` (CUDA blocks of ``block_dim`` threads,
-            None = one thread per node) needs ``lean=False``.
+            None = one thread per node) needs ``lean=False``; ``sweep`` is "alternate" or "forward".
         repeats: timed repeats, the median is reported (default 5 on CUDA, 1 on CPU).
         force_field: with a (zero) dense per-node force field (+12 B per cell in float32).
         graph_pairs: pairs of steps per captured graph on CUDA (with calibrated ``steps``).
 
     Returns:
         One dict per (lattice, precision) with keys: device, n (nx), shape, label, cells,
-        precision, collision, block_dim, lean, min_blocks, max_blocks, steps, repeats, seconds (median per
+        precision, collision, block_dim, lean, min_blocks, max_blocks, sweep, steps, repeats, seconds (median per
         repeat), mlups, bytes_per_cell (per step: 19 reads + 19 writes of a stored population:
         152, 304 or 76 B), bandwidth_GBs (effective,
         1e9 B/s), copy_bandwidth_GBs, roofline_fraction (effective / copy bandwidth).
@@ -228,7 +229,8 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
                 raise ValueError(f"precisions must be among {sorted(PRECISIONS)}, got {prec!r}")
             model = FluidModel(*shape, 0.8, collision=collision, walls="two", body_force=(0.0, 1e-6, 0.0),
                                force_field=force_field, device=str(dev), **precision_options(prec))
-            solver = FluidSolver(model, block_dim=block_dim, lean=lean, min_blocks=min_blocks, max_blocks=max_blocks)
+            solver = FluidSolver(model, block_dim=block_dim, lean=lean, min_blocks=min_blocks, max_blocks=max_blocks,
+                                 sweep=sweep)
             a, b = solver.state_pair()
             k = int(graph_pairs) if steps is None and dev.is_cuda else 1
             pair = _step_pair(solver, a, b, dev.is_cuda, k)
@@ -244,7 +246,8 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
             rows.append(
                 dict(device=name, n=shape[0], shape=shape, label=_shape_label(shape), cells=model.ncell,
                      precision=prec, collision=collision, block_dim=block_dim, lean=bool(lean),
-                     min_blocks=min_blocks, max_blocks=max_blocks, steps=nsteps, repeats=repeats, seconds=seconds,
+                     min_blocks=min_blocks, max_blocks=max_blocks, sweep=sweep, steps=nsteps, repeats=repeats,
+                     seconds=seconds,
                      mlups=mlups,
                      bytes_per_cell=bytes_per_cell, bandwidth_GBs=bandwidth / 1e9,
                      copy_bandwidth_GBs=copy_bandwidth / 1e9, roofline_fraction=bandwidth / copy_bandwidth,
@@ -264,6 +267,8 @@ def format_table(rows: list[dict]) -> str:
         launch = f"{r.get('block_dim', 256)} {'lean' if r.get('lean', False) else 'grid-stride'}"
         if r.get("max_blocks"):
             launch += f" x{r['max_blocks']} blocks"
+        if r.get("sweep", "alternate") != "alternate":
+            launch += f", {r['sweep']} sweep"
         if r.get("steps_per_graph") and r["steps_per_graph"] != 2 * GRAPH_PAIRS:
             launch += f", {r['steps_per_graph']} steps/graph"
         if r.get("min_blocks"):
@@ -279,11 +284,12 @@ def format_table(rows: list[dict]) -> str:
 # coupled LBM + IBM step of the comparison scene
 # ------------------------------------------------------------------------------------------------
 def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int = 642, fused: bool = True,
-                     use_graph: bool = True):
+                     use_graph: bool = True, sweep: str = "alternate"):
     """The LBM comparison scene of scenes/fig7_lbm_capsule_{surface,interior}_force.toml, built
     from lbib and bead_model alone: BGK, tau = 1, float32, walls at x = +-60, Poiseuille body force
     for u0 = 0.01, the capsule (G = kappa = 0.001, k_v = 0.01; float64) at (30, 50, 50) with
-    F_g = -1e-4 e_y on its surface or its enclosed nodes, 4-point kernel.
+    F_g = -1e-4 e_y on its surface or its enclosed nodes, 4-point kernel; ``sweep``: the fluid
+    solver's node order (:data:`lbib.fluid.SWEEPS`).
 
     Returns (IBMSolver, state_a, state_b)."""
     from bead_model.particles.model import build_capsule
@@ -300,7 +306,7 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     model = FluidModel(nx, ny, nz, tau, collision="bgk", walls="two",
                        body_force=(0.0, poiseuille_body_force(u0, d, nu), 0.0), force_field=True,
                        dtype=wp.float32, device=str(device))
-    fs = FluidSolver(model)
+    fs = FluidSolver(model, sweep=sweep)
     cap = build_capsule(n_vertices, 1.0, shear_modulus=0.001, bending=0.001, volume_modulus=0.01,
                         external_force=(0.0, Fg, 0.0) if mode == "surface" else None, device=str(device))
     s = IBMSolver(fs, cap, delta="peskin", interior_force=(0.0, Fg, 0.0) if mode == "interior" else None,
@@ -316,11 +322,13 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
 
 def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int = 642,
                           modes=("surface", "interior"), fused_options=(True, False), steps=None,
-                          repeats: int | None = None, target_seconds: float = 1.0) -> list[dict]:
+                          repeats: int | None = None, target_seconds: float = 1.0,
+                          sweep: str = "alternate") -> list[dict]:
     """Microseconds per coupled step of the comparison scene (median of ``repeats`` runs of
     ``steps`` steps through :meth:`IBMSolver.run`, after a warm-up run that captures the graph),
     and of the fluid-only step of the same lattice (BGK float32 channel, no force field; also with
-    the dense force field), each as a row; coupled rows carry ``ratio`` = coupled / fluid-only."""
+    the dense force field), each as a row; coupled rows carry ``ratio`` = coupled / fluid-only.
+    ``sweep``: the fluid's node order for all rows (:data:`lbib.fluid.SWEEPS`)."""
     dev = wp.get_device(device)
     name = device_name(dev)
     if repeats is None:
@@ -329,13 +337,13 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
     for field in (False, True):
         r = run_fluid_benchmark(dev, sizes=(), shapes=(shape,), precisions=("float32",), collision="bgk",
                                 copy_bandwidth=1.0, repeats=repeats, target_seconds=target_seconds,
-                                force_field=field, steps=steps)[0]
+                                force_field=field, steps=steps, sweep=sweep)[0]
         rows.append(dict(device=name, case="fluid" + (" + dense force field" if field else ""), label=r["label"],
                          steps=r["steps"], us_per_step=r["us_per_step"], mlups=r["mlups"], ratio=None))
     fluid_us = rows[0]["us_per_step"]
     for mode in modes:
         for fused in fused_options:
-            s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused)
+            s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, sweep=sweep)
             state = {"cur": a, "nxt": b}
             n_run = [2]
 
@@ -360,7 +368,7 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
 
 
 def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fused_options=(True, False),
-                            calls: int = 200, repeats: int = 3) -> list[dict]:
+                            calls: int = 200, repeats: int = 3, sweep: str = "alternate") -> list[dict]:
     """Microseconds per launch of each kernel of one coupled step of the comparison scene, each
     replayed ``calls`` times back to back from a CUDA graph (on the CPU: plain replays). The
     repeated launches leave the scene's state meaningless; the solver is discarded afterwards.
@@ -370,7 +378,7 @@ def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fuse
     rows = []
     for mode in modes:
         for fused in fused_options:
-            s, a, b = comparison_scene(mode, dev, fused=fused, use_graph=False)
+            s, a, b = comparison_scene(mode, dev, fused=fused, use_graph=False, sweep=sweep)
             s.run(a, b, 2)  # record the launches of a -> b
             plan = s._plans[next(iter(s._plans))]
             if fused:
@@ -445,6 +453,9 @@ def main(argv=None) -> int:
     p.add_argument("--max-blocks", type=int, default=None, metavar="N",
                    help="cap the step's launch at N CUDA blocks (a persistent grid; implies --grid-stride; "
                         "ignored by Warp on the cpu)")
+    p.add_argument("--sweep", default="alternate", choices=list(SWEEPS),
+                   help="node order of the stream-collide launches (alternate: every other step of the "
+                        "ping-pong pair runs from the last node down, starting on what is still in L2)")
     p.add_argument("--variants", action="store_true",
                    help="also time block sizes 128/512, the grid-stride launch and (on cuda) the grid-stride "
                         "launch on 4 and 8 blocks per SM (for each precision)")
@@ -481,18 +492,20 @@ def main(argv=None) -> int:
     lean = not args.grid_stride and args.max_blocks is None
     rows = run_fluid_benchmark(dev, sizes, args.precisions, args.steps, collision=args.collision, copy_bandwidth=copy_bw,
                                block_dim=args.block_dim, target_seconds=target, shapes=shapes, lean=lean,
-                               repeats=args.repeats, max_blocks=args.max_blocks)
+                               repeats=args.repeats, max_blocks=args.max_blocks, sweep=args.sweep)
     if args.variants:
-        variants = [(128, True, GRAPH_PAIRS, None), (512, True, GRAPH_PAIRS, None), (256, False, GRAPH_PAIRS, None),
-                    (256, True, 1, None)]
-        variants += [(256, False, GRAPH_PAIRS, k * n_sm) for k in PERSISTENT_BLOCKS_PER_SM
+        other = "forward" if args.sweep == "alternate" else "alternate"
+        variants = [(128, True, GRAPH_PAIRS, None, args.sweep), (512, True, GRAPH_PAIRS, None, args.sweep),
+                    (256, False, GRAPH_PAIRS, None, args.sweep), (256, True, 1, None, args.sweep),
+                    (256, True, GRAPH_PAIRS, None, other)]
+        variants += [(256, False, GRAPH_PAIRS, k * n_sm, args.sweep) for k in PERSISTENT_BLOCKS_PER_SM
                      for n_sm in [_sm_count(dev)] if n_sm > 0]
-        for bd, ln, gp, mb in variants:
-            if (bd, ln, gp, mb) == (args.block_dim, lean, GRAPH_PAIRS, args.max_blocks):
+        for bd, ln, gp, mb, sw in variants:
+            if (bd, ln, gp, mb, sw) == (args.block_dim, lean, GRAPH_PAIRS, args.max_blocks, args.sweep):
                 continue
             rows += run_fluid_benchmark(dev, sizes, args.precisions, args.steps, collision=args.collision,
                                         copy_bandwidth=copy_bw, block_dim=bd, target_seconds=target, shapes=shapes,
-                                        lean=ln, repeats=args.repeats, graph_pairs=gp, max_blocks=mb)
+                                        lean=ln, repeats=args.repeats, graph_pairs=gp, max_blocks=mb, sweep=sw)
     table = format_table(rows)
     name = device_name(dev)
     cmd = "python -m lbib.bench " + " ".join(argv if argv is not None else __import__("sys").argv[1:])
@@ -508,11 +521,12 @@ def main(argv=None) -> int:
     )
     text = header + "## Fluid step\n\n" + table
     if coupled:
-        crows = run_coupled_benchmark(dev, repeats=args.repeats, target_seconds=target, steps=args.steps)
+        crows = run_coupled_benchmark(dev, repeats=args.repeats, target_seconds=target, steps=args.steps,
+                                      sweep=args.sweep)
         text += ("\n## Coupled LBM + IBM step (comparison scene: 120x100x100, BGK float32, walls, Poiseuille force, "
                  "642-vertex capsule, 4-point kernel)\n\n" + format_coupled_table(crows))
         if args.profile:
-            prow = profile_coupled_kernels(dev)
+            prow = profile_coupled_kernels(dev, sweep=args.sweep)
             text += ("\n### Kernels of one coupled step, each replayed back to back (graph; the reference "
                      "step's memset of the force field and its particle-term launches are not in this list)\n\n"
                      + format_profile_table(prow))

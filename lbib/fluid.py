@@ -308,7 +308,9 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
     ``launch_bounds``: CUDA ``__launch_bounds__`` (threads, min blocks per SM) or None. ``lean``:
     one thread per node without Warp's grid-stride loop (fewer instructions and registers).
     ``storage``: the population format of :mod:`lbib.storage` (every population is loaded into
-    the arithmetic precision, the type of ``om_p``, and stored back through it)."""
+    the arithmetic precision, the type of ``om_p``, and stored back through it). ``reverse`` (run
+    time): the order in which the launch's threads meet the nodes; each node's update is the same
+    arithmetic either way, so the populations do not depend on it (see :data:`SWEEPS`)."""
     op = get_collision(collision)
     st = get_storage(storage)
     load, store = st.load, st.store
@@ -339,8 +341,11 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         box: wp.vec3i,  # IBM: box size
         interior: wp.vec3d,  # IBM interior: total interior force F_g
         counter: Any,  # IBM: uniform counter force (zero if none)
+        reverse: int,  # 1: thread t updates node ncell - 1 - t (the sweep runs from the last node down)
     ):
         c = wp.tid()
+        if reverse != 0:
+            c = nx * ny * nz - 1 - c
         k = c % nz
         t = c // nz
         j = t % ny
@@ -592,6 +597,27 @@ def check_max_blocks(max_blocks: int | None, lean: bool) -> int:
     return int(max_blocks)
 
 
+SWEEPS = ("alternate", "forward")
+"""Orders in which a stream-collide launch visits the nodes (:class:`FluidSolver`'s ``sweep``).
+
+"forward": thread t updates node t in every step. "alternate": of the two launches of a ping-pong
+pair (A -> B and B -> A) the one that reads the array at the higher address runs backwards, so each
+step starts at the end of the lattice the previous step finished with. The populations it wrote last
+(a slice of the order of the GPU's L2 cache, 50 MB on an H100) are then read again before they are
+evicted, which saves that many DRAM reads per step. It cannot change a result: every node's update
+reads only the input array and writes only its own entries of the output array."""
+
+
+def sweep_reverse(sweep: str, state_in: FluidState, state_out: FluidState) -> int:
+    """The ``reverse`` argument (0 or 1) of the stream-collide launch ``state_in -> state_out``
+    for the node order ``sweep`` (one of :data:`SWEEPS`): 1 iff ``sweep == "alternate"`` and
+    ``state_in.f`` lies at the higher device address, so that the two directions of a ping-pong pair
+    differ whatever order the states were made in. Raises ValueError for an unknown ``sweep``."""
+    if sweep not in SWEEPS:
+        raise ValueError(f"sweep must be one of {SWEEPS}, got sweep={sweep!r}")
+    return int(sweep == "alternate" and state_in.f.ptr > state_out.f.ptr)
+
+
 def eval_stream_collide(
     model: FluidModel,
     state_in: FluidState,
@@ -602,6 +628,7 @@ def eval_stream_collide(
     min_blocks: int | None = None,
     lean: bool = False,
     max_blocks: int | None = None,
+    sweep: str = "forward",
 ):
     """One fused pull stream-collide step from ``state_in.f`` to ``state_out.f`` (and, with
     ``write_macro``, rho and u of the collided populations into ``state_out.rho``/``state_out.u``).
@@ -613,8 +640,10 @@ def eval_stream_collide(
     caps the registers per thread), or None for the compiler's choice. ``max_blocks``: cap on the
     number of CUDA blocks (of ``block_dim`` threads) of the launch, each thread looping over
     several nodes; None for one thread per node; needs ``lean=False`` (see
-    :func:`check_max_blocks`; ignored by Warp on the CPU)."""
+    :func:`check_max_blocks`; ignored by Warp on the CPU). ``sweep``: one of :data:`SWEEPS`
+    (:func:`sweep_reverse` picks this launch's direction)."""
     mb = check_max_blocks(max_blocks, lean)
+    rev = sweep_reverse(sweep, state_in, state_out)
     if model.ncell == 0:
         return None
     T = model.dtype
@@ -645,6 +674,7 @@ def eval_stream_collide(
             T(model.rho0 * model.wall_velocity[0]),  # the kernel takes the wall momentum rho_w u_w
             T(model.rho0 * model.wall_velocity[1]),
             _empty_vec(model), ei, ei, _empty_vec4i(model), wp.vec3i(0, 0, 0), wp.vec3d(0.0, 0.0, 0.0), model.vec3(),
+            rev,
         ],
         device=model.device,
         record_cmd=record_cmd,
@@ -669,12 +699,13 @@ def record_ibm_stream_collide(
     min_blocks: int | None = None,
     lean: bool = True,
     max_blocks: int | None = None,
+    sweep: str = "forward",
 ):
     """The recorded (``wp.Launch``) immersed-boundary stream-collide step (see
     :func:`_stream_collide_kernel`, ``ibm`` modes): force from the particle's box, the dense field
     ``state_in.force`` written with the force this step uses, u into the box-local ``u_box``.
-    ``block_dim``, ``min_blocks``, ``lean``, ``max_blocks``: the launch configuration, as in
-    :func:`eval_stream_collide` (``max_blocks`` needs ``lean=False``).
+    ``block_dim``, ``min_blocks``, ``lean``, ``max_blocks``, ``sweep``: the launch configuration, as
+    in :func:`eval_stream_collide` (``max_blocks`` needs ``lean=False``).
 
     Args:
         box_force, u_box: box-local (bx*by*bz,) vec3 arrays of the model precision, index
@@ -689,6 +720,7 @@ def record_ibm_stream_collide(
     if not model.force_field:
         raise ValueError("record_ibm_stream_collide: the model has no force field")
     mb = check_max_blocks(max_blocks, lean)
+    rev = sweep_reverse(sweep, state_in, state_out)
     T = model.dtype
     mode = IBM_BOX if interior is None else IBM_BOX_INTERIOR
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, False, mode,
@@ -718,6 +750,7 @@ def record_ibm_stream_collide(
             wp.vec3i(*box),
             wp.vec3d(*(interior if interior is not None else (0.0, 0.0, 0.0))),
             model.vec3(*[float(v) for v in counter]),
+            rev,
         ],
         device=model.device,
         record_cmd=True,
@@ -774,7 +807,7 @@ class FluidSolver:
     """
 
     def __init__(self, model: FluidModel, block_dim: int = 256, min_blocks: int | None = None, lean: bool = True,
-                 max_blocks: int | None = None):
+                 max_blocks: int | None = None, sweep: str = "alternate"):
         """Args: model; block_dim: CUDA threads per block of the stream-collide launch (a tuning knob);
         min_blocks: CUDA launch bounds, the number of such blocks per SM the compiler must fit (caps
         the registers per thread at 65536 / (block_dim * min_blocks)), or None (the compiler's
@@ -785,8 +818,12 @@ class FluidSolver:
         device's SM count: each thread loops over ceil(ncell / (max_blocks * block_dim)) nodes,
         which removes the tail of a last partial wave), or None (one thread per node); giving it
         with lean=True raises ValueError. The IBM's fused step (:mod:`lbib.ibm.fused`) reads these
-        attributes for its stream-collide launch. CPU runs are unaffected by all four (Warp ignores
-        max_blocks there; the grid-stride and lean kernels give bitwise the same populations)."""
+        attributes for its stream-collide launch. sweep: the order in which a launch visits the
+        nodes, one of :data:`SWEEPS` ("alternate": every other step of a ping-pong pair runs from the
+        last node down, so that the step starts on the populations still in the L2 cache; "forward":
+        always from node 0). CPU runs are unaffected by all five in their results (Warp ignores
+        max_blocks there; the grid-stride and lean kernels and both sweeps give bitwise the same
+        populations)."""
         if not isinstance(model, FluidModel):
             raise ValueError(f"model must be a FluidModel, got model={model!r}")
         if isinstance(block_dim, bool) or not isinstance(block_dim, int) or not 32 <= block_dim <= 1024 or block_dim % 32:
@@ -796,11 +833,14 @@ class FluidSolver:
             raise ValueError(f"min_blocks must be None or an int >= 1 with min_blocks * block_dim <= 2048, "
                              f"got min_blocks={min_blocks!r}")
         check_max_blocks(max_blocks, bool(lean))
+        if sweep not in SWEEPS:
+            raise ValueError(f"sweep must be one of {SWEEPS}, got sweep={sweep!r}")
         self.model = model
         self.block_dim = block_dim
         self.min_blocks = min_blocks
         self.lean = bool(lean)
         self.max_blocks = None if max_blocks is None else int(max_blocks)
+        self.sweep = sweep
         self._launches: dict[tuple, Any] = {}  # recorded stream-collide launches per array set
 
     def state_pair(self) -> tuple[FluidState, FluidState]:
@@ -840,7 +880,7 @@ class FluidSolver:
                 self._launches.clear()
             cmd = eval_stream_collide(
                 self.model, state_in, state_out, write_macro=macroscopic, record_cmd=True, block_dim=self.block_dim,
-                min_blocks=self.min_blocks, lean=self.lean, max_blocks=self.max_blocks,
+                min_blocks=self.min_blocks, lean=self.lean, max_blocks=self.max_blocks, sweep=self.sweep,
             )
             self._launches[key] = cmd
         if cmd is not None:

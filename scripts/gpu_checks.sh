@@ -11,6 +11,8 @@
 #   pytest    the watchdog tripping, the LBM hard cases, fused == reference, the launch knobs on cuda:0
 #   fused     only tests/test_ibm_fused.py on cuda:0 (fused coupled step == reference step)
 #   baseline  the coupled profile of an older snapshot (directory GPU_BASELINE) in the same call
+#   sweep     the fluid (256^3, 120x100x100; float32, float64) and coupled steps with the alternating
+#             node order (the default) and with the forward one, back to back in the same call
 #   fluidvar  the fluid step's launch variants on 120x100x100 (block sizes, grid-stride, max_blocks)
 #   study     the accuracy study's resolution series (scripts/gpu_study.sh)
 #   peers     lbib, lbmpy 2.1.1 and XLB 0.3.1 side by side (scripts/peers/run_peers.sh; needs the wheels
@@ -60,6 +62,10 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
                 --device cuda:0 --sizes --precisions float32 --coupled --profile \
                 --out "$OUT/coupled_profile_baseline.md" > "$OUT/baseline.log" 2>&1; echo "rc=$?")
               grep "|" "$OUT/coupled_profile_baseline.md" 2>/dev/null | grep -v reference | tail -14 ;;
+    sweep)    for sw in alternate forward; do timeout "$(cap 100)" python3 -m lbib.bench --device cuda:0 --sizes 256 \
+                --shapes 120x100x100 --precisions float32 float64 --coupled --sweep $sw \
+                --out "$OUT/sweep_$sw.md" > "$OUT/sweep_$sw.log" 2>&1; echo "rc=$?"; done
+              grep -h "|" "$OUT"/sweep_alternate.md "$OUT"/sweep_forward.md 2>/dev/null | grep -v "^| device\|---" ;;
     fluidvar) # launch variants of the fluid step on the comparison lattice (persistent grid-stride included)
               timeout "$(cap 120)" python3 -m lbib.bench --device cuda:0 --sizes --shapes 120x100x100 \
                 --precisions float32 --variants --no-coupled --out "$OUT/fluid_variants.md" > "$OUT/fluidvar.log" 2>&1

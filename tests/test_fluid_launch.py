@@ -1,5 +1,5 @@
 """Launch configurations of the stream-collide kernel (``FluidSolver`` knobs block_dim, min_blocks,
-lean, max_blocks) change how the work is spread over the device, never the result.
+lean, max_blocks, sweep) change how the work is spread over the device, never the result.
 
 ``max_blocks`` caps the number of CUDA blocks of the grid-stride launch (a persistent grid, each
 thread looping over several nodes); Warp ignores it on the CPU (the recorded ``wp.Launch`` keeps
@@ -12,7 +12,7 @@ import pytest
 import warp as wp
 
 from lbib import bench, flows
-from lbib.fluid import FluidSolver, check_max_blocks, eval_stream_collide, record_ibm_stream_collide
+from lbib.fluid import SWEEPS, FluidSolver, check_max_blocks, eval_stream_collide, record_ibm_stream_collide, sweep_reverse
 
 SHAPE = (12, 10, 8)  # walls at x = +-6
 STEPS = 4
@@ -58,7 +58,43 @@ def test_capped_grid_stride_matches_lean_bitwise(device):
     assert cmds and all(c.max_blocks == (3 if wp.get_device(device).is_cuda else 0) for c in cmds)
 
 
-def ibm_step(model, a, b, lean, max_blocks, seed):
+@pytest.mark.parametrize("lean", [True, False])
+def test_sweeps_give_bitwise_the_same_populations(device, lean):
+    """The alternating node order (the ping-pong pair's two launches run in opposite directions)
+    and the forward order give bitwise the same populations, rho and u after 5 steps (an odd
+    number: the last launch is a forward one for one pair member and a reversed one for the
+    other), lean and grid-stride; the two launches of a pair do run in opposite directions."""
+    model = channel(device)
+    alt_solver = FluidSolver(model, block_dim=32, lean=lean, sweep="alternate")
+    alt = advance(alt_solver, steps=5)
+    fwd = advance(FluidSolver(model, block_dim=32, lean=lean, sweep="forward"), steps=5)
+    for x, y in zip(alt, fwd):
+        assert np.all(np.isfinite(x)) and np.array_equal(x, y)
+    a, b = alt_solver.state_pair()
+    assert {sweep_reverse("alternate", a, b), sweep_reverse("alternate", b, a)} == {0, 1}
+    assert sweep_reverse("forward", a, b) == sweep_reverse("forward", b, a) == 0
+    assert FluidSolver(model).sweep == "alternate" and set(SWEEPS) == {"alternate", "forward"}
+
+
+def test_reversed_sweep_visits_every_node_once(device):
+    """One reversed launch (the pair member at the higher address as input) from a random state:
+    its output equals the forward launch's at every node (a node skipped, written twice or shifted
+    would differ; the output array is filled with NaN before each launch)."""
+    model = channel(device)
+    solver = FluidSolver(model)
+    a, b = solver.state_pair()
+    src, dst = (a, b) if sweep_reverse("alternate", a, b) else (b, a)
+    solver.init_equilibrium(src, u=perturbed_start(model, seed=3))
+    outs = []
+    for sweep in ("forward", "alternate"):
+        dst.f.fill_(float("nan"))
+        eval_stream_collide(model, src, dst, sweep=sweep)
+        outs.append(dst.f.numpy().copy())
+    assert sweep_reverse("alternate", src, dst) == 1
+    assert np.all(np.isfinite(outs[0])) and np.array_equal(outs[0], outs[1])
+
+
+def ibm_step(model, a, b, lean, max_blocks, seed, sweep="forward"):
     """One recorded IBM-mode step with a 3x3x3 box at the origin carrying a random force."""
     dev = model.device
     box = (3, 3, 3)
@@ -67,7 +103,7 @@ def ibm_step(model, a, b, lean, max_blocks, seed):
     u_box = wp.zeros(27, dtype=wp.vec3f, device=dev)
     boxinfo = wp.zeros(3, dtype=wp.vec4i, device=dev)
     cmd = record_ibm_stream_collide(model, a, b, box_force, u_box, boxinfo, box, counter=(0.0, 1e-6, 0.0),
-                                    block_dim=32, lean=lean, max_blocks=max_blocks)
+                                    block_dim=32, lean=lean, max_blocks=max_blocks, sweep=sweep)
     cmd.launch()
     return cmd, u_box.numpy()
 
@@ -78,20 +114,21 @@ def test_ibm_recorded_launch_honours_max_blocks(device):
     recorded wp.Launch keeps max_blocks on CUDA."""
     model = channel(device, force_field=True)
     results = []
-    for lean, mb in ((True, None), (False, 3)):
+    for lean, mb, sweep in ((True, None, "forward"), (False, 3, "forward"), (True, None, "alternate")):
         solver = FluidSolver(model)
         a, b = solver.state_pair()
         solver.init_equilibrium(a, u=perturbed_start(model))
         u_boxes = []
         for n in range(3):
-            cmd, u_box = ibm_step(model, a, b, lean, mb, seed=n)
+            cmd, u_box = ibm_step(model, a, b, lean, mb, seed=n, sweep=sweep)
             u_boxes.append(u_box)
             a, b = b, a
         if mb is not None:
             assert cmd.max_blocks == (3 if wp.get_device(device).is_cuda else 0)
         results.append((a.f.numpy().copy(), a.force.numpy().copy(), np.array(u_boxes)))
-    for x, y in zip(*results):
-        assert np.all(np.isfinite(x)) and np.array_equal(x, y)
+    for other in results[1:]:
+        for x, y in zip(results[0], other):
+            assert np.all(np.isfinite(x)) and np.array_equal(x, y)
 
 
 @pytest.mark.parametrize("kwargs,key", [
@@ -107,6 +144,8 @@ def test_ibm_recorded_launch_honours_max_blocks(device):
     (dict(block_dim=2048), "block_dim=2048"),
     (dict(min_blocks=0), "min_blocks=0"),
     (dict(block_dim=1024, min_blocks=4), "min_blocks=4"),
+    (dict(sweep="backward"), "sweep='backward'"),
+    (dict(sweep=None), "sweep=None"),
 ])
 def test_bad_launch_knobs_raise(kwargs, key):
     model = channel("cpu")

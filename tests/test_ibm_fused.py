@@ -58,9 +58,9 @@ def _scene(device, case):
     return model, cap, kw, x0, u0, steps
 
 
-def _run(device, case, fused, mode):
+def _run(device, case, fused, mode, sweep="alternate"):
     model, cap, kw, x0, u0, steps = _scene(device, case)
-    fs = FluidSolver(model)
+    fs = FluidSolver(model, sweep=sweep)
     s = IBMSolver(fs, cap, fused=fused, **kw)
     a, b = s.state_pair(x0)
     fs.init_equilibrium(a.fluid, u=u0)
@@ -104,6 +104,21 @@ def test_fused_equals_reference(device, case, mode):
         assert new["n_inside"] == ref["n_inside"] == int(new["inside"].sum()) > 0
     # the total force on the fluid equals the sum of the vertex forces (+ interior, - counter)
     assert np.abs(new["field"].sum(axis=0) - ref["field"].sum(axis=0)).max() < 1e-6
+
+
+@pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2"])
+def test_sweep_order_does_not_change_the_coupled_step(device, case):
+    """The fused coupled step with the fluid's alternating node order (every other stream-collide
+    launch runs from the last node down) against the forward order: on the CPU the same state bit
+    for bit (each node's update reads only the input populations); on a GPU to the atomics'
+    round-off, as fused against reference."""
+    alt = _run(device, case, True, "run", sweep="alternate")
+    fwd = _run(device, case, True, "run", sweep="forward")
+    for key in ("positions", "velocities", "forces", "f", "field"):
+        a, b = alt[key], fwd[key]
+        assert np.all(np.isfinite(a)), key
+        err = np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
+        assert err <= (0.0 if device == "cpu" else 2e-5), (key, err)
 
 
 def test_fused_force_box_overflow(device):

@@ -672,7 +672,8 @@ class FusedStep:
             counter=self._counter, interior=None if not interior else tuple(s.interior_force),
             flags=self.flags if interior else None, count=self.count if interior else None,
             block_dim=s.fluid.block_dim, min_blocks=getattr(s.fluid, "min_blocks", None),
-            lean=getattr(s.fluid, "lean", True), max_blocks=getattr(s.fluid, "max_blocks", None)))
+            lean=getattr(s.fluid, "lean", True), max_blocks=getattr(s.fluid, "max_blocks", None),
+            sweep=getattr(s.fluid, "sweep", "forward")))
         if p.n_vertices > 0:
             launches.append(self.move_launch(s_in, s_out, first, split=wp.get_device(d).is_cuda))
         return launches
