@@ -5,8 +5,9 @@
 #   watchdog  the watchdog's cost at K = 1/10/100/1000 (issue 11: < 2 % at K = 100)
 #   profile   the coupled step of the comparison scene: fused/fluid ratio and each kernel's time (issue 12)
 #   campaign  the main job at the paper's parameters, whole-campaign wall time (issue 12: 15 min on
-#             one H100), resumable; small results (csv/json/h5/png) packed into $OUT
-#   campaign2 the same campaign on 2 worker processes sharing the GPU (batching small runs; issue 12)
+#             one H100; by default 2 worker processes share the GPU), resumable; small results
+#             (csv/json/h5/png) packed into $OUT
+#   campaign1 the same campaign in one process (--executor local), to compare with the shared GPU
 #   bead      the bead capsule step (N = 642, two walls; issue 12: <= 100 us): python3 -m bead_model.bench
 #   pytest    the watchdog tripping, the LBM hard cases, fused == reference, the launch knobs on cuda:0
 #   fused     only tests/test_ibm_fused.py on cuda:0 (fused coupled step == reference step)
@@ -43,13 +44,13 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
               grep -v "^Module \|^Warp " "$OUT/campaign_$c.log" | tail -25
               tar czf "$OUT/campaign_$c.tgz" $(find "out/$c" -maxdepth 4 \( -name "*.csv" -o -name "*.png" \
                 -o -name "campaign.h5" -o -name "comparison.h5" -o -name "*.json" \) 2>/dev/null) ;;
-    campaign2) # the same campaign with two worker processes sharing the GPU (is batching worth it?)
+    campaign1) # the same campaign in one process (is sharing the GPU between two worth it?)
               c=${GPU_CAMPAIGN:-comparison_quick}
               timeout --signal=INT "$(cap ${GPU_CAMPAIGN_SECONDS:-330})" python3 -m validation campaign \
-                "campaigns/$c.toml" --device cuda:0 --executor processes --workers 2 --no-progress --no-report \
-                --out "out/${c}_w2" > "$OUT/campaign2_$c.log" 2>&1; echo "rc=$?"
-              grep -v "^Module \|^Warp " "$OUT/campaign2_$c.log" | tail -5
-              cp "out/${c}_w2/campaign.csv" "$OUT/campaign2_$c.csv" 2>/dev/null ;;
+                "campaigns/$c.toml" --device cuda:0 --executor local --no-progress --no-report \
+                --out "out/${c}_w1" > "$OUT/campaign1_$c.log" 2>&1; echo "rc=$?"
+              grep -v "^Module \|^Warp " "$OUT/campaign1_$c.log" | tail -5
+              cp "out/${c}_w1/campaign.csv" "$OUT/campaign1_$c.csv" 2>/dev/null ;;
     bead)     timeout "$(cap 60)" python3 -m bead_model.bench --device cuda:0 --out "$OUT/bead_cuda.md" \
                 > "$OUT/bead.log" 2>&1; echo "rc=$?"; grep "|" "$OUT/bead_cuda.md" 2>/dev/null | tail -12 ;;
     pytest)   timeout "$(cap 150)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_watchdog.py \

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from campaign_fixtures import comparable, executions, write_bead_scene, write_campaign
-from validation.campaign import (DERIVED_KEYS, EXECUTORS, CampaignError, ExecutorUnavailable, add_cli,
+from validation.campaign import (DERIVED_KEYS, EXECUTORS, GPU_WORKERS, CampaignError, default_executor, ExecutorUnavailable, add_cli,
                                  load_campaign, load_table, main, run_campaign, set_path)
 from validation.scene import SceneError
 
@@ -158,6 +158,20 @@ def test_set_path_and_registries():
         with pytest.raises(ValueError, match=msg):
             set_path(tree, path, 0.0)
     assert {"x_over_d", "force_sign"} <= set(DERIVED_KEYS) and set(EXECUTORS) == {"local", "processes", "dask"}
+
+
+def test_default_executor_shares_a_gpu_between_two_processes():
+    """Without --executor/--workers a campaign runs in processes: all cores on the cpu (the
+    executor's default), GPU_WORKERS = 2 sharing the card on cuda; what the user names is kept;
+    a scheduler means dask, and a remote scheduler keeps its own workers."""
+    assert GPU_WORKERS == 2
+    assert default_executor("cpu") == ("processes", None)
+    assert default_executor("cuda") == ("processes", 2)
+    assert default_executor("cuda", workers=3) == ("processes", 3)
+    assert default_executor("cuda", executor="local") == ("local", None)
+    assert default_executor("cuda", executor="dask") == ("dask", 2)  # a LocalCluster on the card
+    assert default_executor("cuda", scheduler="tcp://h:1") == ("dask", None)
+    assert default_executor("cpu", executor="local", workers=4) == ("local", 4)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -746,7 +746,7 @@ class Executor:
 
 
 class LocalExecutor(Executor):
-    """In this process, one run after the other (the default on GPUs)."""
+    """In this process, one run after the other."""
 
     name = "local"
 
@@ -1036,6 +1036,28 @@ def _log_invocation(out: Path, **fields) -> None:
     write_text_atomic(path, json.dumps(history, indent=2, default=str) + "\n")
 
 
+GPU_WORKERS = 2
+"""Worker processes that share one GPU by default (each with its own CUDA context). The comparison
+campaign's runs are too small to fill an H100 one at a time: with 2 processes the 30 runs of
+campaigns/comparison_quick.toml took 3.8 min instead of 4.8 min (same card, same call;
+docs/performance.md)."""
+
+
+def default_executor(kind: str, executor: str | None = None, workers: int | None = None,
+                     scheduler: str | None = None) -> tuple[str, int | None]:
+    """The executor name and worker count a campaign uses when they are not given.
+
+    ``kind``: "cpu" or "cuda" (:func:`device_kind` of the resolved device). Executor: "dask" when a
+    ``scheduler`` is given, else "processes". Workers: ``workers`` if given; on cuda
+    :data:`GPU_WORKERS` processes share the one card (also for a dask LocalCluster); on the cpu None
+    (the executor's own default, ``os.cpu_count()``); a remote dask scheduler keeps its workers."""
+    if executor is None:
+        executor = "dask" if scheduler else "processes"
+    if workers is None and kind == "cuda" and executor != "local" and not scheduler:
+        workers = GPU_WORKERS
+    return executor, workers
+
+
 def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", executor: str | None = None,
                  workers: int | None = None, scheduler: str | None = None, output: str | Path | None = None,
                  retry_failed: bool = False, progress: bool = True, report: bool = True) -> CampaignResult:
@@ -1045,9 +1067,10 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     ----------
     campaign_or_path : a :class:`Campaign` or the path of a campaign file.
     device : "auto" (cuda:0 when Warp sees a GPU, else cpu), "cpu", "cuda" or "cuda:N".
-    executor : a name in :data:`EXECUTORS`; default "local" on cuda, "processes" on cpu, "dask"
-        when ``scheduler`` is given.
-    workers : worker processes for "processes" and a dask LocalCluster (default os.cpu_count()).
+    executor : a name in :data:`EXECUTORS`; default "processes", "dask" when ``scheduler`` is given
+        (:func:`default_executor`).
+    workers : worker processes for "processes" and a dask LocalCluster (default: os.cpu_count() on
+        the cpu, :data:`GPU_WORKERS` sharing the card on cuda).
     scheduler : dask scheduler address ("tcp://host:port"); None: a LocalCluster.
     output : output directory (default: the file's ``campaign.output``).
     retry_failed : rerun runs whose result.json has status "failed" (ok runs are never rerun).
@@ -1062,8 +1085,7 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     t0 = time.perf_counter()
     campaign = campaign_or_path if isinstance(campaign_or_path, Campaign) else load_campaign(campaign_or_path)
     device = resolve_device(device)
-    if executor is None:
-        executor = "dask" if scheduler else ("local" if device_kind(device) == "cuda" else "processes")
+    executor, workers = default_executor(device_kind(device), executor, workers, scheduler)
     if executor not in EXECUTORS:
         raise CampaignError([("executor", executor, f"unknown executor (known: {', '.join(EXECUTORS)})")],
                             "executor")
@@ -1095,9 +1117,12 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
           f"{len(todo)} to run ({executor}) -> {out}")
     est = _estimate(campaign, todo) if todo else None
     if est is not None:
-        n_par = 1 if executor == "local" else min(workers or os.cpu_count() or 1, len(todo))
+        # workers on one GPU share it (2 gave 1.26x, not 2x): the estimate divides only over cpu workers
+        shared = device_kind(device) == "cuda" and not scheduler
+        n_par = 1 if executor == "local" or shared else min(workers or os.cpu_count() or 1, len(todo))
         print(f"estimated: {_fmt_seconds(sum(est))} of compute for {len(todo)} run(s)"
-              + (f", about {_fmt_seconds(sum(est) / n_par)} on {n_par} workers" if n_par > 1 else ""))
+              + (f", about {_fmt_seconds(sum(est) / n_par)} on {n_par} workers" if n_par > 1 else "")
+              + (f" ({workers} worker processes share the GPU)" if shared and executor != "local" else ""))
 
     n_done = 0
     if todo:
@@ -1142,9 +1167,10 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", help="campaign TOML file")
     p.add_argument("--device", default="auto", help="auto (default), cpu, cuda or cuda:N")
     p.add_argument("--executor", choices=list(EXECUTORS),
-                   help="default: local on cuda, processes on cpu, dask with --scheduler")
+                   help="default: processes (dask with --scheduler)")
     p.add_argument("--workers", type=int,
-                   help="worker processes (processes, dask LocalCluster); default: all cores")
+                   help=f"worker processes (processes, dask LocalCluster); default: all cores on the cpu, "
+                        f"{GPU_WORKERS} sharing the GPU on cuda")
     p.add_argument("--scheduler", help="dask scheduler address tcp://host:port (default: a LocalCluster)")
     p.add_argument("--out", help="output directory (default: the file's campaign.output)")
     p.add_argument("--retry-failed", action="store_true", help="rerun the runs recorded as failed")
