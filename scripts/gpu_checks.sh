@@ -23,14 +23,14 @@ set -u
 export PYTHONPATH=/root/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
-budget=${GPU_SECONDS:-540}
-start=$(date +%s)
-left() { echo $(( budget - ($(date +%s) - start) )); }
-cap() { local want=$1 l; l=$(left); [ "$want" -lt "$l" ] && echo "$want" || echo "$l"; }
+deadline=$((SECONDS + ${GPU_SECONDS:-540}))
+source "$(dirname "$0")/timed_step.sh"
+left() { echo $((deadline - SECONDS)); }
+cap() { capped "$1"; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
 for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
   [ "$(left)" -gt 15 ] || { echo "no time left for $step"; break; }
-  t0=$(date +%s)
+  t0=$SECONDS
   case $step in
     watchdog) timeout "$(cap 70)" python3 -m lbib.bench_watchdog --device cuda:0 --sizes 128 192 \
                 --out "$OUT/watchdog_cuda.md" > "$OUT/watchdog.log" 2>&1; echo "rc=$?"
@@ -79,6 +79,6 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
               cat "$OUT/peers/summary.md" 2>/dev/null | tail -20 ;;
     *)        echo "unknown step $step" ;;
   esac
-  echo "== $step took $(( $(date +%s) - t0 )) s, $(left) s left" | tee -a "$OUT/steps.txt"
+  echo "== $step took $((SECONDS - t0)) s, $(left) s left" | tee -a "$OUT/steps.txt"
 done
 ls -la "$OUT"

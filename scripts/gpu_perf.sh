@@ -16,17 +16,11 @@ export PYTHONPATH=/root/site:$PWD PYTHONUNBUFFERED=1
 deadline=$((SECONDS + ${PERF_SECONDS:-430}))
 nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm,clocks.max.mem,clocks.sm,clocks.mem,temperature.gpu,power.draw --format=csv \
   | tee "$out/card.txt"
-run() {  # name, seconds, command...
+source "$(dirname "$0")/timed_step.sh"
+run() {  # name, seconds, command... : one capped step, its log in $out/<name>.log, a filtered tail shown
   local name=$1 secs=$2; shift 2
-  local left=$((deadline - SECONDS))
-  [ "$left" -lt "$secs" ] && secs=$left
-  if [ "$secs" -le 5 ]; then echo "=== $name: SKIPPED (no time left)"; return; fi
-  echo "=== $name (limit ${secs}s)"
-  local t0=$SECONDS
-  timeout "$secs" "$@" > "$out/$name.log" 2>&1
-  local rc=$?
-  echo "--- $name: rc=$rc in $((SECONDS - t0)) s"
-  grep -v "^Module \|^Warp \|^   \|took .* ms" "$out/$name.log" | tail -n 60
+  timed_step "$name" "$secs" "$out/$name.log" "$@"
+  grep -v "^Module \|^Warp \|^   \|took .* ms\|^=== \|^--- " "$out/$name.log" | tail -n 60
 }
 run bench 240 python3 -m lbib.bench --device cuda:0 --variants --coupled --profile --out "$out/bench.md"
 if [ "$part" = all ]; then

@@ -49,17 +49,8 @@ for m in mods:
 print("python", platform.python_version(), "|", ", ".join(vers))
 PY
 
-step() {  # name, seconds, command... : runs with a time limit, all output to peers.log, a short tail to the console
-  local name=$1 secs=$2; shift 2
-  local left=$((deadline - SECONDS))
-  [ "$left" -lt "$secs" ] && secs=$left
-  if [ "$secs" -le 10 ]; then say "=== $name: SKIPPED (no time left of PEERS_SECONDS)"; return; fi
-  say "=== $name (limit ${secs} s): $*"
-  local t0=$SECONDS
-  timeout -k 5 "$secs" "$@" >> "$log" 2>&1
-  local rc=$?
-  say "--- $name: rc=$rc in $((SECONDS - t0)) s$([ $rc = 124 ] && echo ' (TIMEOUT)')"
-}
+source "$(dirname "$0")/../timed_step.sh"
+step() { local name=$1 secs=$2; shift 2; timed_step "$name" "$secs" "$log" "$@"; }  # all steps share peers.log
 # the benchmarks' own limits (--seconds) sit inside the step's, so that they write their FAILED rows themselves
 lim() { local left=$((deadline - SECONDS - 15)); [ "$left" -lt 5 ] && left=5; [ "$left" -lt "$1" ] && echo "$left" || echo "$1"; }
 # lbib's lattices: --sizes 256 --shapes 120x100x100 for the default pair (the same lattices as --shapes
