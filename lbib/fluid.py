@@ -613,9 +613,14 @@ def sweep_reverse(sweep: str, state_in: FluidState, state_out: FluidState) -> in
     for the node order ``sweep`` (one of :data:`SWEEPS`): 1 iff ``sweep == "alternate"`` and
     ``state_in.f`` lies at the higher device address, so that the two directions of a ping-pong pair
     differ whatever order the states were made in. Raises ValueError for an unknown ``sweep``."""
+    return int(check_sweep(sweep) == "alternate" and state_in.f.ptr > state_out.f.ptr)
+
+
+def check_sweep(sweep) -> str:
+    """``sweep`` if it is one of :data:`SWEEPS`, else ValueError naming it."""
     if sweep not in SWEEPS:
         raise ValueError(f"sweep must be one of {SWEEPS}, got sweep={sweep!r}")
-    return int(sweep == "alternate" and state_in.f.ptr > state_out.f.ptr)
+    return sweep
 
 
 def eval_stream_collide(
@@ -833,8 +838,7 @@ class FluidSolver:
             raise ValueError(f"min_blocks must be None or an int >= 1 with min_blocks * block_dim <= 2048, "
                              f"got min_blocks={min_blocks!r}")
         check_max_blocks(max_blocks, bool(lean))
-        if sweep not in SWEEPS:
-            raise ValueError(f"sweep must be one of {SWEEPS}, got sweep={sweep!r}")
+        check_sweep(sweep)
         self.model = model
         self.block_dim = block_dim
         self.min_blocks = min_blocks
