@@ -14,6 +14,8 @@
 #   baseline  the coupled profile of an older snapshot (directory GPU_BASELINE) in the same call
 #   sweep     the fluid (256^3, 120x100x100; float32, float64) and coupled steps with the alternating
 #             node order (the default) and with the forward one, back to back in the same call
+#   overlap   can K4 -> K1 -> K2 on a side stream run beside the fluid launch cut into k = 1-4 chunks
+#             (python3 -m lbib.bench_overlap; issue 12, the coupled step's fixed cost)
 #   fluidvar  the fluid step's launch variants on 120x100x100 (block sizes, grid-stride, max_blocks)
 #   study     the accuracy study's resolution series (scripts/gpu_study.sh)
 #   peers     lbib, lbmpy 2.1.1 and XLB 0.3.1 side by side (scripts/peers/run_peers.sh; needs the wheels
@@ -67,6 +69,8 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
                 --shapes 120x100x100 --precisions float32 float64 --coupled --sweep $sw \
                 --out "$OUT/sweep_$sw.md" > "$OUT/sweep_$sw.log" 2>&1; echo "rc=$?"; done
               grep -h "|" "$OUT"/sweep_alternate.md "$OUT"/sweep_forward.md 2>/dev/null | grep -v "^| device\|---" ;;
+    overlap)  timeout "$(cap 120)" python3 -m lbib.bench_overlap --device cuda:0 --out "$OUT/overlap.md" \
+                > "$OUT/overlap.log" 2>&1; echo "rc=$?"; grep "|\|serial" "$OUT/overlap.md" 2>/dev/null ;;
     fluidvar) # launch variants of the fluid step on the comparison lattice (persistent grid-stride included)
               timeout "$(cap 120)" python3 -m lbib.bench --device cuda:0 --sizes --shapes 120x100x100 \
                 --precisions float32 --variants --no-coupled --out "$OUT/fluid_variants.md" > "$OUT/fluidvar.log" 2>&1

@@ -1,5 +1,5 @@
 """Command line: ``lbib run SCENE``, ``lbib check SCENE``, ``lbib campaign FILE``, ``lbib study NAME``,
-``lbib separate A.toml B.toml``, ``lbib info``, ``lbib bench fluid|bead``.
+``lbib separate A.toml B.toml``, ``lbib info``, ``lbib bench fluid|bead|watchdog|overlap``.
 
 Also reachable as ``python3 -m validation ...`` (no console-script shim needed).
 """
@@ -81,13 +81,19 @@ def _cmd_info(args) -> int:
     return 0
 
 
+BENCHES = {
+    "fluid": "lbib.bench",  # fluid MLUPS against the copy roofline, the coupled step, its kernels
+    "bead": "bead_model.bench",  # the bead capsule step
+    "watchdog": "lbib.bench_watchdog",  # the run-time watchdog's cost against the step
+    "overlap": "lbib.bench_overlap",  # can the particle kernels run beside the fluid kernel
+}
+"""``lbib bench WHAT``: the benchmark modules, each with ``main(argv)``."""
+
+
 def _cmd_bench(args) -> int:
-    argv = list(args.options)
-    if args.what == "fluid":
-        from lbib.bench import main
-    else:
-        from bead_model.bench import main
-    return int(main(argv) or 0)
+    import importlib
+
+    return int(importlib.import_module(BENCHES[args.what]).main(list(args.options)) or 0)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -108,10 +114,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=_cmd_check)
     i = sub.add_parser("info", help="Warp version and devices")
     i.set_defaults(func=_cmd_info)
-    b = sub.add_parser("bench", help="benchmarks: fluid (MLUPS, roofline) or bead (step time); "
-                                     "options are passed on (--device D, --quick, --out FILE, ...)")
-    b.add_argument("what", choices=["fluid", "bead"])
-    b.add_argument("options", nargs=argparse.REMAINDER, help="options of python -m lbib.bench / bead_model.bench")
+    b = sub.add_parser("bench", help="benchmarks: fluid (MLUPS, roofline), bead (step time), watchdog (its "
+                                     "cost), overlap (particle kernels beside the fluid); options are passed "
+                                     "on (--device D, --out FILE, ...)")
+    b.add_argument("what", choices=list(BENCHES))
+    b.add_argument("options", nargs=argparse.REMAINDER, help="options of the module (python -m <module> --help)")
     b.set_defaults(func=_cmd_bench)
     from .campaign import add_cli  # light import: no Warp, no solver code
 

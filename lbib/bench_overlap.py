@@ -1,0 +1,226 @@
+"""Can the particle kernels of the coupled step run beside the fluid kernel? ``python3 -m lbib.bench_overlap``.
+
+The fused coupled step (:mod:`lbib.ibm.fused`) issues K1, K2, K3 (the fluid kernel) and K4 on one
+stream. Its cost over the fluid step, ~21.6 us on an H100 (docs/performance.md), is the three small
+particle kernels: each one is a launch plus a chain of dependent memory round trips, with too few
+threads to hide them. They would cost nothing if they ran while the fluid kernel streams the
+lattice. Run 5 tried a side stream and found no overlap. The fluid launch's ~4,700 blocks are queued
+ahead of the small kernels' blocks, and a CUDA graph does not honour stream priorities in Warp.
+
+This probe measures one way around that, before the coupled step is rebuilt for it. The fluid launch
+is cut into ``k`` consecutive launches, so that the block queue empties ``k - 1`` times in a step and
+the next particle kernel of the chain can be dispatched there. The variants, each timed as a CUDA graph
+of ``reps`` steps (medians of repeats, device events):
+
+    serial      K1, K2, K3, K4 of the comparison scene's fused step, one stream (the step as it is)
+    fluid k     the fluid alone, in k chunks on one stream
+    overlap k   fork: a side stream runs K4 -> K1 -> K2 while the main stream runs chunk 1 .. chunk k; join
+
+A chunk is the fluid step of a lattice of ``nx x ny x nz/k`` nodes, so the k chunks move the bytes of
+the whole lattice. The particle kernels are the recorded launches of the scene's fused step. After
+repeated replays their results mean nothing; only their times count. Figures of merit:
+
+- chain = serial - fluid 1, what the particle kernels add to the step now;
+- exposed k = overlap k - fluid k, the part of the chain still on the critical path;
+- hidden k = 1 - exposed k / chain, where 1 means the chain is hidden entirely and 0 means no overlap;
+- cost k = fluid k - fluid 1, what cutting the fluid launch costs by itself;
+- projected k = overlap k + box, the step the design would give. In that design the particle's box
+  nodes are updated by their own launch after the join, because they need K2's force. ``box`` is the
+  time of that launch, approximated by the fluid step of a (B + 2)^3 lattice, where B is the
+  fused step's box edge.
+
+On the CPU every variant runs its launches in order (no streams): the table then documents that the
+tool runs, not an overlap. It is written to ``docs/bench/overlap_<device>.md`` (``--out``).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import time
+
+import warp as wp
+
+from .bench import (COMPARISON_SHAPE, _median_seconds, _parse_shape, _shape_label, _slug, _sync,
+                    comparison_scene, device_name)
+from .fluid import FluidModel, FluidSolver
+from .flows import poiseuille_body_force
+
+CHUNKS = (1, 2, 3, 4)
+"""Numbers of consecutive launches the fluid step is cut into by default."""
+
+
+def _chunk_solvers(device, shape, k: int) -> list:
+    """``k`` BGK float32 channels of ``nx x ny x nz/k`` (the last takes the remainder; walls at x,
+    the comparison scene's body force), each as (solver, state_a, state_b) with both launches
+    recorded."""
+    nx, ny, nz = shape
+    sizes = [nz // k] * k
+    sizes[-1] += nz - sum(sizes)
+    out = []
+    for nzc in sizes:
+        model = FluidModel(nx, ny, nzc, 1.0, collision="bgk", walls="two",
+                           body_force=(0.0, poiseuille_body_force(0.01, nx / 2.0, 1.0 / 6.0), 0.0),
+                           dtype=wp.float32, device=str(device))
+        solver = FluidSolver(model)
+        a, b = solver.state_pair()
+        solver.step(a, b)  # record both directions, load the module
+        solver.step(b, a)
+        out.append((solver, a, b))
+    return out
+
+
+def overlap_summary(serial: float, fluid: dict, overlap: dict, box: float = 0.0) -> list[dict]:
+    """Figures of merit from step times in microseconds: ``serial`` (the fused step), ``fluid[k]``
+    and ``overlap[k]`` per chunk count k (``fluid`` must hold k = 1), ``box`` (the box launch).
+    Returns one dict per k of ``overlap``: k, fluid_us, overlap_us, chain_us (serial - fluid[1]),
+    exposed_us (overlap - fluid[k]), hidden (1 - exposed / chain; None if chain <= 0), cost_us
+    (fluid[k] - fluid[1]), projected_us (overlap + box), gain_us (serial - projected)."""
+    chain = serial - fluid[1]
+    rows = []
+    for k in sorted(overlap):
+        exposed = overlap[k] - fluid[k]
+        rows.append(dict(k=k, fluid_us=fluid[k], overlap_us=overlap[k], chain_us=chain, exposed_us=exposed,
+                         hidden=(1.0 - exposed / chain) if chain > 0 else None, cost_us=fluid[k] - fluid[1],
+                         projected_us=overlap[k] + box, gain_us=serial - overlap[k] - box))
+    return rows
+
+
+def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int = 642, chunks=CHUNKS,
+                      reps: int = 16, repeats: int = 5, calls: int = 20) -> dict:
+    """Time the variants of the module docstring on ``device``.
+
+    Args:
+        shape: lattice (nx, ny, nz) of the comparison scene and of the chunked fluid (nz >= max(chunks)).
+        n_vertices: the capsule's vertices (642 in the comparison scene).
+        chunks: chunk counts k to time (1 is always timed, as the reference).
+        reps: steps per captured graph (per timed call on the CPU).
+        repeats, calls: median over ``repeats`` of ``calls`` graph launches.
+
+    Returns:
+        dict with device (name), cuda (bool), shape, n_vertices, reps, serial_us (per step), box_us
+        and box_edge (the stand-in box launch and its lattice edge), fluid_us and overlap_us (dicts
+        k -> us per step), rows (:func:`overlap_summary`).
+    """
+    dev = wp.get_device(device)
+    chunks = sorted(set(int(k) for k in chunks) | {1})
+    if shape[2] < max(chunks):
+        raise ValueError(f"shape: nz = {shape[2]} is smaller than the largest chunk count {max(chunks)}")
+    s, a, b = comparison_scene("surface", dev, tuple(shape), n_vertices, fused=True, use_graph=False)
+    s.run(a, b, 2)  # record the launches of a -> b
+    k1, k2, k3, k4 = list(s._plans[next(iter(s._plans))][0])
+    side = wp.Stream(dev) if dev.is_cuda else None
+
+    if not dev.is_cuda:  # a smoke run: plain launches, fewer of them
+        calls, repeats = max(1, calls // 10), 1
+
+    def timed(issue_step) -> float:
+        """Microseconds per step of ``reps`` calls of ``issue_step(n)`` (a captured graph on CUDA)."""
+        def work():
+            for n in range(reps):
+                issue_step(n)
+
+        if dev.is_cuda:
+            issue_step(0)
+            issue_step(1)
+            with wp.ScopedCapture(device=dev) as cap:
+                work()
+            graph = cap.graph
+            sec = _median_seconds(dev, lambda: wp.capture_launch(graph), calls, repeats)
+        else:
+            sec = _median_seconds(dev, work, calls, repeats)
+        return sec / (calls * reps) * 1e6
+
+    def fluid_chunks(solvers, n):
+        for solver, sa, sb in solvers:
+            if n % 2 == 0:
+                solver.step(sa, sb)
+            else:
+                solver.step(sb, sa)
+
+    serial = timed(lambda n: [launch.launch() for launch in (k1, k2, k3, k4)])
+    edge = max(s._fused.box) + 2
+    box_solvers = _chunk_solvers(dev, (edge + edge % 2, edge, edge), 1)
+    box = timed(lambda n: fluid_chunks(box_solvers, n))
+    fluid, overlap = {}, {}
+    for k in chunks:
+        solvers = _chunk_solvers(dev, shape, k)
+        fluid[k] = timed(lambda n: fluid_chunks(solvers, n))
+
+        def overlapped(n, solvers=solvers):
+            if side is None:
+                for launch in (k4, k1, k2):
+                    launch.launch()
+                fluid_chunks(solvers, n)
+                return
+            main = wp.get_stream(dev)
+            side.wait_stream(main)  # the chain starts once the previous step is done
+            for launch in (k4, k1, k2):
+                launch.launch(stream=side)
+            fluid_chunks(solvers, n)
+            main.wait_stream(side)  # join: the next step waits for both
+
+        overlap[k] = timed(overlapped)
+        del solvers
+    _sync(dev)
+    return dict(device=device_name(dev), cuda=dev.is_cuda, shape=tuple(shape), n_vertices=n_vertices, reps=reps,
+                serial_us=serial, box_us=box, box_edge=edge, fluid_us=fluid, overlap_us=overlap,
+                rows=overlap_summary(serial, fluid, overlap, box))
+
+
+def format_overlap(result: dict) -> str:
+    """Markdown table of :func:`run_overlap_probe`'s result."""
+    head = ("| device | lattice | k | fluid k (us) | overlap k (us) | chain (us) | exposed (us) | hidden | "
+            "cost of k chunks (us) | projected step (us) | gain (us) |\n"
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n")
+    lines = []
+    for r in result["rows"]:
+        hidden = "-" if r["hidden"] is None else f"{r['hidden']:.2f}"
+        lines.append(f"| {result['device']} | {_shape_label(result['shape'])} | {r['k']} | {r['fluid_us']:.1f} | "
+                     f"{r['overlap_us']:.1f} | {r['chain_us']:.1f} | {r['exposed_us']:.1f} | {hidden} | "
+                     f"{r['cost_us']:.1f} | {r['projected_us']:.1f} | {r['gain_us']:.1f} |")
+    note = ("" if result.get("cuda", True) else
+            "\nOn the CPU the launches run one after the other: the columns are timing noise, not overlap.\n")
+    return (f"Fused coupled step, serial (K1, K2, K3, K4): {result['serial_us']:.1f} us per step; box launch "
+            f"stand-in ({result['box_edge']}^3 fluid step): {result['box_us']:.1f} us.\n\n"
+            + head + "\n".join(lines) + "\n" + note)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python3 -m lbib.bench_overlap", description=__doc__.splitlines()[0])
+    p.add_argument("--device", default="cuda:0" if wp.is_cuda_available() else "cpu")
+    p.add_argument("--shape", type=_parse_shape, default=None,
+                   help="lattice NXxNYxNZ (default 120x100x100 on cuda, 40x28x28 on the cpu)")
+    p.add_argument("--vertices", type=int, default=None, help="capsule vertices (default 642 on cuda, 162 on the cpu)")
+    p.add_argument("--chunks", type=int, nargs="+", default=list(CHUNKS), help="chunk counts k of the fluid launch")
+    p.add_argument("--reps", type=int, default=16, help="steps per captured graph")
+    p.add_argument("--out", default=None, help="markdown output (default docs/bench/overlap_<device>.md)")
+    args = p.parse_args(argv)
+    if args.shape is not None and (args.shape[0] % 2 or min(args.shape) < 2):
+        p.error(f"--shape: nx must be even and every size >= 2, got {args.shape}")
+    if min(args.chunks) < 1:
+        p.error(f"--chunks: each k must be >= 1, got {args.chunks}")
+    if args.reps < 2:
+        p.error(f"--reps: must be >= 2, got {args.reps}")
+    wp.init()
+    dev = wp.get_device(args.device)
+    shape = args.shape or (COMPARISON_SHAPE if dev.is_cuda else (40, 28, 28))
+    vertices = args.vertices or (642 if dev.is_cuda else 162)
+    t0 = time.time()
+    result = run_overlap_probe(dev, shape, vertices, args.chunks, reps=args.reps)
+    cmd = "python3 -m lbib.bench_overlap " + " ".join(argv if argv is not None else __import__("sys").argv[1:])
+    text = (f"# Overlap probe on {result['device']}\n\nDate: {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M UTC}; "
+            f"Warp {wp.__version__}; command: `{cmd.strip()}`; capsule {vertices} vertices, surface force; "
+            f"{args.reps} steps per graph. Variants and figures of merit: `lbib/bench_overlap.py`.\n\n"
+            + format_overlap(result) + f"\nTotal time {time.time() - t0:.0f} s.\n")
+    print(text)
+    out = args.out or os.path.join("docs", "bench", f"overlap_{_slug(result['device'])}.md")
+    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
+    with open(out, "w") as fh:
+        fh.write(text)
+    print(f"written {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
