@@ -421,6 +421,15 @@ def format_coupled_table(rows: list[dict]) -> str:
     return head + "\n".join(lines) + "\n"
 
 
+def write_report(text: str, out: str) -> None:
+    """Print a benchmark's Markdown ``text`` and write it to the path ``out`` (folders made)."""
+    print(text)
+    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
+    with open(out, "w") as fh:
+        fh.write(text)
+    print(f"written {out}")
+
+
 def _slug(name: str) -> str:
     return re.sub(r"[^a-z0-9]+", "_", name.lower()).strip("_")
 
@@ -531,12 +540,7 @@ def main(argv=None) -> int:
                      "step's memset of the force field and its particle-term launches are not in this list)\n\n"
                      + format_profile_table(prow))
     text += f"\nTotal benchmark time {time.time() - t_start:.0f} s.\n"
-    print(text)
-    out = args.out or os.path.join("docs", "bench", f"fluid_{_slug(name)}.md")
-    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-    with open(out, "w") as fh:
-        fh.write(text)
-    print(f"written {out}")
+    write_report(text, args.out or os.path.join("docs", "bench", f"fluid_{_slug(name)}.md"))
     return 0
 
 

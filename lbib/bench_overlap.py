@@ -42,7 +42,7 @@ import time
 import warp as wp
 
 from .bench import (COMPARISON_SHAPE, _median_seconds, _parse_shape, _shape_label, _slug, _sync,
-                    comparison_scene, device_name)
+                    comparison_scene, device_name, write_report)
 from .fluid import FluidModel, FluidSolver
 from .flows import poiseuille_body_force
 
@@ -213,12 +213,7 @@ def main(argv=None) -> int:
             f"Warp {wp.__version__}; command: `{cmd.strip()}`; capsule {vertices} vertices, surface force; "
             f"{args.reps} steps per graph. Variants and figures of merit: `lbib/bench_overlap.py`.\n\n"
             + format_overlap(result) + f"\nTotal time {time.time() - t0:.0f} s.\n")
-    print(text)
-    out = args.out or os.path.join("docs", "bench", f"overlap_{_slug(result['device'])}.md")
-    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-    with open(out, "w") as fh:
-        fh.write(text)
-    print(f"written {out}")
+    write_report(text, args.out or os.path.join("docs", "bench", f"overlap_{_slug(result['device'])}.md"))
     return 0
 
 
