@@ -26,8 +26,8 @@ repeated replays their results mean nothing; only their times count. Figures of 
 - cost k = fluid k - fluid 1, what cutting the fluid launch costs by itself;
 - projected k = overlap k + box, the step the design would give. In that design the particle's box
   nodes are updated by their own launch after the join, because they need K2's force. ``box`` is the
-  time of that launch, approximated by the fluid step of a (B + 2)^3 lattice, where B is the
-  fused step's box edge.
+  time of that launch, approximated by the fluid step of a (B + 2)^3 lattice (nx rounded up to
+  even), where B is the fused step's box edge.
 
 On the CPU every variant runs its launches in order (no streams): the table then documents that the
 tool runs, not an overlap. It is written to ``docs/bench/overlap_<device>.md`` (``--out``).
@@ -99,7 +99,7 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
 
     Returns:
         dict with device (name), cuda (bool), shape, n_vertices, reps, serial_us (per step), box_us
-        and box_edge (the stand-in box launch and its lattice edge), fluid_us and overlap_us (dicts
+        and box_shape (the stand-in box launch and its lattice), fluid_us and overlap_us (dicts
         k -> us per step), rows (:func:`overlap_summary`).
     """
     dev = wp.get_device(device)
@@ -140,7 +140,8 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
 
     serial = timed(lambda n: [launch.launch() for launch in (k1, k2, k3, k4)])
     edge = max(s._fused.box) + 2
-    box_solvers = _chunk_solvers(dev, (edge + edge % 2, edge, edge), 1)
+    box_shape = (edge + edge % 2, edge, edge)  # nx even: the walls sit at x = +-nx/2
+    box_solvers = _chunk_solvers(dev, box_shape, 1)
     box = timed(lambda n: fluid_chunks(box_solvers, n))
     fluid, overlap = {}, {}
     for k in chunks:
@@ -164,7 +165,7 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
         del solvers
     _sync(dev)
     return dict(device=device_name(dev), cuda=dev.is_cuda, shape=tuple(shape), n_vertices=n_vertices, reps=reps,
-                serial_us=serial, box_us=box, box_edge=edge, fluid_us=fluid, overlap_us=overlap,
+                serial_us=serial, box_us=box, box_shape=box_shape, fluid_us=fluid, overlap_us=overlap,
                 rows=overlap_summary(serial, fluid, overlap, box))
 
 
@@ -182,7 +183,7 @@ def format_overlap(result: dict) -> str:
     note = ("" if result.get("cuda", True) else
             "\nOn the CPU the launches run one after the other: the columns are timing noise, not overlap.\n")
     return (f"Fused coupled step, serial (K1, K2, K3, K4): {result['serial_us']:.1f} us per step; box launch "
-            f"stand-in ({result['box_edge']}^3 fluid step): {result['box_us']:.1f} us.\n\n"
+            f"stand-in ({_shape_label(result['box_shape'])} fluid step): {result['box_us']:.1f} us.\n\n"
             + head + "\n".join(lines) + "\n" + note)
 
 
