@@ -12,7 +12,12 @@ is cut into ``k`` consecutive launches, so that the block queue empties ``k - 1`
 the next particle kernel of the chain can be dispatched there. The variants, each timed as a CUDA graph
 of ``reps`` steps (medians of repeats, device events):
 
-    serial      K1, K2, K3, K4 of the comparison scene's fused step, one stream (the step as it is)
+    serial      K1, K2, K3, K4 of the comparison scene's fused step, one stream (the step as it is),
+                the a -> b and b -> a launches in turn as in :meth:`lbib.coupled.IBMSolver.run`
+                (with the alternating sweep a step in one direction only would lose its L2 reuse)
+    K3 alone    the fluid kernel in its IBM mode (K3 of both directions in turn), no particle kernel
+    K3 overlap  K3 alone on the main stream, K4 -> K1 -> K2 on the side stream (a bulk launch that
+                keeps K3's IBM-mode logic, for the part outside the box, would cost about this)
     fluid k     the fluid alone, in k chunks on one stream
     overlap k   fork: a side stream runs K4 -> K1 -> K2 while the main stream runs chunk 1 .. chunk k; join
 
@@ -20,7 +25,8 @@ A chunk is the fluid step of a lattice of ``nx x ny x nz/k`` nodes, so the k chu
 the whole lattice. The particle kernels are the recorded launches of the scene's fused step. After
 repeated replays their results mean nothing; only their times count. Figures of merit:
 
-- chain = serial - fluid 1, what the particle kernels add to the step now;
+- chain = serial - fluid 1, what the particle kernels add to the step now; it splits into
+  K3's IBM mode (K3 alone - fluid 1) and the particle kernels proper (serial - K3 alone);
 - exposed k = overlap k - fluid k, the part of the chain still on the critical path;
 - hidden k = 1 - exposed k / chain, where 1 means the chain is hidden entirely and 0 means no overlap;
 - cost k = fluid k - fluid 1, what cutting the fluid launch costs by itself;
@@ -98,7 +104,8 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
         repeats, calls: median over ``repeats`` of ``calls`` graph launches.
 
     Returns:
-        dict with device (name), cuda (bool), shape, n_vertices, reps, serial_us (per step), box_us
+        dict with device (name), cuda (bool), shape, n_vertices, reps, serial_us (per step), k3_us (K3
+        alone, per step), k3_overlap_us (K3 beside the chain), box_us
         and box_shape (the stand-in box launch and its lattice), fluid_us and overlap_us (dicts
         k -> us per step), rows (:func:`overlap_summary`).
     """
@@ -138,7 +145,27 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
             else:
                 solver.step(sb, sa)
 
-    serial = timed(lambda n: [launch.launch() for launch in (k1, k2, k3, k4)])
+    plans = [entry[0] for entry in s._plans.values()]
+    if len(plans) != 2:
+        raise RuntimeError(f"internal: expected the recorded a -> b and b -> a steps, got {len(plans)} plans")
+    serial = timed(lambda n: [launch.launch() for launch in plans[n % 2]])
+    k3_alone = timed(lambda n: plans[n % 2][2].launch())
+
+    def beside(n, main_work):
+        """K4 -> K1 -> K2 on the side stream while ``main_work(n)`` runs on the main stream."""
+        if side is None:
+            for launch in (k4, k1, k2):
+                launch.launch()
+            main_work(n)
+            return
+        main = wp.get_stream(dev)
+        side.wait_stream(main)  # the chain starts once the previous step is done
+        for launch in (k4, k1, k2):
+            launch.launch(stream=side)
+        main_work(n)
+        main.wait_stream(side)  # join: the next step waits for both
+
+    k3_overlap = timed(lambda n: beside(n, lambda m: plans[m % 2][2].launch()))
     edge = max(s._fused.box) + 2
     box_shape = (edge + edge % 2, edge, edge)  # nx even: the walls sit at x = +-nx/2
     box_solvers = _chunk_solvers(dev, box_shape, 1)
@@ -147,25 +174,12 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
     for k in chunks:
         solvers = _chunk_solvers(dev, shape, k)
         fluid[k] = timed(lambda n: fluid_chunks(solvers, n))
-
-        def overlapped(n, solvers=solvers):
-            if side is None:
-                for launch in (k4, k1, k2):
-                    launch.launch()
-                fluid_chunks(solvers, n)
-                return
-            main = wp.get_stream(dev)
-            side.wait_stream(main)  # the chain starts once the previous step is done
-            for launch in (k4, k1, k2):
-                launch.launch(stream=side)
-            fluid_chunks(solvers, n)
-            main.wait_stream(side)  # join: the next step waits for both
-
-        overlap[k] = timed(overlapped)
+        overlap[k] = timed(lambda n, solvers=solvers: beside(n, lambda m: fluid_chunks(solvers, m)))
         del solvers
     _sync(dev)
     return dict(device=device_name(dev), cuda=dev.is_cuda, shape=tuple(shape), n_vertices=n_vertices, reps=reps,
-                serial_us=serial, box_us=box, box_shape=box_shape, fluid_us=fluid, overlap_us=overlap,
+                serial_us=serial, k3_us=k3_alone, k3_overlap_us=k3_overlap, box_us=box, box_shape=box_shape,
+                fluid_us=fluid, overlap_us=overlap,
                 rows=overlap_summary(serial, fluid, overlap, box))
 
 
@@ -182,7 +196,15 @@ def format_overlap(result: dict) -> str:
                      f"{r['cost_us']:.1f} | {r['projected_us']:.1f} | {r['gain_us']:.1f} |")
     note = ("" if result.get("cuda", True) else
             "\nOn the CPU the launches run one after the other: the columns are timing noise, not overlap.\n")
-    return (f"Fused coupled step, serial (K1, K2, K3, K4): {result['serial_us']:.1f} us per step; box launch "
+    fluid1 = result["fluid_us"][1]
+    split = ""
+    if "k3_us" in result:
+        split = (f"; K3 alone (IBM mode): {result['k3_us']:.1f} us, so the chain of {result['serial_us'] - fluid1:.1f} us "
+                 f"is {result['k3_us'] - fluid1:.1f} us of K3's IBM mode and {result['serial_us'] - result['k3_us']:.1f} us "
+                 f"of K1, K2, K4; K3 beside the chain on the side stream: {result['k3_overlap_us']:.1f} us "
+                 f"({result['k3_overlap_us'] - result['k3_us']:.1f} us exposed)")
+    return (f"Fused coupled step, serial (K1, K2, K3, K4): {result['serial_us']:.1f} us per step; fluid step "
+            f"{fluid1:.1f} us{split}; box launch "
             f"stand-in ({_shape_label(result['box_shape'])} fluid step): {result['box_us']:.1f} us.\n\n"
             + head + "\n".join(lines) + "\n" + note)
 
