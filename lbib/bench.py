@@ -443,7 +443,7 @@ def _parse_shape(text: str) -> tuple[int, int, int]:
 
 def main(argv=None) -> int:
     """Command line: ``python -m lbib.bench [--device D] [--sizes 256] [--shapes 120x100x100]
-    [--precisions float32 float64 float16] [--steps N] [--grid-stride] [--max-blocks N] [--variants]
+    [--precisions float32 float64 float16] [--steps N] [--grid-stride] [--max-blocks N] [--min-blocks N] [--variants]
     [--coupled|--no-coupled] [--out PATH]``;
     prints the tables and writes them to docs/bench/fluid_<device>.md."""
     p = argparse.ArgumentParser(prog="python -m lbib.bench", description=__doc__.split("\n")[0])
@@ -462,6 +462,9 @@ def main(argv=None) -> int:
     p.add_argument("--max-blocks", type=int, default=None, metavar="N",
                    help="cap the step's launch at N CUDA blocks (a persistent grid; implies --grid-stride; "
                         "ignored by Warp on the cpu)")
+    p.add_argument("--min-blocks", type=int, default=None, metavar="N",
+                   help="CUDA launch bounds of the fluid step: N blocks of --block-dim threads per SM must fit "
+                        "(caps the registers at 65536 / (N * block-dim); may spill; ignored on the cpu)")
     p.add_argument("--sweep", default="alternate", choices=list(SWEEPS),
                    help="node order of the stream-collide launches (alternate: every other step of the "
                         "ping-pong pair runs from the last node down, starting on what is still in L2)")
@@ -494,6 +497,9 @@ def main(argv=None) -> int:
         p.error(f"--max-blocks: must be an int in [1, 2**31 - 1], got {args.max_blocks}")
     if args.block_dim < 32 or args.block_dim > 1024 or args.block_dim % 32:
         p.error(f"--block-dim: must be a multiple of 32 in [32, 1024], got {args.block_dim}")
+    if args.min_blocks is not None and not (1 <= args.min_blocks <= 32 and args.min_blocks * args.block_dim <= 2048):
+        p.error(f"--min-blocks: must be an int >= 1 with min-blocks * block-dim <= 2048 threads per SM, "
+                f"got {args.min_blocks} with --block-dim {args.block_dim}")
     coupled = dev.is_cuda if args.coupled is None else args.coupled
     target = 0.2 if args.quick else 1.0
     t_start = time.time()
@@ -501,7 +507,8 @@ def main(argv=None) -> int:
     lean = not args.grid_stride and args.max_blocks is None
     rows = run_fluid_benchmark(dev, sizes, args.precisions, args.steps, collision=args.collision, copy_bandwidth=copy_bw,
                                block_dim=args.block_dim, target_seconds=target, shapes=shapes, lean=lean,
-                               repeats=args.repeats, max_blocks=args.max_blocks, sweep=args.sweep)
+                               repeats=args.repeats, max_blocks=args.max_blocks, sweep=args.sweep,
+                               min_blocks=args.min_blocks)
     if args.variants:
         other = "forward" if args.sweep == "alternate" else "alternate"
         variants = [(128, True, GRAPH_PAIRS, None, args.sweep), (512, True, GRAPH_PAIRS, None, args.sweep),

@@ -17,6 +17,8 @@
 #   overlap   can K4 -> K1 -> K2 on a side stream run beside the fluid launch cut into k = 1-4 chunks
 #             (python3 -m lbib.bench_overlap; issue 12, the coupled step's fixed cost)
 #   fluidvar  the fluid step's launch variants on 120x100x100 (block sizes, grid-stride, max_blocks)
+#   minblocks the fluid step (256^3, 120x100x100, float32) with launch bounds of 5/6 blocks of 256 and
+#             10/12 of 128 per SM against the default, in one table (minblocks.md)
 #   study     the accuracy study's resolution series (scripts/gpu_study.sh)
 #   peers     lbib, lbmpy 2.1.1 and XLB 0.3.1 side by side (scripts/peers/run_peers.sh; needs the wheels
 #             of scripts/peers/stage_peers.sh installed first: bash .device/peers/recv_peers.sh)
@@ -78,6 +80,13 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
                 --shapes 120x100x100 --precisions float32 --max-blocks $mb --no-coupled \
                 --out "$OUT/fluid_maxblocks_$mb.md" >> "$OUT/fluidvar.log" 2>&1; done
               grep -h "|" "$OUT"/fluid_variants.md "$OUT"/fluid_maxblocks_*.md 2>/dev/null | grep -v "^| device\|---" ;;
+    minblocks) # launch bounds (min blocks per SM: fewer registers, more threads in flight) against the default
+              for lb in "256 0" "256 5" "256 6" "128 10" "128 12"; do set -- $lb
+                extra=""; [ "$2" != 0 ] && extra="--min-blocks $2"
+                timeout "$(cap 40)" python3 -m lbib.bench --device cuda:0 --sizes 256 --shapes 120x100x100 \
+                  --precisions float32 --no-coupled --block-dim $1 $extra --out "$OUT/mb_$1_$2.md" >> "$OUT/minblocks.log" 2>&1
+                echo "rc=$? block $1 min_blocks $2"; done
+              grep -h "^| NVIDIA" "$OUT"/mb_*.md > "$OUT/minblocks.md" 2>/dev/null; rm -f "$OUT"/mb_*.md; cat "$OUT/minblocks.md" ;;
     study)    GPU_STUDY_SECONDS=$(cap 300) bash scripts/gpu_study.sh ;;
     peers)    OUT="$OUT/peers" PEERS_SECONDS=$(cap 420) bash scripts/peers/run_peers.sh > /dev/null 2>&1; echo "rc=$?"
               cat "$OUT/peers/summary.md" 2>/dev/null | tail -20 ;;

@@ -186,7 +186,11 @@ def test_bench_max_blocks_row_and_cli(tmp_path):
     assert bench.main(["--device", "cpu", "--sizes", "8", "--precisions", "float32", "--steps", "2",
                        "--max-blocks", "7", "--no-coupled", "--out", str(out)]) == 0
     assert "256 grid-stride x7 blocks" in out.read_text()
-    for bad in (["--max-blocks", "0"], ["--max-blocks", "-3"], ["--max-blocks", "x"], ["--block-dim", "100"]):
+    assert bench.main(["--device", "cpu", "--sizes", "8", "--precisions", "float32", "--steps", "2",
+                       "--min-blocks", "5", "--no-coupled", "--out", str(out)]) == 0
+    assert "256 lean mb5" in out.read_text()  # launch bounds: 5 blocks of 256 per SM
+    for bad in (["--max-blocks", "0"], ["--max-blocks", "-3"], ["--max-blocks", "x"], ["--block-dim", "100"],
+                ["--min-blocks", "0"], ["--min-blocks", "9"]):
         with pytest.raises(SystemExit) as exc:
             bench.main(["--device", "cpu", "--sizes", "8", "--steps", "2", "--out", str(out)] + bad)
         assert exc.value.code == 2
