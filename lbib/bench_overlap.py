@@ -35,6 +35,10 @@ repeated replays their results mean nothing; only their times count. Figures of 
   time of that launch, approximated by the fluid step of a (B + 2)^3 lattice (nx rounded up to
   even), where B is the fused step's box edge.
 
+Measured (run 9, docs/performance.md): the side stream does run beside the whole fluid launch, 4-6
+of the particle kernels' 18 us are hidden, but each cut of the launch costs about what it hides; the
+best projected step is 1.26x (H100) and 1.30x (H200) of the fluid step.
+
 On the CPU every variant runs its launches in order (no streams): the table then documents that the
 tool runs, not an overlap. It is written to ``docs/bench/overlap_<device>.md`` (``--out``).
 """
