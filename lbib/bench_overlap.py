@@ -119,7 +119,10 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
         raise ValueError(f"shape: nz = {shape[2]} is smaller than the largest chunk count {max(chunks)}")
     s, a, b = comparison_scene("surface", dev, tuple(shape), n_vertices, fused=True, use_graph=False)
     s.run(a, b, 2)  # record the launches of a -> b
-    k1, k2, k3, k4 = list(s._plans[next(iter(s._plans))][0])
+    plans = [entry[0] for entry in s._plans.values()]  # a -> b, then b -> a
+    if len(plans) != 2:
+        raise RuntimeError(f"internal: expected the recorded a -> b and b -> a steps, got {len(plans)} plans")
+    k1, k2, k3, k4 = plans[0]
     side = wp.Stream(dev) if dev.is_cuda else None
 
     if not dev.is_cuda:  # a smoke run: plain launches, fewer of them
@@ -149,9 +152,6 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
             else:
                 solver.step(sb, sa)
 
-    plans = [entry[0] for entry in s._plans.values()]
-    if len(plans) != 2:
-        raise RuntimeError(f"internal: expected the recorded a -> b and b -> a steps, got {len(plans)} plans")
     serial = timed(lambda n: [launch.launch() for launch in plans[n % 2]])
     k3_alone = timed(lambda n: plans[n % 2][2].launch())
 
