@@ -296,8 +296,7 @@ the box plus the interior force on the enclosed nodes."""
 
 @functools.lru_cache(maxsize=None)
 def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: bool, write_macro: bool,
-                           ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False, storage: str = "native",
-                           ibm_late: bool = False):
+                           ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False, storage: str = "native"):
     """The fused pull stream-collide kernel for one static configuration.
 
     ``ibm`` != IBM_NONE builds the immersed-boundary variant: the per-node force is read only
@@ -368,7 +367,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         lidx = int(-1)
         in_prev = int(0)
         field = counter
-        if wp.static(ibm != 0 and not ibm_late):
+        if wp.static(ibm != 0):
             # first, so that these loads overlap the populations' (a dependent load after the pull
             # would lengthen every thread's life): box-local index of this node (box origin from the
             # device, periodic axes stored wrapped), its force, the previous step's box
@@ -439,37 +438,6 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
                 if wp.static(CX[q] == -1):
                     off = off + ox_m
                 fl[q] = wp.static(load)(f_in, q, c + off)
-
-        if wp.static(ibm != 0 and ibm_late):
-            # first, so that these loads overlap the populations' (a dependent load after the pull
-            # would lengthen every thread's life): box-local index of this node (box origin from the
-            # device, periodic axes stored wrapped), its force, the previous step's box
-            b0 = boxinfo[0]
-            b1 = boxinfo[1]
-            li = i - b0[0]
-            if wp.static(x_periodic):
-                li = wp.where(li < 0, li + nx, li)
-            lj = j - b0[1]
-            lj = wp.where(lj < 0, lj + ny, lj)
-            lk = k - b0[2]
-            lk = wp.where(lk < 0, lk + nz, lk)
-            if li >= 0 and li < box[0] and lj < box[1] and lk < box[2]:
-                lidx = (lj * box[2] + lk) * box[0] + li
-                fb = box_force[lidx]
-                if wp.static(ibm == 2):
-                    if flags[lidx] == 1:
-                        fb = fb + type(fb)(interior / wp.float64(count[0]))
-                field = fb + counter
-            elif b1[3] != 0:
-                pi = i - b1[0]
-                if wp.static(x_periodic):
-                    pi = wp.where(pi < 0, pi + nx, pi)
-                pj = j - b1[1]
-                pj = wp.where(pj < 0, pj + ny, pj)
-                pk = k - b1[2]
-                pk = wp.where(pk < 0, pk + nz, pk)
-                if pi >= 0 and pi < box[0] and pj < box[1] and pk < box[2]:
-                    in_prev = 1
 
         drho = density_shift(fl)
         rho = type(om_p)(1.0) + drho
@@ -737,7 +705,6 @@ def record_ibm_stream_collide(
     lean: bool = True,
     max_blocks: int | None = None,
     sweep: str = "forward",
-    ibm_late: bool = False,
 ):
     """The recorded (``wp.Launch``) immersed-boundary stream-collide step (see
     :func:`_stream_collide_kernel`, ``ibm`` modes): force from the particle's box, the dense field
@@ -762,8 +729,7 @@ def record_ibm_stream_collide(
     T = model.dtype
     mode = IBM_BOX if interior is None else IBM_BOX_INTERIOR
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, False, mode,
-                                    _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage,
-                                    bool(ibm_late))
+                                    _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage)
     ei = _empty_int(model)
     return wp.launch(
         kernel,
