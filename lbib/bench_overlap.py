@@ -118,11 +118,11 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
     if shape[2] < max(chunks):
         raise ValueError(f"shape: nz = {shape[2]} is smaller than the largest chunk count {max(chunks)}")
     s, a, b = comparison_scene("surface", dev, tuple(shape), n_vertices, fused=True, use_graph=False)
-    s.run(a, b, 2)  # record the launches of a -> b
+    s.run(a, b, 2)  # record the launches of a -> b and b -> a
     plans = [entry[0] for entry in s._plans.values()]  # a -> b, then b -> a
     if len(plans) != 2:
         raise RuntimeError(f"internal: expected the recorded a -> b and b -> a steps, got {len(plans)} plans")
-    k1, k2, k3, k4 = plans[0]
+    k1, k2, _, k4 = plans[0]  # the side stream's chain; K3 is taken per direction below
     side = wp.Stream(dev) if dev.is_cuda else None
 
     if not dev.is_cuda:  # a smoke run: plain launches, fewer of them
