@@ -20,6 +20,9 @@ of ``reps`` steps (medians of repeats, device events):
                 keeps K3's IBM-mode logic, for the part outside the box, would cost about this)
     fluid k     the fluid alone, in k chunks on one stream
     overlap k   fork: a side stream runs K4 -> K1 -> K2 while the main stream runs chunk 1 .. chunk k; join
+    ... high    K3 overlap and overlap 1 again with the chain's kernel nodes at the device's greatest
+                priority (:mod:`lbib.graph_priority`: Warp's graphs otherwise ignore stream priorities),
+                so that the chain's blocks are dispatched ahead of the fluid launch's queued ones
 
 A chunk is the fluid step of a lattice of ``nx x ny x nz/k`` nodes, so the k chunks move the bytes of
 the whole lattice. The particle kernels are the recorded launches of the scene's fused step. After
@@ -55,7 +58,11 @@ from .bench import (COMPARISON_SHAPE, _median_seconds, _parse_shape, _shape_labe
                     comparison_scene, device_name, write_report)
 from .fluid import FluidModel, FluidSolver
 from .flows import poiseuille_body_force
+from .graph_priority import prioritise
 
+PRIORITY_MAX_GRID = 2048
+"""Kernel nodes of at most this many blocks (the particle kernels; the fluid launch has ~4,700) get
+the high priority in the ``priority`` variants."""
 CHUNKS = (1, 2, 3, 4)
 """Numbers of consecutive launches the fluid step is cut into by default."""
 
@@ -128,8 +135,9 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
     if not dev.is_cuda:  # a smoke run: plain launches, fewer of them
         calls, repeats = max(1, calls // 10), 1
 
-    def timed(issue_step) -> float:
-        """Microseconds per step of ``reps`` calls of ``issue_step(n)`` (a captured graph on CUDA)."""
+    def timed(issue_step, priority: bool = False) -> float:
+        """Microseconds per step of ``reps`` calls of ``issue_step(n)`` (a captured graph on CUDA;
+        ``priority``: its small kernel nodes, the chain's, at the device's greatest priority)."""
         def work():
             for n in range(reps):
                 issue_step(n)
@@ -140,6 +148,8 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
             with wp.ScopedCapture(device=dev) as cap:
                 work()
             graph = cap.graph
+            if priority:
+                prioritise(graph, dev, max_grid=PRIORITY_MAX_GRID)
             sec = _median_seconds(dev, lambda: wp.capture_launch(graph), calls, repeats)
         else:
             sec = _median_seconds(dev, work, calls, repeats)
@@ -170,6 +180,7 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
         main.wait_stream(side)  # join: the next step waits for both
 
     k3_overlap = timed(lambda n: beside(n, lambda m: plans[m % 2][2].launch()))
+    k3_overlap_hi = timed(lambda n: beside(n, lambda m: plans[m % 2][2].launch()), priority=True)
     edge = max(s._fused.box) + 2
     box_shape = (edge + edge % 2, edge, edge)  # nx even: the walls sit at x = +-nx/2
     box_solvers = _chunk_solvers(dev, box_shape, 1)
@@ -179,10 +190,13 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
         solvers = _chunk_solvers(dev, shape, k)
         fluid[k] = timed(lambda n: fluid_chunks(solvers, n))
         overlap[k] = timed(lambda n, solvers=solvers: beside(n, lambda m: fluid_chunks(solvers, m)))
+        if k == 1:
+            overlap_hi = timed(lambda n, solvers=solvers: beside(n, lambda m: fluid_chunks(solvers, m)), priority=True)
         del solvers
     _sync(dev)
     return dict(device=device_name(dev), cuda=dev.is_cuda, shape=tuple(shape), n_vertices=n_vertices, reps=reps,
-                serial_us=serial, k3_us=k3_alone, k3_overlap_us=k3_overlap, box_us=box, box_shape=box_shape,
+                serial_us=serial, k3_us=k3_alone, k3_overlap_us=k3_overlap, k3_overlap_hi_us=k3_overlap_hi,
+                overlap_hi_us=overlap_hi, box_us=box, box_shape=box_shape,
                 fluid_us=fluid, overlap_us=overlap,
                 rows=overlap_summary(serial, fluid, overlap, box))
 
@@ -207,6 +221,12 @@ def format_overlap(result: dict) -> str:
                  f"is {result['k3_us'] - fluid1:.1f} us of K3's IBM mode and {result['serial_us'] - result['k3_us']:.1f} us "
                  f"of K1, K2, K4; K3 beside the chain on the side stream: {result['k3_overlap_us']:.1f} us "
                  f"({result['k3_overlap_us'] - result['k3_us']:.1f} us exposed)")
+    if "k3_overlap_hi_us" in result:
+        split += (f"; with the chain's kernel nodes at high priority: K3 beside the chain "
+                  f"{result['k3_overlap_hi_us']:.1f} us ({result['k3_overlap_hi_us'] - result['k3_us']:.1f} us exposed), "
+                  f"the fluid (k = 1) beside the chain {result['overlap_hi_us']:.1f} us "
+                  f"({result['overlap_hi_us'] - fluid1:.1f} us exposed; with the box launch "
+                  f"{result['overlap_hi_us'] + result['box_us']:.1f} us)")
     return (f"Fused coupled step, serial (K1, K2, K3, K4): {result['serial_us']:.1f} us per step; fluid step "
             f"{fluid1:.1f} us{split}; box launch "
             f"stand-in ({_shape_label(result['box_shape'])} fluid step): {result['box_us']:.1f} us.\n\n"
