@@ -284,12 +284,12 @@ def format_table(rows: list[dict]) -> str:
 # coupled LBM + IBM step of the comparison scene
 # ------------------------------------------------------------------------------------------------
 def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int = 642, fused: bool = True,
-                     use_graph: bool = True, sweep: str = "alternate"):
+                     use_graph: bool = True, sweep: str = "alternate", overlap: bool = False):
     """The LBM comparison scene of scenes/fig7_lbm_capsule_{surface,interior}_force.toml, built
     from lbib and bead_model alone: BGK, tau = 1, float32, walls at x = +-60, Poiseuille body force
     for u0 = 0.01, the capsule (G = kappa = 0.001, k_v = 0.01; float64) at (30, 50, 50) with
     F_g = -1e-4 e_y on its surface or its enclosed nodes, 4-point kernel; ``sweep``: the fluid
-    solver's node order (:data:`lbib.fluid.SWEEPS`).
+    solver's node order (:data:`lbib.fluid.SWEEPS`); ``overlap``: :class:`lbib.coupled.IBMSolver`'s.
 
     Returns (IBMSolver, state_a, state_b)."""
     from bead_model.particles.model import build_capsule
@@ -310,7 +310,7 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     cap = build_capsule(n_vertices, 1.0, shear_modulus=0.001, bending=0.001, volume_modulus=0.01,
                         external_force=(0.0, Fg, 0.0) if mode == "surface" else None, device=str(device))
     s = IBMSolver(fs, cap, delta="peskin", interior_force=(0.0, Fg, 0.0) if mode == "interior" else None,
-                  fused=fused, use_graph=use_graph)
+                  fused=fused, use_graph=use_graph, overlap=overlap)
     centre = np.array([0.25 * nx, 0.5 * ny, 0.5 * nz])
     a, b = s.state_pair(cap.reference_positions + centre)
     x = model.x_coordinates()
@@ -323,12 +323,13 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
 def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int = 642,
                           modes=("surface", "interior"), fused_options=(True, False), steps=None,
                           repeats: int | None = None, target_seconds: float = 1.0,
-                          sweep: str = "alternate") -> list[dict]:
+                          sweep: str = "alternate", overlap_options=(False, True)) -> list[dict]:
     """Microseconds per coupled step of the comparison scene (median of ``repeats`` runs of
     ``steps`` steps through :meth:`IBMSolver.run`, after a warm-up run that captures the graph),
     and of the fluid-only step of the same lattice (BGK float32 channel, no force field; also with
     the dense force field), each as a row; coupled rows carry ``ratio`` = coupled / fluid-only.
-    ``sweep``: the fluid's node order for all rows (:data:`lbib.fluid.SWEEPS`)."""
+    ``sweep``: the fluid's node order for all rows (:data:`lbib.fluid.SWEEPS`). ``overlap_options``:
+    the fused step serial (False) and overlapped (True, :class:`lbib.coupled.IBMSolver`'s ``overlap``)."""
     dev = wp.get_device(device)
     name = device_name(dev)
     if repeats is None:
@@ -341,9 +342,10 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
         rows.append(dict(device=name, case="fluid" + (" + dense force field" if field else ""), label=r["label"],
                          steps=r["steps"], us_per_step=r["us_per_step"], mlups=r["mlups"], ratio=None))
     fluid_us = rows[0]["us_per_step"]
+    variants = [(f, o) for f in fused_options for o in (overlap_options if f else (False,))]
     for mode in modes:
-        for fused in fused_options:
-            s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, sweep=sweep)
+        for fused, overlap in variants:
+            s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, sweep=sweep, overlap=overlap)
             state = {"cur": a, "nxt": b}
             n_run = [2]
 
@@ -360,7 +362,8 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
             sec = _median_seconds(dev, work, 1, repeats)
             s.check(state["cur"])
             us = sec / n_run[0] * 1e6
-            rows.append(dict(device=name, case=f"coupled, {mode} force, {'fused' if fused else 'reference'}",
+            label = ("fused, overlapped" if overlap else "fused") if fused else "reference"
+            rows.append(dict(device=name, case=f"coupled, {mode} force, {label}",
                              label=_shape_label(shape), steps=n_run[0], us_per_step=us,
                              mlups=s.geometry.ncell / us, ratio=us / fluid_us))
             del s, a, b, state
@@ -368,22 +371,26 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
 
 
 def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fused_options=(True, False),
-                            calls: int = 200, repeats: int = 3, sweep: str = "alternate") -> list[dict]:
+                            calls: int = 200, repeats: int = 3, sweep: str = "alternate",
+                            overlap_options=(False, True), shape=COMPARISON_SHAPE, n_vertices: int = 642) -> list[dict]:
     """Microseconds per launch of each kernel of one coupled step of the comparison scene, each
     replayed ``calls`` times back to back from a CUDA graph (on the CPU: plain replays). The
     repeated launches leave the scene's state meaningless; the solver is discarded afterwards.
+    ``overlap_options``: the fused step serial and overlapped (its region and bulk launches).
     Rows: device, case, index, kernel (Warp key), us (median over repeats)."""
     dev = wp.get_device(device)
     name = device_name(dev)
     rows = []
+    variants = [(f, o) for f in fused_options for o in (overlap_options if f else (False,))]
     for mode in modes:
-        for fused in fused_options:
-            s, a, b = comparison_scene(mode, dev, fused=fused, use_graph=False, sweep=sweep)
+        for fused, overlap in variants:
+            s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, use_graph=False, sweep=sweep,
+                                       overlap=overlap)
             s.run(a, b, 2)  # record the launches of a -> b
             plan = s._plans[next(iter(s._plans))]
             if fused:
                 launches = list(plan[0])
-                if dev.is_cuda:  # for comparison: K4 in its one-thread-per-vertex (CPU) form
+                if dev.is_cuda and not overlap:  # for comparison: K4 in its one-thread-per-vertex (CPU) form
                     launches.append(s._fused.move_launch(a, b, False, split=False))
             else:  # spread [+ marking, interior force] | the fluid step (writes u, rho) | interpolate, move
                 launches = list(plan[0]) + [c for c in s.fluid._launches.values() if c is not None][:1] \
@@ -398,7 +405,8 @@ def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fuse
                     sec = _median_seconds(dev, lambda: wp.capture_launch(graph), 1, repeats)
                 else:
                     sec = _median_seconds(dev, launch.launch, calls, repeats)
-                rows.append(dict(device=name, case=f"{mode}, {'fused' if fused else 'reference'}", index=idx,
+                label = ("fused, overlapped" if overlap else "fused") if fused else "reference"
+                rows.append(dict(device=name, case=f"{mode}, {label}", index=idx,
                                  kernel=launch.kernel.key, us=sec / calls * 1e6))
             del s, a, b, plan, launches
     return rows

@@ -35,7 +35,8 @@ import numpy as np
 import warp as wp
 
 from .ibm.delta import KERNEL_IDS, kernel_id
-from .ibm.fused import MARGIN, FusedStep
+from .graph_priority import prioritise
+from .ibm.fused import MARGIN, OVERFLOW_MOTION, FusedStep
 from .ibm.geometry import LatticeGeometry
 from .ibm.inside import InteriorMarker
 from .ibm.interpolate import advect_vertices, interpolate_velocity
@@ -114,13 +115,18 @@ class IBMSolver:
             runs the reference formulation (every term, the spreading, the interior force, the
             counter force and the interpolation as separate launches, the whole force field zeroed
             and u written everywhere each step). Both give the same result to round-off.
+        overlap: the overlapped fused step (:class:`lbib.ibm.fused.FusedStep`, needs ``fused``): the
+            fluid kernel of the step split into a bulk launch and a launch over the particle's region,
+            the particle kernels beside the bulk on a high-priority stream (CUDA); the same
+            populations as the serial fused step. Its limit: the particle's box may move at most one
+            node per step (a lattice velocity below 1; :meth:`check` raises otherwise).
 
     Raises:
         ValueError: a parameter is out of range; the message names it and its value.
     """
 
     def __init__(self, fluid, particle, delta="peskin", interior_force=None, counter_force=None,
-                 advection="euler", max_extent=None, use_graph=True, fused=True):
+                 advection="euler", max_extent=None, use_graph=True, fused=True, overlap=False):
         self.fluid = fluid
         self.particle = particle
         self.geometry = LatticeGeometry.from_fluid_model(fluid.model)
@@ -136,6 +142,11 @@ class IBMSolver:
         self.advection = advection
         self.use_graph = bool(use_graph)
         self.fused = bool(fused)
+        if not isinstance(overlap, (bool, np.bool_)):
+            raise ValueError(f"IBMSolver: overlap must be True or False, got overlap={overlap!r}")
+        if overlap and not self.fused:
+            raise ValueError("IBMSolver: overlap=True needs the fused step (fused=True), got fused=False")
+        self.overlap = bool(overlap)
         ext = float(max_extent) if max_extent is not None else 3.0 * particle.radius + 4.0
         if not (np.isfinite(ext) and ext > 0):
             raise ValueError(f"IBMSolver: max_extent must be > 0, got {max_extent!r}")
@@ -178,7 +189,7 @@ class IBMSolver:
         self._ab2 = advection == "ab2"  # U^{n-1} is state_in.velocities (the state holds the history)
         self._graphs = {}
         self._plans = {}
-        self._fused = FusedStep(self, ext) if self.fused else None
+        self._fused = FusedStep(self, ext, overlap=self.overlap) if self.fused else None
 
     # ---- states ------------------------------------------------------------------------------
     def state_pair(self, positions) -> tuple[IBMState, IBMState]:
@@ -284,8 +295,7 @@ class IBMSolver:
             entry = [self._fused.plan(s_in, s_out, first), s_in, s_out]  # keeps the arrays alive
             self._plans[key] = entry
         self._fused.pre_launch(s_in)
-        for launch in entry[0]:
-            launch.launch()
+        self._fused.issue(entry[0])
         s_out.fluid.step = s_in.fluid.step + 1
 
     graph_pairs = 8
@@ -296,6 +306,8 @@ class IBMSolver:
             for _ in range(pairs):
                 self._step_kernels(cur, nxt)
                 self._step_kernels(nxt, cur)
+        if self.overlap:  # the side stream's kernel nodes first (Warp's graphs ignore stream priorities)
+            prioritise(cap.graph, self.device, max_grid=self._fused.bulk_blocks() - 1)
         return cap.graph
 
     def run(self, state_a: IBMState, state_b: IBMState, n_steps: int) -> IBMState:
@@ -355,6 +367,10 @@ class IBMSolver:
         x = state.positions.numpy()
         if not np.all(np.isfinite(x)):
             raise RuntimeError(f"IBMSolver: non-finite vertex positions at step {state.step}")
+        if self._fused is not None and int(self._fused.overflow.numpy()[0]) == OVERFLOW_MOTION:
+            raise RuntimeError(
+                f"IBMSolver: the particle's box moved more than one node in a step (overlap=True needs "
+                f"|U| < 1 per step); last state at step {state.step}")
         if self.marker is not None:
             self.marker.check()
         elif self._fused is not None and int(self._fused.overflow.numpy()[0]) != 0:

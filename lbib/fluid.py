@@ -293,10 +293,52 @@ IBM_NONE, IBM_BOX, IBM_BOX_INTERIOR = 0, 1, 2
 boundary's box (the field lives in a small box around the particle, see :mod:`lbib.ibm.fused`);
 the box plus the interior force on the enclosed nodes."""
 
+IBM_PARTS = ("all", "bulk", "region")
+"""Which nodes an immersed-boundary stream-collide launch updates: every node; every node outside the
+particle's *region*; the region's nodes only. The region is the particle box of the step dilated by
+one node per side (``R_a = min(B_a + 2, n_a)`` nodes, see :func:`ibm_region_lo`), so that it also
+holds the previous step's box as long as the box moves at most one node per step (checked by K2 of
+:mod:`lbib.ibm.fused`). A bulk and a region launch together update every node once, with the
+arithmetic of the "all" launch; the bulk needs nothing of the particle's step but the state's
+bounding box, so it can run while the particle kernels compute the box's force."""
+_PART_ALL, _PART_BULK, _PART_REGION = 0, 1, 2
+
+IBM_MARGIN = 2
+"""Nodes between the particle's integer bounding box and the edge of its box (the half-support of
+the widest delta kernel); :data:`lbib.ibm.fused.MARGIN`."""
+
+
+@wp.func
+def ibm_box_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounded: int):
+    """Unwrapped first node along axis ``a`` of the particle box of ``b`` nodes, from the integer
+    bounding box ``bbox`` (int32 (6,): ceil of the minima, floor of the maxima, node-index units):
+    ``bbox[a] - IBM_MARGIN``; 0 on a bounded axis the box covers entirely; ``bbox[a]`` on a periodic
+    one (:mod:`lbib.ibm.fused`)."""
+    lo = bbox[a]
+    if b < n:
+        lo = lo - IBM_MARGIN
+    elif bounded != 0:
+        lo = 0
+    return lo
+
+
+@wp.func
+def ibm_region_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounded: int):
+    """First node along axis ``a`` of the particle's region (:data:`IBM_PARTS`): the box origin minus
+    one, unwrapped on a bounded axis (it may lie outside [0, n): those nodes do not exist), wrapped
+    into [0, n) on a periodic one; 0 where the region covers the axis (``b + 2 >= n``)."""
+    lo = int(0)
+    if b + 2 < n:
+        lo = ibm_box_lo(bbox, a, n, b, bounded) - 1
+        if bounded == 0:
+            lo = ((lo % n) + n) % n
+    return lo
+
 
 @functools.lru_cache(maxsize=None)
 def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: bool, write_macro: bool,
-                           ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False, storage: str = "native"):
+                           ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False, storage: str = "native",
+                           part: int = _PART_ALL):
     """The fused pull stream-collide kernel for one static configuration.
 
     ``ibm`` != IBM_NONE builds the immersed-boundary variant: the per-node force is read only
@@ -310,7 +352,13 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
     ``storage``: the population format of :mod:`lbib.storage` (every population is loaded into
     the arithmetic precision, the type of ``om_p``, and stored back through it). ``reverse`` (run
     time): the order in which the launch's threads meet the nodes; each node's update is the same
-    arithmetic either way, so the populations do not depend on it (see :data:`SWEEPS`)."""
+    arithmetic either way, so the populations do not depend on it (see :data:`SWEEPS`). ``part``
+    (IBM modes only, :data:`IBM_PARTS`): the bulk launch (one thread per node) returns at once on the
+    region's nodes and, outside the particle's boxes, has only the uniform force to add; the region
+    launch (one thread per region node, ``reverse`` ignored) maps its thread to a node of the
+    region, whose origin both compute from ``bbox``, the input state's integer bounding box."""
+    if part != _PART_ALL and ibm == IBM_NONE:
+        raise ValueError("internal: a bulk or region launch needs an IBM mode")
     op = get_collision(collision)
     st = get_storage(storage)
     load, store = st.load, st.store
@@ -342,14 +390,50 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         interior: wp.vec3d,  # IBM interior: total interior force F_g
         counter: Any,  # IBM: uniform counter force (zero if none)
         reverse: int,  # 1: thread t updates node ncell - 1 - t (the sweep runs from the last node down)
+        bbox: wp.array(dtype=wp.int32),  # IBM bulk/region: the input state's integer bounding box
     ):
         c = wp.tid()
-        if reverse != 0:
-            c = nx * ny * nz - 1 - c
-        k = c % nz
-        t = c // nz
-        j = t % ny
-        i = t // ny
+        xb = int(1)
+        if wp.static(x_periodic):
+            xb = 0
+        if wp.static(part == _PART_REGION):
+            # thread -> region node (z fastest, as the lattice); beyond a wall: no node
+            rx = wp.min(box[0] + 2, nx)
+            ry = wp.min(box[1] + 2, ny)
+            rz = wp.min(box[2] + 2, nz)
+            kk = c % rz
+            t = c // rz
+            jj = t % ry
+            i = ibm_region_lo(bbox, 0, nx, box[0], xb) + t // ry
+            if wp.static(x_periodic):
+                i = wp.where(i >= nx, i - nx, i)
+            else:
+                if i < 0 or i >= nx:
+                    return
+            j = ibm_region_lo(bbox, 1, ny, box[1], 0) + jj
+            j = wp.where(j >= ny, j - ny, j)
+            k = ibm_region_lo(bbox, 2, nz, box[2], 0) + kk
+            k = wp.where(k >= nz, k - nz, k)
+            c = (i * ny + j) * nz + k
+        else:
+            if reverse != 0:
+                c = nx * ny * nz - 1 - c
+            k = c % nz
+            t = c // nz
+            j = t % ny
+            i = t // ny
+            if wp.static(part == _PART_BULK):
+                # the region's nodes are the region launch's
+                ri = i - ibm_region_lo(bbox, 0, nx, box[0], xb)
+                if wp.static(x_periodic):
+                    ri = wp.where(ri < 0, ri + nx, ri)
+                rj = j - ibm_region_lo(bbox, 1, ny, box[1], 0)
+                rj = wp.where(rj < 0, rj + ny, rj)
+                rk = k - ibm_region_lo(bbox, 2, nz, box[2], 0)
+                rk = wp.where(rk < 0, rk + nz, rk)
+                if ri >= 0 and ri < wp.min(box[0] + 2, nx) and rj < wp.min(box[1] + 2, ny) \
+                        and rk < wp.min(box[2] + 2, nz):
+                    return
         syz = ny * nz
         # offsets c(source) - c of the pull x - c_q along each axis, periodic wrap without '%'
         oz_p = wp.where(k == 0, nz - 1, -1)  # cz = +1: source k - 1
@@ -367,7 +451,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         lidx = int(-1)
         in_prev = int(0)
         field = counter
-        if wp.static(ibm != 0):
+        if wp.static(ibm != 0 and part != _PART_BULK):
             # first, so that these loads overlap the populations' (a dependent load after the pull
             # would lengthen every thread's life): box-local index of this node (box origin from the
             # device, periodic axes stored wrapped), its force, the previous step's box
@@ -459,7 +543,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         if wp.static(write_macro):
             rho_out[c] = rho
             u_out[c] = u
-        if wp.static(ibm != 0):
+        if wp.static(ibm != 0 and part != _PART_BULK):
             if lidx >= 0:
                 box_force[lidx] = type(field)()
                 force[c] = field
@@ -468,6 +552,8 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
                 force[c] = counter  # previous step's box: back to the uniform part
 
     name = "stream_collide" if ibm == IBM_NONE else "stream_collide_ibm_box"
+    if part != _PART_ALL:
+        name += "_" + IBM_PARTS[part]
     if st.name != "native":
         name += "_" + st.name
     return wp.kernel(stream_collide, enable_backward=False, module="unique", name=name,
@@ -679,7 +765,7 @@ def eval_stream_collide(
             T(model.rho0 * model.wall_velocity[0]),  # the kernel takes the wall momentum rho_w u_w
             T(model.rho0 * model.wall_velocity[1]),
             _empty_vec(model), ei, ei, _empty_vec4i(model), wp.vec3i(0, 0, 0), wp.vec3d(0.0, 0.0, 0.0), model.vec3(),
-            rev,
+            rev, ei,
         ],
         device=model.device,
         record_cmd=record_cmd,
@@ -705,6 +791,8 @@ def record_ibm_stream_collide(
     lean: bool = True,
     max_blocks: int | None = None,
     sweep: str = "forward",
+    part: str = "all",
+    bbox: wp.array | None = None,
 ):
     """The recorded (``wp.Launch``) immersed-boundary stream-collide step (see
     :func:`_stream_collide_kernel`, ``ibm`` modes): force from the particle's box, the dense field
@@ -721,19 +809,31 @@ def record_ibm_stream_collide(
         counter: uniform force density added everywhere (3 floats).
         interior: total interior force (3 floats) spread as interior / count over the nodes with
             ``flags == 1``, or None.
+        part: "all" (every node, one thread each), "bulk" (the nodes outside the particle's region)
+            or "region" (the region's ``prod(min(B_a + 2, n_a))`` nodes); see :data:`IBM_PARTS`.
+        bbox: for "bulk" and "region", the input state's integer bounding box (int32 (6,) device
+            array, :attr:`lbib.coupled.IBMState.bbox`), which fixes the region.
     """
     if not model.force_field:
         raise ValueError("record_ibm_stream_collide: the model has no force field")
+    if part not in IBM_PARTS:
+        raise ValueError(f"record_ibm_stream_collide: part must be one of {IBM_PARTS}, got part={part!r}")
+    ip = IBM_PARTS.index(part)
+    if ip != _PART_ALL and (bbox is None or bbox.shape != (6,) or bbox.dtype != wp.int32):
+        raise ValueError(f"record_ibm_stream_collide: part={part!r} needs the state's (6,) int32 bbox, got {bbox!r}")
     mb = check_max_blocks(max_blocks, lean)
-    rev = sweep_reverse(sweep, state_in, state_out)
+    rev = 0 if ip == _PART_REGION else sweep_reverse(sweep, state_in, state_out)
     T = model.dtype
     mode = IBM_BOX if interior is None else IBM_BOX_INTERIOR
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, False, mode,
-                                    _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage)
+                                    _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage, ip)
     ei = _empty_int(model)
+    dim = model.ncell
+    if ip == _PART_REGION:
+        dim = int(np.prod([min(b + 2, n) for b, n in zip(box, (model.nx, model.ny, model.nz))]))
     return wp.launch(
         kernel,
-        dim=model.ncell,
+        dim=dim,
         inputs=[
             state_in.f,
             state_out.f,
@@ -756,6 +856,7 @@ def record_ibm_stream_collide(
             wp.vec3d(*(interior if interior is not None else (0.0, 0.0, 0.0))),
             model.vec3(*[float(v) for v in counter]),
             rev,
+            ei if bbox is None else bbox,
         ],
         device=model.device,
         record_cmd=True,

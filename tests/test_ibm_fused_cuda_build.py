@@ -68,3 +68,41 @@ def test_cuda_forms_of_the_fused_kernels_build(case, tmp_path):
             else:
                 del opts["block_dim"]
         assert paths and all(p.exists() and p.stat().st_size > 0 for p in paths), cuda_form.key
+
+
+@pytest.mark.skipif(90 not in _nvrtc_archs(), reason="this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
+@pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2"])
+def test_cuda_forms_of_the_overlapped_step_build(case, tmp_path):
+    """The overlapped step's kernels (K2 with its motion check in the CUDA form, the fluid kernel's
+    bulk and region launches) build for sm_90."""
+    from lbib.fluid import IBM_PARTS, _stream_collide_kernel
+
+    model, cap, kw, x0, u0, _ = _scene("cpu", case)
+    fs = FluidSolver(model)
+    s = IBMSolver(fs, cap, fused=True, overlap=True, **kw)
+    a, b = s.state_pair(x0)
+    fs.init_equilibrium(a.fluid, u=u0)
+    s.run(a, b, 2)
+    st = s._fused
+    neo, dih, vol, area = st.flags_terms
+    interior = s.marker is not None
+    cpu_k2 = fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, False, True)
+    cuda_k2 = fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, True, True)
+    _overload_like(cpu_k2, cuda_k2)
+    plan = next(iter(s._plans.values()))[0]
+    fluid_kernels = [plan[2].kernel, plan[-1].kernel]
+    assert [k.key.rsplit("_", 1)[-1] for k in fluid_kernels] == ["region", "bulk"]
+    assert set(IBM_PARTS) >= {"region", "bulk"} and _stream_collide_kernel.cache_info().currsize > 0
+    for kernel in [cuda_k2] + fluid_kernels:
+        assert kernel.overloads or not kernel.is_generic, kernel.key  # the launches hold concrete overloads
+        opts = kernel.module.options
+        had, old = "block_dim" in opts, opts.get("block_dim")
+        opts["block_dim"] = fused.BLOCK if kernel is cuda_k2 else fs.block_dim
+        try:
+            paths = wp.compile_aot_module(kernel.module, arch=90, module_dir=str(tmp_path / kernel.key))
+        finally:
+            if had:
+                opts["block_dim"] = old
+            else:
+                del opts["block_dim"]
+        assert paths and all(p.exists() and p.stat().st_size > 0 for p in paths), kernel.key

@@ -36,3 +36,20 @@ def test_float16_row_and_default_precisions():
     assert row["precision"] == "float16" and row["bytes_per_cell"] == 76
     assert row["bandwidth_GBs"] == pytest.approx(row["mlups"] * 1e6 * 76 / 1e9)
     assert "| 8^3 | float16 |" in bench.format_table([row])
+
+
+def test_coupled_rows_and_profile_include_the_overlapped_step():
+    """The coupled benchmark and the kernel profile time the overlapped fused step beside the serial
+    one; its profile lists the region and bulk launches of the fluid kernel (CPU smoke run)."""
+    from lbib import bench
+
+    rows = bench.run_coupled_benchmark("cpu", shape=(24, 20, 22), n_vertices=42, modes=("surface",), steps=2,
+                                       repeats=1)
+    cases = [r["case"] for r in rows]
+    assert "coupled, surface force, fused, overlapped" in cases and "coupled, surface force, fused" in cases
+    assert all(r["us_per_step"] > 0 for r in rows)
+    prof = bench.profile_coupled_kernels("cpu", modes=("surface",), fused_options=(True,), calls=2, repeats=1,
+                                         shape=(24, 20, 22), n_vertices=42)
+    over = [r["kernel"] for r in prof if r["case"] == "surface, fused, overlapped"]
+    assert over[2] == "stream_collide_ibm_box_region" and over[-1] == "stream_collide_ibm_box_bulk"
+    assert "stream_collide_ibm_box" in [r["kernel"] for r in prof if r["case"] == "surface, fused"]

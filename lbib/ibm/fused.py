@@ -59,11 +59,18 @@ from bead_model.particles.bending import dihedral_hinge_forces
 from bead_model.particles.conservation import area_triangle, constraint_scale, volume_triangle
 from bead_model.particles.membrane import neo_hookean_triangle_forces
 
+from ..fluid import IBM_MARGIN, ibm_box_lo
 from .delta import KERNEL_WIDTHS, axis_stencil, wrap_index
 from .inside import mark_triangle_crossings, parity_step
 
-MARGIN = 2
+MARGIN = IBM_MARGIN
 """Nodes between the particle's bounding box and the box edge (the half-support of the kernels)."""
+box_lo = ibm_box_lo
+"""Unwrapped first node of the box along an axis (:func:`lbib.fluid.ibm_box_lo`; the fluid kernel's
+bulk and region launches compute the same origin)."""
+OVERFLOW_BOX, OVERFLOW_MOTION = 1, 2
+"""Values of the sticky ``overflow`` flag: the particle outgrew its box; (overlapped step) its box moved
+more than one node in a step, so the region of the fluid's region launch missed the previous box."""
 _SENT = 1 << 30
 _SUPPORTED = ("neo_hookean", "dihedral_bending", "volume", "area", "external_force")
 """Particle force terms that K1/K2 evaluate themselves (others: ``particle.compute_forces``)."""
@@ -80,17 +87,6 @@ def box_size(geometry, max_extent: float) -> tuple[int, int, int]:
     """Nodes per axis of the particle box: ``min(ceil(max_extent) + 2 + 2 MARGIN, n)``."""
     n = int(math.ceil(max_extent)) + 2 + 2 * MARGIN
     return (min(n, geometry.nx), min(n, geometry.ny), min(n, geometry.nz))
-
-
-@wp.func
-def box_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounded: int):
-    """Unwrapped first node of the box along axis ``a`` (see the module docstring)."""
-    lo = bbox[a]
-    if b < n:
-        lo = lo - MARGIN
-    elif bounded != 0:
-        lo = 0
-    return lo
 
 
 @wp.func
@@ -241,7 +237,7 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
                 if box[a] >= n[a]:
                     lim = n[a]
                 if ext > lim:
-                    overflow[0] = 1
+                    overflow[0] = wp.static(OVERFLOW_BOX)
             count[0] = 0
         if t < n_tri:
             tri = tris[t]
@@ -302,13 +298,16 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
 # K2: per vertex (forces, spreading) and per node column of the box (inside flags)
 # ------------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
-def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, coop: bool = False):
+def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, coop: bool = False,
+                  motion: bool = False):
     """K2 for the delta kernel ``kid`` and one set of terms: ``width`` threads per vertex (one per
     x plane of its stencil; each evaluates the vertex force, the first one stores it) in the first
     ``vert_threads`` threads, then the node columns of the box: one thread per column (``coop``
     False, the CPU form) or one block of :data:`BLOCK` threads per column (``coop`` True, CUDA: each
     thread takes a contiguous run of the column, an exclusive block scan of the runs' crossing counts
-    gives each its starting parity; a serial walk of a 120-node column is a chain of dependent loads)."""
+    gives each its starting parity; a serial walk of a 120-node column is a chain of dependent loads).
+    ``motion`` (the overlapped step): thread 0 also checks that the box moved at most one node along
+    every axis the fluid's region does not cover, else raises ``overflow`` = :data:`OVERFLOW_MOTION`."""
     width = KERNEL_WIDTHS[kid]
 
     def finish(
@@ -330,6 +329,7 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
         toggles: wp.array(dtype=wp.int32),
         flags: wp.array(dtype=wp.int32),
         count: wp.array(dtype=wp.int32),
+        overflow: wp.array(dtype=wp.int32),
         origin: wp.vec3d,
         n: wp.vec3i,
         box: wp.vec3i,
@@ -345,7 +345,21 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
             f0 = lo0
             if x_bounded == 0:
                 f0 = wrap_index(lo0, n[0])
-            boxinfo[0] = wp.vec4i(f0, wrap_index(lo1, n[1]), wrap_index(lo2, n[2]), 0)
+            fnew = wp.vec3i(f0, wrap_index(lo1, n[1]), wrap_index(lo2, n[2]))
+            if wp.static(motion):
+                prev = boxinfo[1]  # the previous step's box (K4 of that step), valid if w != 0
+                if prev[3] != 0:
+                    for a in range(3):
+                        if box[a] + 2 < n[a]:
+                            dlo = fnew[a] - prev[a]
+                            if a > 0 or x_bounded == 0:  # periodic: the shorter way round
+                                if dlo > n[a] // 2:
+                                    dlo = dlo - n[a]
+                                if dlo < -(n[a] // 2):
+                                    dlo = dlo + n[a]
+                            if dlo > 1 or dlo < -1:
+                                overflow[0] = wp.static(OVERFLOW_MOTION)
+            boxinfo[0] = wp.vec4i(fnew[0], fnew[1], fnew[2], 0)
             boxinfo[2] = wp.vec4i(lo0, lo1, lo2, 0)
             if wp.static(interior):
                 marker_lo[0] = lo0
@@ -418,7 +432,8 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                     if n_in > 0:
                         wp.atomic_add(count, 0, n_in)
 
-    name = "ibm_finish_spread" + ("_uniform_force" if ext else "") + ("_interior" if interior else "")
+    name = ("ibm_finish_spread" + ("_uniform_force" if ext else "") + ("_interior" if interior else "")
+            + ("_motion_check" if motion else ""))
     return wp.kernel(finish, enable_backward=False, module="unique", name=name)
 
 
@@ -533,10 +548,23 @@ def move_kernel(kid: int, split: bool = False):
 
 
 class FusedStep:
-    """Buffers and recorded launches of the fused coupled step of one :class:`IBMSolver`."""
+    """Buffers and recorded launches of the fused coupled step of one :class:`IBMSolver`.
 
-    def __init__(self, solver, max_extent: float):
+    ``overlap`` (the overlapped step): K3 is split into a bulk launch, every node outside the
+    particle's region (:data:`lbib.fluid.IBM_PARTS`, fixed by the input state's bounding box), and a
+    region launch. The bulk needs nothing of the step's particle kernels, so on CUDA it runs on the
+    solver's stream while a side stream of high priority runs K1 -> K2 -> region -> K4 beside it
+    (fork at the start of the step, join at its end; in a CUDA graph the side stream's kernel nodes
+    are given the device's greatest priority by :func:`lbib.graph_priority.prioritise`, so that their
+    blocks are dispatched ahead of the bulk's queued ones). Each node is updated once, with the
+    arithmetic of the serial step, so both give the same populations; on the CPU the launches run
+    in order (bulk first)."""
+
+    def __init__(self, solver, max_extent: float, overlap: bool = False):
         s = solver
+        self.overlap = bool(overlap)
+        self.side = (wp.Stream(s.device, priority=-1) if self.overlap and wp.get_device(s.device).is_cuda
+                     else None)
         self.solver = s
         g = s.geometry
         d = s.device
@@ -657,26 +685,59 @@ class FusedStep:
             device=d, record_cmd=True, block_dim=BLOCK)]
         ncol = self.box[1] * self.box[2] if interior else 0
         coop = wp.get_device(d).is_cuda
-        k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior, coop)
+        k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior, coop, self.overlap)
         width = KERNEL_WIDTHS[s.kernel]
         vert_threads = block_dim_round(width * p.n_vertices, d)
         col_threads = ncol * (BLOCK if coop else 1)
         launches.append(wp.launch(k2, dim=max(1, vert_threads + col_threads), inputs=[
             s_in.positions, self.acc, s._forces, self.gvol, self.garea, self.sums, *self._vol_args,
             *self._area_args, self._f_each, bb_in, self.boxinfo, self.marker_lo, self.box_force,
-            self.toggles, self.flags, self.count, origin, n, box, g.x_bounded, p.n_vertices, vert_threads],
-            device=d, record_cmd=True, block_dim=BLOCK))
+            self.toggles, self.flags, self.count, self.overflow, origin, n, box, g.x_bounded, p.n_vertices,
+            vert_threads], device=d, record_cmd=True, block_dim=BLOCK))
         from ..fluid import record_ibm_stream_collide
-        launches.append(record_ibm_stream_collide(
-            model, s_in.fluid, s_out.fluid, self.box_force, self.u_box, self.boxinfo, self.box,
-            counter=self._counter, interior=None if not interior else tuple(s.interior_force),
-            flags=self.flags if interior else None, count=self.count if interior else None,
-            block_dim=s.fluid.block_dim, min_blocks=getattr(s.fluid, "min_blocks", None),
-            lean=getattr(s.fluid, "lean", True), max_blocks=getattr(s.fluid, "max_blocks", None),
-            sweep=getattr(s.fluid, "sweep", "forward")))
+
+        def k3(part):
+            return record_ibm_stream_collide(
+                model, s_in.fluid, s_out.fluid, self.box_force, self.u_box, self.boxinfo, self.box,
+                counter=self._counter, interior=None if not interior else tuple(s.interior_force),
+                flags=self.flags if interior else None, count=self.count if interior else None,
+                block_dim=s.fluid.block_dim, min_blocks=getattr(s.fluid, "min_blocks", None),
+                lean=getattr(s.fluid, "lean", True), max_blocks=getattr(s.fluid, "max_blocks", None),
+                sweep=getattr(s.fluid, "sweep", "forward"), part=part, bbox=bb_in if part != "all" else None)
+
+        launches.append(k3("region" if self.overlap else "all"))
         if p.n_vertices > 0:
             launches.append(self.move_launch(s_in, s_out, first, split=wp.get_device(d).is_cuda))
+        if self.overlap:
+            launches.append(k3("bulk"))  # last: :meth:`issue` runs it on the main stream
         return launches
+
+    def issue(self, launches: list) -> None:
+        """Run one step's recorded launches (:meth:`plan`): in order; or, overlapped, the bulk (the
+        last launch) on the device's current stream and the others on the side stream beside it,
+        forked from and joined into the current stream (on the CPU: bulk first, then the rest)."""
+        if not self.overlap:
+            for launch in launches:
+                launch.launch()
+            return
+        *chain, bulk = launches
+        if self.side is None:
+            bulk.launch()
+            for launch in chain:
+                launch.launch()
+            return
+        main = wp.get_stream(self.solver.device)
+        self.side.wait_stream(main)  # fork: the chain starts once the previous step is done
+        for launch in chain:
+            launch.launch(stream=self.side)
+        bulk.launch()
+        main.wait_stream(self.side)  # join: the next step needs both
+
+    def bulk_blocks(self) -> int:
+        """CUDA blocks of the bulk launch (the fluid kernel over every node): the kernel nodes of a
+        captured overlapped step with fewer blocks are the side stream's, given the high priority."""
+        fl = self.solver.fluid
+        return -(-fl.model.ncell // int(fl.block_dim))
 
     def move_launch(self, s_in, s_out, first: bool, split: bool):
         """The recorded K4 of ``s_in -> s_out`` (``split``: :func:`move_kernel`'s CUDA form)."""

@@ -1,0 +1,119 @@
+"""The overlapped fused coupled step (IBMSolver(overlap=True), lbib.ibm.fused.FusedStep): its bulk
+and region launches update every node exactly once, the step gives the populations, forces and
+positions of the serial fused step (bitwise on the CPU, where each node's arithmetic is the same),
+and a box that jumps more than one node is caught."""
+import numpy as np
+import pytest
+import warp as wp
+
+from lbib.bench import comparison_scene
+from lbib.coupled import IBMSolver
+from lbib.ibm.fused import MARGIN, OVERFLOW_MOTION
+
+SHAPE = (24, 20, 22)
+# capsule centres: mid-channel; near the wall at x = -d and across the periodic y and z ends
+CENTRES = {"middle": None, "corner": (3.5, 19.2, 0.4)}
+
+
+def _scene(mode, device, overlap, centre=None):
+    s, a, b = comparison_scene(mode, device, SHAPE, 42, fused=True, use_graph=False)
+    if overlap:
+        s = IBMSolver(s.fluid, s.particle, delta="peskin", interior_force=s.interior_force, fused=True,
+                      overlap=True, use_graph=False)
+    if centre is not None:
+        x = s.particle.reference_positions + np.asarray(centre) + s.geometry.origin
+        a.positions.assign(x.astype(np.float64))
+    return s, a, b
+
+
+def _region_mask(s, bbox):
+    """Boolean (nx, ny, nz) mask of the particle's region (lbib.fluid.IBM_PARTS), by numpy."""
+    g, box = s.geometry, s._fused.box
+    n = (g.nx, g.ny, g.nz)
+    axes = []
+    for a in range(3):
+        bounded = a == 0 and g.x_bounded
+        r = min(box[a] + 2, n[a])
+        on = np.zeros(n[a], dtype=bool)
+        if r >= n[a]:
+            on[:] = True
+        else:
+            lo = bbox[a] - MARGIN if box[a] < n[a] else (0 if bounded else bbox[a])
+            idx = np.arange(lo - 1, lo - 1 + r)
+            idx = idx[(idx >= 0) & (idx < n[a])] if bounded else idx % n[a]
+            on[idx] = True
+        axes.append(on)
+    return axes[0][:, None, None] & axes[1][None, :, None] & axes[2][None, None, :]
+
+
+@pytest.mark.parametrize("where", sorted(CENTRES))
+def test_bulk_and_region_launches_partition_the_lattice(where):
+    s, a, b = _scene("surface", "cpu", True, CENTRES[where])
+    st = s._fused
+    st.refresh(a)
+    launches = st.plan(a, b, True)
+    k1, k2, region, _, bulk = launches
+    mask = _region_mask(s, a.bbox.numpy())
+    assert 0 < mask.sum() < mask.size  # the region is a proper part of this lattice
+    b.fluid.f.fill_(float("nan"))
+    bulk.launch()
+    f = b.fluid.f.numpy().reshape(19, *SHAPE)
+    untouched = np.isnan(f).all(axis=0)
+    assert np.array_equal(untouched, mask)  # the bulk wrote every node but the region's
+    for launch in (k1, k2, region):
+        launch.launch()
+    assert np.isfinite(b.fluid.f.numpy()).all()  # the region launch wrote the rest
+
+
+@pytest.mark.parametrize("mode", ["surface", "interior"])
+@pytest.mark.parametrize("where", sorted(CENTRES))
+def test_overlapped_step_equals_the_serial_step_on_cpu(mode, where):
+    out = []
+    for overlap in (False, True):
+        s, a, b = _scene(mode, "cpu", overlap, CENTRES[where])
+        r = s.run(a, b, 5)
+        s.check(r)
+        out.append([r.positions.numpy(), r.velocities.numpy(), r.fluid.f.numpy(), r.fluid.force.numpy()])
+    for x, y in zip(*out):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_a_box_that_jumps_is_caught():
+    s, a, b = _scene("surface", "cpu", True)
+    r = s.run(a, b, 2)  # a step since the refresh: the previous box is known
+    s.check(r)
+    other = b if r is a else a
+    bb = r.bbox.numpy()
+    bb[1] += 3  # as if the particle had moved 3 nodes along y in one step
+    bb[4] += 3
+    r.bbox.assign(bb)
+    s._step_kernels(r, other)
+    assert int(s._fused.overflow.numpy()[0]) == OVERFLOW_MOTION
+    with pytest.raises(RuntimeError, match="moved more than one node"):
+        s.check(other)
+
+
+def test_overlap_needs_the_fused_step():
+    s, a, b = comparison_scene("surface", "cpu", SHAPE, 42, fused=False, use_graph=False)
+    with pytest.raises(ValueError, match="overlap=True needs the fused step"):
+        IBMSolver(s.fluid, s.particle, fused=False, overlap=True)
+    with pytest.raises(ValueError, match="overlap must be True or False"):
+        IBMSolver(s.fluid, s.particle, overlap="yes")
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("mode", ["surface", "interior"])
+def test_overlapped_step_matches_the_serial_step_on_cuda(mode):
+    """On CUDA both sum the spreading with atomics in no fixed order: equal to round-off, through a
+    captured graph with the prioritised side stream."""
+    out = []
+    for overlap in (False, True):
+        s, a, b = comparison_scene(mode, "cuda:0", (40, 32, 32), 162, fused=True, use_graph=True)
+        if overlap:
+            s = IBMSolver(s.fluid, s.particle, delta="peskin", interior_force=s.interior_force, fused=True,
+                          overlap=True, use_graph=True)
+        r = s.run(a, b, 40)
+        s.check(r)
+        out.append([r.positions.numpy(), r.fluid.f.numpy()])
+    np.testing.assert_allclose(out[0][0], out[1][0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(out[0][1], out[1][1], rtol=0, atol=1e-6)
