@@ -62,7 +62,8 @@ def kernel_node_grids(graph) -> list[tuple[int, int]]:
         if kind.value != _CU_GRAPH_NODE_TYPE_KERNEL:
             continue
         params = (ctypes.c_uint32 * 32)()  # CUDA_KERNEL_NODE_PARAMS_v2 (72 bytes): func, gridDim x y z, ...
-        _check(cu.cuGraphKernelNodeGetParams_v2(ctypes.c_void_p(node), params), "cuGraphKernelNodeGetParams")
+        get = getattr(cu, "cuGraphKernelNodeGetParams_v2", None) or cu.cuGraphKernelNodeGetParams
+        _check(get(ctypes.c_void_p(node), params), "cuGraphKernelNodeGetParams")  # gridDim: same offsets in v1, v2
         out.append((node, int(params[2]) * int(params[3]) * int(params[4])))
     return out
 
