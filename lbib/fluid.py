@@ -353,7 +353,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
     the arithmetic precision, the type of ``om_p``, and stored back through it). ``reverse`` (run
     time): the order in which the launch's threads meet the nodes; each node's update is the same
     arithmetic either way, so the populations do not depend on it (see :data:`SWEEPS`). ``part``
-    (IBM modes only, :data:`IBM_PARTS`): the bulk launch (one thread per node) returns at once on the
+    (IBM modes only, :data:`IBM_PARTS`): the bulk launch (one thread per node) does not store the
     region's nodes and, outside the particle's boxes, has only the uniform force to add; the region
     launch (one thread per region node, ``reverse`` ignored) maps its thread to a node of the
     region, whose origin both compute from ``bbox``, the input state's integer bounding box."""
@@ -393,6 +393,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         bbox: wp.array(dtype=wp.int32),  # IBM bulk/region: the input state's integer bounding box
     ):
         c = wp.tid()
+        in_region = int(0)
         xb = int(1)
         if wp.static(x_periodic):
             xb = 0
@@ -423,7 +424,8 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             j = t % ny
             i = t // ny
             if wp.static(part == _PART_BULK):
-                # the region's nodes are the region launch's
+                # the region's nodes are the region launch's: not stored here. No early return, so
+                # that the bounding-box loads overlap the population loads instead of delaying them
                 ri = i - ibm_region_lo(bbox, 0, nx, box[0], xb)
                 if wp.static(x_periodic):
                     ri = wp.where(ri < 0, ri + nx, ri)
@@ -433,7 +435,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
                 rk = wp.where(rk < 0, rk + nz, rk)
                 if ri >= 0 and ri < wp.min(box[0] + 2, nx) and rj < wp.min(box[1] + 2, ny) \
                         and rk < wp.min(box[2] + 2, nz):
-                    return
+                    in_region = 1
         syz = ny * nz
         # offsets c(source) - c of the pull x - c_q along each axis, periodic wrap without '%'
         oz_p = wp.where(k == 0, nz - 1, -1)  # cz = +1: source k - 1
@@ -538,8 +540,13 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         else:
             u = mom * inv_rho
             post = wp.static(collide_fn)(fl, drho, u, om_p, om_m)
-        for q in range(wp.static(19)):
-            wp.static(store)(f_out, q, c, post[q])
+        if wp.static(part == _PART_BULK):
+            if in_region == 0:
+                for q in range(wp.static(19)):
+                    wp.static(store)(f_out, q, c, post[q])
+        else:
+            for q in range(wp.static(19)):
+                wp.static(store)(f_out, q, c, post[q])
         if wp.static(write_macro):
             rho_out[c] = rho
             u_out[c] = u
