@@ -22,7 +22,9 @@ of ``reps`` steps (medians of repeats, device events):
     overlap k   fork: a side stream runs K4 -> K1 -> K2 while the main stream runs chunk 1 .. chunk k; join
     ... high    K3 overlap and overlap 1 again with the chain's kernel nodes at the device's greatest
                 priority (:mod:`lbib.graph_priority`: Warp's graphs otherwise ignore stream priorities),
-                so that the chain's blocks are dispatched ahead of the fluid launch's queued ones
+                so that the chain's blocks are dispatched ahead of the fluid launch's queued ones; and
+                overlap 1 beside the fluid of a lattice twice as long in z (if the exposure drops
+                there, the chain, not the fluid launch, was the longer path)
 
 A chunk is the fluid step of a lattice of ``nx x ny x nz/k`` nodes, so the k chunks move the bytes of
 the whole lattice. The particle kernels are the recorded launches of the scene's fused step. After
@@ -192,11 +194,16 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
         overlap[k] = timed(lambda n, solvers=solvers: beside(n, lambda m: fluid_chunks(solvers, m)))
         if k == 1:
             overlap_hi = timed(lambda n, solvers=solvers: beside(n, lambda m: fluid_chunks(solvers, m)), priority=True)
+            # is the chain the longer path? Beside a fluid step twice as long its exposure drops if so
+            twice = _chunk_solvers(dev, (shape[0], shape[1], 2 * shape[2]), 1)
+            fluid2 = timed(lambda n: fluid_chunks(twice, n))
+            overlap2_hi = timed(lambda n: beside(n, lambda m: fluid_chunks(twice, m)), priority=True)
+            del twice
         del solvers
     _sync(dev)
     return dict(device=device_name(dev), cuda=dev.is_cuda, shape=tuple(shape), n_vertices=n_vertices, reps=reps,
                 serial_us=serial, k3_us=k3_alone, k3_overlap_us=k3_overlap, k3_overlap_hi_us=k3_overlap_hi,
-                overlap_hi_us=overlap_hi, box_us=box, box_shape=box_shape,
+                overlap_hi_us=overlap_hi, fluid2_us=fluid2, overlap2_hi_us=overlap2_hi, box_us=box, box_shape=box_shape,
                 fluid_us=fluid, overlap_us=overlap,
                 rows=overlap_summary(serial, fluid, overlap, box))
 
@@ -226,7 +233,9 @@ def format_overlap(result: dict) -> str:
                   f"{result['k3_overlap_hi_us']:.1f} us ({result['k3_overlap_hi_us'] - result['k3_us']:.1f} us exposed), "
                   f"the fluid (k = 1) beside the chain {result['overlap_hi_us']:.1f} us "
                   f"({result['overlap_hi_us'] - fluid1:.1f} us exposed; with the box launch "
-                  f"{result['overlap_hi_us'] + result['box_us']:.1f} us)")
+                  f"{result['overlap_hi_us'] + result['box_us']:.1f} us); beside a fluid step of twice the "
+                  f"lattice ({result['fluid2_us']:.1f} us alone) at high priority {result['overlap2_hi_us']:.1f} us "
+                  f"({result['overlap2_hi_us'] - result['fluid2_us']:.1f} us exposed)")
     return (f"Fused coupled step, serial (K1, K2, K3, K4): {result['serial_us']:.1f} us per step; fluid step "
             f"{fluid1:.1f} us{split}; box launch "
             f"stand-in ({_shape_label(result['box_shape'])} fluid step): {result['box_us']:.1f} us.\n\n"

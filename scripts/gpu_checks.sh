@@ -99,6 +99,10 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
                   --section WarpStateStats --section MemoryWorkloadAnalysis --section SchedulerStats \
                   python3 scripts/ncu_coupled.py --mode $m --steps 16 --no-floor >> "$OUT/ncu.txt" 2>&1
                 echo "rc=$? (ncu $m)"; done
+              timeout "$(cap 90)" "$NCU" --clock-control none --graph-profiling node -k regex:"_bulk|_region" \
+                --launch-skip 4 --launch-count 4 --section SpeedOfLight --section LaunchStats --section Occupancy \
+                --section WarpStateStats python3 scripts/ncu_coupled.py --overlap --steps 16 --no-floor \
+                >> "$OUT/ncu.txt" 2>&1; echo "rc=$? (ncu overlapped)"
               grep -v "^Module \|^Warp " "$OUT/ncu.txt" | grep "ibm_\|stream_collide\|Duration\|Stall\|node\|rc=\|Error\|error" | head -60 ;;
     k3)       timeout "$(cap 60)" python3 scripts/probe_k3.py --device cuda:0 > "$OUT/probe_k3.md" 2>&1; echo "rc=$?"
               grep "|" "$OUT/probe_k3.md" ;;

@@ -32,7 +32,7 @@ def test_probe_runs_on_the_cpu(tmp_path):
     assert "| 24x20x20 | 1 |" in text and "| 24x20x20 | 2 |" in text and "timing noise" in text
     # the step's overhead split into K3's IBM mode and the particle kernels, and K3 beside the chain
     assert "K3 alone (IBM mode)" in text and "of K1, K2, K4" in text and "K3 beside the chain" in text
-    assert "at high priority" in text
+    assert "at high priority" in text and "twice the lattice" in text
 
 
 @pytest.mark.parametrize("bad", [["--chunks", "0"], ["--reps", "1"], ["--shape", "23x20x20"], ["--shape", "2x2"]])

@@ -58,10 +58,10 @@ def _scene(device, case):
     return model, cap, kw, x0, u0, steps
 
 
-def _run(device, case, fused, mode, sweep="alternate"):
+def _run(device, case, fused, mode, sweep="alternate", overlap=False):
     model, cap, kw, x0, u0, steps = _scene(device, case)
     fs = FluidSolver(model, sweep=sweep)
-    s = IBMSolver(fs, cap, fused=fused, **kw)
+    s = IBMSolver(fs, cap, fused=fused, overlap=overlap, **kw)
     a, b = s.state_pair(x0)
     fs.init_equilibrium(a.fluid, u=u0)
     if mode == "run":
@@ -104,6 +104,27 @@ def test_fused_equals_reference(device, case, mode):
         assert new["n_inside"] == ref["n_inside"] == int(new["inside"].sum()) > 0
     # the total force on the fluid equals the sum of the vertex forces (+ interior, - counter)
     assert np.abs(new["field"].sum(axis=0) - ref["field"].sum(axis=0)).max() < 1e-6
+
+
+@pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2", "onewall_interior_f64", "ring_fallback"])
+@pytest.mark.parametrize("mode", ["run", "step"])
+def test_overlapped_equals_serial_fused_step(device, case, mode):
+    """The overlapped fused step (bulk and region launches, the particle kernels on a side stream of
+    high priority, prioritised graph nodes with ``run`` on CUDA) against the serial fused step: bit
+    for bit on the CPU; to the atomics' round-off on a GPU (tests/test_ibm_overlap.py has the
+    launches' partition of the lattice and the motion check)."""
+    ser = _run(device, case, True, mode)
+    ovl = _run(device, case, True, mode, overlap=True)
+    f32 = ser["f"].dtype == np.float32 or case in ("walls_surface", "periodic_interior_ab2")
+    errs = {}
+    for key in ("positions", "velocities", "forces", "f", "field"):
+        a, b = ovl[key], ser[key]
+        assert np.all(np.isfinite(a)), key
+        errs[key] = np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
+    limit = 0.0 if device == "cpu" else (2e-5 if f32 else 1e-11)
+    assert max(errs.values()) <= limit, errs
+    if "inside" in ser:
+        np.testing.assert_array_equal(ovl["inside"], ser["inside"])
 
 
 @pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2"])

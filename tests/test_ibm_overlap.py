@@ -4,7 +4,6 @@ positions of the serial fused step (bitwise on the CPU, where each node's arithm
 and a box that jumps more than one node is caught."""
 import numpy as np
 import pytest
-import warp as wp
 
 from lbib.bench import comparison_scene
 from lbib.coupled import IBMSolver
@@ -99,21 +98,3 @@ def test_overlap_needs_the_fused_step():
         IBMSolver(s.fluid, s.particle, fused=False, overlap=True)
     with pytest.raises(ValueError, match="overlap must be True or False"):
         IBMSolver(s.fluid, s.particle, overlap="yes")
-
-
-@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
-@pytest.mark.parametrize("mode", ["surface", "interior"])
-def test_overlapped_step_matches_the_serial_step_on_cuda(mode):
-    """On CUDA both sum the spreading with atomics in no fixed order: equal to round-off, through a
-    captured graph with the prioritised side stream."""
-    out = []
-    for overlap in (False, True):
-        s, a, b = comparison_scene(mode, "cuda:0", (40, 32, 32), 162, fused=True, use_graph=True)
-        if overlap:
-            s = IBMSolver(s.fluid, s.particle, delta="peskin", interior_force=s.interior_force, fused=True,
-                          overlap=True, use_graph=True)
-        r = s.run(a, b, 40)
-        s.check(r)
-        out.append([r.positions.numpy(), r.fluid.f.numpy()])
-    np.testing.assert_allclose(out[0][0], out[1][0], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(out[0][1], out[1][1], rtol=0, atol=1e-6)
