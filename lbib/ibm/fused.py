@@ -8,14 +8,15 @@
                   the interior marking; thread 0 resets the step's counters
     K2  finish    ``width`` threads per vertex: the global-constraint forces (the gradient of K1
                   times the now known prefactor) and the external force, the vertex force, spread
-                  into the box-local force field; one thread (on CUDA one block with a scan) per
-                  node column of the box: inside flags and their count
+                  into the box-local force field, each vertex's stencil (base nodes and weights)
+                  kept for K4; one thread (on CUDA one block with a scan) per node column of the
+                  box: inside flags and their count
     K3  fluid     the stream-collide kernel in its IBM mode (:func:`lbib.fluid.record_ibm_stream_collide`):
                   the per-node force is read inside the box only (plus F_g / n_inside on the
                   enclosed nodes and the uniform counter force), zeroed there after reading, and
                   u is written inside the box only
     K4  move      one thread per vertex (on CUDA one per x plane of its stencil): interpolation
-                  of u^{n+1} at X^n, Euler or AB2 advection (U^{n-1} = the input state's
+                  of u^{n+1} at X^n with K2's stencil (the same positions), Euler or AB2 advection (U^{n-1} = the input state's
                   velocities), the integer bounding box of X^{n+1} for the next step
 
 The CUDA forms (block reductions, the column scan, the split K4) cannot run on the CPU, where a
@@ -326,6 +327,8 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
         boxinfo: wp.array(dtype=wp.vec4i),
         marker_lo: wp.array(dtype=wp.int32),
         box_force: wp.array(dtype=Any),
+        st_base: wp.array(dtype=wp.vec3i),  # out: the vertex's stencil (K4 interpolates at the same X^n)
+        st_w: wp.array(dtype=wp.vec4d),  # out: (3 N,) its weights, x y z
         toggles: wp.array(dtype=wp.int32),
         flags: wp.array(dtype=wp.int32),
         count: wp.array(dtype=wp.int32),
@@ -383,6 +386,11 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
             bx, wx = axis_stencil(wp.static(kid), pos[0], n[0], x_bounded)
             by, wy = axis_stencil(wp.static(kid), pos[1], n[1], 0)
             bz, wz = axis_stencil(wp.static(kid), pos[2], n[2], 0)
+            if ia == 0:
+                st_base[v] = wp.vec3i(bx, by, bz)
+                st_w[3 * v] = wx
+                st_w[3 * v + 1] = wy
+                st_w[3 * v + 2] = wz
             fd = wp.vec3d(fv)
             wa = pick4(wx, ia)
             li = local_index(bx + ia, lo0, n[0], x_bounded)
@@ -466,6 +474,8 @@ def move_kernel(kid: int, split: bool = False):
         gvol: wp.array(dtype=Any),  # K1's constraint gradients: zeroed for the next step
         garea: wp.array(dtype=Any),
         u_box: wp.array(dtype=Any),
+        st_base: wp.array(dtype=wp.vec3i),  # K2's stencil of X^n (this kernel's positions)
+        st_w: wp.array(dtype=wp.vec4d),
         boxinfo: wp.array(dtype=wp.vec4i),
         bbox_out: wp.array(dtype=wp.int32),
         sums: wp.array(dtype=wp.float64),
@@ -505,10 +515,15 @@ def move_kernel(kid: int, split: bool = False):
             lo1 = b2[1]
             lo2 = b2[2]
             x = pos_in[v]
-            pos = x - origin
-            bx, wx = axis_stencil(wp.static(kid), pos[0], n[0], x_bounded)
-            by, wy = axis_stencil(wp.static(kid), pos[1], n[1], 0)
-            bz, wz = axis_stencil(wp.static(kid), pos[2], n[2], 0)
+            # the stencil K2 evaluated at the same X^n (bitwise the values axis_stencil gives here;
+            # loading 15 numbers is shorter than evaluating 12 weights in float64)
+            bv = st_base[v]
+            bx = bv[0]
+            by = bv[1]
+            bz = bv[2]
+            wx = st_w[3 * v]
+            wy = st_w[3 * v + 1]
+            wz = st_w[3 * v + 2]
             # lbib.ibm.interpolate.interpolate_velocity_kernel over the box (unrolled, no branch: a node
             # beyond a wall has weight 0 and reads a finite box entry)
             acc = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
@@ -585,6 +600,9 @@ class FusedStep:
         self.boxinfo = wp.zeros(BOXINFO_SIZE, dtype=wp.vec4i, device=d)
         self.box_force = wp.zeros(nbox, dtype=model.vec3, device=d)
         self.u_box = wp.zeros(nbox, dtype=model.vec3, device=d)  # finite everywhere, always
+        # each vertex's stencil at X^n: written by K2, read by K4 of the same step
+        self.st_base = wp.zeros(p.n_vertices, dtype=wp.vec3i, device=d)
+        self.st_w = wp.zeros(3 * p.n_vertices, dtype=wp.vec4d, device=d)
         self.toggles = wp.zeros(nbox if s.marker is not None else 0, dtype=wp.int32, device=d)
         if s.marker is not None:
             if tuple(s.marker.box) != self.box:
@@ -692,7 +710,7 @@ class FusedStep:
         launches.append(wp.launch(k2, dim=max(1, vert_threads + col_threads), inputs=[
             s_in.positions, self.acc, s._forces, self.gvol, self.garea, self.sums, *self._vol_args,
             *self._area_args, self._f_each, bb_in, self.boxinfo, self.marker_lo, self.box_force,
-            self.toggles, self.flags, self.count, self.overflow, origin, n, box, g.x_bounded, p.n_vertices,
+            self.st_base, self.st_w, self.toggles, self.flags, self.count, self.overflow, origin, n, box, g.x_bounded, p.n_vertices,
             vert_threads], device=d, record_cmd=True, block_dim=BLOCK))
         from ..fluid import record_ibm_stream_collide
 
@@ -753,7 +771,7 @@ class FusedStep:
         bb_out = self.bbox(s_out)
         return wp.launch(move_kernel(s.kernel, split), dim=move_threads(p.n_vertices, s.kernel, split, d), inputs=[
             s_in.positions, s_out.positions, s_out.velocities, vel_prev, self.acc, self.gvol, self.garea,
-            self.u_box, self.boxinfo, bb_out, self.sums, origin, n, box, g.x_bounded, int(ab2 and not first),
+            self.u_box, self.st_base, self.st_w, self.boxinfo, bb_out, self.sums, origin, n, box, g.x_bounded, int(ab2 and not first),
             p.n_vertices], device=d, record_cmd=True, block_dim=BLOCK)
 
     def pre_launch(self, s_in) -> None:
