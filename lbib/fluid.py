@@ -423,19 +423,6 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             t = c // nz
             j = t % ny
             i = t // ny
-            if wp.static(part == _PART_BULK):
-                # the region's nodes are the region launch's: not stored here. No early return, so
-                # that the bounding-box loads overlap the population loads instead of delaying them
-                ri = i - ibm_region_lo(bbox, 0, nx, box[0], xb)
-                if wp.static(x_periodic):
-                    ri = wp.where(ri < 0, ri + nx, ri)
-                rj = j - ibm_region_lo(bbox, 1, ny, box[1], 0)
-                rj = wp.where(rj < 0, rj + ny, rj)
-                rk = k - ibm_region_lo(bbox, 2, nz, box[2], 0)
-                rk = wp.where(rk < 0, rk + nz, rk)
-                if ri >= 0 and ri < wp.min(box[0] + 2, nx) and rj < wp.min(box[1] + 2, ny) \
-                        and rk < wp.min(box[2] + 2, nz):
-                    in_region = 1
         syz = ny * nz
         # offsets c(source) - c of the pull x - c_q along each axis, periodic wrap without '%'
         oz_p = wp.where(k == 0, nz - 1, -1)  # cz = +1: source k - 1
@@ -541,6 +528,19 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             u = mom * inv_rho
             post = wp.static(collide_fn)(fl, drho, u, om_p, om_m)
         if wp.static(part == _PART_BULK):
+            # the region's nodes are the region launch's: not stored here (no early return, so the
+            # bounding-box loads do not delay the pull; tested here, its values are not live
+            # across the collision)
+            ri = i - ibm_region_lo(bbox, 0, nx, box[0], xb)
+            if wp.static(x_periodic):
+                ri = wp.where(ri < 0, ri + nx, ri)
+            rj = j - ibm_region_lo(bbox, 1, ny, box[1], 0)
+            rj = wp.where(rj < 0, rj + ny, rj)
+            rk = k - ibm_region_lo(bbox, 2, nz, box[2], 0)
+            rk = wp.where(rk < 0, rk + nz, rk)
+            if ri >= 0 and ri < wp.min(box[0] + 2, nx) and rj < wp.min(box[1] + 2, ny) \
+                    and rk < wp.min(box[2] + 2, nz):
+                in_region = 1
             if in_region == 0:
                 for q in range(wp.static(19)):
                     wp.static(store)(f_out, q, c, post[q])
