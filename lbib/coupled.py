@@ -119,14 +119,16 @@ class IBMSolver:
             fluid kernel of the step split into a bulk launch and a launch over the particle's region,
             the particle kernels beside the bulk on a high-priority stream (CUDA); the same
             populations as the serial fused step. Its limit: the particle's box may move at most one
-            node per step (a lattice velocity below 1; :meth:`check` raises otherwise).
+            node per step (a lattice velocity below 1; :meth:`check` raises otherwise). Default
+            (None): True on a CUDA device with ``fused``, else False (on the CPU there is nothing to
+            overlap; the launches would only run in another order).
 
     Raises:
         ValueError: a parameter is out of range; the message names it and its value.
     """
 
     def __init__(self, fluid, particle, delta="peskin", interior_force=None, counter_force=None,
-                 advection="euler", max_extent=None, use_graph=True, fused=True, overlap=False):
+                 advection="euler", max_extent=None, use_graph=True, fused=True, overlap=None):
         self.fluid = fluid
         self.particle = particle
         self.geometry = LatticeGeometry.from_fluid_model(fluid.model)
@@ -142,8 +144,10 @@ class IBMSolver:
         self.advection = advection
         self.use_graph = bool(use_graph)
         self.fused = bool(fused)
+        if overlap is None:  # the default: overlapped where there are streams to overlap on
+            overlap = self.fused and self.device.is_cuda
         if not isinstance(overlap, (bool, np.bool_)):
-            raise ValueError(f"IBMSolver: overlap must be True or False, got overlap={overlap!r}")
+            raise ValueError(f"IBMSolver: overlap must be None, True or False, got overlap={overlap!r}")
         if overlap and not self.fused:
             raise ValueError("IBMSolver: overlap=True needs the fused step (fused=True), got fused=False")
         self.overlap = bool(overlap)

@@ -96,5 +96,11 @@ def test_overlap_needs_the_fused_step():
     s, a, b = comparison_scene("surface", "cpu", SHAPE, 42, fused=False, use_graph=False)
     with pytest.raises(ValueError, match="overlap=True needs the fused step"):
         IBMSolver(s.fluid, s.particle, fused=False, overlap=True)
-    with pytest.raises(ValueError, match="overlap must be True or False"):
+    with pytest.raises(ValueError, match="overlap must be None, True or False"):
         IBMSolver(s.fluid, s.particle, overlap="yes")
+
+
+def test_default_overlaps_only_on_cuda():
+    s, a, b = comparison_scene("surface", "cpu", SHAPE, 42, fused=True, use_graph=False)
+    assert IBMSolver(s.fluid, s.particle).overlap is False  # the CPU: nothing to overlap
+    assert IBMSolver(s.fluid, s.particle, overlap=True).overlap is True
