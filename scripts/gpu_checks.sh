@@ -19,9 +19,8 @@
 #   fluidvar  the fluid step's launch variants on 120x100x100 (block sizes, grid-stride, max_blocks)
 #   minblocks the fluid step (256^3, 120x100x100, float32) with launch bounds of 5/6 blocks of 256 and
 #             10/12 of 128 per SM against the default, in one table (minblocks.md)
-#   ncu       Nsight Compute on the coupled step's kernels (scripts/ncu_coupled.py; durations, stall
-#             reasons) and the graph-node floor of an empty kernel (ncu.txt)
-#   k3        scripts/probe_k3.py (K3's variants; only in a snapshot that has it)
+#   ncu       Nsight Compute on the coupled step's kernels, serial and overlapped (scripts/ncu_coupled.py;
+#             durations, registers, stall reasons) and the graph-node floor of an empty kernel (ncu.txt)
 #   study     the accuracy study's resolution series (scripts/gpu_study.sh)
 #   peers     lbib, lbmpy 2.1.1 and XLB 0.3.1 side by side (scripts/peers/run_peers.sh; needs the wheels
 #             of scripts/peers/stage_peers.sh installed first: bash .device/peers/recv_peers.sh)
@@ -104,8 +103,6 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
                 --section WarpStateStats python3 scripts/ncu_coupled.py --overlap --steps 16 --no-floor \
                 >> "$OUT/ncu.txt" 2>&1; echo "rc=$? (ncu overlapped)"
               grep -v "^Module \|^Warp " "$OUT/ncu.txt" | grep "ibm_\|stream_collide\|Duration\|Stall\|node\|rc=\|Error\|error" | head -60 ;;
-    k3)       timeout "$(cap 60)" python3 scripts/probe_k3.py --device cuda:0 > "$OUT/probe_k3.md" 2>&1; echo "rc=$?"
-              grep "|" "$OUT/probe_k3.md" ;;
     study)    GPU_STUDY_SECONDS=$(cap 300) bash scripts/gpu_study.sh ;;
     peers)    OUT="$OUT/peers" PEERS_SECONDS=$(cap 420) bash scripts/peers/run_peers.sh > /dev/null 2>&1; echo "rc=$?"
               cat "$OUT/peers/summary.md" 2>/dev/null | tail -20 ;;
