@@ -4,6 +4,7 @@ positions of the serial fused step (bitwise on the CPU, where each node's arithm
 and a box that jumps more than one node is caught."""
 import numpy as np
 import pytest
+import warp as wp
 
 from lbib.bench import comparison_scene
 from lbib.coupled import IBMSolver
@@ -14,7 +15,24 @@ SHAPE = (24, 20, 22)
 CENTRES = {"middle": None, "corner": (3.5, 19.2, 0.4)}
 
 
+def _periodic_scene(overlap):
+    """A fully periodic lattice (x too) with a small capsule across the x, y and z seams."""
+    from bead_model.particles.model import build_capsule
+    from lbib.fluid import FluidModel, FluidSolver
+
+    model = FluidModel(*SHAPE, 0.9, collision="bgk", walls="none", force_field=True, dtype=wp.float32, device="cpu")
+    fs = FluidSolver(model)
+    cap = build_capsule(42, 1.0, shear_modulus=0.01, volume_modulus=0.1, external_force=(0.0, -1e-3, 2e-4),
+                        device="cpu")
+    s = IBMSolver(fs, cap, overlap=overlap, use_graph=False)
+    x = cap.reference_positions + np.array([0.3, 19.6, 21.5]) + s.geometry.origin
+    a, b = s.state_pair(x)
+    return s, a, b
+
+
 def _scene(mode, device, overlap, centre=None):
+    if mode == "periodic":
+        return _periodic_scene(overlap)
     s, a, b = comparison_scene(mode, device, SHAPE, 42, fused=True, use_graph=False)
     if overlap:
         s = IBMSolver(s.fluid, s.particle, delta="peskin", interior_force=s.interior_force, fused=True,
@@ -45,9 +63,9 @@ def _region_mask(s, bbox):
     return axes[0][:, None, None] & axes[1][None, :, None] & axes[2][None, None, :]
 
 
-@pytest.mark.parametrize("where", sorted(CENTRES))
+@pytest.mark.parametrize("where", sorted(CENTRES) + ["periodic"])
 def test_bulk_and_region_launches_partition_the_lattice(where):
-    s, a, b = _scene("surface", "cpu", True, CENTRES[where])
+    s, a, b = _scene("periodic" if where == "periodic" else "surface", "cpu", True, CENTRES.get(where))
     st = s._fused
     st.refresh(a)
     launches = st.plan(a, b, True)
@@ -64,12 +82,12 @@ def test_bulk_and_region_launches_partition_the_lattice(where):
     assert np.isfinite(b.fluid.f.numpy()).all()  # the region launch wrote the rest
 
 
-@pytest.mark.parametrize("mode", ["surface", "interior"])
-@pytest.mark.parametrize("where", sorted(CENTRES))
+@pytest.mark.parametrize("mode, where", [(m, w) for m in ("surface", "interior") for w in sorted(CENTRES)]
+                         + [("periodic", None)])
 def test_overlapped_step_equals_the_serial_step_on_cpu(mode, where):
     out = []
     for overlap in (False, True):
-        s, a, b = _scene(mode, "cpu", overlap, CENTRES[where])
+        s, a, b = _scene(mode, "cpu", overlap, CENTRES.get(where))
         r = s.run(a, b, 5)
         s.check(r)
         out.append([r.positions.numpy(), r.velocities.numpy(), r.fluid.f.numpy(), r.fluid.force.numpy()])
