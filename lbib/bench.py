@@ -284,12 +284,14 @@ def format_table(rows: list[dict]) -> str:
 # coupled LBM + IBM step of the comparison scene
 # ------------------------------------------------------------------------------------------------
 def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int = 642, fused: bool = True,
-                     use_graph: bool = True, sweep: str = "alternate", overlap: bool = False):
+                     use_graph: bool = True, sweep: str = "alternate", overlap: bool = False,
+                     split_axes: bool = False):
     """The LBM comparison scene of scenes/fig7_lbm_capsule_{surface,interior}_force.toml, built
     from lbib and bead_model alone: BGK, tau = 1, float32, walls at x = +-60, Poiseuille body force
     for u0 = 0.01, the capsule (G = kappa = 0.001, k_v = 0.01; float64) at (30, 50, 50) with
     F_g = -1e-4 e_y on its surface or its enclosed nodes, 4-point kernel; ``sweep``: the fluid
-    solver's node order (:data:`lbib.fluid.SWEEPS`); ``overlap``: :class:`lbib.coupled.IBMSolver`'s.
+    solver's node order (:data:`lbib.fluid.SWEEPS`); ``overlap``: :class:`lbib.coupled.IBMSolver`'s;
+    ``split_axes``: K2's experimental CUDA form (:attr:`lbib.ibm.fused.FusedStep.split_axes`).
 
     Returns (IBMSolver, state_a, state_b)."""
     from bead_model.particles.model import build_capsule
@@ -311,6 +313,8 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
                         external_force=(0.0, Fg, 0.0) if mode == "surface" else None, device=str(device))
     s = IBMSolver(fs, cap, delta="peskin", interior_force=(0.0, Fg, 0.0) if mode == "interior" else None,
                   fused=fused, use_graph=use_graph, overlap=overlap)
+    if split_axes and s._fused is not None:
+        s._fused.split_axes = True
     centre = np.array([0.25 * nx, 0.5 * ny, 0.5 * nz])
     a, b = s.state_pair(cap.reference_positions + centre)
     x = model.x_coordinates()
@@ -318,6 +322,21 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     prof[:, 1] = poiseuille_profile(x, u0, d)
     fs.init_equilibrium(a.fluid, u=prof)
     return s, a, b
+
+
+def _variants(dev, fused_options, overlap_options) -> list[tuple[bool, bool, bool]]:
+    """(fused, overlap, split_axes) of the coupled rows: the fused step serial and overlapped, the
+    reference; on CUDA also the overlapped step with K2's split-axes experiment."""
+    out = [(f, o, False) for f in fused_options for o in (overlap_options if f else (False,))]
+    if wp.get_device(dev).is_cuda and True in fused_options and True in overlap_options:
+        out.insert(out.index((True, True, False)) + 1, (True, True, True))
+    return out
+
+
+def _variant_label(fused: bool, overlap: bool, split: bool) -> str:
+    if not fused:
+        return "reference"
+    return "fused" + (", overlapped" if overlap else "") + (", K2 split axes" if split else "")
 
 
 def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int = 642,
@@ -342,10 +361,11 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
         rows.append(dict(device=name, case="fluid" + (" + dense force field" if field else ""), label=r["label"],
                          steps=r["steps"], us_per_step=r["us_per_step"], mlups=r["mlups"], ratio=None))
     fluid_us = rows[0]["us_per_step"]
-    variants = [(f, o) for f in fused_options for o in (overlap_options if f else (False,))]
+    variants = _variants(dev, fused_options, overlap_options)
     for mode in modes:
-        for fused, overlap in variants:
-            s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, sweep=sweep, overlap=overlap)
+        for fused, overlap, split in variants:
+            s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, sweep=sweep, overlap=overlap,
+                                       split_axes=split)
             state = {"cur": a, "nxt": b}
             n_run = [2]
 
@@ -362,7 +382,7 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
             sec = _median_seconds(dev, work, 1, repeats)
             s.check(state["cur"])
             us = sec / n_run[0] * 1e6
-            label = ("fused, overlapped" if overlap else "fused") if fused else "reference"
+            label = _variant_label(fused, overlap, split)
             rows.append(dict(device=name, case=f"coupled, {mode} force, {label}",
                              label=_shape_label(shape), steps=n_run[0], us_per_step=us,
                              mlups=s.geometry.ncell / us, ratio=us / fluid_us))
@@ -381,11 +401,11 @@ def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fuse
     dev = wp.get_device(device)
     name = device_name(dev)
     rows = []
-    variants = [(f, o) for f in fused_options for o in (overlap_options if f else (False,))]
+    variants = _variants(dev, fused_options, overlap_options)
     for mode in modes:
-        for fused, overlap in variants:
+        for fused, overlap, split in variants:
             s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, use_graph=False, sweep=sweep,
-                                       overlap=overlap)
+                                       overlap=overlap, split_axes=split)
             s.run(a, b, 2)  # record the launches of a -> b
             plan = s._plans[next(iter(s._plans))]
             if fused:
@@ -405,7 +425,7 @@ def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fuse
                     sec = _median_seconds(dev, lambda: wp.capture_launch(graph), 1, repeats)
                 else:
                     sec = _median_seconds(dev, launch.launch, calls, repeats)
-                label = ("fused, overlapped" if overlap else "fused") if fused else "reference"
+                label = _variant_label(fused, overlap, split)
                 rows.append(dict(device=name, case=f"{mode}, {label}", index=idx,
                                  kernel=launch.kernel.key, us=sec / calls * 1e6))
             del s, a, b, plan, launches

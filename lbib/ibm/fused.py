@@ -300,7 +300,7 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
 # ------------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
 def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, coop: bool = False,
-                  motion: bool = False):
+                  motion: bool = False, split_axes: bool = False):
     """K2 for the delta kernel ``kid`` and one set of terms: ``width`` threads per vertex (one per
     x plane of its stencil; each evaluates the vertex force, the first one stores it) in the first
     ``vert_threads`` threads, then the node columns of the box: one thread per column (``coop``
@@ -308,8 +308,14 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
     thread takes a contiguous run of the column, an exclusive block scan of the runs' crossing counts
     gives each its starting parity; a serial walk of a 120-node column is a chain of dependent loads).
     ``motion`` (the overlapped step): thread 0 also checks that the box moved at most one node along
-    every axis the fluid's region does not cover, else raises ``overflow`` = :data:`OVERFLOW_MOTION`."""
+    every axis the fluid's region does not cover, else raises ``overflow`` = :data:`OVERFLOW_MOTION`.
+    ``split_axes`` (CUDA, ``coop``, 4-point kernel only; an experiment, off by default): the three
+    float64 axis stencils of a vertex are evaluated by three of its four lanes, one each, and shared
+    through block tiles, instead of all three by every lane (the same values; a shorter dependent
+    chain per thread, for the overlapped step, whose side chain is its longer path)."""
     width = KERNEL_WIDTHS[kid]
+    if split_axes and not (coop and width == 4):
+        raise ValueError(f"internal: split_axes needs the CUDA form and the 4-point kernel (width {width})")
 
     def finish(
         positions: wp.array(dtype=wp.vec3d),
@@ -368,6 +374,35 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                 marker_lo[0] = lo0
                 marker_lo[1] = lo1
                 marker_lo[2] = lo2
+        bx = int(0)
+        by = int(0)
+        bz = int(0)
+        wx = wp.vec4d()
+        wy = wp.vec4d()
+        wz = wp.vec4d()
+        if wp.static(split_axes):
+            # vert_threads is a whole number of blocks: every lane of these blocks reaches the tiles
+            if t < vert_threads:
+                vv = wp.min(t // 4, n_vert - 1)
+                lane = t - (t // wp.static(BLOCK)) * wp.static(BLOCK)
+                axc = wp.min(t - (t // 4) * 4, 2)  # lane 3 of a vertex repeats axis z, unused
+                sp = positions[vv] - origin
+                bnd = int(0)
+                if axc == 0:
+                    bnd = x_bounded
+                b_a, w_a = axis_stencil(wp.static(kid), sp[axc], n[axc], bnd)
+                tb = wp.tile(b_a)
+                tw = wp.tile(w_a)  # shape (4, BLOCK): weight, lane
+                first = lane - (t - (t // 4) * 4)
+                bx = wp.tile_extract(tb, first)
+                by = wp.tile_extract(tb, first + 1)
+                bz = wp.tile_extract(tb, first + 2)
+                wx = wp.vec4d(wp.tile_extract(tw, 0, first), wp.tile_extract(tw, 1, first),
+                              wp.tile_extract(tw, 2, first), wp.tile_extract(tw, 3, first))
+                wy = wp.vec4d(wp.tile_extract(tw, 0, first + 1), wp.tile_extract(tw, 1, first + 1),
+                              wp.tile_extract(tw, 2, first + 1), wp.tile_extract(tw, 3, first + 1))
+                wz = wp.vec4d(wp.tile_extract(tw, 0, first + 2), wp.tile_extract(tw, 1, first + 2),
+                              wp.tile_extract(tw, 2, first + 2), wp.tile_extract(tw, 3, first + 2))
         if t < n_vert * width:
             v = t // width
             ia = t - v * width
@@ -382,10 +417,11 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
             if ia == 0:
                 forces[v] = fv
             # lbib.ibm.spread.spread_forces_kernel into the box, x plane ia of the stencil
-            pos = positions[v] - origin
-            bx, wx = axis_stencil(wp.static(kid), pos[0], n[0], x_bounded)
-            by, wy = axis_stencil(wp.static(kid), pos[1], n[1], 0)
-            bz, wz = axis_stencil(wp.static(kid), pos[2], n[2], 0)
+            if wp.static(not split_axes):
+                pos = positions[v] - origin
+                bx, wx = axis_stencil(wp.static(kid), pos[0], n[0], x_bounded)
+                by, wy = axis_stencil(wp.static(kid), pos[1], n[1], 0)
+                bz, wz = axis_stencil(wp.static(kid), pos[2], n[2], 0)
             if ia == 0:
                 st_base[v] = wp.vec3i(bx, by, bz)
                 st_w[3 * v] = wx
@@ -441,7 +477,7 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                         wp.atomic_add(count, 0, n_in)
 
     name = ("ibm_finish_spread" + ("_uniform_force" if ext else "") + ("_interior" if interior else "")
-            + ("_motion_check" if motion else ""))
+            + ("_motion_check" if motion else "") + ("_split_axes" if split_axes else ""))
     return wp.kernel(finish, enable_backward=False, module="unique", name=name)
 
 
@@ -575,6 +611,10 @@ class FusedStep:
     arithmetic of the serial step, so both give the same populations; on the CPU the launches run
     in order (bulk first)."""
 
+    split_axes = False
+    """K2's CUDA form with the axis stencils split over lanes (:func:`finish_kernel`); an experiment,
+    set before the first step (the plans are recorded then); used only with the 4-point kernel."""
+
     def __init__(self, solver, max_extent: float, overlap: bool = False):
         s = solver
         self.overlap = bool(overlap)
@@ -703,7 +743,8 @@ class FusedStep:
             device=d, record_cmd=True, block_dim=BLOCK)]
         ncol = self.box[1] * self.box[2] if interior else 0
         coop = wp.get_device(d).is_cuda
-        k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior, coop, self.overlap)
+        k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior, coop, self.overlap,
+                           bool(self.split_axes and coop and KERNEL_WIDTHS[s.kernel] == 4))
         width = KERNEL_WIDTHS[s.kernel]
         vert_threads = block_dim_round(width * p.n_vertices, d)
         col_threads = ncol * (BLOCK if coop else 1)
