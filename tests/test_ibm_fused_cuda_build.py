@@ -31,6 +31,22 @@ def _overload_like(src, dst):
         wp.overload(dst, {a.label: a.type for a in ov.adj.args})
 
 
+def _build_sm90(kernel, block_dim: int, tmp_path) -> None:
+    """Build ``kernel``'s module for sm_90 with ``block_dim`` threads per block (tile shapes are
+    fixed at build time) and assert that the binaries were written; the module's options are restored."""
+    opts = kernel.module.options
+    had, old = "block_dim" in opts, opts.get("block_dim")
+    opts["block_dim"] = block_dim
+    try:
+        paths = wp.compile_aot_module(kernel.module, arch=90, module_dir=str(tmp_path / kernel.key))
+    finally:
+        if had:
+            opts["block_dim"] = old
+        else:
+            del opts["block_dim"]
+    assert paths and all(p.exists() and p.stat().st_size > 0 for p in paths), kernel.key
+
+
 def _cpu_and_cuda_forms(case):
     """(CPU form, CUDA form) of K1, K2, K4 of one scene of tests/test_ibm_fused.py, after two CPU
     steps (which create the CPU forms' concrete overloads)."""
@@ -57,17 +73,7 @@ def test_cuda_forms_of_the_fused_kernels_build(case, tmp_path):
         if cuda_form is not cpu_form:
             _overload_like(cpu_form, cuda_form)
         assert cuda_form.overloads, cuda_form.key
-        opts = cuda_form.module.options
-        had, old = "block_dim" in opts, opts.get("block_dim")
-        opts["block_dim"] = fused.BLOCK  # tile shapes are fixed at build time
-        try:
-            paths = wp.compile_aot_module(cuda_form.module, arch=90, module_dir=str(tmp_path / cuda_form.key))
-        finally:
-            if had:
-                opts["block_dim"] = old
-            else:
-                del opts["block_dim"]
-        assert paths and all(p.exists() and p.stat().st_size > 0 for p in paths), cuda_form.key
+        _build_sm90(cuda_form, fused.BLOCK, tmp_path)
 
 
 @pytest.mark.skipif(90 not in _nvrtc_archs(), reason="this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
@@ -100,14 +106,4 @@ def test_cuda_forms_of_the_overlapped_step_build(case, tmp_path):
     assert set(IBM_PARTS) >= {"region", "bulk"} and _stream_collide_kernel.cache_info().currsize > 0
     for kernel in [cuda_k2] + extra + fluid_kernels:
         assert kernel.overloads or not kernel.is_generic, kernel.key  # the launches hold concrete overloads
-        opts = kernel.module.options
-        had, old = "block_dim" in opts, opts.get("block_dim")
-        opts["block_dim"] = fused.BLOCK if kernel in [cuda_k2] + extra else fs.block_dim
-        try:
-            paths = wp.compile_aot_module(kernel.module, arch=90, module_dir=str(tmp_path / kernel.key))
-        finally:
-            if had:
-                opts["block_dim"] = old
-            else:
-                del opts["block_dim"]
-        assert paths and all(p.exists() and p.stat().st_size > 0 for p in paths), kernel.key
+        _build_sm90(kernel, fused.BLOCK if kernel in [cuda_k2] + extra else fs.block_dim, tmp_path)
