@@ -16,8 +16,9 @@
                   enclosed nodes and the uniform counter force), zeroed there after reading, and
                   u is written inside the box only
     K4  move      one thread per vertex (on CUDA one per x plane of its stencil): interpolation
-                  of u^{n+1} at X^n with K2's stencil (the same positions), Euler or AB2 advection (U^{n-1} = the input state's
-                  velocities), the integer bounding box of X^{n+1} for the next step
+                  of u^{n+1} at X^n with K2's stencil (the same positions), Euler or AB2
+                  advection (U^{n-1} = the input state's velocities), the integer bounding box of
+                  X^{n+1} for the next step
 
 The CUDA forms (block reductions, the column scan, the split K4) cannot run on the CPU, where a
 thread block is one thread; there each kernel is the serial form, whose arithmetic order is the
@@ -751,8 +752,8 @@ class FusedStep:
         launches.append(wp.launch(k2, dim=max(1, vert_threads + col_threads), inputs=[
             s_in.positions, self.acc, s._forces, self.gvol, self.garea, self.sums, *self._vol_args,
             *self._area_args, self._f_each, bb_in, self.boxinfo, self.marker_lo, self.box_force,
-            self.st_base, self.st_w, self.toggles, self.flags, self.count, self.overflow, origin, n, box, g.x_bounded, p.n_vertices,
-            vert_threads], device=d, record_cmd=True, block_dim=BLOCK))
+            self.st_base, self.st_w, self.toggles, self.flags, self.count, self.overflow, origin, n, box,
+            g.x_bounded, p.n_vertices, vert_threads], device=d, record_cmd=True, block_dim=BLOCK))
         from ..fluid import record_ibm_stream_collide
 
         def k3(part):
