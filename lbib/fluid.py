@@ -541,10 +541,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             if ri >= 0 and ri < wp.min(box[0] + 2, nx) and rj < wp.min(box[1] + 2, ny) \
                     and rk < wp.min(box[2] + 2, nz):
                 in_region = 1
-            if in_region == 0:
-                for q in range(wp.static(19)):
-                    wp.static(store)(f_out, q, c, post[q])
-        else:
+        if in_region == 0:  # always, but in the bulk launch
             for q in range(wp.static(19)):
                 wp.static(store)(f_out, q, c, post[q])
         if wp.static(write_macro):
