@@ -47,15 +47,21 @@ def _build_sm90(kernel, block_dim: int, tmp_path) -> None:
     assert paths and all(p.exists() and p.stat().st_size > 0 for p in paths), kernel.key
 
 
-def _cpu_and_cuda_forms(case):
-    """(CPU form, CUDA form) of K1, K2, K4 of one scene of tests/test_ibm_fused.py, after two CPU
-    steps (which create the CPU forms' concrete overloads)."""
+def _stepped_solver(case, overlap=False):
+    """The IBMSolver of one scene of tests/test_ibm_fused.py after two CPU steps (which create the
+    CPU forms' concrete overloads and record the launches)."""
     model, cap, kw, x0, u0, _ = _scene("cpu", case)
     fs = FluidSolver(model)
-    s = IBMSolver(fs, cap, fused=True, **kw)
+    s = IBMSolver(fs, cap, fused=True, overlap=overlap, **kw)
     a, b = s.state_pair(x0)
     fs.init_equilibrium(a.fluid, u=u0)
     s.run(a, b, 2)
+    return s
+
+
+def _cpu_and_cuda_forms(case):
+    """(CPU form, CUDA form) of K1, K2, K4 of one scene of tests/test_ibm_fused.py."""
+    s = _stepped_solver(case)
     st = s._fused
     neo, dih, vol, area = st.flags_terms
     interior = s.marker is not None
@@ -83,12 +89,7 @@ def test_cuda_forms_of_the_overlapped_step_build(case, tmp_path):
     bulk and region launches) build for sm_90."""
     from lbib.fluid import IBM_PARTS, _stream_collide_kernel
 
-    model, cap, kw, x0, u0, _ = _scene("cpu", case)
-    fs = FluidSolver(model)
-    s = IBMSolver(fs, cap, fused=True, overlap=True, **kw)
-    a, b = s.state_pair(x0)
-    fs.init_equilibrium(a.fluid, u=u0)
-    s.run(a, b, 2)
+    s = _stepped_solver(case, overlap=True)
     st = s._fused
     neo, dih, vol, area = st.flags_terms
     interior = s.marker is not None
@@ -106,4 +107,4 @@ def test_cuda_forms_of_the_overlapped_step_build(case, tmp_path):
     assert set(IBM_PARTS) >= {"region", "bulk"} and _stream_collide_kernel.cache_info().currsize > 0
     for kernel in [cuda_k2] + extra + fluid_kernels:
         assert kernel.overloads or not kernel.is_generic, kernel.key  # the launches hold concrete overloads
-        _build_sm90(kernel, fused.BLOCK if kernel in [cuda_k2] + extra else fs.block_dim, tmp_path)
+        _build_sm90(kernel, fused.BLOCK if kernel in [cuda_k2] + extra else s.fluid.block_dim, tmp_path)
