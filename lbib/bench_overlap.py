@@ -5,7 +5,9 @@ stream. Its cost over the fluid step, ~21.6 us on an H100 (docs/performance.md),
 particle kernels: each one is a launch plus a chain of dependent memory round trips, with too few
 threads to hide them. They would cost nothing if they ran while the fluid kernel streams the
 lattice. Run 5 tried a side stream and found no overlap. The fluid launch's ~4,700 blocks are queued
-ahead of the small kernels' blocks, and a CUDA graph does not honour stream priorities in Warp.
+ahead of the small kernels' blocks, and Warp instantiates its CUDA graphs without node priorities
+(the ``high`` variants below use :mod:`lbib.graph_priority`, which fixes that; the overlapped step
+of :class:`lbib.coupled.IBMSolver` was built on what they showed).
 
 This probe measures one way around that, before the coupled step is rebuilt for it. The fluid launch
 is cut into ``k`` consecutive launches, so that the block queue empties ``k - 1`` times in a step and
@@ -40,9 +42,11 @@ repeated replays their results mean nothing; only their times count. Figures of 
   time of that launch, approximated by the fluid step of a (B + 2)^3 lattice (nx rounded up to
   even), where B is the fused step's box edge.
 
-Measured (run 9, docs/performance.md): the side stream does run beside the whole fluid launch, 4-6
-of the particle kernels' 18 us are hidden, but each cut of the launch costs about what it hides; the
-best projected step is 1.26x (H100) and 1.30x (H200) of the fluid step.
+Measured (docs/performance.md). Run 9: the side stream does run beside the whole fluid launch, 4-6
+of the particle kernels' 18 us are hidden, but each cut of the launch costs about what it hides.
+Runs 10-11: with the chain's nodes at high priority, 4.4 us (H100) / 4.8 us (H200) stay exposed
+beside K3, and beside a fluid step twice as long 1.5 us (H100): the chain under load is the longer
+path.
 
 On the CPU every variant runs its launches in order (no streams): the table then documents that the
 tool runs, not an overlap. It is written to ``docs/bench/overlap_<device>.md`` (``--out``).
@@ -62,9 +66,6 @@ from .fluid import FluidModel, FluidSolver
 from .flows import poiseuille_body_force
 from .graph_priority import prioritise
 
-PRIORITY_MAX_GRID = 2048
-"""Kernel nodes of at most this many blocks (the particle kernels; the fluid launch has ~4,700) get
-the high priority in the ``priority`` variants."""
 CHUNKS = (1, 2, 3, 4)
 """Numbers of consecutive launches the fluid step is cut into by default."""
 
@@ -118,7 +119,9 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
 
     Returns:
         dict with device (name), cuda (bool), shape, n_vertices, reps, serial_us (per step), k3_us (K3
-        alone, per step), k3_overlap_us (K3 beside the chain), box_us
+        alone, per step), k3_overlap_us (K3 beside the chain), k3_overlap_hi_us and overlap_hi_us (K3
+        and the fluid, k = 1, beside the chain at high priority), fluid2_us and overlap2_hi_us (a
+        fluid step twice as long in z, alone and beside the chain at high priority), box_us
         and box_shape (the stand-in box launch and its lattice), fluid_us and overlap_us (dicts
         k -> us per step), rows (:func:`overlap_summary`).
     """
@@ -151,7 +154,8 @@ def run_overlap_probe(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int =
                 work()
             graph = cap.graph
             if priority:
-                prioritise(graph, dev, max_grid=PRIORITY_MAX_GRID)
+                # the rule of the overlapped step: nodes smaller than the fluid launch get the priority
+                prioritise(graph, dev, max_grid=s._fused.bulk_blocks() - 1)
             sec = _median_seconds(dev, lambda: wp.capture_launch(graph), calls, repeats)
         else:
             sec = _median_seconds(dev, work, calls, repeats)
