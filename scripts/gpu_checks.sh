@@ -41,7 +41,7 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
     watchdog) timeout "$(cap 70)" python3 -m lbib.bench_watchdog --device cuda:0 --sizes 128 192 \
                 --out "$OUT/watchdog_cuda.md" > "$OUT/watchdog.log" 2>&1; echo "rc=$?"
               tail -12 "$OUT/watchdog_cuda.md" 2>/dev/null ;;
-    profile)  timeout "$(cap 90)" python3 -m lbib.bench --device cuda:0 --sizes --precisions float32 \
+    profile)  timeout "$(cap 160)" python3 -m lbib.bench --device cuda:0 --sizes --precisions float32 \
                 --coupled --profile --out "$OUT/coupled_profile.md" > "$OUT/profile.log" 2>&1; echo "rc=$?"
               grep "|" "$OUT/coupled_profile.md" 2>/dev/null | tail -30 ;;
     campaign) c=${GPU_CAMPAIGN:-comparison_quick}

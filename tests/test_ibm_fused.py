@@ -58,12 +58,14 @@ def _scene(device, case):
     return model, cap, kw, x0, u0, steps
 
 
-def _run(device, case, fused, mode, sweep="alternate", overlap=False, split_axes=False):
+def _run(device, case, fused, mode, sweep="alternate", overlap=False, split_axes=False, region_block=None):
     model, cap, kw, x0, u0, steps = _scene(device, case)
     fs = FluidSolver(model, sweep=sweep)
     s = IBMSolver(fs, cap, fused=fused, overlap=overlap, **kw)
     if split_axes:
         s._fused.split_axes = True  # before the first step records the launches
+    if region_block is not None:
+        s._fused.region_block = region_block
     a, b = s.state_pair(x0)
     fs.init_equilibrium(a.fluid, u=u0)
     if mode == "run":
@@ -77,6 +79,8 @@ def _run(device, case, fused, mode, sweep="alternate", overlap=False, split_axes
     snap = s.snapshot(out)
     snap["kernels"] = [launch.kernel.key for entry in s._plans.values() for launch in entry[0]
                        if hasattr(launch, "kernel")]
+    snap["region_blocks"] = sorted({launch.block_dim for entry in s._plans.values() for launch in entry[0]
+                                    if getattr(getattr(launch, "kernel", None), "key", "").endswith("_region")})
     snap["f"] = out.fluid.f.numpy().astype(np.float64)
     snap["field"] = out.fluid.force.numpy().astype(np.float64)
     if s.marker is not None:
@@ -146,6 +150,33 @@ def test_split_axes_experiment_equals_serial_fused_step(device, case):
         err = np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
         assert np.all(np.isfinite(a)) and err <= (2e-5 if f32 else 1e-11), (key, err)
     assert any("_split_axes" in k for k in new["kernels"])  # the experiment's K2 ran
+
+
+@pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2", "onewall_interior_f64"])
+@pytest.mark.parametrize("block", [32, 64])
+def test_region_block_does_not_change_the_overlapped_step(device, case, block):
+    """The overlapped step with small blocks for its region launch (:attr:`FusedStep.region_block`)
+    against the serial fused step: each node's update is the same arithmetic whatever the block, so
+    bit for bit on the CPU and to the atomics' round-off on a GPU; the region launch ran with them."""
+    ser = _run(device, case, True, "run")
+    new = _run(device, case, True, "run", overlap=True, region_block=block)
+    assert new["region_blocks"] == [block if device != "cpu" else 1]  # a CPU block is one thread
+    f32 = ser["f"].dtype == np.float32 or case in ("walls_surface", "periodic_interior_ab2")
+    limit = 0.0 if device == "cpu" else (2e-5 if f32 else 1e-11)
+    for key in ("positions", "velocities", "forces", "f", "field"):
+        a, b = new[key], ser[key]
+        err = np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
+        assert np.all(np.isfinite(a)) and err <= limit, (key, err)
+
+
+@pytest.mark.parametrize("bad", [0, 48, 2048, True, 64.0])
+def test_region_block_rejects_a_bad_value(bad):
+    model, cap, kw, x0, u0, steps = _scene("cpu", "walls_surface")
+    s = IBMSolver(FluidSolver(model), cap, fused=True, overlap=True, **kw)
+    s._fused.region_block = bad
+    a, b = s.state_pair(x0)
+    with pytest.raises(ValueError, match=r"region_block=" + repr(bad).replace(".", r"\.")):
+        s.run(a, b, 2)
 
 
 @pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2"])

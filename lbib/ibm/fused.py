@@ -616,6 +616,13 @@ class FusedStep:
     """K2's CUDA form with the axis stencils split over lanes (:func:`finish_kernel`); an experiment,
     set before the first step (the plans are recorded then); used only with the 4-point kernel."""
 
+    region_block = None
+    """Threads per CUDA block of the overlapped step's region launch (None: the fluid's ``block_dim``);
+    set before the first step. Beside the bulk launch an SM holds the bulk's resident blocks and only a
+    few thousand free registers: a smaller region block fits into them at once instead of waiting for a
+    bulk block to retire (an experiment measured by ``lbib bench --coupled``; the populations do not
+    depend on it)."""
+
     def __init__(self, solver, max_extent: float, overlap: bool = False):
         s = solver
         self.overlap = bool(overlap)
@@ -756,12 +763,22 @@ class FusedStep:
             g.x_bounded, p.n_vertices, vert_threads], device=d, record_cmd=True, block_dim=BLOCK))
         from ..fluid import record_ibm_stream_collide
 
+        region_block = s.fluid.block_dim
+        if self.region_block is not None:
+            rb = self.region_block
+            if isinstance(rb, bool) or not isinstance(rb, int) or not 32 <= rb <= 1024 or rb % 32:
+                raise ValueError(f"FusedStep.region_block must be None or a multiple of 32 in [32, 1024] "
+                                 f"(threads per block of the region launch), got region_block={rb!r}")
+            region_block = rb
+
         def k3(part):
             return record_ibm_stream_collide(
                 model, s_in.fluid, s_out.fluid, self.box_force, self.u_box, self.boxinfo, self.box,
                 counter=self._counter, interior=None if not interior else tuple(s.interior_force),
                 flags=self.flags if interior else None, count=self.count if interior else None,
-                block_dim=s.fluid.block_dim, min_blocks=getattr(s.fluid, "min_blocks", None),
+                block_dim=region_block if part == "region" else s.fluid.block_dim,
+                min_blocks=None if part == "region" and self.region_block is not None
+                else getattr(s.fluid, "min_blocks", None),
                 lean=getattr(s.fluid, "lean", True), max_blocks=getattr(s.fluid, "max_blocks", None),
                 sweep=getattr(s.fluid, "sweep", "forward"), part=part, bbox=bb_in if part != "all" else None)
 
