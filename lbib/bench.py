@@ -285,13 +285,12 @@ def format_table(rows: list[dict]) -> str:
 # ------------------------------------------------------------------------------------------------
 def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int = 642, fused: bool = True,
                      use_graph: bool = True, sweep: str = "alternate", overlap: bool = False,
-                     split_axes: bool = False, region_block: int | None = None):
+                     region_block: int | None = None):
     """The LBM comparison scene of scenes/fig7_lbm_capsule_{surface,interior}_force.toml, built
     from lbib and bead_model alone: BGK, tau = 1, float32, walls at x = +-60, Poiseuille body force
     for u0 = 0.01, the capsule (G = kappa = 0.001, k_v = 0.01; float64) at (30, 50, 50) with
     F_g = -1e-4 e_y on its surface or its enclosed nodes, 4-point kernel; ``sweep``: the fluid
     solver's node order (:data:`lbib.fluid.SWEEPS`); ``overlap``: :class:`lbib.coupled.IBMSolver`'s;
-    ``split_axes``: K2's experimental CUDA form (:attr:`lbib.ibm.fused.FusedStep.split_axes`);
     ``region_block``: threads per block of the overlapped step's region launch
     (:attr:`lbib.ibm.fused.FusedStep.region_block`; None: the fluid's).
 
@@ -316,7 +315,6 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     s = IBMSolver(fs, cap, delta="peskin", interior_force=(0.0, Fg, 0.0) if mode == "interior" else None,
                   fused=fused, use_graph=use_graph, overlap=overlap)
     if s._fused is not None:
-        s._fused.split_axes = bool(split_axes)
         s._fused.region_block = region_block
     centre = np.array([0.25 * nx, 0.5 * ny, 0.5 * nz])
     a, b = s.state_pair(cap.reference_positions + centre)
@@ -331,23 +329,20 @@ EXPERIMENT_REGION_BLOCK = 64
 """Threads per block of the region launch in the bench's region-block rows (the fluid's is 256)."""
 
 
-def _variants(dev, fused_options, overlap_options) -> list[tuple[bool, bool, bool, int | None]]:
-    """(fused, overlap, split_axes, region_block) of the coupled rows: the fused step serial and
-    overlapped, the reference; on CUDA also the overlapped step with K2's split-axes experiment, with
-    region blocks of :data:`EXPERIMENT_REGION_BLOCK` threads, and with both."""
-    out = [(f, o, False, None) for f in fused_options for o in (overlap_options if f else (False,))]
+def _variants(dev, fused_options, overlap_options) -> list[tuple[bool, bool, int | None]]:
+    """(fused, overlap, region_block) of the coupled rows: the fused step serial and overlapped, the
+    reference; on CUDA also the overlapped step with region blocks of :data:`EXPERIMENT_REGION_BLOCK`
+    threads."""
+    out = [(f, o, None) for f in fused_options for o in (overlap_options if f else (False,))]
     if wp.get_device(dev).is_cuda and True in fused_options and True in overlap_options:
-        i = out.index((True, True, False, None)) + 1
-        rb = EXPERIMENT_REGION_BLOCK
-        out[i:i] = [(True, True, True, None), (True, True, False, rb), (True, True, True, rb)]
+        out.insert(out.index((True, True, None)) + 1, (True, True, EXPERIMENT_REGION_BLOCK))
     return out
 
 
-def _variant_label(fused: bool, overlap: bool, split: bool, region_block: int | None = None) -> str:
+def _variant_label(fused: bool, overlap: bool, region_block: int | None = None) -> str:
     if not fused:
         return "reference"
-    return ("fused" + (", overlapped" if overlap else "") + (", K2 split axes" if split else "")
-            + (f", region blocks of {region_block}" if region_block else ""))
+    return "fused" + (", overlapped" if overlap else "") + (f", region blocks of {region_block}" if region_block else "")
 
 
 def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int = 642,
@@ -374,9 +369,9 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
     fluid_us = rows[0]["us_per_step"]
     variants = _variants(dev, fused_options, overlap_options)
     for mode in modes:
-        for fused, overlap, split, rb in variants:
+        for fused, overlap, rb in variants:
             s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, sweep=sweep, overlap=overlap,
-                                       split_axes=split, region_block=rb)
+                                       region_block=rb)
             state = {"cur": a, "nxt": b}
             n_run = [2]
 
@@ -393,7 +388,7 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
             sec = _median_seconds(dev, work, 1, repeats)
             s.check(state["cur"])
             us = sec / n_run[0] * 1e6
-            label = _variant_label(fused, overlap, split, rb)
+            label = _variant_label(fused, overlap, rb)
             rows.append(dict(device=name, case=f"coupled, {mode} force, {label}",
                              label=_shape_label(shape), steps=n_run[0], us_per_step=us,
                              mlups=s.geometry.ncell / us, ratio=us / fluid_us))
@@ -414,9 +409,9 @@ def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fuse
     rows = []
     variants = _variants(dev, fused_options, overlap_options)
     for mode in modes:
-        for fused, overlap, split, rb in variants:
+        for fused, overlap, rb in variants:
             s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, use_graph=False, sweep=sweep,
-                                       overlap=overlap, split_axes=split, region_block=rb)
+                                       overlap=overlap, region_block=rb)
             s.run(a, b, 2)  # record the launches of a -> b
             plan = s._plans[next(iter(s._plans))]
             if fused:
@@ -436,7 +431,7 @@ def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fuse
                     sec = _median_seconds(dev, lambda: wp.capture_launch(graph), 1, repeats)
                 else:
                     sec = _median_seconds(dev, launch.launch, calls, repeats)
-                label = _variant_label(fused, overlap, split, rb)
+                label = _variant_label(fused, overlap, rb)
                 rows.append(dict(device=name, case=f"{mode}, {label}", index=idx,
                                  kernel=launch.kernel.key, us=sec / calls * 1e6))
             del s, a, b, plan, launches

@@ -58,14 +58,12 @@ def _scene(device, case):
     return model, cap, kw, x0, u0, steps
 
 
-def _run(device, case, fused, mode, sweep="alternate", overlap=False, split_axes=False, region_block=None):
+def _run(device, case, fused, mode, sweep="alternate", overlap=False, region_block=None):
     model, cap, kw, x0, u0, steps = _scene(device, case)
     fs = FluidSolver(model, sweep=sweep)
     s = IBMSolver(fs, cap, fused=fused, overlap=overlap, **kw)
-    if split_axes:
-        s._fused.split_axes = True  # before the first step records the launches
     if region_block is not None:
-        s._fused.region_block = region_block
+        s._fused.region_block = region_block  # before the first step records the launches
     a, b = s.state_pair(x0)
     fs.init_equilibrium(a.fluid, u=u0)
     if mode == "run":
@@ -133,23 +131,6 @@ def test_overlapped_equals_serial_fused_step(device, case, mode):
     assert max(errs.values()) <= limit, errs
     if "inside" in ser:
         np.testing.assert_array_equal(ovl["inside"], ser["inside"])
-
-
-@pytest.mark.parametrize("case", ["walls_surface", "ring_fallback"])  # the 4-point kernel's scenes
-def test_split_axes_experiment_equals_serial_fused_step(device, case):
-    """K2's split-axes CUDA form (the three axis stencils on three lanes, shared through tiles)
-    inside the overlapped step, against the serial fused step, to the atomics' round-off. It exists
-    on CUDA only (the CPU has one-thread blocks)."""
-    if device == "cpu":
-        pytest.skip("split_axes is a CUDA form")
-    ser = _run(device, case, True, "run")
-    new = _run(device, case, True, "run", overlap=True, split_axes=True)
-    f32 = ser["f"].dtype == np.float32 or case == "walls_surface"
-    for key in ("positions", "velocities", "forces", "f", "field"):
-        a, b = new[key], ser[key]
-        err = np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
-        assert np.all(np.isfinite(a)) and err <= (2e-5 if f32 else 1e-11), (key, err)
-    assert any("_split_axes" in k for k in new["kernels"])  # the experiment's K2 ran
 
 
 @pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2", "onewall_interior_f64"])

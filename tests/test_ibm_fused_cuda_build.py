@@ -65,7 +65,7 @@ def _cpu_and_cuda_forms(case):
     st = s._fused
     neo, dih, vol, area = st.flags_terms
     interior = s.marker is not None
-    k1 = fused.prep_kernel(neo, dih, vol, area, interior)
+    k1 = fused.prep_kernel(neo, dih, vol, area, interior, s.kernel)
     return [(k1, k1),
             (fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, False),
              fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, True)),
@@ -96,15 +96,10 @@ def test_cuda_forms_of_the_overlapped_step_build(case, tmp_path):
     cpu_k2 = fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, False, True)
     cuda_k2 = fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, True, True)
     _overload_like(cpu_k2, cuda_k2)
-    extra = []
-    if fused.KERNEL_WIDTHS[s.kernel] == 4:  # the split_axes experiment exists for the 4-point kernel
-        split_k2 = fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, True, True, True)
-        _overload_like(cpu_k2, split_k2)
-        extra.append(split_k2)
     plan = next(iter(s._plans.values()))[0]
     fluid_kernels = [plan[2].kernel, plan[-1].kernel]
     assert [k.key.rsplit("_", 1)[-1] for k in fluid_kernels] == ["region", "bulk"]
     assert set(IBM_PARTS) >= {"region", "bulk"} and _stream_collide_kernel.cache_info().currsize > 0
-    for kernel in [cuda_k2] + extra + fluid_kernels:
+    for kernel in [cuda_k2] + fluid_kernels:
         assert kernel.overloads or not kernel.is_generic, kernel.key  # the launches hold concrete overloads
-        _build_sm90(kernel, fused.BLOCK if kernel in [cuda_k2] + extra else s.fluid.block_dim, tmp_path)
+        _build_sm90(kernel, fused.BLOCK if kernel is cuda_k2 else s.fluid.block_dim, tmp_path)

@@ -5,18 +5,19 @@
     K1  prep      one thread per triangle and per hinge: the membrane terms with per-element
                   atomics (neo-Hookean, dihedral bending), the volume/area sums (one atomic per
                   thread block) and their per-vertex gradients (atomics), the ray crossings of
-                  the interior marking; thread 0 resets the step's counters
-    K2  finish    ``width`` threads per vertex: the global-constraint forces (the gradient of K1
-                  times the now known prefactor) and the external force, the vertex force, spread
-                  into the box-local force field, each vertex's stencil (base nodes and weights)
-                  kept for K4; one thread (on CUDA one block with a scan) per node column of the
-                  box: inside flags and their count
+                  the interior marking; one thread per vertex and axis: the axis stencil (base
+                  node and weights) at X^n, kept for K2 and K4; thread 0 resets the step's counters
+    K2  finish    ``width^2`` threads per vertex, one per x-y column of its stencil: the
+                  global-constraint forces (the gradient of K1 times the now known prefactor) and
+                  the external force, the vertex force, spread into the box-local force field;
+                  one thread (on CUDA one block with a scan) per node column of the box: inside
+                  flags and their count
     K3  fluid     the stream-collide kernel in its IBM mode (:func:`lbib.fluid.record_ibm_stream_collide`):
                   the per-node force is read inside the box only (plus F_g / n_inside on the
                   enclosed nodes and the uniform counter force), zeroed there after reading, and
                   u is written inside the box only
     K4  move      one thread per vertex (on CUDA one per x plane of its stencil): interpolation
-                  of u^{n+1} at X^n with K2's stencil (the same positions), Euler or AB2
+                  of u^{n+1} at X^n with K1's stencil (the same positions), Euler or AB2
                   advection (U^{n-1} = the input state's velocities), the integer bounding box of
                   X^{n+1} for the next step
 
@@ -198,8 +199,11 @@ def _fill_kernel(value: Any, out: wp.array(dtype=Any)):
 # K1: per triangle / per hinge
 # ------------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
-def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
-    """K1 for one set of terms (the kernel's name lists them, see tests/test_effects_launches.py)."""
+def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid: int = 2):
+    """K1 for one set of terms (the kernel's name lists them, see tests/test_effects_launches.py) and
+    the delta kernel ``kid``. Threads ``[0, n_tri)``: triangles; then ``n_hinge`` hinges; then
+    ``3 n_vert`` axis stencils, one per vertex and axis (base node and weights at X^n, read by K2
+    and K4: off K2's dependent chain, in parallel with the element terms)."""
 
     def prep(
         positions: wp.array(dtype=wp.vec3d),
@@ -219,12 +223,15 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
         count: wp.array(dtype=wp.int32),
         overflow: wp.array(dtype=wp.int32),
         toggles: wp.array(dtype=wp.int32),
+        st_base: wp.array(dtype=wp.int32),  # out: (3 N,) first stencil node per vertex and axis
+        st_w: wp.array(dtype=wp.vec4d),  # out: (3 N,) its weights
         origin: wp.vec3d,
         n: wp.vec3i,
         box: wp.vec3i,
         x_bounded: int,
         n_tri: int,
         n_hinge: int,
+        n_vert: int,
     ):
         t = wp.tid()
         lane = t % wp.block_dim()
@@ -285,6 +292,18 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
                 wp.atomic_add(acc, hv[1], fj)
                 wp.atomic_add(acc, hv[2], fk)
                 wp.atomic_add(acc, hv[3], fl)
+        sa = t - n_tri - n_hinge
+        if sa >= 0 and sa < 3 * n_vert:
+            # lbib.ibm.spread.spread_forces_kernel's stencil of vertex sa // 3 along axis sa % 3
+            v = sa // 3
+            ax = sa - 3 * v
+            bnd = int(0)
+            if ax == 0:
+                bnd = x_bounded
+            pos = positions[v] - origin
+            b_a, w_a = axis_stencil(wp.static(kid), pos[ax], n[ax], bnd)
+            st_base[sa] = b_a
+            st_w[sa] = w_a
         # V and A: one atomic per block instead of one per triangle on the same two addresses
         if wp.static(vol):
             block_sum_add(sums, 0, dv, lane)
@@ -301,22 +320,20 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool):
 # ------------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
 def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, coop: bool = False,
-                  motion: bool = False, split_axes: bool = False):
-    """K2 for the delta kernel ``kid`` and one set of terms: ``width`` threads per vertex (one per
-    x plane of its stencil; each evaluates the vertex force, the first one stores it) in the first
+                  motion: bool = False):
+    """K2 for the delta kernel ``kid`` and one set of terms: ``width^2`` threads per vertex (one per
+    x-y column ``(ia, ib)`` of its stencil, with K1's stencil; each evaluates the vertex force, the
+    first one stores it, and spreads it onto the column's ``width`` nodes) in the first
     ``vert_threads`` threads, then the node columns of the box: one thread per column (``coop``
     False, the CPU form) or one block of :data:`BLOCK` threads per column (``coop`` True, CUDA: each
     thread takes a contiguous run of the column, an exclusive block scan of the runs' crossing counts
     gives each its starting parity; a serial walk of a 120-node column is a chain of dependent loads).
+    Thread ``t`` of a vertex adds in the order (vertex, ia, ib, ic): on the CPU, where the threads run
+    in order, that is the reference's (:func:`lbib.ibm.spread.spread_forces_kernel`).
     ``motion`` (the overlapped step): thread 0 also checks that the box moved at most one node along
-    every axis the fluid's region does not cover, else raises ``overflow`` = :data:`OVERFLOW_MOTION`.
-    ``split_axes`` (CUDA, ``coop``, 4-point kernel only; an experiment, off by default): the three
-    float64 axis stencils of a vertex are evaluated by three of its four lanes, one each, and shared
-    through block tiles, instead of all three by every lane (the same values; a shorter dependent
-    chain per thread, for the overlapped step, whose side chain is its longer path)."""
+    every axis the fluid's region does not cover, else raises ``overflow`` = :data:`OVERFLOW_MOTION`."""
     width = KERNEL_WIDTHS[kid]
-    if split_axes and not (coop and width == 4):
-        raise ValueError(f"internal: split_axes needs the CUDA form and the 4-point kernel (width {width})")
+    lanes = width * width
 
     def finish(
         positions: wp.array(dtype=wp.vec3d),
@@ -334,8 +351,8 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
         boxinfo: wp.array(dtype=wp.vec4i),
         marker_lo: wp.array(dtype=wp.int32),
         box_force: wp.array(dtype=Any),
-        st_base: wp.array(dtype=wp.vec3i),  # out: the vertex's stencil (K4 interpolates at the same X^n)
-        st_w: wp.array(dtype=wp.vec4d),  # out: (3 N,) its weights, x y z
+        st_base: wp.array(dtype=wp.int32),  # K1's stencil of X^n: (3 N,) first node per vertex and axis
+        st_w: wp.array(dtype=wp.vec4d),  # (3 N,) its weights, x y z
         toggles: wp.array(dtype=wp.int32),
         flags: wp.array(dtype=wp.int32),
         count: wp.array(dtype=wp.int32),
@@ -375,38 +392,11 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                 marker_lo[0] = lo0
                 marker_lo[1] = lo1
                 marker_lo[2] = lo2
-        bx = int(0)
-        by = int(0)
-        bz = int(0)
-        wx = wp.vec4d()
-        wy = wp.vec4d()
-        wz = wp.vec4d()
-        if wp.static(split_axes):
-            # vert_threads is a whole number of blocks: every lane of these blocks reaches the tiles
-            if t < vert_threads:
-                vv = wp.min(t // 4, n_vert - 1)
-                lane = t - (t // wp.static(BLOCK)) * wp.static(BLOCK)
-                axc = wp.min(t - (t // 4) * 4, 2)  # lane 3 of a vertex repeats axis z, unused
-                sp = positions[vv] - origin
-                bnd = int(0)
-                if axc == 0:
-                    bnd = x_bounded
-                b_a, w_a = axis_stencil(wp.static(kid), sp[axc], n[axc], bnd)
-                tb = wp.tile(b_a)
-                tw = wp.tile(w_a)  # shape (4, BLOCK): weight, lane
-                first = lane - (t - (t // 4) * 4)
-                bx = wp.tile_extract(tb, first)
-                by = wp.tile_extract(tb, first + 1)
-                bz = wp.tile_extract(tb, first + 2)
-                wx = wp.vec4d(wp.tile_extract(tw, 0, first), wp.tile_extract(tw, 1, first),
-                              wp.tile_extract(tw, 2, first), wp.tile_extract(tw, 3, first))
-                wy = wp.vec4d(wp.tile_extract(tw, 0, first + 1), wp.tile_extract(tw, 1, first + 1),
-                              wp.tile_extract(tw, 2, first + 1), wp.tile_extract(tw, 3, first + 1))
-                wz = wp.vec4d(wp.tile_extract(tw, 0, first + 2), wp.tile_extract(tw, 1, first + 2),
-                              wp.tile_extract(tw, 2, first + 2), wp.tile_extract(tw, 3, first + 2))
-        if t < n_vert * width:
-            v = t // width
-            ia = t - v * width
+        if t < n_vert * wp.static(lanes):
+            v = t // wp.static(lanes)
+            r = t - v * wp.static(lanes)
+            ia = r // wp.static(width)
+            ib = r - ia * wp.static(width)
             fv = acc[v]
             if wp.static(vol):
                 # bead_model.particles.conservation._constraint_force_kernel (volume, then area)
@@ -415,31 +405,23 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                 fv = fv + garea[v] * constraint_scale(ka_over_a0, sums[1], a0, type(ka_over_a0)(2.0))
             if wp.static(ext):
                 fv = fv + f_each
-            if ia == 0:
+            if r == 0:
                 forces[v] = fv
-            # lbib.ibm.spread.spread_forces_kernel into the box, x plane ia of the stencil
-            if wp.static(not split_axes):
-                pos = positions[v] - origin
-                bx, wx = axis_stencil(wp.static(kid), pos[0], n[0], x_bounded)
-                by, wy = axis_stencil(wp.static(kid), pos[1], n[1], 0)
-                bz, wz = axis_stencil(wp.static(kid), pos[2], n[2], 0)
-            if ia == 0:
-                st_base[v] = wp.vec3i(bx, by, bz)
-                st_w[3 * v] = wx
-                st_w[3 * v + 1] = wy
-                st_w[3 * v + 2] = wz
+            # lbib.ibm.spread.spread_forces_kernel into the box, column (ia, ib) of the stencil
             fd = wp.vec3d(fv)
-            wa = pick4(wx, ia)
-            li = local_index(bx + ia, lo0, n[0], x_bounded)
-            if wa > wp.float64(0.0) and li >= 0 and li < box[0]:
-                for ib in range(wp.static(width)):
-                    lj = local_index(by + ib, lo1, n[1], 0)
-                    wab = wa * wy[ib]
-                    for ic in range(wp.static(width)):
-                        lk = local_index(bz + ic, lo2, n[2], 0)
-                        if lj < box[1] and lk < box[2]:
-                            wp.atomic_add(box_force, (lj * box[2] + lk) * box[0] + li,
-                                          box_force.dtype(fd * (wab * wz[ic])))
+            wa = pick4(st_w[3 * v], ia)
+            wb = pick4(st_w[3 * v + 1], ib)
+            wz = st_w[3 * v + 2]
+            bz = st_base[3 * v + 2]
+            li = local_index(st_base[3 * v] + ia, lo0, n[0], x_bounded)
+            lj = local_index(st_base[3 * v + 1] + ib, lo1, n[1], 0)
+            if wa > wp.float64(0.0) and li >= 0 and li < box[0] and lj < box[1]:
+                wab = wa * wb
+                for ic in range(wp.static(width)):
+                    lk = local_index(bz + ic, lo2, n[2], 0)
+                    if lk < box[2]:
+                        wp.atomic_add(box_force, (lj * box[2] + lk) * box[0] + li,
+                                      box_force.dtype(fd * (wab * wz[ic])))
         if wp.static(interior):
             c = t - vert_threads
             if wp.static(coop):
@@ -478,7 +460,7 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                         wp.atomic_add(count, 0, n_in)
 
     name = ("ibm_finish_spread" + ("_uniform_force" if ext else "") + ("_interior" if interior else "")
-            + ("_motion_check" if motion else "") + ("_split_axes" if split_axes else ""))
+            + ("_motion_check" if motion else ""))
     return wp.kernel(finish, enable_backward=False, module="unique", name=name)
 
 
@@ -511,7 +493,7 @@ def move_kernel(kid: int, split: bool = False):
         gvol: wp.array(dtype=Any),  # K1's constraint gradients: zeroed for the next step
         garea: wp.array(dtype=Any),
         u_box: wp.array(dtype=Any),
-        st_base: wp.array(dtype=wp.vec3i),  # K2's stencil of X^n (this kernel's positions)
+        st_base: wp.array(dtype=wp.int32),  # K1's stencil of X^n (this kernel's positions)
         st_w: wp.array(dtype=wp.vec4d),
         boxinfo: wp.array(dtype=wp.vec4i),
         bbox_out: wp.array(dtype=wp.int32),
@@ -552,12 +534,11 @@ def move_kernel(kid: int, split: bool = False):
             lo1 = b2[1]
             lo2 = b2[2]
             x = pos_in[v]
-            # the stencil K2 evaluated at the same X^n (bitwise the values axis_stencil gives here;
+            # the stencil K1 evaluated at the same X^n (bitwise the values axis_stencil gives here;
             # loading 15 numbers is shorter than evaluating 12 weights in float64)
-            bv = st_base[v]
-            bx = bv[0]
-            by = bv[1]
-            bz = bv[2]
+            bx = st_base[3 * v]
+            by = st_base[3 * v + 1]
+            bz = st_base[3 * v + 2]
             wx = st_w[3 * v]
             wy = st_w[3 * v + 1]
             wz = st_w[3 * v + 2]
@@ -612,10 +593,6 @@ class FusedStep:
     arithmetic of the serial step, so both give the same populations; on the CPU the launches run
     in order (bulk first)."""
 
-    split_axes = False
-    """K2's CUDA form with the axis stencils split over lanes (:func:`finish_kernel`); an experiment,
-    set before the first step (the plans are recorded then); used only with the 4-point kernel."""
-
     region_block = None
     """Threads per CUDA block of the overlapped step's region launch (None: the fluid's ``block_dim``);
     set before the first step. Beside the bulk launch an SM holds the bulk's resident blocks and only a
@@ -648,8 +625,8 @@ class FusedStep:
         self.boxinfo = wp.zeros(BOXINFO_SIZE, dtype=wp.vec4i, device=d)
         self.box_force = wp.zeros(nbox, dtype=model.vec3, device=d)
         self.u_box = wp.zeros(nbox, dtype=model.vec3, device=d)  # finite everywhere, always
-        # each vertex's stencil at X^n: written by K2, read by K4 of the same step
-        self.st_base = wp.zeros(p.n_vertices, dtype=wp.vec3i, device=d)
+        # each vertex's stencil at X^n, per axis: written by K1, read by K2 and K4 of the same step
+        self.st_base = wp.zeros(3 * p.n_vertices, dtype=wp.int32, device=d)
         self.st_w = wp.zeros(3 * p.n_vertices, dtype=wp.vec4d, device=d)
         self.toggles = wp.zeros(nbox if s.marker is not None else 0, dtype=wp.int32, device=d)
         if s.marker is not None:
@@ -743,18 +720,18 @@ class FusedStep:
         origin = g.origin_vec
         nt = self.n_tri if (neo or vol or area or interior) else 0
         nh = self.n_hinge if dih else 0
-        k1 = prep_kernel(neo, dih, vol, area, interior)
-        launches = [wp.launch(k1, dim=block_dim_round(nt + nh, d), inputs=[
+        k1 = prep_kernel(neo, dih, vol, area, interior, s.kernel)
+        nv = p.n_vertices
+        launches = [wp.launch(k1, dim=block_dim_round(nt + nh + 3 * nv, d), inputs=[
             s_in.positions, self.acc, self.tris, *self._neo_args, *self._dih_args, self.sums, self.gvol,
-            self.garea, bb_in, bb_out,
-            self.count, self.overflow, self.toggles, origin, n, box, g.x_bounded, nt, nh],
+            self.garea, bb_in, bb_out, self.count, self.overflow, self.toggles, self.st_base, self.st_w,
+            origin, n, box, g.x_bounded, nt, nh, nv],
             device=d, record_cmd=True, block_dim=BLOCK)]
         ncol = self.box[1] * self.box[2] if interior else 0
         coop = wp.get_device(d).is_cuda
-        k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior, coop, self.overlap,
-                           bool(self.split_axes and coop and KERNEL_WIDTHS[s.kernel] == 4))
+        k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior, coop, self.overlap)
         width = KERNEL_WIDTHS[s.kernel]
-        vert_threads = block_dim_round(width * p.n_vertices, d)
+        vert_threads = block_dim_round(width * width * nv, d)
         col_threads = ncol * (BLOCK if coop else 1)
         launches.append(wp.launch(k2, dim=max(1, vert_threads + col_threads), inputs=[
             s_in.positions, self.acc, s._forces, self.gvol, self.garea, self.sums, *self._vol_args,
