@@ -65,7 +65,7 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
     fused)    timeout "$(cap 60)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_ibm_fused.py tests/test_graph_priority.py tests/test_ibm_overlap.py \
                 2>&1 | tail -6 | tee "$OUT/pytest_fused_cuda.txt" ;;
     baseline) # the coupled profile of an older commit's snapshot (GPU_BASELINE: its directory), same call
-              [ -d "${GPU_BASELINE:-}" ] && (cd "$GPU_BASELINE" && PYTHONPATH=/root/site:$GPU_BASELINE timeout "$(cap 60)" python3 -m lbib.bench \
+              [ -d "${GPU_BASELINE:-}" ] && (cd "$GPU_BASELINE" && PYTHONPATH=/root/site:$GPU_BASELINE timeout "$(cap 160)" python3 -m lbib.bench \
                 --device cuda:0 --sizes --precisions float32 --coupled --profile \
                 --out "$OUT/coupled_profile_baseline.md" > "$OUT/baseline.log" 2>&1; echo "rc=$?")
               grep "|" "$OUT/coupled_profile_baseline.md" 2>/dev/null | grep -v reference | tail -14 ;;
