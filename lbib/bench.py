@@ -292,7 +292,7 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     F_g = -1e-4 e_y on its surface or its enclosed nodes, 4-point kernel; ``sweep``: the fluid
     solver's node order (:data:`lbib.fluid.SWEEPS`); ``overlap``: :class:`lbib.coupled.IBMSolver`'s;
     ``region_block``: threads per block of the overlapped step's region launch
-    (:attr:`lbib.ibm.fused.FusedStep.region_block`; None: the fluid's).
+    (:attr:`lbib.ibm.fused.FusedStep.region_block`; None: its default).
 
     Returns (IBMSolver, state_a, state_b)."""
     from bead_model.particles.model import build_capsule
@@ -315,7 +315,8 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     s = IBMSolver(fs, cap, delta="peskin", interior_force=(0.0, Fg, 0.0) if mode == "interior" else None,
                   fused=fused, use_graph=use_graph, overlap=overlap)
     if s._fused is not None:
-        s._fused.region_block = region_block
+        if region_block is not None:
+            s._fused.region_block = region_block
     centre = np.array([0.25 * nx, 0.5 * ny, 0.5 * nz])
     a, b = s.state_pair(cap.reference_positions + centre)
     x = model.x_coordinates()
@@ -325,8 +326,9 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     return s, a, b
 
 
-EXPERIMENT_REGION_BLOCK = 64
-"""Threads per block of the region launch in the bench's region-block rows (the fluid's is 256)."""
+EXPERIMENT_REGION_BLOCK = 256
+"""Threads per block of the region launch in the bench's region-block rows (the fluid's block; the
+default is :attr:`lbib.ibm.fused.FusedStep.region_block`)."""
 
 
 def _variants(dev, fused_options, overlap_options) -> list[tuple[bool, bool, int | None]]:

@@ -295,12 +295,18 @@ the box plus the interior force on the enclosed nodes."""
 
 IBM_PARTS = ("all", "bulk", "region")
 """Which nodes an immersed-boundary stream-collide launch updates: every node; every node outside the
-particle's *region*; the region's nodes only. The region is the particle box of the step dilated by
-one node per side (``R_a = min(B_a + 2, n_a)`` nodes, see :func:`ibm_region_lo`), so that it also
-holds the previous step's box as long as the box moves at most one node per step (checked by K2 of
-:mod:`lbib.ibm.fused`). A bulk and a region launch together update every node once, with the
-arithmetic of the "all" launch; the bulk needs nothing of the particle's step but the state's
-bounding box, so it can run while the particle kernels compute the box's force."""
+particle's *region*; the region's nodes only. The region is where the particle's step can act: its
+*core* ``[cmin_a - IBM_MARGIN, fmax_a + IBM_MARGIN]`` (the integer bounding box of the input state
+plus the delta kernels' half-support: every node a stencil touches) dilated by one node per side
+(``ext_a + 2 IBM_MARGIN + 2`` nodes, ``ext_a = fmax_a - cmin_a + 1``, at most ``B_a + 2``; the whole
+axis where ``B_a + 2 >= n_a``; see :func:`ibm_region_lo`, :func:`ibm_region_size`). The dilation
+holds the previous step's core as long as ``cmin`` and ``fmax`` move at most one node per step
+(checked by K2 of :mod:`lbib.ibm.fused`), so that the dense force field is reset where the particle
+left. The region follows the particle's extent, not its box's capacity ``B_a`` (sized for the largest
+deformation): a capsule of 14 nodes in a box of 30 has a region of 20^3 nodes, not 32^3. A bulk and
+a region launch together update every node once, with the arithmetic of the "all" launch; the bulk
+needs nothing of the particle's step but the state's bounding box, so it can run while the particle
+kernels compute the box's force."""
 _PART_ALL, _PART_BULK, _PART_REGION = 0, 1, 2
 
 IBM_MARGIN = 2
@@ -335,6 +341,17 @@ def ibm_region_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounde
     return lo
 
 
+@wp.func
+def ibm_region_size(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int):
+    """Nodes along axis ``a`` of the particle's region (:data:`IBM_PARTS`): ``ext + 2 IBM_MARGIN + 2``
+    for the integer bounding box's extent ``ext = bbox[a+3] - bbox[a] + 1``, clamped to [0, b + 2];
+    ``n`` where the region covers the axis (``b + 2 >= n``)."""
+    r = n
+    if b + 2 < n:
+        r = wp.min(wp.max(bbox[a + 3] - bbox[a] + 1 + 2 * IBM_MARGIN + 2, 0), b + 2)
+    return r
+
+
 @functools.lru_cache(maxsize=None)
 def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: bool, write_macro: bool,
                            ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False, storage: str = "native",
@@ -355,8 +372,9 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
     arithmetic either way, so the populations do not depend on it (see :data:`SWEEPS`). ``part``
     (IBM modes only, :data:`IBM_PARTS`): the bulk launch (one thread per node) does not store the
     region's nodes and, outside the particle's boxes, has only the uniform force to add; the region
-    launch (one thread per region node, ``reverse`` ignored) maps its thread to a node of the
-    region, whose origin both compute from ``bbox``, the input state's integer bounding box."""
+    launch (one thread per node of the largest region, ``reverse`` ignored) maps its thread to a node
+    of this step's region, whose origin and size both compute from ``bbox``, the input state's integer
+    bounding box; box nodes outside the region (their force is zero) keep their u and dense force."""
     if part != _PART_ALL and ibm == IBM_NONE:
         raise ValueError("internal: a bulk or region launch needs an IBM mode")
     op = get_collision(collision)
@@ -398,10 +416,13 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         if wp.static(x_periodic):
             xb = 0
         if wp.static(part == _PART_REGION):
-            # thread -> region node (z fastest, as the lattice); beyond a wall: no node
-            rx = wp.min(box[0] + 2, nx)
-            ry = wp.min(box[1] + 2, ny)
-            rz = wp.min(box[2] + 2, nz)
+            # thread -> node of this step's region (z fastest, as the lattice; the launch has the
+            # threads of the largest region, the rest return); beyond a wall: no node
+            rx = ibm_region_size(bbox, 0, nx, box[0])
+            ry = ibm_region_size(bbox, 1, ny, box[1])
+            rz = ibm_region_size(bbox, 2, nz, box[2])
+            if c >= rx * ry * rz:
+                return
             kk = c % rz
             t = c // rz
             jj = t % ry
@@ -538,8 +559,8 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             rj = wp.where(rj < 0, rj + ny, rj)
             rk = k - ibm_region_lo(bbox, 2, nz, box[2], 0)
             rk = wp.where(rk < 0, rk + nz, rk)
-            if ri >= 0 and ri < wp.min(box[0] + 2, nx) and rj < wp.min(box[1] + 2, ny) \
-                    and rk < wp.min(box[2] + 2, nz):
+            if ri >= 0 and ri < ibm_region_size(bbox, 0, nx, box[0]) and rj < ibm_region_size(bbox, 1, ny, box[1]) \
+                    and rk < ibm_region_size(bbox, 2, nz, box[2]):
                 in_region = 1
         if in_region == 0:  # always, but in the bulk launch
             for q in range(wp.static(19)):
@@ -814,7 +835,8 @@ def record_ibm_stream_collide(
         interior: total interior force (3 floats) spread as interior / count over the nodes with
             ``flags == 1``, or None.
         part: "all" (every node, one thread each), "bulk" (the nodes outside the particle's region)
-            or "region" (the region's ``prod(min(B_a + 2, n_a))`` nodes); see :data:`IBM_PARTS`.
+            or "region" (the region's nodes: ``prod(min(B_a + 2, n_a))`` threads, the largest region,
+            of which those beyond this step's return); see :data:`IBM_PARTS`.
         bbox: for "bulk" and "region", the input state's integer bounding box (int32 (6,) device
             array, :attr:`lbib.coupled.IBMState.bbox`), which fixes the region.
     """

@@ -50,7 +50,8 @@ def _region_mask(s, bbox):
     axes = []
     for a in range(3):
         bounded = a == 0 and g.x_bounded
-        r = min(box[a] + 2, n[a])
+        ext = int(bbox[a + 3]) - int(bbox[a]) + 1
+        r = min(max(ext + 2 * MARGIN + 2, 0), box[a] + 2) if box[a] + 2 < n[a] else n[a]
         on = np.zeros(n[a], dtype=bool)
         if r >= n[a]:
             on[:] = True
@@ -95,14 +96,32 @@ def test_overlapped_step_equals_the_serial_step_on_cpu(mode, where):
         np.testing.assert_array_equal(x, y)
 
 
-def test_a_box_that_jumps_is_caught():
+def test_the_region_follows_the_particle_not_the_box_capacity():
+    """The comparison scene's capsule (radius 6.67, 642 vertices) spans 14 nodes per axis in a box of
+    30 (sized for 3 R + 4): its region has 14 + 2 MARGIN + 2 = 20 nodes per axis, not 32."""
+    s, a, b = comparison_scene("surface", "cpu", overlap=True, use_graph=False)
+    s._fused.refresh(a)
+    bb = a.bbox.numpy()
+    ext = bb[3:] - bb[:3] + 1
+    assert s._fused.box == (30, 30, 30) and list(ext) == [14, 14, 14]
+    mask = _region_mask(s, bb)
+    assert mask.sum() == 20 ** 3
+    b.fluid.f.fill_(float("nan"))
+    launches = s._fused.plan(a, b, True)
+    launches[-1].launch()  # the bulk
+    assert np.isnan(b.fluid.f.numpy()[0]).sum() == 20 ** 3
+
+
+@pytest.mark.parametrize("shift", [(3, 3), (0, -3), (-2, 0)])
+def test_a_box_that_jumps_is_caught(shift):
+    """cmin or fmax moving more than one node in a step (shift: added to both along y) is caught."""
     s, a, b = _scene("surface", "cpu", True)
     r = s.run(a, b, 2)  # a step since the refresh: the previous box is known
     s.check(r)
     other = b if r is a else a
     bb = r.bbox.numpy()
-    bb[1] += 3  # as if the particle had moved 3 nodes along y in one step
-    bb[4] += 3
+    bb[1] += shift[0]  # as if the particle had moved (or shrunk) along y in one step
+    bb[4] += shift[1]
     r.bbox.assign(bb)
     s._step_kernels(r, other)
     assert int(s._fused.overflow.numpy()[0]) == OVERFLOW_MOTION

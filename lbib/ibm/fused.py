@@ -72,15 +72,16 @@ box_lo = ibm_box_lo
 """Unwrapped first node of the box along an axis (:func:`lbib.fluid.ibm_box_lo`; the fluid kernel's
 bulk and region launches compute the same origin)."""
 OVERFLOW_BOX, OVERFLOW_MOTION = 1, 2
-"""Values of the sticky ``overflow`` flag: the particle outgrew its box; (overlapped step) its box moved
-more than one node in a step, so the region of the fluid's region launch missed the previous box."""
+"""Values of the sticky ``overflow`` flag: the particle outgrew its box; (overlapped step) its bounding
+box moved more than one node in a step, so the fluid's region launch missed the previous step's core."""
 _SENT = 1 << 30
 _SUPPORTED = ("neo_hookean", "dihedral_bending", "volume", "area", "external_force")
 """Particle force terms that K1/K2 evaluate themselves (others: ``particle.compute_forces``)."""
 
 # boxinfo layout (vec4i): [0] box origin as the fluid kernel reads it (periodic axes wrapped into
-# [0, n)), [1] the previous step's and (w) whether it is valid, [2] box origin (unwrapped node index)
-BOXINFO_SIZE = 3
+# [0, n)), [1] the previous step's and (w) whether it is valid, [2] box origin (unwrapped node index),
+# [3] and [4] (overlapped step) the previous step's integer bounding box, cmin (w: valid) and fmax
+BOXINFO_SIZE = 5
 BLOCK = 32
 """Threads per block of K1, K2, K4: a few hundred vertices spread over as many SMs as possible
 (their atomics and gathers are limited per SM, not by the memory system)."""
@@ -171,6 +172,7 @@ def _refresh_kernel(bbox: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.floa
         sums[1] = wp.float64(0.0)
         count[0] = 0
         boxinfo[1] = wp.vec4i(0, 0, 0, 0)
+        boxinfo[3] = wp.vec4i(0, 0, 0, 0)
     if t < acc.shape[0]:
         acc[t] = acc.dtype()
     if t < gvol.shape[0]:
@@ -330,8 +332,9 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
     gives each its starting parity; a serial walk of a 120-node column is a chain of dependent loads).
     Thread ``t`` of a vertex adds in the order (vertex, ia, ib, ic): on the CPU, where the threads run
     in order, that is the reference's (:func:`lbib.ibm.spread.spread_forces_kernel`).
-    ``motion`` (the overlapped step): thread 0 also checks that the box moved at most one node along
-    every axis the fluid's region does not cover, else raises ``overflow`` = :data:`OVERFLOW_MOTION`."""
+    ``motion`` (the overlapped step): thread 0 also checks that the integer bounding box's ``cmin``
+    and ``fmax`` moved at most one node since the previous step along every axis the fluid's region
+    does not cover (:data:`lbib.fluid.IBM_PARTS`), else raises ``overflow`` = :data:`OVERFLOW_MOTION`."""
     width = KERNEL_WIDTHS[kid]
     lanes = width * width
 
@@ -374,18 +377,24 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                 f0 = wrap_index(lo0, n[0])
             fnew = wp.vec3i(f0, wrap_index(lo1, n[1]), wrap_index(lo2, n[2]))
             if wp.static(motion):
-                prev = boxinfo[1]  # the previous step's box (K4 of that step), valid if w != 0
-                if prev[3] != 0:
+                # the region of this step must hold the previous step's core: cmin and fmax moved
+                # at most one node (boxinfo[3], [4]: the previous input's bounding box, valid if w != 0)
+                plo = boxinfo[3]
+                phi = boxinfo[4]
+                if plo[3] != 0:
                     for a in range(3):
                         if box[a] + 2 < n[a]:
-                            dlo = fnew[a] - prev[a]
-                            if a > 0 or x_bounded == 0:  # periodic: the shorter way round
-                                if dlo > n[a] // 2:
-                                    dlo = dlo - n[a]
-                                if dlo < -(n[a] // 2):
-                                    dlo = dlo + n[a]
-                            if dlo > 1 or dlo < -1:
-                                overflow[0] = wp.static(OVERFLOW_MOTION)
+                            for side in range(2):
+                                d = bbox_in[a + 3 * side] - wp.where(side == 0, plo[a], phi[a])
+                                if a > 0 or x_bounded == 0:  # periodic: the shorter way round
+                                    if d > n[a] // 2:
+                                        d = d - n[a]
+                                    if d < -(n[a] // 2):
+                                        d = d + n[a]
+                                if d > 1 or d < -1:
+                                    overflow[0] = wp.static(OVERFLOW_MOTION)
+                boxinfo[3] = wp.vec4i(bbox_in[0], bbox_in[1], bbox_in[2], 1)
+                boxinfo[4] = wp.vec4i(bbox_in[3], bbox_in[4], bbox_in[5], 0)
             boxinfo[0] = wp.vec4i(fnew[0], fnew[1], fnew[2], 0)
             boxinfo[2] = wp.vec4i(lo0, lo1, lo2, 0)
             if wp.static(interior):
@@ -593,12 +602,12 @@ class FusedStep:
     arithmetic of the serial step, so both give the same populations; on the CPU the launches run
     in order (bulk first)."""
 
-    region_block = None
+    region_block = 64
     """Threads per CUDA block of the overlapped step's region launch (None: the fluid's ``block_dim``);
     set before the first step. Beside the bulk launch an SM holds the bulk's resident blocks and only a
-    few thousand free registers: a smaller region block fits into them at once instead of waiting for a
-    bulk block to retire (an experiment measured by ``lbib bench --coupled``; the populations do not
-    depend on it)."""
+    few thousand free registers: a small region block fits into them at once instead of waiting for a
+    bulk block to retire (H100, comparison scene: 64 threads against 256 took 0.9-1.2 us off the
+    overlapped step, docs/performance.md run 12; the populations do not depend on it)."""
 
     def __init__(self, solver, max_extent: float, overlap: bool = False):
         s = solver
