@@ -285,14 +285,15 @@ def format_table(rows: list[dict]) -> str:
 # ------------------------------------------------------------------------------------------------
 def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int = 642, fused: bool = True,
                      use_graph: bool = True, sweep: str = "alternate", overlap: bool = False,
-                     region_block: int | None = None):
+                     region_block: int | None = None, region_max_blocks: int | None = None):
     """The LBM comparison scene of scenes/fig7_lbm_capsule_{surface,interior}_force.toml, built
     from lbib and bead_model alone: BGK, tau = 1, float32, walls at x = +-60, Poiseuille body force
     for u0 = 0.01, the capsule (G = kappa = 0.001, k_v = 0.01; float64) at (30, 50, 50) with
     F_g = -1e-4 e_y on its surface or its enclosed nodes, 4-point kernel; ``sweep``: the fluid
     solver's node order (:data:`lbib.fluid.SWEEPS`); ``overlap``: :class:`lbib.coupled.IBMSolver`'s;
     ``region_block``: threads per block of the overlapped step's region launch
-    (:attr:`lbib.ibm.fused.FusedStep.region_block`; None: its default).
+    (:attr:`lbib.ibm.fused.FusedStep.region_block`; None: its default); ``region_max_blocks``: the
+    region launch's grid-stride form with that many blocks (:attr:`~lbib.ibm.fused.FusedStep.region_max_blocks`).
 
     Returns (IBMSolver, state_a, state_b)."""
     from bead_model.particles.model import build_capsule
@@ -317,6 +318,7 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     if s._fused is not None:
         if region_block is not None:
             s._fused.region_block = region_block
+        s._fused.region_max_blocks = region_max_blocks
     centre = np.array([0.25 * nx, 0.5 * ny, 0.5 * nz])
     a, b = s.state_pair(cap.reference_positions + centre)
     x = model.x_coordinates()
@@ -331,20 +333,23 @@ EXPERIMENT_REGION_BLOCK = 256
 default is :attr:`lbib.ibm.fused.FusedStep.region_block`)."""
 
 
-def _variants(dev, fused_options, overlap_options) -> list[tuple[bool, bool, int | None]]:
-    """(fused, overlap, region_block) of the coupled rows: the fused step serial and overlapped, the
-    reference; on CUDA also the overlapped step with region blocks of :data:`EXPERIMENT_REGION_BLOCK`
-    threads."""
-    out = [(f, o, None) for f in fused_options for o in (overlap_options if f else (False,))]
+def _variants(dev, fused_options, overlap_options) -> list[tuple[bool, bool, int | None, int | None]]:
+    """(fused, overlap, region_block, region_max_blocks) of the coupled rows: the fused step serial and
+    overlapped, the reference; on CUDA also the overlapped step with region blocks of
+    :data:`EXPERIMENT_REGION_BLOCK` threads and with the region launch on a grid of one block per SM."""
+    out = [(f, o, None, None) for f in fused_options for o in (overlap_options if f else (False,))]
     if wp.get_device(dev).is_cuda and True in fused_options and True in overlap_options:
-        out.insert(out.index((True, True, None)) + 1, (True, True, EXPERIMENT_REGION_BLOCK))
+        i = out.index((True, True, None, None)) + 1
+        out[i:i] = [(True, True, EXPERIMENT_REGION_BLOCK, None), (True, True, None, wp.get_device(dev).sm_count)]
     return out
 
 
-def _variant_label(fused: bool, overlap: bool, region_block: int | None = None) -> str:
+def _variant_label(fused: bool, overlap: bool, region_block: int | None = None,
+                   region_max_blocks: int | None = None) -> str:
     if not fused:
         return "reference"
-    return "fused" + (", overlapped" if overlap else "") + (f", region blocks of {region_block}" if region_block else "")
+    return ("fused" + (", overlapped" if overlap else "") + (f", region blocks of {region_block}" if region_block else "")
+            + (f", region grid of {region_max_blocks} blocks" if region_max_blocks else ""))
 
 
 def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int = 642,
@@ -371,9 +376,9 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
     fluid_us = rows[0]["us_per_step"]
     variants = _variants(dev, fused_options, overlap_options)
     for mode in modes:
-        for fused, overlap, rb in variants:
+        for fused, overlap, rb, rmb in variants:
             s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, sweep=sweep, overlap=overlap,
-                                       region_block=rb)
+                                       region_block=rb, region_max_blocks=rmb)
             state = {"cur": a, "nxt": b}
             n_run = [2]
 
@@ -390,7 +395,7 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
             sec = _median_seconds(dev, work, 1, repeats)
             s.check(state["cur"])
             us = sec / n_run[0] * 1e6
-            label = _variant_label(fused, overlap, rb)
+            label = _variant_label(fused, overlap, rb, rmb)
             rows.append(dict(device=name, case=f"coupled, {mode} force, {label}",
                              label=_shape_label(shape), steps=n_run[0], us_per_step=us,
                              mlups=s.geometry.ncell / us, ratio=us / fluid_us))
@@ -411,9 +416,9 @@ def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fuse
     rows = []
     variants = _variants(dev, fused_options, overlap_options)
     for mode in modes:
-        for fused, overlap, rb in variants:
+        for fused, overlap, rb, rmb in variants:
             s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, use_graph=False, sweep=sweep,
-                                       overlap=overlap, region_block=rb)
+                                       overlap=overlap, region_block=rb, region_max_blocks=rmb)
             s.run(a, b, 2)  # record the launches of a -> b
             plan = s._plans[next(iter(s._plans))]
             if fused:
@@ -433,7 +438,7 @@ def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fuse
                     sec = _median_seconds(dev, lambda: wp.capture_launch(graph), 1, repeats)
                 else:
                     sec = _median_seconds(dev, launch.launch, calls, repeats)
-                label = _variant_label(fused, overlap, rb)
+                label = _variant_label(fused, overlap, rb, rmb)
                 rows.append(dict(device=name, case=f"{mode}, {label}", index=idx,
                                  kernel=launch.kernel.key, us=sec / calls * 1e6))
             del s, a, b, plan, launches

@@ -58,12 +58,14 @@ def _scene(device, case):
     return model, cap, kw, x0, u0, steps
 
 
-def _run(device, case, fused, mode, sweep="alternate", overlap=False, region_block=None):
+def _run(device, case, fused, mode, sweep="alternate", overlap=False, region_block=None, region_max_blocks=None):
     model, cap, kw, x0, u0, steps = _scene(device, case)
     fs = FluidSolver(model, sweep=sweep)
     s = IBMSolver(fs, cap, fused=fused, overlap=overlap, **kw)
     if region_block is not None:
         s._fused.region_block = region_block  # before the first step records the launches
+    if region_max_blocks is not None:
+        s._fused.region_max_blocks = region_max_blocks
     a, b = s.state_pair(x0)
     fs.init_equilibrium(a.fluid, u=u0)
     if mode == "run":
@@ -150,13 +152,32 @@ def test_region_block_does_not_change_the_overlapped_step(device, case, block):
         assert np.all(np.isfinite(a)) and err <= limit, (key, err)
 
 
-@pytest.mark.parametrize("bad", [0, 48, 2048, True, 64.0])
-def test_region_block_rejects_a_bad_value(bad):
+@pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2"])
+@pytest.mark.parametrize("blocks", [1, 3])
+def test_region_grid_stride_form_does_not_change_the_overlapped_step(device, case, blocks):
+    """The region launch in Warp's grid-stride form on a capped grid (:attr:`FusedStep.region_max_blocks`;
+    1 and 3 blocks: every thread loops over several region nodes, the early return of a thread
+    beyond the region becomes the loop's continue) against the serial fused step."""
+    ser = _run(device, case, True, "run")
+    new = _run(device, case, True, "run", overlap=True, region_max_blocks=blocks)
+    f32 = ser["f"].dtype == np.float32 or case in ("walls_surface", "periodic_interior_ab2")
+    limit = 0.0 if device == "cpu" else (2e-5 if f32 else 1e-11)
+    for key in ("positions", "velocities", "forces", "f", "field"):
+        a, b = new[key], ser[key]
+        err = np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
+        assert np.all(np.isfinite(a)) and err <= limit, (key, err)
+
+
+@pytest.mark.parametrize("key, bad", [("region_block", 0), ("region_block", 48), ("region_block", 2048),
+                                      ("region_block", True), ("region_block", 64.0),
+                                      ("region_max_blocks", 0), ("region_max_blocks", 2.0),
+                                      ("region_max_blocks", False)])
+def test_region_launch_knobs_reject_a_bad_value(key, bad):
     model, cap, kw, x0, u0, steps = _scene("cpu", "walls_surface")
     s = IBMSolver(FluidSolver(model), cap, fused=True, overlap=True, **kw)
-    s._fused.region_block = bad
+    setattr(s._fused, key, bad)
     a, b = s.state_pair(x0)
-    with pytest.raises(ValueError, match=r"region_block=" + repr(bad).replace(".", r"\.")):
+    with pytest.raises(ValueError, match=key + "=" + repr(bad).replace(".", r"\.")):
         s.run(a, b, 2)
 
 

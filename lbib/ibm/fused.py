@@ -609,6 +609,12 @@ class FusedStep:
     bulk block to retire (H100, comparison scene: 64 threads against 256 took 0.9-1.2 us off the
     overlapped step, docs/performance.md run 12; the populations do not depend on it)."""
 
+    region_max_blocks = None
+    """CUDA blocks of the region launch (None: one thread per node of the largest region, those beyond
+    this step's region return at once; an int: Warp's grid-stride form with that many blocks, each
+    thread looping over the region's nodes, so that no block is dispatched only to return); set
+    before the first step. An experiment measured by ``lbib bench --coupled``."""
+
     def __init__(self, solver, max_extent: float, overlap: bool = False):
         s = solver
         self.overlap = bool(overlap)
@@ -756,8 +762,17 @@ class FusedStep:
                 raise ValueError(f"FusedStep.region_block must be None or a multiple of 32 in [32, 1024] "
                                  f"(threads per block of the region launch), got region_block={rb!r}")
             region_block = rb
+        region_cap = self.region_max_blocks
+        if region_cap is not None and (isinstance(region_cap, bool) or not isinstance(region_cap, int)
+                                       or not 1 <= region_cap <= 2**31 - 1):
+            raise ValueError(f"FusedStep.region_max_blocks must be None or an int in [1, 2**31 - 1] (CUDA "
+                             f"blocks of the region launch), got region_max_blocks={region_cap!r}")
 
         def k3(part):
+            lean = getattr(s.fluid, "lean", True)
+            cap = getattr(s.fluid, "max_blocks", None)
+            if part == "region" and region_cap is not None:
+                lean, cap = False, region_cap  # grid-stride: each thread loops over the region's nodes
             return record_ibm_stream_collide(
                 model, s_in.fluid, s_out.fluid, self.box_force, self.u_box, self.boxinfo, self.box,
                 counter=self._counter, interior=None if not interior else tuple(s.interior_force),
@@ -765,7 +780,7 @@ class FusedStep:
                 block_dim=region_block if part == "region" else s.fluid.block_dim,
                 min_blocks=None if part == "region" and self.region_block is not None
                 else getattr(s.fluid, "min_blocks", None),
-                lean=getattr(s.fluid, "lean", True), max_blocks=getattr(s.fluid, "max_blocks", None),
+                lean=lean, max_blocks=cap,
                 sweep=getattr(s.fluid, "sweep", "forward"), part=part, bbox=bb_in if part != "all" else None)
 
         launches.append(k3("region" if self.overlap else "all"))
