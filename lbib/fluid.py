@@ -337,7 +337,9 @@ def ibm_region_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounde
     if b + 2 < n:
         lo = ibm_box_lo(bbox, a, n, b, bounded) - 1
         if bounded == 0:
-            lo = ((lo % n) + n) % n
+            lo = lo % n  # one remainder (C's sign rule), then the sign fixed
+            if lo < 0:
+                lo = lo + n
     return lo
 
 
