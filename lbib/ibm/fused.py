@@ -201,7 +201,7 @@ def _fill_kernel(value: Any, out: wp.array(dtype=Any)):
 # K1: per triangle / per hinge
 # ------------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
-def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid: int = 2):
+def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid: int):
     """K1 for one set of terms (the kernel's name lists them, see tests/test_effects_launches.py) and
     the delta kernel ``kid``. Threads ``[0, n_tri)``: triangles; then ``n_hinge`` hinges; then
     ``3 n_vert`` axis stencils, one per vertex and axis (base node and weights at X^n, read by K2
