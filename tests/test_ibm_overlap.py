@@ -141,3 +141,24 @@ def test_default_overlaps_only_on_cuda():
     s, a, b = comparison_scene("surface", "cpu", SHAPE, 42, fused=True, use_graph=False)
     assert IBMSolver(s.fluid, s.particle).overlap is False  # the CPU: nothing to overlap
     assert IBMSolver(s.fluid, s.particle, overlap=True).overlap is True
+
+
+def test_a_moving_capsule_leaves_the_same_force_field_behind():
+    """A capsule carried by a uniform flow (0.08 and -0.05 nodes per step along y and z) for 50 steps:
+    its bounding box moves about 3 nodes, so the region launch resets the dense force field where
+    the particle left, and box nodes outside the region keep the uniform force. Populations, dense
+    force field, positions: bitwise the serial fused step's (CPU)."""
+    out = []
+    for overlap in (False, True):
+        s, a, b = _periodic_scene(overlap)
+        s.fluid.init_equilibrium(a.fluid, u=np.array([0.0, 0.08, -0.05]))
+        x0 = a.positions.numpy().copy()
+        r = s.run(a, b, 50)
+        s.check(r)
+        moved = r.positions.numpy().mean(axis=0) - x0.mean(axis=0)
+        assert moved[1] > 2.0 and moved[2] < -1.2, moved  # several nodes: the region moved with it
+        out.append([r.positions.numpy(), r.fluid.f.numpy(), r.fluid.force.numpy()])
+    for x, y in zip(*out):
+        np.testing.assert_array_equal(x, y)
+    field = out[1][2].reshape(*SHAPE, 3)
+    assert np.abs(field).max() > 0.0  # the particle's force is in the field
