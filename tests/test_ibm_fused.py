@@ -114,6 +114,20 @@ def test_fused_equals_reference(device, case, mode):
     assert np.abs(new["field"].sum(axis=0) - ref["field"].sum(axis=0)).max() < 1e-6
 
 
+def _assert_same_step(device, case, new, ser):
+    """``new`` (a variant of the fused step) against the serial fused step ``ser``: positions,
+    velocities, vertex forces, populations and force field finite and bit for bit equal on the CPU;
+    on a GPU within the float32 (2e-5) or float64 (1e-11) atomics' round-off, relative to the largest."""
+    f32 = ser["f"].dtype == np.float32 or case in ("walls_surface", "periodic_interior_ab2")
+    limit = 0.0 if device == "cpu" else (2e-5 if f32 else 1e-11)
+    errs = {}
+    for key in ("positions", "velocities", "forces", "f", "field"):
+        a, b = new[key], ser[key]
+        assert np.all(np.isfinite(a)), key
+        errs[key] = np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
+    assert max(errs.values()) <= limit, errs
+
+
 @pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2", "onewall_interior_f64", "ring_fallback"])
 @pytest.mark.parametrize("mode", ["run", "step"])
 def test_overlapped_equals_serial_fused_step(device, case, mode):
@@ -123,14 +137,7 @@ def test_overlapped_equals_serial_fused_step(device, case, mode):
     launches' partition of the lattice and the motion check)."""
     ser = _run(device, case, True, mode)
     ovl = _run(device, case, True, mode, overlap=True)
-    f32 = ser["f"].dtype == np.float32 or case in ("walls_surface", "periodic_interior_ab2")
-    errs = {}
-    for key in ("positions", "velocities", "forces", "f", "field"):
-        a, b = ovl[key], ser[key]
-        assert np.all(np.isfinite(a)), key
-        errs[key] = np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
-    limit = 0.0 if device == "cpu" else (2e-5 if f32 else 1e-11)
-    assert max(errs.values()) <= limit, errs
+    _assert_same_step(device, case, ovl, ser)
     if "inside" in ser:
         np.testing.assert_array_equal(ovl["inside"], ser["inside"])
 
@@ -144,12 +151,7 @@ def test_region_block_does_not_change_the_overlapped_step(device, case, block):
     ser = _run(device, case, True, "run")
     new = _run(device, case, True, "run", overlap=True, region_block=block)
     assert new["region_blocks"] == [block if device != "cpu" else 1]  # a CPU block is one thread
-    f32 = ser["f"].dtype == np.float32 or case in ("walls_surface", "periodic_interior_ab2")
-    limit = 0.0 if device == "cpu" else (2e-5 if f32 else 1e-11)
-    for key in ("positions", "velocities", "forces", "f", "field"):
-        a, b = new[key], ser[key]
-        err = np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
-        assert np.all(np.isfinite(a)) and err <= limit, (key, err)
+    _assert_same_step(device, case, new, ser)
 
 
 @pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2"])
@@ -160,12 +162,7 @@ def test_region_grid_stride_form_does_not_change_the_overlapped_step(device, cas
     beyond the region becomes the loop's continue) against the serial fused step."""
     ser = _run(device, case, True, "run")
     new = _run(device, case, True, "run", overlap=True, region_max_blocks=blocks)
-    f32 = ser["f"].dtype == np.float32 or case in ("walls_surface", "periodic_interior_ab2")
-    limit = 0.0 if device == "cpu" else (2e-5 if f32 else 1e-11)
-    for key in ("positions", "velocities", "forces", "f", "field"):
-        a, b = new[key], ser[key]
-        err = np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
-        assert np.all(np.isfinite(a)) and err <= limit, (key, err)
+    _assert_same_step(device, case, new, ser)
 
 
 @pytest.mark.parametrize("key, bad", [("region_block", 0), ("region_block", 48), ("region_block", 2048),
@@ -189,11 +186,7 @@ def test_sweep_order_does_not_change_the_coupled_step(device, case):
     round-off, as fused against reference."""
     alt = _run(device, case, True, "run", sweep="alternate")
     fwd = _run(device, case, True, "run", sweep="forward")
-    for key in ("positions", "velocities", "forces", "f", "field"):
-        a, b = alt[key], fwd[key]
-        assert np.all(np.isfinite(a)), key
-        err = np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
-        assert err <= (0.0 if device == "cpu" else 2e-5), (key, err)
+    _assert_same_step(device, case, alt, fwd)  # both cases are float32 fluids: 2e-5 on a GPU
 
 
 def test_fused_force_box_overflow(device):
