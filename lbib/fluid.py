@@ -689,8 +689,17 @@ MAX_BLOCKS_LIMIT = 2**31 - 1
 """Largest ``max_blocks`` (Warp passes it to its CUDA launcher as a C int)."""
 
 
-def check_max_blocks(max_blocks: int | None, lean: bool) -> int:
-    """Validate the ``max_blocks`` launch knob and return the value for ``wp.launch`` (0 = no cap).
+def check_block_dim(block_dim: int, name: str = "block_dim") -> int:
+    """Validate a CUDA block size (threads per block: a multiple of 32 in [32, 1024]) and return it;
+    ``name``: the knob's name in the error message."""
+    if isinstance(block_dim, bool) or not isinstance(block_dim, int) or not 32 <= block_dim <= 1024 or block_dim % 32:
+        raise ValueError(f"{name} must be a multiple of 32 in [32, 1024], got {name}={block_dim!r}")
+    return block_dim
+
+
+def check_max_blocks(max_blocks: int | None, lean: bool, name: str = "max_blocks") -> int:
+    """Validate the ``max_blocks`` launch knob and return the value for ``wp.launch`` (0 = no cap);
+    ``name``: the knob's name in the error messages.
 
     ``max_blocks``: None (one thread per node, as many blocks as the lattice needs) or an int in
     [1, 2**31 - 1], the cap on the number of CUDA blocks of the stream-collide launch (a persistent
@@ -702,10 +711,10 @@ def check_max_blocks(max_blocks: int | None, lean: bool) -> int:
         return 0
     if isinstance(max_blocks, bool) or not isinstance(max_blocks, (int, np.integer)) \
             or not 1 <= int(max_blocks) <= MAX_BLOCKS_LIMIT:
-        raise ValueError(f"max_blocks must be None or an int in [1, 2**31 - 1] (CUDA blocks of the "
-                         f"stream-collide launch), got max_blocks={max_blocks!r}")
+        raise ValueError(f"{name} must be None or an int in [1, 2**31 - 1] (CUDA blocks of the "
+                         f"stream-collide launch), got {name}={max_blocks!r}")
     if lean:
-        raise ValueError(f"max_blocks={max_blocks!r} needs the grid-stride kernel (lean=False): the lean kernel "
+        raise ValueError(f"{name}={max_blocks!r} needs the grid-stride kernel (lean=False): the lean kernel "
                          f"has one thread per node and no loop, a capped grid would skip nodes")
     return int(max_blocks)
 
@@ -960,8 +969,7 @@ class FluidSolver:
         populations)."""
         if not isinstance(model, FluidModel):
             raise ValueError(f"model must be a FluidModel, got model={model!r}")
-        if isinstance(block_dim, bool) or not isinstance(block_dim, int) or not 32 <= block_dim <= 1024 or block_dim % 32:
-            raise ValueError(f"block_dim must be a multiple of 32 in [32, 1024], got block_dim={block_dim!r}")
+        check_block_dim(block_dim)
         if min_blocks is not None and (isinstance(min_blocks, bool) or not isinstance(min_blocks, int)
                                        or not 1 <= min_blocks <= 32 or min_blocks * block_dim > 2048):
             raise ValueError(f"min_blocks must be None or an int >= 1 with min_blocks * block_dim <= 2048, "

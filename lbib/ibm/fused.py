@@ -62,7 +62,7 @@ from bead_model.particles.bending import dihedral_hinge_forces
 from bead_model.particles.conservation import area_triangle, constraint_scale, volume_triangle
 from bead_model.particles.membrane import neo_hookean_triangle_forces
 
-from ..fluid import IBM_MARGIN, ibm_box_lo
+from ..fluid import IBM_MARGIN, check_block_dim, check_max_blocks, ibm_box_lo, record_ibm_stream_collide
 from .delta import KERNEL_WIDTHS, axis_stencil, wrap_index
 from .inside import mark_triangle_crossings, parity_step
 
@@ -753,20 +753,11 @@ class FusedStep:
             *self._area_args, self._f_each, bb_in, self.boxinfo, self.marker_lo, self.box_force,
             self.st_base, self.st_w, self.toggles, self.flags, self.count, self.overflow, origin, n, box,
             g.x_bounded, p.n_vertices, vert_threads], device=d, record_cmd=True, block_dim=BLOCK))
-        from ..fluid import record_ibm_stream_collide
-
-        region_block = s.fluid.block_dim
-        if self.region_block is not None:
-            rb = self.region_block
-            if isinstance(rb, bool) or not isinstance(rb, int) or not 32 <= rb <= 1024 or rb % 32:
-                raise ValueError(f"FusedStep.region_block must be None or a multiple of 32 in [32, 1024] "
-                                 f"(threads per block of the region launch), got region_block={rb!r}")
-            region_block = rb
+        region_block = (s.fluid.block_dim if self.region_block is None
+                        else check_block_dim(self.region_block, "FusedStep.region_block"))
         region_cap = self.region_max_blocks
-        if region_cap is not None and (isinstance(region_cap, bool) or not isinstance(region_cap, int)
-                                       or not 1 <= region_cap <= 2**31 - 1):
-            raise ValueError(f"FusedStep.region_max_blocks must be None or an int in [1, 2**31 - 1] (CUDA "
-                             f"blocks of the region launch), got region_max_blocks={region_cap!r}")
+        if region_cap is not None:
+            region_cap = check_max_blocks(region_cap, False, "FusedStep.region_max_blocks")
 
         def k3(part):
             lean = getattr(s.fluid, "lean", True)
