@@ -606,8 +606,9 @@ class FusedStep:
     """Threads per CUDA block of the overlapped step's region launch (None: the fluid's ``block_dim``);
     set before the first step. Beside the bulk launch an SM holds the bulk's resident blocks and only a
     few thousand free registers: a small region block fits into them at once instead of waiting for a
-    bulk block to retire (H100, comparison scene: 64 threads against 256 took 0.9-1.2 us off the
-    overlapped step, docs/performance.md run 12; the populations do not depend on it)."""
+    bulk block to retire (H100, comparison scene, docs/performance.md run 12: 64 threads against 256
+    took 0.8-0.9 us off the overlapped step with a box-sized region, 0.0-0.7 us with the region that
+    follows the particle; the populations do not depend on it)."""
 
     region_max_blocks = None
     """CUDA blocks of the region launch (None: one thread per node of the largest region, those beyond
