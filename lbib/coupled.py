@@ -118,8 +118,9 @@ class IBMSolver:
         overlap: the overlapped fused step (:class:`lbib.ibm.fused.FusedStep`, needs ``fused``): the
             fluid kernel of the step split into a bulk launch and a launch over the particle's region,
             the particle kernels beside the bulk on a high-priority stream (CUDA); the same
-            populations as the serial fused step. Its limit: the particle's box may move at most one
-            node per step (a lattice velocity below 1; :meth:`check` raises otherwise). Default
+            populations as the serial fused step. Its limit: each end of the particle's integer bounding
+            box may move at most one node per step (a lattice velocity below 1; :meth:`check` raises
+            otherwise). Default
             (None): True on a CUDA device with ``fused``, else False (on the CPU there is nothing to
             overlap; the launches would only run in another order).
 
@@ -373,7 +374,7 @@ class IBMSolver:
             raise RuntimeError(f"IBMSolver: non-finite vertex positions at step {state.step}")
         if self._fused is not None and int(self._fused.overflow.numpy()[0]) == OVERFLOW_MOTION:
             raise RuntimeError(
-                f"IBMSolver: the particle's box moved more than one node in a step (overlap=True needs "
+                f"IBMSolver: the particle's bounding box moved more than one node in a step (overlap=True needs "
                 f"|U| < 1 per step); last state at step {state.step}")
         if self.marker is not None:
             self.marker.check()

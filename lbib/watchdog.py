@@ -12,8 +12,8 @@ one copy), see :data:`FLUID_COLUMNS`:
   with ``F = g + force`` (the half-force corrected velocity of :meth:`FluidSolver.macroscopic`)
   [(dx/dt)^2];
 - ``box_overflow`` (max): the fused IBM's sticky overflow flag (``1``: the particle outgrew its
-  marking/force box in some step since the solver was built; ``2``: with ``overlap=True`` its box
-  moved more than one node in a step), 0 without a box;
+  marking/force box in some step since the solver was built; ``2``: with ``overlap=True`` an end of
+  its bounding box moved more than one node in a step), 0 without a box;
 - ``box_excess`` (max): for the current positions, ``max_a (extent_a - allowed_a)`` in nodes of the
   integer bounding box (the state's ``bbox``) against the box (``B_a - 2 MARGIN``, or ``n_a`` when
   the box spans the axis): > 0 means the next step's box cannot hold the particle; -1e300 without;
