@@ -13,7 +13,8 @@
 #   fused     only tests/test_ibm_fused.py on cuda:0 (fused coupled step == reference step)
 #   fp16      the fluid step with float16 storage beside float32 (256^3, 120x100x100; fp16.md)
 #   align     the float32 fluid step on 120x100x100 beside rows of 96 and 104 nodes (multiples of 8:
-#             the pull's y-shifted loads start on a 32-B sector; docs/performance.md, after run 12)
+#             the pull's y-shifted loads start on a 32-B sector) and beside 240x100x100 (twice the
+#             cells, the same rows: separates the lattice's size from its row alignment; performance.md)
 #   baseline  the coupled profile of an older snapshot (directory GPU_BASELINE) in the same call
 #   sweep     the fluid (256^3, 120x100x100; float32, float64) and coupled steps with the alternating
 #             node order (the default) and with the forward one, back to back in the same call
@@ -63,8 +64,8 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
     fp16)     timeout "$(cap 90)" python3 -m lbib.bench --device cuda:0 --sizes 256 --shapes 120x100x100 \
                 --precisions float16 float32 --no-coupled --out "$OUT/fp16.md" > "$OUT/fp16.log" 2>&1; echo "rc=$?"
               grep "|" "$OUT/fp16.md" 2>/dev/null | grep -v "^| device\|---" ;;
-    align)    timeout "$(cap 90)" python3 -m lbib.bench --device cuda:0 --sizes --shapes 120x100x100 120x100x104 \
-                120x100x96 120x104x104 --precisions float32 --no-coupled --out "$OUT/align.md" > "$OUT/align.log" 2>&1
+    align)    timeout "$(cap 120)" python3 -m lbib.bench --device cuda:0 --sizes --shapes 120x100x100 120x100x104 \
+                120x100x96 120x104x104 240x100x100 --precisions float32 --no-coupled --out "$OUT/align.md" > "$OUT/align.log" 2>&1
               echo "rc=$?"; grep "|" "$OUT/align.md" 2>/dev/null | grep -v "^| device\|---" ;;
     bead)     timeout "$(cap 60)" python3 -m bead_model.bench --device cuda:0 --out "$OUT/bead_cuda.md" \
                 > "$OUT/bead.log" 2>&1; echo "rc=$?"; grep "|" "$OUT/bead_cuda.md" 2>/dev/null | tail -12 ;;
