@@ -38,22 +38,10 @@ import time
 import numpy as np
 import warp as wp
 
-from .fluid import MAX_BLOCKS_LIMIT, PRECISIONS, SWEEPS, FluidModel, FluidSolver, aligned_z_stride, precision_options
+from .fluid import MAX_BLOCKS_LIMIT, PRECISIONS, SWEEPS, FluidModel, FluidSolver, precision_options
 
 DEFAULT_PRECISIONS = ("float32", "float64", "float16")
 """Precisions the fluid benchmark times by default ("float16": float16 storage, float32 arithmetic)."""
-ROW_LAYOUTS = ("dense", "aligned")
-"""Layouts of the population rows the benchmark can time: "dense" (``z_stride = nz``, the default
-of :class:`lbib.fluid.FluidModel`) and "aligned" (each z row padded to a whole number of 32-byte
-sectors, :func:`lbib.fluid.aligned_z_stride`)."""
-
-
-def _z_stride(rows: str, nz: int, precision: str) -> int | None:
-    if rows not in ROW_LAYOUTS:
-        raise ValueError(f"rows must be one of {ROW_LAYOUTS}, got rows={rows!r}")
-    return aligned_z_stride(nz, precision) if rows == "aligned" else None
-
-
 COMPARISON_SHAPE = (120, 100, 100)
 """Lattice of the comparison scenes (scenes/fig7_lbm_capsule_*.toml)."""
 PERSISTENT_BLOCKS_PER_SM = (4, 8)
@@ -200,7 +188,7 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
                         block_dim: int = 256, shapes=(), lean: bool = True, min_blocks: int | None = None,
                         repeats: int | None = None, force_field: bool = False,
                         graph_pairs: int = GRAPH_PAIRS, max_blocks: int | None = None,
-                        sweep: str = "alternate", rows: str = "dense") -> list[dict]:
+                        sweep: str = "alternate") -> list[dict]:
     """Benchmark the fluid step on Poiseuille channels (walls at x = +-nx/2, body force along y).
 
     Args:
@@ -219,12 +207,10 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
         repeats: timed repeats, the median is reported (default 5 on CUDA, 1 on CPU).
         force_field: with a (zero) dense per-node force field (+12 B per cell in float32).
         graph_pairs: pairs of steps per captured graph on CUDA (with calibrated ``steps``).
-        rows: the population rows' layout, one of :data:`ROW_LAYOUTS` ("aligned": z rows padded to
-            whole 32-byte sectors; MLUPS and bytes still count the lattice's nodes only).
 
     Returns:
         One dict per (lattice, precision) with keys: device, n (nx), shape, label, cells,
-        precision, collision, block_dim, lean, min_blocks, max_blocks, sweep, z_stride, steps, repeats, seconds (median per
+        precision, collision, block_dim, lean, min_blocks, max_blocks, sweep, steps, repeats, seconds (median per
         repeat), mlups, bytes_per_cell (per step: 19 reads + 19 writes of a stored population:
         152, 304 or 76 B), bandwidth_GBs (effective,
         1e9 B/s), copy_bandwidth_GBs, roofline_fraction (effective / copy bandwidth).
@@ -236,15 +222,13 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
     if repeats is None:
         repeats = 5 if dev.is_cuda else 1
     lattices = [(int(n), int(n), int(n)) for n in sizes] + [tuple(int(v) for v in s) for s in shapes]
-    layout = rows
     rows = []
     for shape in lattices:
         for prec in precisions:
             if prec not in PRECISIONS:
                 raise ValueError(f"precisions must be among {sorted(PRECISIONS)}, got {prec!r}")
             model = FluidModel(*shape, 0.8, collision=collision, walls="two", body_force=(0.0, 1e-6, 0.0),
-                               force_field=force_field, device=str(dev), z_stride=_z_stride(layout, shape[2], prec),
-                               **precision_options(prec))
+                               force_field=force_field, device=str(dev), **precision_options(prec))
             solver = FluidSolver(model, block_dim=block_dim, lean=lean, min_blocks=min_blocks, max_blocks=max_blocks,
                                  sweep=sweep)
             a, b = solver.state_pair()
@@ -262,8 +246,7 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
             rows.append(
                 dict(device=name, n=shape[0], shape=shape, label=_shape_label(shape), cells=model.ncell,
                      precision=prec, collision=collision, block_dim=block_dim, lean=bool(lean),
-                     min_blocks=min_blocks, max_blocks=max_blocks, sweep=sweep, z_stride=model.z_stride,
-                     steps=nsteps, repeats=repeats,
+                     min_blocks=min_blocks, max_blocks=max_blocks, sweep=sweep, steps=nsteps, repeats=repeats,
                      seconds=seconds,
                      mlups=mlups,
                      bytes_per_cell=bytes_per_cell, bandwidth_GBs=bandwidth / 1e9,
@@ -290,8 +273,6 @@ def format_table(rows: list[dict]) -> str:
             launch += f", {r['steps_per_graph']} steps/graph"
         if r.get("min_blocks"):
             launch += f" mb{r['min_blocks']}"
-        if r.get("z_stride", r["shape"][2]) != r["shape"][2]:
-            launch += f", rows of {r['z_stride']}"
         lines.append(
             f"| {r['device']} | {r.get('label', str(r['n']) + '^3')} | {r['precision']} | {r['collision']} | {launch} | "
             f"{r['steps']} | {r['mlups']:.1f} | {r['bytes_per_cell']} | {r['bandwidth_GBs']:.1f} | "
@@ -304,8 +285,7 @@ def format_table(rows: list[dict]) -> str:
 # ------------------------------------------------------------------------------------------------
 def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int = 642, fused: bool = True,
                      use_graph: bool = True, sweep: str = "alternate", overlap: bool = False,
-                     region_block: int | None = None, region_max_blocks: int | None = None,
-                     z_stride: int | None = None):
+                     region_block: int | None = None, region_max_blocks: int | None = None):
     """The LBM comparison scene of scenes/fig7_lbm_capsule_{surface,interior}_force.toml, built
     from lbib and bead_model alone: BGK, tau = 1, float32, walls at x = +-60, Poiseuille body force
     for u0 = 0.01, the capsule (G = kappa = 0.001, k_v = 0.01; float64) at (30, 50, 50) with
@@ -313,8 +293,7 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     solver's node order (:data:`lbib.fluid.SWEEPS`); ``overlap``: :class:`lbib.coupled.IBMSolver`'s;
     ``region_block``: threads per block of the overlapped step's region launch
     (:attr:`lbib.ibm.fused.FusedStep.region_block`; None: its default); ``region_max_blocks``: the
-    region launch's grid-stride form with that many blocks (:attr:`~lbib.ibm.fused.FusedStep.region_max_blocks`);
-    ``z_stride``: the populations' z row stride (:attr:`lbib.fluid.FluidModel.z_stride`; None: nz).
+    region launch's grid-stride form with that many blocks (:attr:`~lbib.ibm.fused.FusedStep.region_max_blocks`).
 
     Returns (IBMSolver, state_a, state_b)."""
     from bead_model.particles.model import build_capsule
@@ -330,7 +309,7 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     nu = (tau - 0.5) / 3.0
     model = FluidModel(nx, ny, nz, tau, collision="bgk", walls="two",
                        body_force=(0.0, poiseuille_body_force(u0, d, nu), 0.0), force_field=True,
-                       dtype=wp.float32, device=str(device), z_stride=z_stride)
+                       dtype=wp.float32, device=str(device))
     fs = FluidSolver(model, sweep=sweep)
     cap = build_capsule(n_vertices, 1.0, shear_modulus=0.001, bending=0.001, volume_modulus=0.01,
                         external_force=(0.0, Fg, 0.0) if mode == "surface" else None, device=str(device))
@@ -376,41 +355,30 @@ def _variant_label(fused: bool, overlap: bool, region_block: int | None = None,
 def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int = 642,
                           modes=("surface", "interior"), fused_options=(True, False), steps=None,
                           repeats: int | None = None, target_seconds: float = 1.0,
-                          sweep: str = "alternate", overlap_options=(False, True),
-                          rows=("dense",)) -> list[dict]:
+                          sweep: str = "alternate", overlap_options=(False, True)) -> list[dict]:
     """Microseconds per coupled step of the comparison scene (median of ``repeats`` runs of
     ``steps`` steps through :meth:`IBMSolver.run`, after a warm-up run that captures the graph),
     and of the fluid-only step of the same lattice (BGK float32 channel, no force field; also with
     the dense force field), each as a row; coupled rows carry ``ratio`` = coupled / fluid-only.
     ``sweep``: the fluid's node order for all rows (:data:`lbib.fluid.SWEEPS`). ``overlap_options``:
-    the fused step serial (False) and overlapped (True, :class:`lbib.coupled.IBMSolver`'s ``overlap``).
-    ``rows``: population row layouts (:data:`ROW_LAYOUTS`): every row above is on dense rows, and
-    each further layout adds a fluid-only row and the overlapped fused step's rows on that layout
-    (ratios against the dense fluid step)."""
+    the fused step serial (False) and overlapped (True, :class:`lbib.coupled.IBMSolver`'s ``overlap``)."""
     dev = wp.get_device(device)
     name = device_name(dev)
     if repeats is None:
         repeats = 5 if dev.is_cuda else 1
-    for r in rows:
-        _z_stride(r, shape[2], "float32")  # an unknown layout is refused before anything runs
-    layouts = ["dense"] + [r for r in ROW_LAYOUTS if r in rows and r != "dense"]
-    out = []
-    for layout in layouts:
-        for field in (False, True) if layout == "dense" else (False,):
-            r = run_fluid_benchmark(dev, sizes=(), shapes=(shape,), precisions=("float32",), collision="bgk",
-                                    copy_bandwidth=1.0, repeats=repeats, target_seconds=target_seconds,
-                                    force_field=field, steps=steps, sweep=sweep, rows=layout)[0]
-            case = "fluid" + (" + dense force field" if field else "") + _rows_label(r["z_stride"], shape)
-            out.append(dict(device=name, case=case, label=r["label"],
-                            steps=r["steps"], us_per_step=r["us_per_step"], mlups=r["mlups"], ratio=None))
-    fluid_us = out[0]["us_per_step"]
-    variants = [v + (None,) for v in _variants(dev, fused_options, overlap_options)]
-    if True in fused_options and True in overlap_options:
-        variants += [(True, True, None, None, _z_stride(lay, shape[2], "float32")) for lay in layouts[1:]]
+    rows = []
+    for field in (False, True):
+        r = run_fluid_benchmark(dev, sizes=(), shapes=(shape,), precisions=("float32",), collision="bgk",
+                                copy_bandwidth=1.0, repeats=repeats, target_seconds=target_seconds,
+                                force_field=field, steps=steps, sweep=sweep)[0]
+        rows.append(dict(device=name, case="fluid" + (" + dense force field" if field else ""), label=r["label"],
+                         steps=r["steps"], us_per_step=r["us_per_step"], mlups=r["mlups"], ratio=None))
+    fluid_us = rows[0]["us_per_step"]
+    variants = _variants(dev, fused_options, overlap_options)
     for mode in modes:
-        for fused, overlap, rb, rmb, zs in variants:
+        for fused, overlap, rb, rmb in variants:
             s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, sweep=sweep, overlap=overlap,
-                                       region_block=rb, region_max_blocks=rmb, z_stride=zs)
+                                       region_block=rb, region_max_blocks=rmb)
             state = {"cur": a, "nxt": b}
             n_run = [2]
 
@@ -427,16 +395,12 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
             sec = _median_seconds(dev, work, 1, repeats)
             s.check(state["cur"])
             us = sec / n_run[0] * 1e6
-            label = _variant_label(fused, overlap, rb, rmb) + _rows_label(zs, shape)
-            out.append(dict(device=name, case=f"coupled, {mode} force, {label}",
-                            label=_shape_label(shape), steps=n_run[0], us_per_step=us,
-                            mlups=s.geometry.ncell / us, ratio=us / fluid_us))
+            label = _variant_label(fused, overlap, rb, rmb)
+            rows.append(dict(device=name, case=f"coupled, {mode} force, {label}",
+                             label=_shape_label(shape), steps=n_run[0], us_per_step=us,
+                             mlups=s.geometry.ncell / us, ratio=us / fluid_us))
             del s, a, b, state
-    return out
-
-
-def _rows_label(z_stride: int | None, shape) -> str:
-    return f", rows of {z_stride}" if z_stride is not None and z_stride != shape[2] else ""
+    return rows
 
 
 def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fused_options=(True, False),
@@ -545,8 +509,6 @@ def main(argv=None) -> int:
     p.add_argument("--sweep", default="alternate", choices=list(SWEEPS),
                    help="node order of the stream-collide launches (alternate: every other step of the "
                         "ping-pong pair runs from the last node down, starting on what is still in L2)")
-    p.add_argument("--rows", nargs="+", default=["dense"], choices=list(ROW_LAYOUTS),
-                   help="population row layouts to time (aligned: z rows padded to whole 32-byte sectors)")
     p.add_argument("--variants", action="store_true",
                    help="also time block sizes 128/512, the grid-stride launch and (on cuda) the grid-stride "
                         "launch on 4 and 8 blocks per SM (for each precision)")
@@ -584,12 +546,10 @@ def main(argv=None) -> int:
     t_start = time.time()
     copy_bw = measure_copy_bandwidth(dev)
     lean = not args.grid_stride and args.max_blocks is None
-    rows = []
-    for layout in dict.fromkeys(args.rows):
-        rows += run_fluid_benchmark(dev, sizes, args.precisions, args.steps, collision=args.collision,
-                                    copy_bandwidth=copy_bw, block_dim=args.block_dim, target_seconds=target,
-                                    shapes=shapes, lean=lean, repeats=args.repeats, max_blocks=args.max_blocks,
-                                    sweep=args.sweep, min_blocks=args.min_blocks, rows=layout)
+    rows = run_fluid_benchmark(dev, sizes, args.precisions, args.steps, collision=args.collision, copy_bandwidth=copy_bw,
+                               block_dim=args.block_dim, target_seconds=target, shapes=shapes, lean=lean,
+                               repeats=args.repeats, max_blocks=args.max_blocks, sweep=args.sweep,
+                               min_blocks=args.min_blocks)
     if args.variants:
         other = "forward" if args.sweep == "alternate" else "alternate"
         variants = [(128, True, GRAPH_PAIRS, None, args.sweep), (512, True, GRAPH_PAIRS, None, args.sweep),
@@ -619,7 +579,7 @@ def main(argv=None) -> int:
     text = header + "## Fluid step\n\n" + table
     if coupled:
         crows = run_coupled_benchmark(dev, repeats=args.repeats, target_seconds=target, steps=args.steps,
-                                      sweep=args.sweep, rows=args.rows)
+                                      sweep=args.sweep)
         text += ("\n## Coupled LBM + IBM step (comparison scene: 120x100x100, BGK float32, walls, Poiseuille force, "
                  "642-vertex capsule, 4-point kernel)\n\n" + format_coupled_table(crows))
         if args.profile:

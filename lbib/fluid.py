@@ -14,9 +14,7 @@ position ``origin + (i, j, k)``; flat cell index ``c = (i * ny + j) * nz + k`` (
 - ``walls="none"``: x periodic, ``origin_x = -nx/2 + 1/2``.
 - y and z are always periodic, ``origin_y = origin_z = 1/2``; sizes down to 1 work.
 
-Storage: ``f`` is a ``wp.array2d`` of shape (19, nx * ny * z_stride) (structure of arrays; node
-(i, j, k) at ``(i * ny + j) * z_stride + k``, ``z_stride = nz`` unless the rows are padded, see
-:class:`FluidModel`) holding the
+Storage: ``f`` is a ``wp.array2d`` of shape (19, ncell) (structure of arrays) holding the
 *post-collision* populations of the last step, shifted by their weights (f_q - w_q, see
 :mod:`lbib.lattice`), in the model's storage format (:mod:`lbib.storage`): the arithmetic dtype
 itself (``storage="native"``, float32 or float64), or binary16 of (f_q - w_q) 2^15 loaded into
@@ -77,32 +75,6 @@ def precision_options(precision: str) -> dict:
     return {"dtype": dtype, "storage": storage}
 
 
-SECTOR_BYTES = 32
-"""Bytes of a GPU memory sector, the unit in which loads move data between DRAM, L2 and the SMs
-(NVIDIA since Volta): a warp's load of 32 consecutive populations that starts off a sector boundary
-touches one sector more."""
-
-
-def aligned_z_stride(nz: int, precision: str = "float32") -> int:
-    """The smallest z row stride >= ``nz`` (an int, population slots) whose rows of populations of
-    the precision label ``precision`` (:data:`PRECISIONS`) are a whole number of
-    :data:`SECTOR_BYTES`: nz rounded up to a multiple of 8 (float32), 4 (float64) or 16 (float16).
-    With it every z row starts on a sector, so the pull's loads shifted by one row (c_y != 0, c_z = 0)
-    are aligned like the unshifted ones; at nz = 100 in float32 they start half a sector off."""
-    if isinstance(nz, bool) or not isinstance(nz, (int, np.integer)) or nz < 1:
-        raise ValueError(f"nz must be an integer >= 1, got nz={nz!r}")
-    opts = precision_options(precision)
-    per = SECTOR_BYTES // BYTES_PER_POPULATION[get_storage(opts["storage"]).array_dtype(opts["dtype"])]
-    return -(-int(nz) // per) * per
-
-
-@wp.func
-def f_index(c: int, nz: int, z_stride: int):
-    """Slot of the dense cell ``c = (i * ny + j) * nz + k`` in a population row of z stride
-    ``z_stride`` (:attr:`FluidModel.z_stride`): ``(i * ny + j) * z_stride + k``."""
-    return c + (c // nz) * (z_stride - nz)
-
-
 def _resolve_dtype(dtype) -> Any:
     if isinstance(dtype, str) and dtype in _DTYPES:
         return _DTYPES[dtype]
@@ -150,17 +122,9 @@ class FluidModel:
         rho0: reference density (> 0): the density of the moving-wall term rho_w, the default of
             :meth:`FluidSolver.init_equilibrium`, and eta = rho0 nu (populations are stored
             shifted by w_q whatever rho0 is).
-        z_stride: population slots per z row of the population arrays, an int >= nz, or None for
-            nz (no padding). Node (i, j, k) sits at ``(i * ny + j) * z_stride + k`` of each
-            population's row of ``f``; the ``z_stride - nz`` slots after each z row are never read
-            or written by a kernel (0 in a new state) and are left out by every host accessor.
-            :func:`aligned_z_stride` gives the stride that starts every z row on a 32-byte
-            boundary. Only the populations are padded; rho, u and the force fields stay dense
-            (``c = (i * ny + j) * nz + k``).
 
     Attributes:
-        ncell (int): nx * ny * nz.  f_cells (int): nx * ny * z_stride, the length of each
-            population's row of ``f``.  d (float): half-width (nx/2; the x half-extent when walls="none").
+        ncell (int): nx * ny * nz.  d (float): half-width (nx/2; the x half-extent when walls="none").
         origin (tuple[float, float, float]): paper-frame position of node (0, 0, 0).
         nu (float): kinematic viscosity (tau - 1/2)/3.  eta (float): dynamic viscosity rho0 nu.
         omega_plus, omega_minus (float): relaxation rates of the even and odd parts.
@@ -188,7 +152,6 @@ class FluidModel:
         device="cpu",
         rho0: float = 1.0,
         storage: str = "native",
-        z_stride: int | None = None,
     ):
         for name, n in (("nx", nx), ("ny", ny), ("nz", nz)):
             if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
@@ -218,17 +181,9 @@ class FluidModel:
 
         self.nx, self.ny, self.nz, self.walls = nx, ny, nz, walls
         self.ncell = nx * ny * nz
-        if z_stride is None:
-            z_stride = nz
-        if isinstance(z_stride, bool) or not isinstance(z_stride, (int, np.integer)) or z_stride < nz:
-            raise ValueError(f"z_stride must be an integer >= nz={nz} (or None), got z_stride={z_stride!r}")
-        self.z_stride = int(z_stride)
-        self.f_cells = nx * ny * self.z_stride
         itemsize = 4 if self.dtype == wp.float32 else 8
         if self.ncell * itemsize * 3 >= 2**31:  # Warp array strides are int32 (in bytes)
             raise ValueError(f"domain too large for int32 array strides: nx*ny*nz={self.ncell}")
-        if self.f_cells * Q * BYTES_PER_POPULATION[self.f_dtype] >= 2**31:
-            raise ValueError(f"population arrays too large for int32 strides: nx*ny*z_stride={self.f_cells}")
         if isinstance(rho0, bool) or not isinstance(rho0, (int, float)) or not math.isfinite(rho0) or rho0 <= 0:
             raise ValueError(f"rho0 must be a finite number > 0, got rho0={rho0!r}")
         self.rho0 = float(rho0)
@@ -290,7 +245,7 @@ class FluidModel:
                 only when the model has ``force_field``. None allocates a zero field. Pass the field
                 of another state to share it (see :meth:`FluidSolver.state_pair`).
         """
-        f = wp.zeros((Q, self.f_cells), dtype=self.f_dtype, device=self.device)
+        f = wp.zeros((Q, self.ncell), dtype=self.f_dtype, device=self.device)
         if self.force_field:
             if force is None:
                 force = wp.zeros(self.ncell, dtype=self.vec3, device=self.device)
@@ -311,8 +266,7 @@ class FluidState:
     Attributes:
         f: post-collision populations shifted by their weights, f_q - w_q, in the model's storage
             format; wp.array2d of ``model.f_dtype`` (the model dtype, or wp.float16 holding
-            (f_q - w_q) 2^15, see :mod:`lbib.storage`), shape (19, f_cells) (``f_cells = ncell``
-            unless the model pads its z rows, :attr:`FluidModel.z_stride`). Read it on the host
+            (f_q - w_q) 2^15, see :mod:`lbib.storage`), shape (19, ncell). Read it on the host
             with :meth:`FluidSolver.populations`.
         force: force density field (per node, added to the uniform g), wp.array of vec3, shape
             (ncell,), or None when the model has no force field. The step reads ``state_in.force``;
@@ -403,7 +357,7 @@ def ibm_region_size(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int):
 @functools.lru_cache(maxsize=None)
 def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: bool, write_macro: bool,
                            ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False, storage: str = "native",
-                           part: int = _PART_ALL, padded: bool = False):
+                           part: int = _PART_ALL):
     """The fused pull stream-collide kernel for one static configuration.
 
     ``ibm`` != IBM_NONE builds the immersed-boundary variant: the per-node force is read only
@@ -422,9 +376,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
     region's nodes and, outside the particle's boxes, has only the uniform force to add; the region
     launch (one thread per node of the largest region, ``reverse`` ignored) maps its thread to a node
     of this step's region, whose origin and size both compute from ``bbox``, the input state's integer
-    bounding box; box nodes outside the region (their force is zero) keep their u and dense force.
-    ``padded``: the population rows have the run-time z stride ``nzs`` (> nz,
-    :attr:`FluidModel.z_stride`); without it the kernel indexes them densely and ignores ``nzs``."""
+    bounding box; box nodes outside the region (their force is zero) keep their u and dense force."""
     if part != _PART_ALL and ibm == IBM_NONE:
         raise ValueError("internal: a bulk or region launch needs an IBM mode")
     op = get_collision(collision)
@@ -445,7 +397,6 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         nx: int,
         ny: int,
         nz: int,
-        nzs: int,  # z stride of the population rows (used only by the padded kernel)
         om_p: Any,
         om_m: Any,
         g: Any,
@@ -495,18 +446,12 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             t = c // nz
             j = t % ny
             i = t // ny
-        # c: the dense cell (force, rho, u); cf: its populations' slot, rs: their z row stride
-        cf = c
-        rs = nz
-        if wp.static(padded):
-            cf = (i * ny + j) * nzs + k
-            rs = nzs
-        syz = ny * rs
-        # offsets cf(source) - cf of the pull x - c_q along each axis, periodic wrap without '%'
+        syz = ny * nz
+        # offsets c(source) - c of the pull x - c_q along each axis, periodic wrap without '%'
         oz_p = wp.where(k == 0, nz - 1, -1)  # cz = +1: source k - 1
         oz_m = wp.where(k == nz - 1, 1 - nz, 1)  # cz = -1: source k + 1
-        oy_p = wp.where(j == 0, syz - rs, -rs)
-        oy_m = wp.where(j == ny - 1, rs - syz, rs)
+        oy_p = wp.where(j == 0, syz - nz, -nz)
+        oy_m = wp.where(j == ny - 1, nz - syz, nz)
         ox_p = -syz
         ox_m = syz
         if wp.static(x_periodic):
@@ -563,7 +508,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             if wp.static(CX[q] == 1 and lo_wall):
                 # beyond x = -d: bounce-back of the partner at this node (+ moving-wall term)
                 qs = wp.where(at_lo, wp.static(OPP[q]), q)
-                src = wp.where(at_lo, cf, cf + ox_p + off_yz)
+                src = wp.where(at_lo, c, c + ox_p + off_yz)
                 val = wp.static(load)(f_in, qs, src)
                 if wp.static(CY[q] != 0):
                     mw = type(om_p)(wp.static(6.0 * CY[q])) / type(om_p)(wp.static(W_DEN[q])) * uw_lo
@@ -571,7 +516,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
                 fl[q] = val
             elif wp.static(CX[q] == -1 and hi_bounce):
                 qs = wp.where(at_hi, wp.static(OPP[q]), q)
-                src = wp.where(at_hi, cf, cf + ox_m + off_yz)
+                src = wp.where(at_hi, c, c + ox_m + off_yz)
                 val = wp.static(load)(f_in, qs, src)
                 if wp.static(CY[q] != 0):
                     mw = type(om_p)(wp.static(6.0 * CY[q])) / type(om_p)(wp.static(W_DEN[q])) * uw_hi
@@ -580,7 +525,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             elif wp.static(CX[q] == -1 and hi_mirror):
                 # beyond x = +d: specular reflection, the partner with cx = +1 from (i, j - cy, k - cz)
                 qs = wp.where(at_hi, wp.static(MIRROR_X[q]), q)
-                src = wp.where(at_hi, cf + off_yz, cf + ox_m + off_yz)
+                src = wp.where(at_hi, c + off_yz, c + ox_m + off_yz)
                 fl[q] = wp.static(load)(f_in, qs, src)
             else:
                 off = off_yz
@@ -588,7 +533,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
                     off = off + ox_p
                 if wp.static(CX[q] == -1):
                     off = off + ox_m
-                fl[q] = wp.static(load)(f_in, q, cf + off)
+                fl[q] = wp.static(load)(f_in, q, c + off)
 
         drho = density_shift(fl)
         rho = type(om_p)(1.0) + drho
@@ -621,7 +566,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
                 in_region = 1
         if in_region == 0:  # always, but in the bulk launch
             for q in range(wp.static(19)):
-                wp.static(store)(f_out, q, cf, post[q])
+                wp.static(store)(f_out, q, c, post[q])
         if wp.static(write_macro):
             rho_out[c] = rho
             u_out[c] = u
@@ -638,8 +583,6 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         name += "_" + IBM_PARTS[part]
     if st.name != "native":
         name += "_" + st.name
-    if padded:
-        name += "_padded"
     return wp.kernel(stream_collide, enable_backward=False, module="unique", name=name,
                      launch_bounds=launch_bounds, grid_stride=not lean)
 
@@ -656,14 +599,11 @@ def _macroscopic_kernel(forcing: bool, storage: str = "native"):
         g: Any,
         rho_out: wp.array(dtype=Any),
         u_out: wp.array(dtype=Any),
-        nz: int,
-        nzs: int,
     ):
         c = wp.tid()
-        cf = f_index(c, nz, nzs)
         fl = wp.vector(length=19, dtype=type(g[0]))
         for q in range(wp.static(19)):
-            fl[q] = wp.static(load)(f, q, cf)
+            fl[q] = wp.static(load)(f, q, c)
         rho = type(g[0])(1.0) + density_shift(fl)
         mom = momentum(fl)
         if wp.static(forcing):
@@ -687,11 +627,8 @@ def _init_kernel(has_field: bool, storage: str = "native"):
         force: wp.array(dtype=Any),
         g: Any,
         f: wp.array2d(dtype=Any),
-        nz: int,
-        nzs: int,
     ):
         c = wp.tid()
-        cf = f_index(c, nz, nzs)
         F = g
         if wp.static(has_field):
             F = F + force[c]
@@ -704,7 +641,7 @@ def _init_kernel(has_field: bool, storage: str = "native"):
                 cF = cF + type(g[0])(wp.static(float(CY[q]))) * F[1]
             if wp.static(CZ[q] != 0):
                 cF = cF + type(g[0])(wp.static(float(CZ[q]))) * F[2]
-            wp.static(store)(f, q, cf, feq[q] + type(g[0])(1.5) / type(g[0])(wp.static(W_DEN[q])) * cF)
+            wp.static(store)(f, q, c, feq[q] + type(g[0])(1.5) / type(g[0])(wp.static(W_DEN[q])) * cF)
 
     return wp.kernel(init_equilibrium, enable_backward=False, module="unique")
 
@@ -712,14 +649,6 @@ def _init_kernel(has_field: bool, storage: str = "native"):
 # ----------------------------------------------------------------------------------------------
 # Launchers
 # ----------------------------------------------------------------------------------------------
-def _dense_rows(model: FluidModel, f: np.ndarray) -> np.ndarray:
-    """The (19, rows * nz) dense view of a host copy ``f`` (19, rows * z_stride) of whole z rows of
-    population slots: the padding of each row left out (``f`` itself when the rows are unpadded)."""
-    if model.z_stride == model.nz:
-        return f
-    return f.reshape(f.shape[0], -1, model.z_stride)[:, :, : model.nz].reshape(f.shape[0], -1)
-
-
 def _empty(model: FluidModel, dtype) -> wp.array:
     # placeholder for an argument a kernel variant never reads (kept per model and dtype: no
     # per-step allocation)
@@ -846,8 +775,7 @@ def eval_stream_collide(
         return None
     T = model.dtype
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, bool(write_macro),
-                                    IBM_NONE, _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage,
-                                    _PART_ALL, model.z_stride != model.nz)
+                                    IBM_NONE, _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage)
     if write_macro:
         _ensure_macro_arrays(model, state_out)
         rho_out, u_out = state_out.rho, state_out.u
@@ -867,7 +795,6 @@ def eval_stream_collide(
             model.nx,
             model.ny,
             model.nz,
-            model.z_stride,
             T(model.omega_plus),
             T(model.omega_minus),
             model.vec3(*model.body_force),
@@ -936,8 +863,7 @@ def record_ibm_stream_collide(
     T = model.dtype
     mode = IBM_BOX if interior is None else IBM_BOX_INTERIOR
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, False, mode,
-                                    _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage, ip,
-                                    model.z_stride != model.nz)
+                                    _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage, ip)
     ei = _empty_int(model)
     dim = model.ncell
     if ip == _PART_REGION:
@@ -954,7 +880,6 @@ def record_ibm_stream_collide(
             model.nx,
             model.ny,
             model.nz,
-            model.z_stride,
             T(model.omega_plus),
             T(model.omega_minus),
             model.vec3(*model.body_force),
@@ -988,7 +913,7 @@ def eval_macroscopic(model: FluidModel, state: FluidState) -> None:
     wp.launch(
         kernel,
         dim=model.ncell,
-        inputs=[state.f, force, model.vec3(*model.body_force), state.rho, state.u, model.nz, model.z_stride],
+        inputs=[state.f, force, model.vec3(*model.body_force), state.rho, state.u],
         device=model.device,
     )
 
@@ -1003,7 +928,7 @@ def eval_init_equilibrium(model: FluidModel, state: FluidState, rho: wp.array, u
     wp.launch(
         kernel,
         dim=model.ncell,
-        inputs=[rho, u, force, model.vec3(*model.body_force), state.f, model.nz, model.z_stride],
+        inputs=[rho, u, force, model.vec3(*model.body_force), state.f],
         device=model.device,
     )
 
@@ -1167,19 +1092,15 @@ class FluidSolver:
 
     def shifted_populations(self, state: FluidState) -> np.ndarray:
         """Post-collision populations shifted by their weights, f_q - w_q, decoded from the storage
-        format: numpy float64 of shape (19, ncell), dense cell order (exact: every stored value is a
-        float64; the padding of padded rows left out)."""
-        return get_storage(self.model.storage).decode(_dense_rows(self.model, state.f.numpy()))
+        format: numpy float64 of shape (19, ncell) (exact: every stored value is a float64)."""
+        return get_storage(self.model.storage).decode(state.f.numpy())
 
     def set_shifted_populations(self, state: FluidState, shifted: np.ndarray) -> None:
         """Overwrite ``state.f`` with f_q - w_q given as an array of shape (19, ncell) (or (19, nx,
-        ny, nz)), dense cell order, rounded to the storage format (float16: to nearest, through
-        float32); the padding of padded rows is set to 0."""
+        ny, nz)), rounded to the storage format (float16: to nearest, through float32)."""
         m = self.model
-        arr = np.asarray(shifted, dtype=np.float64).reshape(Q, m.nx * m.ny, m.nz)
-        full = np.zeros((Q, m.nx * m.ny, m.z_stride))
-        full[:, :, : m.nz] = arr
-        state.f.assign(get_storage(m.storage).encode(full.reshape(Q, m.f_cells), m.dtype))
+        arr = np.asarray(shifted, dtype=np.float64).reshape(Q, m.ncell)
+        state.f.assign(get_storage(m.storage).encode(arr, m.dtype))
 
     def populations(self, state: FluidState) -> np.ndarray:
         """Unshifted post-collision populations f_q, numpy float64 of shape (19, nx, ny, nz)."""
@@ -1217,12 +1138,11 @@ class FluidSolver:
         if m.walls == "none":
             return {}
         nyz = m.ny * m.nz
-        nyzs = m.ny * m.z_stride
         out = {}
-        planes = {"lo": (0, -1, m.wall_velocity[0]), "hi": (m.f_cells - nyzs, 1, m.wall_velocity[1])}
+        planes = {"lo": (slice(0, nyz), -1, m.wall_velocity[0]), "hi": (slice(m.ncell - nyz, m.ncell), 1, m.wall_velocity[1])}
         f = state.f
-        for name, (start, sx, uw) in planes.items():
-            plane = get_storage(m.storage).decode(_dense_rows(m, f[:, start : start + nyzs].numpy())) + W[:, None]
+        for name, (sl, sx, uw) in planes.items():
+            plane = get_storage(m.storage).decode(f[:, sl.start : sl.stop].numpy()) + W[:, None]
             qs = [q for q in range(Q) if CX[q] == sx]
             total = np.zeros(3)
             for q in qs:

@@ -36,7 +36,6 @@ import warp as wp
 
 from bead_model.particles.watchdog import MAX, SUM, watch_threads
 
-from .fluid import f_index
 from .ibm.fused import MARGIN
 from .lattice import density_shift, half_force_momentum, momentum
 from .storage import get_storage
@@ -52,7 +51,7 @@ def _fluid_watch_kernel(forcing: bool, storage: str = "native"):
 
     def fluid_watch(f: wp.array2d(dtype=Any), force: wp.array(dtype=Any), g: Any, ncell: int, nthreads: int,
                     bbox: wp.array(dtype=wp.int32), overflow: wp.array(dtype=wp.int32), box: wp.vec3i,
-                    n: wp.vec3i, z_stride: int, values: wp.array2d(dtype=wp.float64), col: int):
+                    n: wp.vec3i, values: wp.array2d(dtype=wp.float64), col: int):
         t = wp.tid()
         slot = t % values.shape[0]
         zero = wp.float64(0.0)
@@ -62,9 +61,8 @@ def _fluid_watch_kernel(forcing: bool, storage: str = "native"):
         c = t
         while c < ncell:
             fl = wp.vector(length=19, dtype=type(g[0]))
-            cf = f_index(c, n[2], z_stride)
             for q in range(wp.static(19)):
-                fl[q] = wp.static(load)(f, q, cf)
+                fl[q] = wp.static(load)(f, q, c)
                 dsum = dsum + wp.float64(fl[q])
             drho = density_shift(fl)
             mom = momentum(fl)
@@ -115,7 +113,7 @@ def eval_fluid_watch(model, state, values: wp.array, col: int, bbox: wp.array | 
                       bbox if bbox is not None and box is not None else empty,
                       overflow if overflow is not None else empty,
                       wp.vec3i(*(box if box is not None else (0, 0, 0))),
-                      wp.vec3i(model.nx, model.ny, model.nz), model.z_stride, values, int(col)], device=d)
+                      wp.vec3i(model.nx, model.ny, model.nz), values, int(col)], device=d)
 
 
 def ibm_watch_arrays(ibm, state) -> dict:

@@ -3,8 +3,7 @@
 # limited in time and writes its log/table into $OUT at once (a call killed at its limit keeps what
 # was done); GPU_CHECKS picks and orders the steps (default: all, in this order):
 #   watchdog  the watchdog's cost at K = 1/10/100/1000 (issue 11: < 2 % at K = 100)
-#   profile   the coupled step of the comparison scene: fused/fluid ratio and each kernel's time (issue 12);
-#             GPU_ROWS="dense aligned" adds the fluid and the overlapped step on z rows padded to 104
+#   profile   the coupled step of the comparison scene: fused/fluid ratio and each kernel's time (issue 12)
 #   campaign  the main job at the paper's parameters, whole-campaign wall time (issue 12: 15 min on
 #             one H100; by default 2 worker processes share the GPU), resumable; small results
 #             (csv/json/h5/png) packed into $OUT
@@ -13,10 +12,9 @@
 #   pytest    the watchdog tripping, the LBM hard cases, fused == reference, the launch knobs on cuda:0
 #   fused     only tests/test_ibm_fused.py on cuda:0 (fused coupled step == reference step)
 #   fp16      the fluid step with float16 storage beside float32 (256^3, 120x100x100; fp16.md)
-#   align     the fluid step (float32, float16) on 120x100x100 with dense rows and with z rows padded to
-#             whole 32-B sectors (FluidModel(z_stride=...): 104 / 112 slots), beside 120x100x104 (rows
-#             of 104 nodes) and 240x100x100 (twice the cells, the same rows: the lattice's size against
-#             its row alignment; docs/performance.md)
+#   align     the fluid step (float32, float16) on 120x100x100 beside rows of 104 nodes (a multiple of 8:
+#             the pull's y-shifted loads start on a 32-B sector) and beside 240x100x100 (twice the
+#             cells, the same rows: separates the lattice's size from its row alignment; performance.md)
 #   baseline  the coupled profile of an older snapshot (directory GPU_BASELINE) in the same call
 #   sweep     the fluid (256^3, 120x100x100; float32, float64) and coupled steps with the alternating
 #             node order (the default) and with the forward one, back to back in the same call
@@ -48,7 +46,7 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
                 --out "$OUT/watchdog_cuda.md" > "$OUT/watchdog.log" 2>&1; echo "rc=$?"
               tail -12 "$OUT/watchdog_cuda.md" 2>/dev/null ;;
     profile)  timeout "$(cap 160)" python3 -m lbib.bench --device cuda:0 --sizes --precisions float32 \
-                --coupled --profile --rows ${GPU_ROWS:-dense} --out "$OUT/coupled_profile.md" > "$OUT/profile.log" 2>&1; echo "rc=$?"
+                --coupled --profile --out "$OUT/coupled_profile.md" > "$OUT/profile.log" 2>&1; echo "rc=$?"
               grep "|" "$OUT/coupled_profile.md" 2>/dev/null | tail -30 ;;
     campaign) c=${GPU_CAMPAIGN:-comparison_quick}
               timeout --signal=INT "$(cap ${GPU_CAMPAIGN_SECONDS:-330})" python3 -m validation campaign \
@@ -67,8 +65,7 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
                 --precisions float16 float32 --no-coupled --out "$OUT/fp16.md" > "$OUT/fp16.log" 2>&1; echo "rc=$?"
               grep "|" "$OUT/fp16.md" 2>/dev/null | grep -v "^| device\|---" ;;
     align)    timeout "$(cap 120)" python3 -m lbib.bench --device cuda:0 --sizes --shapes 120x100x100 120x100x104 \
-                240x100x100 --precisions float32 float16 --rows dense aligned --no-coupled --out "$OUT/align.md" \
-                > "$OUT/align.log" 2>&1
+                240x100x100 --precisions float32 float16 --no-coupled --out "$OUT/align.md" > "$OUT/align.log" 2>&1
               echo "rc=$?"; grep "|" "$OUT/align.md" 2>/dev/null | grep -v "^| device\|---" ;;
     bead)     timeout "$(cap 60)" python3 -m bead_model.bench --device cuda:0 --out "$OUT/bead_cuda.md" \
                 > "$OUT/bead.log" 2>&1; echo "rc=$?"; grep "|" "$OUT/bead_cuda.md" 2>/dev/null | tail -12 ;;
