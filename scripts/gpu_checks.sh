@@ -15,6 +15,9 @@
 #   align     the fluid step (float32, float16) on 120x100x100 beside rows of 104 nodes (a multiple of 8:
 #             the pull's y-shifted loads start on a 32-B sector) and beside 240x100x100 (twice the
 #             cells, the same rows: separates the lattice's size from its row alignment; performance.md)
+#   sizes     the float32 fluid step on 60/120/240 x 100 x 100 with the alternating and the forward node
+#             order: a straight line t = t0 + n_cells / rate through each order's times gives the cost
+#             per launch that does not scale with the lattice (t0) and what the L2 reuse saves (sizes.md)
 #   baseline  the coupled profile of an older snapshot (directory GPU_BASELINE) in the same call
 #   sweep     the fluid (256^3, 120x100x100; float32, float64) and coupled steps with the alternating
 #             node order (the default) and with the forward one, back to back in the same call
@@ -67,6 +70,11 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
     align)    timeout "$(cap 120)" python3 -m lbib.bench --device cuda:0 --sizes --shapes 120x100x100 120x100x104 \
                 240x100x100 --precisions float32 float16 --no-coupled --out "$OUT/align.md" > "$OUT/align.log" 2>&1
               echo "rc=$?"; grep "|" "$OUT/align.md" 2>/dev/null | grep -v "^| device\|---" ;;
+    sizes)    for sw in alternate forward; do
+                timeout "$(cap 60)" python3 -m lbib.bench --device cuda:0 --sizes --shapes 60x100x100 120x100x100 \
+                  240x100x100 --precisions float32 --no-coupled --sweep $sw --out "$OUT/sizes_$sw.md" \
+                  > "$OUT/sizes_$sw.log" 2>&1; echo "rc=$?"
+                grep "|" "$OUT/sizes_$sw.md" 2>/dev/null | grep -v "^| device\|---"; done ;;
     bead)     timeout "$(cap 60)" python3 -m bead_model.bench --device cuda:0 --out "$OUT/bead_cuda.md" \
                 > "$OUT/bead.log" 2>&1; echo "rc=$?"; grep "|" "$OUT/bead_cuda.md" 2>/dev/null | tail -12 ;;
     pytest)   timeout "$(cap 150)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_watchdog.py \
