@@ -5,7 +5,7 @@
 #   watchdog  the watchdog's cost at K = 1/10/100/1000 (issue 11: < 2 % at K = 100)
 #   profile   the coupled step of the comparison scene: fused/fluid ratio and each kernel's time (issue 12)
 #   campaign  the main job at the paper's parameters, whole-campaign wall time (issue 12: 15 min on
-#             one H100; by default 2 worker processes share the GPU), resumable; small results
+#             one H100; by default 2 worker processes share the GPU, GPU_WORKERS=N for N), resumable; small results
 #             (csv/json/h5/png) packed into $OUT
 #   campaign1 the same campaign in one process (--executor local), to compare with the shared GPU
 #   bead      the bead capsule step (N = 642, two walls; issue 12: <= 100 us): python3 -m bead_model.bench
@@ -53,7 +53,8 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
               grep "|" "$OUT/coupled_profile.md" 2>/dev/null | tail -30 ;;
     campaign) c=${GPU_CAMPAIGN:-comparison_quick}
               timeout --signal=INT "$(cap ${GPU_CAMPAIGN_SECONDS:-330})" python3 -m validation campaign \
-                "campaigns/$c.toml" --device cuda:0 --no-progress > "$OUT/campaign_$c.log" 2>&1; echo "rc=$?"
+                "campaigns/$c.toml" --device cuda:0 --no-progress ${GPU_WORKERS:+--workers $GPU_WORKERS} \
+                > "$OUT/campaign_$c.log" 2>&1; echo "rc=$?"
               grep -v "^Module \|^Warp " "$OUT/campaign_$c.log" | tail -25
               tar czf "$OUT/campaign_$c.tgz" $(find "out/$c" -maxdepth 4 \( -name "*.csv" -o -name "*.png" \
                 -o -name "campaign.h5" -o -name "comparison.h5" -o -name "*.json" \) 2>/dev/null) ;;
