@@ -17,7 +17,8 @@
 #             cells, the same rows: separates the lattice's size from its row alignment; performance.md)
 #   sizes     the float32 fluid step on 60/120/240 x 100 x 100 with the alternating and the forward node
 #             order: a straight line t = t0 + n_cells / rate through each order's times gives the cost
-#             per launch that does not scale with the lattice (t0) and what the L2 reuse saves (sizes.md)
+#             per launch that does not scale with the lattice (t0) and what the L2 reuse saves
+#             (sizes_alternate.md, sizes_forward.md; docs/performance.md run 14)
 #   baseline  the coupled profile of an older snapshot (directory GPU_BASELINE) in the same call
 #   sweep     the fluid (256^3, 120x100x100; float32, float64) and coupled steps with the alternating
 #             node order (the default) and with the forward one, back to back in the same call
