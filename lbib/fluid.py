@@ -319,10 +319,13 @@ def ibm_box_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounded: 
     """Unwrapped first node along axis ``a`` of the particle box of ``b`` nodes, from the integer
     bounding box ``bbox`` (int32 (6,): ceil of the minima, floor of the maxima, node-index units):
     ``bbox[a] - IBM_MARGIN``; 0 on a bounded axis the box covers entirely; ``bbox[a]`` on a periodic
-    one (:mod:`lbib.ibm.fused`). Branch-free, as the two below (selects, no load under a branch),
-    so that a caller's later loads need not wait on this one."""
+    one (:mod:`lbib.ibm.fused`)."""
     lo = bbox[a]
-    return wp.where(b < n, lo - IBM_MARGIN, wp.where(bounded != 0, 0, lo))
+    if b < n:
+        lo = lo - IBM_MARGIN
+    elif bounded != 0:
+        lo = 0
+    return lo
 
 
 @wp.func
@@ -330,10 +333,14 @@ def ibm_region_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounde
     """First node along axis ``a`` of the particle's region (:data:`IBM_PARTS`): the box origin minus
     one, unwrapped on a bounded axis (it may lie outside [0, n): those nodes do not exist), wrapped
     into [0, n) on a periodic one; 0 where the region covers the axis (``b + 2 >= n``)."""
-    lo = ibm_box_lo(bbox, a, n, b, bounded) - 1
-    w = lo % n  # one remainder (C's sign rule), then the sign fixed
-    w = wp.where(w < 0, w + n, w)
-    return wp.where(b + 2 < n, wp.where(bounded == 0, w, lo), 0)
+    lo = int(0)
+    if b + 2 < n:
+        lo = ibm_box_lo(bbox, a, n, b, bounded) - 1
+        if bounded == 0:
+            lo = lo % n  # one remainder (C's sign rule), then the sign fixed
+            if lo < 0:
+                lo = lo + n
+    return lo
 
 
 @wp.func
@@ -341,8 +348,10 @@ def ibm_region_size(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int):
     """Nodes along axis ``a`` of the particle's region (:data:`IBM_PARTS`): ``ext + 2 IBM_MARGIN + 2``
     for the integer bounding box's extent ``ext = bbox[a+3] - bbox[a] + 1``, clamped to [0, b + 2];
     ``n`` where the region covers the axis (``b + 2 >= n``)."""
-    r = wp.min(wp.max(bbox[a + 3] - bbox[a] + 1 + 2 * IBM_MARGIN + 2, 0), b + 2)
-    return wp.where(b + 2 < n, r, n)
+    r = n
+    if b + 2 < n:
+        r = wp.min(wp.max(bbox[a + 3] - bbox[a] + 1 + 2 * IBM_MARGIN + 2, 0), b + 2)
+    return r
 
 
 @functools.lru_cache(maxsize=None)
@@ -464,22 +473,6 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         at_lo = i == 0
         at_hi = i == nx - 1
 
-        if wp.static(part == _PART_BULK):
-            # the region's nodes are the region launch's: not stored here. Tested before the pull,
-            # branch-free and without an early return, so that the compiler issues the
-            # bounding-box loads beside the populations' and only the flag is live across the
-            # collision (tested after it, the stores waited on dependent loads at the thread's end)
-            ri = i - ibm_region_lo(bbox, 0, nx, box[0], xb)
-            if wp.static(x_periodic):
-                ri = wp.where(ri < 0, ri + nx, ri)
-            rj = j - ibm_region_lo(bbox, 1, ny, box[1], 0)
-            rj = wp.where(rj < 0, rj + ny, rj)
-            rk = k - ibm_region_lo(bbox, 2, nz, box[2], 0)
-            rk = wp.where(rk < 0, rk + nz, rk)
-            in_region = wp.where(ri >= 0, wp.where(ri < ibm_region_size(bbox, 0, nx, box[0]), 1, 0), 0)
-            in_region = wp.where(rj < ibm_region_size(bbox, 1, ny, box[1]), in_region, 0)
-            in_region = wp.where(rk < ibm_region_size(bbox, 2, nz, box[2]), in_region, 0)
-
         lidx = int(-1)
         in_prev = int(0)
         field = counter
@@ -570,6 +563,20 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         else:
             u = mom * inv_rho
             post = wp.static(collide_fn)(fl, drho, u, om_p, om_m)
+        if wp.static(part == _PART_BULK):
+            # the region's nodes are the region launch's: not stored here (no early return, so the
+            # bounding-box loads do not delay the pull; tested here, its values are not live
+            # across the collision)
+            ri = i - ibm_region_lo(bbox, 0, nx, box[0], xb)
+            if wp.static(x_periodic):
+                ri = wp.where(ri < 0, ri + nx, ri)
+            rj = j - ibm_region_lo(bbox, 1, ny, box[1], 0)
+            rj = wp.where(rj < 0, rj + ny, rj)
+            rk = k - ibm_region_lo(bbox, 2, nz, box[2], 0)
+            rk = wp.where(rk < 0, rk + nz, rk)
+            if ri >= 0 and ri < ibm_region_size(bbox, 0, nx, box[0]) and rj < ibm_region_size(bbox, 1, ny, box[1]) \
+                    and rk < ibm_region_size(bbox, 2, nz, box[2]):
+                in_region = 1
         if in_region == 0:  # always, but in the bulk launch
             for q in range(wp.static(19)):
                 wp.static(store)(f_out, q, c, post[q])
