@@ -159,16 +159,23 @@ GRAPH_PAIRS = 8
 
 
 def _step_pair(solver: FluidSolver, a, b, use_graph: bool, pairs: int = 1):
-    """A callable advancing ``pairs`` times a -> b -> a (a captured CUDA graph on the GPU), through
-    :meth:`FluidSolver.run` (with ``solver.slabs`` x slabs per step)."""
+    """A callable advancing ``pairs`` times a -> b -> a (a captured CUDA graph on the GPU)."""
     if use_graph:
-        solver.run(a, b, 2)  # record the launches, load the module
+        solver.step(a, b)  # record the launches, load the module
+        solver.step(b, a)
         with wp.ScopedCapture(device=solver.model.device) as capture:
-            solver.run(a, b, 2 * pairs)
+            for _ in range(pairs):
+                solver.step(a, b)
+                solver.step(b, a)
         graph = capture.graph
         return lambda: wp.capture_launch(graph)
 
-    return lambda: solver.run(a, b, 2 * pairs)
+    def pair():
+        for _ in range(pairs):
+            solver.step(a, b)
+            solver.step(b, a)
+
+    return pair
 
 
 def _shape_label(shape) -> str:
@@ -181,7 +188,7 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
                         block_dim: int = 256, shapes=(), lean: bool = True, min_blocks: int | None = None,
                         repeats: int | None = None, force_field: bool = False,
                         graph_pairs: int = GRAPH_PAIRS, max_blocks: int | None = None,
-                        sweep: str = "alternate", slabs: int = 1) -> list[dict]:
+                        sweep: str = "alternate") -> list[dict]:
     """Benchmark the fluid step on Poiseuille channels (walls at x = +-nx/2, body force along y).
 
     Args:
@@ -194,10 +201,9 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
             ``target_seconds / repeats``.
         collision: "trt" or "bgk".
         copy_bandwidth: bytes/s to compare with; None measures it first (same run, same device).
-        block_dim, lean, min_blocks, max_blocks, sweep, slabs: launch configuration (see
+        block_dim, lean, min_blocks, max_blocks, sweep: launch configuration (see
             :class:`lbib.fluid.FluidSolver`); ``max_blocks`` (CUDA blocks of ``block_dim`` threads,
-            None = one thread per node) needs ``lean=False``; ``sweep`` is "alternate" or "forward";
-            ``slabs``: x slabs per step on their own streams (:meth:`lbib.fluid.FluidSolver.run`).
+            None = one thread per node) needs ``lean=False``; ``sweep`` is "alternate" or "forward".
         repeats: timed repeats, the median is reported (default 5 on CUDA, 1 on CPU).
         force_field: with a (zero) dense per-node force field (+12 B per cell in float32).
         graph_pairs: pairs of steps per captured graph on CUDA (with calibrated ``steps``).
@@ -224,7 +230,7 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
             model = FluidModel(*shape, 0.8, collision=collision, walls="two", body_force=(0.0, 1e-6, 0.0),
                                force_field=force_field, device=str(dev), **precision_options(prec))
             solver = FluidSolver(model, block_dim=block_dim, lean=lean, min_blocks=min_blocks, max_blocks=max_blocks,
-                                 sweep=sweep, slabs=slabs)
+                                 sweep=sweep)
             a, b = solver.state_pair()
             k = int(graph_pairs) if steps is None and dev.is_cuda else 1
             pair = _step_pair(solver, a, b, dev.is_cuda, k)
@@ -240,8 +246,7 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
             rows.append(
                 dict(device=name, n=shape[0], shape=shape, label=_shape_label(shape), cells=model.ncell,
                      precision=prec, collision=collision, block_dim=block_dim, lean=bool(lean),
-                     min_blocks=min_blocks, max_blocks=max_blocks, sweep=sweep, slabs=slabs, steps=nsteps,
-                     repeats=repeats,
+                     min_blocks=min_blocks, max_blocks=max_blocks, sweep=sweep, steps=nsteps, repeats=repeats,
                      seconds=seconds,
                      mlups=mlups,
                      bytes_per_cell=bytes_per_cell, bandwidth_GBs=bandwidth / 1e9,
@@ -264,8 +269,6 @@ def format_table(rows: list[dict]) -> str:
             launch += f" x{r['max_blocks']} blocks"
         if r.get("sweep", "alternate") != "alternate":
             launch += f", {r['sweep']} sweep"
-        if r.get("slabs", 1) > 1:
-            launch += f", {r['slabs']} slabs"
         if r.get("steps_per_graph") and r["steps_per_graph"] != 2 * GRAPH_PAIRS:
             launch += f", {r['steps_per_graph']} steps/graph"
         if r.get("min_blocks"):
@@ -506,9 +509,6 @@ def main(argv=None) -> int:
     p.add_argument("--sweep", default="alternate", choices=list(SWEEPS),
                    help="node order of the stream-collide launches (alternate: every other step of the "
                         "ping-pong pair runs from the last node down, starting on what is still in L2)")
-    p.add_argument("--slabs", type=int, nargs="+", default=[1], metavar="K",
-                   help="x slabs per fluid step, each on its own CUDA stream (FluidSolver.run); several values "
-                        "time each (1: one launch per step)")
     p.add_argument("--variants", action="store_true",
                    help="also time block sizes 128/512, the grid-stride launch and (on cuda) the grid-stride "
                         "launch on 4 and 8 blocks per SM (for each precision)")
@@ -546,15 +546,10 @@ def main(argv=None) -> int:
     t_start = time.time()
     copy_bw = measure_copy_bandwidth(dev)
     lean = not args.grid_stride and args.max_blocks is None
-    for k in args.slabs:
-        if k < 1 or any(k > nx for nx in list(sizes) + [s[0] for s in shapes]):
-            p.error(f"--slabs: each count must be in [1, nx] of every lattice, got {k}")
-    rows = []
-    for k in args.slabs:
-        rows += run_fluid_benchmark(dev, sizes, args.precisions, args.steps, collision=args.collision,
-                                    copy_bandwidth=copy_bw, block_dim=args.block_dim, target_seconds=target,
-                                    shapes=shapes, lean=lean, repeats=args.repeats, max_blocks=args.max_blocks,
-                                    sweep=args.sweep, min_blocks=args.min_blocks, slabs=k)
+    rows = run_fluid_benchmark(dev, sizes, args.precisions, args.steps, collision=args.collision, copy_bandwidth=copy_bw,
+                               block_dim=args.block_dim, target_seconds=target, shapes=shapes, lean=lean,
+                               repeats=args.repeats, max_blocks=args.max_blocks, sweep=args.sweep,
+                               min_blocks=args.min_blocks)
     if args.variants:
         other = "forward" if args.sweep == "alternate" else "alternate"
         variants = [(128, True, GRAPH_PAIRS, None, args.sweep), (512, True, GRAPH_PAIRS, None, args.sweep),

@@ -357,7 +357,7 @@ def ibm_region_size(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int):
 @functools.lru_cache(maxsize=None)
 def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: bool, write_macro: bool,
                            ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False, storage: str = "native",
-                           part: int = _PART_ALL, slab: bool = False):
+                           part: int = _PART_ALL):
     """The fused pull stream-collide kernel for one static configuration.
 
     ``ibm`` != IBM_NONE builds the immersed-boundary variant: the per-node force is read only
@@ -376,14 +376,9 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
     region's nodes and, outside the particle's boxes, has only the uniform force to add; the region
     launch (one thread per node of the largest region, ``reverse`` ignored) maps its thread to a node
     of this step's region, whose origin and size both compute from ``bbox``, the input state's integer
-    bounding box; box nodes outside the region (their force is zero) keep their u and dense force.
-    ``slab`` (no IBM mode only): the launch covers the ``nc`` cells from cell ``c0`` on (run time;
-    whole x planes, wrapped past the last plane), one thread each, ``reverse`` within them (see
-    :class:`FluidSolver`'s ``slabs``)."""
+    bounding box; box nodes outside the region (their force is zero) keep their u and dense force."""
     if part != _PART_ALL and ibm == IBM_NONE:
         raise ValueError("internal: a bulk or region launch needs an IBM mode")
-    if slab and ibm != IBM_NONE:
-        raise ValueError("internal: a slab launch has no IBM mode")
     op = get_collision(collision)
     st = get_storage(storage)
     load, store = st.load, st.store
@@ -416,8 +411,6 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         counter: Any,  # IBM: uniform counter force (zero if none)
         reverse: int,  # 1: thread t updates node ncell - 1 - t (the sweep runs from the last node down)
         bbox: wp.array(dtype=wp.int32),  # IBM bulk/region: the input state's integer bounding box
-        c0: int,  # slab: first cell of the launch (a multiple of ny * nz)
-        nc: int,  # slab: cells of the launch (whole planes)
     ):
         c = wp.tid()
         in_region = int(0)
@@ -447,14 +440,8 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             k = wp.where(k >= nz, k - nz, k)
             c = (i * ny + j) * nz + k
         else:
-            if wp.static(slab):
-                if reverse != 0:
-                    c = nc - 1 - c
-                c = c0 + c
-                c = wp.where(c >= nx * ny * nz, c - nx * ny * nz, c)  # a slab across the periodic seam
-            else:
-                if reverse != 0:
-                    c = nx * ny * nz - 1 - c
+            if reverse != 0:
+                c = nx * ny * nz - 1 - c
             k = c % nz
             t = c // nz
             j = t % ny
@@ -594,8 +581,6 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
     name = "stream_collide" if ibm == IBM_NONE else "stream_collide_ibm_box"
     if part != _PART_ALL:
         name += "_" + IBM_PARTS[part]
-    if slab:
-        name += "_slab"
     if st.name != "native":
         name += "_" + st.name
     return wp.kernel(stream_collide, enable_backward=False, module="unique", name=name,
@@ -771,7 +756,6 @@ def eval_stream_collide(
     lean: bool = False,
     max_blocks: int | None = None,
     sweep: str = "forward",
-    slab: tuple[int, int] | None = None,
 ):
     """One fused pull stream-collide step from ``state_in.f`` to ``state_out.f`` (and, with
     ``write_macro``, rho and u of the collided populations into ``state_out.rho``/``state_out.u``).
@@ -784,25 +768,14 @@ def eval_stream_collide(
     number of CUDA blocks (of ``block_dim`` threads) of the launch, each thread looping over
     several nodes; None for one thread per node; needs ``lean=False`` (see
     :func:`check_max_blocks`; ignored by Warp on the CPU). ``sweep``: one of :data:`SWEEPS`
-    (:func:`sweep_reverse` picks this launch's direction). ``slab``: ``(x0, planes)``, update only
-    the ``planes`` x planes from ``x0`` on (wrapped past ``nx - 1``; ``0 <= x0 < nx``,
-    ``1 <= planes <= nx``), or None for every node."""
+    (:func:`sweep_reverse` picks this launch's direction)."""
     mb = check_max_blocks(max_blocks, lean)
     rev = sweep_reverse(sweep, state_in, state_out)
     if model.ncell == 0:
         return None
-    c0, nc, dim = 0, 0, model.ncell
-    if slab is not None:
-        x0, planes = slab
-        if not (0 <= int(x0) < model.nx and 1 <= int(planes) <= model.nx):
-            raise ValueError(f"slab must be (x0, planes) with 0 <= x0 < nx={model.nx} and 1 <= planes <= nx, "
-                             f"got slab={slab!r}")
-        c0, nc = int(x0) * model.ny * model.nz, int(planes) * model.ny * model.nz
-        dim = nc
     T = model.dtype
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, bool(write_macro),
-                                    IBM_NONE, _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage,
-                                    _PART_ALL, slab is not None)
+                                    IBM_NONE, _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage)
     if write_macro:
         _ensure_macro_arrays(model, state_out)
         rho_out, u_out = state_out.rho, state_out.u
@@ -812,7 +785,7 @@ def eval_stream_collide(
     ei = _empty_int(model)
     return wp.launch(
         kernel,
-        dim=dim,
+        dim=model.ncell,
         inputs=[
             state_in.f,
             state_out.f,
@@ -828,7 +801,7 @@ def eval_stream_collide(
             T(model.rho0 * model.wall_velocity[0]),  # the kernel takes the wall momentum rho_w u_w
             T(model.rho0 * model.wall_velocity[1]),
             _empty_vec(model), ei, ei, _empty_vec4i(model), wp.vec3i(0, 0, 0), wp.vec3d(0.0, 0.0, 0.0), model.vec3(),
-            rev, ei, c0, nc,
+            rev, ei,
         ],
         device=model.device,
         record_cmd=record_cmd,
@@ -921,8 +894,6 @@ def record_ibm_stream_collide(
             model.vec3(*[float(v) for v in counter]),
             rev,
             ei if bbox is None else bbox,
-            0,
-            0,
         ],
         device=model.device,
         record_cmd=True,
@@ -979,7 +950,7 @@ class FluidSolver:
     """
 
     def __init__(self, model: FluidModel, block_dim: int = 256, min_blocks: int | None = None, lean: bool = True,
-                 max_blocks: int | None = None, sweep: str = "alternate", slabs: int = 1):
+                 max_blocks: int | None = None, sweep: str = "alternate"):
         """Args: model; block_dim: CUDA threads per block of the stream-collide launch (a tuning knob);
         min_blocks: CUDA launch bounds, the number of such blocks per SM the compiler must fit (caps
         the registers per thread at 65536 / (block_dim * min_blocks)), or None (the compiler's
@@ -993,10 +964,9 @@ class FluidSolver:
         attributes for its stream-collide launch. sweep: the order in which a launch visits the
         nodes, one of :data:`SWEEPS` ("alternate": every other step of a ping-pong pair runs from the
         last node down, so that the step starts on the populations still in the L2 cache; "forward":
-        always from node 0). slabs: the number of x slabs :meth:`run` cuts each step into (1: one
-        launch per step; see :meth:`run`). CPU runs are unaffected by all six in their results (Warp
-        ignores max_blocks there; the grid-stride and lean kernels, both sweeps and any slab count
-        give bitwise the same populations)."""
+        always from node 0). CPU runs are unaffected by all five in their results (Warp ignores
+        max_blocks there; the grid-stride and lean kernels and both sweeps give bitwise the same
+        populations)."""
         if not isinstance(model, FluidModel):
             raise ValueError(f"model must be a FluidModel, got model={model!r}")
         check_block_dim(block_dim)
@@ -1006,12 +976,7 @@ class FluidSolver:
                              f"got min_blocks={min_blocks!r}")
         check_max_blocks(max_blocks, bool(lean))
         check_sweep(sweep)
-        if isinstance(slabs, bool) or not isinstance(slabs, (int, np.integer)) or not 1 <= int(slabs) <= max(model.nx, 1):
-            raise ValueError(f"slabs must be an int in [1, nx={model.nx}] (x slabs per step in run()), "
-                             f"got slabs={slabs!r}")
         self.model = model
-        self.slabs = int(slabs)
-        self._slab_sync = None  # CUDA streams and events of run()'s slab pipeline, made at first use
         self.block_dim = block_dim
         self.min_blocks = min_blocks
         self.lean = bool(lean)
@@ -1062,101 +1027,6 @@ class FluidSolver:
         if cmd is not None:
             cmd.launch()
         state_out.step = state_in.step + 1
-
-    def slab_bounds(self) -> list[tuple[int, int]]:
-        """The ``(x0, planes)`` of :meth:`run`'s x slabs: ``slabs`` runs of consecutive x planes, as
-        even as the integers allow, in order of x."""
-        nx, k = self.model.nx, self.slabs
-        edges = [i * nx // k for i in range(k + 1)]
-        return [(edges[i], edges[i + 1] - edges[i]) for i in range(k)]
-
-    def slab_neighbours(self) -> list[tuple[int, ...]]:
-        """For each slab of :meth:`slab_bounds`, the other slabs a node of it pulls from (the slabs
-        holding the planes next to its first and last: one of them at a wall, both wrapped across x
-        when x is periodic)."""
-        k = self.slabs
-        periodic = self.model.walls == "none"
-        out = []
-        for i in range(k):
-            nb = set()
-            for j in (i - 1, i + 1):
-                if 0 <= j < k:
-                    nb.add(j)
-                elif periodic:
-                    nb.add(j % k)
-            nb.discard(i)
-            out.append(tuple(sorted(nb)))
-        return out
-
-    def run(self, state_a: FluidState, state_b: FluidState, steps: int) -> tuple[FluidState, FluidState]:
-        """``steps`` ping-pong steps a -> b -> a ...; returns ``(latest, other)``: the state holding
-        the last step's populations and the other one.
-
-        With ``slabs == 1`` this is ``steps`` calls of :meth:`step`. With ``slabs = k > 1`` each step is
-        k launches, one per x slab (:meth:`slab_bounds`), and on CUDA slab i runs on its own stream:
-        step n + 1 of slab i waits only for step n of slab i and of its neighbours
-        (:meth:`slab_neighbours`), which are all the launches that write the planes it reads and
-        read the planes it overwrites (the pull reads one plane beyond a slab). So the first slabs of
-        the next step start while the last slabs of this one finish, and no launch's tail (its last,
-        partly filled wave of blocks) waits for an empty GPU. The streams fork from the device's
-        current stream at the start and join into it at the end, so a caller (or a CUDA graph
-        capture) sees one operation. Each node's update is the one of :meth:`step`, so the
-        populations are bitwise the same for every slab count. ``sweep`` applies within each slab
-        ("alternate": the reversed launches also issue their slabs from the last one). No
-        ``macroscopic`` output; dt = 1."""
-        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
-            raise ValueError(f"steps must be an int >= 0, got steps={steps!r}")
-        cur, nxt = state_a, state_b
-        if self.slabs == 1 or self.model.ncell == 0:
-            for _ in range(int(steps)):
-                self.step(cur, nxt)
-                cur, nxt = nxt, cur
-            return cur, nxt
-        if state_a is state_b or state_a.f.ptr == state_b.f.ptr:
-            raise ValueError("state_b must hold a different population array than state_a (pull scheme)")
-        m = self.model
-        cuda = wp.get_device(m.device).is_cuda
-        order = list(range(self.slabs))
-        nbrs = self.slab_neighbours()
-        if cuda:
-            if self._slab_sync is None:
-                self._slab_sync = ([wp.Stream(m.device) for _ in order],
-                                   [[wp.Event(m.device) for _ in order] for _ in range(2)])
-            streams, events = self._slab_sync
-            main = wp.get_stream(m.device)
-            for st in streams:
-                st.wait_stream(main)  # fork
-        for n in range(int(steps)):
-            launches = self._slab_launches(cur, nxt)
-            rev = sweep_reverse(self.sweep, cur, nxt)
-            for i in (order[::-1] if rev else order):
-                if not cuda:
-                    launches[i].launch()
-                    continue
-                if n > 0:
-                    for j in nbrs[i]:
-                        streams[i].wait_event(events[(n - 1) % 2][j])
-                launches[i].launch(stream=streams[i])
-                streams[i].record_event(events[n % 2][i])
-            nxt.step = cur.step + 1
-            cur, nxt = nxt, cur
-        if cuda:
-            for st in streams:
-                main.wait_stream(st)  # join
-        return cur, nxt
-
-    def _slab_launches(self, state_in: FluidState, state_out: FluidState) -> list:
-        """The recorded launches of one slab step ``state_in -> state_out``, one per slab."""
-        key = ("slabs", state_in.f.ptr, state_out.f.ptr, state_in.force.ptr if state_in.force is not None else 0)
-        cmds = self._launches.get(key)
-        if cmds is None:
-            if len(self._launches) >= 8:
-                self._launches.clear()
-            cmds = [eval_stream_collide(self.model, state_in, state_out, record_cmd=True, block_dim=self.block_dim,
-                                        min_blocks=self.min_blocks, lean=self.lean, max_blocks=self.max_blocks,
-                                        sweep=self.sweep, slab=b) for b in self.slab_bounds()]
-            self._launches[key] = cmds
-        return cmds
 
     def macroscopic(self, state: FluidState) -> None:
         """Fill ``state.rho`` (ncell,) and ``state.u`` (ncell,) vec3 with u = (sum f c + F/2)/rho of

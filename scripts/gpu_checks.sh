@@ -19,9 +19,6 @@
 #             order: a straight line t = t0 + n_cells / rate through each order's times gives the cost
 #             per launch that does not scale with the lattice (t0) and what the L2 reuse saves
 #             (sizes_alternate.md, sizes_forward.md; docs/performance.md run 14)
-#   slabs     tests/test_fluid_slabs.py on cuda:0 (the slab streams' waits), then the float32 fluid step
-#             on 60/120 x 100 x 100 and 256^3 cut into 1, 2, 3, 4, 6, 8 x slabs on their own streams
-#             (FluidSolver.run), forward and alternating order (slabs_forward.md, slabs_alternate.md)
 #   baseline  the coupled profile of an older snapshot (directory GPU_BASELINE) in the same call
 #   sweep     the fluid (256^3, 120x100x100; float32, float64) and coupled steps with the alternating
 #             node order (the default) and with the forward one, back to back in the same call
@@ -80,13 +77,6 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
                   240x100x100 --precisions float32 --no-coupled --sweep $sw --out "$OUT/sizes_$sw.md" \
                   > "$OUT/sizes_$sw.log" 2>&1; echo "rc=$?"
                 grep "|" "$OUT/sizes_$sw.md" 2>/dev/null | grep -v "^| device\|---"; done ;;
-    slabs)    timeout "$(cap 60)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_fluid_slabs.py 2>&1 \
-                | tail -4 | tee "$OUT/pytest_slabs_cuda.txt"
-              for sw in forward alternate; do
-                timeout "$(cap 110)" python3 -m lbib.bench --device cuda:0 --sizes 256 --shapes 60x100x100 120x100x100 \
-                  --precisions float32 --no-coupled --sweep $sw --slabs 1 2 3 4 6 8 --out "$OUT/slabs_$sw.md" \
-                  > "$OUT/slabs_$sw.log" 2>&1; echo "rc=$?"
-                grep "|" "$OUT/slabs_$sw.md" 2>/dev/null | grep -v "^| device\|---"; done ;;
     bead)     timeout "$(cap 60)" python3 -m bead_model.bench --device cuda:0 --out "$OUT/bead_cuda.md" \
                 > "$OUT/bead.log" 2>&1; echo "rc=$?"; grep "|" "$OUT/bead_cuda.md" 2>/dev/null | tail -12 ;;
     pytest)   timeout "$(cap 150)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_watchdog.py \
