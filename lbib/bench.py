@@ -39,6 +39,7 @@ import numpy as np
 import warp as wp
 
 from .fluid import MAX_BLOCKS_LIMIT, PRECISIONS, SWEEPS, FluidModel, FluidSolver, precision_options
+from .graph_priority import programmatic_chain
 
 DEFAULT_PRECISIONS = ("float32", "float64", "float16")
 """Precisions the fluid benchmark times by default ("float16": float16 storage, float32 arithmetic)."""
@@ -159,7 +160,8 @@ GRAPH_PAIRS = 8
 
 
 def _step_pair(solver: FluidSolver, a, b, use_graph: bool, pairs: int = 1):
-    """A callable advancing ``pairs`` times a -> b -> a (a captured CUDA graph on the GPU)."""
+    """A callable advancing ``pairs`` times a -> b -> a (a captured CUDA graph on the GPU; with
+    ``solver.pdl`` its consecutive steps joined by programmatic edges)."""
     if use_graph:
         solver.step(a, b)  # record the launches, load the module
         solver.step(b, a)
@@ -168,6 +170,8 @@ def _step_pair(solver: FluidSolver, a, b, use_graph: bool, pairs: int = 1):
                 solver.step(a, b)
                 solver.step(b, a)
         graph = capture.graph
+        if solver.pdl:
+            programmatic_chain(graph, solver.model.device)
         return lambda: wp.capture_launch(graph)
 
     def pair():
@@ -188,7 +192,7 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
                         block_dim: int = 256, shapes=(), lean: bool = True, min_blocks: int | None = None,
                         repeats: int | None = None, force_field: bool = False,
                         graph_pairs: int = GRAPH_PAIRS, max_blocks: int | None = None,
-                        sweep: str = "alternate") -> list[dict]:
+                        sweep: str = "alternate", pdl: bool = False) -> list[dict]:
     """Benchmark the fluid step on Poiseuille channels (walls at x = +-nx/2, body force along y).
 
     Args:
@@ -204,6 +208,8 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
         block_dim, lean, min_blocks, max_blocks, sweep: launch configuration (see
             :class:`lbib.fluid.FluidSolver`); ``max_blocks`` (CUDA blocks of ``block_dim`` threads,
             None = one thread per node) needs ``lean=False``; ``sweep`` is "alternate" or "forward".
+        pdl: on CUDA, the graph's consecutive steps joined by programmatic edges
+            (:func:`lbib.graph_priority.programmatic_chain`; the next launch overlaps a step's tail).
         repeats: timed repeats, the median is reported (default 5 on CUDA, 1 on CPU).
         force_field: with a (zero) dense per-node force field (+12 B per cell in float32).
         graph_pairs: pairs of steps per captured graph on CUDA (with calibrated ``steps``).
@@ -230,7 +236,7 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
             model = FluidModel(*shape, 0.8, collision=collision, walls="two", body_force=(0.0, 1e-6, 0.0),
                                force_field=force_field, device=str(dev), **precision_options(prec))
             solver = FluidSolver(model, block_dim=block_dim, lean=lean, min_blocks=min_blocks, max_blocks=max_blocks,
-                                 sweep=sweep)
+                                 sweep=sweep, pdl=pdl)
             a, b = solver.state_pair()
             k = int(graph_pairs) if steps is None and dev.is_cuda else 1
             pair = _step_pair(solver, a, b, dev.is_cuda, k)
@@ -246,7 +252,8 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
             rows.append(
                 dict(device=name, n=shape[0], shape=shape, label=_shape_label(shape), cells=model.ncell,
                      precision=prec, collision=collision, block_dim=block_dim, lean=bool(lean),
-                     min_blocks=min_blocks, max_blocks=max_blocks, sweep=sweep, steps=nsteps, repeats=repeats,
+                     min_blocks=min_blocks, max_blocks=max_blocks, sweep=sweep, pdl=bool(pdl), steps=nsteps,
+                     repeats=repeats,
                      seconds=seconds,
                      mlups=mlups,
                      bytes_per_cell=bytes_per_cell, bandwidth_GBs=bandwidth / 1e9,
@@ -269,6 +276,8 @@ def format_table(rows: list[dict]) -> str:
             launch += f" x{r['max_blocks']} blocks"
         if r.get("sweep", "alternate") != "alternate":
             launch += f", {r['sweep']} sweep"
+        if r.get("pdl"):
+            launch += ", PDL"
         if r.get("steps_per_graph") and r["steps_per_graph"] != 2 * GRAPH_PAIRS:
             launch += f", {r['steps_per_graph']} steps/graph"
         if r.get("min_blocks"):
@@ -509,6 +518,9 @@ def main(argv=None) -> int:
     p.add_argument("--sweep", default="alternate", choices=list(SWEEPS),
                    help="node order of the stream-collide launches (alternate: every other step of the "
                         "ping-pong pair runs from the last node down, starting on what is still in L2)")
+    p.add_argument("--pdl", action="store_true",
+                   help="also time each fluid case with its graph's steps joined by programmatic edges "
+                        "(programmatic dependent launch, sm_90: the next step's launch overlaps this one's tail)")
     p.add_argument("--variants", action="store_true",
                    help="also time block sizes 128/512, the grid-stride launch and (on cuda) the grid-stride "
                         "launch on 4 and 8 blocks per SM (for each precision)")
@@ -550,6 +562,11 @@ def main(argv=None) -> int:
                                block_dim=args.block_dim, target_seconds=target, shapes=shapes, lean=lean,
                                repeats=args.repeats, max_blocks=args.max_blocks, sweep=args.sweep,
                                min_blocks=args.min_blocks)
+    if args.pdl:
+        rows += run_fluid_benchmark(dev, sizes, args.precisions, args.steps, collision=args.collision,
+                                    copy_bandwidth=copy_bw, block_dim=args.block_dim, target_seconds=target,
+                                    shapes=shapes, lean=lean, repeats=args.repeats, max_blocks=args.max_blocks,
+                                    sweep=args.sweep, min_blocks=args.min_blocks, pdl=True)
     if args.variants:
         other = "forward" if args.sweep == "alternate" else "alternate"
         variants = [(128, True, GRAPH_PAIRS, None, args.sweep), (512, True, GRAPH_PAIRS, None, args.sweep),

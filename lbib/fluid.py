@@ -44,6 +44,7 @@ import numpy as np
 import warp as wp
 
 from .collision import get_collision
+from .graph_priority import grid_dependency_wait, grid_launch_dependents
 from .lattice import (CX, CY, CZ, MIRROR_X, OPP, Q, W, W_DEN, C, density_shift, equilibrium, half_force_momentum,
                       momentum)
 from .storage import BYTES_PER_POPULATION, get_storage
@@ -357,7 +358,7 @@ def ibm_region_size(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int):
 @functools.lru_cache(maxsize=None)
 def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: bool, write_macro: bool,
                            ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False, storage: str = "native",
-                           part: int = _PART_ALL):
+                           part: int = _PART_ALL, pdl: bool = False):
     """The fused pull stream-collide kernel for one static configuration.
 
     ``ibm`` != IBM_NONE builds the immersed-boundary variant: the per-node force is read only
@@ -376,7 +377,10 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
     region's nodes and, outside the particle's boxes, has only the uniform force to add; the region
     launch (one thread per node of the largest region, ``reverse`` ignored) maps its thread to a node
     of this step's region, whose origin and size both compute from ``bbox``, the input state's integer
-    bounding box; box nodes outside the region (their force is zero) keep their u and dense force."""
+    bounding box; box nodes outside the region (their force is zero) keep their u and dense force.
+    ``pdl``: the kernel may run behind a programmatic graph edge
+    (:func:`lbib.graph_priority.programmatic_chain`): each block first lets the next launch start,
+    then waits for the previous one to complete before its first load."""
     if part != _PART_ALL and ibm == IBM_NONE:
         raise ValueError("internal: a bulk or region launch needs an IBM mode")
     op = get_collision(collision)
@@ -413,6 +417,9 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         bbox: wp.array(dtype=wp.int32),  # IBM bulk/region: the input state's integer bounding box
     ):
         c = wp.tid()
+        if wp.static(pdl):
+            grid_launch_dependents()
+            grid_dependency_wait()  # before any load: the previous step writes f_in and reads f_out
         in_region = int(0)
         xb = int(1)
         if wp.static(x_periodic):
@@ -583,6 +590,8 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         name += "_" + IBM_PARTS[part]
     if st.name != "native":
         name += "_" + st.name
+    if pdl:
+        name += "_pdl"
     return wp.kernel(stream_collide, enable_backward=False, module="unique", name=name,
                      launch_bounds=launch_bounds, grid_stride=not lean)
 
@@ -756,6 +765,7 @@ def eval_stream_collide(
     lean: bool = False,
     max_blocks: int | None = None,
     sweep: str = "forward",
+    pdl: bool = False,
 ):
     """One fused pull stream-collide step from ``state_in.f`` to ``state_out.f`` (and, with
     ``write_macro``, rho and u of the collided populations into ``state_out.rho``/``state_out.u``).
@@ -768,14 +778,16 @@ def eval_stream_collide(
     number of CUDA blocks (of ``block_dim`` threads) of the launch, each thread looping over
     several nodes; None for one thread per node; needs ``lean=False`` (see
     :func:`check_max_blocks`; ignored by Warp on the CPU). ``sweep``: one of :data:`SWEEPS`
-    (:func:`sweep_reverse` picks this launch's direction)."""
+    (:func:`sweep_reverse` picks this launch's direction). ``pdl``: the kernel form that may run
+    behind a programmatic graph edge (same populations; see :class:`FluidSolver`)."""
     mb = check_max_blocks(max_blocks, lean)
     rev = sweep_reverse(sweep, state_in, state_out)
     if model.ncell == 0:
         return None
     T = model.dtype
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, bool(write_macro),
-                                    IBM_NONE, _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage)
+                                    IBM_NONE, _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage,
+                                    _PART_ALL, bool(pdl))
     if write_macro:
         _ensure_macro_arrays(model, state_out)
         rho_out, u_out = state_out.rho, state_out.u
@@ -950,7 +962,7 @@ class FluidSolver:
     """
 
     def __init__(self, model: FluidModel, block_dim: int = 256, min_blocks: int | None = None, lean: bool = True,
-                 max_blocks: int | None = None, sweep: str = "alternate"):
+                 max_blocks: int | None = None, sweep: str = "alternate", pdl: bool = False):
         """Args: model; block_dim: CUDA threads per block of the stream-collide launch (a tuning knob);
         min_blocks: CUDA launch bounds, the number of such blocks per SM the compiler must fit (caps
         the registers per thread at 65536 / (block_dim * min_blocks)), or None (the compiler's
@@ -964,9 +976,11 @@ class FluidSolver:
         attributes for its stream-collide launch. sweep: the order in which a launch visits the
         nodes, one of :data:`SWEEPS` ("alternate": every other step of a ping-pong pair runs from the
         last node down, so that the step starts on the populations still in the L2 cache; "forward":
-        always from node 0). CPU runs are unaffected by all five in their results (Warp ignores
-        max_blocks there; the grid-stride and lean kernels and both sweeps give bitwise the same
-        populations)."""
+        always from node 0). pdl: launch the kernel form that may run behind a programmatic edge of a
+        CUDA graph (:func:`lbib.graph_priority.programmatic_chain`, applied by the caller to a graph
+        of fluid steps only), so that the next step's launch overlaps this step's tail. CPU runs are
+        unaffected by all six in their results (Warp ignores max_blocks there; the grid-stride and
+        lean kernels, both sweeps and both forms give bitwise the same populations)."""
         if not isinstance(model, FluidModel):
             raise ValueError(f"model must be a FluidModel, got model={model!r}")
         check_block_dim(block_dim)
@@ -982,6 +996,7 @@ class FluidSolver:
         self.lean = bool(lean)
         self.max_blocks = None if max_blocks is None else int(max_blocks)
         self.sweep = sweep
+        self.pdl = bool(pdl)
         self._launches: dict[tuple, Any] = {}  # recorded stream-collide launches per array set
 
     def state_pair(self) -> tuple[FluidState, FluidState]:
@@ -1022,6 +1037,7 @@ class FluidSolver:
             cmd = eval_stream_collide(
                 self.model, state_in, state_out, write_macro=macroscopic, record_cmd=True, block_dim=self.block_dim,
                 min_blocks=self.min_blocks, lean=self.lean, max_blocks=self.max_blocks, sweep=self.sweep,
+                pdl=self.pdl,
             )
             self._launches[key] = cmd
         if cmd is not None:

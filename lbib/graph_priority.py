@@ -8,8 +8,19 @@ instantiates its graphs without that flag. :func:`prioritise` sets the priority 
 graph's small kernel nodes (grid of at most ``max_grid`` blocks) and instantiates the graph with the
 flag, so that :func:`warp.capture_launch` replays it with those priorities.
 
+Programmatic dependent launch (:func:`programmatic_chain`, sm_90): a kernel node that follows
+another normally starts only after the other's last block has finished and its grid has been torn
+down, so each launch of a chain pays its predecessor's tail and its own launch. With a programmatic
+edge the follower is launched as soon as every block of its predecessor has executed
+:func:`grid_launch_dependents` (or exited), and its blocks wait in :func:`grid_dependency_wait` until
+the predecessor has completed and its memory is visible. The wait is what keeps it correct: every
+kernel behind such an edge must call :func:`grid_dependency_wait` before it reads what its
+predecessor wrote or overwrites what it reads. Both are no-ops in a launch without such an edge
+and on the CPU.
+
 Reference: CUDA Driver API, ``cuGraphKernelNodeSetAttribute`` with ``CU_LAUNCH_ATTRIBUTE_PRIORITY``
-and ``cuGraphInstantiateWithFlags`` (CUDA 12).
+and ``cuGraphInstantiateWithFlags`` (CUDA 12); ``cuGraphAddDependencies_v2`` with
+``CU_GRAPH_DEPENDENCY_TYPE_PROGRAMMATIC`` edges (CUDA 12.3); PTX ``griddepcontrol`` (sm_90).
 """
 from __future__ import annotations
 
@@ -21,7 +32,38 @@ _CU_GRAPH_NODE_TYPE_KERNEL = 0
 _CU_LAUNCH_ATTRIBUTE_PRIORITY = 8
 _FLAG_AUTO_FREE_ON_LAUNCH = 1
 _FLAG_USE_NODE_PRIORITY = 8
+_DEPENDENCY_TYPE_PROGRAMMATIC = 1
+_KERNEL_NODE_PORT_PROGRAMMATIC = 1
 _lib = None
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__) && (__CUDA_ARCH__ >= 900)
+asm volatile("griddepcontrol.wait;" ::: "memory");
+#endif
+""")
+def grid_dependency_wait():
+    """Device: wait until the grids this launch depends on programmatically have completed and their
+    memory is visible (PTX ``griddepcontrol.wait``); a no-op without such a dependency, below sm_90
+    and on the CPU. Call it before the first access to a predecessor's data."""
+    ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__) && (__CUDA_ARCH__ >= 900)
+asm volatile("griddepcontrol.launch_dependents;" :::);
+#endif
+""")
+def grid_launch_dependents():
+    """Device: let a programmatically dependent launch start once every block of this grid has
+    called this (or exited) (PTX ``griddepcontrol.launch_dependents``); a no-op elsewhere."""
+    ...
+
+
+class _EdgeData(ctypes.Structure):
+    """CUgraphEdgeData (8 bytes)."""
+    _fields_ = [("from_port", ctypes.c_ubyte), ("to_port", ctypes.c_ubyte), ("type", ctypes.c_ubyte),
+                ("reserved", ctypes.c_ubyte * 5)]
 
 
 def _cuda():
@@ -92,10 +134,49 @@ def prioritise(graph, device, max_grid: int, priority: int | None = None) -> int
                 _check(cu.cuGraphKernelNodeSetAttribute(ctypes.c_void_p(node), _CU_LAUNCH_ATTRIBUTE_PRIORITY, value),
                        "cuGraphKernelNodeSetAttribute(priority)")
                 count += 1
-        exe = ctypes.c_void_p()
-        _check(cu.cuGraphInstantiateWithFlags(ctypes.byref(exe), _ptr(graph.graph),
-                                              ctypes.c_ulonglong(_FLAG_AUTO_FREE_ON_LAUNCH | _FLAG_USE_NODE_PRIORITY)),
-               "cuGraphInstantiateWithFlags(USE_NODE_PRIORITY)")
-        _check(cu.cuGraphUpload(exe, ctypes.c_void_p(wp.get_stream(dev).cuda_stream)), "cuGraphUpload")
-    graph.graph_exec = exe
+        _instantiate(graph, dev, _FLAG_USE_NODE_PRIORITY)
     return count
+
+
+def _instantiate(graph, dev, flags: int) -> None:
+    """Instantiate ``graph`` (a :class:`warp.Graph`) with ``flags`` (plus auto-free on launch), upload
+    it to ``dev``'s current stream and hand the executable graph to Warp (inside ``dev``'s context)."""
+    cu = _cuda()
+    exe = ctypes.c_void_p()
+    _check(cu.cuGraphInstantiateWithFlags(ctypes.byref(exe), _ptr(graph.graph),
+                                          ctypes.c_ulonglong(_FLAG_AUTO_FREE_ON_LAUNCH | flags)),
+           "cuGraphInstantiateWithFlags")
+    _check(cu.cuGraphUpload(exe, ctypes.c_void_p(wp.get_stream(dev).cuda_stream)), "cuGraphUpload")
+    graph.graph_exec = exe
+
+
+def programmatic_chain(graph, device) -> int:
+    """Turn every edge between two kernel nodes of ``graph`` (a :class:`warp.Graph` from
+    :class:`warp.ScopedCapture`, not yet launched) into a programmatic dependency (see the module
+    docstring), then instantiate and upload it. Every kernel of the graph must call
+    :func:`grid_dependency_wait` before touching its predecessor's data. Returns the number of edges
+    changed; a no-op returning 0 on a CPU device."""
+    dev = wp.get_device(device)
+    if not dev.is_cuda:
+        return 0
+    if graph.graph_exec is not None:
+        raise RuntimeError("programmatic_chain: the graph is already instantiated (launched); call it right after capture")
+    cu = _cuda()
+    with dev.context_guard:
+        kernels = {node for node, _ in kernel_node_grids(graph)}
+        n = ctypes.c_size_t(0)
+        _check(cu.cuGraphGetEdges_v2(_ptr(graph.graph), None, None, None, ctypes.byref(n)), "cuGraphGetEdges_v2")
+        src, dst = (ctypes.c_void_p * n.value)(), (ctypes.c_void_p * n.value)()
+        data = (_EdgeData * n.value)()
+        _check(cu.cuGraphGetEdges_v2(_ptr(graph.graph), src, dst, data, ctypes.byref(n)), "cuGraphGetEdges_v2")
+        pick = [e for e in range(n.value) if src[e] in kernels and dst[e] in kernels
+                and data[e].type != _DEPENDENCY_TYPE_PROGRAMMATIC]
+        for e in pick:
+            a, b = ctypes.c_void_p(src[e]), ctypes.c_void_p(dst[e])
+            _check(cu.cuGraphRemoveDependencies(_ptr(graph.graph), ctypes.byref(a), ctypes.byref(b), ctypes.c_size_t(1)),
+                   "cuGraphRemoveDependencies")
+            edge = _EdgeData(_KERNEL_NODE_PORT_PROGRAMMATIC, 0, _DEPENDENCY_TYPE_PROGRAMMATIC)
+            _check(cu.cuGraphAddDependencies_v2(_ptr(graph.graph), ctypes.byref(a), ctypes.byref(b), ctypes.byref(edge),
+                                                ctypes.c_size_t(1)), "cuGraphAddDependencies_v2(programmatic)")
+        _instantiate(graph, dev, 0)
+    return len(pick)

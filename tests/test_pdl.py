@@ -1,0 +1,120 @@
+"""Programmatic dependent launch of the fluid step (``FluidSolver(pdl=True)`` and
+:func:`lbib.graph_priority.programmatic_chain`): a scheduling change, so the populations must be
+bitwise those of the plain step. On the CPU the ``griddepcontrol`` instructions compile away; on
+cuda:0 (device tool) a graph of 16 steps joined by programmatic edges is checked against the plain
+graph: a step that read its input before its predecessor finished writing it would differ.
+"""
+import ctypes
+
+import numpy as np
+import pytest
+import warp as wp
+
+from lbib import graph_priority as gp
+from lbib.fluid import FluidModel, FluidSolver
+
+STEPS = 16
+
+
+def _model(device, walls="two"):
+    return FluidModel(24, 12, 10, 0.8, collision="trt", walls=walls, body_force=(0.0, 2e-5, 1e-5), dtype=wp.float32,
+                      device=device)
+
+
+def _start(solver):
+    m = solver.model
+    a, b = solver.state_pair()
+    u = np.random.default_rng(4).uniform(-0.02, 0.02, size=(m.nx, m.ny, m.nz, 3))
+    solver.init_equilibrium(a, u=u)
+    b.f.fill_(float("nan"))
+    return a, b
+
+
+def _advance(solver, graph: bool, chain: bool):
+    """STEPS steps (ping-pong) from the random start, eagerly or from one captured graph (with its
+    kernel edges made programmatic if ``chain``); returns (populations, edges changed)."""
+    a, b = _start(solver)
+    dev = solver.model.device
+    changed = 0
+    if graph:
+        solver.step(a, b)  # record the launches, load the module
+        solver.step(b, a)
+        a, b = _start(solver)
+        with wp.ScopedCapture(device=dev) as cap:
+            for _ in range(STEPS // 2):
+                solver.step(a, b)
+                solver.step(b, a)
+        if chain:
+            changed = gp.programmatic_chain(cap.graph, dev)
+        wp.capture_launch(cap.graph)
+    else:
+        for _ in range(STEPS // 2):
+            solver.step(a, b)
+            solver.step(b, a)
+    wp.synchronize_device(dev)
+    return a.f.numpy().copy(), changed
+
+
+@pytest.mark.parametrize("walls", ["two", "none"])
+@pytest.mark.parametrize("sweep", ["alternate", "forward"])
+def test_pdl_kernel_gives_bitwise_the_plain_populations(device, walls, sweep):
+    """The kernel form with the grid-dependency instructions, stepped eagerly: the same populations
+    bit for bit as the plain form, all finite; the solver does launch that form."""
+    model = _model(device, walls)
+    plain, _ = _advance(FluidSolver(model, sweep=sweep), graph=False, chain=False)
+    solver = FluidSolver(model, sweep=sweep, pdl=True)
+    got, _ = _advance(solver, graph=False, chain=False)
+    assert np.all(np.isfinite(plain)) and np.array_equal(got, plain)
+    keys = {c.kernel.key for c in solver._launches.values() if c is not None}
+    assert keys and all(k.endswith("_pdl") for k in keys)
+
+
+def test_programmatic_chain_is_a_no_op_on_the_cpu():
+    assert gp.programmatic_chain(None, "cpu") == 0
+
+
+def _programmatic_edges(graph) -> int:
+    cu = gp._cuda()
+    n = ctypes.c_size_t(0)
+    gp._check(cu.cuGraphGetEdges_v2(gp._ptr(graph.graph), None, None, None, ctypes.byref(n)), "edges")
+    src, dst = (ctypes.c_void_p * n.value)(), (ctypes.c_void_p * n.value)()
+    data = (gp._EdgeData * n.value)()
+    gp._check(cu.cuGraphGetEdges_v2(gp._ptr(graph.graph), src, dst, data, ctypes.byref(n)), "edges")
+    return sum(1 for e in range(n.value) if data[e].type == gp._DEPENDENCY_TYPE_PROGRAMMATIC)
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("walls", ["two", "none"])
+def test_programmatic_graph_of_fluid_steps_on_cuda(walls):
+    """A captured graph of 16 fluid steps with its 15 kernel-to-kernel edges made programmatic gives
+    bitwise the populations of the plain graph and of eager steps."""
+    model = _model("cuda:0", walls)
+    eager, _ = _advance(FluidSolver(model), graph=False, chain=False)
+    plain, changed_plain = _advance(FluidSolver(model), graph=True, chain=False)
+    solver = FluidSolver(model, pdl=True)
+    got, changed = _advance(solver, graph=True, chain=True)
+    assert changed_plain == 0 and changed == STEPS - 1
+    assert np.array_equal(plain, eager) and np.array_equal(got, plain)
+    a, b = _start(solver)
+    solver.step(a, b)  # record this pair's launches outside the capture
+    solver.step(b, a)
+    with wp.ScopedCapture(device="cuda:0") as cap:
+        solver.step(a, b)
+        solver.step(b, a)
+    assert gp.programmatic_chain(cap.graph, "cuda:0") == 1 and _programmatic_edges(cap.graph) == 1
+
+
+def _nvrtc_archs():
+    wp.init()
+    return set(getattr(wp._src.context.runtime, "nvrtc_supported_archs", None) or ())
+
+
+@pytest.mark.skipif(90 not in _nvrtc_archs(), reason="this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
+def test_pdl_kernel_builds_for_sm90(tmp_path):
+    """The griddepcontrol instructions assemble for sm_90 (H100/H200), also without a GPU."""
+    solver = FluidSolver(_model("cpu"), pdl=True)
+    _advance(solver, graph=False, chain=False)  # the CPU launches create the concrete overloads
+    kernels = {c.kernel.key: c.kernel for c in solver._launches.values() if c is not None}
+    for key, kernel in kernels.items():
+        paths = wp.compile_aot_module(kernel.module, arch=90, module_dir=str(tmp_path / key))
+        assert paths and all(p.exists() and p.stat().st_size > 0 for p in paths), key
