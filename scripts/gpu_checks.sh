@@ -141,3 +141,11 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
   echo "== $step took $((SECONDS - t0)) s, $(left) s left" | tee -a "$OUT/steps.txt"
 done
 ls -la "$OUT"
+# the device tool brings back at most 8 files: pack them into one when there are more (a call killed
+# at its limit never gets here; then only 8 of its files come back)
+n=$(find "$OUT" -maxdepth 1 -type f | wc -l)
+if [ "$n" -gt 8 ]; then
+  (cd "$OUT" && tar czf gpu_checks_out.tgz --exclude=gpu_checks_out.tgz $(find . -maxdepth 1 -type f -printf '%f\n') \
+    && find . -maxdepth 1 -type f ! -name gpu_checks_out.tgz -delete)
+  echo "packed $n files into gpu_checks_out.tgz"
+fi
