@@ -117,11 +117,9 @@ def prioritise(graph, device, max_grid: int, priority: int | None = None) -> int
     nodes given the priority. A no-op returning 0 on a CPU device."""
     if max_grid < 1:
         raise ValueError(f"max_grid must be >= 1, got {max_grid}")
-    dev = wp.get_device(device)
-    if not dev.is_cuda:
+    dev = _editable(graph, device, "prioritise")
+    if dev is None:
         return 0
-    if graph.graph_exec is not None:
-        raise RuntimeError("prioritise: the graph is already instantiated (launched); call it right after capture")
     cu = _cuda()
     if priority is None:
         priority = priority_range(dev)[1]
@@ -136,6 +134,29 @@ def prioritise(graph, device, max_grid: int, priority: int | None = None) -> int
                 count += 1
         _instantiate(graph, dev, _FLAG_USE_NODE_PRIORITY)
     return count
+
+
+def _editable(graph, device, who: str):
+    """The CUDA device of a captured, not yet instantiated ``graph``; None on a CPU device (nothing
+    to edit); RuntimeError naming ``who`` if Warp has already instantiated it."""
+    dev = wp.get_device(device)
+    if not dev.is_cuda:
+        return None
+    if graph.graph_exec is not None:
+        raise RuntimeError(f"{who}: the graph is already instantiated (launched); call it right after capture")
+    return dev
+
+
+def graph_edges(graph) -> list[tuple[int, int, int]]:
+    """``(from node, to node, dependency type)`` of every edge of a captured :class:`warp.Graph`
+    (type 0: full dependency, 1: programmatic)."""
+    cu = _cuda()
+    n = ctypes.c_size_t(0)
+    _check(cu.cuGraphGetEdges_v2(_ptr(graph.graph), None, None, None, ctypes.byref(n)), "cuGraphGetEdges_v2")
+    src, dst = (ctypes.c_void_p * n.value)(), (ctypes.c_void_p * n.value)()
+    data = (_EdgeData * n.value)()
+    _check(cu.cuGraphGetEdges_v2(_ptr(graph.graph), src, dst, data, ctypes.byref(n)), "cuGraphGetEdges_v2")
+    return [(src[e], dst[e], int(data[e].type)) for e in range(n.value)]
 
 
 def _instantiate(graph, dev, flags: int) -> None:
@@ -156,23 +177,16 @@ def programmatic_chain(graph, device) -> int:
     docstring), then instantiate and upload it. Every kernel of the graph must call
     :func:`grid_dependency_wait` before touching its predecessor's data. Returns the number of edges
     changed; a no-op returning 0 on a CPU device."""
-    dev = wp.get_device(device)
-    if not dev.is_cuda:
+    dev = _editable(graph, device, "programmatic_chain")
+    if dev is None:
         return 0
-    if graph.graph_exec is not None:
-        raise RuntimeError("programmatic_chain: the graph is already instantiated (launched); call it right after capture")
     cu = _cuda()
     with dev.context_guard:
         kernels = {node for node, _ in kernel_node_grids(graph)}
-        n = ctypes.c_size_t(0)
-        _check(cu.cuGraphGetEdges_v2(_ptr(graph.graph), None, None, None, ctypes.byref(n)), "cuGraphGetEdges_v2")
-        src, dst = (ctypes.c_void_p * n.value)(), (ctypes.c_void_p * n.value)()
-        data = (_EdgeData * n.value)()
-        _check(cu.cuGraphGetEdges_v2(_ptr(graph.graph), src, dst, data, ctypes.byref(n)), "cuGraphGetEdges_v2")
-        pick = [e for e in range(n.value) if src[e] in kernels and dst[e] in kernels
-                and data[e].type != _DEPENDENCY_TYPE_PROGRAMMATIC]
-        for e in pick:
-            a, b = ctypes.c_void_p(src[e]), ctypes.c_void_p(dst[e])
+        pick = [(u, v) for u, v, kind in graph_edges(graph)
+                if u in kernels and v in kernels and kind != _DEPENDENCY_TYPE_PROGRAMMATIC]
+        for u, v in pick:
+            a, b = ctypes.c_void_p(u), ctypes.c_void_p(v)
             _check(cu.cuGraphRemoveDependencies(_ptr(graph.graph), ctypes.byref(a), ctypes.byref(b), ctypes.c_size_t(1)),
                    "cuGraphRemoveDependencies")
             edge = _EdgeData(_KERNEL_NODE_PORT_PROGRAMMATIC, 0, _DEPENDENCY_TYPE_PROGRAMMATIC)

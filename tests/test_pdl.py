@@ -4,8 +4,6 @@ bitwise those of the plain step. On the CPU the ``griddepcontrol`` instructions 
 cuda:0 (device tool) a graph of 16 steps joined by programmatic edges is checked against the plain
 graph: a step that read its input before its predecessor finished writing it would differ.
 """
-import ctypes
-
 import numpy as np
 import pytest
 import warp as wp
@@ -74,13 +72,8 @@ def test_programmatic_chain_is_a_no_op_on_the_cpu():
 
 
 def _programmatic_edges(graph) -> int:
-    cu = gp._cuda()
-    n = ctypes.c_size_t(0)
-    gp._check(cu.cuGraphGetEdges_v2(gp._ptr(graph.graph), None, None, None, ctypes.byref(n)), "edges")
-    src, dst = (ctypes.c_void_p * n.value)(), (ctypes.c_void_p * n.value)()
-    data = (gp._EdgeData * n.value)()
-    gp._check(cu.cuGraphGetEdges_v2(gp._ptr(graph.graph), src, dst, data, ctypes.byref(n)), "edges")
-    return sum(1 for e in range(n.value) if data[e].type == gp._DEPENDENCY_TYPE_PROGRAMMATIC)
+    with wp.get_device("cuda:0").context_guard:
+        return sum(1 for _, _, kind in gp.graph_edges(graph) if kind == gp._DEPENDENCY_TYPE_PROGRAMMATIC)
 
 
 @pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
