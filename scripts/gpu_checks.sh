@@ -90,7 +90,7 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
     bead)     timeout "$(cap 60)" python3 -m bead_model.bench --device cuda:0 --out "$OUT/bead_cuda.md" \
                 > "$OUT/bead.log" 2>&1; echo "rc=$?"; grep "|" "$OUT/bead_cuda.md" 2>/dev/null | tail -12 ;;
     pytest)   timeout "$(cap 150)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_watchdog.py \
-                tests/test_hard_cases.py tests/test_ibm_fused.py tests/test_fluid_launch.py tests/test_graph_priority.py tests/test_ibm_overlap.py 2>&1 | tail -8 \
+                tests/test_hard_cases.py tests/test_ibm_fused.py tests/test_fluid_launch.py tests/test_graph_priority.py tests/test_ibm_overlap.py tests/test_pdl.py 2>&1 | tail -8 \
                 | tee "$OUT/pytest_cuda.txt" ;;
     fused)    timeout "$(cap 60)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_ibm_fused.py tests/test_graph_priority.py tests/test_ibm_overlap.py \
                 2>&1 | tail -6 | tee "$OUT/pytest_fused_cuda.txt" ;;
