@@ -143,9 +143,11 @@ done
 ls -la "$OUT"
 # the device tool brings back at most 8 files: pack them into one when there are more (a call killed
 # at its limit never gets here; then only 8 of its files come back)
-n=$(find "$OUT" -maxdepth 1 -type f | wc -l)
+n=$(find "$OUT" -type f | wc -l)
 if [ "$n" -gt 8 ]; then
-  (cd "$OUT" && tar czf gpu_checks_out.tgz --exclude=gpu_checks_out.tgz $(find . -maxdepth 1 -type f -printf '%f\n') \
-    && find . -maxdepth 1 -type f ! -name gpu_checks_out.tgz -delete)
+  # subfolders too (peers/ writes its own): everything under $OUT into one tarball
+  (cd "$OUT" && find . -mindepth 1 -maxdepth 1 ! -name gpu_checks_out.tgz -printf '%f\n' > /tmp/gpu_pack.lst \
+    && tar czf /tmp/gpu_checks_out.tgz -T /tmp/gpu_pack.lst && xargs rm -rf < /tmp/gpu_pack.lst \
+    && mv /tmp/gpu_checks_out.tgz .)
   echo "packed $n files into gpu_checks_out.tgz"
 fi
