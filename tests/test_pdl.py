@@ -14,8 +14,8 @@ from lbib.fluid import FluidModel, FluidSolver
 STEPS = 16
 
 
-def _model(device, walls="two"):
-    return FluidModel(24, 12, 10, 0.8, collision="trt", walls=walls, body_force=(0.0, 2e-5, 1e-5), dtype=wp.float32,
+def _model(device, walls="two", shape=(24, 12, 10)):
+    return FluidModel(*shape, 0.8, collision="trt", walls=walls, body_force=(0.0, 2e-5, 1e-5), dtype=wp.float32,
                       device=device)
 
 
@@ -78,10 +78,13 @@ def _programmatic_edges(graph) -> int:
 
 @pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
 @pytest.mark.parametrize("walls", ["two", "none"])
-def test_programmatic_graph_of_fluid_steps_on_cuda(walls):
+@pytest.mark.parametrize("shape", [(24, 12, 10), (96, 64, 64)])
+def test_programmatic_graph_of_fluid_steps_on_cuda(walls, shape):
     """A captured graph of 16 fluid steps with its 15 kernel-to-kernel edges made programmatic gives
-    bitwise the populations of the plain graph and of eager steps."""
-    model = _model("cuda:0", walls)
+    bitwise the populations of the plain graph and of eager steps. The larger lattice (1,536 blocks of
+    256, several waves on an H100/H200) lets the next step's grid start while this one's last wave
+    runs: a read before ``griddepcontrol.wait`` would see the previous step's populations there."""
+    model = _model("cuda:0", walls, shape)
     eager, _ = _advance(FluidSolver(model), graph=False, chain=False)
     plain, changed_plain = _advance(FluidSolver(model), graph=True, chain=False)
     solver = FluidSolver(model, pdl=True)
