@@ -294,7 +294,7 @@ def format_table(rows: list[dict]) -> str:
 # ------------------------------------------------------------------------------------------------
 def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int = 642, fused: bool = True,
                      use_graph: bool = True, sweep: str = "alternate", overlap: bool = False,
-                     region_block: int | None = None, region_max_blocks: int | None = None):
+                     region_block: int | None = None, region_max_blocks: int | None = None, pdl: bool = False):
     """The LBM comparison scene of scenes/fig7_lbm_capsule_{surface,interior}_force.toml, built
     from lbib and bead_model alone: BGK, tau = 1, float32, walls at x = +-60, Poiseuille body force
     for u0 = 0.01, the capsule (G = kappa = 0.001, k_v = 0.01; float64) at (30, 50, 50) with
@@ -302,7 +302,9 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     solver's node order (:data:`lbib.fluid.SWEEPS`); ``overlap``: :class:`lbib.coupled.IBMSolver`'s;
     ``region_block``: threads per block of the overlapped step's region launch
     (:attr:`lbib.ibm.fused.FusedStep.region_block`; None: its default); ``region_max_blocks``: the
-    region launch's grid-stride form with that many blocks (:attr:`~lbib.ibm.fused.FusedStep.region_max_blocks`).
+    region launch's grid-stride form with that many blocks (:attr:`~lbib.ibm.fused.FusedStep.region_max_blocks`);
+    ``pdl``: the fluid solver's (:class:`lbib.fluid.FluidSolver`; programmatic edges into its launch
+    in the captured graphs).
 
     Returns (IBMSolver, state_a, state_b)."""
     from bead_model.particles.model import build_capsule
@@ -319,7 +321,7 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     model = FluidModel(nx, ny, nz, tau, collision="bgk", walls="two",
                        body_force=(0.0, poiseuille_body_force(u0, d, nu), 0.0), force_field=True,
                        dtype=wp.float32, device=str(device))
-    fs = FluidSolver(model, sweep=sweep)
+    fs = FluidSolver(model, sweep=sweep, pdl=pdl)
     cap = build_capsule(n_vertices, 1.0, shear_modulus=0.001, bending=0.001, volume_modulus=0.01,
                         external_force=(0.0, Fg, 0.0) if mode == "surface" else None, device=str(device))
     s = IBMSolver(fs, cap, delta="peskin", interior_force=(0.0, Fg, 0.0) if mode == "interior" else None,
@@ -342,52 +344,59 @@ EXPERIMENT_REGION_BLOCK = 256
 default is :attr:`lbib.ibm.fused.FusedStep.region_block`)."""
 
 
-def _variants(dev, fused_options, overlap_options) -> list[tuple[bool, bool, int | None, int | None]]:
-    """(fused, overlap, region_block, region_max_blocks) of the coupled rows: the fused step serial and
-    overlapped, the reference; on CUDA also the overlapped step with region blocks of
-    :data:`EXPERIMENT_REGION_BLOCK` threads and with the region launch on a grid of one block per SM."""
-    out = [(f, o, None, None) for f in fused_options for o in (overlap_options if f else (False,))]
+def _variants(dev, fused_options, overlap_options, pdl: bool = False) -> list[tuple]:
+    """(fused, overlap, region_block, region_max_blocks, pdl) of the coupled rows: the fused step
+    serial and overlapped, the reference; on CUDA also the overlapped step with region blocks of
+    :data:`EXPERIMENT_REGION_BLOCK` threads and with the region launch on a grid of one block per SM;
+    with ``pdl`` also the fused steps with programmatic edges into their fluid launch."""
+    out = [(f, o, None, None, False) for f in fused_options for o in (overlap_options if f else (False,))]
     if wp.get_device(dev).is_cuda and True in fused_options and True in overlap_options:
-        i = out.index((True, True, None, None)) + 1
-        out[i:i] = [(True, True, EXPERIMENT_REGION_BLOCK, None), (True, True, None, wp.get_device(dev).sm_count)]
+        i = out.index((True, True, None, None, False)) + 1
+        out[i:i] = [(True, True, EXPERIMENT_REGION_BLOCK, None, False),
+                    (True, True, None, wp.get_device(dev).sm_count, False)]
+    if pdl and True in fused_options:
+        out += [(True, o, None, None, True) for o in overlap_options]
     return out
 
 
 def _variant_label(fused: bool, overlap: bool, region_block: int | None = None,
-                   region_max_blocks: int | None = None) -> str:
+                   region_max_blocks: int | None = None, pdl: bool = False) -> str:
     if not fused:
         return "reference"
     return ("fused" + (", overlapped" if overlap else "") + (f", region blocks of {region_block}" if region_block else "")
-            + (f", region grid of {region_max_blocks} blocks" if region_max_blocks else ""))
+            + (f", region grid of {region_max_blocks} blocks" if region_max_blocks else "") + (", pdl" if pdl else ""))
 
 
 def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int = 642,
                           modes=("surface", "interior"), fused_options=(True, False), steps=None,
                           repeats: int | None = None, target_seconds: float = 1.0,
-                          sweep: str = "alternate", overlap_options=(False, True)) -> list[dict]:
+                          sweep: str = "alternate", overlap_options=(False, True), pdl: bool = False) -> list[dict]:
     """Microseconds per coupled step of the comparison scene (median of ``repeats`` runs of
     ``steps`` steps through :meth:`IBMSolver.run`, after a warm-up run that captures the graph),
     and of the fluid-only step of the same lattice (BGK float32 channel, no force field; also with
     the dense force field), each as a row; coupled rows carry ``ratio`` = coupled / fluid-only.
     ``sweep``: the fluid's node order for all rows (:data:`lbib.fluid.SWEEPS`). ``overlap_options``:
-    the fused step serial (False) and overlapped (True, :class:`lbib.coupled.IBMSolver`'s ``overlap``)."""
+    the fused step serial (False) and overlapped (True, :class:`lbib.coupled.IBMSolver`'s ``overlap``).
+    ``pdl``: also the fluid row and the fused rows with programmatic edges into the fluid launch
+    (``FluidSolver(pdl=True)``); the ratios stay against the plain fluid row."""
     dev = wp.get_device(device)
     name = device_name(dev)
     if repeats is None:
         repeats = 5 if dev.is_cuda else 1
     rows = []
-    for field in (False, True):
+    for field, p in [(False, False), (True, False)] + ([(False, True)] if pdl else []):
         r = run_fluid_benchmark(dev, sizes=(), shapes=(shape,), precisions=("float32",), collision="bgk",
                                 copy_bandwidth=1.0, repeats=repeats, target_seconds=target_seconds,
-                                force_field=field, steps=steps, sweep=sweep)[0]
-        rows.append(dict(device=name, case="fluid" + (" + dense force field" if field else ""), label=r["label"],
-                         steps=r["steps"], us_per_step=r["us_per_step"], mlups=r["mlups"], ratio=None))
+                                force_field=field, steps=steps, sweep=sweep, pdl=p)[0]
+        rows.append(dict(device=name, case="fluid" + (" + dense force field" if field else "") + (", pdl" if p else ""),
+                         label=r["label"], steps=r["steps"], us_per_step=r["us_per_step"], mlups=r["mlups"],
+                         ratio=None))
     fluid_us = rows[0]["us_per_step"]
-    variants = _variants(dev, fused_options, overlap_options)
+    variants = _variants(dev, fused_options, overlap_options, pdl)
     for mode in modes:
-        for fused, overlap, rb, rmb in variants:
+        for fused, overlap, rb, rmb, p in variants:
             s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, sweep=sweep, overlap=overlap,
-                                       region_block=rb, region_max_blocks=rmb)
+                                       region_block=rb, region_max_blocks=rmb, pdl=p)
             state = {"cur": a, "nxt": b}
             n_run = [2]
 
@@ -404,7 +413,7 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
             sec = _median_seconds(dev, work, 1, repeats)
             s.check(state["cur"])
             us = sec / n_run[0] * 1e6
-            label = _variant_label(fused, overlap, rb, rmb)
+            label = _variant_label(fused, overlap, rb, rmb, p)
             rows.append(dict(device=name, case=f"coupled, {mode} force, {label}",
                              label=_shape_label(shape), steps=n_run[0], us_per_step=us,
                              mlups=s.geometry.ncell / us, ratio=us / fluid_us))
@@ -425,7 +434,7 @@ def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fuse
     rows = []
     variants = _variants(dev, fused_options, overlap_options)
     for mode in modes:
-        for fused, overlap, rb, rmb in variants:
+        for fused, overlap, rb, rmb, _ in variants:
             s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, use_graph=False, sweep=sweep,
                                        overlap=overlap, region_block=rb, region_max_blocks=rmb)
             s.run(a, b, 2)  # record the launches of a -> b
@@ -520,7 +529,8 @@ def main(argv=None) -> int:
                         "ping-pong pair runs from the last node down, starting on what is still in L2)")
     p.add_argument("--pdl", action="store_true",
                    help="also time each fluid case with its graph's steps joined by programmatic edges "
-                        "(programmatic dependent launch, sm_90: the next step's launch overlaps this one's tail)")
+                        "(programmatic dependent launch, sm_90: the next step's launch overlaps this one's tail); "
+                        "with --coupled also the fused coupled steps with such edges into their fluid launch")
     p.add_argument("--variants", action="store_true",
                    help="also time block sizes 128/512, the grid-stride launch and (on cuda) the grid-stride "
                         "launch on 4 and 8 blocks per SM (for each precision)")
@@ -596,7 +606,7 @@ def main(argv=None) -> int:
     text = header + "## Fluid step\n\n" + table
     if coupled:
         crows = run_coupled_benchmark(dev, repeats=args.repeats, target_seconds=target, steps=args.steps,
-                                      sweep=args.sweep)
+                                      sweep=args.sweep, pdl=args.pdl)
         text += ("\n## Coupled LBM + IBM step (comparison scene: 120x100x100, BGK float32, walls, Poiseuille force, "
                  "642-vertex capsule, 4-point kernel)\n\n" + format_coupled_table(crows))
         if args.profile:

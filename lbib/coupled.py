@@ -35,7 +35,7 @@ import numpy as np
 import warp as wp
 
 from .ibm.delta import KERNEL_IDS, kernel_id
-from .graph_priority import prioritise
+from .graph_priority import launch_function, prioritise, programmatic_chain
 from .ibm.fused import MARGIN, OVERFLOW_MOTION, FusedStep
 from .ibm.geometry import LatticeGeometry
 from .ibm.inside import InteriorMarker
@@ -110,6 +110,9 @@ class IBMSolver:
         max_extent: largest extent (lattice units) the capsule may reach, sizing the interior
             marking box (default 3 R + 4).
         use_graph: on CUDA, :meth:`run` captures a pair of steps in a CUDA graph (default True).
+            With ``FluidSolver(pdl=True)`` the edges into the fluid's lattice-wide launch are made
+            programmatic (:func:`lbib.graph_priority.programmatic_chain`): that launch waits for its
+            predecessors itself, so its launch and dispatch overlap their tails.
         fused: advance with the four fused launches of :mod:`lbib.ibm.fused` (default True: the
             force field lives in a box around the particle, which ``max_extent`` also sizes); False
             runs the reference formulation (every term, the spreading, the interior force, the
@@ -311,9 +314,19 @@ class IBMSolver:
             for _ in range(pairs):
                 self._step_kernels(cur, nxt)
                 self._step_kernels(nxt, cur)
+        if self.fluid.pdl:  # edges into the fluid kernel, which waits for its predecessors (FluidSolver pdl)
+            programmatic_chain(cap.graph, self.device, into=self._pdl_functions(), instantiate=not self.overlap)
         if self.overlap:  # the side stream's kernel nodes first (Warp's graphs ignore stream priorities)
             prioritise(cap.graph, self.device, max_grid=self._fused.bulk_blocks() - 1)
         return cap.graph
+
+    def _pdl_functions(self) -> set[int]:
+        """CUfunction handles of the recorded launches built with :func:`grid_dependency_wait`
+        (kernel keys ending in ``_pdl``: the fluid's lattice-wide launch, fused or not)."""
+        launches = [c for c in self.fluid._launches.values() if c is not None]
+        for entry in self._plans.values():
+            launches += [c for part in entry if isinstance(part, list) for c in part]
+        return {launch_function(c) for c in launches if c.kernel.key.endswith("_pdl")}
 
     def run(self, state_a: IBMState, state_b: IBMState, n_steps: int) -> IBMState:
         """Advance ``n_steps`` steps, ping-ponging between two states; returns the state holding the

@@ -841,6 +841,7 @@ def record_ibm_stream_collide(
     sweep: str = "forward",
     part: str = "all",
     bbox: wp.array | None = None,
+    pdl: bool = False,
 ):
     """The recorded (``wp.Launch``) immersed-boundary stream-collide step (see
     :func:`_stream_collide_kernel`, ``ibm`` modes): force from the particle's box, the dense field
@@ -862,6 +863,8 @@ def record_ibm_stream_collide(
             of which those beyond this step's return); see :data:`IBM_PARTS`.
         bbox: for "bulk" and "region", the input state's integer bounding box (int32 (6,) device
             array, :attr:`lbib.coupled.IBMState.bbox`), which fixes the region.
+        pdl: the kernel form that may run behind a programmatic graph edge (same populations; see
+            :class:`FluidSolver`).
     """
     if not model.force_field:
         raise ValueError("record_ibm_stream_collide: the model has no force field")
@@ -875,7 +878,8 @@ def record_ibm_stream_collide(
     T = model.dtype
     mode = IBM_BOX if interior is None else IBM_BOX_INTERIOR
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, False, mode,
-                                    _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage, ip)
+                                    _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage, ip,
+                                    bool(pdl))
     ei = _empty_int(model)
     dim = model.ncell
     if ip == _PART_REGION:
@@ -978,7 +982,8 @@ class FluidSolver:
         last node down, so that the step starts on the populations still in the L2 cache; "forward":
         always from node 0). pdl: launch the kernel form that may run behind a programmatic edge of a
         CUDA graph (:func:`lbib.graph_priority.programmatic_chain`, applied by the caller to a graph
-        of fluid steps only), so that the next step's launch overlaps this step's tail. CPU runs are
+        of fluid steps, and by :class:`lbib.coupled.IBMSolver` to the edges into its fluid launch), so
+        that the launch overlaps its predecessor's tail. CPU runs are
         unaffected by all six in their results (Warp ignores max_blocks there; the grid-stride and
         lean kernels, both sweeps and both forms give bitwise the same populations)."""
         if not isinstance(model, FluidModel):

@@ -90,8 +90,9 @@ def priority_range(device) -> tuple[int, int]:
     return lo.value, hi.value
 
 
-def kernel_node_grids(graph) -> list[tuple[int, int]]:
-    """``(node handle, blocks)`` of every kernel node of a captured :class:`warp.Graph` (``graph.graph``)."""
+def kernel_nodes(graph) -> list[tuple[int, int, int]]:
+    """``(node handle, CUfunction handle, blocks)`` of every kernel node of a captured
+    :class:`warp.Graph` (``graph.graph``)."""
     cu = _cuda()
     n = ctypes.c_size_t(0)
     _check(cu.cuGraphGetNodes(_ptr(graph.graph), None, ctypes.byref(n)), "cuGraphGetNodes")
@@ -103,11 +104,20 @@ def kernel_node_grids(graph) -> list[tuple[int, int]]:
         _check(cu.cuGraphNodeGetType(ctypes.c_void_p(node), ctypes.byref(kind)), "cuGraphNodeGetType")
         if kind.value != _CU_GRAPH_NODE_TYPE_KERNEL:
             continue
-        params = (ctypes.c_uint32 * 32)()  # CUDA_KERNEL_NODE_PARAMS_v2 (72 bytes): func, gridDim x y z, ...
+        # CUDA_KERNEL_NODE_PARAMS_v2 (72 bytes): func (8 bytes), gridDim x y z, ...; the same offsets in v1
+        params = (ctypes.c_uint32 * 32)()
         get = getattr(cu, "cuGraphKernelNodeGetParams_v2", None) or cu.cuGraphKernelNodeGetParams
-        _check(get(ctypes.c_void_p(node), params), "cuGraphKernelNodeGetParams")  # gridDim: same offsets in v1, v2
-        out.append((node, int(params[2]) * int(params[3]) * int(params[4])))
+        _check(get(ctypes.c_void_p(node), params), "cuGraphKernelNodeGetParams")
+        func = int(params[0]) | (int(params[1]) << 32)
+        out.append((node, func, int(params[2]) * int(params[3]) * int(params[4])))
     return out
+
+
+def launch_function(launch) -> int:
+    """The CUfunction handle (int) of a recorded CUDA :class:`warp.Launch` (``record_cmd=True``): the
+    ``func`` of the kernel nodes a capture of it makes (see :func:`programmatic_chain`'s ``into``)."""
+    fn = launch.hooks.forward
+    return fn if isinstance(fn, int) else int(ctypes.cast(fn, ctypes.c_void_p).value or 0)
 
 
 def prioritise(graph, device, max_grid: int, priority: int | None = None) -> int:
@@ -127,7 +137,7 @@ def prioritise(graph, device, max_grid: int, priority: int | None = None) -> int
     value[0] = int(priority)
     count = 0
     with dev.context_guard:
-        for node, blocks in kernel_node_grids(graph):
+        for node, _, blocks in kernel_nodes(graph):
             if blocks <= max_grid:
                 _check(cu.cuGraphKernelNodeSetAttribute(ctypes.c_void_p(node), _CU_LAUNCH_ATTRIBUTE_PRIORITY, value),
                        "cuGraphKernelNodeSetAttribute(priority)")
@@ -171,20 +181,23 @@ def _instantiate(graph, dev, flags: int) -> None:
     graph.graph_exec = exe
 
 
-def programmatic_chain(graph, device) -> int:
-    """Turn every edge between two kernel nodes of ``graph`` (a :class:`warp.Graph` from
-    :class:`warp.ScopedCapture`, not yet launched) into a programmatic dependency (see the module
-    docstring), then instantiate and upload it. Every kernel of the graph must call
-    :func:`grid_dependency_wait` before touching its predecessor's data. Returns the number of edges
-    changed; a no-op returning 0 on a CPU device."""
+def programmatic_chain(graph, device, into=None, instantiate: bool = True) -> int:
+    """Turn edges between two kernel nodes of ``graph`` (a :class:`warp.Graph` from
+    :class:`warp.ScopedCapture`, not yet launched) into programmatic dependencies (see the module
+    docstring): every such edge, or with ``into`` (a set of CUfunction handles,
+    :func:`launch_function`) only the edges into nodes of those kernels. Every kernel behind a changed
+    edge must call :func:`grid_dependency_wait` before touching its predecessors' data. Then, with
+    ``instantiate``, instantiate and upload it (False: the caller does, e.g. :func:`prioritise`).
+    Returns the number of edges changed; a no-op returning 0 on a CPU device."""
     dev = _editable(graph, device, "programmatic_chain")
     if dev is None:
         return 0
     cu = _cuda()
     with dev.context_guard:
-        kernels = {node for node, _ in kernel_node_grids(graph)}
+        funcs = {node: func for node, func, _ in kernel_nodes(graph)}
         pick = [(u, v) for u, v, kind in graph_edges(graph)
-                if u in kernels and v in kernels and kind != _DEPENDENCY_TYPE_PROGRAMMATIC]
+                if u in funcs and v in funcs and kind != _DEPENDENCY_TYPE_PROGRAMMATIC
+                and (into is None or funcs[v] in into)]
         for u, v in pick:
             a, b = ctypes.c_void_p(u), ctypes.c_void_p(v)
             _check(cu.cuGraphRemoveDependencies(_ptr(graph.graph), ctypes.byref(a), ctypes.byref(b), ctypes.c_size_t(1)),
@@ -192,5 +205,6 @@ def programmatic_chain(graph, device) -> int:
             edge = _EdgeData(_KERNEL_NODE_PORT_PROGRAMMATIC, 0, _DEPENDENCY_TYPE_PROGRAMMATIC)
             _check(cu.cuGraphAddDependencies_v2(_ptr(graph.graph), ctypes.byref(a), ctypes.byref(b), ctypes.byref(edge),
                                                 ctypes.c_size_t(1)), "cuGraphAddDependencies_v2(programmatic)")
-        _instantiate(graph, dev, 0)
+        if instantiate:
+            _instantiate(graph, dev, 0)
     return len(pick)

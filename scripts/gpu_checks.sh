@@ -19,9 +19,10 @@
 #             order: a straight line t = t0 + n_cells / rate through each order's times gives the cost
 #             per launch that does not scale with the lattice (t0) and what the L2 reuse saves
 #             (sizes_alternate.md, sizes_forward.md; docs/performance.md run 14)
-#   pdl       tests/test_pdl.py on cuda:0, then the float32 fluid step on 60/120/240 x 100 x 100 and 256^3
+#   pdl       the PDL tests on cuda:0, then the float32 fluid step on 60/120/240 x 100 x 100 and 256^3
 #             with and without programmatic edges between the graph's steps, in both node orders
-#             (pdl_alternate.md, pdl_forward.md; logs in /tmp)
+#             (pdl_alternate.md, pdl_forward.md), then the coupled step with and without such edges into
+#             its fluid launch (pdl_coupled.md; logs in /tmp)
 #   baseline  the coupled profile of an older snapshot (directory GPU_BASELINE) in the same call
 #   sweep     the fluid (256^3, 120x100x100; float32, float64) and coupled steps with the alternating
 #             node order (the default) and with the forward one, back to back in the same call
@@ -80,13 +81,17 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
                   240x100x100 --precisions float32 --no-coupled --sweep $sw --out "$OUT/sizes_$sw.md" \
                   > "$OUT/sizes_$sw.log" 2>&1; echo "rc=$?"
                 grep "|" "$OUT/sizes_$sw.md" 2>/dev/null | grep -v "^| device\|---"; done ;;
-    pdl)      timeout "$(cap 60)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_pdl.py 2>&1 \
-                | tail -4 | tee "$OUT/pytest_pdl_cuda.txt"
+    pdl)      timeout "$(cap 90)" python3 -m pytest -q -p no:cacheprovider -k "cuda and (pdl or programmatic)" \
+                tests/test_pdl.py tests/test_ibm_fused.py 2>&1 | tail -4 | tee "$OUT/pytest_pdl_cuda.txt"
               for sw in alternate forward; do
                 timeout "$(cap 100)" python3 -m lbib.bench --device cuda:0 --sizes 256 --shapes 60x100x100 120x100x100 \
                   240x100x100 --precisions float32 --no-coupled --sweep $sw --pdl --out "$OUT/pdl_$sw.md" \
                   > "/tmp/pdl_$sw.log" 2>&1; echo "rc=$?"; tail -3 "/tmp/pdl_$sw.log"
-                grep "|" "$OUT/pdl_$sw.md" 2>/dev/null | grep -v "^| device\|---"; done ;;
+                grep "|" "$OUT/pdl_$sw.md" 2>/dev/null | grep -v "^| device\|---"; done
+              # the coupled step of the comparison scene with programmatic edges into its fluid launch
+              timeout "$(cap 120)" python3 -m lbib.bench --device cuda:0 --sizes --shapes 120x100x100 \
+                --precisions float32 --coupled --pdl --out "$OUT/pdl_coupled.md" > /tmp/pdl_coupled.log 2>&1
+              echo "rc=$?"; tail -3 /tmp/pdl_coupled.log; grep "coupled\|fluid" "$OUT/pdl_coupled.md" 2>/dev/null | grep "|" ;;
     bead)     timeout "$(cap 60)" python3 -m bead_model.bench --device cuda:0 --out "$OUT/bead_cuda.md" \
                 > "$OUT/bead.log" 2>&1; echo "rc=$?"; grep "|" "$OUT/bead_cuda.md" 2>/dev/null | tail -12 ;;
     pytest)   timeout "$(cap 150)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_watchdog.py \

@@ -58,9 +58,29 @@ def _scene(device, case):
     return model, cap, kw, x0, u0, steps
 
 
-def _run(device, case, fused, mode, sweep="alternate", overlap=False, region_block=None, region_max_blocks=None):
+def _programmatic_edges(s) -> list[bool]:
+    """Per programmatic edge of ``s``'s captured graphs (CUDA): does it end at a kernel node built with
+    the grid-dependency wait (:meth:`IBMSolver._pdl_functions`)?"""
+    from lbib import graph_priority as gp
+
+    if not s.device.is_cuda:
+        return []
+    pdl, out = s._pdl_functions(), []
+    with s.device.context_guard:
+        for entry in s._graphs.values():
+            for graph in entry[:2]:
+                if graph is None:
+                    continue
+                funcs = {node: func for node, func, _ in gp.kernel_nodes(graph)}
+                out += [funcs.get(v) in pdl for u, v, kind in gp.graph_edges(graph)
+                        if kind == gp._DEPENDENCY_TYPE_PROGRAMMATIC]
+    return out
+
+
+def _run(device, case, fused, mode, sweep="alternate", overlap=False, region_block=None, region_max_blocks=None,
+         pdl=False):
     model, cap, kw, x0, u0, steps = _scene(device, case)
-    fs = FluidSolver(model, sweep=sweep)
+    fs = FluidSolver(model, sweep=sweep, pdl=pdl)
     s = IBMSolver(fs, cap, fused=fused, overlap=overlap, **kw)
     if region_block is not None:
         s._fused.region_block = region_block  # before the first step records the launches
@@ -81,6 +101,11 @@ def _run(device, case, fused, mode, sweep="alternate", overlap=False, region_blo
                        if hasattr(launch, "kernel")]
     snap["region_blocks"] = sorted({launch.block_dim for entry in s._plans.values() for launch in entry[0]
                                     if getattr(getattr(launch, "kernel", None), "key", "").endswith("_region")})
+    recorded = [c for c in fs._launches.values() if c is not None]
+    recorded += [c for entry in s._plans.values() for part in entry if isinstance(part, list) for c in part]
+    snap["pdl_kernels"] = sorted({c.kernel.key for c in recorded if c.kernel.key.endswith("_pdl")})
+    snap["pdl_functions"] = len(s._pdl_functions())
+    snap["programmatic"] = _programmatic_edges(s) if pdl else []
     snap["f"] = out.fluid.f.numpy().astype(np.float64)
     snap["field"] = out.fluid.force.numpy().astype(np.float64)
     if s.marker is not None:
@@ -218,3 +243,20 @@ def test_fused_step_touches_only_the_box(device):
     assert (nz.max(axis=0) - nz.min(axis=0) < np.array([bx, by, bz])).all()
     assert s._fused.nbox < model.ncell / 4
     np.testing.assert_allclose(field.reshape(-1, 3).sum(axis=0), [0.0, -1e-3, 0.0], atol=1e-9)
+
+
+@pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2"])
+@pytest.mark.parametrize("fused, overlap", [(True, False), (True, True), (False, False)])
+def test_pdl_does_not_change_the_coupled_step(device, case, fused, overlap):
+    """``FluidSolver(pdl=True)`` in the coupled step: its lattice-wide fluid launch (fused "all" or
+    "bulk", or the reference step's) is the form with the grid-dependency wait, never the region
+    launch; in :meth:`IBMSolver.run`'s graphs on CUDA the edges into it are programmatic, and only
+    those; the step is the plain one (bit for bit on the CPU, the atomics' round-off on a GPU)."""
+    ref = _run(device, case, fused, "run", overlap=overlap)
+    new = _run(device, case, fused, "run", overlap=overlap, pdl=True)
+    _assert_same_step(device, case, new, ref)
+    assert not ref["pdl_kernels"] and new["pdl_kernels"]
+    assert ref["pdl_functions"] == 0 and new["pdl_functions"] >= 1
+    assert all("stream_collide" in k and "_region" not in k for k in new["pdl_kernels"]), new["pdl_kernels"]
+    if device != "cpu":
+        assert new["programmatic"] and all(new["programmatic"]), new["programmatic"]

@@ -773,7 +773,8 @@ class FusedStep:
                 min_blocks=None if part == "region" and self.region_block is not None
                 else getattr(s.fluid, "min_blocks", None),
                 lean=lean, max_blocks=cap,
-                sweep=getattr(s.fluid, "sweep", "forward"), part=part, bbox=bb_in if part != "all" else None)
+                sweep=getattr(s.fluid, "sweep", "forward"), part=part, bbox=bb_in if part != "all" else None,
+                pdl=getattr(s.fluid, "pdl", False) and part != "region")  # the lattice-wide launch only
 
         launches.append(k3("region" if self.overlap else "all"))
         if p.n_vertices > 0:
