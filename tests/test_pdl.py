@@ -114,4 +114,3 @@ def test_pdl_kernel_builds_for_sm90(tmp_path):
     for key, kernel in kernels.items():
         paths = wp.compile_aot_module(kernel.module, arch=90, module_dir=str(tmp_path / key))
         assert paths and all(p.exists() and p.stat().st_size > 0 for p in paths), key
-
