@@ -320,13 +320,18 @@ class IBMSolver:
             prioritise(cap.graph, self.device, max_grid=self._fused.bulk_blocks() - 1)
         return cap.graph
 
-    def _pdl_functions(self) -> set[int]:
-        """CUfunction handles of the recorded launches built with :func:`grid_dependency_wait`
-        (kernel keys ending in ``_pdl``: the fluid's lattice-wide launch, fused or not)."""
+    def _recorded_launches(self) -> list:
+        """Every recorded launch of this solver: the fluid's, and those of each plan (a fused plan
+        holds one list of launches, a reference plan two)."""
         launches = [c for c in self.fluid._launches.values() if c is not None]
         for entry in self._plans.values():
             launches += [c for part in entry if isinstance(part, list) for c in part]
-        return {launch_function(c) for c in launches if c.kernel.key.endswith("_pdl")}
+        return launches
+
+    def _pdl_functions(self) -> set[int]:
+        """CUfunction handles of the recorded launches built with :func:`grid_dependency_wait`
+        (kernel keys ending in ``_pdl``: the fluid's lattice-wide launch, fused or not)."""
+        return {launch_function(c) for c in self._recorded_launches() if c.kernel.key.endswith("_pdl")}
 
     def run(self, state_a: IBMState, state_b: IBMState, n_steps: int) -> IBMState:
         """Advance ``n_steps`` steps, ping-ponging between two states; returns the state holding the

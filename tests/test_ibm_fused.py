@@ -101,9 +101,7 @@ def _run(device, case, fused, mode, sweep="alternate", overlap=False, region_blo
                        if hasattr(launch, "kernel")]
     snap["region_blocks"] = sorted({launch.block_dim for entry in s._plans.values() for launch in entry[0]
                                     if getattr(getattr(launch, "kernel", None), "key", "").endswith("_region")})
-    recorded = [c for c in fs._launches.values() if c is not None]
-    recorded += [c for entry in s._plans.values() for part in entry if isinstance(part, list) for c in part]
-    snap["pdl_kernels"] = sorted({c.kernel.key for c in recorded if c.kernel.key.endswith("_pdl")})
+    snap["pdl_kernels"] = sorted({c.kernel.key for c in s._recorded_launches() if c.kernel.key.endswith("_pdl")})
     snap["pdl_functions"] = len(s._pdl_functions())
     snap["programmatic"] = _programmatic_edges(s) if pdl else []
     snap["f"] = out.fluid.f.numpy().astype(np.float64)
