@@ -38,8 +38,7 @@ import time
 import numpy as np
 import warp as wp
 
-from .fluid import MAX_BLOCKS_LIMIT, PRECISIONS, SWEEPS, FluidModel, FluidSolver, precision_options
-from .graph_priority import programmatic_chain
+from .fluid import MAX_BLOCKS_LIMIT, PRECISIONS, SWEEPS, FluidModel, FluidSolver, default_pdl, precision_options
 
 DEFAULT_PRECISIONS = ("float32", "float64", "float16")
 """Precisions the fluid benchmark times by default ("float16": float16 storage, float32 arithmetic)."""
@@ -165,13 +164,7 @@ def _step_pair(solver: FluidSolver, a, b, use_graph: bool, pairs: int = 1):
     if use_graph:
         solver.step(a, b)  # record the launches, load the module
         solver.step(b, a)
-        with wp.ScopedCapture(device=solver.model.device) as capture:
-            for _ in range(pairs):
-                solver.step(a, b)
-                solver.step(b, a)
-        graph = capture.graph
-        if solver.pdl:
-            programmatic_chain(graph, solver.model.device)
+        graph = solver._capture(a, b, pairs)  # the graphs of FluidSolver.run
         return lambda: wp.capture_launch(graph)
 
     def pair():
@@ -192,7 +185,7 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
                         block_dim: int = 256, shapes=(), lean: bool = True, min_blocks: int | None = None,
                         repeats: int | None = None, force_field: bool = False,
                         graph_pairs: int = GRAPH_PAIRS, max_blocks: int | None = None,
-                        sweep: str = "alternate", pdl: bool = False) -> list[dict]:
+                        sweep: str = "alternate", pdl: bool | None = None) -> list[dict]:
     """Benchmark the fluid step on Poiseuille channels (walls at x = +-nx/2, body force along y).
 
     Args:
@@ -209,7 +202,8 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
             :class:`lbib.fluid.FluidSolver`); ``max_blocks`` (CUDA blocks of ``block_dim`` threads,
             None = one thread per node) needs ``lean=False``; ``sweep`` is "alternate" or "forward".
         pdl: on CUDA, the graph's consecutive steps joined by programmatic edges
-            (:func:`lbib.graph_priority.programmatic_chain`; the next launch overlaps a step's tail).
+            (:func:`lbib.graph_priority.programmatic_chain`; the next launch overlaps a step's tail);
+            None: :class:`lbib.fluid.FluidSolver`'s default (:func:`lbib.fluid.default_pdl`).
         repeats: timed repeats, the median is reported (default 5 on CUDA, 1 on CPU).
         force_field: with a (zero) dense per-node force field (+12 B per cell in float32).
         graph_pairs: pairs of steps per captured graph on CUDA (with calibrated ``steps``).
@@ -252,7 +246,7 @@ def run_fluid_benchmark(device="cpu", sizes=(32, 64), precisions=DEFAULT_PRECISI
             rows.append(
                 dict(device=name, n=shape[0], shape=shape, label=_shape_label(shape), cells=model.ncell,
                      precision=prec, collision=collision, block_dim=block_dim, lean=bool(lean),
-                     min_blocks=min_blocks, max_blocks=max_blocks, sweep=sweep, pdl=bool(pdl), steps=nsteps,
+                     min_blocks=min_blocks, max_blocks=max_blocks, sweep=sweep, pdl=solver.pdl, steps=nsteps,
                      repeats=repeats,
                      seconds=seconds,
                      mlups=mlups,
@@ -303,8 +297,8 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     ``region_block``: threads per block of the overlapped step's region launch
     (:attr:`lbib.ibm.fused.FusedStep.region_block`; None: its default); ``region_max_blocks``: the
     region launch's grid-stride form with that many blocks (:attr:`~lbib.ibm.fused.FusedStep.region_max_blocks`);
-    ``pdl``: the fluid solver's (:class:`lbib.fluid.FluidSolver`; programmatic edges into its launch
-    in the captured graphs).
+    ``pdl``: :class:`lbib.coupled.IBMSolver`'s (programmatic edges into the fluid launch in the
+    captured graphs).
 
     Returns (IBMSolver, state_a, state_b)."""
     from bead_model.particles.model import build_capsule
@@ -321,11 +315,11 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     model = FluidModel(nx, ny, nz, tau, collision="bgk", walls="two",
                        body_force=(0.0, poiseuille_body_force(u0, d, nu), 0.0), force_field=True,
                        dtype=wp.float32, device=str(device))
-    fs = FluidSolver(model, sweep=sweep, pdl=pdl)
+    fs = FluidSolver(model, sweep=sweep, pdl=True if pdl else None)
     cap = build_capsule(n_vertices, 1.0, shear_modulus=0.001, bending=0.001, volume_modulus=0.01,
                         external_force=(0.0, Fg, 0.0) if mode == "surface" else None, device=str(device))
     s = IBMSolver(fs, cap, delta="peskin", interior_force=(0.0, Fg, 0.0) if mode == "interior" else None,
-                  fused=fused, use_graph=use_graph, overlap=overlap)
+                  fused=fused, use_graph=use_graph, overlap=overlap, pdl=bool(pdl))
     if s._fused is not None:
         if region_block is not None:
             s._fused.region_block = region_block
@@ -377,18 +371,21 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
     the dense force field), each as a row; coupled rows carry ``ratio`` = coupled / fluid-only.
     ``sweep``: the fluid's node order for all rows (:data:`lbib.fluid.SWEEPS`). ``overlap_options``:
     the fused step serial (False) and overlapped (True, :class:`lbib.coupled.IBMSolver`'s ``overlap``).
-    ``pdl``: also the fluid row and the fused rows with programmatic edges into the fluid launch
-    (``FluidSolver(pdl=True)``); the ratios stay against the plain fluid row."""
+    ``pdl``: also the fluid row in the other form than :func:`lbib.fluid.default_pdl`'s, and the fused
+    rows with programmatic edges into the fluid launch (``IBMSolver(pdl=True)``). The fluid rows'
+    case names say ", pdl" where their graphs had programmatic edges; the ratios are against the
+    first fluid row (the fluid solver's default form)."""
     dev = wp.get_device(device)
     name = device_name(dev)
     if repeats is None:
         repeats = 5 if dev.is_cuda else 1
     rows = []
-    for field, p in [(False, False), (True, False)] + ([(False, True)] if pdl else []):
+    other = not default_pdl(dev)
+    for field, p in [(False, None), (True, None)] + ([(False, other)] if pdl else []):
         r = run_fluid_benchmark(dev, sizes=(), shapes=(shape,), precisions=("float32",), collision="bgk",
                                 copy_bandwidth=1.0, repeats=repeats, target_seconds=target_seconds,
                                 force_field=field, steps=steps, sweep=sweep, pdl=p)[0]
-        rows.append(dict(device=name, case="fluid" + (" + dense force field" if field else "") + (", pdl" if p else ""),
+        rows.append(dict(device=name, case="fluid" + (" + dense force field" if field else "") + (", pdl" if r["pdl"] else ""),
                          label=r["label"], steps=r["steps"], us_per_step=r["us_per_step"], mlups=r["mlups"],
                          ratio=None))
     fluid_us = rows[0]["us_per_step"]
@@ -528,9 +525,10 @@ def main(argv=None) -> int:
                    help="node order of the stream-collide launches (alternate: every other step of the "
                         "ping-pong pair runs from the last node down, starting on what is still in L2)")
     p.add_argument("--pdl", action="store_true",
-                   help="also time each fluid case with its graph's steps joined by programmatic edges "
-                        "(programmatic dependent launch, sm_90: the next step's launch overlaps this one's tail); "
-                        "with --coupled also the fused coupled steps with such edges into their fluid launch")
+                   help="also time each fluid case in the other form: with its graph's steps joined by "
+                        "programmatic edges (programmatic dependent launch: the next step's launch overlaps this "
+                        "one's tail; the default on sm_90 and newer) or without; with --coupled also the fused "
+                        "coupled steps with such edges into their fluid launch")
     p.add_argument("--variants", action="store_true",
                    help="also time block sizes 128/512, the grid-stride launch and (on cuda) the grid-stride "
                         "launch on 4 and 8 blocks per SM (for each precision)")
@@ -576,7 +574,7 @@ def main(argv=None) -> int:
         rows += run_fluid_benchmark(dev, sizes, args.precisions, args.steps, collision=args.collision,
                                     copy_bandwidth=copy_bw, block_dim=args.block_dim, target_seconds=target,
                                     shapes=shapes, lean=lean, repeats=args.repeats, max_blocks=args.max_blocks,
-                                    sweep=args.sweep, min_blocks=args.min_blocks, pdl=True)
+                                    sweep=args.sweep, min_blocks=args.min_blocks, pdl=not default_pdl(dev))
     if args.variants:
         other = "forward" if args.sweep == "alternate" else "alternate"
         variants = [(128, True, GRAPH_PAIRS, None, args.sweep), (512, True, GRAPH_PAIRS, None, args.sweep),

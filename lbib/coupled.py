@@ -110,9 +110,12 @@ class IBMSolver:
         max_extent: largest extent (lattice units) the capsule may reach, sizing the interior
             marking box (default 3 R + 4).
         use_graph: on CUDA, :meth:`run` captures a pair of steps in a CUDA graph (default True).
-            With ``FluidSolver(pdl=True)`` the edges into the fluid's lattice-wide launch are made
-            programmatic (:func:`lbib.graph_priority.programmatic_chain`): that launch waits for its
-            predecessors itself, so its launch and dispatch overlap their tails.
+        pdl: make the graphs' edges into the fluid's lattice-wide launch programmatic
+            (:func:`lbib.graph_priority.programmatic_chain`): that launch waits for its predecessors
+            itself, so its launch and dispatch overlap their tails. Default False: on an H100 it made
+            the coupled step 1.0-1.4 us slower (docs/performance.md, run 17), unlike the fluid
+            step alone (:class:`lbib.fluid.FluidSolver`'s ``pdl``). With ``fused=False`` it needs
+            ``FluidSolver(pdl=True)`` (the reference step launches the fluid's own kernel).
         fused: advance with the four fused launches of :mod:`lbib.ibm.fused` (default True: the
             force field lives in a box around the particle, which ``max_extent`` also sizes); False
             runs the reference formulation (every term, the spreading, the interior force, the
@@ -132,7 +135,7 @@ class IBMSolver:
     """
 
     def __init__(self, fluid, particle, delta="peskin", interior_force=None, counter_force=None,
-                 advection="euler", max_extent=None, use_graph=True, fused=True, overlap=None):
+                 advection="euler", max_extent=None, use_graph=True, fused=True, overlap=None, pdl=False):
         self.fluid = fluid
         self.particle = particle
         self.geometry = LatticeGeometry.from_fluid_model(fluid.model)
@@ -155,6 +158,12 @@ class IBMSolver:
         if overlap and not self.fused:
             raise ValueError("IBMSolver: overlap=True needs the fused step (fused=True), got fused=False")
         self.overlap = bool(overlap)
+        if not isinstance(pdl, (bool, np.bool_)):
+            raise ValueError(f"IBMSolver: pdl must be True or False, got pdl={pdl!r}")
+        if pdl and not self.fused and not fluid.pdl:
+            raise ValueError("IBMSolver: pdl=True with fused=False needs FluidSolver(pdl=True), got "
+                             "FluidSolver(pdl=False)")
+        self.pdl = bool(pdl)
         ext = float(max_extent) if max_extent is not None else 3.0 * particle.radius + 4.0
         if not (np.isfinite(ext) and ext > 0):
             raise ValueError(f"IBMSolver: max_extent must be > 0, got {max_extent!r}")
@@ -314,7 +323,7 @@ class IBMSolver:
             for _ in range(pairs):
                 self._step_kernels(cur, nxt)
                 self._step_kernels(nxt, cur)
-        if self.fluid.pdl:  # edges into the fluid kernel, which waits for its predecessors (FluidSolver pdl)
+        if self.pdl:  # edges into the fluid kernel, which waits for its predecessors
             programmatic_chain(cap.graph, self.device, into=self._pdl_functions(), instantiate=not self.overlap)
         if self.overlap:  # the side stream's kernel nodes first (Warp's graphs ignore stream priorities)
             prioritise(cap.graph, self.device, max_grid=self._fused.bulk_blocks() - 1)

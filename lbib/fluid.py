@@ -44,7 +44,7 @@ import numpy as np
 import warp as wp
 
 from .collision import get_collision
-from .graph_priority import grid_dependency_wait, grid_launch_dependents
+from .graph_priority import grid_dependency_wait, grid_launch_dependents, programmatic_chain
 from .lattice import (CX, CY, CZ, MIRROR_X, OPP, Q, W, W_DEN, C, density_shift, equilibrium, half_force_momentum,
                       momentum)
 from .storage import BYTES_PER_POPULATION, get_storage
@@ -949,6 +949,15 @@ def eval_init_equilibrium(model: FluidModel, state: FluidState, rho: wp.array, u
     )
 
 
+def default_pdl(device) -> bool:
+    """Whether :class:`FluidSolver` joins its graphs' steps by programmatic edges by default: on CUDA
+    devices of compute capability 9.0 and newer (programmatic dependent launch; H100 80GB HBM3,
+    2026-12-21: 120x100x100 float32 from 95.8 to 97.1 % of the copy roofline, 256^3 unchanged;
+    docs/performance.md, run 17). False on the CPU and on older GPUs."""
+    dev = wp.get_device(device)
+    return bool(dev.is_cuda and dev.arch >= 90)
+
+
 # ----------------------------------------------------------------------------------------------
 # Solver
 # ----------------------------------------------------------------------------------------------
@@ -963,10 +972,11 @@ class FluidSolver:
         for n in range(steps):
             solver.step(s0, s1)
             s0, s1 = s1, s0
+        s0 = solver.run(s0, s1, steps)              # the same, from CUDA graphs on the GPU
     """
 
     def __init__(self, model: FluidModel, block_dim: int = 256, min_blocks: int | None = None, lean: bool = True,
-                 max_blocks: int | None = None, sweep: str = "alternate", pdl: bool = False):
+                 max_blocks: int | None = None, sweep: str = "alternate", pdl: bool | None = None):
         """Args: model; block_dim: CUDA threads per block of the stream-collide launch (a tuning knob);
         min_blocks: CUDA launch bounds, the number of such blocks per SM the compiler must fit (caps
         the registers per thread at 65536 / (block_dim * min_blocks)), or None (the compiler's
@@ -981,9 +991,11 @@ class FluidSolver:
         nodes, one of :data:`SWEEPS` ("alternate": every other step of a ping-pong pair runs from the
         last node down, so that the step starts on the populations still in the L2 cache; "forward":
         always from node 0). pdl: launch the kernel form that may run behind a programmatic edge of a
-        CUDA graph (:func:`lbib.graph_priority.programmatic_chain`, applied by the caller to a graph
-        of fluid steps, and by :class:`lbib.coupled.IBMSolver` to the edges into its fluid launch), so
-        that the launch overlaps its predecessor's tail. CPU runs are
+        CUDA graph, and join the consecutive steps of :meth:`run`'s graphs by such edges
+        (:func:`lbib.graph_priority.programmatic_chain`), so that each launch overlaps its
+        predecessor's tail; None (the default): :func:`default_pdl` of the model's device (on for
+        sm_90 and newer, where it was measured faster). :class:`lbib.coupled.IBMSolver` decides its
+        own graphs' edges (its ``pdl``). CPU runs are
         unaffected by all six in their results (Warp ignores max_blocks there; the grid-stride and
         lean kernels, both sweeps and both forms give bitwise the same populations)."""
         if not isinstance(model, FluidModel):
@@ -1001,8 +1013,9 @@ class FluidSolver:
         self.lean = bool(lean)
         self.max_blocks = None if max_blocks is None else int(max_blocks)
         self.sweep = sweep
-        self.pdl = bool(pdl)
+        self.pdl = default_pdl(model.device) if pdl is None else bool(pdl)
         self._launches: dict[tuple, Any] = {}  # recorded stream-collide launches per array set
+        self._graphs: dict[tuple, list] = {}  # run's captured graphs per state pair
 
     def state_pair(self) -> tuple[FluidState, FluidState]:
         """Two states at rest for ping-pong stepping; they share one force field (if any), so the
@@ -1048,6 +1061,59 @@ class FluidSolver:
         if cmd is not None:
             cmd.launch()
         state_out.step = state_in.step + 1
+
+    graph_pairs = 8
+    """Pairs of steps per CUDA graph replayed by :meth:`run` (besides a one-pair graph for the rest)."""
+
+    def _capture(self, a: FluidState, b: FluidState, pairs: int):
+        with wp.ScopedCapture(device=self.model.device) as cap:
+            for _ in range(pairs):
+                self.step(a, b)
+                self.step(b, a)
+        if self.pdl:  # each step's launch behind a programmatic edge from the previous one
+            programmatic_chain(cap.graph, self.model.device)
+        return cap.graph
+
+    def run(self, state_a: FluidState, state_b: FluidState, n_steps: int) -> FluidState:
+        """Advance ``n_steps`` steps, ping-ponging between two states (``state_a`` holds the start);
+        returns the state holding the result. On CUDA, pairs of steps are replayed from CUDA graphs
+        captured on first use (:attr:`graph_pairs` pairs per replay, one pair for the rest; with
+        :attr:`pdl` their launches joined by programmatic edges); no host synchronisation inside.
+        The populations are bitwise those of ``n_steps`` calls of :meth:`step`."""
+        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
+            raise ValueError(f"FluidSolver.run: n_steps must be an int >= 0, got {n_steps!r}")
+        a, b = state_a, state_b
+        pairs, odd = divmod(int(n_steps), 2)
+        if wp.get_device(self.model.device).is_cuda and pairs > 0 and self.model.ncell > 0:
+            key = (a.f.ptr, b.f.ptr)
+            entry = self._graphs.get(key)
+            step0 = a.step
+            if entry is None:
+                if len(self._graphs) >= 4:
+                    self._graphs.clear()
+                self.step(a, b)  # outside the capture: module loading, the recorded launches
+                self.step(b, a)
+                pairs -= 1
+                entry = [self._capture(a, b, 1), None, a, b]  # the states stay alive with their graphs
+                self._graphs[key] = entry
+            k = self.graph_pairs
+            if pairs >= k > 1:
+                if entry[1] is None:
+                    entry[1] = self._capture(a, b, k)
+                for _ in range(pairs // k):
+                    wp.capture_launch(entry[1])
+                pairs %= k
+            for _ in range(pairs):
+                wp.capture_launch(entry[0])
+            a.step = b.step = step0 + 2 * (int(n_steps) // 2)
+        else:
+            for _ in range(pairs):
+                self.step(a, b)
+                self.step(b, a)
+        if odd:
+            self.step(a, b)
+            return b
+        return a
 
     def macroscopic(self, state: FluidState) -> None:
         """Fill ``state.rho`` (ncell,) and ``state.u`` (ncell,) vec3 with u = (sum f c + F/2)/rho of

@@ -81,7 +81,7 @@ def _run(device, case, fused, mode, sweep="alternate", overlap=False, region_blo
          pdl=False):
     model, cap, kw, x0, u0, steps = _scene(device, case)
     fs = FluidSolver(model, sweep=sweep, pdl=pdl)
-    s = IBMSolver(fs, cap, fused=fused, overlap=overlap, **kw)
+    s = IBMSolver(fs, cap, fused=fused, overlap=overlap, pdl=pdl, **kw)
     if region_block is not None:
         s._fused.region_block = region_block  # before the first step records the launches
     if region_max_blocks is not None:
@@ -246,7 +246,7 @@ def test_fused_step_touches_only_the_box(device):
 @pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2"])
 @pytest.mark.parametrize("fused, overlap", [(True, False), (True, True), (False, False)])
 def test_pdl_does_not_change_the_coupled_step(device, case, fused, overlap):
-    """``FluidSolver(pdl=True)`` in the coupled step: its lattice-wide fluid launch (fused "all" or
+    """``IBMSolver(pdl=True)`` (with ``FluidSolver(pdl=True)``): its lattice-wide fluid launch (fused "all" or
     "bulk", or the reference step's) is the form with the grid-dependency wait, never the region
     launch; in :meth:`IBMSolver.run`'s graphs on CUDA the edges into it are programmatic, and only
     those; the step is the plain one (bit for bit on the CPU, the atomics' round-off on a GPU)."""

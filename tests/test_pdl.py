@@ -9,14 +9,15 @@ import pytest
 import warp as wp
 
 from lbib import graph_priority as gp
-from lbib.fluid import FluidModel, FluidSolver
+from lbib.fluid import FluidModel, FluidSolver, default_pdl
 
 STEPS = 16
 
 
 def _model(device, walls="two", shape=(24, 12, 10)):
-    return FluidModel(*shape, 0.8, collision="trt", walls=walls, body_force=(0.0, 2e-5, 1e-5), dtype=wp.float32,
-                      device=device)
+    s = (24.0 / shape[0]) ** 2  # the same channel speed on a wider lattice (u ~ g d^2 / eta)
+    return FluidModel(*shape, 0.8, collision="trt", walls=walls, body_force=(0.0, 2e-5 * s, 1e-5 * s),
+                      dtype=wp.float32, device=device)
 
 
 def _start(solver):
@@ -114,3 +115,36 @@ def test_pdl_kernel_builds_for_sm90(tmp_path):
     for key, kernel in kernels.items():
         paths = wp.compile_aot_module(kernel.module, arch=90, module_dir=str(tmp_path / key))
         assert paths and all(p.exists() and p.stat().st_size > 0 for p in paths), key
+
+
+@pytest.mark.parametrize("pdl", [False, True])
+def test_fluid_run_equals_its_steps(device, pdl):
+    """``FluidSolver.run`` (CUDA graphs of 1 and ``graph_pairs`` pairs of steps, with programmatic
+    edges when ``pdl``; eager steps on the CPU): after n steps, the returned state holds bitwise the
+    populations of n calls of ``step``, and its step counter is n, for n = 0, 1, 2, 5 and one more
+    than two full graphs of ``graph_pairs`` pairs (the one-pair graph and the leftover odd step)."""
+    model = _model(device, "two")
+    solver = FluidSolver(model, pdl=pdl)
+    ref = FluidSolver(model, pdl=False)
+    for n in (0, 1, 2, 5, 4 * solver.graph_pairs + 3):
+        a, b = _start(solver)
+        out = solver.run(a, b, n)
+        assert out is (b if n % 2 else a) and out.step == n
+        ra, rb = _start(ref)
+        for _ in range(n):
+            ref.step(ra, rb)
+            ra, rb = rb, ra
+        wp.synchronize_device(device)
+        assert np.array_equal(out.f.numpy(), ra.f.numpy()), n
+    if wp.get_device(device).is_cuda:
+        full = [e[1] for e in solver._graphs.values() if e[1] is not None]
+        assert full and _programmatic_edges(full[0]) == (2 * solver.graph_pairs - 1 if pdl else 0)
+    with pytest.raises(ValueError, match="n_steps"):
+        solver.run(a, b, -1)
+
+
+def test_fluid_solver_pdl_default_follows_the_device():
+    """Off on the CPU (nothing to chain); on CUDA on from compute capability 9.0 (sm_90)."""
+    assert FluidSolver(_model("cpu")).pdl is False and default_pdl("cpu") is False
+    if wp.is_cuda_available():
+        assert default_pdl("cuda:0") == (wp.get_device("cuda:0").arch >= 90)

@@ -200,12 +200,19 @@ def _fill_kernel(value: Any, out: wp.array(dtype=Any)):
 # ------------------------------------------------------------------------------------------------
 # K1: per triangle / per hinge
 # ------------------------------------------------------------------------------------------------
+def k1_threads(n_tri: int, n_hinge: int, n_vert: int, interior: bool) -> int:
+    """Threads of K1 (:func:`prep_kernel`): one per triangle, hinge and vertex axis, and with the
+    interior marking one more per triangle for its ray crossings."""
+    return n_tri + n_hinge + 3 * n_vert + (n_tri if interior else 0)
+
+
 @functools.lru_cache(maxsize=None)
 def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid: int):
     """K1 for one set of terms (the kernel's name lists them, see tests/test_effects_launches.py) and
     the delta kernel ``kid``. Threads ``[0, n_tri)``: triangles; then ``n_hinge`` hinges; then
     ``3 n_vert`` axis stencils, one per vertex and axis (base node and weights at X^n, read by K2
-    and K4: off K2's dependent chain, in parallel with the element terms)."""
+    and K4: off K2's dependent chain, in parallel with the element terms); then, with ``interior``,
+    ``n_tri`` threads for the triangles' ray crossings of the interior marking (:func:`k1_threads`)."""
 
     def prep(
         positions: wp.array(dtype=wp.vec3d),
@@ -276,13 +283,6 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid
                 wp.atomic_add(garea, i0, e0)
                 wp.atomic_add(garea, i1, e1)
                 wp.atomic_add(garea, i2, e2)
-            if wp.static(interior):
-                # the interior marking's ray crossings, with the box origin of this step
-                lo0 = box_lo(bbox_in, 0, n[0], box[0], x_bounded)
-                lo1 = box_lo(bbox_in, 1, n[1], box[1], 0)
-                lo2 = box_lo(bbox_in, 2, n[2], box[2], 0)
-                mark_triangle_crossings(positions[i0], positions[i1], positions[i2], i0, i1, i2, origin,
-                                        wp.vec3i(lo0, lo1, lo2), box, toggles)
         if wp.static(dih):
             h = t - n_tri
             if h >= 0 and h < n_hinge:
@@ -306,6 +306,18 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid
             b_a, w_a = axis_stencil(wp.static(kid), pos[ax], n[ax], bnd)
             st_base[sa] = b_a
             st_w[sa] = w_a
+        if wp.static(interior):
+            # the interior marking's ray crossings, with the box origin of this step: their own
+            # threads, so that no thread holds both a triangle's elastic terms and its crossings
+            # (the register peak of K1 is then either part's, not both's)
+            m = t - n_tri - n_hinge - 3 * n_vert
+            if m >= 0 and m < n_tri:
+                mt = tris[m]
+                lo0 = box_lo(bbox_in, 0, n[0], box[0], x_bounded)
+                lo1 = box_lo(bbox_in, 1, n[1], box[1], 0)
+                lo2 = box_lo(bbox_in, 2, n[2], box[2], 0)
+                mark_triangle_crossings(positions[mt[0]], positions[mt[1]], positions[mt[2]], mt[0], mt[1], mt[2],
+                                        origin, wp.vec3i(lo0, lo1, lo2), box, toggles)
         # V and A: one atomic per block instead of one per triangle on the same two addresses
         if wp.static(vol):
             block_sum_add(sums, 0, dv, lane)
@@ -314,7 +326,7 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid
 
     name = "ibm_prep" + "".join(s for s, on in (("_neo_hookean", neo), ("_dihedral", dih), ("_volume", vol),
                                                 ("_area", area), ("_interior_mark", interior)) if on)
-    return wp.kernel(prep, enable_backward=False, module="unique", name=name)
+    return wp.kernel(prep, enable_backward=False, module="unique", name=name, launch_bounds=(BLOCK, 16))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -738,7 +750,7 @@ class FusedStep:
         nh = self.n_hinge if dih else 0
         k1 = prep_kernel(neo, dih, vol, area, interior, s.kernel)
         nv = p.n_vertices
-        launches = [wp.launch(k1, dim=block_dim_round(nt + nh + 3 * nv, d), inputs=[
+        launches = [wp.launch(k1, dim=block_dim_round(k1_threads(nt, nh, nv, interior), d), inputs=[
             s_in.positions, self.acc, self.tris, *self._neo_args, *self._dih_args, self.sums, self.gvol,
             self.garea, bb_in, bb_out, self.count, self.overflow, self.toggles, self.st_base, self.st_w,
             origin, n, box, g.x_bounded, nt, nh, nv],
@@ -774,7 +786,7 @@ class FusedStep:
                 else getattr(s.fluid, "min_blocks", None),
                 lean=lean, max_blocks=cap,
                 sweep=getattr(s.fluid, "sweep", "forward"), part=part, bbox=bb_in if part != "all" else None,
-                pdl=getattr(s.fluid, "pdl", False) and part != "region")  # the lattice-wide launch only
+                pdl=s.pdl and part != "region")  # the lattice-wide launch only
 
         launches.append(k3("region" if self.overlap else "all"))
         if p.n_vertices > 0:

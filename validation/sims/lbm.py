@@ -102,10 +102,10 @@ class LBMSimulation(StateMixin):
         return float(self._step)
 
     def advance(self, n: int) -> None:
-        """``n`` lattice steps; no host reads (a CUDA graph on the GPU for the coupled step)."""
+        """``n`` lattice steps; no host reads (CUDA graphs on the GPU)."""
         if self.ibm is None:
-            for _ in range(n):
-                self.fluid.step(self.fa, self.fb)
+            cur = self.fluid.run(self.fa, self.fb, n)
+            if cur is self.fb:
                 self.fa, self.fb = self.fb, self.fa
         else:
             cur = self.ibm.run(self.a, self.b, n)
