@@ -35,7 +35,7 @@ import numpy as np
 import warp as wp
 
 from .ibm.delta import KERNEL_IDS, kernel_id
-from .graph_priority import launch_function, prioritise, programmatic_chain
+from .graph_priority import launch_function, prioritise, programmatic_chain, replay_pairs
 from .ibm.fused import MARGIN, OVERFLOW_MOTION, FusedStep
 from .ibm.geometry import LatticeGeometry
 from .ibm.inside import InteriorMarker
@@ -362,26 +362,12 @@ class IBMSolver:
         pairs, odd = divmod(remaining, 2)
         step0 = cur.step
         if self.device.is_cuda and self.use_graph and pairs > 0:
-            key = self._key(cur, nxt) + self._key(nxt, cur)
-            entry = self._graphs.get(key)
-            if entry is None:
-                if len(self._graphs) >= 4:
-                    self._graphs.clear()
-                # warm up outside the capture (module loading, recorded launches of the fluid)
+            def warm_up():  # outside the capture (module loading, recorded launches of the fluid)
                 self._step_kernels(cur, nxt)
                 self._step_kernels(nxt, cur)
-                pairs -= 1
-                entry = [self._capture(cur, nxt, 1), None, cur, nxt]  # the states stay alive with their graphs
-                self._graphs[key] = entry
-            k = self.graph_pairs
-            if pairs >= k > 1:
-                if entry[1] is None:
-                    entry[1] = self._capture(cur, nxt, k)
-                for _ in range(pairs // k):
-                    wp.capture_launch(entry[1])
-                pairs %= k
-            for _ in range(pairs):
-                wp.capture_launch(entry[0])
+
+            replay_pairs(self._graphs, self._key(cur, nxt) + self._key(nxt, cur), pairs, self.graph_pairs, warm_up,
+                         lambda k: self._capture(cur, nxt, k), keep=(cur, nxt))  # the states outlive the graphs
         else:
             for _ in range(pairs):
                 self._step_kernels(cur, nxt)

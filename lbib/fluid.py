@@ -44,7 +44,7 @@ import numpy as np
 import warp as wp
 
 from .collision import get_collision
-from .graph_priority import grid_dependency_wait, grid_launch_dependents, programmatic_chain
+from .graph_priority import grid_dependency_wait, grid_launch_dependents, programmatic_chain, replay_pairs
 from .lattice import (CX, CY, CZ, MIRROR_X, OPP, Q, W, W_DEN, C, density_shift, equilibrium, half_force_momentum,
                       momentum)
 from .storage import BYTES_PER_POPULATION, get_storage
@@ -1085,27 +1085,15 @@ class FluidSolver:
         a, b = state_a, state_b
         pairs, odd = divmod(int(n_steps), 2)
         if wp.get_device(self.model.device).is_cuda and pairs > 0 and self.model.ncell > 0:
-            key = (a.f.ptr, b.f.ptr)
-            entry = self._graphs.get(key)
             step0 = a.step
-            if entry is None:
-                if len(self._graphs) >= 4:
-                    self._graphs.clear()
-                self.step(a, b)  # outside the capture: module loading, the recorded launches
+
+            def warm_up():
+                self.step(a, b)
                 self.step(b, a)
-                pairs -= 1
-                entry = [self._capture(a, b, 1), None, a, b]  # the states stay alive with their graphs
-                self._graphs[key] = entry
-            k = self.graph_pairs
-            if pairs >= k > 1:
-                if entry[1] is None:
-                    entry[1] = self._capture(a, b, k)
-                for _ in range(pairs // k):
-                    wp.capture_launch(entry[1])
-                pairs %= k
-            for _ in range(pairs):
-                wp.capture_launch(entry[0])
-            a.step = b.step = step0 + 2 * (int(n_steps) // 2)
+
+            replay_pairs(self._graphs, (a.f.ptr, b.f.ptr), pairs, self.graph_pairs, warm_up,
+                         lambda k: self._capture(a, b, k), keep=(a, b))
+            a.step = b.step = step0 + 2 * pairs
         else:
             for _ in range(pairs):
                 self.step(a, b)

@@ -208,3 +208,30 @@ def programmatic_chain(graph, device, into=None, instantiate: bool = True) -> in
         if instantiate:
             _instantiate(graph, dev, 0)
     return len(pick)
+
+
+def replay_pairs(graphs: dict, key, pairs: int, per_graph: int, warm_up, capture, keep=()) -> None:
+    """Advance ``pairs`` pairs of steps from CUDA graphs cached in ``graphs`` under ``key`` (the
+    solvers' ``run``): on first use, ``warm_up()`` runs one pair eagerly (module loading, recorded
+    launches) and ``capture(1)`` captures a graph of one pair; ``capture(per_graph)`` one of
+    ``per_graph`` pairs once ``pairs >= per_graph > 1``. Replays ``pairs // per_graph`` of the large
+    graph, then the one-pair graph for the rest. ``keep``: objects (the states) that must outlive
+    the graphs, stored beside them; more than 4 keys clear the cache. No host synchronisation."""
+    entry = graphs.get(key)
+    if entry is None:
+        if pairs <= 0:
+            return
+        if len(graphs) >= 4:  # states were replaced: forget stale graphs
+            graphs.clear()
+        warm_up()
+        pairs -= 1
+        entry = [capture(1), None, *keep]
+        graphs[key] = entry
+    if pairs >= per_graph > 1:
+        if entry[1] is None:
+            entry[1] = capture(per_graph)
+        for _ in range(pairs // per_graph):
+            wp.capture_launch(entry[1])
+        pairs %= per_graph
+    for _ in range(pairs):
+        wp.capture_launch(entry[0])

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import warp as wp
 
+from lbib import graph_priority as gp
 from lbib.graph_priority import prioritise
 
 
@@ -53,3 +54,28 @@ def test_prioritised_graph_computes_the_same_on_cuda():
     for _ in range(12):
         expect = expect * np.float32(0.5) + np.arange(64, dtype=np.float32)
     np.testing.assert_array_equal(results[1][0], expect)
+
+
+def test_replay_pairs_advances_exactly_the_requested_steps(monkeypatch):
+    """The solvers' graph cache (``replay_pairs``, CUDA-only in use): with replays counted instead of
+    launched, every call advances exactly ``pairs`` pairs of steps (the first call's eager warm-up
+    pair included), captures each graph once, and a fifth key clears the cache."""
+    replayed = []
+    monkeypatch.setattr(gp.wp, "capture_launch", lambda graph: replayed.append(graph))
+    graphs, captured, warm = {}, [], []
+
+    def capture(k):
+        captured.append(k)
+        return k  # the "graph" of k pairs
+
+    for key, pairs in [("a", 1), ("a", 20), ("a", 7), ("b", 16), ("b", 3)]:
+        replayed.clear()
+        before = len(warm)
+        gp.replay_pairs(graphs, key, pairs, 8, lambda: warm.append(1), capture, keep=("state",))
+        assert (len(warm) - before) + sum(replayed) == pairs, (key, pairs)
+    assert captured == [1, 8, 1, 8] and len(warm) == 2 and graphs["a"][2:] == ["state"]
+    gp.replay_pairs(graphs, "c", 0, 8, lambda: warm.append(1), capture)
+    assert "c" not in graphs and len(warm) == 2  # nothing to run: nothing captured
+    for key in "cdef":
+        gp.replay_pairs(graphs, key, 1, 8, lambda: None, capture)
+    assert set(graphs) == {"e", "f"}  # a, b, c, d; the fifth key (e) found four and cleared them
