@@ -952,8 +952,9 @@ def eval_init_equilibrium(model: FluidModel, state: FluidState, rho: wp.array, u
 def default_pdl(device) -> bool:
     """Whether :class:`FluidSolver` joins its graphs' steps by programmatic edges by default: on CUDA
     devices of compute capability 9.0 and newer (programmatic dependent launch; H100 80GB HBM3,
-    2026-12-21: 120x100x100 float32 from 95.8 to 97.1 % of the copy roofline, 256^3 unchanged;
-    docs/performance.md, run 17). False on the CPU and on older GPUs."""
+    2026-12-21: 120x100x100 float32 from 95.8 to 97.1 % of the copy roofline, 256^3 unchanged; H200:
+    86.5 to 86.9 %, 256^3 91.1 to 92.3 %; docs/performance.md, runs 17 and 20). False on the CPU and
+    on older GPUs."""
     dev = wp.get_device(device)
     return bool(dev.is_cuda and dev.arch >= 90)
 
