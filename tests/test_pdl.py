@@ -121,12 +121,13 @@ def test_pdl_kernel_builds_for_sm90(tmp_path):
 def test_fluid_run_equals_its_steps(device, pdl):
     """``FluidSolver.run`` (CUDA graphs of 1 and ``graph_pairs`` pairs of steps, with programmatic
     edges when ``pdl``; eager steps on the CPU): after n steps, the returned state holds bitwise the
-    populations of n calls of ``step``, and its step counter is n, for n = 0, 1, 2, 5 and one more
-    than two full graphs of ``graph_pairs`` pairs (the one-pair graph and the leftover odd step)."""
+    populations of n calls of ``step``, and its step counter is n, for n = 0, 1, 2, 5 and for the eager
+    warm-up pair, two replays of the ``graph_pairs``-pair graph, two of the one-pair graph and an odd
+    step (each n starts from new states, so each captures its own graphs)."""
     model = _model(device, "two")
     solver = FluidSolver(model, pdl=pdl)
     ref = FluidSolver(model, pdl=False)
-    for n in (0, 1, 2, 5, 4 * solver.graph_pairs + 3):
+    for n in (0, 1, 2, 5, 2 * (1 + 2 * solver.graph_pairs + 2) + 1):
         a, b = _start(solver)
         out = solver.run(a, b, n)
         assert out is (b if n % 2 else a) and out.step == n
