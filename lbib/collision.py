@@ -33,7 +33,7 @@ from typing import Any
 
 import warp as wp
 
-from .lattice import CX, CY, CZ, W_DEN, c_dot, equilibrium
+from .lattice import CX, CY, CZ, W_DEN, c_dot
 
 DEFAULT_MAGIC = 3.0 / 16.0
 """Default TRT magic parameter Lambda = (tau+ - 1/2)(tau- - 1/2): with halfway bounce-back it puts
@@ -49,31 +49,86 @@ def _check_tau(tau: float) -> float:
 
 
 # ----------------------------------------------------------------------------------------------
-# BGK
+# The pair form shared by both operators
 # ----------------------------------------------------------------------------------------------
+# Written per opposite pair (q, o = q + 1, q odd; c_o = -c_q) with the per-node factors hoisted, so
+# that a node costs about 250 floating-point instructions instead of 390 for the term-by-term form
+# (the kernel is bound by its instructions as much as by memory on an H200). With cu = c_q . u,
+# cF = c_q . F, the pair sums fp2 = f_q + f_o, fm2 = f_q - f_o (the moments' sums, computed once per
+# kernel) and A = drho - rho (3/2) u.u:
+#     f_q^eq+ - w_q = w_q (A + (9/2) rho cu^2),        f_q^eq- = 3 w_q rho cu,
+#     sym  = om_p (fp2/2 - f^eq+) - (1 - om_p/2) S^+ = (om_p/2) fp2 - w_q (B + a1 cu^2 + a2 cu cF),
+#     asym = om_m (fm2/2 - f^eq-) - (1 - om_m/2) S^- = (om_m/2) fm2 - w_q (b1 cu + b2 cF),
+# with B = om_p A - 3 (1 - om_p/2) u.F, a1 = (9/2) om_p rho, a2 = 9 (1 - om_p/2), b1 = 3 om_m rho,
+# b2 = 3 (1 - om_m/2); then f_q* = f_q - sym - asym, f_o* = f_o - sym + asym. The same algebra as the
+# module docstring's formula, regrouped (the results differ from it by round-off only; the
+# conservation and relaxation tests hold to 1e-15 in float64).
+@wp.func
+def _pair_collide_forced(fl: Any, drho: Any, u: Any, F: Any, om_p: Any, om_m: Any):
+    one = type(drho)(1.0)
+    half = type(drho)(0.5)
+    rho = one + drho
+    A = drho - rho * (type(drho)(1.5) * wp.dot(u, u))
+    pref_p = one - half * om_p
+    uF = wp.dot(u, F)
+    B = om_p * A - type(drho)(3.0) * pref_p * uF
+    a1 = type(drho)(4.5) * om_p * rho
+    a2 = type(drho)(9.0) * pref_p
+    b1 = type(drho)(3.0) * om_m * rho
+    b2 = type(drho)(3.0) * (one - half * om_m)
+    hp = half * om_p
+    hm = half * om_m
+    out = fl
+    # rest population: even part only, f_0^eq - w_0 = A / 3, S_0 = -3 w_0 u.F = -u.F
+    out[0] = fl[0] - om_p * (fl[0] - A * type(drho)(wp.static(1.0 / 3.0))) - pref_p * uF
+    for p in range(wp.static(9)):
+        q = wp.static(2 * p + 1)
+        o = wp.static(2 * p + 2)
+        w = one / type(drho)(wp.static(W_DEN[q]))
+        cu = c_dot(wp.static(CX[q]), wp.static(CY[q]), wp.static(CZ[q]), u)
+        cF = c_dot(wp.static(CX[q]), wp.static(CY[q]), wp.static(CZ[q]), F)
+        sym = hp * (fl[q] + fl[o]) - w * (B + a1 * (cu * cu) + a2 * (cu * cF))
+        asym = hm * (fl[q] - fl[o]) - w * (b1 * cu + b2 * cF)
+        out[q] = fl[q] - sym - asym
+        out[o] = fl[o] - sym + asym
+    return out
+
+
+@wp.func
+def _pair_collide(fl: Any, drho: Any, u: Any, om_p: Any, om_m: Any):
+    # the forced form with F = 0 (written out: x * 0 does not fold away in IEEE arithmetic)
+    one = type(drho)(1.0)
+    half = type(drho)(0.5)
+    rho = one + drho
+    A = drho - rho * (type(drho)(1.5) * wp.dot(u, u))
+    B = om_p * A
+    a1 = type(drho)(4.5) * om_p * rho
+    b1 = type(drho)(3.0) * om_m * rho
+    hp = half * om_p
+    hm = half * om_m
+    out = fl
+    out[0] = fl[0] - om_p * (fl[0] - A * type(drho)(wp.static(1.0 / 3.0)))
+    for p in range(wp.static(9)):
+        q = wp.static(2 * p + 1)
+        o = wp.static(2 * p + 2)
+        w = one / type(drho)(wp.static(W_DEN[q]))
+        cu = c_dot(wp.static(CX[q]), wp.static(CY[q]), wp.static(CZ[q]), u)
+        sym = hp * (fl[q] + fl[o]) - w * (B + a1 * (cu * cu))
+        asym = hm * (fl[q] - fl[o]) - w * (b1 * cu)
+        out[q] = fl[q] - sym - asym
+        out[o] = fl[o] - sym + asym
+    return out
+
+
 @wp.func
 def _bgk_collide(fl: Any, drho: Any, u: Any, om_p: Any, om_m: Any):
-    feq = equilibrium(drho, u)
-    out = fl
-    for q in range(wp.static(19)):
-        out[q] = fl[q] - om_p * (fl[q] - feq[q])
-    return out
+    # BGK is TRT with both rates equal
+    return _pair_collide(fl, drho, u, om_p, om_p)
 
 
 @wp.func
 def _bgk_collide_forced(fl: Any, drho: Any, u: Any, F: Any, om_p: Any, om_m: Any):
-    one = type(drho)(1.0)
-    feq = equilibrium(drho, u)
-    pref = one - type(drho)(0.5) * om_p
-    uF = wp.dot(u, F)
-    out = fl
-    for q in range(wp.static(19)):
-        w = one / type(drho)(wp.static(W_DEN[q]))
-        cu = c_dot(wp.static(CX[q]), wp.static(CY[q]), wp.static(CZ[q]), u)
-        cF = c_dot(wp.static(CX[q]), wp.static(CY[q]), wp.static(CZ[q]), F)
-        s = w * (type(drho)(3.0) * (cF - uF) + type(drho)(9.0) * cu * cF)
-        out[q] = fl[q] - om_p * (fl[q] - feq[q]) + pref * s
-    return out
+    return _pair_collide_forced(fl, drho, u, F, om_p, om_p)
 
 
 class BGK:
@@ -100,45 +155,12 @@ class BGK:
 # ----------------------------------------------------------------------------------------------
 @wp.func
 def _trt_collide(fl: Any, drho: Any, u: Any, om_p: Any, om_m: Any):
-    half = type(drho)(0.5)
-    feq = equilibrium(drho, u)
-    out = fl
-    out[0] = fl[0] - om_p * (fl[0] - feq[0])
-    for p in range(wp.static(9)):
-        q = wp.static(2 * p + 1)
-        o = wp.static(2 * p + 2)
-        sym = om_p * (half * (fl[q] + fl[o]) - half * (feq[q] + feq[o]))
-        asym = om_m * (half * (fl[q] - fl[o]) - half * (feq[q] - feq[o]))
-        out[q] = fl[q] - sym - asym
-        out[o] = fl[o] - sym + asym
-    return out
+    return _pair_collide(fl, drho, u, om_p, om_m)
 
 
 @wp.func
 def _trt_collide_forced(fl: Any, drho: Any, u: Any, F: Any, om_p: Any, om_m: Any):
-    one = type(drho)(1.0)
-    half = type(drho)(0.5)
-    feq = equilibrium(drho, u)
-    pref_p = one - half * om_p
-    pref_m = one - half * om_m
-    uF = wp.dot(u, F)
-    uF3 = type(drho)(3.0) * uF
-    out = fl
-    # rest population: even part only, S_0 = -3 w_0 u.F = -u.F
-    out[0] = fl[0] - om_p * (fl[0] - feq[0]) - pref_p * uF
-    for p in range(wp.static(9)):
-        q = wp.static(2 * p + 1)
-        o = wp.static(2 * p + 2)
-        w = one / type(drho)(wp.static(W_DEN[q]))
-        cu = c_dot(wp.static(CX[q]), wp.static(CY[q]), wp.static(CZ[q]), u)
-        cF = c_dot(wp.static(CX[q]), wp.static(CY[q]), wp.static(CZ[q]), F)
-        s_p = w * (type(drho)(9.0) * cu * cF - uF3)
-        s_m = w * type(drho)(3.0) * cF
-        sym = om_p * (half * (fl[q] + fl[o]) - half * (feq[q] + feq[o])) - pref_p * s_p
-        asym = om_m * (half * (fl[q] - fl[o]) - half * (feq[q] - feq[o])) - pref_m * s_m
-        out[q] = fl[q] - sym - asym
-        out[o] = fl[o] - sym + asym
-    return out
+    return _pair_collide_forced(fl, drho, u, F, om_p, om_m)
 
 
 class TRT:

@@ -267,7 +267,8 @@ class FluidState:
     Attributes:
         f: post-collision populations shifted by their weights, f_q - w_q, in the model's storage
             format; wp.array2d of ``model.f_dtype`` (the model dtype, or wp.float16 holding
-            (f_q - w_q) 2^15, see :mod:`lbib.storage`), shape (19, ncell). Read it on the host
+            (f_q - w_q) 2^15, see :mod:`lbib.storage`), shape (19, ncell), C-contiguous (checked:
+            the kernels address element (q, c) at q * ncell + c). Read it on the host
             with :meth:`FluidSolver.populations`.
         force: force density field (per node, added to the uniform g), wp.array of vec3, shape
             (ncell,), or None when the model has no force field. The step reads ``state_in.force``;
@@ -283,6 +284,13 @@ class FluidState:
     rho: wp.array | None = None
     u: wp.array | None = None
     step: int = dc_field(default=0)
+
+    def __post_init__(self):
+        # the kernels address element (q, c) as data[q * ncell + c] (lbib.storage)
+        if not isinstance(self.f, wp.array) or self.f.ndim != 2 or self.f.shape[0] != Q or not self.f.is_contiguous:
+            shape = getattr(self.f, "shape", None)
+            raise ValueError(f"f must be a C-contiguous wp.array2d of shape (19, ncell), got f with shape {shape}"
+                             f"{'' if getattr(self.f, 'is_contiguous', True) else ' (not contiguous)'}")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -355,6 +363,24 @@ def ibm_region_size(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int):
     return r
 
 
+def division_factor(d: int) -> float:
+    """(1 + 2^-40) / d in float64, for :func:`exact_quotient` (d: a positive int, a lattice size)."""
+    if int(d) < 1:
+        raise ValueError(f"division_factor: divisor must be a positive int, got d={d!r}")
+    return (1.0 + 2.0**-40) / float(d)
+
+
+@wp.func
+def exact_quotient(n: int, inv_d: wp.float64):
+    """n // d for 0 <= n < 2^31 and a positive int d, from ``inv_d = division_factor(d)``.
+
+    floor(n inv_d) is exact: with both float64 roundings (relative 2^-53 each) the product lies in
+    [n/d, (n/d)(1 + 2^-39)), and (n/d) 2^-39 < 1/d, the distance from n/d to the next integer above
+    whenever n/d is not one, because n < 2^39. (tests/test_lbm_lattice.py checks it against //.)
+    """
+    return int(wp.float64(n) * inv_d)
+
+
 @functools.lru_cache(maxsize=None)
 def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: bool, write_macro: bool,
                            ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False, storage: str = "native",
@@ -385,7 +411,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         raise ValueError("internal: a bulk or region launch needs an IBM mode")
     op = get_collision(collision)
     st = get_storage(storage)
-    load, store = st.load, st.store
+    load, load_select, store = st.load, st.load_select, st.store
     collide_fn = op.collide_forced if forcing else op.collide
     lo_wall = walls != "none"
     hi_bounce = walls == "two"
@@ -401,6 +427,8 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         nx: int,
         ny: int,
         nz: int,
+        inv_nz: wp.float64,  # (1 + 2^-40) / nz: c // nz as a float64 product (division_factor)
+        inv_ny: wp.float64,
         om_p: Any,
         om_m: Any,
         g: Any,
@@ -449,10 +477,12 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         else:
             if reverse != 0:
                 c = nx * ny * nz - 1 - c
-            k = c % nz
-            t = c // nz
-            j = t % ny
-            i = t // ny
+            # c -> (i, j, k) by two exact float64 products instead of two integer divisions
+            # (a few instructions instead of about forty)
+            t = exact_quotient(c, inv_nz)
+            k = c - t * nz
+            i = exact_quotient(t, inv_ny)
+            j = t - i * ny
         syz = ny * nz
         # offsets c(source) - c of the pull x - c_q along each axis, periodic wrap without '%'
         oz_p = wp.where(k == 0, nz - 1, -1)  # cz = +1: source k - 1
@@ -514,26 +544,20 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
                 off_yz = off_yz + oz_m
             if wp.static(CX[q] == 1 and lo_wall):
                 # beyond x = -d: bounce-back of the partner at this node (+ moving-wall term)
-                qs = wp.where(at_lo, wp.static(OPP[q]), q)
-                src = wp.where(at_lo, c, c + ox_p + off_yz)
-                val = wp.static(load)(f_in, qs, src)
+                val = wp.static(load_select)(f_in, q, c + ox_p + off_yz, wp.static(OPP[q]), c, at_lo)
                 if wp.static(CY[q] != 0):
                     mw = type(om_p)(wp.static(6.0 * CY[q])) / type(om_p)(wp.static(W_DEN[q])) * uw_lo
                     val = val + wp.where(at_lo, mw, type(om_p)(0.0))
                 fl[q] = val
             elif wp.static(CX[q] == -1 and hi_bounce):
-                qs = wp.where(at_hi, wp.static(OPP[q]), q)
-                src = wp.where(at_hi, c, c + ox_m + off_yz)
-                val = wp.static(load)(f_in, qs, src)
+                val = wp.static(load_select)(f_in, q, c + ox_m + off_yz, wp.static(OPP[q]), c, at_hi)
                 if wp.static(CY[q] != 0):
                     mw = type(om_p)(wp.static(6.0 * CY[q])) / type(om_p)(wp.static(W_DEN[q])) * uw_hi
                     val = val + wp.where(at_hi, mw, type(om_p)(0.0))
                 fl[q] = val
             elif wp.static(CX[q] == -1 and hi_mirror):
                 # beyond x = +d: specular reflection, the partner with cx = +1 from (i, j - cy, k - cz)
-                qs = wp.where(at_hi, wp.static(MIRROR_X[q]), q)
-                src = wp.where(at_hi, c + off_yz, c + ox_m + off_yz)
-                fl[q] = wp.static(load)(f_in, qs, src)
+                fl[q] = wp.static(load_select)(f_in, q, c + ox_m + off_yz, wp.static(MIRROR_X[q]), c + off_yz, at_hi)
             else:
                 off = off_yz
                 if wp.static(CX[q] == 1):
@@ -807,6 +831,8 @@ def eval_stream_collide(
             model.nx,
             model.ny,
             model.nz,
+            wp.float64(division_factor(model.nz)),
+            wp.float64(division_factor(model.ny)),
             T(model.omega_plus),
             T(model.omega_minus),
             model.vec3(*model.body_force),
@@ -896,6 +922,8 @@ def record_ibm_stream_collide(
             model.nx,
             model.ny,
             model.nz,
+            wp.float64(division_factor(model.nz)),
+            wp.float64(division_factor(model.ny)),
             T(model.omega_plus),
             T(model.omega_minus),
             model.vec3(*model.body_force),

@@ -118,21 +118,40 @@ def c_dot(q_cx: int, q_cy: int, q_cz: int, v: Any):
 
 @wp.func
 def density_shift(fl: Any):
-    """drho = rho - 1 = sum_q (f_q - w_q) from the 19 shifted populations ``fl`` (vec19)."""
+    """drho = rho - 1 = sum_q (f_q - w_q) from the 19 shifted populations ``fl`` (vec19), summed over
+    the opposite pairs (q, q+1), q odd, as f_0 + sum_p (f_q + f_{q+1}): the pair sums are the
+    collision's even parts too, so a kernel computes each once."""
     s = fl[0]
-    # wp.static in the range forces unrolling (19 > max_unroll): constant indices keep fl in registers
-    for q in range(wp.static(1), wp.static(Q)):
-        s = s + fl[q]
+    # wp.static in the range forces unrolling (9 pairs): constant indices keep fl in registers
+    for p in range(wp.static(9)):
+        s = s + (fl[wp.static(2 * p + 1)] + fl[wp.static(2 * p + 2)])
+    return s
+
+
+@wp.func
+def _signed_add(s: Any, d: Any, sign: int):
+    """s + sign d for a compile-time sign in {-1, 0, 1} (the zero case folds away)."""
+    if sign == 1:
+        return s + d
+    if sign == -1:
+        return s - d
     return s
 
 
 @wp.func
 def momentum(fl: Any):
-    """Momentum sum_q c_q f_q (vec3, lattice units) of the shifted populations ``fl`` (vec19);
-    the shift does not change it since sum_q w_q c_q = 0."""
-    mx = fl[1] - fl[2] + fl[7] - fl[8] + fl[9] - fl[10] + fl[11] - fl[12] + fl[13] - fl[14]
-    my = fl[3] - fl[4] + fl[7] - fl[8] - fl[9] + fl[10] + fl[15] - fl[16] + fl[17] - fl[18]
-    mz = fl[5] - fl[6] + fl[11] - fl[12] - fl[13] + fl[14] + fl[15] - fl[16] - fl[17] + fl[18]
+    """Momentum sum_q c_q f_q (vec3, lattice units) of the shifted populations ``fl`` (vec19), from
+    the pair differences f_q - f_{q+1} (q odd; c_{q+1} = -c_q), the collision's odd parts; the
+    shift does not change it since sum_q w_q c_q = 0."""
+    zero = type(fl[0])(0.0)
+    mx = zero
+    my = zero
+    mz = zero
+    for p in range(wp.static(9)):
+        d = fl[wp.static(2 * p + 1)] - fl[wp.static(2 * p + 2)]
+        mx = _signed_add(mx, d, wp.static(CX[2 * p + 1]))
+        my = _signed_add(my, d, wp.static(CY[2 * p + 1]))
+        mz = _signed_add(mz, d, wp.static(CZ[2 * p + 1]))
     return wp.vector(mx, my, mz)
 
 

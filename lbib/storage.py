@@ -3,9 +3,11 @@
 The fluid always stores the *shifted* populations ``f_q - w_q`` (see :mod:`lbib.lattice`), which
 are O(w_q (rho - 1) + w_q c_q . u) small and so keep the relative precision of the deviations that
 carry the physics. A storage format says in which number format that shifted value sits in the
-``(19, ncell)`` population arrays, and gives the kernels one Warp function to load a population
-into the arithmetic precision and one to store it back (each used through ``wp.static``, so a
-kernel compiles exactly one of them and never branches at run time):
+``(19, ncell)`` population arrays (C-contiguous), and gives the kernels Warp functions to load a
+population into the arithmetic precision (``load(f, q, c)``; ``load_select(f, qa, ca, qb, cb, b)``
+loads element (qb, cb) where ``b`` holds and (qa, ca) elsewhere, one load either way) and to store
+it back (``store(f, q, c, value)``), each used through ``wp.static``, so that a kernel compiles
+exactly one of them and never branches at run time:
 
 - ``"native"``: the array has the arithmetic dtype (float32 or float64); load and store are plain
   array accesses. 4 or 8 bytes per population.
@@ -34,24 +36,101 @@ HALF_UNSCALE = 1.0 / HALF_SCALE
 """2^-15, exact in float32."""
 
 
+# Element (q, c) of a C-contiguous (19, ncell) population array sits at data[q * ncell + c]. These
+# native accessors compute that address directly: Warp's own f[q, c] also wraps negative indices
+# and multiplies by the run-time strides on every access, about a third of the stream-collide
+# kernel's integer instructions (the arrays are contiguous by construction, FluidState checks it).
+# ``q`` is a compile-time constant at every call of the stepper, so the row's base address is
+# per-launch uniform work and a load is one multiply-add on the node index.
+_ROW = "(f.data + (size_t)({q}) * (size_t)f.shape[1])"
+
+
+_LD = f"return {_ROW.format(q='q')}[c];"
+_LDS = f"return b ? {_ROW.format(q='qb')}[cb] : {_ROW.format(q='qa')}[ca];"
+_ST = f"{_ROW.format(q='q')}[c] = v;"
+
+
+@wp.func_native(_LD)
+def _ld32(f: wp.array2d(dtype=wp.float32), q: int, c: int) -> wp.float32: ...
+
+
+@wp.func_native(_LDS)
+def _lds32(f: wp.array2d(dtype=wp.float32), qa: int, ca: int, qb: int, cb: int, b: bool) -> wp.float32: ...
+
+
+@wp.func_native(_ST)
+def _st32(f: wp.array2d(dtype=wp.float32), q: int, c: int, v: wp.float32): ...
+
+
+@wp.func_native(_LD)
+def _ld64(f: wp.array2d(dtype=wp.float64), q: int, c: int) -> wp.float64: ...
+
+
+@wp.func_native(_LDS)
+def _lds64(f: wp.array2d(dtype=wp.float64), qa: int, ca: int, qb: int, cb: int, b: bool) -> wp.float64: ...
+
+
+@wp.func_native(_ST)
+def _st64(f: wp.array2d(dtype=wp.float64), q: int, c: int, v: wp.float64): ...
+
+
+@wp.func_native(_LD)
+def _ld16(f: wp.array2d(dtype=wp.float16), q: int, c: int) -> wp.float16: ...
+
+
+@wp.func_native(_LDS)
+def _lds16(f: wp.array2d(dtype=wp.float16), qa: int, ca: int, qb: int, cb: int, b: bool) -> wp.float16: ...
+
+
+@wp.func_native(_ST)
+def _st16(f: wp.array2d(dtype=wp.float16), q: int, c: int, v: wp.float16): ...
+
+
+# One Warp function per storage and operation, overloaded on the array dtype (the kernels are
+# generic over float32/float64).
 @wp.func
-def _load_native(f: wp.array2d(dtype=Any), q: int, c: int):
-    return f[q, c]
+def _load_native(f: wp.array2d(dtype=wp.float32), q: int, c: int):
+    return _ld32(f, q, c)
 
 
 @wp.func
-def _store_native(f: wp.array2d(dtype=Any), q: int, c: int, value: Any):
-    f[q, c] = value
+def _load_native(f: wp.array2d(dtype=wp.float64), q: int, c: int):  # noqa: F811 (overload)
+    return _ld64(f, q, c)
+
+
+@wp.func
+def _load_select_native(f: wp.array2d(dtype=wp.float32), qa: int, ca: int, qb: int, cb: int, b: bool):
+    return _lds32(f, qa, ca, qb, cb, b)
+
+
+@wp.func
+def _load_select_native(f: wp.array2d(dtype=wp.float64), qa: int, ca: int, qb: int, cb: int, b: bool):  # noqa: F811
+    return _lds64(f, qa, ca, qb, cb, b)
+
+
+@wp.func
+def _store_native(f: wp.array2d(dtype=wp.float32), q: int, c: int, value: wp.float32):
+    _st32(f, q, c, value)
+
+
+@wp.func
+def _store_native(f: wp.array2d(dtype=wp.float64), q: int, c: int, value: wp.float64):  # noqa: F811
+    _st64(f, q, c, value)
 
 
 @wp.func
 def _load_half(f: wp.array2d(dtype=wp.float16), q: int, c: int):
-    return wp.float32(f[q, c]) * wp.float32(HALF_UNSCALE)
+    return wp.float32(_ld16(f, q, c)) * wp.float32(HALF_UNSCALE)
+
+
+@wp.func
+def _load_select_half(f: wp.array2d(dtype=wp.float16), qa: int, ca: int, qb: int, cb: int, b: bool):
+    return wp.float32(_lds16(f, qa, ca, qb, cb, b)) * wp.float32(HALF_UNSCALE)
 
 
 @wp.func
 def _store_half(f: wp.array2d(dtype=wp.float16), q: int, c: int, value: wp.float32):
-    f[q, c] = wp.float16(value * wp.float32(HALF_SCALE))
+    _st16(f, q, c, wp.float16(value * wp.float32(HALF_SCALE)))
 
 
 class NativeStorage:
@@ -59,6 +138,7 @@ class NativeStorage:
 
     name = "native"
     load = _load_native
+    load_select = _load_select_native
     store = _store_native
     arithmetic = None  # any
 
@@ -83,6 +163,7 @@ class Float16Storage:
 
     name = "float16"
     load = _load_half
+    load_select = _load_select_half
     store = _store_half
     arithmetic = wp.float32
 

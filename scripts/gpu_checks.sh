@@ -31,6 +31,11 @@
 #   fluidvar  the fluid step's launch variants on 120x100x100 (block sizes, grid-stride, max_blocks)
 #   minblocks the fluid step (256^3, 120x100x100, float32) with launch bounds of 5/6 blocks of 256 and
 #             10/12 of 128 per SM against the default, in one table (minblocks.md)
+#   fluidab   the fluid step alone (256^3 and 120x100x100; float32, float64, float16) of the older snapshot
+#             GPU_BASELINE and of this one, alternating (baseline, current, baseline, current) in the same
+#             call (fluidab_base_N.md, fluidab_new_N.md)
+#   ncufluid  Nsight Compute on the float32 / float16 stream-collide kernel of 120x100x100, GPU_BASELINE's
+#             and this snapshot's (instructions executed, issue slots, stalls, DRAM bytes; ncu_fluid.txt)
 #   ncu       Nsight Compute on the coupled step's kernels, serial and overlapped (scripts/ncu_coupled.py;
 #             durations, registers, stall reasons) and the graph-node floor of an empty kernel (ncu.txt)
 #   study     the accuracy study's resolution series (scripts/gpu_study.sh)
@@ -124,6 +129,27 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
                   --precisions float32 --no-coupled --block-dim $1 $extra --out "$OUT/mb_$1_$2.md" >> "$OUT/minblocks.log" 2>&1
                 echo "rc=$? block $1 min_blocks $2"; done
               grep -h "^| NVIDIA" "$OUT"/mb_*.md > "$OUT/minblocks.md" 2>/dev/null; rm -f "$OUT"/mb_*.md; cat "$OUT/minblocks.md" ;;
+    fluidab)  # the fluid step of an older snapshot (GPU_BASELINE) against this one, alternating
+              for r in 1 2; do for v in base new; do
+                d=$PWD; [ $v = base ] && d=${GPU_BASELINE:-}
+                [ -d "$d" ] || { echo "no GPU_BASELINE"; continue; }
+                (cd "$d" && PYTHONPATH=/root/site:$d timeout "$(cap 100)" python3 -m lbib.bench --device cuda:0 \
+                  --sizes 256 --shapes 120x100x100 --precisions float32 float64 float16 --no-coupled \
+                  --out "$OUT/fluidab_${v}_$r.md" > "/tmp/fluidab_${v}_$r.log" 2>&1; echo "rc=$? $v $r")
+                grep "^| NVIDIA" "$OUT/fluidab_${v}_$r.md" 2>/dev/null | sed "s/^/$v $r /"; done; done ;;
+    ncufluid) # Nsight Compute on the fluid kernel, baseline and current snapshot
+              NCU=$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
+              for v in base new; do
+                d=$PWD; [ $v = base ] && d=${GPU_BASELINE:-}
+                [ -d "$d" ] || continue
+                for pr in float32 float16; do
+                  PYTHONPATH=/root/site:$d timeout "$(cap 60)" "$NCU" --clock-control none -k regex:stream_collide \
+                    --launch-skip 4 --launch-count 2 --section SpeedOfLight --section Occupancy --section WarpStateStats \
+                    --section LaunchStats --section SchedulerStats --section InstructionStats --metrics \
+                    smsp__inst_executed.sum,dram__bytes_read.sum,dram__bytes_write.sum,lts__t_sector_hit_rate.pct,smsp__issue_active.avg.pct_of_peak_sustained_active \
+                    python3 scripts/ncu_fluid.py --shape 120x100x100 --precision $pr >> "$OUT/ncu_fluid.txt" 2>&1
+                  echo "rc=$? (ncu $v $pr)"; done; done
+              grep -v "^Module \|^Warp " "$OUT/ncu_fluid.txt" | grep "ncu_fluid:\|stream_collide\|Duration\|inst_executed\|dram__bytes\|issue_active\|Registers Per\|Achieved Occupancy\|Memory Throughput\|Issue Slots Busy\|rc=\|rror" | head -60 ;;
     ncu)      # Nsight Compute on the particle kernels and K3 of the coupled step (durations, stalls)
               NCU=$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
               timeout "$(cap 60)" python3 scripts/ncu_coupled.py > "$OUT/ncu.txt" 2>&1; echo "rc=$? (node floor)"

@@ -299,3 +299,47 @@ def test_scale_is_exact_and_range():
     back = Float16Storage.decode(Float16Storage.encode(x))
     assert np.all(np.abs(back - x) <= HALF_REL * np.abs(x))
     assert np.isinf(Float16Storage.encode(np.array([2.0]))[0])
+
+
+def _accessor_kernel(storage):
+    from typing import Any
+    st = __import__("lbib.storage", fromlist=["get_storage"]).get_storage(storage)
+
+    def access(f: wp.array2d(dtype=Any), g: wp.array2d(dtype=Any), sel: wp.array2d(dtype=wp.float32),
+               ncell: int):
+        c = wp.tid()
+        for q in range(wp.static(19)):
+            v = wp.static(st.load)(f, q, c)
+            # element (18 - q, ncell - 1 - c) where c is even, (q, (c + 1) % ncell) elsewhere
+            s = wp.static(st.load_select)(f, q, (c + 1) % ncell, wp.static(18 - q), ncell - 1 - c, c % 2 == 0)
+            sel[q, c] = wp.float32(s)
+            wp.static(st.store)(g, q, c, v + v)
+
+    return wp.kernel(access, enable_backward=False, module="unique")
+
+
+@pytest.mark.parametrize("dtype,storage", [(wp.float32, "native"), (wp.float64, "native"), (wp.float16, "float16")])
+def test_population_accessors_address_row_q_column_c(device, dtype, storage):
+    """The storages' native accessors (lbib.storage) address element (q, c) of a (19, ncell) array
+    at data[q ncell + c]: load, store and load_select (its two candidates, picked per node) agree
+    with numpy indexing, for each population dtype; FluidState refuses a non-contiguous view (the
+    accessors would read the wrong elements) and a wrong shape."""
+    from lbib.fluid import FluidState
+    from lbib.storage import get_storage
+    n = 37
+    st = get_storage(storage)
+    raw = (np.arange(19 * n, dtype=np.float64).reshape(19, n) % 97 - 48) / 64.0  # exact in binary16
+    f = wp.array(st.encode(raw, dtype), dtype=st.array_dtype(dtype), device=device)
+    g = wp.zeros_like(f)
+    sel = wp.zeros((19, n), dtype=wp.float32, device=device)
+    wp.launch(_accessor_kernel(storage), dim=n, inputs=[f, g, sel, n], device=device)
+    np.testing.assert_array_equal(st.decode(g.numpy()), 2.0 * raw)
+    c = np.arange(n)
+    expect = np.where(c % 2 == 0, raw[::-1, ::-1], raw[:, (c + 1) % n])
+    np.testing.assert_array_equal(sel.numpy().astype(np.float64), expect)
+    FluidState(f=f)  # contiguous (19, ncell): fine
+    wide = wp.zeros((19, 2 * n), dtype=st.array_dtype(dtype), device=device)
+    with pytest.raises(ValueError, match="not contiguous"):
+        FluidState(f=wide[:, ::2])
+    with pytest.raises(ValueError, match=r"shape \(19, ncell\)"):
+        FluidState(f=wp.zeros((18, n), dtype=st.array_dtype(dtype), device=device))

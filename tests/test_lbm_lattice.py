@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 import warp as wp
 
+from lbib import fluid
 from lbib import lattice as L
 
 
@@ -82,3 +83,36 @@ def test_warp_equilibrium_matches_reference(device):
         f = wp.zeros((19, n), dtype=fdt, device=device)
         wp.launch(kern, dim=n, inputs=[r, v, f], device=device)
         np.testing.assert_allclose(f.numpy().astype(np.float64), ref, rtol=0, atol=tol)
+
+
+@wp.kernel
+def _quotient_kernel(n: wp.array(dtype=wp.int32), d: int, inv_d: wp.float64, q: wp.array(dtype=wp.int32)):
+    t = wp.tid()
+    q[t] = fluid.exact_quotient(n[t], inv_d)
+
+
+def test_exact_quotient_equals_integer_division(device):
+    """The stream-collide kernel splits a node index c into (i, j, k) by float64 products
+    (fluid.exact_quotient): it must equal // for every int32 index, checked on the values where a
+    product is closest to an integer (multiples of d and one below them, up to 2^31 - 1) for small,
+    lattice-sized, power-of-two and huge divisors; a factor a hair below 1/d (where a plain 1/d may
+    round to) fails."""
+    rng = np.random.default_rng(5)
+    top = 2**31 - 1
+    for d in (1, 2, 3, 7, 100, 104, 255, 256, 1000, 4097, 65537, 2**20 + 1, 46341, top):
+        k = np.unique(np.concatenate([np.arange(0, 40), rng.integers(0, top // d + 1, 400), [top // d]]))
+        n = np.concatenate([k * d, k * d - 1, k * d + 1, [0, top]])
+        n = np.unique(n[(n >= 0) & (n <= top)]).astype(np.int32)
+        a = wp.array(n, dtype=wp.int32, device=device)
+        q = wp.zeros_like(a)
+        wp.launch(_quotient_kernel, dim=len(n), inputs=[a, d, fluid.division_factor(d), q], device=device)
+        np.testing.assert_array_equal(q.numpy(), n.astype(np.int64) // d, err_msg=f"d={d}")
+    # the margin matters: with a factor just below 1/d the largest multiples of 3 come out one low
+    d = 3
+    n = (np.arange(top // d - 2000, top // d + 1) * d).astype(np.int32)
+    a = wp.array(n, dtype=wp.int32, device=device)
+    q = wp.zeros_like(a)
+    wp.launch(_quotient_kernel, dim=len(n), inputs=[a, d, 1.0 / d * (1.0 - 2.0**-52), q], device=device)
+    assert (q.numpy() != n // d).any()
+    with pytest.raises(ValueError, match="d=0"):
+        fluid.division_factor(0)
