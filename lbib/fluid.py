@@ -47,7 +47,7 @@ from .collision import get_collision
 from .graph_priority import grid_dependency_wait, grid_launch_dependents, programmatic_chain, replay_pairs
 from .lattice import (CX, CY, CZ, MIRROR_X, OPP, Q, W, W_DEN, C, density_shift, equilibrium, half_force_momentum,
                       momentum)
-from .storage import BYTES_PER_POPULATION, get_storage
+from .storage import BYTES_PER_POPULATION, get_storage, index32
 
 MAX_LATTICE_SPEED = 0.1
 """Largest fluid speed (lattice units, Mach ~ 0.17) that a model accepts: wall speeds and the
@@ -218,6 +218,9 @@ class FluidModel:
                 f"MAX_LATTICE_SPEED={MAX_LATTICE_SPEED}: body_force={body_force!r} (nu={self.nu:.4g}, d={self.d})"
             )
         self.forcing = self.force_field or any(v != 0.0 for v in g)
+        # the kernels' population accessors (lbib.storage): arithmetic dtype, 32-bit element index
+        # where 19 * ncell fits (every lattice up to 113 M nodes)
+        self.access = (self.dtype, index32(self.ncell))
         self._frozen = True
 
     def __setattr__(self, name, value):
@@ -384,7 +387,7 @@ def exact_quotient(n: int, inv_d: wp.float64):
 @functools.lru_cache(maxsize=None)
 def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: bool, write_macro: bool,
                            ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False, storage: str = "native",
-                           part: int = _PART_ALL, pdl: bool = False):
+                           part: int = _PART_ALL, pdl: bool = False, *, access: tuple):
     """The fused pull stream-collide kernel for one static configuration.
 
     ``ibm`` != IBM_NONE builds the immersed-boundary variant: the per-node force is read only
@@ -406,12 +409,13 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
     bounding box; box nodes outside the region (their force is zero) keep their u and dense force.
     ``pdl``: the kernel may run behind a programmatic graph edge
     (:func:`lbib.graph_priority.programmatic_chain`): each block first lets the next launch start,
-    then waits for the previous one to complete before its first load."""
+    then waits for the previous one to complete before its first load. ``access``: (arithmetic
+    dtype, 32-bit element index) of the population accessors, :attr:`FluidModel.access`."""
     if part != _PART_ALL and ibm == IBM_NONE:
         raise ValueError("internal: a bulk or region launch needs an IBM mode")
     op = get_collision(collision)
     st = get_storage(storage)
-    load, load_select, store = st.load, st.load_select, st.store
+    load, load_select, store = st.accessors(*access)
     collide_fn = op.collide_forced if forcing else op.collide
     lo_wall = walls != "none"
     hi_bounce = walls == "two"
@@ -621,10 +625,10 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
 
 
 @functools.lru_cache(maxsize=None)
-def _macroscopic_kernel(forcing: bool, storage: str = "native"):
+def _macroscopic_kernel(forcing: bool, storage: str, access: tuple):
     """rho, u from stored post-collision populations: u = (sum c f* - F/2) / rho (in the arithmetic
     precision, the type of ``g``; populations loaded through the ``storage`` format)."""
-    load = get_storage(storage).load
+    load = get_storage(storage).accessors(*access)[0]
 
     def macroscopic(
         f: wp.array2d(dtype=Any),
@@ -648,11 +652,11 @@ def _macroscopic_kernel(forcing: bool, storage: str = "native"):
 
 
 @functools.lru_cache(maxsize=None)
-def _init_kernel(has_field: bool, storage: str = "native"):
+def _init_kernel(has_field: bool, storage: str, access: tuple):
     """Post-collision populations of a fluid at equilibrium with (rho, u) under the force F:
     f* - w = f^eq(rho, u) - w + (3/2) w c.F (so that the first moment is rho u + F/2), computed in
     the precision of ``rho`` and stored through the ``storage`` format."""
-    store = get_storage(storage).store
+    store = get_storage(storage).accessors(*access)[2]
 
     def init_equilibrium(
         rho: wp.array(dtype=Any),
@@ -811,7 +815,7 @@ def eval_stream_collide(
     T = model.dtype
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, bool(write_macro),
                                     IBM_NONE, _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage,
-                                    _PART_ALL, bool(pdl))
+                                    _PART_ALL, bool(pdl), access=model.access)
     if write_macro:
         _ensure_macro_arrays(model, state_out)
         rho_out, u_out = state_out.rho, state_out.u
@@ -905,7 +909,7 @@ def record_ibm_stream_collide(
     mode = IBM_BOX if interior is None else IBM_BOX_INTERIOR
     kernel = _stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, False, mode,
                                     _launch_bounds(model, block_dim, min_blocks), bool(lean), model.storage, ip,
-                                    bool(pdl))
+                                    bool(pdl), access=model.access)
     ei = _empty_int(model)
     dim = model.ncell
     if ip == _PART_REGION:
@@ -952,7 +956,7 @@ def eval_macroscopic(model: FluidModel, state: FluidState) -> None:
     if model.ncell == 0:
         return
     _ensure_macro_arrays(model, state)
-    kernel = _macroscopic_kernel(model.forcing, model.storage)
+    kernel = _macroscopic_kernel(model.forcing, model.storage, model.access)
     force = state.force if model.force_field else _empty_vec(model)
     wp.launch(
         kernel,
@@ -967,7 +971,7 @@ def eval_init_equilibrium(model: FluidModel, state: FluidState, rho: wp.array, u
     current force; rho: (ncell,) model dtype, u: (ncell,) vec3."""
     if model.ncell == 0:
         return
-    kernel = _init_kernel(model.force_field, model.storage)
+    kernel = _init_kernel(model.force_field, model.storage, model.access)
     force = state.force if model.force_field else _empty_vec(model)
     wp.launch(
         kernel,

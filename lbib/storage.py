@@ -3,11 +3,12 @@
 The fluid always stores the *shifted* populations ``f_q - w_q`` (see :mod:`lbib.lattice`), which
 are O(w_q (rho - 1) + w_q c_q . u) small and so keep the relative precision of the deviations that
 carry the physics. A storage format says in which number format that shifted value sits in the
-``(19, ncell)`` population arrays (C-contiguous), and gives the kernels Warp functions to load a
-population into the arithmetic precision (``load(f, q, c)``; ``load_select(f, qa, ca, qb, cb, b)``
-loads element (qb, cb) where ``b`` holds and (qa, ca) elsewhere, one load either way) and to store
-it back (``store(f, q, c, value)``), each used through ``wp.static``, so that a kernel compiles
-exactly one of them and never branches at run time:
+``(19, ncell)`` population arrays (C-contiguous), and its ``accessors(dtype, is32)`` gives the
+kernels, for arithmetic ``dtype`` and a 32-bit or 64-bit element index (:func:`index32`), Warp
+functions to load a population into the arithmetic precision (``load(f, q, c)``;
+``load_select(f, qa, ca, qb, cb, b)`` loads element (qb, cb) where ``b`` holds and (qa, ca)
+elsewhere, one load either way) and to store it back (``store(f, q, c, value)``), each used through
+``wp.static``, so that a kernel compiles exactly one of them and never branches at run time:
 
 - ``"native"``: the array has the arithmetic dtype (float32 or float64); load and store are plain
   array accesses. 4 or 8 bytes per population.
@@ -36,111 +37,165 @@ HALF_UNSCALE = 1.0 / HALF_SCALE
 """2^-15, exact in float32."""
 
 
-# Element (q, c) of a C-contiguous (19, ncell) population array sits at data[q * ncell + c]. These
-# native accessors compute that address directly: Warp's own f[q, c] also wraps negative indices
-# and multiplies by the run-time strides on every access, about a third of the stream-collide
-# kernel's integer instructions (the arrays are contiguous by construction, FluidState checks it).
-# ``q`` is a compile-time constant at every call of the stepper, so the row's base address is
-# per-launch uniform work and a load is one multiply-add on the node index.
-_ROW = "(f.data + (size_t)({q}) * (size_t)f.shape[1])"
+# Element (q, c) of a C-contiguous (19, ncell) population array sits at data[q * ncell + c]. The
+# native accessors below compute that address directly. Warp's own f[q, c] also wraps negative
+# indices and multiplies by the run-time strides on every access: with it the float32 stream-collide
+# kernel had 824 instructions on its main path (sm_90), with these 534 (64-bit index) or 478 (32-bit
+# index). The arrays are contiguous by construction (FluidState checks it). ``q`` is a compile-time
+# constant at every call of the stepper.
+INDEX32_LIMIT = 2**31 - 1
+"""Largest element index of a population array that the 32-bit accessors may compute: they serve
+lattices with 19 * ncell - 1 <= INDEX32_LIMIT (ncell <= 113,025,455, e.g. 480^3); larger ones use
+the 64-bit accessors (:func:`index32`)."""
 
 
-_LD = f"return {_ROW.format(q='q')}[c];"
-_LDS = f"return b ? {_ROW.format(q='qb')}[cb] : {_ROW.format(q='qa')}[ca];"
-_ST = f"{_ROW.format(q='q')}[c] = v;"
+def index32(ncell: int) -> bool:
+    """Whether a (19, ncell) population array can be addressed with 32-bit element indices."""
+    return 19 * int(ncell) - 1 <= INDEX32_LIMIT
 
 
-@wp.func_native(_LD)
-def _ld32(f: wp.array2d(dtype=wp.float32), q: int, c: int) -> wp.float32: ...
+_INDEX = {32: "{q} * f.shape[1] + {c}", 64: "(size_t)({q}) * (size_t)f.shape[1] + (size_t)({c})"}
+_LOAD = {w: f"return f.data[{i.format(q='q', c='c')}];" for w, i in _INDEX.items()}
+_SELECT = {w: f"return f.data[b ? {i.format(q='qb', c='cb')} : {i.format(q='qa', c='ca')}];" for w, i in _INDEX.items()}
+_STORE = {w: f"f.data[{i.format(q='q', c='c')}] = v;" for w, i in _INDEX.items()}
+
+# One native function per array dtype, index width and operation (Warp's native snippets take
+# concrete types only, and must be written out with their decorator).
 
 
-@wp.func_native(_LDS)
-def _lds32(f: wp.array2d(dtype=wp.float32), qa: int, ca: int, qb: int, cb: int, b: bool) -> wp.float32: ...
+@wp.func_native(_LOAD[32])
+def _ld_f16_i32(f: wp.array2d(dtype=wp.float16), q: int, c: int) -> wp.float16: ...
 
 
-@wp.func_native(_ST)
-def _st32(f: wp.array2d(dtype=wp.float32), q: int, c: int, v: wp.float32): ...
+@wp.func_native(_SELECT[32])
+def _lds_f16_i32(f: wp.array2d(dtype=wp.float16), qa: int, ca: int, qb: int, cb: int, b: bool) -> wp.float16: ...
 
 
-@wp.func_native(_LD)
-def _ld64(f: wp.array2d(dtype=wp.float64), q: int, c: int) -> wp.float64: ...
+@wp.func_native(_STORE[32])
+def _st_f16_i32(f: wp.array2d(dtype=wp.float16), q: int, c: int, v: wp.float16): ...
 
 
-@wp.func_native(_LDS)
-def _lds64(f: wp.array2d(dtype=wp.float64), qa: int, ca: int, qb: int, cb: int, b: bool) -> wp.float64: ...
+@wp.func_native(_LOAD[64])
+def _ld_f16_i64(f: wp.array2d(dtype=wp.float16), q: int, c: int) -> wp.float16: ...
 
 
-@wp.func_native(_ST)
-def _st64(f: wp.array2d(dtype=wp.float64), q: int, c: int, v: wp.float64): ...
+@wp.func_native(_SELECT[64])
+def _lds_f16_i64(f: wp.array2d(dtype=wp.float16), qa: int, ca: int, qb: int, cb: int, b: bool) -> wp.float16: ...
 
 
-@wp.func_native(_LD)
-def _ld16(f: wp.array2d(dtype=wp.float16), q: int, c: int) -> wp.float16: ...
+@wp.func_native(_STORE[64])
+def _st_f16_i64(f: wp.array2d(dtype=wp.float16), q: int, c: int, v: wp.float16): ...
 
 
-@wp.func_native(_LDS)
-def _lds16(f: wp.array2d(dtype=wp.float16), qa: int, ca: int, qb: int, cb: int, b: bool) -> wp.float16: ...
+@wp.func_native(_LOAD[32])
+def _ld_f32_i32(f: wp.array2d(dtype=wp.float32), q: int, c: int) -> wp.float32: ...
 
 
-@wp.func_native(_ST)
-def _st16(f: wp.array2d(dtype=wp.float16), q: int, c: int, v: wp.float16): ...
+@wp.func_native(_SELECT[32])
+def _lds_f32_i32(f: wp.array2d(dtype=wp.float32), qa: int, ca: int, qb: int, cb: int, b: bool) -> wp.float32: ...
 
 
-# One Warp function per storage and operation, overloaded on the array dtype (the kernels are
-# generic over float32/float64).
+@wp.func_native(_STORE[32])
+def _st_f32_i32(f: wp.array2d(dtype=wp.float32), q: int, c: int, v: wp.float32): ...
+
+
+@wp.func_native(_LOAD[64])
+def _ld_f32_i64(f: wp.array2d(dtype=wp.float32), q: int, c: int) -> wp.float32: ...
+
+
+@wp.func_native(_SELECT[64])
+def _lds_f32_i64(f: wp.array2d(dtype=wp.float32), qa: int, ca: int, qb: int, cb: int, b: bool) -> wp.float32: ...
+
+
+@wp.func_native(_STORE[64])
+def _st_f32_i64(f: wp.array2d(dtype=wp.float32), q: int, c: int, v: wp.float32): ...
+
+
+@wp.func_native(_LOAD[32])
+def _ld_f64_i32(f: wp.array2d(dtype=wp.float64), q: int, c: int) -> wp.float64: ...
+
+
+@wp.func_native(_SELECT[32])
+def _lds_f64_i32(f: wp.array2d(dtype=wp.float64), qa: int, ca: int, qb: int, cb: int, b: bool) -> wp.float64: ...
+
+
+@wp.func_native(_STORE[32])
+def _st_f64_i32(f: wp.array2d(dtype=wp.float64), q: int, c: int, v: wp.float64): ...
+
+
+@wp.func_native(_LOAD[64])
+def _ld_f64_i64(f: wp.array2d(dtype=wp.float64), q: int, c: int) -> wp.float64: ...
+
+
+@wp.func_native(_SELECT[64])
+def _lds_f64_i64(f: wp.array2d(dtype=wp.float64), qa: int, ca: int, qb: int, cb: int, b: bool) -> wp.float64: ...
+
+
+@wp.func_native(_STORE[64])
+def _st_f64_i64(f: wp.array2d(dtype=wp.float64), q: int, c: int, v: wp.float64): ...
+
+
+_NATIVE = {(dt, w == 32): (globals()[f"_ld_{tag}_i{w}"], globals()[f"_lds_{tag}_i{w}"], globals()[f"_st_{tag}_i{w}"])
+           for tag, dt in (("f16", wp.float16), ("f32", wp.float32), ("f64", wp.float64)) for w in (32, 64)}
+
+
+def native_accessors(array_dtype, is32: bool):
+    """(load, load_select, store): Warp native functions on a C-contiguous ``wp.array2d`` of
+    ``array_dtype`` (wp.float16/float32/float64), element (q, c) at data[q * f.shape[1] + c] with a
+    32-bit (``is32``) or 64-bit index.
+
+    - ``load(f, q: int, c: int) -> array_dtype``;
+    - ``load_select(f, qa, ca, qb, cb, b: bool) -> array_dtype``: element (qb, cb) where ``b``, else
+      (qa, ca): the address is selected, one load either way;
+    - ``store(f, q: int, c: int, v: array_dtype)``.
+    """
+    return _NATIVE[(array_dtype, bool(is32))]
+
+
+_ld16_32, _lds16_32, _st16_32 = native_accessors(wp.float16, True)
+_ld16_64, _lds16_64, _st16_64 = native_accessors(wp.float16, False)
+
+
 @wp.func
-def _load_native(f: wp.array2d(dtype=wp.float32), q: int, c: int):
-    return _ld32(f, q, c)
+def _load_half_i32(f: wp.array2d(dtype=wp.float16), q: int, c: int):
+    return wp.float32(_ld16_32(f, q, c)) * wp.float32(HALF_UNSCALE)
 
 
 @wp.func
-def _load_native(f: wp.array2d(dtype=wp.float64), q: int, c: int):  # noqa: F811 (overload)
-    return _ld64(f, q, c)
+def _load_select_half_i32(f: wp.array2d(dtype=wp.float16), qa: int, ca: int, qb: int, cb: int, b: bool):
+    return wp.float32(_lds16_32(f, qa, ca, qb, cb, b)) * wp.float32(HALF_UNSCALE)
 
 
 @wp.func
-def _load_select_native(f: wp.array2d(dtype=wp.float32), qa: int, ca: int, qb: int, cb: int, b: bool):
-    return _lds32(f, qa, ca, qb, cb, b)
+def _store_half_i32(f: wp.array2d(dtype=wp.float16), q: int, c: int, value: wp.float32):
+    _st16_32(f, q, c, wp.float16(value * wp.float32(HALF_SCALE)))
 
 
 @wp.func
-def _load_select_native(f: wp.array2d(dtype=wp.float64), qa: int, ca: int, qb: int, cb: int, b: bool):  # noqa: F811
-    return _lds64(f, qa, ca, qb, cb, b)
+def _load_half_i64(f: wp.array2d(dtype=wp.float16), q: int, c: int):
+    return wp.float32(_ld16_64(f, q, c)) * wp.float32(HALF_UNSCALE)
 
 
 @wp.func
-def _store_native(f: wp.array2d(dtype=wp.float32), q: int, c: int, value: wp.float32):
-    _st32(f, q, c, value)
+def _load_select_half_i64(f: wp.array2d(dtype=wp.float16), qa: int, ca: int, qb: int, cb: int, b: bool):
+    return wp.float32(_lds16_64(f, qa, ca, qb, cb, b)) * wp.float32(HALF_UNSCALE)
 
 
 @wp.func
-def _store_native(f: wp.array2d(dtype=wp.float64), q: int, c: int, value: wp.float64):  # noqa: F811
-    _st64(f, q, c, value)
-
-
-@wp.func
-def _load_half(f: wp.array2d(dtype=wp.float16), q: int, c: int):
-    return wp.float32(_ld16(f, q, c)) * wp.float32(HALF_UNSCALE)
-
-
-@wp.func
-def _load_select_half(f: wp.array2d(dtype=wp.float16), qa: int, ca: int, qb: int, cb: int, b: bool):
-    return wp.float32(_lds16(f, qa, ca, qb, cb, b)) * wp.float32(HALF_UNSCALE)
-
-
-@wp.func
-def _store_half(f: wp.array2d(dtype=wp.float16), q: int, c: int, value: wp.float32):
-    _st16(f, q, c, wp.float16(value * wp.float32(HALF_SCALE)))
+def _store_half_i64(f: wp.array2d(dtype=wp.float16), q: int, c: int, value: wp.float32):
+    _st16_64(f, q, c, wp.float16(value * wp.float32(HALF_SCALE)))
 
 
 class NativeStorage:
     """Populations f_q - w_q in the arithmetic dtype (float32 or float64) itself."""
 
     name = "native"
-    load = _load_native
-    load_select = _load_select_native
-    store = _store_native
     arithmetic = None  # any
+
+    @staticmethod
+    def accessors(dtype, is32: bool):
+        """(load, load_select, store) for arithmetic ``dtype`` (see the module docstring)."""
+        return native_accessors(dtype, is32)
 
     @staticmethod
     def array_dtype(dtype):
@@ -162,10 +217,14 @@ class Float16Storage:
     """Populations (f_q - w_q) * 2^15 in IEEE binary16, float32 arithmetic (see module docstring)."""
 
     name = "float16"
-    load = _load_half
-    load_select = _load_select_half
-    store = _store_half
     arithmetic = wp.float32
+
+    @staticmethod
+    def accessors(dtype, is32: bool):
+        """(load, load_select, store) converting to and from float32 (``dtype`` is float32)."""
+        if is32:
+            return _load_half_i32, _load_select_half_i32, _store_half_i32
+        return _load_half_i64, _load_select_half_i64, _store_half_i64
 
     @staticmethod
     def array_dtype(dtype):

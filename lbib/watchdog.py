@@ -46,8 +46,8 @@ FLUID_COLUMNS = (("nonfinite_cells", SUM), ("speed2_max", MAX), ("box_overflow",
 
 
 @functools.lru_cache(maxsize=None)
-def _fluid_watch_kernel(forcing: bool, storage: str = "native"):
-    load = get_storage(storage).load
+def _fluid_watch_kernel(forcing: bool, storage: str, access: tuple):
+    load = get_storage(storage).accessors(*access)[0]
 
     def fluid_watch(f: wp.array2d(dtype=Any), force: wp.array(dtype=Any), g: Any, ncell: int, nthreads: int,
                     bbox: wp.array(dtype=wp.int32), overflow: wp.array(dtype=wp.int32), box: wp.vec3i,
@@ -108,7 +108,7 @@ def eval_fluid_watch(model, state, values: wp.array, col: int, bbox: wp.array | 
     n = watch_threads(model.ncell, d)
     empty = wp.zeros(0, dtype=wp.int32, device=d)
     force = state.force if model.force_field else wp.zeros(0, dtype=model.vec3, device=d)
-    wp.launch(_fluid_watch_kernel(model.forcing, model.storage), dim=n,
+    wp.launch(_fluid_watch_kernel(model.forcing, model.storage, model.access), dim=n,
               inputs=[state.f, force, model.vec3(*model.body_force), model.ncell, n,
                       bbox if bbox is not None and box is not None else empty,
                       overflow if overflow is not None else empty,

@@ -33,7 +33,8 @@
 #             10/12 of 128 per SM against the default, in one table (minblocks.md)
 #   fluidab   the fluid step alone (256^3 and 120x100x100; float32, float64, float16) of the older snapshot
 #             GPU_BASELINE and of this one, alternating (baseline, current, baseline, current) in the same
-#             call (fluidab_base_N.md, fluidab_new_N.md)
+#             call (fluidab_base_N.md, fluidab_new_N.md; the second round float32 only)
+#   pytestlbm the LBM tests on cuda:0 (lattice, collision, reference, fp16, launch knobs, PDL)
 #   ncufluid  Nsight Compute on the float32 / float16 stream-collide kernel of 120x100x100, GPU_BASELINE's
 #             and this snapshot's (instructions executed, issue slots, stalls, DRAM bytes; ncu_fluid.txt)
 #   ncu       Nsight Compute on the coupled step's kernels, serial and overlapped (scripts/ncu_coupled.py;
@@ -102,6 +103,9 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
     pytest)   timeout "$(cap 150)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_watchdog.py \
                 tests/test_hard_cases.py tests/test_ibm_fused.py tests/test_fluid_launch.py tests/test_graph_priority.py tests/test_ibm_overlap.py tests/test_pdl.py 2>&1 | tail -8 \
                 | tee "$OUT/pytest_cuda.txt" ;;
+    pytestlbm) timeout "$(cap 150)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_lbm_lattice.py \
+                tests/test_lbm_collision.py tests/test_lbm_reference.py tests/test_lbm_fp16.py tests/test_lbm_flows.py \
+                tests/test_fluid_launch.py tests/test_pdl.py 2>&1 | tail -6 | tee "$OUT/pytest_lbm_cuda.txt" ;;
     fused)    timeout "$(cap 60)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_ibm_fused.py tests/test_graph_priority.py tests/test_ibm_overlap.py \
                 2>&1 | tail -6 | tee "$OUT/pytest_fused_cuda.txt" ;;
     baseline) # the coupled profile of an older commit's snapshot (GPU_BASELINE: its directory), same call
@@ -130,11 +134,12 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
                 echo "rc=$? block $1 min_blocks $2"; done
               grep -h "^| NVIDIA" "$OUT"/mb_*.md > "$OUT/minblocks.md" 2>/dev/null; rm -f "$OUT"/mb_*.md; cat "$OUT/minblocks.md" ;;
     fluidab)  # the fluid step of an older snapshot (GPU_BASELINE) against this one, alternating
-              for r in 1 2; do for v in base new; do
+              for r in 1 2; do pr="float32 float64 float16"; [ $r = 2 ] && pr=float32
+                for v in base new; do
                 d=$PWD; [ $v = base ] && d=${GPU_BASELINE:-}
                 [ -d "$d" ] || { echo "no GPU_BASELINE"; continue; }
                 (cd "$d" && PYTHONPATH=/root/site:$d timeout "$(cap 100)" python3 -m lbib.bench --device cuda:0 \
-                  --sizes 256 --shapes 120x100x100 --precisions float32 float64 float16 --no-coupled \
+                  --sizes 256 --shapes 120x100x100 --precisions $pr --no-coupled \
                   --out "$OUT/fluidab_${v}_$r.md" > "/tmp/fluidab_${v}_$r.log" 2>&1; echo "rc=$? $v $r")
                 grep "^| NVIDIA" "$OUT/fluidab_${v}_$r.md" 2>/dev/null | sed "s/^/$v $r /"; done; done ;;
     ncufluid) # Nsight Compute on the fluid kernel, baseline and current snapshot

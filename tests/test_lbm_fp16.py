@@ -301,38 +301,42 @@ def test_scale_is_exact_and_range():
     assert np.isinf(Float16Storage.encode(np.array([2.0]))[0])
 
 
-def _accessor_kernel(storage):
+def _accessor_kernel(storage, dtype, is32):
     from typing import Any
-    st = __import__("lbib.storage", fromlist=["get_storage"]).get_storage(storage)
+
+    from lbib.storage import get_storage
+    load, load_select, store = get_storage(storage).accessors(dtype, is32)
 
     def access(f: wp.array2d(dtype=Any), g: wp.array2d(dtype=Any), sel: wp.array2d(dtype=wp.float32),
                ncell: int):
         c = wp.tid()
         for q in range(wp.static(19)):
-            v = wp.static(st.load)(f, q, c)
+            v = wp.static(load)(f, q, c)
             # element (18 - q, ncell - 1 - c) where c is even, (q, (c + 1) % ncell) elsewhere
-            s = wp.static(st.load_select)(f, q, (c + 1) % ncell, wp.static(18 - q), ncell - 1 - c, c % 2 == 0)
+            s = wp.static(load_select)(f, q, (c + 1) % ncell, wp.static(18 - q), ncell - 1 - c, c % 2 == 0)
             sel[q, c] = wp.float32(s)
-            wp.static(st.store)(g, q, c, v + v)
+            wp.static(store)(g, q, c, v + v)
 
     return wp.kernel(access, enable_backward=False, module="unique")
 
 
-@pytest.mark.parametrize("dtype,storage", [(wp.float32, "native"), (wp.float64, "native"), (wp.float16, "float16")])
-def test_population_accessors_address_row_q_column_c(device, dtype, storage):
+@pytest.mark.parametrize("is32", [True, False])
+@pytest.mark.parametrize("dtype,storage", [(wp.float32, "native"), (wp.float64, "native"), (wp.float32, "float16")])
+def test_population_accessors_address_row_q_column_c(device, dtype, storage, is32):
     """The storages' native accessors (lbib.storage) address element (q, c) of a (19, ncell) array
-    at data[q ncell + c]: load, store and load_select (its two candidates, picked per node) agree
-    with numpy indexing, for each population dtype; FluidState refuses a non-contiguous view (the
-    accessors would read the wrong elements) and a wrong shape."""
+    at data[q ncell + c], with a 32-bit or a 64-bit index: load, store and load_select (its two
+    candidates, picked per node) agree with numpy indexing, for each population dtype; FluidState
+    refuses a non-contiguous view (the accessors would read the wrong elements) and a wrong shape;
+    the model takes the 32-bit index up to 19 ncell = 2^31."""
     from lbib.fluid import FluidState
-    from lbib.storage import get_storage
+    from lbib.storage import get_storage, index32
     n = 37
     st = get_storage(storage)
     raw = (np.arange(19 * n, dtype=np.float64).reshape(19, n) % 97 - 48) / 64.0  # exact in binary16
     f = wp.array(st.encode(raw, dtype), dtype=st.array_dtype(dtype), device=device)
     g = wp.zeros_like(f)
     sel = wp.zeros((19, n), dtype=wp.float32, device=device)
-    wp.launch(_accessor_kernel(storage), dim=n, inputs=[f, g, sel, n], device=device)
+    wp.launch(_accessor_kernel(storage, dtype, is32), dim=n, inputs=[f, g, sel, n], device=device)
     np.testing.assert_array_equal(st.decode(g.numpy()), 2.0 * raw)
     c = np.arange(n)
     expect = np.where(c % 2 == 0, raw[::-1, ::-1], raw[:, (c + 1) % n])
@@ -343,3 +347,5 @@ def test_population_accessors_address_row_q_column_c(device, dtype, storage):
         FluidState(f=wide[:, ::2])
     with pytest.raises(ValueError, match=r"shape \(19, ncell\)"):
         FluidState(f=wp.zeros((18, n), dtype=st.array_dtype(dtype), device=device))
+    assert index32(113_025_455) and not index32(113_025_456)  # 19 * 113,025,455 = 2^31 - 3 (+ 19 > 2^31 - 1)
+    assert FluidModel(4, 4, 4, 0.8, dtype="float32", device=device).access == (wp.float32, True)
