@@ -341,17 +341,16 @@ def ibm_box_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounded: 
 
 
 @wp.func
-def ibm_region_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounded: int):
+def ibm_region_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounded: int, inv_n: wp.float64):
     """First node along axis ``a`` of the particle's region (:data:`IBM_PARTS`): the box origin minus
     one, unwrapped on a bounded axis (it may lie outside [0, n): those nodes do not exist), wrapped
-    into [0, n) on a periodic one; 0 where the region covers the axis (``b + 2 >= n``)."""
+    into [0, n) on a periodic one (``inv_n = division_factor(n)``, :func:`floor_mod`); 0 where the
+    region covers the axis (``b + 2 >= n``)."""
     lo = int(0)
     if b + 2 < n:
         lo = ibm_box_lo(bbox, a, n, b, bounded) - 1
         if bounded == 0:
-            lo = lo % n  # one remainder (C's sign rule), then the sign fixed
-            if lo < 0:
-                lo = lo + n
+            lo = floor_mod(lo, n, inv_n)
     return lo
 
 
@@ -371,6 +370,18 @@ def division_factor(d: int) -> float:
     if int(d) < 1:
         raise ValueError(f"division_factor: divisor must be a positive int, got d={d!r}")
     return (1.0 + 2.0**-40) / float(d)
+
+
+@wp.func
+def floor_mod(v: int, n: int, inv_n: wp.float64):
+    """v mod n in [0, n) for any int32 v and a positive int n, from ``inv_n = division_factor(n)``
+    (a periodic axis's unwrapped coordinate; Python's ``v % n``).
+
+    q = floor((v + 1/2) inv_n) = floor(v / n) exactly: (v + 1/2) / n is never an integer and lies at
+    least 1/(2n) from one, and the relative error of the product, at most 2^-40 + 2^-52, moves it
+    by less than 2^31 2^-39.9 / n < 1/(2n). (tests/test_lbm_lattice.py checks it against %.)"""
+    q = int(wp.floor((wp.float64(v) + wp.float64(0.5)) * inv_n))
+    return v - q * n
 
 
 @wp.func
@@ -433,6 +444,7 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
         nz: int,
         inv_nz: wp.float64,  # (1 + 2^-40) / nz: c // nz as a float64 product (division_factor)
         inv_ny: wp.float64,
+        inv_nx: wp.float64,
         om_p: Any,
         om_m: Any,
         g: Any,
@@ -467,15 +479,15 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             kk = c % rz
             t = c // rz
             jj = t % ry
-            i = ibm_region_lo(bbox, 0, nx, box[0], xb) + t // ry
+            i = ibm_region_lo(bbox, 0, nx, box[0], xb, inv_nx) + t // ry
             if wp.static(x_periodic):
                 i = wp.where(i >= nx, i - nx, i)
             else:
                 if i < 0 or i >= nx:
                     return
-            j = ibm_region_lo(bbox, 1, ny, box[1], 0) + jj
+            j = ibm_region_lo(bbox, 1, ny, box[1], 0, inv_ny) + jj
             j = wp.where(j >= ny, j - ny, j)
-            k = ibm_region_lo(bbox, 2, nz, box[2], 0) + kk
+            k = ibm_region_lo(bbox, 2, nz, box[2], 0, inv_nz) + kk
             k = wp.where(k >= nz, k - nz, k)
             c = (i * ny + j) * nz + k
         else:
@@ -589,12 +601,12 @@ def _stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field:
             # the region's nodes are the region launch's: not stored here (no early return, so the
             # bounding-box loads do not delay the pull; tested here, its values are not live
             # across the collision)
-            ri = i - ibm_region_lo(bbox, 0, nx, box[0], xb)
+            ri = i - ibm_region_lo(bbox, 0, nx, box[0], xb, inv_nx)
             if wp.static(x_periodic):
                 ri = wp.where(ri < 0, ri + nx, ri)
-            rj = j - ibm_region_lo(bbox, 1, ny, box[1], 0)
+            rj = j - ibm_region_lo(bbox, 1, ny, box[1], 0, inv_ny)
             rj = wp.where(rj < 0, rj + ny, rj)
-            rk = k - ibm_region_lo(bbox, 2, nz, box[2], 0)
+            rk = k - ibm_region_lo(bbox, 2, nz, box[2], 0, inv_nz)
             rk = wp.where(rk < 0, rk + nz, rk)
             if ri >= 0 and ri < ibm_region_size(bbox, 0, nx, box[0]) and rj < ibm_region_size(bbox, 1, ny, box[1]) \
                     and rk < ibm_region_size(bbox, 2, nz, box[2]):
@@ -837,6 +849,7 @@ def eval_stream_collide(
             model.nz,
             wp.float64(division_factor(model.nz)),
             wp.float64(division_factor(model.ny)),
+            wp.float64(division_factor(model.nx)),
             T(model.omega_plus),
             T(model.omega_minus),
             model.vec3(*model.body_force),
@@ -928,6 +941,7 @@ def record_ibm_stream_collide(
             model.nz,
             wp.float64(division_factor(model.nz)),
             wp.float64(division_factor(model.ny)),
+            wp.float64(division_factor(model.nx)),
             T(model.omega_plus),
             T(model.omega_minus),
             model.vec3(*model.body_force),

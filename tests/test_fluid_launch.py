@@ -43,17 +43,27 @@ def advance(solver, steps=STEPS):
 
 def test_capped_grid_stride_matches_lean_bitwise(device):
     """Grid-stride launch with max_blocks = 3 blocks of 32 threads (960 nodes: 10 per thread on
-    CUDA), the uncapped grid-stride launch and the lean launch give bitwise the same populations,
-    rho and u after 4 steps of the walled Poiseuille channel; the solver's recorded launch carries
-    the cap on CUDA (Warp drops it on the CPU)."""
+    CUDA) and the uncapped grid-stride launch (the same kernel) give bitwise the same populations,
+    rho and u after 4 steps of the walled Poiseuille channel, and so does the lean launch on the
+    CPU. On CUDA the lean kernel is another compilation of the node update: the grid-stride loop
+    lets the compiler hoist the uniform force's products out of the loop, which can change which
+    product of a sum is fused into an FMA, so there the two agree to float32 round-off (4 ulp of
+    the largest value). The solver's recorded launch carries the cap on CUDA (Warp drops it on the
+    CPU)."""
     model = channel(device)
     lean = advance(FluidSolver(model, block_dim=32, lean=True))
     capped_solver = FluidSolver(model, block_dim=32, lean=False, max_blocks=3)
     capped = advance(capped_solver)
     uncapped = advance(FluidSolver(model, block_dim=32, lean=False))
+    cuda = wp.get_device(device).is_cuda
     for x, y, z in zip(lean, capped, uncapped):
         assert np.all(np.isfinite(x))
-        assert np.array_equal(x, y) and np.array_equal(x, z)
+        assert np.array_equal(y, z)
+        if cuda:
+            scale = np.abs(x).max()
+            np.testing.assert_allclose(y, x, rtol=0, atol=4 * 2.0**-24 * scale)
+        else:
+            assert np.array_equal(x, y)
     cmds = [c for c in capped_solver._launches.values() if c is not None]
     assert cmds and all(c.max_blocks == (3 if wp.get_device(device).is_cuda else 0) for c in cmds)
 

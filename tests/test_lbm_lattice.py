@@ -116,3 +116,25 @@ def test_exact_quotient_equals_integer_division(device):
     assert (q.numpy() != n // d).any()
     with pytest.raises(ValueError, match="d=0"):
         fluid.division_factor(0)
+
+
+@wp.kernel
+def _mod_kernel(v: wp.array(dtype=wp.int32), n: int, inv_n: wp.float64, r: wp.array(dtype=wp.int32)):
+    t = wp.tid()
+    r[t] = fluid.floor_mod(v[t], n, inv_n)
+
+
+def test_floor_mod_equals_python_modulo(device):
+    """fluid.floor_mod (the particle region's origin on a periodic axis, from an unwrapped bounding
+    box that may be far out, or negative, after a long drift) equals Python's v % n for every int32
+    v, checked at the multiples of n, one either side, 0 and the int32 extremes."""
+    rng = np.random.default_rng(6)
+    lo, hi = -(2**31), 2**31 - 1
+    for n in (1, 2, 3, 7, 100, 104, 255, 256, 1000, 4097, 65537, 2**20 + 1):
+        k = np.unique(np.concatenate([np.arange(-40, 40), rng.integers(lo // n, hi // n + 1, 400), [lo // n, hi // n]]))
+        v = np.concatenate([k * n, k * n - 1, k * n + 1, [0, lo, hi]])
+        v = np.unique(v[(v >= lo) & (v <= hi)]).astype(np.int32)
+        a = wp.array(v, dtype=wp.int32, device=device)
+        r = wp.zeros_like(a)
+        wp.launch(_mod_kernel, dim=len(v), inputs=[a, n, fluid.division_factor(n), r], device=device)
+        np.testing.assert_array_equal(r.numpy(), v.astype(np.int64) % n, err_msg=f"n={n}")
