@@ -288,7 +288,8 @@ def format_table(rows: list[dict]) -> str:
 # ------------------------------------------------------------------------------------------------
 def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int = 642, fused: bool = True,
                      use_graph: bool = True, sweep: str = "alternate", overlap: bool = False,
-                     region_block: int | None = None, region_max_blocks: int | None = None, pdl: bool = False):
+                     region_block: int | None = None, region_max_blocks: int | None = None, pdl: bool = False,
+                     chain_pdl: bool = False):
     """The LBM comparison scene of scenes/fig7_lbm_capsule_{surface,interior}_force.toml, built
     from lbib and bead_model alone: BGK, tau = 1, float32, walls at x = +-60, Poiseuille body force
     for u0 = 0.01, the capsule (G = kappa = 0.001, k_v = 0.01; float64) at (30, 50, 50) with
@@ -297,8 +298,8 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     ``region_block``: threads per block of the overlapped step's region launch
     (:attr:`lbib.ibm.fused.FusedStep.region_block`; None: its default); ``region_max_blocks``: the
     region launch's grid-stride form with that many blocks (:attr:`~lbib.ibm.fused.FusedStep.region_max_blocks`);
-    ``pdl``: :class:`lbib.coupled.IBMSolver`'s (programmatic edges into the fluid launch in the
-    captured graphs).
+    ``pdl``, ``chain_pdl``: :class:`lbib.coupled.IBMSolver`'s (programmatic edges into the fluid
+    launch, into the particle's kernels in the captured graphs).
 
     Returns (IBMSolver, state_a, state_b)."""
     from bead_model.particles.model import build_capsule
@@ -319,7 +320,7 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     cap = build_capsule(n_vertices, 1.0, shear_modulus=0.001, bending=0.001, volume_modulus=0.01,
                         external_force=(0.0, Fg, 0.0) if mode == "surface" else None, device=str(device))
     s = IBMSolver(fs, cap, delta="peskin", interior_force=(0.0, Fg, 0.0) if mode == "interior" else None,
-                  fused=fused, use_graph=use_graph, overlap=overlap, pdl=bool(pdl))
+                  fused=fused, use_graph=use_graph, overlap=overlap, pdl=bool(pdl), chain_pdl=bool(chain_pdl))
     if s._fused is not None:
         if region_block is not None:
             s._fused.region_block = region_block
@@ -339,26 +340,29 @@ default is :attr:`lbib.ibm.fused.FusedStep.region_block`)."""
 
 
 def _variants(dev, fused_options, overlap_options, pdl: bool = False) -> list[tuple]:
-    """(fused, overlap, region_block, region_max_blocks, pdl) of the coupled rows: the fused step
-    serial and overlapped, the reference; on CUDA also the overlapped step with region blocks of
-    :data:`EXPERIMENT_REGION_BLOCK` threads and with the region launch on a grid of one block per SM;
-    with ``pdl`` also the fused steps with programmatic edges into their fluid launch."""
-    out = [(f, o, None, None, False) for f in fused_options for o in (overlap_options if f else (False,))]
+    """(fused, overlap, region_block, region_max_blocks, pdl, chain_pdl) of the coupled rows: the
+    fused step serial and overlapped, the reference; on CUDA also the overlapped step with region
+    blocks of :data:`EXPERIMENT_REGION_BLOCK` threads and with the region launch on a grid of one
+    block per SM; with ``pdl`` also the fused steps with programmatic edges into their fluid launch,
+    into their particle kernels, and both."""
+    out = [(f, o, None, None, False, False) for f in fused_options for o in (overlap_options if f else (False,))]
     if wp.get_device(dev).is_cuda and True in fused_options and True in overlap_options:
-        i = out.index((True, True, None, None, False)) + 1
-        out[i:i] = [(True, True, EXPERIMENT_REGION_BLOCK, None, False),
-                    (True, True, None, wp.get_device(dev).sm_count, False)]
+        i = out.index((True, True, None, None, False, False)) + 1
+        out[i:i] = [(True, True, EXPERIMENT_REGION_BLOCK, None, False, False),
+                    (True, True, None, wp.get_device(dev).sm_count, False, False)]
     if pdl and True in fused_options:
-        out += [(True, o, None, None, True) for o in overlap_options]
+        out += [(True, o, None, None, p, c) for p, c in ((True, False), (False, True), (True, True))
+                for o in overlap_options]
     return out
 
 
 def _variant_label(fused: bool, overlap: bool, region_block: int | None = None,
-                   region_max_blocks: int | None = None, pdl: bool = False) -> str:
+                   region_max_blocks: int | None = None, pdl: bool = False, chain_pdl: bool = False) -> str:
     if not fused:
         return "reference"
     return ("fused" + (", overlapped" if overlap else "") + (f", region blocks of {region_block}" if region_block else "")
-            + (f", region grid of {region_max_blocks} blocks" if region_max_blocks else "") + (", pdl" if pdl else ""))
+            + (f", region grid of {region_max_blocks} blocks" if region_max_blocks else "") + (", pdl" if pdl else "")
+            + (", chain pdl" if chain_pdl else ""))
 
 
 def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: int = 642,
@@ -391,9 +395,9 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
     fluid_us = rows[0]["us_per_step"]
     variants = _variants(dev, fused_options, overlap_options, pdl)
     for mode in modes:
-        for fused, overlap, rb, rmb, p in variants:
+        for fused, overlap, rb, rmb, p, cp in variants:
             s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, sweep=sweep, overlap=overlap,
-                                       region_block=rb, region_max_blocks=rmb, pdl=p)
+                                       region_block=rb, region_max_blocks=rmb, pdl=p, chain_pdl=cp)
             state = {"cur": a, "nxt": b}
             n_run = [2]
 
@@ -410,7 +414,7 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
             sec = _median_seconds(dev, work, 1, repeats)
             s.check(state["cur"])
             us = sec / n_run[0] * 1e6
-            label = _variant_label(fused, overlap, rb, rmb, p)
+            label = _variant_label(fused, overlap, rb, rmb, p, cp)
             rows.append(dict(device=name, case=f"coupled, {mode} force, {label}",
                              label=_shape_label(shape), steps=n_run[0], us_per_step=us,
                              mlups=s.geometry.ncell / us, ratio=us / fluid_us))
@@ -431,7 +435,7 @@ def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fuse
     rows = []
     variants = _variants(dev, fused_options, overlap_options)
     for mode in modes:
-        for fused, overlap, rb, rmb, _ in variants:
+        for fused, overlap, rb, rmb, _, _ in variants:
             s, a, b = comparison_scene(mode, dev, shape, n_vertices, fused=fused, use_graph=False, sweep=sweep,
                                        overlap=overlap, region_block=rb, region_max_blocks=rmb)
             s.run(a, b, 2)  # record the launches of a -> b

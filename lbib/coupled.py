@@ -116,6 +116,11 @@ class IBMSolver:
             the coupled step 1.0-1.4 us slower (docs/performance.md, run 17), unlike the fluid
             step alone (:class:`lbib.fluid.FluidSolver`'s ``pdl``). With ``fused=False`` it needs
             ``FluidSolver(pdl=True)`` (the reference step launches the fluid's own kernel).
+        chain_pdl: make the graphs' edges into the particle's kernels programmatic (the fused
+            step's K1, K2, K4 and, overlapped, the region launch; each of them first lets its
+            successor launch, then waits for its predecessors): the next kernel of the particle's
+            chain is resident when its predecessor ends, instead of a graph node's launch later.
+            Needs ``fused``. The same results (only the launches' timing changes).
         fused: advance with the four fused launches of :mod:`lbib.ibm.fused` (default True: the
             force field lives in a box around the particle, which ``max_extent`` also sizes); False
             runs the reference formulation (every term, the spreading, the interior force, the
@@ -135,7 +140,8 @@ class IBMSolver:
     """
 
     def __init__(self, fluid, particle, delta="peskin", interior_force=None, counter_force=None,
-                 advection="euler", max_extent=None, use_graph=True, fused=True, overlap=None, pdl=False):
+                 advection="euler", max_extent=None, use_graph=True, fused=True, overlap=None, pdl=False,
+                 chain_pdl=False):
         self.fluid = fluid
         self.particle = particle
         self.geometry = LatticeGeometry.from_fluid_model(fluid.model)
@@ -164,6 +170,11 @@ class IBMSolver:
             raise ValueError("IBMSolver: pdl=True with fused=False needs FluidSolver(pdl=True), got "
                              "FluidSolver(pdl=False)")
         self.pdl = bool(pdl)
+        if not isinstance(chain_pdl, (bool, np.bool_)):
+            raise ValueError(f"IBMSolver: chain_pdl must be True or False, got chain_pdl={chain_pdl!r}")
+        if chain_pdl and not self.fused:
+            raise ValueError("IBMSolver: chain_pdl=True needs the fused step (fused=True), got fused=False")
+        self.chain_pdl = bool(chain_pdl)
         ext = float(max_extent) if max_extent is not None else 3.0 * particle.radius + 4.0
         if not (np.isfinite(ext) and ext > 0):
             raise ValueError(f"IBMSolver: max_extent must be > 0, got {max_extent!r}")
@@ -323,7 +334,7 @@ class IBMSolver:
             for _ in range(pairs):
                 self._step_kernels(cur, nxt)
                 self._step_kernels(nxt, cur)
-        if self.pdl:  # edges into the fluid kernel, which waits for its predecessors
+        if self.pdl or self.chain_pdl:  # edges into the kernels that wait for their predecessors themselves
             programmatic_chain(cap.graph, self.device, into=self._pdl_functions(), instantiate=not self.overlap)
         if self.overlap:  # the side stream's kernel nodes first (Warp's graphs ignore stream priorities)
             prioritise(cap.graph, self.device, max_grid=self._fused.bulk_blocks() - 1)
@@ -339,7 +350,8 @@ class IBMSolver:
 
     def _pdl_functions(self) -> set[int]:
         """CUfunction handles of the recorded launches built with :func:`grid_dependency_wait`
-        (kernel keys ending in ``_pdl``: the fluid's lattice-wide launch, fused or not)."""
+        (kernel keys ending in ``_pdl``: the fluid's lattice-wide launch, fused or not, with ``pdl``;
+        the particle's kernels and the region launch with ``chain_pdl``)."""
         return {launch_function(c) for c in self._recorded_launches() if c.kernel.key.endswith("_pdl")}
 
     def run(self, state_a: IBMState, state_b: IBMState, n_steps: int) -> IBMState:

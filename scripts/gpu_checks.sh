@@ -34,6 +34,9 @@
 #   fluidab   the fluid step alone (256^3 and 120x100x100; float32, float64, float16) of the older snapshot
 #             GPU_BASELINE and of this one, alternating (baseline, current, baseline, current) in the same
 #             call (fluidab_base_N.md, fluidab_new_N.md; the second round float32 only)
+#   chainpdl  the coupled step of the comparison scene (profile's rows) plus the fused steps with programmatic
+#             edges into the fluid launch, into the particle's kernels (IBMSolver(chain_pdl=True)) and both
+#             (chain_pdl.md)
 #   pytestlbm the LBM tests on cuda:0 (lattice, collision, reference, fp16, launch knobs, PDL)
 #   ncufluid  Nsight Compute on the float32 / float16 stream-collide kernel of 120x100x100, GPU_BASELINE's
 #             and this snapshot's (instructions executed, issue slots, stalls, DRAM bytes; ncu_fluid.txt)
@@ -103,6 +106,9 @@ for step in ${GPU_CHECKS:-watchdog profile campaign pytest study}; do
     pytest)   timeout "$(cap 150)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_watchdog.py \
                 tests/test_hard_cases.py tests/test_ibm_fused.py tests/test_fluid_launch.py tests/test_graph_priority.py tests/test_ibm_overlap.py tests/test_pdl.py 2>&1 | tail -8 \
                 | tee "$OUT/pytest_cuda.txt" ;;
+    chainpdl) timeout "$(cap 200)" python3 -m lbib.bench --device cuda:0 --sizes --shapes 120x100x100 \
+                --precisions float32 --coupled --pdl --out "$OUT/chain_pdl.md" > /tmp/chain_pdl.log 2>&1
+              echo "rc=$?"; tail -3 /tmp/chain_pdl.log; grep "| coupled\|| fluid" "$OUT/chain_pdl.md" 2>/dev/null ;;
     pytestlbm) timeout "$(cap 150)" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_lbm_lattice.py \
                 tests/test_lbm_collision.py tests/test_lbm_reference.py tests/test_lbm_fp16.py tests/test_lbm_flows.py \
                 tests/test_fluid_launch.py tests/test_pdl.py 2>&1 | tail -6 | tee "$OUT/pytest_lbm_cuda.txt" ;;

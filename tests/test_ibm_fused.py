@@ -78,10 +78,10 @@ def _programmatic_edges(s) -> list[bool]:
 
 
 def _run(device, case, fused, mode, sweep="alternate", overlap=False, region_block=None, region_max_blocks=None,
-         pdl=False):
+         pdl=False, chain_pdl=False):
     model, cap, kw, x0, u0, steps = _scene(device, case)
     fs = FluidSolver(model, sweep=sweep, pdl=pdl)
-    s = IBMSolver(fs, cap, fused=fused, overlap=overlap, pdl=pdl, **kw)
+    s = IBMSolver(fs, cap, fused=fused, overlap=overlap, pdl=pdl, chain_pdl=chain_pdl, **kw)
     if region_block is not None:
         s._fused.region_block = region_block  # before the first step records the launches
     if region_max_blocks is not None:
@@ -103,7 +103,7 @@ def _run(device, case, fused, mode, sweep="alternate", overlap=False, region_blo
                                     if getattr(getattr(launch, "kernel", None), "key", "").endswith("_region")})
     snap["pdl_kernels"] = sorted({c.kernel.key for c in s._recorded_launches() if c.kernel.key.endswith("_pdl")})
     snap["pdl_functions"] = len(s._pdl_functions())
-    snap["programmatic"] = _programmatic_edges(s) if pdl else []
+    snap["programmatic"] = _programmatic_edges(s) if pdl or chain_pdl else []
     snap["f"] = out.fluid.f.numpy().astype(np.float64)
     snap["field"] = out.fluid.force.numpy().astype(np.float64)
     if s.marker is not None:
@@ -241,6 +241,29 @@ def test_fused_step_touches_only_the_box(device):
     assert (nz.max(axis=0) - nz.min(axis=0) < np.array([bx, by, bz])).all()
     assert s._fused.nbox < model.ncell / 4
     np.testing.assert_allclose(field.reshape(-1, 3).sum(axis=0), [0.0, -1e-3, 0.0], atol=1e-9)
+
+
+@pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2"])
+@pytest.mark.parametrize("overlap", [False, True])
+def test_chain_pdl_does_not_change_the_coupled_step(device, case, overlap):
+    """``IBMSolver(chain_pdl=True)``: the particle's kernels K1, K2, K4 and, overlapped, the region
+    launch are the forms with the grid-dependency wait, never the lattice-wide fluid launch; in
+    :meth:`IBMSolver.run`'s graphs on CUDA some edges are programmatic and every one of them ends at
+    such a kernel; the step is the plain one (bit for bit on the CPU, the atomics' round-off on a
+    GPU); the reference step refuses it."""
+    ref = _run(device, case, True, "run", overlap=overlap)
+    new = _run(device, case, True, "run", overlap=overlap, chain_pdl=True)
+    _assert_same_step(device, case, new, ref)
+    assert not ref["pdl_kernels"]
+    kinds = {"ibm_prep": 1, "ibm_finish": 1, "ibm_interp_advect": 1, "stream_collide_ibm_box_region": int(overlap)}
+    for prefix, count in kinds.items():
+        assert sum(k.startswith(prefix) for k in new["pdl_kernels"]) == count, (prefix, new["pdl_kernels"])
+    assert not any(k.startswith("stream_collide") and "_region" not in k for k in new["pdl_kernels"])
+    if device != "cpu":
+        assert new["programmatic"] and all(new["programmatic"]), new["programmatic"]
+    model, cap, kw, x0, u0, steps = _scene(device, case)
+    with pytest.raises(ValueError, match="chain_pdl=True needs the fused step"):
+        IBMSolver(FluidSolver(model), cap, fused=False, chain_pdl=True, **kw)
 
 
 @pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2"])

@@ -63,6 +63,7 @@ from bead_model.particles.conservation import area_triangle, constraint_scale, v
 from bead_model.particles.membrane import neo_hookean_triangle_forces
 
 from ..fluid import IBM_MARGIN, check_block_dim, check_max_blocks, ibm_box_lo, record_ibm_stream_collide
+from ..graph_priority import grid_dependency_wait, grid_launch_dependents
 from .delta import KERNEL_WIDTHS, axis_stencil, wrap_index
 from .inside import mark_triangle_crossings, parity_step
 
@@ -207,7 +208,7 @@ def k1_threads(n_tri: int, n_hinge: int, n_vert: int, interior: bool) -> int:
 
 
 @functools.lru_cache(maxsize=None)
-def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid: int):
+def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid: int, pdl: bool = False):
     """K1 for one set of terms (the kernel's name lists them, see tests/test_effects_launches.py) and
     the delta kernel ``kid``. Threads ``[0, n_tri)``: triangles; then ``n_hinge`` hinges; then
     ``3 n_vert`` axis stencils, one per vertex and axis (base node and weights at X^n, read by K2
@@ -242,6 +243,9 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid
         n_hinge: int,
         n_vert: int,
     ):
+        if wp.static(pdl):  # behind a programmatic edge: let the next launch start, wait for ours
+            grid_launch_dependents()
+            grid_dependency_wait()
         t = wp.tid()
         lane = t % wp.block_dim()
         dv = wp.float64(0.0)
@@ -326,6 +330,7 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid
 
     name = "ibm_prep" + "".join(s for s, on in (("_neo_hookean", neo), ("_dihedral", dih), ("_volume", vol),
                                                 ("_area", area), ("_interior_mark", interior)) if on)
+    name += "_pdl" if pdl else ""
     return wp.kernel(prep, enable_backward=False, module="unique", name=name, launch_bounds=(BLOCK, 16))
 
 
@@ -334,7 +339,7 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid
 # ------------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
 def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, coop: bool = False,
-                  motion: bool = False):
+                  motion: bool = False, pdl: bool = False):
     """K2 for the delta kernel ``kid`` and one set of terms: ``width^2`` threads per vertex (one per
     x-y column ``(ia, ib)`` of its stencil, with K1's stencil; each evaluates the vertex force, the
     first one stores it, and spreads it onto the column's ``width`` nodes) in the first
@@ -379,6 +384,9 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
         n_vert: int,
         vert_threads: int,
     ):
+        if wp.static(pdl):
+            grid_launch_dependents()
+            grid_dependency_wait()
         t = wp.tid()
         lo0 = box_lo(bbox_in, 0, n[0], box[0], x_bounded)
         lo1 = box_lo(bbox_in, 1, n[1], box[1], 0)
@@ -481,7 +489,7 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                         wp.atomic_add(count, 0, n_in)
 
     name = ("ibm_finish_spread" + ("_uniform_force" if ext else "") + ("_interior" if interior else "")
-            + ("_motion_check" if motion else ""))
+            + ("_motion_check" if motion else "") + ("_pdl" if pdl else ""))
     return wp.kernel(finish, enable_backward=False, module="unique", name=name)
 
 
@@ -489,7 +497,7 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
 # K4: interpolation + advection (+ bounding box of the new positions)
 # ------------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
-def move_kernel(kid: int, split: bool = False):
+def move_kernel(kid: int, split: bool = False, pdl: bool = False):
     """K4 for the delta kernel ``kid``. With ``use_prev`` it advects by Adams-Bashforth 2 with
     ``vel_prev`` = U^{n-1} (the input state's velocities, read only).
 
@@ -526,6 +534,9 @@ def move_kernel(kid: int, split: bool = False):
         use_prev: int,
         n_vert: int,
     ):
+        if wp.static(pdl):
+            grid_launch_dependents()
+            grid_dependency_wait()
         tid = wp.tid()
         lane = tid % wp.block_dim()
         v = tid
@@ -598,7 +609,7 @@ def move_kernel(kid: int, split: bool = False):
             bbox_add(bbox_out, xn - origin)  # the next step's integer bounding box
 
     return wp.kernel(move, enable_backward=False, module="unique",
-                     name="ibm_interp_advect" + ("_split" if split else ""))
+                     name="ibm_interp_advect" + ("_split" if split else "") + ("_pdl" if pdl else ""))
 
 
 class FusedStep:
@@ -748,7 +759,8 @@ class FusedStep:
         origin = g.origin_vec
         nt = self.n_tri if (neo or vol or area or interior) else 0
         nh = self.n_hinge if dih else 0
-        k1 = prep_kernel(neo, dih, vol, area, interior, s.kernel)
+        cp = s.chain_pdl
+        k1 = prep_kernel(neo, dih, vol, area, interior, s.kernel, cp)
         nv = p.n_vertices
         launches = [wp.launch(k1, dim=block_dim_round(k1_threads(nt, nh, nv, interior), d), inputs=[
             s_in.positions, self.acc, self.tris, *self._neo_args, *self._dih_args, self.sums, self.gvol,
@@ -757,7 +769,7 @@ class FusedStep:
             device=d, record_cmd=True, block_dim=BLOCK)]
         ncol = self.box[1] * self.box[2] if interior else 0
         coop = wp.get_device(d).is_cuda
-        k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior, coop, self.overlap)
+        k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior, coop, self.overlap, cp)
         width = KERNEL_WIDTHS[s.kernel]
         vert_threads = block_dim_round(width * width * nv, d)
         col_threads = ncol * (BLOCK if coop else 1)
@@ -786,7 +798,7 @@ class FusedStep:
                 else getattr(s.fluid, "min_blocks", None),
                 lean=lean, max_blocks=cap,
                 sweep=getattr(s.fluid, "sweep", "forward"), part=part, bbox=bb_in if part != "all" else None,
-                pdl=s.pdl and part != "region")  # the lattice-wide launch only
+                pdl=s.chain_pdl if part == "region" else s.pdl)  # region: one of the particle's chain
 
         launches.append(k3("region" if self.overlap else "all"))
         if p.n_vertices > 0:
@@ -834,7 +846,7 @@ class FusedStep:
         ab2 = s._ab2  # U^{n-1} is the input state's velocities (read only: the state holds the history)
         vel_prev = s_in.velocities
         bb_out = self.bbox(s_out)
-        return wp.launch(move_kernel(s.kernel, split), dim=move_threads(p.n_vertices, s.kernel, split, d), inputs=[
+        return wp.launch(move_kernel(s.kernel, split, s.chain_pdl), dim=move_threads(p.n_vertices, s.kernel, split, d), inputs=[
             s_in.positions, s_out.positions, s_out.velocities, vel_prev, self.acc, self.gvol, self.garea,
             self.u_box, self.st_base, self.st_w, self.boxinfo, bb_out, self.sums, origin, n, box, g.x_bounded, int(ab2 and not first),
             p.n_vertices], device=d, record_cmd=True, block_dim=BLOCK)
