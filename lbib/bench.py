@@ -289,7 +289,7 @@ def format_table(rows: list[dict]) -> str:
 def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int = 642, fused: bool = True,
                      use_graph: bool = True, sweep: str = "alternate", overlap: bool = False,
                      region_block: int | None = None, region_max_blocks: int | None = None, pdl: bool = False,
-                     chain_pdl: bool = False):
+                     chain_pdl: bool | None = None):
     """The LBM comparison scene of scenes/fig7_lbm_capsule_{surface,interior}_force.toml, built
     from lbib and bead_model alone: BGK, tau = 1, float32, walls at x = +-60, Poiseuille body force
     for u0 = 0.01, the capsule (G = kappa = 0.001, k_v = 0.01; float64) at (30, 50, 50) with
@@ -299,7 +299,7 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     (:attr:`lbib.ibm.fused.FusedStep.region_block`; None: its default); ``region_max_blocks``: the
     region launch's grid-stride form with that many blocks (:attr:`~lbib.ibm.fused.FusedStep.region_max_blocks`);
     ``pdl``, ``chain_pdl``: :class:`lbib.coupled.IBMSolver`'s (programmatic edges into the fluid
-    launch, into the particle's kernels in the captured graphs).
+    launch, into the particle's kernels in the captured graphs; ``chain_pdl`` None: its default).
 
     Returns (IBMSolver, state_a, state_b)."""
     from bead_model.particles.model import build_capsule
@@ -320,7 +320,8 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
     cap = build_capsule(n_vertices, 1.0, shear_modulus=0.001, bending=0.001, volume_modulus=0.01,
                         external_force=(0.0, Fg, 0.0) if mode == "surface" else None, device=str(device))
     s = IBMSolver(fs, cap, delta="peskin", interior_force=(0.0, Fg, 0.0) if mode == "interior" else None,
-                  fused=fused, use_graph=use_graph, overlap=overlap, pdl=bool(pdl), chain_pdl=bool(chain_pdl))
+                  fused=fused, use_graph=use_graph, overlap=overlap, pdl=bool(pdl),
+                  chain_pdl=None if chain_pdl is None or not fused else bool(chain_pdl))
     if s._fused is not None:
         if region_block is not None:
             s._fused.region_block = region_block
@@ -343,15 +344,17 @@ def _variants(dev, fused_options, overlap_options, pdl: bool = False) -> list[tu
     """(fused, overlap, region_block, region_max_blocks, pdl, chain_pdl) of the coupled rows: the
     fused step serial and overlapped, the reference; on CUDA also the overlapped step with region
     blocks of :data:`EXPERIMENT_REGION_BLOCK` threads and with the region launch on a grid of one
-    block per SM; with ``pdl`` also the fused steps with programmatic edges into their fluid launch,
-    into their particle kernels, and both."""
-    out = [(f, o, None, None, False, False) for f in fused_options for o in (overlap_options if f else (False,))]
+    block per SM (these with :class:`lbib.coupled.IBMSolver`'s default ``chain_pdl``, None); with
+    ``pdl`` also the fused steps with programmatic edges into their fluid launch, with the other
+    ``chain_pdl`` than the default, and both."""
+    out = [(f, o, None, None, False, None) for f in fused_options for o in (overlap_options if f else (False,))]
     if wp.get_device(dev).is_cuda and True in fused_options and True in overlap_options:
-        i = out.index((True, True, None, None, False, False)) + 1
-        out[i:i] = [(True, True, EXPERIMENT_REGION_BLOCK, None, False, False),
-                    (True, True, None, wp.get_device(dev).sm_count, False, False)]
+        i = out.index((True, True, None, None, False, None)) + 1
+        out[i:i] = [(True, True, EXPERIMENT_REGION_BLOCK, None, False, None),
+                    (True, True, None, wp.get_device(dev).sm_count, False, None)]
     if pdl and True in fused_options:
-        out += [(True, o, None, None, p, c) for p, c in ((True, False), (False, True), (True, True))
+        other = not default_pdl(dev)
+        out += [(True, o, None, None, p, c) for p, c in ((True, None), (False, other), (True, other))
                 for o in overlap_options]
     return out
 
@@ -414,7 +417,7 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
             sec = _median_seconds(dev, work, 1, repeats)
             s.check(state["cur"])
             us = sec / n_run[0] * 1e6
-            label = _variant_label(fused, overlap, rb, rmb, p, cp)
+            label = _variant_label(fused, overlap, rb, rmb, s.pdl, s.chain_pdl)
             rows.append(dict(device=name, case=f"coupled, {mode} force, {label}",
                              label=_shape_label(shape), steps=n_run[0], us_per_step=us,
                              mlups=s.geometry.ncell / us, ratio=us / fluid_us))
@@ -457,7 +460,7 @@ def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fuse
                     sec = _median_seconds(dev, lambda: wp.capture_launch(graph), 1, repeats)
                 else:
                     sec = _median_seconds(dev, launch.launch, calls, repeats)
-                label = _variant_label(fused, overlap, rb, rmb)
+                label = _variant_label(fused, overlap, rb, rmb, s.pdl, s.chain_pdl)
                 rows.append(dict(device=name, case=f"{mode}, {label}", index=idx,
                                  kernel=launch.kernel.key, us=sec / calls * 1e6))
             del s, a, b, plan, launches

@@ -35,6 +35,7 @@ import numpy as np
 import warp as wp
 
 from .ibm.delta import KERNEL_IDS, kernel_id
+from .fluid import default_pdl
 from .graph_priority import launch_function, prioritise, programmatic_chain, replay_pairs
 from .ibm.fused import MARGIN, OVERFLOW_MOTION, FusedStep
 from .ibm.geometry import LatticeGeometry
@@ -120,7 +121,10 @@ class IBMSolver:
             step's K1, K2, K4 and, overlapped, the region launch; each of them first lets its
             successor launch, then waits for its predecessors): the next kernel of the particle's
             chain is resident when its predecessor ends, instead of a graph node's launch later.
-            Needs ``fused``. The same results (only the launches' timing changes).
+            Needs ``fused``. The same results (only the launches' timing changes). Default (None):
+            on for the fused step on CUDA sm_90 and newer (:func:`lbib.fluid.default_pdl`): on an
+            H200 it took the overlapped step from 59.7 / 61.9 to 53.6 / 55.7 us (surface / interior
+            force, docs/performance.md, run 23), the serial fused one from 65.3 to 63.7 us.
         fused: advance with the four fused launches of :mod:`lbib.ibm.fused` (default True: the
             force field lives in a box around the particle, which ``max_extent`` also sizes); False
             runs the reference formulation (every term, the spreading, the interior force, the
@@ -141,7 +145,7 @@ class IBMSolver:
 
     def __init__(self, fluid, particle, delta="peskin", interior_force=None, counter_force=None,
                  advection="euler", max_extent=None, use_graph=True, fused=True, overlap=None, pdl=False,
-                 chain_pdl=False):
+                 chain_pdl=None):
         self.fluid = fluid
         self.particle = particle
         self.geometry = LatticeGeometry.from_fluid_model(fluid.model)
@@ -170,8 +174,10 @@ class IBMSolver:
             raise ValueError("IBMSolver: pdl=True with fused=False needs FluidSolver(pdl=True), got "
                              "FluidSolver(pdl=False)")
         self.pdl = bool(pdl)
+        if chain_pdl is None:  # the default: on for the fused step on sm_90 and newer
+            chain_pdl = self.fused and default_pdl(self.device)
         if not isinstance(chain_pdl, (bool, np.bool_)):
-            raise ValueError(f"IBMSolver: chain_pdl must be True or False, got chain_pdl={chain_pdl!r}")
+            raise ValueError(f"IBMSolver: chain_pdl must be None, True or False, got chain_pdl={chain_pdl!r}")
         if chain_pdl and not self.fused:
             raise ValueError("IBMSolver: chain_pdl=True needs the fused step (fused=True), got fused=False")
         self.chain_pdl = bool(chain_pdl)
