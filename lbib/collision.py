@@ -153,16 +153,6 @@ class BGK:
 # ----------------------------------------------------------------------------------------------
 # TRT
 # ----------------------------------------------------------------------------------------------
-@wp.func
-def _trt_collide(fl: Any, drho: Any, u: Any, om_p: Any, om_m: Any):
-    return _pair_collide(fl, drho, u, om_p, om_m)
-
-
-@wp.func
-def _trt_collide_forced(fl: Any, drho: Any, u: Any, F: Any, om_p: Any, om_m: Any):
-    return _pair_collide_forced(fl, drho, u, F, om_p, om_m)
-
-
 class TRT:
     """Two-relaxation-time collision (Ginzburg 2005): even and odd parts relax with
     omega+ = 1/tau+ and omega- = 1/tau-, linked by the magic parameter
@@ -175,8 +165,8 @@ class TRT:
     """
 
     name = "trt"
-    collide = _trt_collide
-    collide_forced = _trt_collide_forced
+    collide = _pair_collide  # the pair form is TRT's own
+    collide_forced = _pair_collide_forced
 
     @staticmethod
     def relaxation_rates(tau: float, magic: float | None = None) -> tuple[float, float]:

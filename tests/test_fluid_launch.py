@@ -41,14 +41,15 @@ def advance(solver, steps=STEPS):
     return a.f.numpy().copy(), a.rho.numpy().copy(), a.u.numpy().copy()
 
 
-def test_capped_grid_stride_matches_lean_bitwise(device):
+def test_capped_grid_stride_matches_lean(device):
     """Grid-stride launch with max_blocks = 3 blocks of 32 threads (960 nodes: 10 per thread on
     CUDA) and the uncapped grid-stride launch (the same kernel) give bitwise the same populations,
     rho and u after 4 steps of the walled Poiseuille channel, and so does the lean launch on the
-    CPU. On CUDA the lean kernel is another compilation of the node update: the grid-stride loop
-    lets the compiler hoist the uniform force's products out of the loop, which can change which
-    product of a sum is fused into an FMA, so there the two agree to float32 round-off (4 ulp of
-    the largest value). The solver's recorded launch carries the cap on CUDA (Warp drops it on the
+    CPU. On CUDA the lean kernel is another compilation of the node update, and since the pair-form
+    collision (runs 21-22 of docs/performance.md) the two differ there by round-off (their sm_90 code
+    has different FADD/FMUL counts; the likely cause is that the grid-stride loop lets the compiler
+    hoist the uniform force's products, which changes which product of a sum is fused into an FMA),
+    so on CUDA they agree to float32 round-off (4 ulp of the largest value). The solver's recorded launch carries the cap on CUDA (Warp drops it on the
     CPU)."""
     model = channel(device)
     lean = advance(FluidSolver(model, block_dim=32, lean=True))
