@@ -26,8 +26,6 @@ the shifted populations ``f_q - w_q`` in float64: :meth:`decode` and :meth:`enco
 """
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import warp as wp
 
@@ -152,38 +150,34 @@ def native_accessors(array_dtype, is32: bool):
     return _NATIVE[(array_dtype, bool(is32))]
 
 
-_ld16_32, _lds16_32, _st16_32 = native_accessors(wp.float16, True)
-_ld16_64, _lds16_64, _st16_64 = native_accessors(wp.float16, False)
-
-
 @wp.func
 def _load_half_i32(f: wp.array2d(dtype=wp.float16), q: int, c: int):
-    return wp.float32(_ld16_32(f, q, c)) * wp.float32(HALF_UNSCALE)
+    return wp.float32(_ld_f16_i32(f, q, c)) * wp.float32(HALF_UNSCALE)
 
 
 @wp.func
 def _load_select_half_i32(f: wp.array2d(dtype=wp.float16), qa: int, ca: int, qb: int, cb: int, b: bool):
-    return wp.float32(_lds16_32(f, qa, ca, qb, cb, b)) * wp.float32(HALF_UNSCALE)
+    return wp.float32(_lds_f16_i32(f, qa, ca, qb, cb, b)) * wp.float32(HALF_UNSCALE)
 
 
 @wp.func
 def _store_half_i32(f: wp.array2d(dtype=wp.float16), q: int, c: int, value: wp.float32):
-    _st16_32(f, q, c, wp.float16(value * wp.float32(HALF_SCALE)))
+    _st_f16_i32(f, q, c, wp.float16(value * wp.float32(HALF_SCALE)))
 
 
 @wp.func
 def _load_half_i64(f: wp.array2d(dtype=wp.float16), q: int, c: int):
-    return wp.float32(_ld16_64(f, q, c)) * wp.float32(HALF_UNSCALE)
+    return wp.float32(_ld_f16_i64(f, q, c)) * wp.float32(HALF_UNSCALE)
 
 
 @wp.func
 def _load_select_half_i64(f: wp.array2d(dtype=wp.float16), qa: int, ca: int, qb: int, cb: int, b: bool):
-    return wp.float32(_lds16_64(f, qa, ca, qb, cb, b)) * wp.float32(HALF_UNSCALE)
+    return wp.float32(_lds_f16_i64(f, qa, ca, qb, cb, b)) * wp.float32(HALF_UNSCALE)
 
 
 @wp.func
 def _store_half_i64(f: wp.array2d(dtype=wp.float16), q: int, c: int, value: wp.float32):
-    _st16_64(f, q, c, wp.float16(value * wp.float32(HALF_SCALE)))
+    _st_f16_i64(f, q, c, wp.float16(value * wp.float32(HALF_SCALE)))
 
 
 class NativeStorage:
