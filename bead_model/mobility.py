@@ -229,54 +229,59 @@ def _store_velocity(out: wp.array(dtype=Any), i: int, s: int, nsplit: int, pair_
         wp.atomic_add(out, i, acc)
 
 
-@wp.kernel
-def _oseen_kernel(
-    x: wp.array(dtype=Any),
-    f: wp.array(dtype=Any),
-    mu_self: Any,
-    c_pair: Any,
-    nsplit: int,
-    out: wp.array(dtype=Any),
-):
-    # thread (i, s) sums the sources j = s, s + nsplit, ...; nsplit = 1 writes out[i] directly
-    i, s = wp.tid()
-    xi = x[i]
-    acc = f[i] * type(c_pair)(0.0)
-    for j in range(s, x.shape[0], nsplit):
-        if j != i:
-            acc = acc + _stokeslet_apply(xi - x[j], f[j])
-    _store_velocity(out, i, s, nsplit, acc * c_pair, f[i] * mu_self)
+@wp.func
+def _oseen_accumulate(acc: Any, xi: Any, xj: Any, fj: Any, other: int, a: Any, wall_pos: wp.array(dtype=Any),
+                      wall_side: wp.array(dtype=Any)):
+    """``acc`` plus source j's Oseen term (8 pi eta M_ij f_j) at target i, skipped for j = i
+    (``other`` = 0). The signature every mobility's accumulate shares (:func:`pair_kernel`)."""
+    out = acc
+    if other != 0:
+        out = acc + _stokeslet_apply(xi - xj, fj)
+    return out
 
 
-@wp.kernel
-def _blake_kernel(
-    x: wp.array(dtype=Any),
-    f: wp.array(dtype=Any),
-    wall_pos: wp.array(dtype=Any),
-    wall_side: wp.array(dtype=Any),
-    mu_self: Any,
-    c_pair: Any,
-    nsplit: int,
-    out: wp.array(dtype=Any),
-):
-    i, s = wp.tid()
-    xi = x[i]
-    acc = f[i] * type(c_pair)(0.0)
-    for j in range(s, x.shape[0], nsplit):
-        fj = f[j]
-        xj = x[j]
-        if j != i:
-            acc = acc + _stokeslet_apply(xi - xj, fj)
-        for w in range(wall_pos.shape[0]):
-            sig = wall_side[w]
-            xw = wall_pos[w]
-            h = sig * (xj[0] - xw)
-            # local frame: x components scaled by sig (P = diag(sig, 1, 1))
-            R = type(xi)(sig * (xi[0] - xw) + h, xi[1] - xj[1], xi[2] - xj[2])
-            fl = type(fj)(sig * fj[0], fj[1], fj[2])
-            ul = _blake_correction_apply(R, h, fl)
-            acc = acc + type(ul)(sig * ul[0], ul[1], ul[2])
-    _store_velocity(out, i, s, nsplit, acc * c_pair, f[i] * mu_self)
+@wp.func
+def _blake_accumulate(acc: Any, xi: Any, xj: Any, fj: Any, other: int, a: Any, wall_pos: wp.array(dtype=Any),
+                      wall_side: wp.array(dtype=Any)):
+    """``acc`` plus source j's Oseen term (not for j = i) and each wall's Blake image correction
+    (for every j, the self pair included: its image is elsewhere)."""
+    out = acc
+    if other != 0:
+        out = out + _stokeslet_apply(xi - xj, fj)
+    for w in range(wall_pos.shape[0]):
+        sig = wall_side[w]
+        xw = wall_pos[w]
+        h = sig * (xj[0] - xw)
+        # local frame: x components scaled by sig (P = diag(sig, 1, 1))
+        R = type(xi)(sig * (xi[0] - xw) + h, xi[1] - xj[1], xi[2] - xj[2])
+        fl = type(fj)(sig * fj[0], fj[1], fj[2])
+        ul = _blake_correction_apply(R, h, fl)
+        out = out + type(ul)(sig * ul[0], ul[1], ul[2])
+    return out
+
+
+def pair_kernel(accumulate):
+    """The matrix-free mobility kernel of one pair rule: thread (b, i, s) sums, for target bead i of
+    member b (beads ``b n ... b n + n - 1`` of the flat arrays), the sources j = s, s + nsplit, ...
+    of that member through ``accumulate(acc, x_i, x_j, f_j, j != i, a, wall_pos, wall_side)``,
+    then adds the self term ``mu_self f_i`` once. Members whose ``active`` flag is 0 are skipped.
+    One member (b = 0) is the plain N-bead product; a batch of independent particles is B members."""
+
+    @wp.kernel(module="unique")
+    def kernel(x: wp.array(dtype=Any), f: wp.array(dtype=Any), n: int, active: wp.array(dtype=wp.int32),
+               wall_pos: wp.array(dtype=Any), wall_side: wp.array(dtype=Any), a: Any, mu_self: Any, c_pair: Any,
+               nsplit: int, out: wp.array(dtype=Any)):
+        b, i, s = wp.tid()
+        if active[b] == 0:
+            return
+        o = b * n
+        xi = x[o + i]
+        acc = f[o + i] * type(c_pair)(0.0)
+        for j in range(s, n, nsplit):
+            acc = accumulate(acc, xi, x[o + j], f[o + j], wp.where(j != i, 1, 0), a, wall_pos, wall_side)
+        _store_velocity(out, o + i, s, nsplit, acc * c_pair, f[o + i] * mu_self)
+
+    return kernel
 
 
 @wp.func
@@ -332,56 +337,40 @@ def _rpy_wall_correction_apply(R: Any, h: Any, a: Any, f: Any):
     return (f * ca + e * (cb * ef + cc * f[0]) + nvec * (cd * ef + ce * f[0])) * inv_a
 
 
-@wp.kernel
-def _rpy_kernel(
-    x: wp.array(dtype=Any),
-    f: wp.array(dtype=Any),
-    a: Any,
-    mu_self: Any,
-    c_pair: Any,
-    nsplit: int,
-    out: wp.array(dtype=Any),
-):
-    i, s = wp.tid()
-    xi = x[i]
-    acc = f[i] * type(c_pair)(0.0)
-    for j in range(s, x.shape[0], nsplit):
-        if j != i:
-            acc = acc + _rpy_apply(xi - x[j], a, f[j])
-    _store_velocity(out, i, s, nsplit, acc * c_pair, f[i] * mu_self)
+@wp.func
+def _rpy_accumulate(acc: Any, xi: Any, xj: Any, fj: Any, other: int, a: Any, wall_pos: wp.array(dtype=Any),
+                    wall_side: wp.array(dtype=Any)):
+    """``acc`` plus source j's RPY term (not for j = i: the self term is added by the kernel)."""
+    out = acc
+    if other != 0:
+        out = acc + _rpy_apply(xi - xj, a, fj)
+    return out
 
 
-@wp.kernel
-def _rpy_wall_kernel(
-    x: wp.array(dtype=Any),
-    f: wp.array(dtype=Any),
-    wall_pos: wp.array(dtype=Any),
-    wall_side: wp.array(dtype=Any),
-    a: Any,
-    mu_self: Any,
-    c_pair: Any,
-    nsplit: int,
-    out: wp.array(dtype=Any),
-):
-    # the wall correction of j = i (the self term's Faxen/Lorentz part) is the pair formula at
-    # R = 2 h n, so the wall loop runs over every j
-    i, s = wp.tid()
-    xi = x[i]
-    acc = f[i] * type(c_pair)(0.0)
-    for j in range(s, x.shape[0], nsplit):
-        fj = f[j]
-        xj = x[j]
-        if j != i:
-            acc = acc + _rpy_apply(xi - xj, a, fj)
-        for w in range(wall_pos.shape[0]):
-            sig = wall_side[w]
-            xw = wall_pos[w]
-            h = sig * (xj[0] - xw)
-            R = type(xi)(sig * (xi[0] - xw) + h, xi[1] - xj[1], xi[2] - xj[2])
-            fl = type(fj)(sig * fj[0], fj[1], fj[2])
-            ul = _rpy_wall_correction_apply(R, h, a, fl)
-            acc = acc + type(ul)(sig * ul[0], ul[1], ul[2])
-    _store_velocity(out, i, s, nsplit, acc * c_pair, f[i] * mu_self)
+@wp.func
+def _rpy_wall_accumulate(acc: Any, xi: Any, xj: Any, fj: Any, other: int, a: Any, wall_pos: wp.array(dtype=Any),
+                         wall_side: wp.array(dtype=Any)):
+    """``acc`` plus source j's RPY term (not for j = i) and each wall's Swan-Brady correction; the
+    wall correction of j = i (the self term's Faxen/Lorentz part) is the pair formula at R = 2 h n,
+    so the wall loop runs over every j."""
+    out = acc
+    if other != 0:
+        out = out + _rpy_apply(xi - xj, a, fj)
+    for w in range(wall_pos.shape[0]):
+        sig = wall_side[w]
+        xw = wall_pos[w]
+        h = sig * (xj[0] - xw)
+        R = type(xi)(sig * (xi[0] - xw) + h, xi[1] - xj[1], xi[2] - xj[2])
+        fl = type(fj)(sig * fj[0], fj[1], fj[2])
+        ul = _rpy_wall_correction_apply(R, h, a, fl)
+        out = out + type(ul)(sig * ul[0], ul[1], ul[2])
+    return out
+
+
+_OSEEN_KERNEL = pair_kernel(_oseen_accumulate)
+_BLAKE_KERNEL = pair_kernel(_blake_accumulate)
+_RPY_KERNEL = pair_kernel(_rpy_accumulate)
+_RPY_WALL_KERNEL = pair_kernel(_rpy_wall_accumulate)
 
 
 _VEC_SCALAR = {wp.vec3d: wp.float64, wp.vec3f: wp.float32}
@@ -440,18 +429,27 @@ class Mobility(ABC):
             raise ValueError(f"split must be None or an integer >= 1, got {split!r}")
         self.split = split
 
-    def source_split(self, n: int, device) -> int:
+    def source_split(self, n: int, device, members: int = 1) -> int:
         """Number of threads sharing one target bead's sum over sources (``split`` if given).
 
         Default: 1 on the CPU (Warp runs CPU kernels serially); on CUDA enough to give about
-        64k threads (at most 64, at most N), so that a few hundred beads still fill the GPU. With
-        more than one, partial sums are combined by atomic adds (summation order not fixed).
+        64k threads over the ``members`` particles of ``n`` beads (at most 64, at most n), so that a
+        few hundred beads still fill the GPU. With more than one, partial sums are combined by
+        atomic adds (summation order not fixed).
         """
         if self.split is not None:
             return max(1, min(int(self.split), n))
         if not wp.get_device(device).is_cuda:
             return 1
-        return max(1, min(64, n, -(-65536 // n)))
+        return max(1, min(64, n, -(-65536 // (n * max(1, int(members))))))
+
+    def no_walls(self, dtype, device) -> tuple:
+        """Empty wall arrays of ``dtype`` on ``device`` (what an unbounded pair kernel is passed)."""
+        key = ("none", dtype, str(device))
+        cache = self.__dict__.setdefault("_empty_walls", {})
+        if key not in cache:
+            cache[key] = (wp.zeros(0, dtype=dtype, device=device), wp.zeros(0, dtype=dtype, device=device))
+        return cache[key]
 
     @property
     def self_mobility(self) -> float:
@@ -459,13 +457,17 @@ class Mobility(ABC):
         return 1.0 / (6.0 * math.pi * self.eta * self.a)
 
     @abstractmethod
-    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array) -> None:
+    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array, members: int = 1,
+                   active: wp.array | None = None) -> None:
         """Bead velocities from bead forces, ``out_i = sum_j M_ij F_j`` (overwrites ``out``).
 
         Args:
             positions: ``(N,)`` wp.array of ``wp.vec3d`` (or ``wp.vec3f``), paper frame.
             forces: ``(N,)`` array, same dtype and device, force on each bead.
             out: ``(N,)`` array, same dtype and device; overwritten with the velocities.
+            members: the arrays hold this many independent particles of ``N / members`` beads each
+                (member-major); beads of different members do not interact (a batch).
+            active: ``(members,)`` wp.int32 flags; a member flagged 0 is skipped (``out`` untouched).
 
         Runs on ``positions.device``; no host synchronisation. Beads must lie in the fluid
         (checked by :meth:`check_positions` on the host, not inside this call).
@@ -569,9 +571,10 @@ class Oseen(Mobility):
     def __repr__(self):
         return f"Oseen(a={self.a}, eta={self.eta})"
 
-    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array) -> None:
+    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array, members: int = 1,
+                   active: wp.array | None = None) -> None:
         """Overwrite ``out`` with the Oseen velocities; see :meth:`Mobility.velocities`."""
-        eval_oseen_velocities(self, positions, forces, out)
+        eval_oseen_velocities(self, positions, forces, out, members, active)
 
     def dense(self, positions: np.ndarray) -> np.ndarray:
         """Full ``(3N, 3N)`` float64 Oseen matrix; see :meth:`Mobility.dense`."""
@@ -664,9 +667,10 @@ class Blake(_WallMobility):
 
     name = "blake"
 
-    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array) -> None:
+    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array, members: int = 1,
+                   active: wp.array | None = None) -> None:
         """Overwrite ``out`` with the wall-bounded velocities; see :meth:`Mobility.velocities`."""
-        eval_blake_velocities(self, positions, forces, out)
+        eval_blake_velocities(self, positions, forces, out, members, active)
 
     def wall_correction(self, targets: np.ndarray, sources: np.ndarray, wall: Wall) -> np.ndarray:
         """``M_Blake,w - M_Oseen`` of one wall as a ``(T, 3, S, 3)`` float64 array (numpy reference),
@@ -754,9 +758,10 @@ class RPY(_RPYPairs, Mobility):
     def __repr__(self):
         return f"RPY(a={self.a}, eta={self.eta})"
 
-    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array) -> None:
+    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array, members: int = 1,
+                   active: wp.array | None = None) -> None:
         """Overwrite ``out`` with the RPY velocities; see :meth:`Mobility.velocities`."""
-        eval_rpy_velocities(self, positions, forces, out)
+        eval_rpy_velocities(self, positions, forces, out, members, active)
 
     def dense(self, positions: np.ndarray) -> np.ndarray:
         """Full ``(3N, 3N)`` float64 RPY matrix; see :meth:`Mobility.dense`."""
@@ -779,9 +784,10 @@ class RPYWall(_RPYPairs, _WallMobility):
 
     name = "rpy_wall"
 
-    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array) -> None:
+    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array, members: int = 1,
+                   active: wp.array | None = None) -> None:
         """Overwrite ``out`` with the wall-bounded RPY velocities; see :meth:`Mobility.velocities`."""
-        eval_rpy_wall_velocities(self, positions, forces, out)
+        eval_rpy_wall_velocities(self, positions, forces, out, members, active)
 
     def wall_correction(self, targets: np.ndarray, sources: np.ndarray, wall: Wall) -> np.ndarray:
         """``M_SB,w - M_RPY`` of one wall, ``(T, 3, S, 3)`` float64 (numpy reference), targets (T, 3),
@@ -860,89 +866,69 @@ def _as_positions(positions) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # Launchers
 # --------------------------------------------------------------------------------------------
-def eval_oseen_velocities(mobility: Mobility, positions: wp.array, forces: wp.array, out: wp.array) -> None:
-    """Launch the Oseen kernel: overwrite ``out`` (N,) with ``sum_j M^Oseen_ij F_j``.
+_ONE_MEMBER: dict = {}
 
-    One thread per target bead, on ``positions.device``; returns at once for N = 0.
-    """
+
+def _all_active(members: int, device) -> wp.array:
+    """A cached ``(members,)`` int32 array of ones on ``device`` (every member active)."""
+    key = (int(members), str(device))
+    arr = _ONE_MEMBER.get(key)
+    if arr is None:
+        arr = _ONE_MEMBER[key] = wp.ones(int(members), dtype=wp.int32, device=device)
+    return arr
+
+
+def eval_pair_velocities(mobility: Mobility, kernel, walls, positions: wp.array, forces: wp.array, out: wp.array,
+                         members: int = 1, active: wp.array | None = None) -> None:
+    """Launch a :func:`pair_kernel`: overwrite ``out`` with ``sum_j M_ij F_j`` for each of ``members``
+    independent sets of ``N / members`` beads (flat ``(N,)`` arrays, member-major), on
+    ``positions.device``; ``walls`` = (wall positions, sides) arrays or None (unbounded);
+    ``active``: ``(members,)`` int32, 0 leaves that member's ``out`` untouched (default: all).
+    Returns at once for N = 0."""
     _check_arrays(positions, forces, out)
-    n = positions.shape[0]
-    if n == 0:
+    total = positions.shape[0]
+    if total == 0:
         return
+    members = int(members)
+    if members < 1 or total % members:
+        raise ValueError(f"members must be >= 1 and divide the {total} beads, got members={members!r}")
+    n = total // members
     st = _scalar_type(positions)
     mu_self, c_pair = mobility._coefficients(st)
-    nsplit = mobility.source_split(n, positions.device)
+    dev = positions.device
+    if walls is None:
+        walls = mobility.no_walls(st, dev)
+    if active is None:
+        active = _all_active(members, dev)
+    nsplit = mobility.source_split(n, dev, members)
     if nsplit > 1:
         out.zero_()
-    wp.launch(
-        _oseen_kernel,
-        dim=(n, nsplit),
-        inputs=[positions, forces, mu_self, c_pair, nsplit],
-        outputs=[out],
-        device=positions.device,
-    )
+    wp.launch(kernel, dim=(members, n, nsplit),
+              inputs=[positions, forces, n, active, walls[0], walls[1], st(mobility.a), mu_self, c_pair, nsplit],
+              outputs=[out], device=dev)
 
 
-def eval_blake_velocities(mobility: Blake, positions: wp.array, forces: wp.array, out: wp.array) -> None:
-    """Launch the Blake kernel: overwrite ``out`` (N,) with the wall-bounded velocities
-    (Oseen + every wall's image correction), on ``positions.device``; returns at once for N = 0."""
-    _check_arrays(positions, forces, out)
-    n = positions.shape[0]
-    if n == 0:
-        return
-    st = _scalar_type(positions)
-    mu_self, c_pair = mobility._coefficients(st)
-    wall_pos, wall_side = mobility.wall_arrays(st, positions.device)
-    nsplit = mobility.source_split(n, positions.device)
-    if nsplit > 1:
-        out.zero_()
-    wp.launch(
-        _blake_kernel,
-        dim=(n, nsplit),
-        inputs=[positions, forces, wall_pos, wall_side, mu_self, c_pair, nsplit],
-        outputs=[out],
-        device=positions.device,
-    )
+def eval_oseen_velocities(mobility: Mobility, positions: wp.array, forces: wp.array, out: wp.array,
+                          members: int = 1, active: wp.array | None = None) -> None:
+    """The Oseen velocities (:func:`eval_pair_velocities`); touches no wall code."""
+    eval_pair_velocities(mobility, _OSEEN_KERNEL, None, positions, forces, out, members, active)
 
 
-def eval_rpy_velocities(mobility: RPY, positions: wp.array, forces: wp.array, out: wp.array) -> None:
-    """Launch the RPY kernel: overwrite ``out`` (N,) with ``sum_j M^RPY_ij F_j`` on
-    ``positions.device``; returns at once for N = 0."""
-    _check_arrays(positions, forces, out)
-    n = positions.shape[0]
-    if n == 0:
-        return
-    st = _scalar_type(positions)
-    mu_self, c_pair = mobility._coefficients(st)
-    nsplit = mobility.source_split(n, positions.device)
-    if nsplit > 1:
-        out.zero_()
-    wp.launch(
-        _rpy_kernel,
-        dim=(n, nsplit),
-        inputs=[positions, forces, st(mobility.a), mu_self, c_pair, nsplit],
-        outputs=[out],
-        device=positions.device,
-    )
+def eval_blake_velocities(mobility: Blake, positions: wp.array, forces: wp.array, out: wp.array,
+                          members: int = 1, active: wp.array | None = None) -> None:
+    """The wall-bounded velocities (Oseen + every wall's Blake image correction)."""
+    walls = mobility.wall_arrays(_scalar_type(positions), positions.device)
+    eval_pair_velocities(mobility, _BLAKE_KERNEL, walls, positions, forces, out, members, active)
 
 
-def eval_rpy_wall_velocities(mobility: RPYWall, positions: wp.array, forces: wp.array, out: wp.array) -> None:
-    """Launch the wall RPY kernel: overwrite ``out`` (N,) with RPY + every wall's Swan-Brady
-    correction, on ``positions.device``; returns at once for N = 0."""
-    _check_arrays(positions, forces, out)
-    n = positions.shape[0]
-    if n == 0:
-        return
-    st = _scalar_type(positions)
-    mu_self, c_pair = mobility._coefficients(st)
-    wall_pos, wall_side = mobility.wall_arrays(st, positions.device)
-    nsplit = mobility.source_split(n, positions.device)
-    if nsplit > 1:
-        out.zero_()
-    wp.launch(
-        _rpy_wall_kernel,
-        dim=(n, nsplit),
-        inputs=[positions, forces, wall_pos, wall_side, st(mobility.a), mu_self, c_pair, nsplit],
-        outputs=[out],
-        device=positions.device,
-    )
+def eval_rpy_velocities(mobility: RPY, positions: wp.array, forces: wp.array, out: wp.array,
+                        members: int = 1, active: wp.array | None = None) -> None:
+    """The unbounded RPY velocities (:func:`eval_pair_velocities`)."""
+    eval_pair_velocities(mobility, _RPY_KERNEL, None, positions, forces, out, members, active)
+
+
+def eval_rpy_wall_velocities(mobility: RPYWall, positions: wp.array, forces: wp.array, out: wp.array,
+                             members: int = 1, active: wp.array | None = None) -> None:
+    """RPY + every wall's Swan-Brady correction (:func:`eval_pair_velocities`)."""
+    walls = mobility.wall_arrays(_scalar_type(positions), positions.device)
+    eval_pair_velocities(mobility, _RPY_WALL_KERNEL, walls, positions, forces, out, members, active)

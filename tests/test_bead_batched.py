@@ -1,0 +1,131 @@
+"""The batched bead model: each member of a batch is its single run (bitwise on the CPU, to
+round-off on CUDA), members with different parameters, flows and time steps do not interact, and a
+stopped member stays where it was while the others run on."""
+import numpy as np
+import pytest
+import warp as wp
+
+from bead_model.batched import BatchedBeadSolver, check_same_particle
+from bead_model.flows import PoiseuilleFlow, ShearFlow
+from bead_model.mobility import RPY, Blake, Oseen, RPYWall, channel_walls
+from bead_model.particles import build_capsule, build_ring
+from bead_model.solver import BeadSolver
+
+
+
+D = 60.0
+CAPSULES = [  # (G, kappa, k_v, k_a, F_g, u0, dt, x_c)
+    (0.1, 0.1, 3.0, 1.0, -0.01, 0.05, 0.2, 30.0),
+    (0.03, 0.05, 1.0, 0.5, +0.02, -0.2, 0.1, -12.0),
+    (0.2, 0.1, 3.0, 2.0, -0.003, 0.5, 0.15, 45.0),
+]
+
+
+def _capsule(G, kappa, kv, ka, fg, device, n=42):
+    return build_capsule(n_vertices=n, shear_modulus=G, bending=kappa, volume_modulus=kv, area_modulus=ka,
+                         external_force=(0.0, fg, 0.0), dtype=wp.float64, device=device)
+
+
+def _single(particle, mobility, flow, dt, x_c, steps, integrator, device, every=0):
+    s = BeadSolver(particle, mobility, flow, integrator, device=device)
+    st, _ = s.run(s.new_state(offset=(x_c, 0.0, 0.0)), steps, dt, output_every=every)
+    return st.positions_numpy(), st.time
+
+
+def _batched(particles, mobility, flows, dts, xcs, steps, integrator, device, chunks=(None,)):
+    b = BatchedBeadSolver(particles, mobility, flows, integrator, dts, device=device)
+    ref = particles[0].reference_positions
+    x0 = np.stack([ref + np.array([x, 0.0, 0.0]) for x in xcs])
+    a, c = b.new_state(x0), b.new_state(x0)
+    done = 0
+    for n in chunks:
+        n = steps - done if n is None else n
+        res = b.advance(a, c, n)
+        a, c = (res, c) if res is a else (res, a)
+        done += n
+    return b, a
+
+
+@pytest.mark.parametrize("mob", [Blake(0.2, 1.0, channel_walls(D)), RPYWall(0.4, 1.0, channel_walls(D)), Oseen(0.2)],
+                         ids=lambda m: m.name)
+@pytest.mark.parametrize("integrator", ["heun", "euler"])
+def test_capsule_members_equal_single_runs(mob, integrator):
+    """Three capsules with different moduli, forces, flows, time steps and positions: each member's
+    positions after 24 steps are bitwise its single run's on the CPU (and its time)."""
+    dev, steps = "cpu", 24
+    parts = [_capsule(*c[:5], dev) for c in CAPSULES]
+    flows = [PoiseuilleFlow(c[5], D) for c in CAPSULES]
+    dts, xcs = [c[6] for c in CAPSULES], [c[7] for c in CAPSULES]
+    b, st = _batched(parts, mob, flows, dts, xcs, steps, integrator, dev, chunks=(5, 5, 5, 5, None))
+    got = st.member_positions()
+    for k, c in enumerate(CAPSULES):
+        ref, t = _single(_capsule(*c[:5], dev), mob, PoiseuilleFlow(c[5], D), c[6], c[7], steps, integrator, dev, 5)
+        assert np.array_equal(got[k], ref), f"member {k} differs from its single run by {np.max(np.abs(got[k] - ref))}"
+        assert st.time[k] == t
+    # the members did move differently (the test is not comparing copies)
+    assert np.max(np.abs(got[0] - got[1] - (xcs[0] - xcs[1]) * np.array([1, 0, 0]))) > 1e-3
+
+
+def test_ring_members_equal_single_runs_in_shear():
+    """Rings with different spring constants, bending, forces and shear rates (RPY, unbounded)."""
+    dev, steps = "cpu", 30
+    specs = [(0.175, 6.0, -0.01, 0.01), (0.5, 2.0, 0.03, -0.02)]
+    mk = lambda k, kap, fg: build_ring(n_beads=16, bond_length=2.5, spring_k=k, bending=kap,  # noqa: E731
+                                       external_force=(0.0, fg, 0.0), dtype=wp.float64, device=dev)
+    parts = [mk(*s[:3]) for s in specs]
+    flows = [ShearFlow(s[3]) for s in specs]
+    _, st = _batched(parts, RPY(0.5), flows, 0.1, [0.0, 5.0], steps, "heun", dev)
+    got = st.member_positions()
+    for k, s in enumerate(specs):
+        ref, _ = _single(mk(*s[:3]), RPY(0.5), ShearFlow(s[3]), 0.1, [0.0, 5.0][k], steps, "heun", dev)
+        assert np.array_equal(got[k], ref)
+
+
+def test_stopped_member_stays_and_others_run_on():
+    """Deactivating member 1 freezes its positions exactly; members 0 and 2 equal their single runs."""
+    dev, mob = "cpu", Blake(0.2, 1.0, channel_walls(D))
+    parts = [_capsule(*c[:5], dev) for c in CAPSULES]
+    flows = [PoiseuilleFlow(c[5], D) for c in CAPSULES]
+    b = BatchedBeadSolver(parts, mob, flows, "heun", [c[6] for c in CAPSULES], device=dev)
+    ref = parts[0].reference_positions
+    x0 = np.stack([ref + np.array([c[7], 0.0, 0.0]) for c in CAPSULES])
+    a, c2 = b.new_state(x0), b.new_state(x0)
+    a = b.advance(a, c2, 6)
+    other = c2 if a is not c2 else b.new_state(x0)
+    frozen = a.member_positions()[1].copy()
+    b.deactivate([1])
+    a2 = b.advance(a, other, 10)
+    got = a2.member_positions()
+    assert np.array_equal(got[1], frozen)
+    for k in (0, 2):
+        c = CAPSULES[k]
+        single, _ = _single(_capsule(*c[:5], dev), mob, PoiseuilleFlow(c[5], D), c[6], c[7], 16, "heun", dev)
+        assert np.array_equal(got[k], single)
+
+
+def test_members_must_share_the_mesh():
+    dev = "cpu"
+    with pytest.raises(ValueError, match="member 1 is a capsule of 162 vertices"):
+        check_same_particle([_capsule(0.1, 0.1, 3, 1, -0.01, dev), _capsule(0.1, 0.1, 3, 1, -0.01, dev, n=162)])
+    with pytest.raises(ValueError, match="has terms"):
+        p2 = build_capsule(n_vertices=42, shear_modulus=0.1, dtype=wp.float64, device=dev)
+        check_same_particle([_capsule(0.1, 0.1, 3, 1, -0.01, dev), p2])
+    with pytest.raises(ValueError, match="flows must be of one kind"):
+        BatchedBeadSolver([_capsule(0.1, 0.1, 3, 1, -0.01, dev)] * 2, Oseen(0.2),
+                          [PoiseuilleFlow(0.1, D), ShearFlow(0.1)], "heun", 0.1, device=dev)
+
+
+@pytest.mark.gpu
+def test_cuda_members_equal_single_runs_to_roundoff():
+    """On cuda:0 the batch agrees with each single run to round-off (atomic sums in another order)."""
+    if not wp.is_cuda_available():
+        pytest.skip("no CUDA device")
+    dev, mob, steps = "cuda:0", Blake(0.2, 1.0, channel_walls(D)), 40
+    parts = [_capsule(*c[:5], dev, n=162) for c in CAPSULES]
+    flows = [PoiseuilleFlow(c[5], D) for c in CAPSULES]
+    _, st = _batched(parts, mob, flows, [c[6] for c in CAPSULES], [c[7] for c in CAPSULES], steps, "heun", dev)
+    got = st.member_positions()
+    for k, c in enumerate(CAPSULES):
+        ref, _ = _single(_capsule(*c[:5], dev, n=162), mob, PoiseuilleFlow(c[5], D), c[6], c[7], steps, "heun", dev)
+        moved = np.max(np.abs(ref - (parts[0].reference_positions + [c[7], 0, 0])))
+        assert np.max(np.abs(got[k] - ref)) <= 1e-9 * max(1.0, moved) + 1e-12
