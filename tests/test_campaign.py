@@ -1,4 +1,4 @@
-"""Campaigns (validation.campaign): expansion and labels, override order, refusal of bad campaign
+"""Campaigns (validation.campaigns): expansion and labels, override order, refusal of bad campaign
 files and of invalid expanded scenes before any run, resume (a finished run is never recomputed,
 also after SIGKILL), executors that give the same table, failing measures, the command line.
 
@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 
 from campaign_fixtures import comparable, executions, write_bead_scene, write_campaign
-from validation.campaign import (DERIVED_KEYS, EXECUTORS, GPU_WORKERS, CampaignError, default_executor, ExecutorUnavailable, add_cli,
-                                 load_campaign, load_table, main, run_campaign, set_path)
+from validation.campaigns import (DERIVED_KEYS, EXECUTORS, GPU_WORKERS, CampaignError, default_executor, ExecutorUnavailable, add_cli,
+                                  load_campaign, load_table, main, run_campaign, set_path)
 from validation.scene import SceneError
 
 TESTS = Path(__file__).resolve().parent
@@ -335,7 +335,7 @@ def _kill_and_resume(tmp_path, executor):
     path = write_campaign(tmp_path, SWEEP)
     reference = run(path, output=tmp_path / "reference")
     out = tmp_path / "out"
-    code = (f"from validation.campaign import run_campaign; run_campaign({str(path)!r}, device='cpu', "
+    code = (f"from validation.campaigns import run_campaign; run_campaign({str(path)!r}, device='cpu', "
             f"executor={executor!r}, workers=2, progress=False)")
     env = dict(os.environ, CAMPAIGN_FIXTURE_SLEEP="0.5")
     with open(tmp_path / "child.log", "w") as log:
@@ -461,10 +461,11 @@ def test_cli_dry_run_and_exit_codes(tmp_path, capsys):
 
 def test_module_entry_point_and_light_import(tmp_path):
     path = write_campaign(tmp_path, SWEEP)
-    p = subprocess.run([sys.executable, "-m", "validation.campaign", str(path), "--device", "cpu", "--dry-run"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=60)
-    assert p.returncode == 0 and "6 to run" in p.stdout, p.stderr
-    p = subprocess.run([sys.executable, "-c", "import sys, validation.campaign; "
+    for module in ("validation.campaigns", "validation.campaign"):  # the package, and the module re-exporting it
+        p = subprocess.run([sys.executable, "-m", module, str(path), "--device", "cpu", "--dry-run"],
+                           capture_output=True, text=True, cwd=ROOT, timeout=60)
+        assert p.returncode == 0 and "6 to run" in p.stdout, p.stderr
+    p = subprocess.run([sys.executable, "-c", "import sys, validation.campaigns, validation.campaign; "
                         "print(sorted(m for m in ('warp', 'h5py', 'dask', 'distributed', 'validation.scene') "
                         "if m in sys.modules))"], capture_output=True, text=True, timeout=60)
     assert p.stdout.strip() == "[]", p.stderr
@@ -473,7 +474,7 @@ def test_module_entry_point_and_light_import(tmp_path):
 def test_profile_sweep_replaces_the_swept_values_on_that_device_kind(tmp_path):
     """[profile.cuda.sweep] gives a GPU more points; the cpu expansion keeps [sweep]'s; a profile
     sweep key that [sweep] does not have is refused before anything runs."""
-    from validation.campaign import CampaignError, load_campaign
+    from validation.campaigns import CampaignError, load_campaign
     base = tmp_path / "b.toml"
     base.write_text('[domain]\nwalls = "two"\nd = 60.0\n[particle]\nkind = "ring"\n[solver]\nkind = "bead"\n'
                     '[run]\nsteps = 10\n')

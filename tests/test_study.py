@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from validation import analytic, study
-from validation.campaign import load_campaign
+from validation.campaigns import load_campaign
 from validation.scaling import scale_scene
 from validation.scene import scene_from_dict
 
@@ -196,7 +196,7 @@ def test_study_end_to_end_reduced(tmp_path, monkeypatch):
     for f in ("accuracy.csv", "accuracy.h5", "pareto.png", "study.md", "recommendation.csv",
               "tiny_sediment/settings.csv", "tiny_sediment/knobs_Rh_ratio.png"):
         assert (out / f).exists(), f
-    from validation.campaign import load_table
+    from validation.campaigns import load_table
 
     table = load_table(out / "accuracy.h5")
     assert [t["knob"] for t in table] == ["delta", "delta"]
@@ -251,7 +251,7 @@ def test_memory_probe_counts_the_bytes_of_live_arrays():
 def test_repeat_makes_identical_scenes_distinct_runs(tmp_path):
     """``repeat`` changes nothing in the scene but gives each repeat its own run; without it the
     same scene twice is refused."""
-    from validation.campaign import CampaignError
+    from validation.campaigns import CampaignError
 
     path = write_campaign(tmp_path, "[sweep]\nrepeat = [0, 1, 2]\n", name="c",
                           measure="validation.study:measure_sedimentation", base=SCENES / "sediment_capsule_lbm.toml")

@@ -120,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("what", choices=list(BENCHES))
     b.add_argument("options", nargs=argparse.REMAINDER, help="options of the module (python -m <module> --help)")
     b.set_defaults(func=_cmd_bench)
-    from .campaign import add_cli  # light import: no Warp, no solver code
+    from .campaigns import add_cli  # light import: no Warp, no solver code
 
     add_cli(sub)
     from .study import add_cli as add_study_cli

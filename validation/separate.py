@@ -15,7 +15,7 @@ when the scenes are written in them), positions as |x| (the problem is symmetric
 
 1. **Map.** For each population and each u0 of a signed geometric grid (both flow directions), short
    runs at the lateral positions ``x_over_d`` measure the total cross-stream drift v_x(x_c)
-   (:func:`validation.vm.measure_run`, through :mod:`validation.campaign`: resumable, process pool);
+   (:func:`validation.vm.measure_run`, through :mod:`validation.campaigns`: resumable, process pool);
    x_eq(u0) is the stable zero of the sampled curve (:func:`equilibrium_from_samples`, the rule of
    :func:`validation.measure.equilibria`: linear interpolation, v_x(0) = 0 by symmetry; "wall"
    when v_x > 0 at the largest sample; the centre when it is the only stable position). Mirror
@@ -57,7 +57,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from .campaign import canonical_json, pydantic_problems
+from .campaigns import Campaign, CampaignError, Variant, canonical_json, pydantic_problems, resolve_device, run_campaign
 
 #: the measure of the map runs and of the verification trajectories
 MAP_MEASURE = "validation.separate:measure_point"
@@ -650,7 +650,7 @@ def _crossing_time_bound(X, V, x0) -> float:
 
 
 # --------------------------------------------------------------------------------------------------
-# running: the map and the trajectories through validation.campaign
+# running: the map and the trajectories through validation.campaigns
 def _label(p: Population, u0c: float, x: float, extra: str = "") -> str:
     return f"c{p.key}_u{u0c!r}_x{x!r}{extra}"
 
@@ -660,8 +660,6 @@ def _run_batch(name: str, output: Path, jobs: dict[str, tuple[dict, dict]], meas
     """Run ``jobs`` (label -> (base scene, overrides)) as one campaign in ``output`` (run
     directories reused across calls); returns (label -> the run's table row, runs executed, runs
     found finished)."""
-    from .campaign import Campaign, Variant, run_campaign
-
     if not jobs:
         return {}, 0, 0
     empty = {"cpu": {}, "cuda": {}}
@@ -775,12 +773,10 @@ def design(a_path, b_path, channel: Channel | None = None, device: str = "cpu", 
         device: Warp device of the runs ("cpu", "cuda:0", "auto").
         output: output directory (default ``out/separate/<name>``, name from the channel or
             ``<A>_vs_<B>``).
-        executor, workers, progress: as :func:`validation.campaign.run_campaign`.
+        executor, workers, progress: as :func:`validation.campaigns.run_campaign`.
         stream: where the log and the table are printed (default stdout).
     Raises :class:`SeparateError` / :class:`validation.scene.SceneError` before any run.
     """
-    from .campaign import resolve_device
-
     t0 = time.perf_counter()
     stream = stream or sys.stdout
     ch = channel or Channel()
@@ -1366,7 +1362,6 @@ def run_cli(args) -> int:
     """Handler of ``lbib separate``: 0 done, 1 a run failed, a verification trajectory disagrees
     with the map or no separation could be measured, 2 invalid input (the message names the key
     and value)."""
-    from .campaign import CampaignError
     from .scene import SceneError
 
     overrides = {k: getattr(args, k) for k in _OPTION_KEYS + ("verify",)}

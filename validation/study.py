@@ -41,6 +41,10 @@ from typing import Any
 
 import numpy as np
 
+from .campaigns import (CampaignError, device_kind, device_name, load_campaign, resolve_device, run_campaign,
+                        write_records)
+from .campaigns import main as campaign_main
+
 __all__ = ["STUDIES", "measure_accuracy", "measure_sedimentation",
            "accuracy_report", "settings_table", "run_study", "recommend", "main"]
 
@@ -286,8 +290,6 @@ def accuracy_report(campaign, result, device: str, stream=None) -> dict:
     written as ``settings.csv``/``settings.h5`` in the campaign's output directory, and one
     figure per observable (``knobs_<obs>.png``/``.pdf``: the observable against each knob's
     value). Returns {"settings": [...], "figures": {...}}."""
-    from .campaign import write_records
-
     stream = stream or sys.stdout
     opts = campaign.report_options
     bench = str(opts.get("benchmark", campaign.name))
@@ -474,8 +476,6 @@ def run_study(name: str = "accuracy", device: str = "auto", out: str | Path = "o
     also write that Markdown into the device kind's section of the docs page. ``retry_failed``:
     rerun the runs recorded as failed (finished runs are never rerun). Returns a dict with
     the settings, the recommendations, the paths and the device name."""
-    from .campaign import device_kind, device_name, load_campaign, resolve_device, run_campaign, write_records
-
     files = study_campaigns(name, only)
     campaigns = [load_campaign(f) for f in files]  # every file validated before any run
     device = resolve_device(device)
@@ -592,7 +592,6 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_study(args) -> int:
-    from .campaign import CampaignError, device_kind, load_campaign, resolve_device
     from .scene import SceneError
 
     try:
@@ -600,8 +599,6 @@ def _cmd_study(args) -> int:
         device = resolve_device(args.device)
         out = args.out or f"out/study_{args.name}_{device_kind(device)}"
         if args.dry_run:
-            from .campaign import main as campaign_main
-
             for f in files:
                 campaign_main([str(f), "--dry-run", "--device", device, "--out", str(Path(out) / load_campaign(f).name)])
             return 0

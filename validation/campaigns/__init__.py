@@ -1,0 +1,40 @@
+"""Campaigns: one TOML file sweeps scene keys into many runs, executes them with a pluggable
+measurement function, resumes after an interruption, and collects one results table
+(format: ``docs/campaigns.md``).
+
+- :mod:`.spec`: :func:`load_campaign` validates the file (every problem at once,
+  :class:`CampaignError`); :meth:`Campaign.expand` builds and validates one :class:`RunSpec` per
+  (variant, sweep point) before anything runs.
+- :mod:`.executors`: :func:`execute_run` and the executors (:data:`EXECUTORS`).
+- :mod:`.tables`: the results table (``campaign.csv``, ``campaign.h5``).
+- :mod:`.run`: :func:`run_campaign` runs what has no ``result.json`` yet and writes the table.
+- :mod:`.cli`: ``lbib campaign`` and ``python -m validation.campaigns``.
+
+Override order, for every run: base scene -> campaign profile (by device kind) -> variant overrides
+-> variant profile -> sweep point; derived keys (:data:`DERIVED_KEYS`) of any layer are applied
+after every plain key, in that same layer order, so they see the final domain.
+
+Measurement contract: ``measure(scene: dict, run_dir: pathlib.Path, device: str) -> dict`` of flat
+scalars (str, int, float, bool), optionally ``estimate(scene: dict, device: str) -> float`` seconds
+in the same module.
+
+Neither Warp, h5py nor the scene schema is imported at module import time: worker processes only
+import what the measure needs (``device="auto"`` imports Warp when it is resolved).
+"""
+from .cli import add_cli, main
+from .executors import (EXECUTORS, GPU_WORKERS, RESULT_FILE, DaskExecutor, Executor, LocalExecutor,
+                        ProcessExecutor, default_executor, execute_run, read_result)
+from .run import CampaignResult, device_name, run_campaign
+from .spec import (DERIVED_KEYS, DEVICE_KINDS, MAX_LABEL_IN_PATH, NAME_PATTERN, Campaign, CampaignError,
+                   ExecutorUnavailable, RunSpec, Variant, canonical_json, device_kind, load_campaign,
+                   pydantic_problems, resolve_device, set_path)
+from .tables import LEADING_COLUMNS, RESERVED_FIELDS, TRAILING_COLUMNS, build_table, load_table, write_records
+
+__all__ = [
+    "Campaign", "CampaignError", "CampaignResult", "DERIVED_KEYS", "DEVICE_KINDS", "DaskExecutor", "EXECUTORS",
+    "Executor", "ExecutorUnavailable", "GPU_WORKERS", "LEADING_COLUMNS", "LocalExecutor", "MAX_LABEL_IN_PATH",
+    "NAME_PATTERN", "ProcessExecutor", "RESERVED_FIELDS", "RESULT_FILE", "RunSpec", "TRAILING_COLUMNS",
+    "Variant", "add_cli", "build_table", "canonical_json", "default_executor", "device_kind", "device_name",
+    "execute_run", "load_campaign", "load_table", "main", "pydantic_problems", "read_result", "resolve_device",
+    "run_campaign", "set_path", "write_records",
+]

@@ -1,0 +1,82 @@
+"""The command line: ``lbib campaign FILE [options]`` (:func:`add_cli`) and
+``python -m validation.campaigns FILE [options]`` (:func:`main`).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .executors import EXECUTORS, GPU_WORKERS
+from .run import _estimate, _fmt_seconds, _status, run_campaign
+from .spec import CampaignError, load_campaign, resolve_device
+
+
+def _add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", help="campaign TOML file")
+    p.add_argument("--device", default="auto", help="auto (default), cpu, cuda or cuda:N")
+    p.add_argument("--executor", choices=list(EXECUTORS),
+                   help="default: processes (dask with --scheduler)")
+    p.add_argument("--workers", type=int,
+                   help=f"worker processes (processes, dask LocalCluster); default: all cores on the cpu, "
+                        f"{GPU_WORKERS} sharing the GPU on cuda")
+    p.add_argument("--scheduler", help="dask scheduler address tcp://host:port (default: a LocalCluster)")
+    p.add_argument("--out", help="output directory (default: the file's campaign.output)")
+    p.add_argument("--retry-failed", action="store_true", help="rerun the runs recorded as failed")
+    p.add_argument("--dry-run", action="store_true", help="print the runs and the estimate; run nothing")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-report", action="store_true", help="do not call the campaign's report hook")
+
+
+def add_cli(subparsers) -> argparse.ArgumentParser:
+    """Register ``campaign FILE [options]`` on an argparse subparsers object; the handler is set as
+    ``func`` (``args.func(args)`` returns the exit code: 0 ok, 1 a run or the report failed,
+    2 invalid campaign or scene)."""
+    p = subparsers.add_parser("campaign", help="run a campaign: sweep scene keys, measure, tabulate",
+                              description="Run (or, with --dry-run, list) the runs of a campaign file; "
+                                          "finished runs are never recomputed.")
+    _add_arguments(p)
+    p.set_defaults(func=_cmd_campaign)
+    return p
+
+
+def _dry_run(args) -> int:
+    campaign = load_campaign(args.file)
+    device = resolve_device(args.device)
+    specs = campaign.expand(device, args.out)
+    states = [_status(s, args.retry_failed)[0] for s in specs]
+    est = _estimate(campaign, specs)
+    out = campaign.output_dir(args.out)
+    width = max(len(s.label) for s in specs)
+    print(f"campaign {campaign.name}: {len(specs)} run(s) on {device} -> {out}")
+    print(f"{'#':>4}  {'label':<{width}}  {'run_id':<16}  {'state':<6}" + ("  estimate" if est else ""))
+    for i, (s, st) in enumerate(zip(specs, states)):
+        print(f"{i:>4}  {s.label:<{width}}  {s.run_id:<16}  {st:<6}"
+              + (f"  {_fmt_seconds(est[i])}" if est else ""))
+    n_todo = states.count("todo")
+    print(f"{states.count('ok')} done, {states.count('failed')} failed, {n_todo} to run")
+    if est is not None:
+        print(f"estimated: {_fmt_seconds(sum(e for e, st in zip(est, states) if st == 'todo'))} of compute "
+              f"for the {n_todo} run(s) to run ({_fmt_seconds(sum(est))} for all)")
+    return 0
+
+
+def _cmd_campaign(args) -> int:
+    from ..scene import SceneError  # lazy: the scene schema is not needed to parse the arguments
+
+    try:
+        if args.dry_run:
+            return _dry_run(args)
+        res = run_campaign(args.file, device=args.device, executor=args.executor, workers=args.workers,
+                           scheduler=args.scheduler, output=args.out, retry_failed=args.retry_failed,
+                           progress=not args.no_progress, report=not args.no_report)
+    except (CampaignError, SceneError) as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    return 1 if res.n_failed or res.report_error else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m validation.campaigns FILE [options]``: the same as ``lbib campaign``."""
+    p = argparse.ArgumentParser(prog="python -m validation.campaigns", description="Run a campaign file.")
+    _add_arguments(p)
+    return _cmd_campaign(p.parse_args(argv))

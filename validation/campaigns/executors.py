@@ -1,0 +1,234 @@
+"""Running the runs: :func:`execute_run` (one run in this process, its ``result.json`` written by
+the process that ran it), :func:`read_result`, and the executors that spread runs over processes
+or a dask cluster (:data:`EXECUTORS`, :func:`default_executor`).
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import copy
+import json
+import multiprocessing
+import os
+import shutil
+import socket
+import time
+import traceback
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Iterator
+
+from .spec import ExecutorUnavailable, RunSpec, _import_measure
+from .tables import RESERVED_FIELDS
+
+RESULT_FILE = "result.json"
+
+
+# --------------------------------------------------------------------------------------------------
+# the worker side: one run, its result.json written by the process that ran it
+def _write_json_atomic(path: Path, obj: Any) -> None:
+    from ..io.atomic import write_text_atomic  # lazy: the validation.io package imports h5py
+
+    write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False, default=str) + "\n")
+
+
+def _check_result(result: Any, spec: RunSpec) -> dict:
+    if not isinstance(result, dict):
+        raise TypeError(f"measure returned {type(result).__name__}, expected a dict of scalars")
+    out = {}
+    for key, value in result.items():
+        if not isinstance(key, str) or not key or "/" in key:
+            raise ValueError(f"result field name {key!r}: a non-empty str without '/'")
+        if key in RESERVED_FIELDS or key in spec.sweep:
+            raise ValueError(f"result field {key!r} collides with a table column")
+        if hasattr(value, "item") and getattr(value, "ndim", None) == 0:
+            value = value.item()  # numpy scalar
+        if not isinstance(value, (str, bool, int, float)):
+            raise TypeError(f"result field {key!r} = {value!r}: expected str, int, float or bool")
+        out[key] = value
+    return out
+
+
+def _record(spec: RunSpec, **fields) -> dict:
+    rec = {"run_id": spec.run_id, "label": spec.label, "variant": spec.variant, "index": spec.index,
+           "sweep": spec.sweep, "measure": spec.measure, "result": {}, "wall_seconds": 0.0,
+           "device": spec.device, "host": socket.gethostname(), "pid": os.getpid(),
+           "status": "ok", "error": "", "traceback": "",
+           "finished": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+    rec.update(fields)
+    return rec
+
+
+def _traceback_tail(limit_lines: int = 25, limit_chars: int = 4000) -> str:
+    tail = "".join(traceback.format_exc().splitlines(keepends=True)[-limit_lines:])
+    return tail[-limit_chars:]
+
+
+def execute_run(spec: RunSpec) -> dict:
+    """Run one spec in this process: wipe and recreate ``run_dir``, call the measure, write
+    ``result.json`` atomically (status "ok", or "failed" with the error and a traceback tail), and
+    return the record. Never raises for a failing measure."""
+    run_dir = Path(spec.run_dir)
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    run_dir.mkdir(parents=True)
+    t0 = time.perf_counter()
+    try:
+        _, measure = _import_measure(spec.measure)
+        result = _check_result(measure(copy.deepcopy(spec.scene), run_dir, spec.device), spec)
+        rec = _record(spec, result=result, wall_seconds=time.perf_counter() - t0)
+    except Exception as exc:  # noqa: BLE001 - recorded, the campaign goes on
+        rec = _record(spec, wall_seconds=time.perf_counter() - t0, status="failed",
+                      error=f"{type(exc).__name__}: {exc}", traceback=_traceback_tail())
+    _write_json_atomic(run_dir / RESULT_FILE, rec)
+    return rec
+
+
+def _failure(spec: RunSpec, exc: BaseException) -> dict:
+    """Record (and write) a run whose worker died or whose task was lost."""
+    rec = _record(spec, status="failed", error=f"worker failed: {type(exc).__name__}: {exc}",
+                  traceback="".join(traceback.format_exception(exc))[-4000:])
+    Path(spec.run_dir).mkdir(parents=True, exist_ok=True)
+    _write_json_atomic(Path(spec.run_dir) / RESULT_FILE, rec)
+    return rec
+
+
+def read_result(spec: RunSpec) -> dict | None:
+    """The record in ``spec.run_dir/result.json`` if it is complete and belongs to ``spec``."""
+    try:
+        rec = json.loads((Path(spec.run_dir) / RESULT_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(rec, dict) or rec.get("run_id") != spec.run_id:
+        return None
+    if rec.get("status") not in ("ok", "failed"):
+        return None
+    return rec
+
+
+# --------------------------------------------------------------------------------------------------
+# executors: one interface, one registry
+class Executor:
+    """Runs specs and yields their records (the dicts written to ``result.json``) as they complete.
+
+    Subclasses implement :meth:`map_runs`; use as a context manager (``close`` releases workers).
+    """
+
+    name = "base"
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None):
+        self.workers = workers or os.cpu_count() or 1
+        self.scheduler = scheduler
+
+    def map_runs(self, specs: list[RunSpec]) -> Iterator[dict]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class LocalExecutor(Executor):
+    """In this process, one run after the other."""
+
+    name = "local"
+
+    def map_runs(self, specs):
+        for spec in specs:
+            yield execute_run(spec)
+
+
+class ProcessExecutor(Executor):
+    """``workers`` processes (default ``os.cpu_count()``), multiprocessing *spawn* context (Warp
+    must not be forked)."""
+
+    name = "processes"
+
+    def map_runs(self, specs):
+        if not specs:
+            return
+        n = max(1, min(self.workers, len(specs)))
+        pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+        try:
+            futures = {pool.submit(execute_run, s): s for s in specs}
+            for fut in cf.as_completed(futures):
+                try:
+                    yield fut.result()
+                except Exception as exc:  # noqa: BLE001 - a worker died (BrokenProcessPool, ...)
+                    yield _failure(futures[fut], exc)
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+class DaskExecutor(Executor):
+    """dask.distributed: the scheduler at ``scheduler`` ("tcp://host:port"), or a LocalCluster of
+    ``workers`` processes with one thread each. One task per run. The measure's module must be
+    importable on the workers."""
+
+    name = "dask"
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None):
+        super().__init__(workers, scheduler)
+        try:
+            import distributed  # noqa: F401 - lazy: an optional dependency, checked before anything is written
+        except ImportError as exc:
+            why = f"dask.distributed is not installed ({exc}): pip install .[distributed]"
+            raise ExecutorUnavailable([("executor", "dask", why)], "executor") from None
+
+    def map_runs(self, specs):
+        from distributed import Client, LocalCluster, as_completed  # lazy: an optional dependency
+
+        if not specs:
+            return
+        cluster = None
+        if self.scheduler:
+            client = Client(self.scheduler)
+        else:
+            cluster = LocalCluster(n_workers=max(1, min(self.workers, len(specs))), threads_per_worker=1,
+                                   processes=True, dashboard_address=None)
+            client = Client(cluster)
+        try:
+            futures = {client.submit(execute_run, s, key=f"run-{s.run_id}", pure=False): s for s in specs}
+            for fut in as_completed(list(futures)):
+                try:
+                    yield fut.result()
+                except Exception as exc:  # noqa: BLE001 - KilledWorker, lost task, ...
+                    yield _failure(futures[fut], exc)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+#: the one registry of executors: name -> class taking (workers=, scheduler=)
+EXECUTORS: dict[str, type[Executor]] = {
+    "local": LocalExecutor,
+    "processes": ProcessExecutor,
+    "dask": DaskExecutor,
+}
+
+
+GPU_WORKERS = 2
+"""Worker processes that share one GPU by default (each with its own CUDA context). The comparison
+campaign's runs are too small to fill an H100 one at a time: with 2 processes the 30 runs of
+campaigns/comparison_quick.toml took 3.8 min instead of 4.8 min (same card, same call;
+docs/performance.md)."""
+
+
+def default_executor(kind: str, executor: str | None = None, workers: int | None = None,
+                     scheduler: str | None = None) -> tuple[str, int | None]:
+    """The executor name and worker count a campaign uses when they are not given.
+
+    ``kind``: "cpu" or "cuda" (:func:`device_kind` of the resolved device). Executor: "dask" when a
+    ``scheduler`` is given, else "processes". Workers: ``workers`` if given; on cuda
+    :data:`GPU_WORKERS` processes share the one card (also for a dask LocalCluster); on the cpu None
+    (the executor's own default, ``os.cpu_count()``); a remote dask scheduler keeps its workers."""
+    if executor is None:
+        executor = "dask" if scheduler else "processes"
+    if workers is None and kind == "cuda" and executor != "local" and not scheduler:
+        workers = GPU_WORKERS
+    return executor, workers

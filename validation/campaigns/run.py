@@ -1,0 +1,216 @@
+"""Running a whole campaign: :func:`run_campaign` expands it, skips the runs already finished,
+executes the others, writes the table, calls the report hook and logs the invocation
+(``history.json``); :class:`CampaignResult` is what it returns.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import os
+import platform
+import socket
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from .executors import EXECUTORS, _traceback_tail, default_executor, read_result
+from .spec import Campaign, CampaignError, RunSpec, _import_measure, device_kind, load_campaign, resolve_device
+from .tables import _csv_text, _write_h5, build_table
+
+
+@dataclasses.dataclass
+class CampaignResult:
+    """What :func:`run_campaign` returns. ``rows`` equals :func:`load_table` of ``output_dir``;
+    ``n_done`` runs executed now, ``n_skipped`` runs that already had a ``result.json`` (ok, or
+    failed without ``retry_failed``), ``n_failed`` rows of the table whose status is "failed";
+    ``device`` the resolved device; ``report`` what the campaign's report hook returned (None
+    without one), ``report_error`` its error message ("" if it did not fail)."""
+
+    output_dir: Path
+    rows: list[dict]
+    n_done: int
+    n_skipped: int
+    n_failed: int
+    wall_seconds: float
+    device: str = "cpu"
+    report: Any = None
+    report_error: str = ""
+
+
+# --------------------------------------------------------------------------------------------------
+def _estimate(campaign: Campaign, specs: list[RunSpec]) -> list[float] | None:
+    """Per-run estimates [s] from the measure module's ``estimate``, or None if it has none."""
+    module, _ = _import_measure(campaign.measure)
+    est = getattr(module, "estimate", None)
+    if not callable(est):
+        return None
+    try:
+        return [float(est(copy.deepcopy(s.scene), s.device)) for s in specs]
+    except Exception as exc:  # noqa: BLE001 - an estimate is advice only
+        print(f"estimate failed ({type(exc).__name__}: {exc}); no estimate", file=sys.stderr)
+        return None
+
+
+def _fmt_seconds(s: float) -> str:
+    if s < 120:
+        return f"{s:.1f} s"
+    if s < 7200:
+        return f"{s / 60:.1f} min"
+    return f"{s / 3600:.2f} h"
+
+
+def _status(spec: RunSpec, retry_failed: bool) -> tuple[str, dict | None]:
+    """("ok" | "failed" | "todo", record): what a start finds for this run."""
+    rec = read_result(spec)
+    if rec is None:
+        return "todo", None
+    if rec["status"] == "failed" and retry_failed:
+        return "todo", rec
+    return rec["status"], rec
+
+
+def _cleanup_temporaries(output_dir: Path) -> None:
+    """Remove hidden temporaries of the table files left by a killed campaign."""
+    for p in output_dir.glob(".campaign.tmp-*"):
+        if p.is_file():
+            p.unlink()
+
+
+def device_name(device: str) -> str:
+    """A readable name of the device a campaign ran on: the GPU's name for CUDA, the CPU model
+    (from /proc/cpuinfo where there is one) and its core count for the CPU."""
+    if device_kind(device) == "cuda":
+        import warp as wp  # lazy: heavy, and only a CUDA device needs it
+
+        return str(wp.get_device(device).name)
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model} ({os.cpu_count()} cores)"
+
+
+def _log_invocation(out: Path, **fields) -> None:
+    """Append this invocation (device and its name, host, executor, counts, wall time, finish time)
+    to ``<out>/history.json``: the record of where and how long each part of a campaign ran."""
+    from ..io.atomic import write_text_atomic  # lazy: the validation.io package imports h5py
+
+    path = out / "history.json"
+    try:
+        history = json.loads(path.read_text()) if path.exists() else []
+    except (OSError, ValueError):
+        history = []
+    history.append({**fields, "device_name": device_name(fields["device"]), "host": socket.gethostname(),
+                    "finished": datetime.now(timezone.utc).isoformat(timespec="seconds")})
+    write_text_atomic(path, json.dumps(history, indent=2, default=str) + "\n")
+
+
+def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", executor: str | None = None,
+                 workers: int | None = None, scheduler: str | None = None, output: str | Path | None = None,
+                 retry_failed: bool = False, progress: bool = True, report: bool = True) -> CampaignResult:
+    """Expand, validate and run a campaign; skip runs already finished; write the table.
+
+    Parameters
+    ----------
+    campaign_or_path : a :class:`Campaign` or the path of a campaign file.
+    device : "auto" (cuda:0 when Warp sees a GPU, else cpu), "cpu", "cuda" or "cuda:N".
+    executor : a name in :data:`EXECUTORS`; default "processes", "dask" when ``scheduler`` is given
+        (:func:`default_executor`).
+    workers : worker processes for "processes" and a dask LocalCluster (default: os.cpu_count() on
+        the cpu, :data:`GPU_WORKERS` sharing the card on cuda).
+    scheduler : dask scheduler address ("tcp://host:port"); None: a LocalCluster.
+    output : output directory (default: the file's ``campaign.output``).
+    retry_failed : rerun runs whose result.json has status "failed" (ok runs are never rerun).
+    progress : show a tqdm bar over the runs (the per-run lines are printed either way).
+    report : call the campaign's ``report`` hook, ``report(campaign, result, device)``, once the table is
+        written (its failure is printed and recorded in ``result.report_error``, the table stays).
+
+    Raises :class:`CampaignError` or :class:`~validation.scene.SceneError` before anything runs.
+    """
+    # lazy: tqdm is only for the parent process; the validation.io package imports h5py
+    from tqdm import tqdm
+
+    from ..io.atomic import write_text_atomic
+
+    t0 = time.perf_counter()
+    campaign = campaign_or_path if isinstance(campaign_or_path, Campaign) else load_campaign(campaign_or_path)
+    device = resolve_device(device)
+    executor, workers = default_executor(device_kind(device), executor, workers, scheduler)
+    if executor not in EXECUTORS:
+        raise CampaignError([("executor", executor, f"unknown executor (known: {', '.join(EXECUTORS)})")],
+                            "executor")
+    if workers is not None and workers < 1:
+        raise CampaignError([("workers", workers, "must be >= 1")], "workers")
+    specs = campaign.expand(device, output)  # raises before anything is written
+    ex = EXECUTORS[executor](workers=workers, scheduler=scheduler)  # checks only; starts nothing
+    out = campaign.output_dir(output)
+    out.mkdir(parents=True, exist_ok=True)
+    _cleanup_temporaries(out)
+    campaign_json = json.dumps({"campaign": campaign.to_dict(), "device": device,
+                                "device_kind": device_kind(device),
+                                "runs": [s.summary(out) for s in specs]}, indent=2, default=str) + "\n"
+    write_text_atomic(out / "campaign.json", campaign_json)
+
+    records: dict[str, dict] = {}
+    todo: list[RunSpec] = []
+    n_skipped = 0
+    for s in specs:
+        state, rec = _status(s, retry_failed)
+        if state == "todo":
+            todo.append(s)
+        else:
+            records[s.run_id] = rec
+            n_skipped += 1
+    print(f"campaign {campaign.name}: {len(specs)} run(s) on {device}, {n_skipped} already done, "
+          f"{len(todo)} to run ({executor}) -> {out}")
+    est = _estimate(campaign, todo) if todo else None
+    if est is not None:
+        # workers on one GPU share it (2 gave 1.26x, not 2x): the estimate divides only over cpu workers
+        shared = device_kind(device) == "cuda" and not scheduler
+        n_par = 1 if executor == "local" or shared else min(workers or os.cpu_count() or 1, len(todo))
+        print(f"estimated: {_fmt_seconds(sum(est))} of compute for {len(todo)} run(s)"
+              + (f", about {_fmt_seconds(sum(est) / n_par)} on {n_par} workers" if n_par > 1 else "")
+              + (f" ({workers} worker processes share the GPU)" if shared and executor != "local" else ""))
+
+    n_done = 0
+    if todo:
+        with ex, tqdm(total=len(todo), unit="run", desc=campaign.name, disable=not progress,
+                          dynamic_ncols=True) as bar:
+            for rec in ex.map_runs(todo):
+                records[rec["run_id"]] = rec
+                n_done += 1
+                line = (f"[{n_done}/{len(todo)}] {rec['label']}: {rec['status']} in "
+                        f"{rec['wall_seconds']:.2f} s" + (f" ({rec['error']})" if rec["error"] else ""))
+                if progress:
+                    bar.write(line, file=sys.stdout)
+                else:
+                    print(line, flush=True)
+                bar.update(1)
+
+    columns, kinds, rows = build_table(specs, records, list(campaign.sweep))
+    write_text_atomic(out / "campaign.csv", _csv_text(columns, kinds, rows))
+    _write_h5(out / "campaign.h5", columns, kinds, rows, campaign_json)
+    n_failed = sum(1 for r in rows if r["status"] != "ok")
+    wall = time.perf_counter() - t0
+    print(f"campaign {campaign.name}: {n_done} run(s) done, {n_skipped} skipped, {n_failed} failed "
+          f"in {_fmt_seconds(wall)}; table {out / 'campaign.csv'}")
+    _log_invocation(out, device=device, executor=executor, workers=workers, n_done=n_done,
+                    n_skipped=n_skipped, n_failed=n_failed, wall_seconds=wall)
+    result = CampaignResult(output_dir=out, rows=rows, n_done=n_done, n_skipped=n_skipped,
+                            n_failed=n_failed, wall_seconds=wall, device=device)
+    if report and campaign.report:
+        try:
+            _, hook = _import_measure(campaign.report)
+            result.report = hook(campaign, result, device)
+        except Exception as exc:  # noqa: BLE001 - the runs and the table are safe on disk
+            result.report_error = f"{type(exc).__name__}: {exc}"
+            print(f"report {campaign.report} failed: {result.report_error}\n{_traceback_tail()}",
+                  file=sys.stderr)
+    return result
