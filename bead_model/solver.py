@@ -22,7 +22,7 @@ import warp as wp
 from .flows import ImposedFlow
 from .integrators import Integrator, make_integrator
 from .mobility import Mobility
-from .particles import center_of_mass, inclination_angle, taylor_deformation
+from .particles import center_of_mass, inclination_angle, vertex_taylor_deformation
 
 __all__ = ["BeadState", "BeadSolver", "Trajectory"]
 
@@ -55,8 +55,11 @@ class Trajectory:
     Attributes (M = number of records):
         time: ``(M,)`` float64.  step: ``(M,)`` int64.
         center_of_mass: ``(M, 3)`` float64.
-        taylor_deformation: ``(M,)`` float64 (D = (L - B)/(L + B) in the x-y plane).
-        inclination_angle: ``(M,)`` float64, radians, major axis to +y in the x-y plane.
+        taylor_deformation: ``(M,)`` float64 (D = (L - B)/(L + B) in the x-y plane, of the vertex
+            cloud: the shape's D for a ring, biased low for a tank-treading capsule, whose shape D
+            is :func:`bead_model.particles.shape.shape_taylor_deformation`).
+        inclination_angle: ``(M,)`` float64, radians, major axis of the vertex cloud to +y in the
+            x-y plane.
         positions: ``(M, N, 3)`` float64, all bead positions (only if recorded).
     """
 
@@ -213,15 +216,16 @@ class BeadSolver:
     # ------------------------------------------------------------------------------------------
     def observables(self, state: BeadState) -> dict:
         """Host-side observables of ``state``: ``time``, ``step``, ``center_of_mass`` ((3,) float64),
-        ``taylor_deformation`` and ``inclination_angle`` (flow plane x-y, radians; from
-        :mod:`bead_model.particles` geometry helpers). A device-to-host copy; call on the output
-        cadence only."""
+        ``taylor_deformation`` and ``inclination_angle`` (flow plane x-y, radians; of the vertex
+        cloud: :func:`bead_model.particles.vertex_taylor_deformation`,
+        :func:`bead_model.particles.inclination_angle`; the validation runner reports a capsule's
+        shape D instead). A device-to-host copy; call on the output cadence only."""
         x = state.positions_numpy()
         return {
             "time": state.time,
             "step": state.step,
             "center_of_mass": center_of_mass(x),
-            "taylor_deformation": float(taylor_deformation(x)),
+            "taylor_deformation": float(vertex_taylor_deformation(x)),
             "inclination_angle": float(inclination_angle(x)),
         }
 

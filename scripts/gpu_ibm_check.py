@@ -43,7 +43,7 @@ from scipy.optimize import brentq
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from bead_model.particles import inclination_angle, surface_area, taylor_deformation, volume  # noqa: E402
+from bead_model.particles import inclination_angle, surface_area, vertex_taylor_deformation, volume  # noqa: E402
 from bead_model.particles.model import build_capsule  # noqa: E402
 from lbib.coupled import IBMSolver  # noqa: E402
 from lbib.flows import shear_model, shear_profile  # noqa: E402
@@ -94,7 +94,7 @@ def shear_case(device, n_vertices, d, n_yz, Ca, wall_speed=0.04, relax=6.0, delt
             cur, other = other, cur
         done += chunk
         x = s.positions(cur)
-        Ds.append(taylor_deformation(x))
+        Ds.append(vertex_taylor_deformation(x))
         if pvd is not None:
             snap = s.snapshot(cur)
             fv = os.path.join(vtk_dir, f"fluid_{done:07d}.vti")
@@ -252,7 +252,7 @@ def wall_case(device, G, mode, quick, F=4e-3):
     out = s.run(out, b if out is a else a, steps - half)
     c2 = s.center(out)
     return dict(G=G, mode=mode, h0=x0 + d, R=cap.radius, vx=(c2[0] - c1[0]) / (steps - half),
-                vy=(c2[1] - c1[1]) / (steps - half), x=c2[0] + d, D=taylor_deformation(s.positions(out)),
+                vy=(c2[1] - c1[1]) / (steps - half), x=c2[0] + d, D=vertex_taylor_deformation(s.positions(out)),
                 steps=steps, wall=time.time() - t0)
 
 
@@ -294,7 +294,7 @@ def quiescent_table(device, quick):
         dx = float(np.abs(x - x0).max())
         dv = abs(volume(x, cap.triangles_np) / V0 - 1)
         name = "float64" if dtype == wp.float64 else "float32"
-        print(f"{name:>8} {N:5d} {L:4d} {steps:6d} {dx:10.2e} {dv:10.2e} {taylor_deformation(x):9.2e} "
+        print(f"{name:>8} {N:5d} {L:4d} {steps:6d} {dx:10.2e} {dv:10.2e} {vertex_taylor_deformation(x):9.2e} "
               f"{time.time() - t0:6.1f}", flush=True)
         checks.append((f"quiescent {name}: max vertex displacement", dx, 1e-9 if dtype == wp.float64 else 1e-4))
     return checks

@@ -6,8 +6,9 @@
 - surface and interior F_g put the same momentum into the fluid (exactly n F_g after n steps);
   the counter force of a periodic box keeps the total momentum at zero;
 - the interior marking of a sheared (deformed) capsule matches its enclosed volume;
-- tank-treading capsule in linear shear: Taylor deformation D ~ (25/12) Ca (see the test's docstring
-  for the coefficient), linear in Ca, inclined near pi/4;
+- tank-treading capsule in linear shear: the shape's Taylor deformation D ~ (25/12) Ca R_h/R (the
+  small-deformation law at the IBM capsule's effective Ca; see the test's docstring), linear in Ca,
+  inclined near pi/4;
 - sedimentation in a periodic box: Hasimoto's correction gives the same hydrodynamic radius at
   two box sizes;
 - run(n) reproduces n single steps bit for bit (CUDA-graph replay on the GPU).
@@ -18,7 +19,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from bead_model.particles import inclination_angle, taylor_deformation, volume, surface_area
+from bead_model.particles import surface_area, vertex_taylor_deformation, volume
+from bead_model.particles.shape import shape_inclination_angle, shape_taylor_deformation
 from bead_model.particles.model import build_capsule, build_ring
 from lbib.coupled import IBMSolver
 from lbib.flows import shear_model, shear_profile
@@ -72,10 +74,13 @@ def test_capsule_at_rest_and_relaxation(device):
     xp = cap.reference_positions * stretch + c
     a, b = s.state_pair(xp)
     V0 = volume(cap.reference_positions, cap.triangles_np)
-    D0 = taylor_deformation(xp)
+    # the mesh itself returns to its reference (checked vertex by vertex below), so the vertex
+    # cloud's D is the measure here; equal to the shape's for the affine start, it reads 1.9e-3 D0
+    # after 600 steps (the shape's D 2.3e-3 D0)
+    D0 = vertex_taylor_deformation(xp)
     out = s.run(a, b, 600)
     x = s.positions(out)
-    assert D0 > 0.035 and taylor_deformation(x) < 2e-3 * D0
+    assert D0 > 0.035 and vertex_taylor_deformation(x) < 2e-3 * D0
     np.testing.assert_allclose(x.mean(axis=0), c, atol=1e-11)
     assert abs(volume(x, cap.triangles_np) / V0 - 1) < 2e-3
     assert np.max(np.abs((x - c) - cap.reference_positions)) < 0.01
@@ -127,22 +132,43 @@ def _shear_run(device, Ca, d=8, n=16, steps=600, gammadot=0.005):
     return s, out, cap
 
 
+#: hydrodynamic radius over mesh radius of the N = 162 capsule (R = 3.32) with the Peskin kernel:
+#: R_h = 4.048 in test_hasimoto_sedimentation (which checks this value); docs/accuracy.md: 1.21
+RH_OVER_R = 1.22
+
+
 def test_taylor_deformation_in_shear(device):
-    """Small-deformation theory (Barthes-Biesel & Rallison 1981): D = (5/4) (2 + nu_s)/(1 + nu_s) Ca
-    with Ca = eta gammadot R / G_s; the neo-Hookean membrane has nu_s = 1/2 (area modulus 3 G_s),
-    hence D = (25/12) Ca. The often quoted "D = 25/4 Ca" uses Ca built with E_s = 3 G_s instead
-    (Ramanujan & Pozrikidis 1998). Measured D / (25/12 Ca) at Ca = 0.0125 with N = 162 (R = 3.32)
-    for R/d = 0.42, 0.28, 0.21, 0.17: 1.122, 1.042, 1.026, 1.024 -- the walls raise D and the
-    excess tends to ~2 % (mesh and kernel width) as confinement drops. Here R/d = 0.28: accepted
-    band [1.0, 1.08] (25/4 would fail by a factor 3).
+    """Shape Taylor deformation of a tank-treading capsule in shear against small-deformation theory.
+
+    Theory (Barthes-Biesel & Rallison 1981): D = (5/4) (2 + nu_s)/(1 + nu_s) Ca with
+    Ca = eta gammadot R / G_s; the neo-Hookean membrane has nu_s = 1/2 (area modulus 3 G_s), hence
+    D = (25/12) Ca. The often quoted "D = 25/4 Ca" uses Ca built with E_s = 3 G_s instead
+    (Ramanujan & Pozrikidis 1998). D is the SHAPE's (enclosed-volume second moments,
+    bead_model.particles.shape), not the vertex cloud's, which the tank-treading reads low.
+
+    Resolution bias: at R = 3.32 the IBM capsule is hydrodynamically larger than its mesh,
+    R_h/R = 1.22 (RH_OVER_R), and it deforms like a capsule of that radius, at Ca_eff = Ca R_h/R
+    (docs/accuracy.md: D / (R_h/R) = 0.87-0.91 over R = 3.3-13.3 where D / ((25/12) Ca) falls from
+    1.05 to 0.94). So the expected value is D / ((25/12) Ca) = R_h/R, not 1. Measured here (CPU,
+    float64, 600 steps) D / ((25/12) Ca) = 1.233 and 1.228 at Ca = 0.0125 and 0.025, i.e.
+    D / ((25/12) Ca_eff) = 1.011 and 1.007. The same run at d = 20 (R/d = 0.17) gives 0.966: the
+    walls (R/d = 0.28 here) add 4-5 %. (docs/accuracy.md's 1.05 at R = 3.3, converged 0.90, is a
+    capsule with bending kappa / (G_s R^2) = 0.023 at Ca = 0.05; that capsule in this setup at
+    d = 16 gives 1.08. This one has no bending.)
+
+    Accepted band D / ((25/12) Ca_eff) in [0.94, 1.06]: the walls' +5 % above and the -3 % of the
+    unconfined capsule below, with a 1-2 % margin. It fails the vertex measure (0.855), D from the
+    squared axes (2.0), D from the x-z or y-z plane (< 0.08), a factor 2 and a Ca built on E_s
+    (factor 3).
     """
     Ds = {}
     for Ca in (0.0125, 0.025):
         s, out, cap = _shear_run(device, Ca, d=12, n=24)
         x = s.positions(out)
-        Ds[Ca] = taylor_deformation(x)
-        theta = inclination_angle(x)
-        assert 1.0 <= Ds[Ca] / Ca / (25 / 12) <= 1.08, Ds[Ca] / Ca
+        Ds[Ca] = shape_taylor_deformation(x, cap.triangles_np)
+        theta = shape_inclination_angle(x, cap.triangles_np)
+        ratio = Ds[Ca] / ((25 / 12) * Ca * RH_OVER_R)
+        assert 0.94 <= ratio <= 1.06, ratio
         assert abs(theta - math.pi / 4) < 0.1, theta  # along the extensional axis as Ca -> 0
         # inside test on the deformed capsule: node count vs enclosed volume (surface-sized band)
         s.marker.mark(out.positions)
@@ -188,6 +214,7 @@ def test_hasimoto_sedimentation(device):
         assert stokes > 1.5 * radii[-1]  # the periodic images matter at these sizes
     assert abs(radii[0] / radii[1] - 1) < 0.01, radii
     assert R < radii[1] < R + 1.0, radii  # the IBM capsule is a bit larger than R
+    assert abs(radii[1] / R / RH_OVER_R - 1) < 0.01, radii[1] / R  # as the shear test assumes
 
 
 def test_run_equals_steps(device):

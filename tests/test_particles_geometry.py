@@ -1,4 +1,5 @@
-"""Geometry helpers: volume/area of meshes, centre of mass, Taylor deformation and inclination angle."""
+"""Geometry helpers: volume/area of meshes, centre of mass, vertex-cloud Taylor deformation and
+inclination angle."""
 import math
 
 import numpy as np
@@ -13,7 +14,7 @@ from bead_model.particles import (
     inertia_tensor,
     principal_axes,
     surface_area,
-    taylor_deformation,
+    vertex_taylor_deformation,
     volume,
 )
 from bead_model.particles.checks import random_rotation
@@ -52,14 +53,14 @@ def test_center_of_mass_and_inertia_of_ring():
 
 
 @pytest.mark.parametrize("shape", ["capsule_vertices", "ring"])
-def test_taylor_deformation_of_affinely_stretched_shapes(shape):
+def test_vertex_taylor_deformation_of_affinely_stretched_shapes(shape):
     # an affine stretch diag(L, B) of an isotropic cloud gives D = (L - B)/(L + B) exactly, at any
     # rotation in the flow plane; a stretch along the neutral axis z does not change D
     if shape == "ring":
         x0 = build_ring(n_beads=16, bond_length=1.0).reference_positions
     else:
         x0, _ = _sphere(3)
-    assert taylor_deformation(x0) == pytest.approx(0.0, abs=1e-12)
+    assert vertex_taylor_deformation(x0) == pytest.approx(0.0, abs=1e-12)
     L, B = 1.3, 0.8
     for theta in (0.3, -0.6, 1.2):
         # major axis turned from +y towards +x by theta
@@ -67,7 +68,7 @@ def test_taylor_deformation_of_affinely_stretched_shapes(shape):
         minor = np.array([math.cos(theta), -math.sin(theta), 0.0])
         a = L * np.outer(major, major) + B * np.outer(minor, minor) + 1.7 * np.outer([0, 0, 1.0], [0, 0, 1.0])
         x = x0 @ a.T + np.array([10.0, 5.0, -3.0])
-        assert taylor_deformation(x) == pytest.approx((L - B) / (L + B), rel=1e-12)
+        assert vertex_taylor_deformation(x) == pytest.approx((L - B) / (L + B), rel=1e-12)
         assert inclination_angle(x) == pytest.approx(theta, abs=1e-12)
 
 

@@ -1,5 +1,6 @@
 """ParticleModel and builders: exactly the declared terms are built and act; contract of the arrays."""
 import itertools
+from functools import partial
 
 import numpy as np
 import pytest
@@ -87,16 +88,20 @@ def test_capsule_bad_parameters_raise(kwargs, bad):
 @pytest.mark.parametrize("kind", ["ring", "capsule"])
 def test_reference_is_a_stable_equilibrium(kind):
     """A sheared and stretched particle relaxes back to its reference shape (x += dt F, overdamped):
-    the energy decreases monotonically to its reference value and the Taylor deformation goes to 0."""
-    from bead_model.particles import taylor_deformation
+    the energy decreases monotonically to its reference value and the Taylor deformation goes to 0
+    (the shape's D: for the capsule from its enclosed volume, for the ring from its beads)."""
+    from bead_model.particles import vertex_taylor_deformation
+    from bead_model.particles.shape import shape_taylor_deformation
 
     rng = np.random.default_rng(21)
     if kind == "ring":
         m = build_ring(n_beads=16, bond_length=2.5, spring_k=0.175, bending=6.0)
         dt, steps = 0.1, 2500
+        taylor_deformation = vertex_taylor_deformation
     else:
         m = build_capsule(162, 1.0, shear_modulus=0.1, bending=0.1, volume_modulus=3.0)
         dt, steps = 0.2, 1500
+        taylor_deformation = partial(shape_taylor_deformation, triangles=m.triangles_np)
     x = m.reference_positions * np.array([1.2, 1 / 1.2, 1.0]) + 0.1 * rng.standard_normal((m.n_vertices, 3))
     x[:, 1] += 0.2 * x[:, 0]
     d0, e_ref = taylor_deformation(x), m.energy(m.reference_positions)

@@ -29,7 +29,7 @@ import pytest
 import trimesh
 
 from bead_model.particles.checks import random_rotation
-from bead_model.particles.geometry import inclination_angle, taylor_deformation, volume
+from bead_model.particles.geometry import inclination_angle, vertex_taylor_deformation, volume
 from bead_model.particles.mesh import icosphere_reference
 from bead_model.particles.shape import (
     equivalent_ellipsoid,
@@ -147,7 +147,7 @@ def test_taylor_deformation_and_angle_exact_for_affine_ellipsoid():
         assert L / a == pytest.approx(1.0, abs=3e-3)  # the polyhedron's overall O(h^2) factor
         assert shape_inclination_angle(xe, t) == pytest.approx(phi, abs=1e-12)
         assert shape_inclination_angle(xe, t) == pytest.approx(inclination_angle(xe), abs=1e-12)
-        assert taylor_deformation(xe) == pytest.approx(D, abs=1e-13)  # both exact for an affine image
+        assert vertex_taylor_deformation(xe) == pytest.approx(D, abs=1e-13)  # both exact for an affine image
     # sign convention: theta in (-pi/2, pi/2], pi/2 itself for a major axis along x
     assert shape_inclination_angle(x * [2.0, 1.0, 1.0], t) == pytest.approx(math.pi / 2, abs=1e-12)
     assert shape_taylor_deformation(x, t) < 1e-14
@@ -166,7 +166,7 @@ def test_tangential_displacement_leaves_shape_D_unchanged_but_biases_vertex_D():
     for n in MESHES:
         for eps in (0.01, 0.02, 0.04):
             x, t = _tank_treading(n, eps, A=1.0, B=0.0)
-            d_shape, d_vertex = shape_taylor_deformation(x, t), taylor_deformation(x)
+            d_shape, d_vertex = shape_taylor_deformation(x, t), vertex_taylor_deformation(x)
             assert d_vertex / eps == pytest.approx(3.0 / 5.0, abs=1e-3 * (eps / 0.04))
             assert d_shape / eps < 0.01
             assert d_shape < 0.016 * d_vertex
@@ -196,7 +196,7 @@ def test_normal_displacement_gives_D_eps_B_over_2_and_vertex_D_B_over_5():
             x, t = _tank_treading(n, eps, A=0.0, B=1.0)
             ratio = shape_taylor_deformation(x, t) / (eps / 2.0)
             assert abs(ratio - 1.0) < 0.012
-            assert taylor_deformation(x) / eps == pytest.approx(1.0 / 5.0, abs=1e-4)
+            assert vertex_taylor_deformation(x) / eps == pytest.approx(1.0 / 5.0, abs=1e-4)
             assert shape_inclination_angle(x, t) == pytest.approx(math.pi / 4, abs=1e-5)
             if eps == 0.01:
                 errs.append(abs(ratio - 1.0))
@@ -205,7 +205,7 @@ def test_normal_displacement_gives_D_eps_B_over_2_and_vertex_D_B_over_5():
     # the affine map (A = B / 2): both measures exact, D = eps B / 2
     x, t = _tank_treading(642, 0.02, A=0.5, B=1.0)
     assert shape_taylor_deformation(x, t) == pytest.approx(0.01, abs=1e-13)
-    assert taylor_deformation(x) == pytest.approx(0.01, abs=1e-13)
+    assert vertex_taylor_deformation(x) == pytest.approx(0.01, abs=1e-13)
 
 
 def test_inputs_validated_and_array_like_accepted():

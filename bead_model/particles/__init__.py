@@ -7,7 +7,10 @@ Public API:
     VolumeConservation, AreaConservation                 capsule terms
     UniformForce                                         external force F/N per vertex
     center_of_mass, volume, surface_area, triangle_areas, gyration_tensor, inertia_tensor,
-    principal_axes, taylor_deformation, inclination_angle   host-side geometry (numpy float64)
+    principal_axes, vertex_taylor_deformation, inclination_angle
+                                                         host-side geometry (numpy float64); D and
+                                                         angle of the vertex cloud (a capsule's
+                                                         shape D: bead_model.particles.shape)
     ring_radius, ring_reference, capsule_radius, icosphere_reference, edge_hinges,
     dihedral_angles                                      reference geometries and connectivity
 """
@@ -20,8 +23,8 @@ from .geometry import (
     inertia_tensor,
     principal_axes,
     surface_area,
-    taylor_deformation,
     triangle_areas,
+    vertex_taylor_deformation,
     volume,
 )
 from .membrane import NeoHookeanMembrane
@@ -52,7 +55,7 @@ __all__ = [
     "gyration_tensor",
     "inertia_tensor",
     "principal_axes",
-    "taylor_deformation",
+    "vertex_taylor_deformation",
     "inclination_angle",
     "ring_radius",
     "ring_reference",

@@ -1,4 +1,4 @@
-"""Host-side geometry of a particle: centre of mass, volume, area, gyration axes, Taylor deformation.
+"""Host-side geometry of a particle: centre of mass, volume, area, gyration axes, vertex Taylor deformation.
 
 All functions take numpy float64 arrays (or Warp vec3 arrays, copied to the host) in the paper frame
 (x wall-normal, y flow, z neutral) and return float64. Bead model / lattice units as given.
@@ -93,12 +93,17 @@ def _flow_plane_axes(positions) -> tuple[float, float, np.ndarray]:
     return float(np.sqrt(max(w[1], 0.0))), float(np.sqrt(max(w[0], 0.0))), v[:, 1]
 
 
-def taylor_deformation(positions) -> float:
-    """Taylor deformation ``D = (L - B) / (L + B)`` in the flow (x-y) plane.
+def vertex_taylor_deformation(positions) -> float:
+    """Taylor deformation ``D = (L - B) / (L + B)`` of the VERTEX CLOUD in the flow (x-y) plane.
 
     L >= B are the square roots of the eigenvalues of the x-y block of the vertex gyration tensor,
     i.e. the principal axes of the cloud projected onto the flow plane (proportional to the
     semi-axes for an affinely deformed sphere or ring). 0 for the reference shapes.
+
+    This is the shape's D for a ring (a curve: its beads are its shape) and for an affine image of
+    the reference, but not for a closed membrane in general: the tangential (tank-treading) motion
+    of the vertices changes the cloud without changing the shape, and a tank-treading capsule reads
+    low. A capsule's shape D is :func:`bead_model.particles.shape.shape_taylor_deformation`.
     """
     L, B, _ = _flow_plane_axes(positions)
     return (L - B) / (L + B)
@@ -112,6 +117,10 @@ def inclination_angle(positions) -> float:
     linear shear flow ``u = gammadot x e_y`` with gammadot > 0 a soft particle aligns with the
     extensional direction (e_x + e_y)/sqrt(2) as Ca -> 0, i.e. theta -> +pi/4. Undefined (returns
     the angle of an arbitrary axis) when the projected shape is isotropic, D = 0.
+
+    Like :func:`vertex_taylor_deformation` it reads the vertex cloud; a capsule's shape angle is
+    :func:`bead_model.particles.shape.shape_inclination_angle` (the two differ by a few 1e-3 rad
+    for a tank-treading capsule at Ca = 0.025).
     """
     _, _, v = _flow_plane_axes(positions)
     if v[1] < 0 or (v[1] == 0 and v[0] < 0):
