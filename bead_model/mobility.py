@@ -267,7 +267,8 @@ def pair_kernel(accumulate):
     then adds the self term ``mu_self f_i`` once. Members whose ``active`` flag is 0 are skipped.
     One member (b = 0) is the plain N-bead product; a batch of independent particles is B members."""
 
-    @wp.kernel(module="unique")
+    # named after the pair rule, so that a profile (and the effects test) can tell the mobilities apart
+    @wp.kernel(name=f"{accumulate.key.strip('_')}_kernel", module="unique")
     def kernel(x: wp.array(dtype=Any), f: wp.array(dtype=Any), n: int, active: wp.array(dtype=wp.int32),
                wall_pos: wp.array(dtype=Any), wall_side: wp.array(dtype=Any), a: Any, mu_self: Any, c_pair: Any,
                nsplit: int, out: wp.array(dtype=Any)):

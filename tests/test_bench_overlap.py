@@ -52,7 +52,7 @@ def test_lbib_bench_dispatches_every_registered_benchmark(tmp_path, capsys):
     exits 0 with that module's usage), and the overlap probe runs through it."""
     from validation import cli
 
-    assert set(cli.BENCHES) == {"fluid", "bead", "watchdog", "overlap"}
+    assert set(cli.BENCHES) == {"fluid", "bead", "bead-batch", "watchdog", "overlap"}
     for what, module in cli.BENCHES.items():
         with pytest.raises(SystemExit) as exc:
             cli.main(["bench", what, "--help"])

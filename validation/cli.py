@@ -1,5 +1,5 @@
 """Command line: ``lbib run SCENE``, ``lbib check SCENE``, ``lbib campaign FILE``, ``lbib study NAME``,
-``lbib separate A.toml B.toml``, ``lbib info``, ``lbib bench fluid|bead|watchdog|overlap``.
+``lbib separate A.toml B.toml``, ``lbib info``, ``lbib bench fluid|bead|bead-batch|watchdog|overlap``.
 
 Also reachable as ``python3 -m validation ...`` (no console-script shim needed).
 """
@@ -84,6 +84,7 @@ def _cmd_info(args) -> int:
 BENCHES = {
     "fluid": "lbib.bench",  # fluid MLUPS against the copy roofline, the coupled step, its kernels
     "bead": "bead_model.bench",  # the bead capsule step
+    "bead-batch": "bead_model.bench_batch",  # batched bead model: bead-steps / s against the batch size
     "watchdog": "lbib.bench_watchdog",  # the run-time watchdog's cost against the step
     "overlap": "lbib.bench_overlap",  # can the particle kernels run beside the fluid kernel
 }
@@ -114,7 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=_cmd_check)
     i = sub.add_parser("info", help="Warp version and devices")
     i.set_defaults(func=_cmd_info)
-    b = sub.add_parser("bench", help="benchmarks: fluid (MLUPS, roofline), bead (step time), watchdog (its "
+    b = sub.add_parser("bench", help="benchmarks: fluid (MLUPS, roofline), bead (step time), bead-batch (batched "
+                                     "bead-steps / s), watchdog (its "
                                      "cost), overlap (particle kernels beside the fluid); options are passed "
                                      "on (--device D, --out FILE, ...)")
     b.add_argument("what", choices=list(BENCHES))

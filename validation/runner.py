@@ -294,8 +294,6 @@ class FileOutput(Operation):
             if self.h5 is not None:
                 for name, arr in fl["arrays"].items():
                     self.h5.append_observable(f"fluid/{name}", step, sim.time, arr, fl["units"].get(name, ""))
-        if self.h5 is not None:
-            self.h5.flush()
 
     def close(self, sim, ctx):
         self.h5_path = self.h5.close() if self.h5 is not None else None

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .batch import run_batch
 from .runner import FileOutput, FinalSnapshot, Trajectory, run
 from .scene import Scene, scene_from_dict
 
@@ -142,28 +143,77 @@ def summarize(traj: Trajectory, scene: Scene) -> dict:
     return out
 
 
-def run_campaign_scene(scene: dict, run_dir: Path, device: str) -> tuple[Trajectory, Scene, str]:
-    """Run one campaign scene (a dict) on ``device`` with its trajectory written to
-    ``run_dir/run.h5`` (H5MD) and its last state to ``run_dir/vtk/``; returns (trajectory, the
-    validated scene, what was written as VTK). VTK goes through pyvista, a dependency that a bare GPU
-    machine may lack: then none is written and the returned string says so."""
-    import warp as wp
-
-    wp.config.log_level = wp.LOG_WARNING  # no per-module load lines from the campaign's workers
-    sc = scene_from_dict(scene, source=str(run_dir))
-    run_dir = Path(run_dir)
-    ops = [FileOutput(run_dir, ["hdf5"], sc.output.every, None)]
+def _campaign_operations(run_dir: Path, every: int) -> tuple[list, str]:
+    """A campaign run's writers: the trajectory to ``run_dir/run.h5`` (H5MD) and the last state to
+    ``run_dir/vtk/`` (VTK goes through pyvista, a dependency a bare GPU machine may lack: then none
+    is written and the returned string says so)."""
+    ops = [FileOutput(run_dir, ["hdf5"], every, None)]
     vtk = importlib.util.find_spec("pyvista") is not None
     if vtk:
         ops.append(FinalSnapshot(run_dir))
+    return ops, "vtk/series.pvd" if vtk else "not written (pyvista missing)"
+
+
+def _quiet_warp() -> None:
+    import warp as wp  # lazy: campaign workers import Warp only when they run
+
+    wp.config.log_level = wp.LOG_WARNING  # no per-module load lines from the campaign's workers
+
+
+def run_campaign_scene(scene: dict, run_dir: Path, device: str) -> tuple[Trajectory, Scene, str]:
+    """Run one campaign scene (a dict) on ``device`` with its trajectory written to
+    ``run_dir/run.h5`` (H5MD) and its last state to ``run_dir/vtk/``; returns (trajectory, the
+    validated scene, what was written as VTK)."""
+    _quiet_warp()
+    sc = scene_from_dict(scene, source=str(run_dir))
+    run_dir = Path(run_dir)
+    ops, vtk = _campaign_operations(run_dir, sc.output.every)
     traj = run(sc, device=device, operations=ops, out_dir=run_dir)
-    return traj, sc, "vtk/series.pvd" if vtk else "not written (pyvista missing)"
+    return traj, sc, vtk
+
+
+def run_campaign_batch(scenes: list[dict], run_dirs: list, device: str) -> list[tuple]:
+    """:func:`run_campaign_scene` for bead scenes that share a batch
+    (:func:`validation.batch.run_batch`): per scene ``(trajectory or the exception that ended it,
+    the validated scene, what was written as VTK)``."""
+    _quiet_warp()
+    scs = [scene_from_dict(sc, source=str(d)) for sc, d in zip(scenes, run_dirs)]
+    vtks = {}
+
+    def operations(k):
+        ops, vtks[k] = _campaign_operations(Path(run_dirs[k]), scs[k].output.every)
+        return ops
+
+    res = run_batch(scs, device=device, out_dirs=[Path(d) for d in run_dirs], operations=operations)
+    return [(r, sc, vtks.get(k, "not written (refused before the first step)")) for k, (r, sc) in enumerate(zip(res, scs))]
 
 
 def measure_run(scene: dict, run_dir: Path, device: str) -> dict:
     """Campaign measurement: :func:`run_campaign_scene`, then :func:`summarize`'s scalars."""
     traj, sc, vtk = run_campaign_scene(scene, run_dir, device)
     return summarize(traj, sc) | {"vtk": vtk}
+
+
+def _per_member(outcomes: list[tuple], measure) -> list:
+    """``measure(trajectory, scene, vtk)`` of each member, or the exception that ended it (a
+    member's failed measurement is its own)."""
+    out = []
+    for traj, sc, vtk in outcomes:
+        if isinstance(traj, BaseException):
+            out.append(traj)
+            continue
+        try:
+            out.append(measure(traj, sc, vtk))
+        except Exception as exc:  # noqa: BLE001 - recorded as that member's failure
+            out.append(exc)
+    return out
+
+
+def measure_run_batch(scenes: list[dict], run_dirs: list, device: str) -> list:
+    """The batched form of :func:`measure_run` (what a campaign uses for bead runs that share a
+    batch): per scene its result dict, or the exception that ended it."""
+    return _per_member(run_campaign_batch(scenes, run_dirs, device),
+                       lambda traj, sc, vtk: summarize(traj, sc) | {"vtk": vtk, "batch_size": len(scenes)})
 
 
 #: seconds per unit of work, measured (docs/performance.md): LBM per lattice update (+ per vertex
@@ -190,15 +240,26 @@ def estimate(scene: dict, device: str) -> float:
 
 def measure_equilibrium(scene: dict, run_dir: Path, device: str) -> dict:
     """Campaign measurement of the stable lateral position: run ``scene`` long enough for the
-    particle to settle, and find the plateau of x_c(t) (:func:`validation.measure.plateau_position`,
-    band 2 % of the particle radius) once :func:`settled` says it has come to rest. Returns ``x_eq``,
-    ``x_eq_se``, ``x_eq_over_d``, ``settled`` (False, with x_eq = NaN, when x_c still creeps at the
-    end: run longer), ``settle_check`` (the reason), ``x_start_over_d``,
-    ``x_final_over_d``, ``D_final``, ``sim_seconds``, ``steps``. Writes what
+    particle to settle, and find the plateau of x_c(t) (:func:`equilibrium_summary`). Writes what
     :func:`run_campaign_scene` writes."""
+    return equilibrium_summary(*run_campaign_scene(scene, run_dir, device))
+
+
+def measure_equilibrium_batch(scenes: list[dict], run_dirs: list, device: str) -> list:
+    """The batched form of :func:`measure_equilibrium`: per scene its result dict, or the
+    exception that ended it."""
+    return _per_member(run_campaign_batch(scenes, run_dirs, device),
+                       lambda traj, sc, vtk: equilibrium_summary(traj, sc, vtk) | {"batch_size": len(scenes)})
+
+
+def equilibrium_summary(traj: Trajectory, sc: Scene, vtk: str) -> dict:
+    """The plateau of x_c(t) (:func:`validation.measure.plateau_position`, band 2 % of the particle
+    radius) once :func:`settled` says the particle has come to rest. Returns ``x_eq``,
+    ``x_eq_se``, ``x_eq_over_d``, ``settled`` (False, with x_eq = NaN, when x_c still creeps at the
+    end: run longer), ``settle_check`` (the reason), ``x_start_over_d``, ``x_final_over_d``,
+    ``D_final``, ``sim_seconds``, ``steps``, ``vtk``."""
     from .measure import plateau_position
 
-    traj, sc, vtk = run_campaign_scene(scene, run_dir, device)
     d, R = sc.domain.d, sc.particle.radius()
     x = traj.center_of_mass[:, 0]
     out = {"x_start_over_d": float(x[0] / d), "x_final_over_d": float(x[-1] / d),

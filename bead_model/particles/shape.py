@@ -1,6 +1,6 @@
 """Shape measures of a closed membrane from its ENCLOSED VOLUME (not from the vertex cloud).
 
-Why: :func:`bead_model.particles.geometry.taylor_deformation` uses the gyration tensor of the
+Why: :func:`bead_model.particles.geometry.vertex_taylor_deformation` uses the gyration tensor of the
 vertices. That is exact for an affine image of a sphere, but a tank-treading membrane also slides
 its vertices tangentially, which changes the vertex cloud without changing the shape. For a sphere
 of radius R displaced by ``u = eps R (B Y n + A R grad_s Y)`` with ``Y = x y / R^2`` (a degree-2
@@ -34,7 +34,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .moments import moments_about, vertex_sums
+
 __all__ = [
+    "batch_volume_moments",
+    "batch_flow_plane_axes",
     "volume_inertia_tensor",
     "equivalent_ellipsoid",
     "shape_flow_plane_axes",
@@ -69,18 +73,36 @@ def _as_triangles(triangles, n_vertices: int) -> np.ndarray:
     return t
 
 
-def _moments(x: np.ndarray, t: np.ndarray, p: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """Zeroth, first and second volume moments about the point p (float64)."""
-    a = x[t[:, 0]] - p
-    b = x[t[:, 1]] - p
-    c = x[t[:, 2]] - p
-    vt = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0  # (F,) signed tetrahedron volumes
-    s = a + b + c
-    m0 = float(vt.sum())
-    m1 = (vt[:, None] * s).sum(axis=0) / 4.0
-    m2 = np.einsum("f,fi,fj->ij", vt, a, a) + np.einsum("f,fi,fj->ij", vt, b, b) \
-        + np.einsum("f,fi,fj->ij", vt, c, c) + np.einsum("f,fi,fj->ij", vt, s, s)
-    return m0, m1, m2 / 20.0
+def _symmetric(m: np.ndarray) -> np.ndarray:
+    """(B, 6) upper triangles (xx, xy, xz, yy, yz, zz) -> (B, 3, 3) symmetric matrices."""
+    i = np.array([[0, 1, 2], [1, 3, 4], [2, 4, 5]])
+    return m[:, i]
+
+
+def batch_volume_moments(positions, triangles) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`volume_inertia_tensor` of B meshes of one connectivity at once: positions (B, N, 3)
+    float64, triangles (F, 3) -> V (B,), centroids (B, 3), J (B, 3, 3). The sums are the kernels of
+    :mod:`.moments` (float64, in a fixed order on the host): member b's values are bitwise the
+    single call's on ``positions[b]``."""
+    x = np.asarray(positions, dtype=np.float64)
+    if x.ndim != 3 or x.shape[2] != 3:
+        raise ValueError(f"positions must have shape (B, N, 3), got shape {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("positions must be finite (found NaN or inf)")
+    t = _as_triangles(triangles, x.shape[1])
+    p = vertex_sums(x) / x.shape[1]
+    first = moments_about(x, p, t)
+    m0 = first[:, 0]
+    if not np.all(m0 > 0.0):
+        k = int(np.argmin(m0))
+        raise ValueError(
+            f"triangles must be a closed, outward-oriented mesh: its signed volume is {m0[k]!r} (<= 0)")
+    c = p + first[:, 1:4] / m0[:, None]
+    second = moments_about(x, c, t)
+    m0, d = second[:, 0], second[:, 1:4] / second[:, 0:1]  # d ~ round-off: exact parallel-axis correction
+    J = _symmetric(second[:, 4:10]) - m0[:, None, None] * (d[:, :, None] * d[:, None, :])
+    J = 0.5 * (J + np.swapaxes(J, 1, 2))
+    return m0, c + d, J
 
 
 def volume_inertia_tensor(positions, triangles) -> tuple[float, np.ndarray, np.ndarray]:
@@ -106,18 +128,8 @@ def volume_inertia_tensor(positions, triangles) -> tuple[float, np.ndarray, np.n
             (inward winding or an open/degenerate mesh).
     """
     x = _as_positions(positions)
-    t = _as_triangles(triangles, len(x))
-    p = x.mean(axis=0)
-    m0, m1, _ = _moments(x, t, p)
-    if not m0 > 0.0:
-        raise ValueError(
-            f"triangles must be a closed, outward-oriented mesh: its signed volume is {m0!r} (<= 0)")
-    c = p + m1 / m0
-    m0, m1, m2 = _moments(x, t, c)
-    d = m1 / m0  # ~ round-off: exact parallel-axis correction about the centroid
-    J = m2 - m0 * np.outer(d, d)
-    J = 0.5 * (J + J.T)
-    return m0, c + d, J
+    V, c, J = batch_volume_moments(x[None], triangles)
+    return float(V[0]), c[0], J[0]
 
 
 def equivalent_ellipsoid(positions, triangles) -> tuple[np.ndarray, np.ndarray]:
@@ -142,6 +154,19 @@ def equivalent_ellipsoid(positions, triangles) -> tuple[np.ndarray, np.ndarray]:
     return np.sqrt(np.clip(5.0 * w / V, 0.0, None)), v
 
 
+def batch_flow_plane_axes(V: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Semi-axes and inclination in the flow (x-y) plane of B shapes from their volumes V (B,) and
+    second moments J (B, 3, 3) (:func:`batch_volume_moments`): L, B, theta, each (B,) float64, as
+    :func:`shape_flow_plane_axes` defines them."""
+    w, v = np.linalg.eigh(J[:, :2, :2])
+    L = np.sqrt(np.maximum(5.0 * w[:, 1] / V, 0.0))
+    B = np.sqrt(np.maximum(5.0 * w[:, 0] / V, 0.0))
+    major = v[:, :, 1]
+    flip = (major[:, 1] < 0) | ((major[:, 1] == 0) & (major[:, 0] < 0))
+    major = np.where(flip[:, None], -major, major)
+    return L, B, np.arctan2(major[:, 0], major[:, 1])
+
+
 def shape_flow_plane_axes(positions, triangles) -> tuple[float, float, float]:
     """Semi-axes and inclination of the shape in the flow (x-y) plane, from the x-y block of J.
 
@@ -157,14 +182,10 @@ def shape_flow_plane_axes(positions, triangles) -> tuple[float, float, float]:
             ``atan2(v_x, v_y)`` with ``v_y >= 0`` (convention of
             :func:`bead_model.particles.geometry.inclination_angle`). Arbitrary when L == B.
     """
-    V, _, J = volume_inertia_tensor(positions, triangles)
-    w, v = np.linalg.eigh(J[:2, :2])
-    L = float(np.sqrt(max(5.0 * w[1] / V, 0.0)))
-    B = float(np.sqrt(max(5.0 * w[0] / V, 0.0)))
-    major = v[:, 1]
-    if major[1] < 0 or (major[1] == 0 and major[0] < 0):
-        major = -major
-    return L, B, float(np.arctan2(major[0], major[1]))
+    x = _as_positions(positions)
+    V, _, J = batch_volume_moments(x[None], triangles)
+    L, B, theta = batch_flow_plane_axes(V, J)
+    return float(L[0]), float(B[0]), float(theta[0])
 
 
 def shape_taylor_deformation(positions, triangles) -> float:

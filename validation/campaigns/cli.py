@@ -11,6 +11,18 @@ from .run import _estimate, _fmt_seconds, _status, run_campaign
 from .spec import CampaignError, load_campaign, resolve_device
 
 
+def _batch_arg(text: str):
+    if text in ("auto", "off"):
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected auto, off or an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
+    return value
+
+
 def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", help="campaign TOML file")
     p.add_argument("--device", default="auto", help="auto (default), cpu, cuda or cuda:N")
@@ -25,6 +37,9 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dry-run", action="store_true", help="print the runs and the estimate; run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-report", action="store_true", help="do not call the campaign's report hook")
+    p.add_argument("--batch", default="auto", type=_batch_arg,
+                   help="members per batch of bead runs that can share one: auto (default: a few hundred on cuda, "
+                        "off on the cpu), off, or a number")
 
 
 def add_cli(subparsers) -> argparse.ArgumentParser:
@@ -68,7 +83,7 @@ def _cmd_campaign(args) -> int:
             return _dry_run(args)
         res = run_campaign(args.file, device=args.device, executor=args.executor, workers=args.workers,
                            scheduler=args.scheduler, output=args.out, retry_failed=args.retry_failed,
-                           progress=not args.no_progress, report=not args.no_report)
+                           progress=not args.no_progress, report=not args.no_report, batch=args.batch)
     except (CampaignError, SceneError) as exc:
         print(exc, file=sys.stderr)
         return 2

@@ -83,6 +83,61 @@ def execute_run(spec: RunSpec) -> dict:
     return rec
 
 
+def batch_measure(measure: str):
+    """The batched form of a measure ``"module:function"``: ``function_batch`` in the same module
+    (``(scenes, run_dirs, device) -> [result dict or exception per member]``), or None."""
+    module, func = _import_measure(measure)
+    fn = getattr(module, f"{measure.partition(':')[2]}_batch", None)
+    return fn if callable(fn) else None
+
+
+def execute_batch(specs: list[RunSpec]) -> list[dict]:
+    """Run specs that share a batch (:mod:`.batching`) together in this process with the measure's
+    batched form (:func:`batch_measure`), and write each member's ``result.json`` (status "ok", or
+    "failed" with the member's own error: one member's divergence is not the others'). A batch that
+    cannot be assembled falls back to running its members one by one. Each record's
+    ``wall_seconds`` is its share of the batch's wall time. Never raises for a failing measure."""
+    if len(specs) == 1:
+        return [execute_run(specs[0])]
+    for spec in specs:
+        run_dir = Path(spec.run_dir)
+        if run_dir.exists():
+            shutil.rmtree(run_dir)
+        run_dir.mkdir(parents=True)
+    t0 = time.perf_counter()
+    try:
+        outcomes = batch_measure(specs[0].measure)([copy.deepcopy(s.scene) for s in specs],
+                                                   [Path(s.run_dir) for s in specs], specs[0].device)
+    except Exception as exc:  # noqa: BLE001 - the members still run, one by one
+        print(f"batch of {len(specs)} could not run together ({type(exc).__name__}: {exc}); running them "
+              "one by one", flush=True)
+        return [execute_run(s) for s in specs]
+    share = (time.perf_counter() - t0) / len(specs)
+    records = []
+    for spec, out in zip(specs, outcomes):
+        if isinstance(out, BaseException):
+            rec = _record(spec, wall_seconds=share, status="failed", error=f"{type(out).__name__}: {out}",
+                          traceback="".join(traceback.format_exception(out))[-4000:])
+        else:
+            try:
+                rec = _record(spec, result=_check_result(out, spec), wall_seconds=share)
+            except (TypeError, ValueError) as exc:
+                rec = _record(spec, wall_seconds=share, status="failed", error=f"{type(exc).__name__}: {exc}")
+        _write_json_atomic(Path(spec.run_dir) / RESULT_FILE, rec)
+        records.append(rec)
+    return records
+
+
+def execute_task(task) -> list[dict]:
+    """A task of an executor: one :class:`RunSpec` (:func:`execute_run`) or a list of them that
+    share a batch (:func:`execute_batch`); returns their records."""
+    return [execute_run(task)] if isinstance(task, RunSpec) else execute_batch(list(task))
+
+
+def _task_specs(task) -> list[RunSpec]:
+    return [task] if isinstance(task, RunSpec) else list(task)
+
+
 def _failure(spec: RunSpec, exc: BaseException) -> dict:
     """Record (and write) a run whose worker died or whose task was lost."""
     rec = _record(spec, status="failed", error=f"worker failed: {type(exc).__name__}: {exc}",
@@ -108,7 +163,8 @@ def read_result(spec: RunSpec) -> dict | None:
 # --------------------------------------------------------------------------------------------------
 # executors: one interface, one registry
 class Executor:
-    """Runs specs and yields their records (the dicts written to ``result.json``) as they complete.
+    """Runs tasks and yields their records (the dicts written to ``result.json``) as they complete.
+    A task is one :class:`RunSpec` or a list of specs run as one batch (:func:`execute_task`).
 
     Subclasses implement :meth:`map_runs`; use as a context manager (``close`` releases workers).
     """
@@ -119,7 +175,8 @@ class Executor:
         self.workers = workers or os.cpu_count() or 1
         self.scheduler = scheduler
 
-    def map_runs(self, specs: list[RunSpec]) -> Iterator[dict]:
+    def map_runs(self, specs: list) -> Iterator[dict]:
+        """Yield the record of every spec of ``specs`` (specs, or lists of specs run as batches)."""
         raise NotImplementedError
 
     def close(self) -> None:
@@ -138,8 +195,8 @@ class LocalExecutor(Executor):
     name = "local"
 
     def map_runs(self, specs):
-        for spec in specs:
-            yield execute_run(spec)
+        for task in specs:
+            yield from execute_task(task)
 
 
 class ProcessExecutor(Executor):
@@ -154,12 +211,13 @@ class ProcessExecutor(Executor):
         n = max(1, min(self.workers, len(specs)))
         pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
         try:
-            futures = {pool.submit(execute_run, s): s for s in specs}
+            futures = {pool.submit(execute_task, t): t for t in specs}
             for fut in cf.as_completed(futures):
                 try:
-                    yield fut.result()
+                    yield from fut.result()
                 except Exception as exc:  # noqa: BLE001 - a worker died (BrokenProcessPool, ...)
-                    yield _failure(futures[fut], exc)
+                    for s in _task_specs(futures[fut]):
+                        yield _failure(s, exc)
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
 
@@ -192,12 +250,14 @@ class DaskExecutor(Executor):
                                    processes=True, dashboard_address=None)
             client = Client(cluster)
         try:
-            futures = {client.submit(execute_run, s, key=f"run-{s.run_id}", pure=False): s for s in specs}
+            futures = {client.submit(execute_task, t, key=f"run-{_task_specs(t)[0].run_id}", pure=False): t
+                       for t in specs}
             for fut in as_completed(list(futures)):
                 try:
-                    yield fut.result()
+                    yield from fut.result()
                 except Exception as exc:  # noqa: BLE001 - KilledWorker, lost task, ...
-                    yield _failure(futures[fut], exc)
+                    for s in _task_specs(futures[fut]):
+                        yield _failure(s, exc)
         finally:
             client.close()
             if cluster is not None:

@@ -16,6 +16,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from .batching import batch_size, plan_tasks
 from .executors import EXECUTORS, _traceback_tail, default_executor, read_result
 from .spec import Campaign, CampaignError, RunSpec, _import_measure, device_kind, load_campaign, resolve_device
 from .tables import _csv_text, _write_h5, build_table
@@ -114,7 +115,8 @@ def _log_invocation(out: Path, **fields) -> None:
 
 def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", executor: str | None = None,
                  workers: int | None = None, scheduler: str | None = None, output: str | Path | None = None,
-                 retry_failed: bool = False, progress: bool = True, report: bool = True) -> CampaignResult:
+                 retry_failed: bool = False, progress: bool = True, report: bool = True,
+                 batch="auto") -> CampaignResult:
     """Expand, validate and run a campaign; skip runs already finished; write the table.
 
     Parameters
@@ -129,6 +131,8 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     output : output directory (default: the file's ``campaign.output``).
     retry_failed : rerun runs whose result.json has status "failed" (ok runs are never rerun).
     progress : show a tqdm bar over the runs (the per-run lines are printed either way).
+    batch : members per batch of bead runs that can share one (:mod:`.batching`): "auto" (a few
+        hundred on cuda, off on the cpu), "off", or an int.
     report : call the campaign's ``report`` hook, ``report(campaign, result, device)``, once the table is
         written (its failure is printed and recorded in ``result.report_error``, the table stays).
 
@@ -148,6 +152,10 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
                             "executor")
     if workers is not None and workers < 1:
         raise CampaignError([("workers", workers, "must be >= 1")], "workers")
+    try:
+        members = batch_size(batch, device)
+    except ValueError as exc:
+        raise CampaignError([("batch", batch, str(exc))], "batch") from None
     specs = campaign.expand(device, output)  # raises before anything is written
     ex = EXECUTORS[executor](workers=workers, scheduler=scheduler)  # checks only; starts nothing
     out = campaign.output_dir(output)
@@ -180,19 +188,30 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
               + (f" ({workers} worker processes share the GPU)" if shared and executor != "local" else ""))
 
     n_done = 0
+    stepping = 0.0
+    t_run = time.perf_counter()
     if todo:
+        tasks = plan_tasks(todo, members)
+        n_batched = [len(t) for t in tasks if isinstance(t, list)]
+        if n_batched:
+            print(f"{sum(n_batched)} bead run(s) in {len(n_batched)} batch(es) of {min(n_batched)}-{max(n_batched)} "
+                  f"members, {len(tasks) - len(n_batched)} single run(s)")
         with ex, tqdm(total=len(todo), unit="run", desc=campaign.name, disable=not progress,
                           dynamic_ncols=True) as bar:
-            for rec in ex.map_runs(todo):
+            for rec in ex.map_runs(tasks):
                 records[rec["run_id"]] = rec
                 n_done += 1
+                sim = rec["result"].get("sim_seconds") if rec["status"] == "ok" else None
+                stepping += float(sim or 0.0)
                 line = (f"[{n_done}/{len(todo)}] {rec['label']}: {rec['status']} in "
-                        f"{rec['wall_seconds']:.2f} s" + (f" ({rec['error']})" if rec["error"] else ""))
+                        f"{rec['wall_seconds']:.2f} s" + (f" (stepping {sim:.2f} s)" if sim is not None else "")
+                        + (f" ({rec['error']})" if rec["error"] else ""))
                 if progress:
                     bar.write(line, file=sys.stdout)
                 else:
                     print(line, flush=True)
                 bar.update(1)
+    t_run = time.perf_counter() - t_run
 
     columns, kinds, rows = build_table(specs, records, list(campaign.sweep))
     write_text_atomic(out / "campaign.csv", _csv_text(columns, kinds, rows))
@@ -201,8 +220,16 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     wall = time.perf_counter() - t0
     print(f"campaign {campaign.name}: {n_done} run(s) done, {n_skipped} skipped, {n_failed} failed "
           f"in {_fmt_seconds(wall)}; table {out / 'campaign.csv'}")
+    if n_done:
+        # stepping: the runs' stepping loops (a batch member's share); the rest is assembly, kernel
+        # loading, preflight checks, recording, measurement and writing, spread over the workers
+        n_par = 1 if executor == "local" else max(1, min(workers or os.cpu_count() or 1, n_done))
+        print(f"time: {_fmt_seconds(t_run)} running, of which the runs' stepping loops took {_fmt_seconds(stepping)} "
+              f"of worker time ({n_par} worker(s)); the rest {_fmt_seconds(max(0.0, t_run * n_par - stepping))} "
+              f"of worker time (assembly, kernel loading, checks, recording, measurement, writing)")
     _log_invocation(out, device=device, executor=executor, workers=workers, n_done=n_done,
-                    n_skipped=n_skipped, n_failed=n_failed, wall_seconds=wall)
+                    n_skipped=n_skipped, n_failed=n_failed, wall_seconds=wall, running_seconds=t_run,
+                    stepping_seconds=stepping, batch=members)
     result = CampaignResult(output_dir=out, rows=rows, n_done=n_done, n_skipped=n_skipped,
                             n_failed=n_failed, wall_seconds=wall, device=device)
     if report and campaign.report:

@@ -48,6 +48,9 @@ class H5MDWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._tmp = temporary_sibling(self.path)
         self.file = h5py.File(self._tmp, "w")
+        self._buffers: dict = {}
+        self._groups: dict = {}
+        self._shapes: dict = {}
         h = self.file.create_group("h5md")
         h.attrs["version"] = np.array([1, 1], dtype=np.int32)
         h.create_group("author").attrs["name"] = "softmigration user"
@@ -64,10 +67,16 @@ class H5MDWriter:
             par.create_dataset("effects", data=np.array(effects, dtype=object), dtype=_STR)
 
     # ----------------------------------------------------------------------------------------------
-    def _element(self, group: h5py.Group, name: str, value: np.ndarray, unit: str) -> h5py.Group:
-        if name in group:
-            return group[name]
-        g = group.create_group(name)
+    def _element(self, group: str, name: str, value: np.ndarray, unit: str) -> h5py.Group:
+        """The element ``<group>/<name>`` (created on first use; looked up in a dict after that:
+        h5py lookups cost tens of microseconds each)."""
+        key = f"{group}/{name}"
+        g = self._groups.get(key)
+        if g is not None:
+            return g
+        g = self.file.require_group(group).create_group(name)
+        self._groups[key] = g
+        self._shapes[g.name] = value.shape
         g.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(256,))
         g.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(256,))
         chunk = (1,) + value.shape if value.size > 256 else (64,) + value.shape
@@ -77,16 +86,38 @@ class H5MDWriter:
         g["time"].attrs["unit"] = self.units["time"]
         return g
 
-    @staticmethod
-    def _append(g: h5py.Group, step: int, time: float, value: np.ndarray) -> None:
-        n = g["step"].shape[0]
-        if g["value"].shape[1:] != value.shape:
-            raise ValueError(f"{g.name}: value shape {value.shape} differs from {g['value'].shape[1:]}")
+    #: bytes of buffered samples per element before they are written (one resize per block)
+    BUFFER_BYTES = 1 << 18
+
+    def _append(self, g: h5py.Group, step: int, time: float, value: np.ndarray) -> None:
+        """Buffer one sample of element ``g``; the block is written when it reaches
+        :data:`BUFFER_BYTES` and at :meth:`flush` / :meth:`close` (a resize per block, not per
+        sample: per-sample resizes cost milliseconds each)."""
+        if self._shapes[g.name] != value.shape:
+            raise ValueError(f"{g.name}: value shape {value.shape} differs from {self._shapes[g.name]}")
+        buf = self._buffers.get(g.name)
+        if buf is None:
+            buf = self._buffers[g.name] = (g, [], [], [])
+        buf[1].append(step)
+        buf[2].append(time)
+        buf[3].append(np.array(value, copy=True))
+        if len(buf[3]) * max(1, value.nbytes) >= self.BUFFER_BYTES:
+            self._write(g.name)
+
+    def _write(self, name: str) -> None:
+        g, steps, times, values = self._buffers.pop(name)
+        if not steps:
+            return
+        n, k = g["step"].shape[0], len(steps)
         for ds in ("step", "time", "value"):
-            g[ds].resize(n + 1, axis=0)
-        g["step"][n] = step
-        g["time"][n] = time
-        g["value"][n] = value
+            g[ds].resize(n + k, axis=0)
+        g["step"][n:] = np.asarray(steps, dtype=np.int64)
+        g["time"][n:] = np.asarray(times, dtype=np.float64)
+        g["value"][n:] = np.stack(values)
+
+    def _write_all(self) -> None:
+        for name in list(self._buffers):
+            self._write(name)
 
     def set_box(self, name: str, edges, boundary) -> None:
         """``/particles/<name>/box``: ``edges`` (3,) box lengths [length] (NaN along an unbounded
@@ -101,14 +132,13 @@ class H5MDWriter:
                          velocity=None, force=None) -> None:
         """Append one frame of particle data: ``position`` (N, 3) float64 [length], optionally
         ``velocity`` (N, 3) [length/time] and ``force`` (N, 3) [force]."""
-        grp = self.file.require_group(f"particles/{name}")
         u = self.units
         for key, arr, unit in (("position", position, u["length"]), ("velocity", velocity, u["velocity"]),
                                ("force", force, u["force"])):
             if arr is None:
                 continue
             arr = np.asarray(arr)
-            self._append(self._element(grp, key, arr, unit), step, time, arr)
+            self._append(self._element(f"particles/{name}", key, arr, unit), step, time, arr)
 
     def set_connectivity(self, name: str, cells, particles_group: str) -> None:
         """``/connectivity/<name>``: static (F, 3) triangles or (B, 2) bonds of ``particles_group``."""
@@ -119,15 +149,18 @@ class H5MDWriter:
     def append_observable(self, name: str, step: int, time: float, value, unit: str = "") -> None:
         """Append one sample of ``/observables/<name>`` (scalar or array of fixed shape)."""
         value = np.asarray(value)
-        grp = self.file.require_group("observables")
-        self._append(self._element(grp, name, value, unit), step, time, value)
+        self._append(self._element("observables", name, value, unit), step, time, value)
 
     def flush(self) -> None:
+        """Write every buffered sample and flush the (temporary) file."""
+        self._write_all()
         self.file.flush()
 
     def close(self) -> Path:
-        """Close the file and rename it to its final name (atomic). Returns the final path."""
+        """Write what is buffered, close the file and rename it to its final name (atomic).
+        Returns the final path."""
         if self.file:
+            self._write_all()
             self.file.close()
             self._tmp.replace(self.path)
         return self.path

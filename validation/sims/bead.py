@@ -7,6 +7,7 @@ Units: the bead model's own (the scene's: eta, d, F_g as given); time step ``sol
 """
 from __future__ import annotations
 
+import json
 import sys
 
 import numpy as np
@@ -50,8 +51,7 @@ class BeadSimulation(StateMixin):
             imposed = ShearFlow(gammadot=flow.gammadot)
         self.solver = BeadSolver(self.particle, mobility, imposed, integrator=sol.integrator, device=device)
         self.dt = sol.dt
-        check_positive_mobility(scene, mobility, self.particle)
-        check_time_step(scene, mobility, self.particle)
+        preflight_once(scene)
         self.a = self.solver.new_state(offset=scene.particle.center)
         self.b = self.solver.new_state(offset=scene.particle.center)
         self.limits = WatchdogLimits()
@@ -102,26 +102,11 @@ class BeadSimulation(StateMixin):
         return None
 
     def check(self) -> tuple[bool, str]:
-        """The watchdog (:mod:`validation.sims.watchdog`): one device reduction over the beads
-        (finiteness, extent along x against the walls, the capsule's triangles and volume) and one
-        small copy. Returns (ok, cause); the reduced values are kept in ``last_watch``."""
-        from bead_model.particles.watchdog import eval_particle_watch
-
-        w = self._watch
-        w.reset()
-        eval_particle_watch(self._pwatch, self.a.positions, w.values, w.col("particle"))
-        v = self.last_watch = w.read()["particle"]
-        fails = particle_failures(v, "bead", "beads", self._pwatch.volume0, self.limits)
-        if not fails:
-            mob = self.solver.mobility
-            for wall in mob.walls:
-                h = wall.heights(np.array([v["x_min"], v["x_max"]]))
-                k = int(np.argmin(h))
-                if h[k] <= mob.a:
-                    x = (v["x_min"], v["x_max"])[k]
-                    where = "is not in the fluid of" if h[k] <= 0.0 else f"overlaps (h = {h[k]:.4g} <= {mob.a:.4g})"
-                    fails.append(("walls", f"a bead at x = {x!r} {where} the wall at x = {wall.position}"))
-        return (not fails), format_failures(fails)
+        """The watchdog (:func:`check_beads`): one device reduction over the beads and one small
+        copy. Returns (ok, cause); the reduced values are kept in ``last_watch``."""
+        ok, cause, self.last_watch = check_beads(self._pwatch, self._watch, self.a.positions, self.solver.mobility,
+                                                 self.limits)
+        return ok, cause
 
     # --- the whole state (validation.sims.state) ---------------------------------------------------
     def state_arrays(self) -> dict:
@@ -140,10 +125,34 @@ class BeadSimulation(StateMixin):
             eff.append("walls:two" if len(walls) == 2 else "walls:one")
         if self.solver.flow is not None:
             eff.append(f"flow:{self.solver.flow.name}")
-        eff.append(f"particle:{self.particle.kind}")
-        eff += [TERM_EFFECTS[n] for n in self.particle.term_names]
-        eff.append(f"mobility:{self.solver.mobility.name}")
-        return eff
+        return eff + self.particle_effects(self.particle) + [f"mobility:{self.solver.mobility.name}"]
+
+    @staticmethod
+    def particle_effects(particle) -> list[str]:
+        """The particle's effects: its kind and one per built term (:data:`TERM_EFFECTS`)."""
+        return [f"particle:{particle.kind}"] + [TERM_EFFECTS[n] for n in particle.term_names]
+
+
+def check_beads(pwatch, watch: WatchBuffer, positions, mobility, limits: WatchdogLimits) -> tuple[bool, str, dict]:
+    """The bead model's watchdog (:mod:`validation.sims.watchdog`) on ``positions`` (``(N,)`` vec3d on
+    the device): one reduction over the beads (finiteness, extent along x against the walls, the
+    capsule's triangles and volume) into ``watch`` and one small copy. Returns (ok, cause, the
+    reduced values)."""
+    from bead_model.particles.watchdog import eval_particle_watch
+
+    watch.reset()
+    eval_particle_watch(pwatch, positions, watch.values, watch.col("particle"))
+    v = watch.read()["particle"]
+    fails = particle_failures(v, "bead", "beads", pwatch.volume0, limits)
+    if not fails:
+        for wall in mobility.walls:
+            h = wall.heights(np.array([v["x_min"], v["x_max"]]))
+            k = int(np.argmin(h))
+            if h[k] <= mobility.a:
+                x = (v["x_min"], v["x_max"])[k]
+                where = "is not in the fluid of" if h[k] <= 0.0 else f"overlaps (h = {h[k]:.4g} <= {mobility.a:.4g})"
+                fails.append(("walls", f"a bead at x = {x!r} {where} the wall at x = {wall.position}"))
+    return (not fails), format_failures(fails), v
 
 
 def build_mobility(scene: Scene):
@@ -164,10 +173,32 @@ def build_mobility(scene: Scene):
 def preflight(scene: Scene) -> None:
     """What a bead run checks before its first step, without building a solver: the mobility of
     the initial shape is positive definite (:func:`check_positive_mobility`) and the time step is
-    inside the explicit stability limit (:func:`check_time_step`), both on the CPU."""
-    mobility, particle = build_mobility(scene), build_particle(scene, "cpu")
-    check_positive_mobility(scene, mobility, particle)
-    check_time_step(scene, mobility, particle)
+    inside the explicit stability limit (:func:`check_time_step`), both on the CPU
+    (:func:`preflight_once`)."""
+    preflight_once(scene)
+
+
+#: preflight verdicts already reached in this process, by the key of what they depend on
+_PREFLIGHT: dict = {}
+
+
+def preflight_once(scene: Scene) -> None:
+    """The single run's checks before its first step (positive mobility, explicit time-step limit,
+    on the CPU as :func:`validation.sims.bead.preflight`), reached once per distinct (particle,
+    solver, domain, position) in this process: members of a sweep that differ only in their flow or
+    force share the verdict. Raises the check's :class:`validation.scene.SceneError`."""
+    key = json.dumps([scene.particle.model_dump(mode="json"), scene.solver.model_dump(mode="json"),
+                      scene.domain.model_dump(mode="json")], sort_keys=True, default=str)
+    if key not in _PREFLIGHT:
+        mobility, particle = build_mobility(scene), build_particle(scene, "cpu", with_external_force=False)
+        try:
+            check_positive_mobility(scene, mobility, particle)
+            check_time_step(scene, mobility, particle)
+            _PREFLIGHT[key] = None
+        except SceneError as exc:  # the verdict is kept and re-raised for every member it fits
+            _PREFLIGHT[key] = exc
+    if _PREFLIGHT[key] is not None:
+        raise _PREFLIGHT[key]
 
 
 def explicit_step_limit(mobility, particle, positions: np.ndarray, iterations: int = 60) -> float:

@@ -63,7 +63,8 @@ def with_units(obs: dict, units: dict) -> dict:
 
 
 def particle_observables(positions: np.ndarray, particle, reference_volume: float | None) -> dict:
-    """Observables of one particle configuration (host, float64).
+    """Observables of one particle configuration (host, float64): :func:`batch_observables` of a
+    batch of one.
 
     Args:
         positions: ``(N, 3)`` float64 vertex/bead positions, paper frame.
@@ -79,24 +80,43 @@ def particle_observables(positions: np.ndarray, particle, reference_volume: floa
         ``inclination_angle`` of that shape's major axis to +y, radians in (-pi/2, pi/2];
         ``taylor_deformation_vertices``: D of the vertex gyration tensor (biased low for a
         tank-treading membrane; kept for comparison with earlier results);
-        ``volume_ratio`` V/V0 (capsules; NaN for rings).
+        ``volume_ratio`` V/V0 (capsules only: a ring has no enclosed volume, so none is reported).
     """
-    from bead_model.particles import center_of_mass, inclination_angle, taylor_deformation, volume
+    return batch_observables(np.asarray(positions, dtype=np.float64)[None], particle, reference_volume)[0]
+
+
+def batch_observables(positions: np.ndarray, particle, reference_volume: float | None) -> list[dict]:
+    """:func:`particle_observables` of B configurations of one particle at once: positions
+    ``(B, N, 3)`` float64 -> one dict per member. The enclosed-volume moments are computed for all
+    members together (:func:`bead_model.particles.shape.batch_volume_moments`); member b's values
+    are those of a batch of one on ``positions[b]``, so a batch member reports what its single run
+    reports."""
+    from bead_model.particles.moments import moments_about, vertex_sums
+    from bead_model.particles.shape import batch_flow_plane_axes, batch_volume_moments
 
     x = np.asarray(positions, dtype=np.float64)
-    d_vert = float(taylor_deformation(x))
-    out = {"center_of_mass": center_of_mass(x), "taylor_deformation_vertices": d_vert}
+    n = x.shape[1]
+    com = vertex_sums(x) / n
+    # the vertex cloud's x-y gyration block (sum over the vertices about their mean, over N)
+    g = moments_about(x, com, None)[:, 10:13] / n
+    w, v = np.linalg.eigh(np.stack([g[:, [0, 1]], g[:, [1, 2]]], axis=1))
+    lv, bv = np.sqrt(np.maximum(w[:, 1], 0.0)), np.sqrt(np.maximum(w[:, 0], 0.0))
+    d_vert = (lv - bv) / (lv + bv)
+    out = [{"center_of_mass": com[k], "taylor_deformation_vertices": float(d_vert[k])} for k in range(len(x))]
     if particle.kind == "capsule":
-        from bead_model.particles.shape import shape_inclination_angle, shape_taylor_deformation
-
-        tri = particle.triangles_np
-        out["taylor_deformation"] = float(shape_taylor_deformation(x, tri))
-        out["inclination_angle"] = float(shape_inclination_angle(x, tri))
-        out["volume_ratio"] = float(volume(x, tri) / reference_volume)
+        V, _, J = batch_volume_moments(x, particle.triangles_np)
+        L, B, theta = batch_flow_plane_axes(V, J)
+        D = (L - B) / (L + B)
+        for k, o in enumerate(out):
+            o.update(taylor_deformation=float(D[k]), inclination_angle=float(theta[k]),
+                     volume_ratio=float(V[k] / reference_volume))
     else:
-        out["taylor_deformation"] = d_vert
-        out["inclination_angle"] = float(inclination_angle(x))
-        out["volume_ratio"] = float("nan")
+        major = v[:, :, 1]
+        flip = (major[:, 1] < 0) | ((major[:, 1] == 0) & (major[:, 0] < 0))
+        major = np.where(flip[:, None], -major, major)
+        theta = np.arctan2(major[:, 0], major[:, 1])
+        for k, o in enumerate(out):
+            o.update(taylor_deformation=o["taylor_deformation_vertices"], inclination_angle=float(theta[k]))
     return out
 
 

@@ -1,0 +1,121 @@
+"""Campaigns batch bead runs by themselves: the grouping, batched results equal to the single runs'
+(bitwise on the CPU), per-member resuming, and a diverging member that stops alone."""
+import copy
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from validation.batch import run_batch
+from validation.campaigns import load_campaign, load_table, run_campaign
+from validation.campaigns.batching import batch_key, batch_size, plan_tasks
+from validation.runner import SimulationDiverged, run
+from validation.scene import SceneError, scene_from_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+BASE = ROOT / "scenes" / "fig5b_capsule_walls_antiparallel.toml"
+
+
+def _scene(u0=0.05, fg=-0.01, xc=30.0, dt=0.2, steps=120, **solver):
+    d = tomllib.loads(BASE.read_text())
+    d["particle"]["n_vertices"] = 42
+    d["flow"]["u0"], d["external_force"]["F_g"] = u0, fg
+    d["particle"]["center"] = [xc, 0.0, 0.0]
+    d["run"]["steps"], d["output"]["every"] = steps, 20
+    d["solver"]["dt"] = dt
+    d["solver"].update(solver)
+    return d
+
+
+def test_batched_trajectories_equal_single_runs():
+    """Three members (different u0, F_g, x_c, dt): every recorded observable is bitwise the single
+    run's on the CPU."""
+    scenes = [scene_from_dict(_scene(0.05, -0.01, 30.0, 0.2)), scene_from_dict(_scene(-0.1, -0.001, 6.0, 0.1)),
+              scene_from_dict(_scene(0.3, 0.02, -40.0, 0.15))]
+    batched = run_batch(scenes, "cpu")
+    for sc, b in zip(scenes, batched):
+        single = run(sc, "cpu")
+        for name in single._FIELDS:
+            assert np.array_equal(getattr(single, name), getattr(b, name), equal_nan=True), name
+    assert not np.array_equal(batched[0].center_of_mass, batched[1].center_of_mass)
+
+
+def test_diverging_member_stops_alone(tmp_path):
+    """A member with a time step far above its explicit limit (stability check off) blows up; it
+    ends with SimulationDiverged and its last good state on disk, the others equal their single
+    runs; a member refused by its preflight gets its SceneError and is left out."""
+    good = scene_from_dict(_scene(0.05, -0.01, 30.0, 0.2))
+    bad = scene_from_dict(_scene(0.05, -0.01, 20.0, 40.0, stability_check="off"))
+    refused = scene_from_dict(_scene(0.05, -0.01, 10.0, 40.0, stability_check="refuse"))
+    dirs = [tmp_path / n for n in ("good", "bad", "refused")]
+    res = run_batch([good, bad, refused], "cpu", out_dirs=dirs)
+    assert isinstance(res[1], SimulationDiverged), res[1]
+    assert (dirs[1] / "last_good_state.h5").is_file()
+    assert isinstance(res[2], SceneError) and "solver.dt" in str(res[2])
+    single = run(good, "cpu")
+    assert np.array_equal(single.center_of_mass, res[0].center_of_mass)
+
+
+def _campaign(tmp_path, name="batched"):
+    text = f'''[campaign]
+name = "{name}"
+measure = "validation.vm:measure_run"
+base = "{BASE}"
+output = "{tmp_path / name}"
+[profile.cpu]
+"particle.n_vertices" = 42
+"run.steps" = 1600
+"output.every" = 10
+[sweep]
+mode = "product"
+"flow.u0" = [0.05, -0.2]
+"external_force.F_g" = [-0.01, 0.02]
+x_over_d = [0.3, 0.6]
+'''
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def test_grouping_and_batch_option(tmp_path):
+    specs = load_campaign(_campaign(tmp_path)).expand("cpu")
+    keys = {batch_key(s) for s in specs}
+    assert len(keys) == 1 and None not in keys  # differ only in u0, F_g, x_c: one group
+    tasks = plan_tasks(specs, 3)
+    assert sorted(len(t) for t in tasks) == [2, 3, 3]  # 8 members in 3 nearly equal batches
+    assert plan_tasks(specs, 1) == specs
+    assert batch_size("auto", "cpu") == 1 and batch_size("auto", "cuda:0") > 1 and batch_size(5, "cpu") == 5
+    with pytest.raises(ValueError, match="batch"):
+        batch_size(0, "cpu")
+    other = copy.deepcopy(specs[0])
+    other.scene["solver"]["integrator"] = "euler"
+    assert batch_key(other) != batch_key(specs[0])
+
+
+def _table(out):
+    rows = load_table(out)
+    drop = {"wall_seconds", "sim_seconds", "batch_size", "device"}
+    return [{k: v for k, v in r.items() if k not in drop} for r in rows]
+
+
+def test_batched_campaign_equals_single_and_resumes(tmp_path):
+    """The same campaign with batch = off and batch = 8 gives the same table (bitwise values); a
+    batched rerun after one member's result is deleted runs that member only."""
+    path = _campaign(tmp_path)
+    single = run_campaign(path, device="cpu", executor="local", batch="off", progress=False,
+                          output=tmp_path / "single")
+    batched = run_campaign(path, device="cpu", executor="local", batch=8, progress=False,
+                           output=tmp_path / "batch")
+    assert single.n_failed == 0 and batched.n_failed == 0
+    assert _table(tmp_path / "single") == _table(tmp_path / "batch")
+    rows = load_table(tmp_path / "batch")
+    assert {r["batch_size"] for r in rows} == {8}
+    victim = next((tmp_path / "batch" / "runs").iterdir())
+    (victim / "result.json").unlink()
+    again = run_campaign(path, device="cpu", executor="local", batch=8, progress=False, output=tmp_path / "batch")
+    assert again.n_done == 1 and again.n_skipped == 7
+    assert _table(tmp_path / "batch") == _table(tmp_path / "single")
+    hist = json.loads((tmp_path / "batch" / "history.json").read_text())
+    assert hist[-1]["stepping_seconds"] > 0 and hist[-1]["batch"] == 8
