@@ -119,3 +119,29 @@ def test_batched_campaign_equals_single_and_resumes(tmp_path):
     assert _table(tmp_path / "batch") == _table(tmp_path / "single")
     hist = json.loads((tmp_path / "batch" / "history.json").read_text())
     assert hist[-1]["stepping_seconds"] > 0 and hist[-1]["batch"] == 8
+
+
+def test_trajectories_report_reads_the_runs_of_the_given_output(tmp_path):
+    """A campaign run with --out elsewhere than its file's output: the trajectories report finds
+    the runs' run.h5 there (it once looked under the file's default output), and the trajectory it
+    draws starts at the run's x_c / d."""
+    text = f'''[campaign]
+name = "traj"
+measure = "validation.vm:measure_equilibrium"
+report = "validation.reports:trajectories_report"
+base = "{BASE}"
+output = "{tmp_path / 'default_never_used'}"
+[profile.cpu]
+"particle.n_vertices" = 42
+"run.steps" = 600
+"output.every" = 10
+[sweep]
+x_over_d = [0.5]
+"flow.u0" = [0.05]
+'''
+    path = tmp_path / "traj.toml"
+    path.write_text(text)
+    res = run_campaign(path, device="cpu", executor="local", progress=False, output=tmp_path / "elsewhere")
+    assert res.report_error == "" and res.n_failed == 0
+    assert (tmp_path / "elsewhere" / "trajectories.png").is_file()
+    assert not (tmp_path / "default_never_used").exists()

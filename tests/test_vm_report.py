@@ -61,6 +61,21 @@ def test_summarize_recovers_known_drift_velocity_and_capillary_number():
     assert out["F_g"] == -3e-3 and out["volume_drift"] == 0.0
 
 
+def test_summarize_falls_back_to_the_last_half_when_D_never_settles():
+    """A particle whose D keeps growing to the end (it migrates through a changing shear rate): the
+    drift is fitted over the last half of the run, recovered within its error, and the row says so;
+    a steady run reports the steady window."""
+    scene = scene_from_dict(CAPSULE)
+    tr = _synthetic(scene, v_x=2e-6, v_y_rel=0.0)
+    assert summarize(tr, scene)["vm_window"] == "steady"
+    n = len(tr.time)
+    tr.taylor_deformation = 0.05 + 0.1 * np.arange(n) / n  # a steady ramp: no steady state
+    out = summarize(tr, scene)
+    assert out["vm_window"] == "last half (D never settles)"
+    assert out["t_start"] == tr.time[n // 2]
+    assert abs(out["vm"] - 2e-6) < 4 * out["vm_se"]
+
+
 def test_flow_helpers_match_the_profiles():
     scene = scene_from_dict(CAPSULE)
     assert imposed_velocity(scene, 10.0) == pytest.approx(0.02 * (1 - 0.25))

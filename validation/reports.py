@@ -296,7 +296,7 @@ def trajectories_report(campaign, result, device: str, stream=None) -> dict:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4.4), constrained_layout=True)
-    specs = {s.run_id: s for s in campaign.expand(device)}
+    specs = {s.run_id: s for s in campaign.expand(device, result.output_dir)}  # the run directories of --out
     scaled = True
     for r in result.rows:
         if r.get("status") != "ok" or r["run_id"] not in specs:

@@ -5,6 +5,8 @@
 
 - ``vm``, ``vm_se``: the cross-stream drift dx_c/dt after the transient (the end of the transient
   found on D(t), :func:`validation.measure.migration_velocity`), with its standard error;
+  ``vm_window`` "steady", or "last half (D never settles)" when D keeps changing to the end (a
+  particle migrating fast through a changing shear rate): then the fit covers the last half;
   ``vm_tau_int`` the residuals' correlation time [records], ``vm_se_ok`` whether the error blocks
   are >= 3 correlation times long (else the error may be too small);
 - ``vy``, ``vy_se``: dy_c/dt over the same window, and ``vy_rel`` = vy minus the imposed flow at the
@@ -103,8 +105,18 @@ def summarize(traj: Trajectory, scene: Scene) -> dict:
     t, com = traj.time, traj.center_of_mass
     # 8 blocks: the residuals of a tank-treading capsule are correlated over ~20 records, and the
     # block error is honest only for blocks of >= 3 correlation times (flagged in vm_se_ok)
-    fit = migration_velocity(t, com[:, 0], steady_state_signal(traj, scene), start=window_start(traj, scene),
-                             n_blocks=N_BLOCKS, warn=False)
+    window = "steady"
+    try:
+        fit = migration_velocity(t, com[:, 0], steady_state_signal(traj, scene), start=window_start(traj, scene),
+                                 n_blocks=N_BLOCKS, warn=False)
+    except ValueError as exc:
+        if "never reaches a steady state" not in str(exc):
+            raise
+        # D keeps changing because the particle migrates through a changing local shear rate (fast
+        # near a wall, at large u0): the drift over the last half of the run is what the data
+        # supports, and the row says so (vm_window), rather than leave a hole in a map
+        fit = migration_velocity(t, com[:, 0], start=len(t) // 2, n_blocks=N_BLOCKS, warn=False)
+        window = "last half (D never settles)"
     k0 = int(np.searchsorted(t, fit.t_start))
     fy = fit_drift(t, com[:, 1], start=k0, n_blocks=N_BLOCKS, warn=False)
     p = scene.particle
@@ -117,7 +129,8 @@ def summarize(traj: Trajectory, scene: Scene) -> dict:
     G = p.shear_modulus if p.kind == "capsule" else p.spring_k
     ca = gd * eta * R / G if G else math.nan
     out = {
-        "vm": float(fit.v), "vm_se": float(fit.stderr), "t_start": float(fit.t_start), "t_end": float(fit.t_end),
+        "vm": float(fit.v), "vm_se": float(fit.stderr), "vm_window": window, "t_start": float(fit.t_start),
+        "t_end": float(fit.t_end),
         "n_fit": int(fit.n), "vm_tau_int": float(fit.tau_int),
         "vm_se_ok": bool(fit.n / N_BLOCKS >= 3.0 * fit.tau_int), "vy": float(fy.v), "vy_se": float(fy.stderr),
         "vy_rel": float(fy.v) - imposed_velocity(scene, x_mean),

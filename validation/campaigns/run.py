@@ -113,6 +113,20 @@ def _log_invocation(out: Path, **fields) -> None:
     write_text_atomic(path, json.dumps(history, indent=2, default=str) + "\n")
 
 
+#: seconds between rewrites of the results table while runs finish (and once at the end)
+TABLE_EVERY = 30.0
+
+
+def _write_tables(out: Path, specs: list[RunSpec], records: dict, sweep_keys: list[str], campaign_json: str) -> list:
+    """Write ``campaign.csv`` and ``campaign.h5`` (atomically) from the records so far; returns the rows."""
+    from ..io.atomic import write_text_atomic  # lazy: the validation.io package imports h5py
+
+    columns, kinds, rows = build_table(specs, records, sweep_keys)
+    write_text_atomic(out / "campaign.csv", _csv_text(columns, kinds, rows))
+    _write_h5(out / "campaign.h5", columns, kinds, rows, campaign_json)
+    return rows
+
+
 def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", executor: str | None = None,
                  workers: int | None = None, scheduler: str | None = None, output: str | Path | None = None,
                  retry_failed: bool = False, progress: bool = True, report: bool = True,
@@ -189,7 +203,7 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
 
     n_done = 0
     stepping = 0.0
-    t_run = time.perf_counter()
+    t_run = t_table = time.perf_counter()
     if todo:
         tasks = plan_tasks(todo, members)
         n_batched = [len(t) for t in tasks if isinstance(t, list)]
@@ -201,6 +215,10 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
             for rec in ex.map_runs(tasks):
                 records[rec["run_id"]] = rec
                 n_done += 1
+                if time.perf_counter() - t_table > TABLE_EVERY:
+                    # a campaign stopped from outside still leaves the table of what finished
+                    _write_tables(out, specs, records, list(campaign.sweep), campaign_json)
+                    t_table = time.perf_counter()
                 sim = rec["result"].get("sim_seconds") if rec["status"] == "ok" else None
                 stepping += float(sim or 0.0)
                 line = (f"[{n_done}/{len(todo)}] {rec['label']}: {rec['status']} in "
@@ -213,9 +231,7 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
                 bar.update(1)
     t_run = time.perf_counter() - t_run
 
-    columns, kinds, rows = build_table(specs, records, list(campaign.sweep))
-    write_text_atomic(out / "campaign.csv", _csv_text(columns, kinds, rows))
-    _write_h5(out / "campaign.h5", columns, kinds, rows, campaign_json)
+    rows = _write_tables(out, specs, records, list(campaign.sweep), campaign_json)
     n_failed = sum(1 for r in rows if r["status"] != "ok")
     wall = time.perf_counter() - t0
     print(f"campaign {campaign.name}: {n_done} run(s) done, {n_skipped} skipped, {n_failed} failed "
