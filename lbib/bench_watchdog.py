@@ -12,7 +12,7 @@ For each case (a fluid-only lattice; a capsule coupled by the fused IBM) it meas
 - ``in loop``: the measured extra wall time per check of ``K`` steps + a check against ``K`` steps
   (what a run sees, the host synchronisation of the copy included), for K = 100.
 
-It prints a Markdown table and writes ``docs/bench/watchdog_<device>.md`` (``--out`` to change).
+It prints a Markdown table and writes ``out/bench/watchdog_<device>.md`` (``--out`` to change).
 Target: the check below 2 % of the step time at K = 100.
 """
 from __future__ import annotations
@@ -26,7 +26,8 @@ import numpy as np
 import warp as wp
 
 from bead_model.particles import build_capsule
-from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel, watch_init
+from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel
+from bead_model.watch import watch_init
 
 from .coupled import IBMSolver
 from .fluid import FluidModel, FluidSolver
@@ -148,7 +149,7 @@ def main(argv=None) -> int:
     ap.add_argument("--vertices", type=int, default=162, help="capsule vertices of the IBM cases (0: fluid only)")
     ap.add_argument("--steps", type=int, help="timed steps per case (default 400 cpu, 2000 cuda)")
     ap.add_argument("--reps", type=int, default=20, help="timed checks per case")
-    ap.add_argument("--out", help="Markdown file (default docs/bench/watchdog_<device>.md)")
+    ap.add_argument("--out", help="Markdown file (default out/bench/watchdog_<device>.md)")
     args = ap.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
     wp.init()
@@ -171,7 +172,7 @@ def main(argv=None) -> int:
             "of the state kept as the last good one; in loop: measured extra time per check of K steps + "
             "a check against K steps.\n\n" + table)
     print(table)
-    out = Path(args.out or f"docs/bench/watchdog_{'cuda' if cuda else 'cpu'}.md")
+    out = Path(args.out or f"out/bench/watchdog_{'cuda' if cuda else 'cpu'}.md")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     print(f"wrote {out}")

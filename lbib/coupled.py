@@ -34,32 +34,18 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from .ibm.delta import KERNEL_IDS, kernel_id
+from .box import MARGIN
 from .fluid import default_pdl
 from .graph_priority import launch_function, prioritise, programmatic_chain, replay_pairs
-from .ibm.fused import MARGIN, OVERFLOW_MOTION, FusedStep
-from .ibm.geometry import LatticeGeometry
+from .ibm.delta import KERNEL_IDS, kernel_id
+from .ibm.fused import OVERFLOW_MOTION, FusedStep
+from .ibm.geometry import LatticeGeometry, copy_positions
 from .ibm.inside import InteriorMarker
 from .ibm.interpolate import advect_vertices, interpolate_velocity
 from .ibm.spread import add_uniform_force, spread_forces
 
 _FORCE_MODES = ("surface", "interior")
 _ADVECTION = ("euler", "ab2")
-
-
-@wp.kernel(enable_backward=False)
-def _copy_positions_kernel(src: wp.array(dtype=wp.vec3d), dst: wp.array(dtype=Any)):
-    # float64 master positions -> the particle model's precision (float32 models)
-    i = wp.tid()
-    dst[i] = dst.dtype(src[i])
-
-
-def _copy_positions(src: wp.array, dst: wp.array) -> None:
-    """Convert ``(N,)`` ``wp.vec3d`` positions into ``dst`` (``wp.vec3f`` or ``wp.vec3d``)."""
-    n = src.shape[0]
-    if n == 0:
-        return
-    wp.launch(_copy_positions_kernel, dim=n, inputs=[src, dst], device=src.device)
 
 
 @dataclass
@@ -298,7 +284,7 @@ class IBMSolver:
         # 1. vertex forces at X^n (membrane terms + surface F_g / N)
         pos = s_in.positions
         if self._pos_model is not None:
-            _copy_positions(pos, self._pos_model)
+            copy_positions(pos, self._pos_model)
             self.particle.compute_forces(self._pos_model, self._forces)
         else:
             self.particle.compute_forces(pos, self._forces)

@@ -43,11 +43,13 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+from .box import MARGIN, box_lo
 from .collision import get_collision
 from .graph_priority import grid_dependency_wait, grid_launch_dependents, programmatic_chain, replay_pairs
 from .lattice import (CX, CY, CZ, MIRROR_X, OPP, Q, W, W_DEN, C, density_shift, equilibrium, half_force_momentum,
                       momentum)
 from .storage import BYTES_PER_POPULATION, get_storage, index32
+from .watchdog import total_mass as watch_total_mass
 
 MAX_LATTICE_SPEED = 0.1
 """Largest fluid speed (lattice units, Mach ~ 0.17) that a model accepts: wall speeds and the
@@ -308,9 +310,9 @@ the box plus the interior force on the enclosed nodes."""
 IBM_PARTS = ("all", "bulk", "region")
 """Which nodes an immersed-boundary stream-collide launch updates: every node; every node outside the
 particle's *region*; the region's nodes only. The region is where the particle's step can act: its
-*core* ``[cmin_a - IBM_MARGIN, fmax_a + IBM_MARGIN]`` (the integer bounding box of the input state
-plus the delta kernels' half-support: every node a stencil touches) dilated by one node per side
-(``ext_a + 2 IBM_MARGIN + 2`` nodes, ``ext_a = fmax_a - cmin_a + 1``, at most ``B_a + 2``; the whole
+*core* ``[cmin_a - MARGIN, fmax_a + MARGIN]`` (the integer bounding box of the input state plus
+the delta kernels' half-support :data:`lbib.box.MARGIN`: every node a stencil touches) dilated by one node per side
+(``ext_a + 2 MARGIN + 2`` nodes, ``ext_a = fmax_a - cmin_a + 1``, at most ``B_a + 2``; the whole
 axis where ``B_a + 2 >= n_a``; see :func:`ibm_region_lo`, :func:`ibm_region_size`). The dilation
 holds the previous step's core as long as ``cmin`` and ``fmax`` move at most one node per step
 (checked by K2 of :mod:`lbib.ibm.fused`), so that the dense force field is reset where the particle
@@ -321,25 +323,6 @@ needs nothing of the particle's step but the state's bounding box, so it can run
 kernels compute the box's force."""
 _PART_ALL, _PART_BULK, _PART_REGION = 0, 1, 2
 
-IBM_MARGIN = 2
-"""Nodes between the particle's integer bounding box and the edge of its box (the half-support of
-the widest delta kernel); :data:`lbib.ibm.fused.MARGIN`."""
-
-
-@wp.func
-def ibm_box_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounded: int):
-    """Unwrapped first node along axis ``a`` of the particle box of ``b`` nodes, from the integer
-    bounding box ``bbox`` (int32 (6,): ceil of the minima, floor of the maxima, node-index units):
-    ``bbox[a] - IBM_MARGIN``; 0 on a bounded axis the box covers entirely; ``bbox[a]`` on a periodic
-    one (:mod:`lbib.ibm.fused`)."""
-    lo = bbox[a]
-    if b < n:
-        lo = lo - IBM_MARGIN
-    elif bounded != 0:
-        lo = 0
-    return lo
-
-
 @wp.func
 def ibm_region_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounded: int, inv_n: wp.float64):
     """First node along axis ``a`` of the particle's region (:data:`IBM_PARTS`): the box origin minus
@@ -348,7 +331,7 @@ def ibm_region_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounde
     region covers the axis (``b + 2 >= n``)."""
     lo = int(0)
     if b + 2 < n:
-        lo = ibm_box_lo(bbox, a, n, b, bounded) - 1
+        lo = box_lo(bbox, a, n, b, bounded) - 1
         if bounded == 0:
             lo = floor_mod(lo, n, inv_n)
     return lo
@@ -356,12 +339,12 @@ def ibm_region_lo(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int, bounde
 
 @wp.func
 def ibm_region_size(bbox: wp.array(dtype=wp.int32), a: int, n: int, b: int):
-    """Nodes along axis ``a`` of the particle's region (:data:`IBM_PARTS`): ``ext + 2 IBM_MARGIN + 2``
+    """Nodes along axis ``a`` of the particle's region (:data:`IBM_PARTS`): ``ext + 2 MARGIN + 2``
     for the integer bounding box's extent ``ext = bbox[a+3] - bbox[a] + 1``, clamped to [0, b + 2];
     ``n`` where the region covers the axis (``b + 2 >= n``)."""
     r = n
     if b + 2 < n:
-        r = wp.min(wp.max(bbox[a + 3] - bbox[a] + 1 + 2 * IBM_MARGIN + 2, 0), b + 2)
+        r = wp.min(wp.max(bbox[a + 3] - bbox[a] + 1 + 2 * MARGIN + 2, 0), b + 2)
     return r
 
 
@@ -1230,18 +1213,9 @@ class FluidSolver:
         return self.shifted_populations(state).reshape(Q, m.nx, m.ny, m.nz) + W[:, None, None, None]
 
     def total_mass(self, state: FluidState) -> float:
-        """Total mass sum over nodes of rho (lattice units), float64: one device reduction (the
-        watchdog's ``density_shift_sum``, each cell's 19 stored values f_q - w_q summed in float64)
-        and a copy of (32, 5) float64 — not the lattice, whose copy and host sum cost ~0.15 s at
-        120 x 100 x 100 and were most of a campaign run's time when recorded every 250 steps."""
-        from bead_model.particles.watchdog import reduce_watch, watch_init
-
-        from .watchdog import FLUID_COLUMNS, eval_fluid_watch
-
-        m = self.model
-        values = wp.array(watch_init(FLUID_COLUMNS), dtype=wp.float64, device=m.device)
-        eval_fluid_watch(m, state, values, 0)
-        return float(m.ncell + reduce_watch(values.numpy(), FLUID_COLUMNS)["density_shift_sum"])
+        """Total mass sum over nodes of rho (lattice units), float64: one device reduction and a
+        copy of (32, 5) float64, not of the lattice (:func:`lbib.watchdog.total_mass`)."""
+        return watch_total_mass(self.model, state)
 
     def wall_forces(self, state: FluidState) -> dict[str, np.ndarray]:
         """Force exerted by the fluid on each wall during the next step, by momentum exchange.

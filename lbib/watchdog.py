@@ -3,7 +3,7 @@
 :func:`eval_fluid_watch` launches one grid-stride kernel over the cells of a
 :class:`lbib.fluid.FluidState` that reads the 19 post-collision populations of each cell once and
 reduces, into columns of a watch array (``(S, M)`` float64, the layout of
-:mod:`bead_model.particles.watchdog`: slot ``t % S`` per thread, the host reduces the slots after its
+:mod:`bead_model.watch`: slot ``t % S`` per thread, the host reduces the slots after its
 one copy), see :data:`FLUID_COLUMNS`:
 
 - ``nonfinite_cells`` (sum): cells whose density or momentum is NaN or infinite (a NaN or an
@@ -19,13 +19,19 @@ one copy), see :data:`FLUID_COLUMNS`:
   the box spans the axis): > 0 means the next step's box cannot hold the particle; -1e300 without;
 - ``density_shift_sum`` (sum): ``sum_cells (rho - 1)`` over all cells (NaN when any cell is), each
   cell's 19 stored values summed in float64, so that ``ncell + density_shift_sum`` is the total mass
-  to float64 round-off: what :meth:`lbib.fluid.FluidSolver.total_mass` reads instead of copying the
-  lattice to the host (that copy cost ~0.15 s per record at 120 x 100 x 100 on an H100).
+  to float64 round-off: what :func:`total_mass` (:meth:`lbib.fluid.FluidSolver.total_mass`) reads
+  instead of copying the lattice to the host (that copy cost ~0.15 s per record at 120 x 100 x 100
+  on an H100).
 
 The kernel is generic over the arithmetic dtype (float32/float64), loads the populations through the
 model's storage format (:mod:`lbib.storage`: native, or float16, where a NaN stays a NaN and an
 overflow is stored as an infinity), accumulates in float64, and is built per static configuration
 (forcing, storage; the force field is read when one is passed). Lattice units.
+
+The module reads a fluid state through its model's attributes and imports neither :mod:`lbib.fluid`
+nor the immersed boundary (:mod:`lbib.ibm`, :mod:`lbib.coupled`): the fluid solver's
+:meth:`~lbib.fluid.FluidSolver.total_mass` delegates to :func:`total_mass` (pyproject.toml's
+import-linter contracts keep it so).
 """
 from __future__ import annotations
 
@@ -34,9 +40,9 @@ from typing import Any
 
 import warp as wp
 
-from bead_model.particles.watchdog import MAX, SUM, watch_threads
+from bead_model.watch import MAX, SUM, reduce_watch, watch_init, watch_threads
 
-from .ibm.fused import MARGIN
+from .box import MARGIN
 from .lattice import density_shift, half_force_momentum, momentum
 from .storage import get_storage
 
@@ -98,7 +104,7 @@ def eval_fluid_watch(model, state, values: wp.array, col: int, bbox: wp.array | 
                      overflow: wp.array | None = None, box=None) -> None:
     """Reduce the watch quantities of ``state`` (a :class:`lbib.fluid.FluidState` of ``model``) into
     columns ``col .. col + 4`` of ``values`` (``(S, M)`` float64 on the model's device, initialised
-    by :func:`bead_model.particles.watchdog.watch_init`). With an IBM box, ``bbox`` is the particle
+    by :func:`bead_model.watch.watch_init`). With an IBM box, ``bbox`` is the particle
     state's ``(6,)`` int32 bounding box, ``overflow`` the solver's ``(1,)`` int32 flag and ``box`` the
     box size ``(B_x, B_y, B_z)``; ``overflow`` alone (the unfused interior marker) sets the flag
     column only. One launch, no host read; returns at once without cells."""
@@ -114,6 +120,17 @@ def eval_fluid_watch(model, state, values: wp.array, col: int, bbox: wp.array | 
                       overflow if overflow is not None else empty,
                       wp.vec3i(*(box if box is not None else (0, 0, 0))),
                       wp.vec3i(model.nx, model.ny, model.nz), values, int(col)], device=d)
+
+
+def total_mass(model, state) -> float:
+    """Total mass sum over nodes of rho of ``state`` (a :class:`lbib.fluid.FluidState` of ``model``,
+    lattice units), float64: one :func:`eval_fluid_watch` launch (its ``density_shift_sum``, each
+    cell's 19 stored values f_q - w_q summed in float64) and a copy of (32, 5) float64 — not the
+    lattice, whose copy and host sum cost ~0.15 s at 120 x 100 x 100 and were most of a campaign
+    run's time when recorded every 250 steps."""
+    values = wp.array(watch_init(FLUID_COLUMNS), dtype=wp.float64, device=model.device)
+    eval_fluid_watch(model, state, values, 0)
+    return float(model.ncell + reduce_watch(values.numpy(), FLUID_COLUMNS)["density_shift_sum"])
 
 
 def ibm_watch_arrays(ibm, state) -> dict:
@@ -140,6 +157,7 @@ def eval_lbm_watch(model, fluid_state, values: wp.array, fluid_col: int, ibm=Non
     box = {} if ibm is None else ibm_watch_arrays(ibm, ibm_state)
     eval_fluid_watch(model, fluid_state, values, fluid_col, **box)
     if ibm is not None:
+        # lazy: bead_model.particles loads trimesh (seconds), and lbib.fluid imports this module
         from bead_model.particles.watchdog import eval_particle_watch
 
         eval_particle_watch(particle_watch, ibm_state.positions, values, particle_col)

@@ -2,10 +2,9 @@
 
 One launch of :func:`eval_particle_watch` reduces, over the ``(N,)`` float64 vertex positions and
 (capsules) the ``(F,)`` membrane triangles, into columns of a small float64 *watch array*
-``values`` of shape ``(S, M)`` (S slots, M columns shared with other layers' watchdogs): thread
-``t`` combines its share of the work (grid stride) and updates slot ``t % S`` with one atomic per
-column, so that no address sees more than a few hundred atomics; the host reduces the S slots after
-its one copy of the array (:func:`reduce_watch`). Nothing is read back here.
+``values`` of shape ``(S, M)`` (:mod:`bead_model.watch`: S slots, M columns shared with other layers'
+watchdogs, one atomic per column and thread, the host reduces the slots after its one copy with
+:func:`bead_model.watch.reduce_watch`). Nothing is read back here.
 
 Columns written (name, reduction over slots), from column ``col`` on, see :data:`PARTICLE_COLUMNS`:
 
@@ -29,12 +28,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-WATCH_SLOTS = 32
-"""Slots (rows) of a watch array: atomics are spread over this many addresses per column."""
-_BIG = 1.0e300
-
-SUM, MIN, MAX = "sum", "min", "max"
-_INIT = {SUM: 0.0, MIN: _BIG, MAX: -_BIG}
+from ..watch import BIG, MAX, MIN, SUM, watch_threads
 
 PARTICLE_COLUMNS = (
     ("nonfinite_vertices", SUM), ("x_min", MIN), ("x_max", MAX), ("area_ratio_min", MIN),
@@ -43,40 +37,13 @@ PARTICLE_COLUMNS = (
 """(name, reduction) of the columns :func:`eval_particle_watch` writes, in order."""
 
 
-def watch_threads(work: int, device) -> int:
-    """Threads of a grid-stride watch launch over ``work`` items: one per slot on a CPU (Warp runs
-    CPU threads one after the other, so more threads only add atomics), up to 2048 per slot on CUDA
-    (65,536 threads: enough loads in flight to read a lattice at the memory bandwidth; with 128 per
-    slot, 4,096 threads, a 128^3 check took 8 step times on an H100, latency-bound)."""
-    per_slot = 2048 if wp.get_device(device).is_cuda else 1
-    return max(1, min(int(work), WATCH_SLOTS * per_slot))
-
-
-def watch_init(columns) -> np.ndarray:
-    """The initial watch array ``(WATCH_SLOTS, M)`` float64 for ``columns`` ((name, reduction) pairs):
-    0 for sums, +1e300 for minima, -1e300 for maxima."""
-    row = np.array([_INIT[op] for _, op in columns], dtype=np.float64)
-    return np.tile(row, (WATCH_SLOTS, 1))
-
-
-def reduce_watch(values: np.ndarray, columns) -> dict:
-    """Reduce a host copy of a watch array ``(S, M)`` over its slots: name -> float (sum/min/max as
-    the column says; a min/max column nothing wrote stays at -+1e300)."""
-    out = {}
-    with np.errstate(invalid="ignore", over="ignore"):  # a NaN/inf sum is a result, not an error
-        for j, (name, op) in enumerate(columns):
-            col = values[:, j]
-            out[name] = float(col.sum() if op == SUM else (col.min() if op == MIN else col.max()))
-    return out
-
-
 @wp.kernel(enable_backward=False, module="unique", name="particle_watch")
 def _particle_watch_kernel(positions: wp.array(dtype=wp.vec3d), tris: wp.array(dtype=wp.vec3i),
                            nbrs: wp.array(dtype=wp.vec3i), area0: wp.array(dtype=wp.float64), n_vert: int,
                            n_tri: int, nthreads: int, values: wp.array2d(dtype=wp.float64), col: int):
     t = wp.tid()
     slot = t % values.shape[0]
-    big = wp.float64(_BIG)
+    big = wp.float64(BIG)
     zero = wp.float64(0.0)
     bad = zero
     xmin = big
@@ -203,7 +170,7 @@ class ParticleWatchModel:
 
 def eval_particle_watch(model: ParticleWatchModel, positions: wp.array, values: wp.array, col: int) -> None:
     """Reduce the watch quantities of ``positions`` (``(N,)`` wp.vec3d on the model's device) into
-    columns ``col .. col + 7`` of ``values`` (``(S, M)`` float64, initialised by :func:`watch_init`).
+    columns ``col .. col + 7`` of ``values`` (``(S, M)`` float64, initialised by :func:`bead_model.watch.watch_init`).
     One launch, no host read; returns at once without vertices."""
     work = max(model.n_vertices, model.n_triangles)
     if work == 0:

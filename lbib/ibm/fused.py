@@ -34,7 +34,7 @@ The box. Per step the particle's vertices have the integer bounding box
 ``o`` the lattice origin; kept per state in an int32 ``bbox`` buffer of 6 entries, reduced with
 integer atomics by K4 of the previous step and at the start of every ``run``/``step`` call). The box
 has ``B_a = min(ceil(max_extent) + 2 + 2 MARGIN, n_a)`` nodes per axis and starts at
-``lo_a = cmin_a - MARGIN`` (MARGIN = 2 nodes: the support of every delta kernel fits), at
+``lo_a = cmin_a - MARGIN`` (:data:`lbib.box.MARGIN` = 2 nodes: the support of every delta kernel fits), at
 ``lo_a = cmin_a`` on a periodic axis the box covers entirely (``B_a = n_a``) and at ``lo_x = 0`` on a
 walled x axis it covers entirely. Box-local index ``(jj * B_z + kk) * B_x + ii`` (x fastest, the
 :class:`InteriorMarker` layout; the marker is built with the same box so that its ``flags``,
@@ -53,7 +53,6 @@ step reproduces the reference step bit for bit; on a GPU both sum with atomics i
 from __future__ import annotations
 
 import functools
-import math
 from typing import Any
 
 import warp as wp
@@ -62,16 +61,13 @@ from bead_model.particles.bending import dihedral_hinge_forces
 from bead_model.particles.conservation import area_triangle, constraint_scale, volume_triangle
 from bead_model.particles.membrane import neo_hookean_triangle_forces
 
-from ..fluid import IBM_MARGIN, check_block_dim, check_max_blocks, ibm_box_lo, record_ibm_stream_collide
+from ..box import MARGIN, box_lo, box_size
+from ..fluid import check_block_dim, check_max_blocks, record_ibm_stream_collide
 from ..graph_priority import grid_dependency_wait, grid_launch_dependents
 from .delta import KERNEL_WIDTHS, axis_stencil, wrap_index
+from .geometry import copy_positions
 from .inside import mark_triangle_crossings, parity_step
 
-MARGIN = IBM_MARGIN
-"""Nodes between the particle's bounding box and the box edge (the half-support of the kernels)."""
-box_lo = ibm_box_lo
-"""Unwrapped first node of the box along an axis (:func:`lbib.fluid.ibm_box_lo`; the fluid kernel's
-bulk and region launches compute the same origin)."""
 OVERFLOW_BOX, OVERFLOW_MOTION = 1, 2
 """Values of the sticky ``overflow`` flag: the particle outgrew its box; (overlapped step) its bounding
 box moved more than one node in a step, so the fluid's region launch missed the previous step's core."""
@@ -86,12 +82,6 @@ BOXINFO_SIZE = 5
 BLOCK = 32
 """Threads per block of K1, K2, K4: a few hundred vertices spread over as many SMs as possible
 (their atomics and gathers are limited per SM, not by the memory system)."""
-
-
-def box_size(geometry, max_extent: float) -> tuple[int, int, int]:
-    """Nodes per axis of the particle box: ``min(ceil(max_extent) + 2 + 2 MARGIN, n)``."""
-    n = int(math.ceil(max_extent)) + 2 + 2 * MARGIN
-    return (min(n, geometry.nx), min(n, geometry.ny), min(n, geometry.nz))
 
 
 @wp.func
@@ -857,8 +847,7 @@ class FusedStep:
             return
         p = self.solver.particle
         if self._pos_model is not None:
-            from ..coupled import _copy_positions
-            _copy_positions(s_in.positions, self._pos_model)
+            copy_positions(s_in.positions, self._pos_model)
             p.compute_forces(self._pos_model, self.acc)
         else:
             p.compute_forces(s_in.positions, self.acc)

@@ -9,6 +9,7 @@ half a spacing outside the first and last node, at x = -nx/2 and x = +nx/2.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import warp as wp
 
@@ -62,3 +63,19 @@ class LatticeGeometry:
     def from_fluid_model(cls, model) -> "LatticeGeometry":
         """Geometry of a :class:`lbib.fluid.FluidModel` (reads ``nx, ny, nz, walls``)."""
         return cls(int(model.nx), int(model.ny), int(model.nz), str(model.walls))
+
+
+@wp.kernel(enable_backward=False)
+def _copy_positions_kernel(src: wp.array(dtype=wp.vec3d), dst: wp.array(dtype=Any)):
+    # float64 master positions -> the particle model's precision (float32 models)
+    i = wp.tid()
+    dst[i] = dst.dtype(src[i])
+
+
+def copy_positions(src: wp.array, dst: wp.array) -> None:
+    """Convert ``(N,)`` ``wp.vec3d`` positions into ``dst`` (``wp.vec3f`` or ``wp.vec3d``): the
+    float64 master positions of the coupled step as the particle model's force terms read them."""
+    n = src.shape[0]
+    if n == 0:
+        return
+    wp.launch(_copy_positions_kernel, dim=n, inputs=[src, dst], device=src.device)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from bead_model.particles.watchdog import reduce_watch, watch_init
+from bead_model.watch import reduce_watch, watch_init
 from lbib.fluid import MAX_LATTICE_SPEED
 
 #: check name -> what it trips on
