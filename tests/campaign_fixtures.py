@@ -2,7 +2,7 @@
 functions of the scene, and small bead scenes and campaign files written to a temporary directory.
 
 Importable as ``campaign_fixtures`` (pytest puts tests/ on sys.path; subprocesses get it through
-PYTHONPATH). Every measure appends one line ``<run_dir name>`` to ``<output>/executions.log`` when
+PYTHONPATH); a campaign may name them once they are plugins (:data:`PLUGINS`). Every measure appends one line ``<run_dir name>`` to ``<output>/executions.log`` when
 it starts (one ``os.write`` with O_APPEND: safe across processes), so tests can count executions.
 ``CAMPAIGN_FIXTURE_SLEEP`` (seconds, environment) makes each measure sleep before it returns.
 """
@@ -14,6 +14,12 @@ import time
 from pathlib import Path
 
 COUNTER = "executions.log"
+
+#: the fixture hooks, as plugins: campaigns name only registered code (validation.campaigns.hooks),
+#: so the tests register these (load_campaign(plugins=...) or SOFTMIGRATION_PLUGINS)
+PLUGINS = ("campaign_fixtures:measure_ok", "campaign_fixtures:measure_failing",
+           "campaign_fixtures:measure_bad_result", "campaign_fixtures:report_ok",
+           "campaign_fixtures:report_failing")
 
 
 def _count(run_dir: Path) -> None:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from campaign_fixtures import comparable, executions, write_bead_scene, write_campaign
+from campaign_fixtures import PLUGINS, comparable, executions, write_bead_scene, write_campaign
 from validation.campaigns import (DERIVED_KEYS, EXECUTORS, GPU_WORKERS, CampaignError, default_executor, ExecutorUnavailable, add_cli,
                                   load_campaign, load_table, main, run_campaign, set_path)
 from validation.scene import SceneError
@@ -34,8 +34,10 @@ LABELS = [f"x_over_d={x}-F_g={f}" for x in (0.25, 0.5, 0.75) for f in (0.0001, -
 
 @pytest.fixture(autouse=True)
 def _env(monkeypatch):
-    """Child processes (spawn workers, dask workers, subprocesses) import campaign_fixtures too."""
+    """Child processes (spawn workers, dask workers, subprocesses) import campaign_fixtures too; its
+    hooks are registered as plugins (SOFTMIGRATION_PLUGINS: also for main() and the subprocesses)."""
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(TESTS), os.environ.get("PYTHONPATH")])))
+    monkeypatch.setenv("SOFTMIGRATION_PLUGINS", ",".join(PLUGINS))
     monkeypatch.delenv("CAMPAIGN_FIXTURE_SLEEP", raising=False)
 
 
@@ -191,9 +193,12 @@ BAD_FILES = [
      "unknown derived key"),
     ("missing measure", '[campaign]\nname = "c"\nbase = "scenes/ring.toml"\n' + SWEEP, "campaign.measure",
      "Field required"),
-    ("measure not importable", _head(measure="no_such_module_xyz:measure") + SWEEP, "campaign.measure",
-     "no_such_module_xyz"),
-    ("measure function missing", _head(measure="campaign_fixtures:nope") + SWEEP, "campaign.measure", "nope"),
+    ("measure not registered (no such module)", _head(measure="no_such_module_xyz:measure") + SWEEP,
+     "campaign.measure", "no_such_module_xyz"),
+    ("measure not registered (no such function)", _head(measure="campaign_fixtures:nope") + SWEEP,
+     "campaign.measure", "nope"),
+    ("measure os:system", _head(measure="os:system") + SWEEP, "campaign.measure",
+     "'os:system': not a registered measure"),
     ("base missing", _head(base="scenes/nope.toml") + SWEEP, "campaign.base", "nope.toml"),
     ("variant base missing", _head() + '[[variant]]\nname = "v"\nbase = "gone.toml"\n', "variant.0.base",
      "gone.toml"),

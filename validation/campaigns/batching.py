@@ -42,7 +42,9 @@ def batch_key(spec: RunSpec) -> str | None:
     the measure and the scene without its :data:`PER_MEMBER` keys, for bead scenes with a particle
     and a measure that has a batched form."""
     sc = spec.scene
-    if sc.get("solver", {}).get("kind") != "bead" or "particle" not in sc or batch_measure(spec.measure) is None:
+    if sc.get("solver", {}).get("kind") != "bead" or "particle" not in sc:
+        return None
+    if batch_measure(spec.measure, spec.plugins) is None:
         return None
     rest = copy.deepcopy(sc)
     for table, key in PER_MEMBER:

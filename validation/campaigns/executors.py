@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import copy
+import importlib
 import json
 import multiprocessing
 import os
@@ -17,7 +18,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Iterator
 
-from .spec import ExecutorUnavailable, RunSpec, _import_measure
+from . import hooks
+from .spec import ExecutorUnavailable, RunSpec
 from .tables import RESERVED_FIELDS
 
 RESULT_FILE = "result.json"
@@ -66,14 +68,16 @@ def _traceback_tail(limit_lines: int = 25, limit_chars: int = 4000) -> str:
 def execute_run(spec: RunSpec) -> dict:
     """Run one spec in this process: wipe and recreate ``run_dir``, call the measure, write
     ``result.json`` atomically (status "ok", or "failed" with the error and a traceback tail), and
-    return the record. Never raises for a failing measure."""
+    return the record. The measure is resolved through the registry with the spec's plugins
+    (:mod:`.hooks`): an unregistered one fails the run and is never imported. Never raises for a
+    failing measure."""
     run_dir = Path(spec.run_dir)
     if run_dir.exists():
         shutil.rmtree(run_dir)
     run_dir.mkdir(parents=True)
     t0 = time.perf_counter()
     try:
-        _, measure = _import_measure(spec.measure)
+        _, measure = hooks.load("measure", spec.measure, spec.plugins)
         result = _check_result(measure(copy.deepcopy(spec.scene), run_dir, spec.device), spec)
         rec = _record(spec, result=result, wall_seconds=time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - recorded, the campaign goes on
@@ -83,11 +87,15 @@ def execute_run(spec: RunSpec) -> dict:
     return rec
 
 
-def batch_measure(measure: str):
-    """The batched form of a measure ``"module:function"``: ``function_batch`` in the same module
-    (``(scenes, run_dirs, device) -> [result dict or exception per member]``), or None."""
-    module, func = _import_measure(measure)
-    fn = getattr(module, f"{measure.partition(':')[2]}_batch", None)
+def batch_measure(measure: str, plugins: tuple[str, ...] = ()):
+    """The batched form of a registered measure (a name or ``"module:function"``, resolved with
+    ``plugins`` through :mod:`.hooks`): ``function_batch`` in the same module (``(scenes, run_dirs,
+    device) -> [result dict or exception per member]``), or None (none, or not registered)."""
+    target = hooks.batch_target(measure, plugins)
+    if target is None:
+        return None
+    module_name, _, name = target.partition(":")
+    fn = getattr(importlib.import_module(module_name), name, None)
     return fn if callable(fn) else None
 
 
@@ -106,8 +114,11 @@ def execute_batch(specs: list[RunSpec]) -> list[dict]:
         run_dir.mkdir(parents=True)
     t0 = time.perf_counter()
     try:
-        outcomes = batch_measure(specs[0].measure)([copy.deepcopy(s.scene) for s in specs],
-                                                   [Path(s.run_dir) for s in specs], specs[0].device)
+        batched = batch_measure(specs[0].measure, specs[0].plugins)
+        if batched is None:
+            raise TypeError(f"{specs[0].measure} has no registered batched form")
+        outcomes = batched([copy.deepcopy(s.scene) for s in specs], [Path(s.run_dir) for s in specs],
+                           specs[0].device)
     except Exception as exc:  # noqa: BLE001 - the members still run, one by one
         print(f"batch of {len(specs)} could not run together ({type(exc).__name__}: {exc}); running them "
               "one by one", flush=True)

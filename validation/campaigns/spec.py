@@ -7,17 +7,17 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
-import importlib
 import itertools
 import json
 import re
 import tomllib
 from pathlib import Path
-from typing import Annotated, Any, Callable, Literal
+from typing import Annotated, Any, Callable, Iterable, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..scaling import scale_scene
+from . import hooks
 
 NAME_PATTERN = r"^[A-Za-z0-9_.-]+$"
 DEVICE_KINDS = ("cpu", "cuda")
@@ -113,10 +113,10 @@ class _Strict(BaseModel):
 class _CampaignSection(_Strict):
     name: Annotated[str, Field(min_length=1, pattern=NAME_PATTERN)]
     description: str = ""
-    measure: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_.]*:[A-Za-z_][A-Za-z0-9_]*$")]
+    measure: Annotated[str, Field(min_length=1)]  # a registered hook (validation.campaigns.hooks)
     base: str | None = None
     output: Annotated[str, Field(min_length=1)] = "out/campaigns/{name}"
-    report: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_.]*:[A-Za-z_][A-Za-z0-9_]*$")] | None = None
+    report: Annotated[str, Field(min_length=1)] | None = None
 
 
 class _Profiles(_Strict):
@@ -173,6 +173,7 @@ class RunSpec:
     run_dir: Path
     measure: str
     device: str
+    plugins: tuple[str, ...] = ()  # the campaign's plugins: the worker resolves ``measure`` with them
 
     def summary(self, output_dir: Path | None = None) -> dict:
         """JSON-serialisable description (``run_dir`` relative to ``output_dir`` when given)."""
@@ -297,13 +298,8 @@ def resolve_device(device: str = "auto") -> str:
     raise CampaignError([("device", device, "expected auto, cpu, cuda or cuda:N")], "device")
 
 
-def _import_measure(spec: str) -> tuple[Any, Callable]:
-    module_name, _, func_name = spec.partition(":")
-    module = importlib.import_module(module_name)
-    func = getattr(module, func_name)
-    if not callable(func):
-        raise TypeError(f"{spec} is not callable")
-    return module, func
+#: imports a "module:function" that load_campaign resolved (a Campaign's measure and report)
+_import_measure = hooks.import_target
 
 
 # --------------------------------------------------------------------------------------------------
@@ -311,18 +307,22 @@ class Campaign:
     """A validated campaign file, not yet run. Build it with :func:`load_campaign`.
 
     Attributes: ``path`` (the campaign file), ``name``, ``description``, ``measure``
-    ("module:function"), ``report`` ("module:function" or None), ``report_options`` (the file's
-    free-form ``[report]`` table, for the hook), ``output`` (template, ``{name}``
-    replaced), ``profile`` ("cpu"/"cuda" -> flat overrides), ``variants`` (list of
-    :class:`Variant`; one implicit variant named "" when the file has none), ``sweep_mode``,
-    ``sweep`` (key -> list of values, file order).
+    (the registered "module:function", :mod:`.hooks`), ``report`` (the same, or None),
+    ``report_options`` (the file's free-form ``[report]`` table, for the hook), ``output``
+    (template, ``{name}`` replaced), ``profile`` ("cpu"/"cuda" -> flat overrides), ``variants``
+    (list of :class:`Variant`; one implicit variant named "" when the file has none),
+    ``sweep_mode``, ``sweep`` (key -> list of values, file order), ``plugins`` (the
+    "module:function" plugins that make a hook legal besides the registered ones, passed on to
+    the workers).
     """
 
     def __init__(self, path: Path, name: str, description: str, measure: str, output: str,
                  base: Path | None, base_scene: dict | None, profile: dict, variants: list[Variant],
                  has_variants: bool, sweep_mode: str, sweep: dict[str, list], report: str | None = None,
-                 report_options: dict | None = None, profile_sweep: dict | None = None):
+                 report_options: dict | None = None, profile_sweep: dict | None = None,
+                 plugins: tuple[str, ...] = ()):
         self.path = path
+        self.plugins = tuple(plugins)
         #: device kind -> {sweep key: values} replacing [sweep]'s values on that kind of device
         self.profile_sweep = {k: dict(v) for k, v in (profile_sweep or {}).items()}
         self.report = report
@@ -394,6 +394,7 @@ class Campaign:
         """
         from ..scene import SceneError, scene_from_dict  # lazy: workers import only what the measure needs
 
+        self._check_hooks()
         device = resolve_device(device)
         kind = device_kind(device)
         out = self.output_dir(output)
@@ -421,7 +422,7 @@ class Campaign:
                 specs.append(RunSpec(index=len(specs), run_id=run_id, label=label,
                                      variant=variant.name, sweep=dict(point), scene=scene,
                                      run_dir=out / "runs" / f"{label[:MAX_LABEL_IN_PATH]}-{run_id[:8]}",
-                                     measure=self.measure, device=device))
+                                     measure=self.measure, device=device, plugins=self.plugins))
         if problems:
             raise SceneError(problems, f"{self.path}: {n_bad} of {len(specs)} run(s) invalid")
         seen: dict[str, str] = {}
@@ -435,12 +436,28 @@ class Campaign:
             raise CampaignError(dups, str(self.path))
         return specs
 
+    def _check_hooks(self) -> None:
+        """Refuse (:class:`CampaignError`) a measure or report that is not registered with this
+        campaign's plugins (a Campaign built in Python, not by :func:`load_campaign`); a short name
+        becomes its "module:function"."""
+        problems = []
+        for attr, kind in (("measure", "measure"), ("report", "report")):
+            value = getattr(self, attr)
+            if value is None:
+                continue
+            try:
+                setattr(self, attr, hooks.resolve(kind, value, self.plugins))
+            except hooks.HookError as exc:
+                problems.append((f"campaign.{attr}", value, str(exc)))
+        if problems:
+            raise CampaignError(problems, str(self.path))
+
     def to_dict(self) -> dict:
         """The resolved campaign, base scenes inlined (JSON-serialisable)."""
         return {
             "source": str(self.path), "name": self.name, "description": self.description,
             "measure": self.measure, "report": self.report, "report_options": self.report_options,
-            "output": self.output,
+            "plugins": list(self.plugins), "output": self.output,
             "base": ({"path": str(self.base), "scene": self.base_scene} if self.base else None),
             "profile": self.profile, "profile_sweep": self.profile_sweep,
             "variants": [{"name": v.name, "base": {"path": str(v.base), "scene": v.base_scene},
@@ -472,10 +489,32 @@ def _read_base(path: Path, key: str, problems: list) -> dict | None:
         return None
 
 
-def load_campaign(path: str | Path) -> Campaign:
-    """Read and validate a campaign TOML file (schema, keys, sweep shape, measure importable, base
-    scenes readable). Raises :class:`CampaignError` with every problem. Scenes are expanded and
-    validated later, by :meth:`Campaign.expand`."""
+def _resolve_hooks(c: _CampaignSection, plugins: tuple[str, ...], problems: list) -> dict[str, str | None]:
+    """The targets of the file's measure and report (:func:`.hooks.resolve`), each imported once;
+    a refused or unimportable one is a problem naming its key and value."""
+    targets: dict[str, str | None] = {}
+    for kind in ("measure", "report"):
+        value = getattr(c, kind)
+        targets[kind] = None
+        if value is None:
+            continue
+        try:
+            targets[kind] = hooks.resolve(kind, value, plugins)
+            hooks.import_target(targets[kind])
+        except hooks.HookError as exc:
+            problems.append((f"campaign.{kind}", value, str(exc)))
+        except Exception as exc:  # noqa: BLE001 - any import-time failure is a campaign problem
+            problems.append((f"campaign.{kind}", value, f"cannot import {targets[kind]}: {type(exc).__name__}: {exc}"))
+    return targets
+
+
+def load_campaign(path: str | Path, plugins: Iterable[str] = ()) -> Campaign:
+    """Read and validate a campaign TOML file (schema, keys, sweep shape, measure and report
+    registered and importable, base scenes readable). Raises :class:`CampaignError` with every
+    problem. Scenes are expanded and validated later, by :meth:`Campaign.expand`.
+
+    ``plugins``: "module:function" hooks that the file may name besides the registered ones
+    (:mod:`.hooks`; ``--plugin``), with those of the environment variable ``SOFTMIGRATION_PLUGINS``."""
     path = Path(path).resolve()
     src = str(path)
     try:
@@ -489,17 +528,11 @@ def load_campaign(path: str | Path) -> Campaign:
     except ValidationError as exc:
         raise CampaignError(pydantic_problems(exc), src) from None
 
-    problems: list[tuple[str, Any, str]] = []
+    plugins = (plugins,) if isinstance(plugins, str) else tuple(plugins)
+    problems = hooks.plugin_problems(plugins) + hooks.plugin_problems(hooks.env_plugins(), hooks.PLUGINS_ENV)
+    plugins = tuple(dict.fromkeys(plugins + hooks.env_plugins()))
     c = model.campaign
-    try:
-        _import_measure(c.measure)
-    except Exception as exc:  # noqa: BLE001 - any import-time failure is a campaign problem
-        problems.append(("campaign.measure", c.measure, f"cannot import: {type(exc).__name__}: {exc}"))
-    if c.report is not None:
-        try:
-            _import_measure(c.report)
-        except Exception as exc:  # noqa: BLE001
-            problems.append(("campaign.report", c.report, f"cannot import: {type(exc).__name__}: {exc}"))
+    targets = _resolve_hooks(c, plugins, problems)
 
     def overrides(table: dict, where: str) -> dict[str, Any]:
         flat = _flatten(table)
@@ -575,7 +608,8 @@ def load_campaign(path: str | Path) -> Campaign:
                                      f"({', '.join(sweep)}), lists of one length"))
     if problems:
         raise CampaignError(problems, src)
-    return Campaign(path=path, name=c.name, description=c.description, measure=c.measure,
+    return Campaign(path=path, name=c.name, description=c.description, measure=targets["measure"],
                     output=c.output, base=base, base_scene=base_scene, profile=profile,
                     variants=variants, has_variants=bool(model.variant), sweep_mode=model.sweep.mode,
-                    sweep=sweep, report=c.report, report_options=model.report, profile_sweep=profile_sweep)
+                    sweep=sweep, report=targets["report"], report_options=model.report,
+                    profile_sweep=profile_sweep, plugins=plugins)
