@@ -2,7 +2,7 @@
 unbounded (Oseen) and two walls (Blake, superposed), explicit Euler and Heun, Poiseuille flow.
 
 ``python -m bead_model.bench [--device cpu|cuda:0] [--quick] [--out FILE]`` prints a markdown
-table and writes it to ``docs/bench/bead_<device>.md`` (``cuda:0`` -> ``bead_cuda0.md``).
+table and writes it to ``out/bench/bead_<device>.md`` (``cuda:0`` -> ``bead_cuda0.md``).
 
 Timing: ``warmup`` steps (compilation, allocation), then ``steps`` steps between two device
 synchronisations; the reported time per step is the wall time divided by ``steps``.
@@ -143,7 +143,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m bead_model.bench", description=__doc__.splitlines()[0])
     p.add_argument("--device", default="cpu")
     p.add_argument("--quick", action="store_true", help="capsule N = 162 and fewer steps")
-    p.add_argument("--out", help="output markdown file (default docs/bench/bead_<device>.md)")
+    p.add_argument("--out", help="output markdown file (default out/bench/bead_<device>.md)")
     args = p.parse_args(argv)
     wp.init()
     rows = run_bead_benchmark(args.device, QUICK_CASES if args.quick else DEFAULT_CASES)
@@ -155,7 +155,7 @@ def main(argv=None) -> int:
             f"{args.device}{' --quick' if args.quick else ''}`.\n\n")
     text = head + table + "\n"
     print(text)
-    out = args.out or os.path.join("docs", "bench", f"bead_{args.device.replace(':', '')}.md")
+    out = args.out or os.path.join("out", "bench", f"bead_{args.device.replace(':', '')}.md")
     os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
     with open(out, "w") as fh:
         fh.write(text)

@@ -4,7 +4,7 @@ each member at its own lateral position and force.
 
 ``python -m bead_model.bench_batch [--device cuda:0] [--sizes 162,642,2562] [--batches 1,2,...]
 [--seconds 1.0] [--out FILE]`` prints a markdown table and writes it (default
-``docs/bench/bead_batch_<device>.md``). The saturation point of a size is the smallest B beyond
+``out/bench/bead_batch_<device>.md``). The saturation point of a size is the smallest B beyond
 which doubling B raises the bead-steps per second by less than 10 %.
 
 Timing: a warm-up advance (module loading, graph capture), then enough steps for about
@@ -113,7 +113,7 @@ def main(argv=None) -> int:
     p.add_argument("--sizes", default="162,642,2562")
     p.add_argument("--batches", default="1,2,4,8,16,32,64,128,256")
     p.add_argument("--seconds", type=float, default=1.0, help="timed wall time per row [s]")
-    p.add_argument("--out", help="output markdown file (default docs/bench/bead_batch_<device>.md)")
+    p.add_argument("--out", help="output markdown file (default out/bench/bead_batch_<device>.md)")
     args = p.parse_args(argv)
     wp.init()
     sizes = [int(s) for s in args.sizes.split(",")]
@@ -126,7 +126,7 @@ def main(argv=None) -> int:
             f"{args.device} --sizes {args.sizes} --batches {args.batches}`.\n\n")
     text = head + format_table(rows)
     print(text)
-    out = args.out or os.path.join("docs", "bench", f"bead_batch_{args.device.replace(':', '')}.md")
+    out = args.out or os.path.join("out", "bench", f"bead_batch_{args.device.replace(':', '')}.md")
     os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
     with open(out, "w") as fh:
         fh.write(text)

@@ -23,7 +23,7 @@ Every run measures, on the same device and in the same process:
   same lattice; both the fused step (default) and the reference formulation (``fused=False``).
 
 Run ``python -m lbib.bench --device cuda:0`` (or ``lbib bench fluid --device cuda:0``); the markdown
-tables go to ``docs/bench/fluid_<device name>.md``.
+tables go to ``out/bench/fluid_<device name>.md`` under the current directory (``--out`` to change).
 """
 from __future__ import annotations
 
@@ -508,7 +508,7 @@ def main(argv=None) -> int:
     """Command line: ``python -m lbib.bench [--device D] [--sizes 256] [--shapes 120x100x100]
     [--precisions float32 float64 float16] [--steps N] [--grid-stride] [--max-blocks N] [--min-blocks N] [--variants]
     [--coupled|--no-coupled] [--out PATH]``;
-    prints the tables and writes them to docs/bench/fluid_<device>.md."""
+    prints the tables and writes them to out/bench/fluid_<device>.md."""
     p = argparse.ArgumentParser(prog="python -m lbib.bench", description=__doc__.split("\n")[0])
     p.add_argument("--device", default="cpu")
     p.add_argument("--sizes", type=int, nargs="*", default=None,
@@ -543,7 +543,7 @@ def main(argv=None) -> int:
                    help="time the coupled IBM step of the comparison scene (default on cuda)")
     p.add_argument("--no-coupled", dest="coupled", action="store_false")
     p.add_argument("--profile", action="store_true", help="with --coupled: time each kernel of the coupled step")
-    p.add_argument("--out", default=None, help="markdown output (default docs/bench/fluid_<device>.md)")
+    p.add_argument("--out", default=None, help="markdown output (default out/bench/fluid_<device>.md)")
     p.add_argument("--quick", action="store_true", help="small sizes, about 0.2 s per case")
     args = p.parse_args(argv)
     wp.init()
@@ -620,7 +620,7 @@ def main(argv=None) -> int:
                      "step's memset of the force field and its particle-term launches are not in this list)\n\n"
                      + format_profile_table(prow))
     text += f"\nTotal benchmark time {time.time() - t_start:.0f} s.\n"
-    write_report(text, args.out or os.path.join("docs", "bench", f"fluid_{_slug(name)}.md"))
+    write_report(text, args.out or os.path.join("out", "bench", f"fluid_{_slug(name)}.md"))
     return 0
 
 

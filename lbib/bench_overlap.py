@@ -49,7 +49,7 @@ beside K3, and beside a fluid step twice as long 1.5 us (H100): the chain under 
 path.
 
 On the CPU every variant runs its launches in order (no streams): the table then documents that the
-tool runs, not an overlap. It is written to ``docs/bench/overlap_<device>.md`` (``--out``).
+tool runs, not an overlap. It is written to ``out/bench/overlap_<device>.md`` (``--out``).
 """
 from __future__ import annotations
 
@@ -254,7 +254,7 @@ def main(argv=None) -> int:
     p.add_argument("--vertices", type=int, default=None, help="capsule vertices (default 642 on cuda, 162 on the cpu)")
     p.add_argument("--chunks", type=int, nargs="+", default=list(CHUNKS), help="chunk counts k of the fluid launch")
     p.add_argument("--reps", type=int, default=16, help="steps per captured graph")
-    p.add_argument("--out", default=None, help="markdown output (default docs/bench/overlap_<device>.md)")
+    p.add_argument("--out", default=None, help="markdown output (default out/bench/overlap_<device>.md)")
     args = p.parse_args(argv)
     if args.shape is not None and (args.shape[0] % 2 or min(args.shape) < 2):
         p.error(f"--shape: nx must be even and every size >= 2, got {args.shape}")
@@ -273,7 +273,7 @@ def main(argv=None) -> int:
             f"Warp {wp.__version__}; command: `{cmd.strip()}`; capsule {vertices} vertices, surface force; "
             f"{args.reps} steps per graph. Variants and figures of merit: `lbib/bench_overlap.py`.\n\n"
             + format_overlap(result) + f"\nTotal time {time.time() - t0:.0f} s.\n")
-    write_report(text, args.out or os.path.join("docs", "bench", f"overlap_{_slug(result['device'])}.md"))
+    write_report(text, args.out or os.path.join("out", "bench", f"overlap_{_slug(result['device'])}.md"))
     return 0
 
 

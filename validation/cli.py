@@ -1,37 +1,112 @@
 """Command line: ``lbib run SCENE``, ``lbib check SCENE``, ``lbib campaign FILE``, ``lbib study NAME``,
-``lbib separate A.toml B.toml``, ``lbib info``, ``lbib bench fluid|bead|bead-batch|watchdog|overlap``.
+``lbib separate A.toml B.toml``, ``lbib figures``, ``lbib info``,
+``lbib bench fluid|bead|bead-batch|watchdog|overlap``.
 
 Also reachable as ``python3 -m validation ...`` (no console-script shim needed).
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import sys
+
+DESCRIPTION = """\
+Simulations of soft particles migrating in a channel flow (lattice Boltzmann with immersed
+boundaries, and a bead model): run one scene, check it, run campaigns and studies.
+The same program is python3 -m validation.
+
+commands:
+  lbib run SCENE               run one scene and write its outputs
+  lbib check SCENE             validate a scene; print it resolved, with its effects
+  lbib campaign FILE           run a campaign: sweep scene keys, measure, tabulate
+  lbib study NAME              run a study (accuracy vs cost): tables and figures
+  lbib separate A.toml B.toml  the flow rate that best separates two populations
+  lbib figures                 copy the campaigns' report figures into docs/figures/
+  lbib info                    Warp version and devices
+  lbib bench WHAT              benchmarks (lbib bench --help lists them)
+
+lbib COMMAND --help describes each command.
+Exit codes: 0 done; 1 a campaign run failed; 2 invalid input (scene, campaign, option, output
+folder); 3 the run diverged."""
+
+
+def _campaign_file(path) -> bool:
+    """Whether ``path`` reads as a campaign file (a TOML file with a [campaign] table); False for
+    anything unreadable (the scene loader then gives its own error)."""
+    import tomllib
+
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except (OSError, ValueError):
+        return False
+    return isinstance(data.get("campaign"), dict)
+
+
+def _not_a_campaign(path, command: str) -> bool:
+    """Print the one-line refusal of a campaign file given to ``lbib run``/``lbib check``."""
+    if path is not None and _campaign_file(path):
+        print(f"error: {path}: this is a campaign: use lbib campaign {path}"
+              + (" --dry-run (lists its runs, checks every scene)" if command == "check" else ""),
+              file=sys.stderr)
+        return True
+    return False
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Send whatever is printed to stdout (Warp's banner and module-load lines, from Python or
+    native code) to stderr meanwhile, so that stdout holds only the command's own output."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+        os.dup2(2, 1)
+    except OSError:  # no file descriptors 1 and 2 to swap: Python's own stdout only
+        saved = None
+    try:
+        with contextlib.redirect_stdout(sys.stderr):
+            yield
+    finally:
+        if saved is not None:
+            os.dup2(saved, 1)
+            os.close(saved)
 
 
 def _cmd_check(args) -> int:
     from .scene import SceneError, load_scene
 
+    if _not_a_campaign(args.scene, "check"):
+        return 2
     try:
         scene = load_scene(args.scene)
-        from .sims import preflight
+        with _stdout_to_stderr():
+            import warp as wp
 
-        preflight(scene)  # what run checks before its first step, checked here too
+            wp.config.log_level = wp.LOG_WARNING  # no banner, no module-load lines (the rest: stderr)
+            from .sims import preflight
+
+            preflight(scene)  # what run checks before its first step, checked here too
     except SceneError as exc:
         print(exc, file=sys.stderr)
         return 2
+    if args.json:
+        print(json.dumps({"scene": scene.resolved(), "effects": scene.effects()}, indent=2, sort_keys=True))
+        return 0
     print(json.dumps(scene.resolved(), indent=2, sort_keys=True))
     print("effects: " + ", ".join(scene.effects()))
     return 0
 
 
 def _cmd_run(args) -> int:
-    from .runner import SimulationDiverged, run_scene
+    from .runner import OutputFolderError, SimulationDiverged, run_scene
     from .scene import SceneError, load_scene
 
     if args.scene is None and args.restart is None:
         print("error: lbib run needs a scene file or --restart CHECKPOINT.h5", file=sys.stderr)
+        return 2
+    if _not_a_campaign(args.scene, "run"):
         return 2
     try:
         scene = load_scene(args.scene) if args.scene is not None else None
@@ -50,6 +125,9 @@ def _cmd_run(args) -> int:
     except SimulationDiverged as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 3
+    except OutputFolderError as exc:  # checked before anything is assembled or run
+        print(f"error: cannot write the outputs: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:  # an output directory that cannot be made or written, a full disk
         print(f"error: cannot write the outputs ({exc.strerror or exc}: {exc.filename or args.out})",
               file=sys.stderr)
@@ -90,6 +168,26 @@ BENCHES = {
 }
 """``lbib bench WHAT``: the benchmark modules, each with ``main(argv)``."""
 
+BENCH_HELP = {
+    "fluid": "fluid MLUPS against the copy roofline; the coupled IBM step and its kernels",
+    "bead": "step time of the bead solver (ring N = 16, capsule N = 642)",
+    "bead-batch": "batched bead model: bead-steps / s against the batch size",
+    "watchdog": "cost of the run-time watchdog against the step",
+    "overlap": "whether the particle kernels run beside the fluid kernel",
+}
+"""One line per benchmark, for ``lbib bench --help``."""
+
+
+def _cmd_figures(args) -> int:
+    from .docs_figures import refresh  # light: copies files, imports no solver code
+
+    written, missing = refresh(args.runs, args.docs)
+    for path in written:
+        print(f"wrote {path}")
+    for f in missing:
+        print(f"not found: {f.paper}: {args.runs}/{f.campaign}/{f.source} (made by: {f.how()})", file=sys.stderr)
+    return 0 if written else 2
+
 
 def _cmd_bench(args) -> int:
     import importlib
@@ -98,9 +196,12 @@ def _cmd_bench(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="lbib", description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="run one scene and write its outputs")
+    p = argparse.ArgumentParser(prog="lbib", description=DESCRIPTION,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    r = sub.add_parser("run", help="run one scene and write its outputs",
+                       description="Run one scene and write its outputs (run.h5, vtk/series.pvd, trajectory.png) "
+                                   "into --out or the scene's output.directory.")
     r.add_argument("scene", nargs="?", help="scene TOML file (optional with --restart: the checkpoint's)")
     r.add_argument("--restart", metavar="CHECKPOINT.h5",
                    help="continue from a checkpoint (checkpoint.h5, last_good_state.h5) to --steps / run.steps")
@@ -110,17 +211,33 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--verbose", action="store_true", help="show Warp's module messages")
     r.set_defaults(func=_cmd_run)
-    c = sub.add_parser("check", help="validate a scene; print it resolved, with its effects")
-    c.add_argument("scene")
+    c = sub.add_parser("check", help="validate a scene; print it resolved, with its effects",
+                       description="Validate a scene file and make every check a run makes before its first "
+                                   "step; print the resolved scene (every default filled in) and its effects. "
+                                   "Exit code 2 if it is invalid. A campaign file is checked with "
+                                   "lbib campaign FILE --dry-run.")
+    c.add_argument("scene", help="scene TOML file (e.g. scenes/quick.toml; docs/user_guide.md lists the keys)")
+    c.add_argument("--json", action="store_true",
+                   help='print only JSON on stdout: {"scene": the resolved scene, "effects": [...]}')
     c.set_defaults(func=_cmd_check)
-    i = sub.add_parser("info", help="Warp version and devices")
+    fg = sub.add_parser("figures", help="copy the campaigns' report figures into docs/figures/",
+                        description="Copy each figure of docs/validation.md from its campaign's output folder "
+                                    "(the report writes it there) into docs/figures/; name the ones not found.")
+    fg.add_argument("--runs", default="out", help="folder holding the campaigns' output folders (default: out)")
+    fg.add_argument("--docs", default="docs/figures", help="destination folder (default: docs/figures)")
+    fg.set_defaults(func=_cmd_figures)
+    i = sub.add_parser("info", help="Warp version and devices", description="Print Warp's version and its devices.")
     i.set_defaults(func=_cmd_info)
-    b = sub.add_parser("bench", help="benchmarks: fluid (MLUPS, roofline), bead (step time), bead-batch (batched "
-                                     "bead-steps / s), watchdog (its "
-                                     "cost), overlap (particle kernels beside the fluid); options are passed "
-                                     "on (--device D, --out FILE, ...)")
-    b.add_argument("what", choices=list(BENCHES))
-    b.add_argument("options", nargs=argparse.REMAINDER, help="options of the module (python -m <module> --help)")
+    listing = "\n".join(f"  {name:<11} {BENCH_HELP[name]}" for name in BENCHES)
+    b = sub.add_parser("bench", help="benchmarks: fluid, bead, bead-batch, watchdog, overlap",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Run one benchmark; it prints a Markdown table and writes it to "
+                                   "out/bench/<name>_<device>.md\n(--out FILE to write it elsewhere). "
+                                   "The options after WHAT go to the benchmark:\n"
+                                   "lbib bench WHAT --help lists them.\n\nbenchmarks:\n" + listing)
+    b.add_argument("what", choices=list(BENCHES), metavar="WHAT", help="one of: " + ", ".join(BENCHES))
+    b.add_argument("options", nargs=argparse.REMAINDER,
+                   help="options of the benchmark (--device D, --out FILE, ...; lbib bench WHAT --help)")
     b.set_defaults(func=_cmd_bench)
     from .campaigns import add_cli  # light import: no Warp, no solver code
 

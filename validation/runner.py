@@ -22,6 +22,8 @@ outputs attached (``<dir>/run.h5``, ``<dir>/vtk/series.pvd``, ``<dir>/trajectory
 """
 from __future__ import annotations
 
+import errno
+import os
 import sys
 import time as _time
 from dataclasses import dataclass, field
@@ -41,6 +43,48 @@ class SimulationDiverged(RuntimeError):
     def __init__(self, step: int, cause: str, saved: Path | None):
         self.step, self.cause, self.saved = step, cause, saved
         super().__init__(f"run diverged at step {step}: {cause}; last good state saved to {saved}")
+
+
+class OutputFolderError(OSError):
+    """An output folder that cannot be created or written (:func:`check_output_folder`): ``path``
+    and ``reason`` are attributes; ``str()`` is one line naming both."""
+
+    def __init__(self, path: Path, reason: str):
+        self.path, self.reason = Path(path), reason
+        super().__init__(f"output folder {self.path}: {reason}")
+
+
+def check_output_folder(path: str | Path) -> Path:
+    """Create ``path`` (with its parents) and write and delete a probe file in it, before anything
+    runs; returns it as a Path. Raises :class:`OutputFolderError` naming the folder and the reason
+    ("cannot be created: /x/afile is a file", "not writable: Read-only file system", ...)."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise OutputFolderError(path, "cannot be created: a file of that name is in the way") from None
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        if exc.errno == errno.ENOTDIR:
+            blocker = next((p for p in [path, *path.parents] if p.exists() and not p.is_dir()), None)
+            if blocker is not None:
+                reason = f"{blocker} is a file, not a folder"
+        raise OutputFolderError(path, f"cannot be created: {reason}") from None
+    probe = path / f".lbib-write-probe-{os.getpid()}"
+    try:
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        try:
+            os.write(fd, b"probe\n")
+        finally:
+            os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        try:
+            probe.unlink()
+        except OSError:
+            pass
+        raise OutputFolderError(path, f"not writable: {exc.strerror or exc}") from None
+    return path
 
 
 def resolve_device(name: str) -> str:
@@ -329,7 +373,8 @@ class FinalSnapshot(Operation):
 class Progress(Operation):
     """A tqdm progress bar over steps (updated about 200 times per run) that, once the first
     stretch after start-up (compilation, graph capture) is timed, prints the estimated wall time
-    of the whole run (remaining steps x measured time per step)."""
+    of the whole run (remaining steps x measured time per step). The bar is drawn only on a
+    terminal: to a pipe or a file (a log) only the estimate line is written, once."""
 
     at_start = False
 
@@ -341,7 +386,7 @@ class Progress(Operation):
 
     def attach(self, sim, ctx):
         self.period = max(1, ctx.steps // 200)
-        if self.enabled:
+        if self.enabled and _isatty(self.stream):
             from tqdm import tqdm
 
             self.bar = tqdm(total=ctx.steps, desc=self.label, unit="step", dynamic_ncols=True, file=self.stream)
@@ -369,6 +414,13 @@ class Progress(Operation):
 
     def abort(self, sim, ctx, diverged):
         self.close(sim, ctx)
+
+
+def _isatty(stream) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):  # no isatty, or a closed stream
+        return False
 
 
 # --------------------------------------------------------------------------------------------------
@@ -506,18 +558,26 @@ def run_scene(scene: Scene | None, out_dir: str | Path | None = None, device: st
     ``out_dir`` (default ``scene.output_directory()``). A diverging run keeps its HDF5 up to the last
     good output and ``last_good_state.h5`` (a checkpoint). With ``restart`` (a checkpoint; ``scene``
     None takes its scene) the run continues from it and writes its H5MD to ``run_from_<step>.h5``
-    (``run.h5`` of the first part is kept)."""
+    (``run.h5`` of the first part is kept). An output directory that cannot be created or written
+    raises :class:`OutputFolderError` before anything is assembled."""
     name, ck = "run.h5", None
     if restart is not None:
         scene, ck = restart_scene(scene, restart)
         name = f"run_from_{ck.step:08d}.h5"
     out = Path(out_dir or scene.output_directory())
+    created = not out.exists()
+    check_output_folder(out)  # before any step: one clear error, not a writer's deep in the run
     files = FileOutput(out, scene.output.formats, scene.output.every, scene.output.fields_every, name=name)
     ops = [files]
     if scene.output.checkpoint_every:
         ops.append(Checkpoint(out / "checkpoint.h5", scene.output.checkpoint_every))
-    traj = run(scene, device=device, steps=steps, operations=ops, out_dir=out, progress=progress,
-               restart=ck if restart is not None else None)
+    try:
+        traj = run(scene, device=device, steps=steps, operations=ops, out_dir=out, progress=progress,
+                   restart=ck if restart is not None else None)
+    except BaseException:
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # refused before anything was written: leave no empty folder behind
+        raise
     h5_path = getattr(files, "h5_path", None)
     figure = None
     if h5_path is not None and files.h5 is not None and traj.center_of_mass.shape[0] and \

@@ -37,6 +37,8 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dry-run", action="store_true", help="print the runs and the estimate; run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-report", action="store_true", help="do not call the campaign's report hook")
+    p.add_argument("--plugin", action="append", default=[], metavar="MODULE:FUNCTION",
+                   help="allow this measure or report hook besides the registered ones (repeatable)")
     p.add_argument("--batch", default="auto", type=_batch_arg,
                    help="members per batch of bead runs that can share one: auto (default: a few hundred on cuda, "
                         "off on the cpu), off, or a number")
@@ -45,7 +47,7 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
 def add_cli(subparsers) -> argparse.ArgumentParser:
     """Register ``campaign FILE [options]`` on an argparse subparsers object; the handler is set as
     ``func`` (``args.func(args)`` returns the exit code: 0 ok, 1 a run or the report failed,
-    2 invalid campaign or scene)."""
+    2 invalid campaign or scene, or an output folder that cannot be created or written)."""
     p = subparsers.add_parser("campaign", help="run a campaign: sweep scene keys, measure, tabulate",
                               description="Run (or, with --dry-run, list) the runs of a campaign file; "
                                           "finished runs are never recomputed.")
@@ -55,7 +57,7 @@ def add_cli(subparsers) -> argparse.ArgumentParser:
 
 
 def _dry_run(args) -> int:
-    campaign = load_campaign(args.file)
+    campaign = load_campaign(args.file, plugins=args.plugin)
     device = resolve_device(args.device)
     specs = campaign.expand(device, args.out)
     states = [_status(s, args.retry_failed)[0] for s in specs]
@@ -83,9 +85,17 @@ def _cmd_campaign(args) -> int:
             return _dry_run(args)
         res = run_campaign(args.file, device=args.device, executor=args.executor, workers=args.workers,
                            scheduler=args.scheduler, output=args.out, retry_failed=args.retry_failed,
-                           progress=not args.no_progress, report=not args.no_report, batch=args.batch)
+                           progress=not args.no_progress, report=not args.no_report, batch=args.batch,
+                           plugins=args.plugin)
     except (CampaignError, SceneError) as exc:
         print(exc, file=sys.stderr)
+        return 2
+    except OSError as exc:
+        from ..runner import OutputFolderError
+
+        if not isinstance(exc, OutputFolderError):
+            raise
+        print(f"error: {exc}", file=sys.stderr)  # one line: the folder and why
         return 2
     return 1 if res.n_failed or res.report_error else 0
 

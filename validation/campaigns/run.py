@@ -130,7 +130,7 @@ def _write_tables(out: Path, specs: list[RunSpec], records: dict, sweep_keys: li
 def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", executor: str | None = None,
                  workers: int | None = None, scheduler: str | None = None, output: str | Path | None = None,
                  retry_failed: bool = False, progress: bool = True, report: bool = True,
-                 batch="auto") -> CampaignResult:
+                 batch="auto", plugins=()) -> CampaignResult:
     """Expand, validate and run a campaign; skip runs already finished; write the table.
 
     Parameters
@@ -144,13 +144,18 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     scheduler : dask scheduler address ("tcp://host:port"); None: a LocalCluster.
     output : output directory (default: the file's ``campaign.output``).
     retry_failed : rerun runs whose result.json has status "failed" (ok runs are never rerun).
-    progress : show a tqdm bar over the runs (the per-run lines are printed either way).
+    progress : show a tqdm bar over the runs when stderr is a terminal (the per-run lines are
+        printed either way).
+    plugins : "module:function" hooks allowed besides the registered ones (``--plugin``;
+        :mod:`.hooks`).
     batch : members per batch of bead runs that can share one (:mod:`.batching`): "auto" (a few
         hundred on cuda, off on the cpu), "off", or an int.
     report : call the campaign's ``report`` hook, ``report(campaign, result, device)``, once the table is
         written (its failure is printed and recorded in ``result.report_error``, the table stays).
 
-    Raises :class:`CampaignError` or :class:`~validation.scene.SceneError` before anything runs.
+    Raises :class:`CampaignError` or :class:`~validation.scene.SceneError` before anything runs, and
+    :class:`~validation.runner.OutputFolderError` for an output folder that cannot be created or
+    written.
     """
     # lazy: tqdm is only for the parent process; the validation.io package imports h5py
     from tqdm import tqdm
@@ -158,7 +163,8 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     from ..io.atomic import write_text_atomic
 
     t0 = time.perf_counter()
-    campaign = campaign_or_path if isinstance(campaign_or_path, Campaign) else load_campaign(campaign_or_path)
+    campaign = (campaign_or_path if isinstance(campaign_or_path, Campaign)
+                else load_campaign(campaign_or_path, plugins=plugins))
     device = resolve_device(device)
     executor, workers = default_executor(device_kind(device), executor, workers, scheduler)
     if executor not in EXECUTORS:
@@ -173,7 +179,9 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     specs = campaign.expand(device, output)  # raises before anything is written
     ex = EXECUTORS[executor](workers=workers, scheduler=scheduler)  # checks only; starts nothing
     out = campaign.output_dir(output)
-    out.mkdir(parents=True, exist_ok=True)
+    from ..runner import check_output_folder  # lazy: the runner imports h5py
+
+    check_output_folder(out)  # created and written to before any run, or OutputFolderError
     _cleanup_temporaries(out)
     campaign_json = json.dumps({"campaign": campaign.to_dict(), "device": device,
                                 "device_kind": device_kind(device),
@@ -210,8 +218,9 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
         if n_batched:
             print(f"{sum(n_batched)} bead run(s) in {len(n_batched)} batch(es) of {min(n_batched)}-{max(n_batched)} "
                   f"members, {len(tasks) - len(n_batched)} single run(s)")
-        with ex, tqdm(total=len(todo), unit="run", desc=campaign.name, disable=not progress,
-                          dynamic_ncols=True) as bar:
+        bar_on = progress and sys.stderr.isatty()  # a log file or a pipe gets the per-run lines, no bar
+        with ex, tqdm(total=len(todo), unit="run", desc=campaign.name, disable=not bar_on,
+                      dynamic_ncols=True) as bar:
             for rec in ex.map_runs(tasks):
                 records[rec["run_id"]] = rec
                 n_done += 1
@@ -224,7 +233,7 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
                 line = (f"[{n_done}/{len(todo)}] {rec['label']}: {rec['status']} in "
                         f"{rec['wall_seconds']:.2f} s" + (f" (stepping {sim:.2f} s)" if sim is not None else "")
                         + (f" ({rec['error']})" if rec["error"] else ""))
-                if progress:
+                if bar_on:
                     bar.write(line, file=sys.stdout)
                 else:
                     print(line, flush=True)
