@@ -6,8 +6,8 @@
    float64 and float32; N = 64 random beads and the N = 642 capsule mesh).
 2. ``BeadSolver.advance`` with CUDA-graph pair replay against the plain step loop.
 3. The bead tests (tests/test_mobility.py, tests/test_bead_*.py) with the cuda device fixture.
-4. The step-time benchmark on cuda:0 and on cpu, written to docs/bench/bead_cuda0.md and
-   docs/bench/bead_cpu.md (the same machine, so the two tables are comparable).
+4. The step-time benchmark on cuda:0 and on cpu, written to out/bench/bead_cuda0.md and
+   out/bench/bead_cpu.md (the same machine, so the two tables are comparable).
 Exits non-zero if any check fails.
 """
 import os

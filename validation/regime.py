@@ -34,6 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .groups import capillary_numbers, collapse_ratio, scene_parameters
+from .threshold import format_thresholds, linear_threshold
+
 __all__ = [
     "PAPER_POINTS",
     "scene_parameters",
@@ -61,59 +64,6 @@ PAPER_POINTS = (
 
 #: regimes of a point: x_eq = 0, x_eq > 0 (a stable zero inside, or the drift to the wall), neither
 REGIMES = ("centre", "off-centre", "undetermined")
-
-
-# --------------------------------------------------------------------------------------------------
-def scene_parameters(scene: dict) -> dict:
-    """The parameters of one expanded campaign scene (a dict as in ``RunSpec.scene``) that the
-    dimensionless groups need, validated by :func:`validation.scene.scene_from_dict`.
-
-    Returns a dict of Python scalars, in the scene's units: ``u0`` (signed centre-line speed,
-    0.0 without Poiseuille flow), ``F_g`` (signed total force, 0.0 without one), ``G`` (surface
-    shear modulus; the spring constant for a ring), ``d`` (half-width), ``R`` (rest radius),
-    ``eta`` (dynamic viscosity), ``solver`` ("bead" | "lbm"), ``mobility`` (the bead mobility,
-    "lbm" for the LBM).
-    """
-    from .scene import scene_from_dict
-    from .vm import scene_viscosity
-
-    sc = scene_from_dict(scene)
-    p = sc.particle
-    ef = sc.external_force
-    return {
-        "u0": float(sc.flow.u0 or 0.0) if sc.flow.kind == "poiseuille" else 0.0,
-        "F_g": float(ef.F_g) if ef is not None else 0.0,
-        "G": float(p.shear_modulus if p.kind == "capsule" else p.spring_k),
-        "d": float(sc.domain.d), "R": float(p.radius()), "eta": float(scene_viscosity(sc)),
-        "solver": sc.solver.kind,
-        "mobility": sc.resolved_mobility() if sc.solver.kind == "bead" else "lbm",
-    }
-
-
-def capillary_numbers(u0, F_g, eta, R, d, G):
-    """The signed flow capillary number at x = d/2 and the force capillary number.
-
-    ``Ca_flow = s eta |u0| R / (d G)`` with s = +1 antiparallel (u0 F_g < 0), -1 parallel
-    (u0 F_g > 0), sign(u0) for F_g = 0; ``Ca_F = |F_g| / (6 pi G R)``. Inputs in one consistent unit
-    system (scalars or broadcastable arrays, float64); returns ``(Ca_flow, Ca_F)`` (dimensionless,
-    floats for scalar inputs, float64 arrays otherwise).
-    """
-    u0, F_g, eta, R, d, G = (np.asarray(a, dtype=np.float64) for a in (u0, F_g, eta, R, d, G))
-    s = np.where(F_g != 0, -np.sign(u0 * F_g), np.sign(u0))
-    ca_flow = s * eta * np.abs(u0) * R / (d * G)
-    ca_f = np.abs(F_g) / (6.0 * math.pi * G * R)
-    if ca_flow.ndim == 0 and ca_f.ndim == 0:
-        return float(ca_flow), float(ca_f)
-    return ca_flow, ca_f
-
-
-def collapse_ratio(ca_flow, ca_f, r_over_d, p: float = 1.0):
-    """``Lambda = (Ca_F / |Ca_flow|) (R/d)^(-p)`` (dimensionless; see :func:`collapse_law`).
-    Scalars or broadcastable arrays; inf where Ca_flow = 0. Returns a float or a float64 array."""
-    ca_flow, ca_f, rd = (np.asarray(a, dtype=np.float64) for a in (ca_flow, ca_f, r_over_d))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lam = ca_f / np.abs(ca_flow) * rd ** (-float(p))
-    return float(lam) if lam.ndim == 0 else lam
 
 
 # --------------------------------------------------------------------------------------------------
@@ -822,8 +772,13 @@ def regime_report(campaign, result, device: str, stream=None) -> dict:
     overlaid point gets a column ``law_<variant>`` (the regime that law predicts; "" where
     undetermined). A missing or unreadable directory is a printed warning.
 
+    The critical force of each (variant, u0) from linear superposition near the centre
+    (:func:`validation.threshold.linear_threshold`) is printed and written as
+    ``regime_threshold.csv``.
+
     Returns {"paths": {...}, "table": list[dict], "laws": {variant: dict},
-    "overlay": list of dicts (``overlay``, ``law`` and :func:`classify_with_law`'s counts)}.
+    "overlay": list of dicts (``overlay``, ``law`` and :func:`classify_with_law`'s counts),
+    "thresholds": list of dicts}.
     """
     import json
     import sys
@@ -833,7 +788,8 @@ def regime_report(campaign, result, device: str, stream=None) -> dict:
     stream = stream or sys.stdout
     opts = dict(getattr(campaign, "report_options", {}) or {})
     p = float(opts.get("p", 1.0))
-    own = regime_table(result.rows, _scenes(campaign, device))
+    scenes = _scenes(campaign, device)
+    own = regime_table(result.rows, scenes)
     variants = dict.fromkeys(t["variant"] for t in own)
     laws = {v: collapse_law([t for t in own if t["variant"] == v], p) for v in variants}
     overlaid = _overlay_tables(opts.get("overlay", []), variants, stream)
@@ -855,6 +811,8 @@ def regime_report(campaign, result, device: str, stream=None) -> dict:
                      f"({c['n_excluded']} undetermined excluded)"
                      + (f"; misclassified (u0, F_g): {', '.join(f'({m[1]:g}, {m[2]:g})' for m in c['misclassified'])}"
                         if c["misclassified"] else ""))
+    thresholds = linear_threshold(result.rows, scenes, p)
+    lines += format_thresholds(thresholds)
     print("\n".join(lines), file=stream)
     out = Path(result.output_dir)
     summary = {v: {k: val for k, val in law.items() if k not in ("lambda", "misclassified")} for v, law in laws.items()}
@@ -863,11 +821,14 @@ def regime_report(campaign, result, device: str, stream=None) -> dict:
                   meta=json.dumps({"collapse_law": summary, "overlay": checks_flat}, default=str))
     write_records(out / "regime_laws", [{"variant": v, **s} for v, s in summary.items()])
     paths = {"csv": out / "regime_map.csv", "h5": out / "regime_map.h5", "laws_csv": out / "regime_laws.csv"}
+    if thresholds:
+        write_records(out / "regime_threshold", thresholds)
+        paths["threshold_csv"] = out / "regime_threshold.csv"
     if checks_flat:
         write_records(out / "regime_overlay", checks_flat)
         paths["overlay_csv"] = out / "regime_overlay.csv"
     paths.update(regime_figure(out, table, laws, title=f"{campaign.name}: {campaign.description}"))
-    return {"paths": paths, "table": table, "laws": laws, "overlay": checks}
+    return {"paths": paths, "table": table, "laws": laws, "overlay": checks, "thresholds": thresholds}
 
 
 def sizes_report(campaign, result, device: str, stream=None) -> dict:
@@ -911,6 +872,8 @@ def sizes_report(campaign, result, device: str, stream=None) -> dict:
         lines.append(f"collapse over the sizes, {name}: Lambda_c = {law['lambda_c']:.4g} "
                      f"[{law['lambda_lo']:.4g}, {law['lambda_hi']:.4g}] ({law['bound']}), "
                      f"{law['fraction_correct']:.1%} of {law['n_used']} points classified correctly")
+    thresholds = linear_threshold(result.rows, scenes, p)
+    lines += format_thresholds(thresholds)
     print("\n".join(lines), file=stream)
     out = Path(result.output_dir)
     meta = {k: v for k, v in fit.items() if k != "points"}

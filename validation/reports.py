@@ -35,11 +35,24 @@ VARIANT_STYLE = {
 }
 
 
+def plain_ticks(fig) -> None:
+    """Give every linear axis of ``fig`` self-contained tick labels (``2e-06``, ``0.35``): no offset
+    or multiplier text at the axis end, which readers take for part of the first label."""
+    from matplotlib.ticker import FuncFormatter
+
+    fmt = FuncFormatter(lambda v, _: "0" if v == 0 else f"{v:.3g}")
+    for ax in fig.get_axes():
+        for axis, scale in ((ax.xaxis, ax.get_xscale()), (ax.yaxis, ax.get_yscale())):
+            if scale == "linear" and not getattr(ax, "_colorbar", None):
+                axis.set_major_formatter(fmt)
+
+
 def save_figure(fig, out_dir, stem: str) -> dict:
-    """Write ``fig`` as ``<out_dir>/<stem>.png`` and ``.pdf`` (atomically) and close it; returns
-    {"png": path, "pdf": path}."""
+    """Write ``fig`` as ``<out_dir>/<stem>.png`` and ``.pdf`` (atomically, with
+    :func:`plain_ticks`) and close it; returns {"png": path, "pdf": path}."""
     import matplotlib.pyplot as plt
 
+    plain_ticks(fig)
     paths = {}
     for ext in ("png", "pdf"):
         path = Path(out_dir) / f"{stem}.{ext}"

@@ -20,9 +20,9 @@ import math
 
 import numpy as np
 
-from .regime import capillary_numbers, collapse_ratio, scene_parameters
+from .groups import capillary_numbers, collapse_ratio, scene_parameters
 
-__all__ = ["linear_threshold"]
+__all__ = ["linear_threshold", "format_thresholds"]
 
 
 def linear_threshold(rows: list[dict], scenes: dict, p: float = 1.0) -> list[dict]:
@@ -31,9 +31,8 @@ def linear_threshold(rows: list[dict], scenes: dict, p: float = 1.0) -> list[dic
 
     Args:
         rows: campaign table rows (``validation.campaign.load_table``) with ``run_id``,
-            ``variant``, ``status``, ``flow.u0``, ``external_force.F_g``, ``x_over_d``, ``vm``,
-            ``vm_se``.
-        scenes: run_id -> expanded scene dict (G, R, d, eta of each run).
+            ``variant``, ``status``, ``vm``, ``vm_se``.
+        scenes: run_id -> expanded scene dict (u0, F_g, the initial x_c, G, R, d, eta of each run).
         p: the exponent of R/d in Lambda.
 
     Returns one dict per (variant, u0): ``variant``, ``u0``, ``x_over_d`` (the position used),
@@ -42,20 +41,22 @@ def linear_threshold(rows: list[dict], scenes: dict, p: float = 1.0) -> list[dic
     outward), ``lambda_c``, ``lambda_c_se``, ``chi2_red`` (NaN for two forces).
     """
     groups: dict = {}
+    params: dict = {}
     for r in rows:
-        if r.get("status") != "ok" or not math.isfinite(float(r.get("vm", math.nan))):
+        if r.get("status") != "ok" or not math.isfinite(float(r.get("vm", math.nan))) or r["run_id"] not in scenes:
             continue
-        u0, fg = float(r["flow.u0"]), float(r["external_force.F_g"])
-        if not (u0 > 0 and fg < 0):
+        par = params[r["run_id"]] = scene_parameters(scenes[r["run_id"]])  # u0, F_g, x_c whatever the sweep keys
+        par["x_over_d"] = float(scenes[r["run_id"]]["particle"]["center"][0]) / par["d"]
+        if not (par["u0"] > 0 and par["F_g"] < 0):
             continue
-        groups.setdefault((r["variant"], u0), []).append(r)
+        groups.setdefault((r["variant"], par["u0"]), []).append(r)
     out = []
     for (variant, u0), rs in sorted(groups.items()):
-        x1 = min(float(r["x_over_d"]) for r in rs)
-        sel = [r for r in rs if float(r["x_over_d"]) == x1]
-        if len({float(r["external_force.F_g"]) for r in sel}) < 2:
+        x1 = min(round(params[r["run_id"]]["x_over_d"], 9) for r in rs)
+        sel = [r for r in rs if round(params[r["run_id"]]["x_over_d"], 9) == x1]
+        if len({params[r["run_id"]]["F_g"] for r in sel}) < 2:
             continue
-        F = np.array([float(r["external_force.F_g"]) for r in sel])
+        F = np.array([params[r["run_id"]]["F_g"] for r in sel])
         v = np.array([float(r["vm"]) for r in sel])
         se = np.array([max(float(r["vm_se"]), 1e-300) for r in sel])
         A = np.stack([np.ones_like(F), F], axis=1) / se[:, None]
@@ -65,7 +66,7 @@ def linear_threshold(rows: list[dict], scenes: dict, p: float = 1.0) -> list[dic
         resid = (v - (v0 + k * F)) / se
         dof = len(F) - 2
         chi2 = float(resid @ resid / dof) if dof > 0 else math.nan
-        par = scene_parameters(scenes[sel[0]["run_id"]])
+        par = params[sel[0]["run_id"]]
         Fc = fc_se = lam = lam_se = math.nan
         if k < 0 < -v0:  # outward force-induced drift (k F_g > 0 for F_g < 0) against an inward v0
             Fc = float(v0 / k)  # |F_g| at v0 + k F_g = 0 with F_g = -|F_g|
@@ -78,3 +79,13 @@ def linear_threshold(rows: list[dict], scenes: dict, p: float = 1.0) -> list[dic
                     "v0_se": float(math.sqrt(cov[0, 0])), "k": float(k), "k_se": float(math.sqrt(cov[1, 1])),
                     "F_c": Fc, "F_c_se": fc_se, "lambda_c": lam, "lambda_c_se": lam_se, "chi2_red": chi2})
     return out
+
+
+def format_thresholds(thresholds: list[dict]) -> list[str]:
+    """The printed lines of :func:`linear_threshold`'s result (none for an empty one)."""
+    if not thresholds:
+        return []
+    return ["critical force from v = v0 + k F_g at the innermost position (validation.threshold):"] + [
+        f"  {t['variant']:<16} u0 = {t['u0']:<8g} x/d = {t['x_over_d']:.2f}: |F_c| = {t['F_c']:.4g} "
+        f"+- {t['F_c_se']:.2g}, Lambda_c = {t['lambda_c']:.4g} +- {t['lambda_c_se']:.2g} ({t['n']} forces)"
+        for t in thresholds]
