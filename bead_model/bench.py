@@ -48,7 +48,7 @@ def _cases(n_capsule: int, steps_ring: int, steps_capsule: int) -> list[BenchCas
     return out
 
 
-#: The issue's cases: ring N = 16 and capsule N = 642, unbounded and two walls, Euler and Heun.
+#: The default cases: ring N = 16 and capsule N = 642, unbounded and two walls, Euler and Heun.
 DEFAULT_CASES = _cases(642, 400, 20)
 #: Small sizes for a smoke run (capsule N = 162).
 QUICK_CASES = _cases(162, 50, 10)

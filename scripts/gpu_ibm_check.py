@@ -10,7 +10,7 @@ H100; nothing here needs more than ~1 GiB of GPU memory):
 
 Sections, each printed as a compact table:
 
-1. pytest of tests/test_ibm_*.py, the cuda:0-parametrised cases (``-k cuda``).
+1. pytest of tests/test_ibm_*.py, the cuda:0 cases (``-m gpu``).
 2. CUDA graph: the coupled step replayed from a graph reproduces the plain launches and the CPU
    run (float64), and the time per coupled step with and without the graph. Then a capsule at
    rest in quiescent fluid for 50 000 steps (float64 and float32 fluid): it must not move.
@@ -357,12 +357,12 @@ def main(argv=None):
     print(f"device: {wp.get_device(device)}  ({wp.get_device(device).name})")
     checks = []
     if not args.no_pytest and wp.get_device(device).is_cuda:
-        _hdr("pytest tests/test_ibm_*.py -k cuda")
-        r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-k", "cuda", "tests/test_ibm_delta.py",
+        _hdr("pytest -m gpu tests/test_ibm_*.py")
+        r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-m", "gpu", "tests/test_ibm_delta.py",
                             "tests/test_ibm_spread_interp.py", "tests/test_ibm_inside.py",
                             "tests/test_ibm_coupled.py"], capture_output=True, text=True)
         print("\n".join(r.stdout.strip().splitlines()[-15:]))
-        checks.append(("pytest -k cuda exit status", float(r.returncode), 0.0))
+        checks.append(("pytest -m gpu exit status", float(r.returncode), 0.0))
     checks += graph_table(device, args.quick)
     checks += quiescent_table(device, args.quick)
     checks += taylor_table(device, args.quick)

@@ -1,5 +1,5 @@
-"""Drive the coupled step of the comparison scene for Nsight Compute (issue 12: where do the
-particle kernels' microseconds go?).
+"""Drive the coupled step of the comparison scene for Nsight Compute: where do the particle
+kernels' microseconds go? Needs a CUDA device (cuda:0 by default).
 
 ``python3 scripts/ncu_coupled.py [--mode surface|interior] [--steps N]`` runs ``N`` coupled steps
 (CUDA graphs, as :meth:`lbib.coupled.IBMSolver.run` does) and, separately, times graphs of 64

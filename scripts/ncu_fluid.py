@@ -1,11 +1,11 @@
-"""Drive the fluid step alone for Nsight Compute (issue 12: is the float32 kernel bound by its
-instructions as well as by memory?).
+"""Drive the fluid step alone for Nsight Compute: is the float32 kernel bound by its instructions
+as well as by memory? Needs a CUDA device (cuda:0 by default).
 
 ``python3 scripts/ncu_fluid.py [--shape 120x100x100] [--precision float32] [--steps 8]`` builds the
 benchmark's TRT Poiseuille channel (:func:`lbib.bench.run_fluid_benchmark`'s scene) on cuda:0 and
 runs ``steps`` plain launches of the stream-collide kernel (no graph), then prints the lbib it
-imported (so that a run on an older snapshot, PYTHONPATH first, says which code it profiled).
-Under ncu, e.g.
+imported (so that a profile of another checkout, put first on PYTHONPATH, says which code it
+profiled). Under ncu, e.g.
 
     ncu --clock-control none -k regex:stream_collide --launch-skip 4 --launch-count 2 \\
         --section SpeedOfLight --section Occupancy --section WarpStateStats --section LaunchStats \\

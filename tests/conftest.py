@@ -1,7 +1,8 @@
 """Shared pytest fixtures.
 
 Every test that takes a ``device`` argument runs once per Warp device: always on ``cpu``, and on
-``cuda:0`` when one is present (the GPU runs go through the device tool, never CI).
+``cuda:0`` when one is present. The ``cuda:0`` cases carry the ``gpu`` marker, as do the tests that
+need a CUDA device themselves: ``python3 -m pytest -m gpu`` runs the GPU checks (docs/performance.md).
 """
 import pytest
 import warp as wp
@@ -13,7 +14,7 @@ wp.init()
 def _devices():
     devs = ["cpu"]
     if wp.is_cuda_available():
-        devs.append("cuda:0")
+        devs.append(pytest.param("cuda:0", marks=pytest.mark.gpu))
     return devs
 
 

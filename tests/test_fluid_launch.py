@@ -4,7 +4,7 @@ lean, max_blocks, sweep) change how the work is spread over the device, never th
 ``max_blocks`` caps the number of CUDA blocks of the grid-stride launch (a persistent grid, each
 thread looping over several nodes); Warp ignores it on the CPU (the recorded ``wp.Launch`` keeps
 max_blocks = 0 there and every node is one task), so on the CPU these tests check the grid-stride
-kernel against the lean one and the knob plumbing; under the device tool (cuda:0) they check the
+kernel against the lean one and the knob plumbing; on cuda:0 (``pytest -m gpu``) they check the
 capped grid itself: 3 blocks of 32 threads for 960 nodes, 10 nodes per thread.
 """
 import numpy as np

@@ -23,6 +23,7 @@ def test_cpu_is_a_no_op():
     assert prioritise(None, "cpu", max_grid=10) == 0
 
 
+@pytest.mark.gpu
 @pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
 def test_prioritised_graph_computes_the_same_on_cuda():
     """A graph of a small kernel (given the priority) and a large one (not), on two streams, gives

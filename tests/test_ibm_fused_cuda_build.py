@@ -3,11 +3,11 @@
 K1, K2 and K4 of :mod:`lbib.ibm.fused` reduce over thread blocks on CUDA (block tiles of
 :data:`lbib.ibm.fused.BLOCK` threads), and K2 (``coop``: one block per node column, a block scan)
 and K4 (``split``: one thread per x plane of a vertex's stencil) have forms that only run there. CI
-has no GPU, so without this file a mistake in those forms would first show on the device machine.
+has no GPU, so without this file a mistake in those forms would first show on a GPU.
 Warp compiles CUDA through NVRTC without a driver: every such kernel is built here for sm_90 with
 the argument types the CPU launches of tests/test_ibm_fused.py use, with 32 threads per block
 (tile shapes are fixed at compile time). That they compute the same as the reference is checked on
-the GPU by tests/test_ibm_fused.py (cuda:0 cases).
+the GPU by tests/test_ibm_fused.py (cuda:0 cases, ``pytest -m gpu``).
 """
 import pytest
 import warp as wp

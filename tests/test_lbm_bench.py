@@ -30,7 +30,7 @@ def test_benchmark_rows_and_table(tmp_path):
 def test_float16_row_and_default_precisions():
     """Precision "float16" (float16 storage, float32 arithmetic) is a row of its own with the
     roofline at 2 x 19 x 2 = 76 B per cell and step, and the default precisions (what
-    scripts/gpu_perf.sh runs) include it."""
+    ``lbib bench fluid`` runs) include it."""
     assert "float16" in bench.DEFAULT_PRECISIONS
     (row,) = bench.run_fluid_benchmark("cpu", sizes=(8,), precisions=("float16",), steps=2, copy_bandwidth=1e9)
     assert row["precision"] == "float16" and row["bytes_per_cell"] == 76

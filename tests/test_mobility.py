@@ -74,6 +74,34 @@ def test_kernel_matches_dense(device, name):
     np.testing.assert_allclose(u_split, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
 
 
+CAPSULE_MOBILITIES = {
+    "oseen": lambda: Oseen(0.3, ETA),
+    "lower": lambda: Blake(0.3, ETA, lower_wall(40.0)),
+    "channel": lambda: Blake(0.3, ETA, channel_walls(40.0)),
+}
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("name", sorted(CAPSULE_MOBILITIES))
+def test_cuda_kernel_matches_cpu_on_the_capsule_mesh(name, gpu_device="cuda:0"):
+    """On the N = 642 capsule mesh (many thread blocks; the GPU's default path splits each source
+    sum over threads) the cuda:0 kernel gives the CPU kernel's velocities (the CPU kernel is checked
+    against the dense matrix above): float64 to round-off, float32 to single precision."""
+    from bead_model.particles import build_capsule
+
+    rng = np.random.default_rng(11)
+    mob = CAPSULE_MOBILITIES[name]()
+    p = build_capsule(642, 1.0).reference_positions + np.array([20.0, 0.0, 0.0])
+    F = rng.normal(size=p.shape)
+    ref = kernel_velocities(mob, p, F, "cpu")
+    scale = np.abs(ref).max()
+    u64 = kernel_velocities(mob, p, F, gpu_device)
+    np.testing.assert_allclose(u64, ref, rtol=0, atol=1e-12 * scale)
+    u32 = kernel_velocities(mob, p, F, gpu_device, vec=wp.vec3f)
+    np.testing.assert_allclose(u32, ref, rtol=0, atol=1e-4 * scale)
+
+
 @pytest.mark.parametrize("name", sorted(MOBILITIES))
 def test_reciprocity(name):
     """Lorentz reciprocity: M_ij = M_ji^T, i.e. the (3N x 3N) matrix is symmetric, for random

@@ -1,7 +1,7 @@
 """Programmatic dependent launch of the fluid step (``FluidSolver(pdl=True)`` and
 :func:`lbib.graph_priority.programmatic_chain`): a scheduling change, so the populations must be
 bitwise those of the plain step. On the CPU the ``griddepcontrol`` instructions compile away; on
-cuda:0 (device tool) a graph of 16 steps joined by programmatic edges is checked against the plain
+cuda:0 (``pytest -m gpu``) a graph of 16 steps joined by programmatic edges is checked against the plain
 graph: a step that read its input before its predecessor finished writing it would differ.
 """
 import numpy as np
@@ -77,6 +77,7 @@ def _programmatic_edges(graph) -> int:
         return sum(1 for _, _, kind in gp.graph_edges(graph) if kind == gp._DEPENDENCY_TYPE_PROGRAMMATIC)
 
 
+@pytest.mark.gpu
 @pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
 @pytest.mark.parametrize("walls", ["two", "none"])
 @pytest.mark.parametrize("shape", [(24, 12, 10), (96, 64, 64)])

@@ -25,7 +25,8 @@ BEAD_CAPSULE = {"domain": {"walls": "two", "d": 60.0}, "flow": {"kind": "poiseui
                 "run": {"steps": 40, "check_every": 10}, "output": {"every": 10}, "device": "cpu"}
 
 
-@pytest.fixture(scope="module", params=["cpu"] + (["cuda:0"] if wp.is_cuda_available() else []))
+@pytest.fixture(scope="module", params=["cpu"] + ([pytest.param("cuda:0", marks=pytest.mark.gpu)]
+                                                     if wp.is_cuda_available() else []))
 def lbm(request):
     """An LBM capsule after 20 steps, on every Warp device (cuda:0 only where there is one)."""
     sim = assemble(scene_from_dict(LBM_CAPSULE), request.param)

@@ -1,8 +1,7 @@
-# Time-capped steps for the device scripts (sourced by scripts/gpu_checks.sh, scripts/gpu_perf.sh,
-# scripts/peers/run_peers.sh). A device call has a hard limit; each step gets what it asks for or what
-# is left before the caller's `deadline` (a value of bash's $SECONDS), so that a step cut short still
-# leaves time for the rest to write their files.
-#   deadline=$((SECONDS + 420)); source scripts/timed_step.sh
+# Time-capped steps for benchmarks/run_peers.sh: the whole run has a time budget (the caller's
+# `deadline`, a value of bash's $SECONDS); each step gets what it asks for or what is left of it, so
+# that a step cut short still leaves time for the rest to write their files.
+#   deadline=$((SECONDS + 420)); source benchmarks/timed_step.sh
 #   timeout "$(capped 90)" cmd ...                     # only the limit
 #   timed_step name 90 "$out/name.log" cmd ...         # limit, log, status lines; returns cmd's rc
 

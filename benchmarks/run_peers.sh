@@ -1,8 +1,7 @@
 #!/usr/bin/env bash
-# lbib beside two peer LBM codes, in one device call, on one card (after the project's staging and
-# scripts/peers/stage_peers.sh's wheels), everything written to $OUT as it goes:
-#   1. lbib bench: copy-bandwidth probe + fluid MLUPS, float32, 256^3 and 120x100x100 (TRT, the
-#      brief's command) -> lbib.md
+# lbib beside two peer LBM codes on one card, everything written to the output folder as it goes
+# (benchmarks/README.md says what is compared and how to install the peers):
+#   1. lbib bench: copy-bandwidth probe + fluid MLUPS, float32, 256^3 and 120x100x100 (TRT) -> lbib.md
 #   2. lbmpy 2.1.1 / pystencils 2.1 (cupy): SRT + TRT, default block and 128x1x1, graph and loop -> lbmpy.md
 #   3. XLB 0.3.1 Warp stepper: BGK, graph / loop / block 128 -> xlb.md
 #   4. lbib bench again with --collision bgk (the peers' collision), if time is left -> lbib_bgk.md
@@ -11,9 +10,9 @@
 # Each step runs under `timeout` and each benchmark also stops itself (--seconds); the whole run
 # stays inside PEERS_SECONDS (default 420 s). peers.log holds all the output.
 #
-#   bash .device/p2/recv.sh && bash .device/peers/recv_peers.sh && export PYTHONPATH=/root/site:$PWD \
-#     && bash scripts/peers/run_peers.sh
-#   PEERS_DEVICE=cpu PEERS_SHAPES=32x32x32 bash scripts/peers/run_peers.sh     # a smoke test on a CPU
+#   bash benchmarks/run_peers.sh                                     # on cuda:0, into out/peers/
+#   OUT=DIR bash benchmarks/run_peers.sh                             # into DIR
+#   PEERS_DEVICE=cpu PEERS_SHAPES=32x32x32 bash benchmarks/run_peers.sh   # a smoke test on a CPU
 set -uo pipefail
 out=${OUT:-out/peers}
 mkdir -p "$out"
@@ -21,7 +20,7 @@ py=${PYTHON:-python3}
 dev=${PEERS_DEVICE:-cuda:0}
 read -r -a shapes <<< "${PEERS_SHAPES:-256x256x256 120x100x100}"
 export PYTHONUNBUFFERED=1 MPLBACKEND=Agg
-export PYTHONPATH=${PYTHONPATH:-/root/site:$PWD}
+here=$(cd "$(dirname "$0")" && pwd)
 deadline=$((SECONDS + ${PEERS_SECONDS:-420}))
 log="$out/peers.log"
 : > "$log"
@@ -38,7 +37,7 @@ mods = ("numpy", "sympy", "cupy", "warp", "lbmpy", "pystencils", "xlb", "trimesh
 vers = []
 for m in mods:
     try:
-        if m == "xlb":  # importing xlb needs the stubs of scripts/peers/xlb_bench.py: only its metadata here
+        if m == "xlb":  # importing xlb needs the stubs of benchmarks/xlb_bench.py: only its metadata here
             import importlib.metadata as md
             vers.append(f"xlb {md.version('xlb')}")
             continue
@@ -49,7 +48,7 @@ for m in mods:
 print("python", platform.python_version(), "|", ", ".join(vers))
 PY
 
-source "$(dirname "$0")/../timed_step.sh"
+source "$here/timed_step.sh"
 step() { local name=$1 secs=$2; shift 2; timed_step "$name" "$secs" "$log" "$@"; }  # all steps share peers.log
 # the benchmarks' own limits (--seconds) sit inside the step's, so that they write their FAILED rows themselves
 lim() { local left=$((deadline - SECONDS - 15)); [ "$left" -lt 5 ] && left=5; [ "$left" -lt "$1" ] && echo "$left" || echo "$1"; }
@@ -58,9 +57,9 @@ lim() { local left=$((deadline - SECONDS - 15)); [ "$left" -lt 5 ] && left=5; [ 
 if [ "${shapes[*]}" = "256x256x256 120x100x100" ]; then lat=(--sizes 256 --shapes 120x100x100)
 else lat=(--sizes --shapes "${shapes[@]}"); fi
 step lbib 130 "$py" -m lbib.bench --device "$dev" "${lat[@]}" --precisions float32 --no-coupled --out "$out/lbib.md"
-step lbmpy 150 "$py" scripts/peers/lbmpy_bench.py --device "$dev" --shapes "${shapes[@]}" --seconds "$(lim 140)" \
+step lbmpy 150 "$py" "$here/lbmpy_bench.py" --device "$dev" --shapes "${shapes[@]}" --seconds "$(lim 140)" \
   --out "$out/lbmpy.md"
-step xlb 130 "$py" scripts/peers/xlb_bench.py --device "$dev" --shapes "${shapes[@]}" --seconds "$(lim 120)" \
+step xlb 130 "$py" "$here/xlb_bench.py" --device "$dev" --shapes "${shapes[@]}" --seconds "$(lim 120)" \
   --out "$out/xlb.md"
 step lbib_bgk 90 "$py" -m lbib.bench --device "$dev" "${lat[@]}" --precisions float32 --no-coupled --collision bgk \
   --out "$out/lbib_bgk.md"
@@ -117,7 +116,7 @@ for name in ("lbmpy.md", "xlb.md"):
     for r in table(os.path.join(out, name)):
         entries.append((r.get("peer", name), r.get("lattice", ""), r.get("collision", ""), r.get("block / launch", ""),
                         num(r.get("MLUPS")), r.get("note", "") if num(r.get("MLUPS")) is None else ""))
-lines = ["# lbib beside lbmpy and XLB (one card, one device call)", ""]
+lines = ["# lbib beside lbmpy and XLB (one card, one run)", ""]
 lines.append(f"Copy bandwidth (lbib's probe, read + write): {copy_bw:.1f} GB/s; roofline at 152 B/cell: "
              f"{copy_bw * 1e3 / 152:.0f} MLUPS." if copy_bw else "Copy bandwidth: not measured (lbib step failed).")
 lines += ["lbib: Poiseuille channel with walls and body force; lbmpy/XLB: periodic box, no force. All float32.", "",

@@ -1,4 +1,4 @@
-"""What scripts/peers/lbmpy_bench.py and xlb_bench.py share: the table, the child process under a
+"""What benchmarks/lbmpy_bench.py and xlb_bench.py share: the table, the child process under a
 time limit, timing, the shear-wave check, the command line.
 
 Each bench describes its peer with a ``Peer`` (name, header, cases, the columns of a FAILED row) and
@@ -10,7 +10,7 @@ with the reason (import error, time limit and the stage it was in, crash). The c
 through a ``Reporter`` (JSON lines in FILE, the markdown table rewritten after each row).
 
 The parent process needs nothing beyond the standard library (no numpy, cupy, warp, lbmpy or xlb).
-The benches import this module from their own folder (``python3 scripts/peers/xxx_bench.py``).
+The benches import this module from their own folder (``python3 benchmarks/xxx_bench.py``).
 """
 from __future__ import annotations
 

@@ -26,8 +26,8 @@ The benchmark runs in a child process; this process stops it after ``--seconds``
 with the reason for every case that did not finish (time limit, crash, import error), so the table
 always comes out. Rows are printed and written to ``--out`` (markdown) as they come.
 
-    python3 scripts/peers/lbmpy_bench.py --device cpu --shapes 32x32x32 --out /tmp/lbmpy_cpu.md
-    python3 scripts/peers/lbmpy_bench.py --device cuda:0 --shapes 256x256x256 120x100x100 --out $OUT/lbmpy.md
+    python3 benchmarks/lbmpy_bench.py --device cpu --shapes 32x32x32 --out /tmp/lbmpy_cpu.md
+    python3 benchmarks/lbmpy_bench.py --device cuda:0 --shapes 256x256x256 120x100x100 --out out/peers/lbmpy.md
 """
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ import time
 import traceback
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import peerbench as pb  # noqa: E402  (scripts/peers/peerbench.py: table, child process, timing, check, arguments)
+import peerbench as pb  # noqa: E402  (benchmarks/peerbench.py: table, child process, timing, check, arguments)
 from peerbench import OMEGA, TAU, is_cuda, label  # noqa: E402
 
 NAME = "lbmpy"

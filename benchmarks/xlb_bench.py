@@ -34,8 +34,8 @@ cell). A shear-wave check (32^3, decay rate against nu k^2, mass) runs first on 
 The benchmark runs in a child process; this process stops it after ``--seconds`` and writes a row
 with the exact reason for every case that did not finish (import error, time limit, crash).
 
-    python3 scripts/peers/xlb_bench.py --device cpu --shapes 32x32x32 --out /tmp/xlb_cpu.md
-    python3 scripts/peers/xlb_bench.py --device cuda:0 --shapes 256x256x256 120x100x100 --out $OUT/xlb.md
+    python3 benchmarks/xlb_bench.py --device cpu --shapes 32x32x32 --out /tmp/xlb_cpu.md
+    python3 benchmarks/xlb_bench.py --device cuda:0 --shapes 256x256x256 120x100x100 --out out/peers/xlb.md
 """
 from __future__ import annotations
 
@@ -50,7 +50,7 @@ import traceback
 import types
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import peerbench as pb  # noqa: E402  (scripts/peers/peerbench.py: table, child process, timing, check, arguments)
+import peerbench as pb  # noqa: E402  (benchmarks/peerbench.py: table, child process, timing, check, arguments)
 from peerbench import OMEGA, TAU, is_cuda, label  # noqa: E402
 
 NAME = "XLB"
