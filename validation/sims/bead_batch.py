@@ -13,6 +13,10 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from bead_model.batched import BatchedBeadSolver
+from bead_model.flows import PoiseuilleFlow, ShearFlow
+from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel
+
 from ..scene import Scene
 from .bead import BeadSimulation, build_mobility, check_beads, preflight_once
 from .particle import batch_observables, build_particle, reference_volume, with_units
@@ -53,9 +57,6 @@ class BatchedBeadSimulation:
     (:func:`validation.batch.run_batch` does)."""
 
     def __init__(self, scenes: list[Scene], device: str):
-        from bead_model.batched import BatchedBeadSolver
-        from bead_model.flows import PoiseuilleFlow, ShearFlow
-
         problems = batch_problems(scenes)
         if problems:
             raise ValueError("these scenes cannot share one batch: " + "; ".join(problems))
@@ -101,9 +102,9 @@ class BatchedBeadSimulation:
         return self._host[1]
 
     def host_observables(self) -> list[dict]:
-        """Every member's observables of the current step (:func:`validation.sims.particle.batch_observables`),
-        computed once per step for the whole batch (stopped members included: their positions are
-        finite, frozen at the last step they took)."""
+        """The observables of the current step (:func:`validation.sims.particle.batch_observables`),
+        computed once per step for all active members together (None for a stopped member: it is
+        read no more)."""
         if self._obs[0] != self.step:
             m0, x = self.members[0], self.host_positions()
             # a member that diverged holds non-finite positions: it is left out (nothing reads it again)
@@ -138,8 +139,6 @@ class MemberSimulation(StateMixin):
     units = BeadSimulation.units
 
     def __init__(self, batch: BatchedBeadSimulation, k: int, scene: Scene, particle):
-        from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel
-
         self.batch, self.k, self.scene, self.particle = batch, int(k), scene, particle
         self.device = batch.device
         self._v0 = reference_volume(particle)
