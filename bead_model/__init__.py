@@ -2,3 +2,5 @@
 
 The particle mechanics live in :mod:`bead_model.particles` and are shared with :mod:`lbib`.
 """
+
+from . import mobility_printed  # noqa: F401 - registers the diagnostic "blake_printed" mobility

@@ -25,6 +25,7 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from bead_model.mobility import MOBILITIES  # the registry of bead mobilities (solver.mobility)
 from lbib.fluid import MAX_LATTICE_SPEED  # the fluid model's own limit on |u| (lattice units)
 
 #: smallest accepted LBM relaxation time: below it nu < 1.7e-3 and BGK/TRT blow up at any flow
@@ -181,7 +182,8 @@ class BeadSolver(_Strict):
     ``mobility``: "oseen" (unbounded, point beads), "blake" (no-slip walls, two walls by
     superposition), "rpy" (unbounded Rotne-Prager-Yamakawa: beads of radius a, positive definite
     for any bead radius) or "rpy_wall" (RPY near the walls, Swan & Brady 2007; superposed like
-    Blake); the registry is :data:`bead_model.mobility.MOBILITIES`;
+    Blake), or a diagnostic one of the registry :data:`bead_model.mobility.MOBILITIES`
+    ("blake_printed": the paper's printed Blake tensor, for comparison only);
     ``eta`` viscosity; ``integrator`` "euler" or "heun" (2nd order); ``dt`` time step [time];
     ``stability_check``: what to do when ``dt`` exceeds the explicit limit 2 / lambda_max(M K)
     predicted at the initial shape (:func:`validation.sims.bead.explicit_step_limit`): "refuse"
@@ -189,7 +191,7 @@ class BeadSolver(_Strict):
     """
 
     kind: Literal["bead"]
-    mobility: Literal["oseen", "blake", "rpy", "rpy_wall"] | None = None
+    mobility: str | None = None  # a name of bead_model.mobility.MOBILITIES (checked below)
     eta: Annotated[float, Field(gt=0)] = 1.0
     integrator: Literal["euler", "heun"] = "euler"
     dt: Annotated[float, Field(gt=0)] = 0.1
@@ -471,13 +473,16 @@ def _bead_errors(s: Scene) -> list[tuple[str, Any, str]]:
     dom, sol = s.domain, s.solver
     errs: list[tuple[str, Any, str]] = []
     mob = s.resolved_mobility()
+    if mob not in MOBILITIES:
+        errs.append(("solver.mobility", mob, f"unknown mobility (registered: {', '.join(sorted(MOBILITIES))})"))
+        return errs
     walled = {"oseen": "blake", "rpy": "rpy_wall"}  # unbounded mobility -> its wall-bounded form
-    if mob in walled.values() and dom.walls == "none":
+    if MOBILITIES[mob].needs_walls and dom.walls == "none":
         errs.append(("solver.mobility", mob, f"{mob!r} mobility needs walls ('one' or 'two')"))
-    if mob in walled and dom.walls != "none":
+    if not MOBILITIES[mob].needs_walls and dom.walls != "none":
         errs.append(("solver.mobility", mob,
                      f"walls = {dom.walls!r} are declared but {mob!r} mobility ignores them; use "
-                     f"{walled[mob]!r} or walls = 'none'"))
+                     f"{walled.get(mob, 'a wall-bounded mobility')!r} or walls = 'none'"))
     for key in ("length_x", "periodic"):
         if getattr(dom, key) is not None:
             errs.append((f"domain.{key}", getattr(dom, key), "only for solver.kind = 'lbm'"))

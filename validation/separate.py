@@ -206,6 +206,7 @@ def load_population(path: str | Path, d: float | None = None, steps: int | None 
     bead solver, Poiseuille flow, two walls, a wall mobility (Blake, or RPY near walls). ``d``: the channel half-width that
     replaces ``domain.d`` [L]; ``steps``: replaces ``run.steps``. Raises :class:`SeparateError`
     (keys prefixed with the file name) or SceneError."""
+    from bead_model.mobility import MOBILITIES  # lazy: Warp, which the CLI's parser does not need
     from .scene import load_scene, scene_from_dict
 
     path = Path(path)
@@ -220,9 +221,10 @@ def load_population(path: str | Path, d: float | None = None, steps: int | None 
         problems.append(("domain.walls", scene.domain.walls, "the channel has two walls: domain.walls = 'two'"))
     if scene.particle is None:
         problems.append(("particle", None, "a population needs a particle"))
-    elif scene.solver.kind == "bead" and scene.resolved_mobility() not in ("blake", "rpy_wall"):
+    elif scene.solver.kind == "bead" and not MOBILITIES[scene.resolved_mobility()].needs_walls:
         problems.append(("solver.mobility", scene.resolved_mobility(),
-                         "the channel's walls need a wall mobility ('blake' or 'rpy_wall')"))
+                         "the channel's walls need a wall mobility (one whose needs_walls is set: "
+                         + ", ".join(sorted(n for n, c in MOBILITIES.items() if c.needs_walls)) + ")"))
     if problems:
         raise SeparateError([(f"{path.name}: {k}", v, r) for k, v, r in problems], src)
     data = tomllib.loads(path.read_text())

@@ -1,0 +1,116 @@
+"""A diagnostic mobility: the Blake tensor exactly as the paper prints it, with the flow index y
+where the wall-normal index belongs. NOT a physical mobility and never a default: it exists to
+measure what the paper's printed formula would do (docs/validation.md, why x_eq ~ 0.85 d).
+
+The paper (its eq. for the Blake tensor, walls normal to x) writes the sign factor
+``(1 - 2 delta_{beta y})`` and the source doublet with ``r^y``:
+
+    8 pi eta M_ab = G_ab(r) - G_ab(R)
+        + 2 h^2 s_b (d_ab/R^3 - 3 R_a R_b/R^5)                                   (Stokes doublet)
+        - 2 h   s_b (d_ab R_y - d_ay R_b + d_by R_a - 3 R_a R_b R_y/R^2) / R^3    (source doublet)
+
+with ``s_b = 1 - 2 d_by`` and ``R = r_i - image(r_j)``, the image at the wall-normal mirror point
+(``x_j -+ 2 h_j`` for each wall, as in :class:`bead_model.mobility.Blake`: the index is the only
+change). The correct tensor (Blake 1971) has the wall-normal index x in both places; with y the
+flow of a point force does not vanish on the wall (``tests/test_mobility_printed.py`` measures by
+how much) and the tensor is not the no-slip Green's function. Two walls superpose as for Blake.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from .mobility import (MOBILITIES, Blake, Wall, _as_positions, _scalar_type, _stokeslet_apply,
+                       eval_pair_velocities, pair_kernel)
+
+__all__ = ["BlakePrinted"]
+
+
+@wp.func
+def _printed_correction_apply(R: Any, h: Any, f: Any):
+    """8 pi eta (M_printed - M_Oseen) f in a wall's local frame (R[0] = xl_i + h > 0): the Blake
+    correction with the sign factor and the source doublet on index y (1) instead of x (0)."""
+    one = type(h)(1.0)
+    two = type(h)(2.0)
+    three = type(h)(3.0)
+    inv_R = one / wp.length(R)
+    inv_R2 = inv_R * inv_R
+    inv_R3 = inv_R2 * inv_R
+    fs = type(f)(f[0], -f[1], f[2])  # s_b f_b with s_b = 1 - 2 delta_{b y}
+    Rfs = wp.dot(R, fs)
+    Ry = R[1]
+    ey = type(f)(type(h)(0.0), one, type(h)(0.0))
+    image = -_stokeslet_apply(R, f)
+    doublet = (fs - R * (three * Rfs * inv_R2)) * (two * h * h * inv_R3)
+    source = (fs * Ry - ey * Rfs + R * fs[1] - R * (three * Rfs * Ry * inv_R2)) * (two * h * inv_R3)
+    return image + doublet - source
+
+
+@wp.func
+def _printed_accumulate(acc: Any, xi: Any, xj: Any, fj: Any, other: int, a: Any, wall_pos: wp.array(dtype=Any),
+                        wall_side: wp.array(dtype=Any)):
+    """``acc`` plus source j's Oseen term (not for j = i) and each wall's printed correction."""
+    out = acc
+    if other != 0:
+        out = out + _stokeslet_apply(xi - xj, fj)
+    for w in range(wall_pos.shape[0]):
+        sig = wall_side[w]
+        xw = wall_pos[w]
+        h = sig * (xj[0] - xw)
+        R = type(xi)(sig * (xi[0] - xw) + h, xi[1] - xj[1], xi[2] - xj[2])
+        fl = type(fj)(sig * fj[0], fj[1], fj[2])
+        ul = _printed_correction_apply(R, h, fl)
+        out = out + type(ul)(sig * ul[0], ul[1], ul[2])
+    return out
+
+
+_PRINTED_KERNEL = pair_kernel(_printed_accumulate)
+
+
+class BlakePrinted(Blake):
+    """The paper's printed Blake tensor (diagnostic; see the module docstring). Same arguments as
+    :class:`bead_model.mobility.Blake`."""
+
+    name = "blake_printed"
+
+    def velocities(self, positions: wp.array, forces: wp.array, out: wp.array, members: int = 1,
+                   active: wp.array | None = None) -> None:
+        """Overwrite ``out`` with the printed tensor's velocities (:meth:`Mobility.velocities`)."""
+        walls = self.wall_arrays(_scalar_type(positions), positions.device)
+        eval_pair_velocities(self, _PRINTED_KERNEL, walls, positions, forces, out, members, active)
+
+    def wall_correction(self, targets: np.ndarray, sources: np.ndarray, wall: Wall) -> np.ndarray:
+        """``M_printed,w - M_Oseen`` of one wall, ``(T, 3, S, 3)`` float64 (numpy reference, from the
+        printed formula component by component in the wall's local frame, then ``P . P``)."""
+        tl = _as_positions(targets).copy()
+        xl = _as_positions(sources).copy()
+        sig = float(wall.fluid_side)
+        P = np.diag([sig, 1.0, 1.0])
+        tl[:, 0] = sig * (tl[:, 0] - wall.position)
+        xl[:, 0] = sig * (xl[:, 0] - wall.position)
+        d = np.eye(3)
+        y = 1  # the printed index (the correct one is the wall-normal 0)
+        s = np.array([1.0 - 2.0 * d[b, y] for b in range(3)])
+        c = 1.0 / (8.0 * math.pi * self.eta)
+        out = np.zeros((tl.shape[0], 3, xl.shape[0], 3))
+        for j in range(xl.shape[0]):
+            h = xl[j, 0]
+            image = xl[j].copy()
+            image[0] = -h
+            R = tl - image  # (T, 3)
+            Rm = np.linalg.norm(R, axis=1)
+            for a_ in range(3):
+                for b in range(3):
+                    G = d[a_, b] / Rm + R[:, a_] * R[:, b] / Rm**3
+                    D = 2.0 * h * h * s[b] * (d[a_, b] / Rm**3 - 3.0 * R[:, a_] * R[:, b] / Rm**5)
+                    SD = 2.0 * h * s[b] * (d[a_, b] * R[:, y] - d[a_, y] * R[:, b] + d[b, y] * R[:, a_]
+                                           - 3.0 * R[:, a_] * R[:, b] * R[:, y] / Rm**2) / Rm**3
+                    out[:, a_, j, b] = c * (-G + D - SD)
+            out[:, :, j, :] = np.einsum("ab,tbc,cd->tad", P, out[:, :, j, :], P)
+        return out
+
+
+MOBILITIES[BlakePrinted.name] = BlakePrinted  # its one registration (the scene schema reads the registry)
