@@ -22,6 +22,7 @@ outputs attached (``<dir>/run.h5``, ``<dir>/vtk/series.pvd``, ``<dir>/trajectory
 """
 from __future__ import annotations
 
+import copy
 import errno
 import os
 import sys
@@ -31,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import H5MDWriter, PVDCollection, write_membrane_vtp, write_ring_vtp, write_vti
+from .io import H5MDWriter, PVDCollection, wrap_into_box, write_membrane_vtp, write_ring_vtp, write_vti
 from .scene import Scene
 
 
@@ -274,8 +275,20 @@ class Checkpoint(Operation):
         sim.save_checkpoint(self.path)
 
 
+def vtk_positions(sim) -> np.ndarray:
+    """The particle's positions as the VTK files show them: along periodic axes (the LBM box) the
+    whole particle shifted by whole box lengths so that its centroid lies in the box, where the
+    ``.vti`` fluid is (:func:`validation.io.vtk.wrap_into_box`); unchanged without periodic axes
+    (the bead model). HDF5 keeps :meth:`positions` (unwrapped)."""
+    pos = sim.positions()
+    edges, boundary = sim.box()
+    if "periodic" not in boundary:
+        return pos
+    return wrap_into_box(pos, sim.box_lower(), edges, boundary)
+
+
 def _write_particle_vtk(sim, path: Path) -> Path:
-    pos, cells = sim.positions(), sim.connectivity()
+    pos, cells = vtk_positions(sim), sim.connectivity()
     if cells.shape[1] == 3:
         return write_membrane_vtp(path, pos, cells, sim.point_data())
     return write_ring_vtp(path, pos, sim.point_data())
@@ -284,11 +297,19 @@ def _write_particle_vtk(sim, path: Path) -> Path:
 class FileOutput(Operation):
     """The scene's outputs: H5MD (``run.h5``: particle positions and every observable every
     ``every`` steps; fluid fields every ``fields_every`` and at the end) and VTK (``vtk/``:
-    ``particle_<step>.vtp``, ``fluid_<step>.vti``, ``series.pvd`` on one time axis)."""
+    ``particle_<step>.vtp``, ``fluid_<step>.vti``, ``series.pvd`` on one time axis).
 
-    def __init__(self, out_dir: Path, formats, every: int, fields_every: int | None, name: str = "run.h5"):
+    ``/parameters/scene`` is the resolved scene as it ran: ``output.directory`` the directory
+    written to (absolute), ``run.steps`` the step the run stops at, ``device`` the device;
+    ``parameters`` adds ``/parameters/<name>`` JSON entries (a campaign run's overrides). The VTK
+    files show a particle in a periodic box wrapped into it (:func:`vtk_positions`), the HDF5
+    positions are unwrapped."""
+
+    def __init__(self, out_dir: Path, formats, every: int, fields_every: int | None, name: str = "run.h5",
+                 parameters: dict | None = None):
         self.out = Path(out_dir)
         self.name = name
+        self.parameters = dict(parameters or {})
         self.formats = set(formats)
         self.period = int(every)
         self.fields_every = fields_every
@@ -307,8 +328,8 @@ class FileOutput(Operation):
     def attach(self, sim, ctx):
         self.out.mkdir(parents=True, exist_ok=True)
         if "hdf5" in self.formats:
-            self.h5 = H5MDWriter(self.out / self.name, scene=ctx.trajectory.scene | {"device": ctx.trajectory.device},
-                                 effects=ctx.trajectory.effects, units=sim.units)
+            self.h5 = H5MDWriter(self.out / self.name, scene=self.scene_as_run(ctx),
+                                 effects=ctx.trajectory.effects, units=sim.units, parameters=self.parameters)
             if sim.has_particle:
                 cells = sim.connectivity()
                 edges, boundary = sim.box()
@@ -317,6 +338,14 @@ class FileOutput(Operation):
                 self.h5.set_connectivity(f"{sim.particle_name}_{kind}", cells, f"/particles/{sim.particle_name}")
         if "vtk" in self.formats:
             self.pvd = PVDCollection(self.out / "vtk" / "series.pvd")
+
+    def scene_as_run(self, ctx) -> dict:
+        """The resolved scene with what this run really did: its output directory (absolute), the
+        step it stops at and its device."""
+        scene = copy.deepcopy(ctx.trajectory.scene) | {"device": ctx.trajectory.device}
+        scene.setdefault("output", {})["directory"] = str(self.out.absolute())
+        scene.setdefault("run", {})["steps"] = int(ctx.steps)
+        return scene
 
     def __call__(self, sim, ctx):
         step, last = sim.step, ctx.steps

@@ -156,11 +156,66 @@ def summarize(traj: Trajectory, scene: Scene) -> dict:
     return out
 
 
-def _campaign_operations(run_dir: Path, every: int) -> tuple[list, str]:
-    """A campaign run's writers: the trajectory to ``run_dir/run.h5`` (H5MD) and the last state to
-    ``run_dir/vtk/`` (VTK goes through pyvista, a dependency a bare GPU machine may lack: then none
-    is written and the returned string says so)."""
-    ops = [FileOutput(run_dir, ["hdf5"], every, None)]
+def _g(v) -> str:
+    return "None" if v is None else f"{v:g}"
+
+
+def describe_scene(sc: Scene) -> str:
+    """A one-line description generated from the scene's own (resolved) values: solver, particle,
+    walls and d, flow, external force, time step, steps. What a campaign run stores as
+    ``meta.description``, so that the text cannot name values the run did not use."""
+    dom, fl, p, ef, sol = sc.domain, sc.flow, sc.particle, sc.external_force, sc.solver
+    parts = [f"{sol.kind} model"]
+    if p is not None:
+        x = ", ".join(f"{c:g}" for c in p.center)
+        if p.kind == "capsule":
+            parts.append(f"capsule N = {p.n_vertices}, R = {p.radius():.4g}, G = {_g(p.shear_modulus)}, "
+                         f"kappa = {_g(p.bending)}, center = [{x}]")
+        else:
+            parts.append(f"ring N = {p.n_beads}, R = {p.radius():.4g}, k = {_g(p.spring_k)}, center = [{x}]")
+    parts.append(f"walls = {dom.walls}, d = {dom.d:g}")
+    if fl.kind == "poiseuille":
+        parts.append(f"Poiseuille u0 = {_g(fl.u0)}")
+    elif fl.kind == "shear":
+        parts.append(f"shear gammadot = {_g(fl.gammadot)}")
+    else:
+        parts.append("no imposed flow")
+    if ef is not None:
+        parts.append(f"F_g = {ef.F_g:g} ({ef.apply})")
+    parts.append(f"dt = {sol.dt:g}" if sol.kind == "bead" else f"tau = {sol.tau:g}")
+    parts.append(f"{sc.run.steps} steps")
+    return "; ".join(parts)
+
+
+def campaign_run_scene(scene: dict, run_dir: Path, overrides: dict | None = None) -> tuple[Scene, dict]:
+    """The scene a campaign run really runs, and the extra ``/parameters`` entries of its
+    ``run.h5``: ``output.directory`` is ``run_dir`` (absolute), ``meta.description`` is generated
+    from the resolved values (:func:`describe_scene`) and names the run directory (whose name is
+    the campaign's label of the run: variant and sweep values). The base scene's own description
+    (written for the base's values, which the campaign's overrides change) goes to
+    ``/parameters/base_description``, marked as such; ``overrides`` (the campaign's sweep point,
+    when the caller knows it) to ``/parameters/overrides``."""
+    run_dir = Path(run_dir)
+    sc = scene_from_dict(scene, source=str(run_dir))
+    desc = f"campaign run {run_dir.name}: {describe_scene(sc)}"
+    sc = sc.model_copy(update={"meta": sc.meta.model_copy(update={"description": desc}),
+                               "output": sc.output.model_copy(update={"directory": str(run_dir.absolute())})})
+    extra = {"campaign_run": run_dir.name}
+    base = (scene.get("meta") or {}).get("description", "")
+    if base:
+        extra["base_description"] = {"text": base, "note": "the base scene's description: the values it names "
+                                     "may differ from this run's (/parameters/scene holds the resolved ones)"}
+    if overrides:
+        extra["overrides"] = dict(overrides)
+    return sc, extra
+
+
+def _campaign_operations(run_dir: Path, every: int, parameters: dict | None = None) -> tuple[list, str]:
+    """A campaign run's writers: the trajectory to ``run_dir/run.h5`` (H5MD, with ``parameters``
+    as extra ``/parameters`` entries) and the last state to ``run_dir/vtk/`` (VTK goes through
+    pyvista, a dependency a bare GPU machine may lack: then none is written and the returned
+    string says so)."""
+    ops = [FileOutput(run_dir, ["hdf5"], every, None, parameters=parameters)]
     vtk = importlib.util.find_spec("pyvista") is not None
     if vtk:
         ops.append(FinalSnapshot(run_dir))
@@ -173,14 +228,17 @@ def _quiet_warp() -> None:
     wp.config.log_level = wp.LOG_WARNING  # no per-module load lines from the campaign's workers
 
 
-def run_campaign_scene(scene: dict, run_dir: Path, device: str) -> tuple[Trajectory, Scene, str]:
+def run_campaign_scene(scene: dict, run_dir: Path, device: str,
+                       overrides: dict | None = None) -> tuple[Trajectory, Scene, str]:
     """Run one campaign scene (a dict) on ``device`` with its trajectory written to
     ``run_dir/run.h5`` (H5MD) and its last state to ``run_dir/vtk/``; returns (trajectory, the
-    validated scene, what was written as VTK)."""
+    validated scene, what was written as VTK). The scene stored (and returned) is the one that ran:
+    its output directory ``run_dir`` and a description generated from its values
+    (:func:`campaign_run_scene`; ``overrides`` go to ``/parameters/overrides``)."""
     _quiet_warp()
-    sc = scene_from_dict(scene, source=str(run_dir))
     run_dir = Path(run_dir)
-    ops, vtk = _campaign_operations(run_dir, sc.output.every)
+    sc, extra = campaign_run_scene(scene, run_dir, overrides)
+    ops, vtk = _campaign_operations(run_dir, sc.output.every, extra)
     traj = run(sc, device=device, operations=ops, out_dir=run_dir)
     return traj, sc, vtk
 
@@ -190,11 +248,12 @@ def run_campaign_batch(scenes: list[dict], run_dirs: list, device: str) -> list[
     (:func:`validation.batch.run_batch`): per scene ``(trajectory or the exception that ended it,
     the validated scene, what was written as VTK)``."""
     _quiet_warp()
-    scs = [scene_from_dict(sc, source=str(d)) for sc, d in zip(scenes, run_dirs)]
+    made = [campaign_run_scene(sc, Path(d)) for sc, d in zip(scenes, run_dirs)]
+    scs = [sc for sc, _ in made]
     vtks = {}
 
     def operations(k):
-        ops, vtks[k] = _campaign_operations(Path(run_dirs[k]), scs[k].output.every)
+        ops, vtks[k] = _campaign_operations(Path(run_dirs[k]), scs[k].output.every, made[k][1])
         return ops
 
     res = run_batch(scs, device=device, out_dirs=[Path(d) for d in run_dirs], operations=operations)

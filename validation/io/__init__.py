@@ -1,7 +1,7 @@
 """Writers: VTK XML for ParaView (:mod:`.vtk`), H5MD HDF5 (:mod:`.h5md`), atomic files (:mod:`.atomic`)."""
 from .atomic import atomic_path, write_text_atomic
 from .h5md import H5MDWriter
-from .vtk import PVDCollection, write_membrane_vtp, write_ring_vtp, write_vti
+from .vtk import PVDCollection, wrap_into_box, write_membrane_vtp, write_ring_vtp, write_vti
 
 __all__ = ["atomic_path", "write_text_atomic", "H5MDWriter", "PVDCollection", "write_vti",
-           "write_membrane_vtp", "write_ring_vtp"]
+           "write_membrane_vtp", "write_ring_vtp", "wrap_into_box"]

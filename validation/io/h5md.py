@@ -3,21 +3,28 @@
 
 Layout written here::
 
-    /h5md                       version = [1, 1]; author/, creator/ (name, version)
+    /h5md                       version = [1, 1]; author/ (name: :func:`default_author`),
+                                creator/ (name, version)
     /particles/<name>/box       attrs dimension = 3, boundary = ("none"|"periodic",)*3; edges
-    /particles/<name>/position  step (int64, T), time (float64, T), value (T, N, 3), attr unit
+    /particles/<name>/position  step (int64, T), time (float64, T), value (T, N, 3)
     /particles/<name>/velocity  (optional, same layout)
     /particles/<name>/force     (optional, same layout)
     /connectivity/<name>        (F, 3) int32 triangles or (N, 2) bonds, attr particles_group
-    /observables/<name>         step, time, value (T, ...) with attr unit
-    /parameters                 scene (JSON of the resolved scene), effects (list of str), attrs
+    /observables/<name>         step, time, value (T, ...)
+    /parameters                 scene (JSON of the resolved scene), effects (list of str), any
+                                extra entries (JSON; e.g. a campaign run's overrides), attrs
+
+Every dataset carries a ``unit`` attribute: the unit table's names for lengths, times, velocities
+and forces, ``"1"`` for a dimensionless quantity, a step count, an index and a text (JSON) entry.
 
 The file is built under a temporary name and renamed to its final name by :meth:`H5MDWriter.close`
 (atomic), so a killed run leaves no truncated file under the final name.
 """
 from __future__ import annotations
 
+import getpass
 import json
+import os
 from pathlib import Path
 
 import h5py
@@ -26,6 +33,30 @@ import numpy as np
 from .atomic import temporary_sibling
 
 _STR = h5py.string_dtype()
+
+#: the unit of a dimensionless quantity, a count (steps), an index (connectivity) or a text entry
+DIMENSIONLESS = "1"
+
+#: environment variable naming the H5MD author (``/h5md/author/name``)
+AUTHOR_ENV = "SOFTMIGRATION_AUTHOR"
+
+
+def default_author() -> str:
+    """The H5MD author: ``$SOFTMIGRATION_AUTHOR``, else the login name (:func:`getpass.getuser`),
+    else "unknown" (no environment variable and no password entry). No subprocess: cheap enough
+    for every file."""
+    name = os.environ.get(AUTHOR_ENV, "").strip()
+    if name:
+        return name
+    try:
+        return getpass.getuser() or "unknown"
+    except Exception:  # noqa: BLE001 - getuser raises OSError/KeyError without a user entry
+        return "unknown"
+
+
+def _unit(unit: str | None) -> str:
+    """A unit attribute's value: ``unit``, or "1" where it is empty (a dimensionless quantity)."""
+    return unit if unit else DIMENSIONLESS
 
 
 class H5MDWriter:
@@ -38,10 +69,14 @@ class H5MDWriter:
     effects : the list of active effects stored under ``/parameters/effects``.
     units : unit names, keys "system", "length", "time", "velocity", "force" (stored as attributes
         of ``/parameters`` and as the ``unit`` attribute of every dataset they apply to).
+    parameters : extra ``/parameters/<name>`` entries (JSON-serialisable values, stored as JSON
+        text), e.g. a campaign run's overrides.
+    author : ``/h5md/author/name`` (default :func:`default_author`).
     """
 
     def __init__(self, path, scene: dict | None = None, effects: list[str] | None = None,
-                 units: dict | None = None, creator: str = "softmigration", version: str = "0.1.0"):
+                 units: dict | None = None, creator: str = "softmigration", version: str = "0.1.0",
+                 parameters: dict | None = None, author: str | None = None):
         self.units = {"system": "", "length": "", "time": "", "velocity": "", "force": ""}
         self.units.update(units or {})
         self.path = Path(path)
@@ -53,7 +88,7 @@ class H5MDWriter:
         self._shapes: dict = {}
         h = self.file.create_group("h5md")
         h.attrs["version"] = np.array([1, 1], dtype=np.int32)
-        h.create_group("author").attrs["name"] = "softmigration user"
+        h.create_group("author").attrs["name"] = author or default_author()
         c = h.create_group("creator")
         c.attrs["name"] = creator
         c.attrs["version"] = version
@@ -63,8 +98,13 @@ class H5MDWriter:
         par.attrs["frame"] = "paper: flow along y, walls normal to x at x = -d and x = +d"
         if scene is not None:
             par.create_dataset("scene", data=json.dumps(scene, sort_keys=True), dtype=_STR)
+            par["scene"].attrs["unit"] = DIMENSIONLESS
         if effects is not None:
             par.create_dataset("effects", data=np.array(effects, dtype=object), dtype=_STR)
+            par["effects"].attrs["unit"] = DIMENSIONLESS
+        for name, value in (parameters or {}).items():
+            ds = par.create_dataset(name, data=json.dumps(value, sort_keys=True), dtype=_STR)
+            ds.attrs["unit"] = DIMENSIONLESS
 
     # ----------------------------------------------------------------------------------------------
     def _element(self, group: str, name: str, value: np.ndarray, unit: str) -> h5py.Group:
@@ -82,8 +122,9 @@ class H5MDWriter:
         chunk = (1,) + value.shape if value.size > 256 else (64,) + value.shape
         v = g.create_dataset("value", shape=(0,) + value.shape, maxshape=(None,) + value.shape,
                              dtype=value.dtype, chunks=chunk)
-        v.attrs["unit"] = unit
-        g["time"].attrs["unit"] = self.units["time"]
+        v.attrs["unit"] = _unit(unit)
+        g["step"].attrs["unit"] = DIMENSIONLESS
+        g["time"].attrs["unit"] = _unit(self.units["time"])
         return g
 
     #: bytes of buffered samples per element before they are written (one resize per block)
@@ -126,7 +167,8 @@ class H5MDWriter:
         box.attrs["dimension"] = 3
         box.attrs.create("boundary", np.array(list(boundary), dtype=object), dtype=_STR)
         if "edges" not in box:
-            box.create_dataset("edges", data=np.asarray(edges, dtype=np.float64))
+            ds = box.create_dataset("edges", data=np.asarray(edges, dtype=np.float64))
+            ds.attrs["unit"] = _unit(self.units["length"])
 
     def append_particles(self, name: str, step: int, time: float, position,
                          velocity=None, force=None) -> None:
@@ -145,9 +187,11 @@ class H5MDWriter:
         con = self.file.require_group("connectivity")
         ds = con.create_dataset(name, data=np.asarray(cells, dtype=np.int32))
         ds.attrs["particles_group"] = particles_group
+        ds.attrs["unit"] = DIMENSIONLESS  # vertex indices
 
-    def append_observable(self, name: str, step: int, time: float, value, unit: str = "") -> None:
-        """Append one sample of ``/observables/<name>`` (scalar or array of fixed shape)."""
+    def append_observable(self, name: str, step: int, time: float, value, unit: str = DIMENSIONLESS) -> None:
+        """Append one sample of ``/observables/<name>`` (scalar or array of fixed shape); ``unit``
+        "1" (or empty) for a dimensionless quantity."""
         value = np.asarray(value)
         self._append(self._element("observables", name, value, unit), step, time, value)
 

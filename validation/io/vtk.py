@@ -3,6 +3,10 @@
 
 All geometry is in the paper frame (x wall-normal, y flow, z neutral), in the solver's length unit
 (lattice units for the LBM). pyvista (and through it VTK) is imported lazily, on first write.
+
+A particle in a periodic box is written at the periodic image whose centroid lies in the box
+(:func:`wrap_into_box`, applied by the run loop's writers), so that it shows inside the ``.vti``
+fluid; the HDF5 trajectory keeps the unwrapped positions.
 """
 from __future__ import annotations
 
@@ -54,6 +58,27 @@ def write_vti(path: str | Path, fields: dict[str, np.ndarray], origin, spacing=1
     with atomic_path(path) as tmp:
         grid.save(str(tmp), binary=True)
     return Path(path)
+
+
+def wrap_into_box(positions, lower, edges, periodic) -> np.ndarray:
+    """The periodic image of a whole particle whose centroid lies in the box: every vertex shifted
+    by the same multiple of the box length along each periodic axis, so that the mesh stays
+    connected (a particle straddling a face keeps its vertices beyond it).
+
+    positions : (N, 3) [length]; lower : (3,) lower corner of the box; edges : (3,) box lengths;
+    periodic : 3 bools (or "periodic"/"none" strings). Non-periodic axes are left unchanged; a copy
+    is returned (the input is not modified).
+    """
+    pts = np.array(positions, dtype=np.float64, copy=True)
+    if pts.size == 0:
+        return pts
+    per = np.array([p == "periodic" if isinstance(p, str) else bool(p) for p in periodic])
+    lo = np.asarray(lower, dtype=np.float64)
+    L = np.asarray(edges, dtype=np.float64)
+    per &= np.isfinite(L) & (L > 0)
+    c = pts.mean(axis=0)
+    shift = np.where(per, np.floor((c - lo) / np.where(per, L, 1.0)) * L, 0.0)
+    return pts - shift
 
 
 def _polydata(positions, point_data):

@@ -56,7 +56,8 @@ class Simulation(Protocol):
         """``(F, 3)`` triangles or ``(B, 2)`` bonds, int."""
 
     def box(self) -> tuple[list, list]:
-        """(edges (3,) [length], boundary 3 x "periodic"/"none") of the domain."""
+        """(edges (3,) [length], boundary 3 x "periodic"/"none") of the domain. A simulation with
+        a periodic axis also has ``box_lower()``: the (3,) lower corner of that box [length]."""
 
     def point_data(self) -> dict:
         """Per-vertex arrays for VTK, name -> ``(N, 3)`` float64 (the same names for both solvers)."""

@@ -132,6 +132,12 @@ class LBMSimulation(StateMixin):
         edges = [m.nx if walls == "none" else 2 * self.scene.domain.d, m.ny, m.nz]
         return edges, ["periodic" if walls == "none" else "none", "periodic", "periodic"]
 
+    def box_lower(self) -> np.ndarray:
+        """(3,) lower corner of the box [dx]: node (0, 0, 0) minus half a spacing (x = -nx/2 or
+        -d, y = z = 0), the faces of the ``.vti`` cells; with :meth:`box`'s edges the periodic box
+        the VTK writers wrap the membrane into (:func:`validation.io.vtk.wrap_into_box`)."""
+        return np.asarray(self.fluid_model.origin, dtype=np.float64) - 0.5
+
     def observables(self) -> dict:
         out = {"mass": (self.fluid.total_mass(self._fluid_state()), "rho0 dx^3")}
         if self.ibm is None:

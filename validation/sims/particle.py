@@ -42,13 +42,14 @@ def build_particle(scene: Scene, device: str, dtype=wp.float64, with_external_fo
                          external_force=fext, dtype=dtype, device=device)
 
 
-#: observable name -> unit key (resolved against the simulation's unit table)
+#: observable name -> unit key (resolved against the simulation's unit table), or the unit itself
+#: ("1": dimensionless, H5MD's convention)
 OBSERVABLE_UNITS = {
     "center_of_mass": "length",
-    "taylor_deformation": "",
+    "taylor_deformation": "1",
     "inclination_angle": "rad",
-    "taylor_deformation_vertices": "",
-    "volume_ratio": "",
+    "taylor_deformation_vertices": "1",
+    "volume_ratio": "1",
 }
 
 
@@ -57,8 +58,8 @@ def with_units(obs: dict, units: dict) -> dict:
     (keys of :data:`OBSERVABLE_UNITS` that name a unit key are looked up there)."""
     out = {}
     for name, value in obs.items():
-        u = OBSERVABLE_UNITS.get(name, "")
-        out[name] = (value, units.get(u, u) if u else "")
+        u = OBSERVABLE_UNITS.get(name, "1")
+        out[name] = (value, units.get(u, u) or "1")
     return out
 
 
