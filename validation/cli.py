@@ -29,7 +29,8 @@ commands:
 
 lbib COMMAND --help describes each command.
 Exit codes: 0 done; 1 a campaign run failed; 2 invalid input (scene, campaign, option, output
-folder); 3 the run diverged."""
+folder, or an output folder in use by another campaign); 3 the run diverged; 130 interrupted
+(Ctrl-C; running the same command again resumes)."""
 
 
 def _campaign_file(path) -> bool:

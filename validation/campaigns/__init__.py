@@ -24,17 +24,18 @@ import what the measure needs (``device="auto"`` imports Warp when it is resolve
 from .cli import add_cli, main
 from .executors import (EXECUTORS, GPU_WORKERS, RESULT_FILE, DaskExecutor, Executor, LocalExecutor,
                         ProcessExecutor, default_executor, execute_run, read_result)
-from .run import CampaignResult, device_name, run_campaign
+from .lock import LOCK_FILE, OutputFolderInUse, output_folder_lock
+from .run import CampaignInterrupted, CampaignResult, device_name, run_campaign
 from .spec import (DERIVED_KEYS, DEVICE_KINDS, MAX_LABEL_IN_PATH, NAME_PATTERN, Campaign, CampaignError,
                    ExecutorUnavailable, RunSpec, Variant, canonical_json, device_kind, load_campaign,
                    pydantic_problems, resolve_device, set_path)
 from .tables import LEADING_COLUMNS, RESERVED_FIELDS, TRAILING_COLUMNS, build_table, load_table, write_records
 
 __all__ = [
-    "Campaign", "CampaignError", "CampaignResult", "DERIVED_KEYS", "DEVICE_KINDS", "DaskExecutor", "EXECUTORS",
+    "Campaign", "CampaignError", "CampaignInterrupted", "CampaignResult", "DERIVED_KEYS", "DEVICE_KINDS", "DaskExecutor", "EXECUTORS",
     "Executor", "ExecutorUnavailable", "GPU_WORKERS", "LEADING_COLUMNS", "LocalExecutor", "MAX_LABEL_IN_PATH",
     "NAME_PATTERN", "ProcessExecutor", "RESERVED_FIELDS", "RESULT_FILE", "RunSpec", "TRAILING_COLUMNS",
     "Variant", "add_cli", "build_table", "canonical_json", "default_executor", "device_kind", "device_name",
-    "execute_run", "load_campaign", "load_table", "main", "pydantic_problems", "read_result", "resolve_device",
+    "execute_run", "LOCK_FILE", "OutputFolderInUse", "output_folder_lock", "load_campaign", "load_table", "main", "pydantic_problems", "read_result", "resolve_device",
     "run_campaign", "set_path", "write_records",
 ]

@@ -7,7 +7,8 @@ import argparse
 import sys
 
 from .executors import EXECUTORS, GPU_WORKERS
-from .run import _estimate, _fmt_seconds, _status, run_campaign
+from .lock import OutputFolderInUse
+from .run import CampaignInterrupted, _estimate, _fmt_seconds, _status, run_campaign
 from .spec import CampaignError, load_campaign, resolve_device
 
 
@@ -47,7 +48,8 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
 def add_cli(subparsers) -> argparse.ArgumentParser:
     """Register ``campaign FILE [options]`` on an argparse subparsers object; the handler is set as
     ``func`` (``args.func(args)`` returns the exit code: 0 ok, 1 a run or the report failed,
-    2 invalid campaign or scene, or an output folder that cannot be created or written)."""
+    2 invalid campaign or scene, an output folder that cannot be created or written or that another
+    campaign is using, 130 interrupted by Ctrl-C)."""
     p = subparsers.add_parser("campaign", help="run a campaign: sweep scene keys, measure, tabulate",
                               description="Run (or, with --dry-run, list) the runs of a campaign file; "
                                           "finished runs are never recomputed.")
@@ -90,6 +92,15 @@ def _cmd_campaign(args) -> int:
     except (CampaignError, SceneError) as exc:
         print(exc, file=sys.stderr)
         return 2
+    except OutputFolderInUse as exc:
+        print(f"error: {exc}", file=sys.stderr)  # one line: the folder and the pid that holds it
+        return 2
+    except CampaignInterrupted as exc:
+        print(exc, file=sys.stderr)  # one line: what finished, what did not, how to resume
+        return 130
+    except KeyboardInterrupt:  # before or after the runs (loading, the table, the report)
+        print("interrupted; run the same command again to resume (finished runs are kept)", file=sys.stderr)
+        return 130
     except OSError as exc:
         from ..runner import OutputFolderError
 

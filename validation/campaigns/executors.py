@@ -5,13 +5,17 @@ or a dask cluster (:data:`EXECUTORS`, :func:`default_executor`).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import copy
 import importlib
 import json
 import multiprocessing
 import os
 import shutil
+import signal
 import socket
+import sys
+import threading
 import time
 import traceback
 from datetime import datetime, timezone
@@ -172,6 +176,70 @@ def read_result(spec: RunSpec) -> dict | None:
 
 
 # --------------------------------------------------------------------------------------------------
+# worker processes die with their parent
+#: seconds between the fallback checks of a worker that its parent is still there
+PARENT_POLL = 0.5
+#: exit status of a worker that found itself orphaned
+ORPHANED_EXIT = 75
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _watch_parent(parent_pid: int, every: float = PARENT_POLL) -> None:
+    while True:
+        time.sleep(every)
+        if os.getppid() != parent_pid:  # re-parented: the campaign died
+            os._exit(ORPHANED_EXIT)
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Make this (worker) process end when ``parent_pid``, its parent, dies, however it dies: on
+    Linux ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` (the kernel kills it at once), everywhere a daemon
+    thread that checks ``os.getppid()`` every :data:`PARENT_POLL` s and calls ``os._exit``. A run
+    cut short this way leaves no ``result.json`` (it is written atomically) and is redone on resume.
+
+    PR_SET_PDEATHSIG fires when the parent *thread* that started the worker ends: the executors
+    start their workers from the thread that runs the campaign, which outlives them."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):  # no prctl here: the thread below still holds
+            pass
+    if os.getppid() != parent_pid:  # the parent died before the line above
+        os._exit(ORPHANED_EXIT)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), name="campaign-parent-watch", daemon=True).start()
+
+
+def _worker_init(parent_pid: int) -> None:
+    """Initializer of the process pool's workers: die with the parent (:func:`die_with_parent`),
+    and leave Ctrl-C to it: a terminal sends SIGINT to the whole process group, and the parent,
+    not each worker, decides what stops (it terminates the workers)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent_pid)
+
+
+def _stop_pool(pool: cf.ProcessPoolExecutor) -> None:
+    """Cancel what has not started and terminate the workers (their runs are cut short and leave
+    no result.json): SIGTERM, then SIGKILL for any still alive after 2 s. The pool's own thread
+    cancels the queued futures (``shutdown(cancel_futures=True)``; cancelling them from here races
+    with it marking them broken, an InvalidStateError in Python 3.11) and fails the running ones."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.terminate()
+    deadline = time.monotonic() + 2.0
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.join(max(0.0, deadline - time.monotonic()))
+            if p.is_alive():
+                p.kill()
+                p.join(1.0)
+
+
+# --------------------------------------------------------------------------------------------------
 # executors: one interface, one registry
 class Executor:
     """Runs tasks and yields their records (the dicts written to ``result.json``) as they complete.
@@ -212,7 +280,9 @@ class LocalExecutor(Executor):
 
 class ProcessExecutor(Executor):
     """``workers`` processes (default ``os.cpu_count()``), multiprocessing *spawn* context (Warp
-    must not be forked)."""
+    must not be forked). The workers die with this process (:func:`die_with_parent`) and ignore
+    SIGINT; on Ctrl-C (KeyboardInterrupt here) the queued runs are cancelled and the running ones
+    terminated at once (:func:`_stop_pool`)."""
 
     name = "processes"
 
@@ -220,7 +290,8 @@ class ProcessExecutor(Executor):
         if not specs:
             return
         n = max(1, min(self.workers, len(specs)))
-        pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+        pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
+                                      initializer=_worker_init, initargs=(os.getpid(),))
         try:
             futures = {pool.submit(execute_task, t): t for t in specs}
             for fut in cf.as_completed(futures):
@@ -229,6 +300,9 @@ class ProcessExecutor(Executor):
                 except Exception as exc:  # noqa: BLE001 - a worker died (BrokenProcessPool, ...)
                     for s in _task_specs(futures[fut]):
                         yield _failure(s, exc)
+        except BaseException:  # Ctrl-C, or the consumer stopped (GeneratorExit): stop now, not after the runs
+            _stop_pool(pool)
+            raise
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
 
@@ -260,6 +334,7 @@ class DaskExecutor(Executor):
             cluster = LocalCluster(n_workers=max(1, min(self.workers, len(specs))), threads_per_worker=1,
                                    processes=True, dashboard_address=None)
             client = Client(cluster)
+        futures: dict = {}
         try:
             futures = {client.submit(execute_task, t, key=f"run-{_task_specs(t)[0].run_id}", pure=False): t
                        for t in specs}
@@ -269,6 +344,10 @@ class DaskExecutor(Executor):
                 except Exception as exc:  # noqa: BLE001 - KilledWorker, lost task, ...
                     for s in _task_specs(futures[fut]):
                         yield _failure(s, exc)
+        except BaseException:  # Ctrl-C, or the consumer stopped: drop the queued and running tasks
+            with contextlib.suppress(Exception):
+                client.cancel(list(futures), force=True)
+            raise
         finally:
             client.close()
             if cluster is not None:

@@ -4,6 +4,7 @@ executes the others, writes the table, calls the report hook and logs the invoca
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import json
@@ -18,6 +19,7 @@ from typing import Any
 
 from .batching import batch_size, plan_tasks
 from .executors import EXECUTORS, _traceback_tail, default_executor, read_result
+from .lock import output_folder_lock
 from .spec import Campaign, CampaignError, RunSpec, _import_measure, device_kind, load_campaign, resolve_device
 from .tables import _csv_text, _write_h5, build_table
 
@@ -127,6 +129,36 @@ def _write_tables(out: Path, specs: list[RunSpec], records: dict, sweep_keys: li
     return rows
 
 
+class CampaignInterrupted(KeyboardInterrupt):
+    """:func:`run_campaign` was interrupted (Ctrl-C): the queued runs were not started, the running
+    ones were stopped; ``n_finished`` runs have a result.json (a rerun skips them), ``n_not_run``
+    have not. ``str()`` is the one line ``lbib campaign`` prints (exit code 130)."""
+
+    def __init__(self, output_dir: Path, n_finished: int, n_not_run: int):
+        self.output_dir, self.n_finished, self.n_not_run = Path(output_dir), n_finished, n_not_run
+        super().__init__(f"interrupted: {n_finished} run(s) finished, {n_not_run} not run (the running ones "
+                         "were stopped); run the same command again to resume")
+
+
+def _interrupted(out: Path, specs: list[RunSpec], records: dict, retry_failed: bool, sweep_keys: list[str],
+                 campaign_json: str, **log) -> None:
+    """After Ctrl-C: write the table of what is finished on disk (a run may have written its
+    result.json before the parent took its record) and log the invocation; raise
+    :class:`CampaignInterrupted`. A second Ctrl-C skips the table, not the message."""
+    states = [_status(s, retry_failed) for s in specs]
+    n_finished = sum(1 for state, _ in states if state != "todo")
+    try:
+        for s, (state, rec) in zip(specs, states):
+            if state != "todo":
+                records.setdefault(s.run_id, rec)
+        rows = _write_tables(out, specs, records, sweep_keys, campaign_json)
+        _log_invocation(out, **log, n_failed=sum(1 for r in rows if r["status"] == "failed"),
+                        interrupted=True)
+    except KeyboardInterrupt:
+        pass
+    raise CampaignInterrupted(out, n_finished, len(specs) - n_finished) from None
+
+
 def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", executor: str | None = None,
                  workers: int | None = None, scheduler: str | None = None, output: str | Path | None = None,
                  retry_failed: bool = False, progress: bool = True, report: bool = True,
@@ -153,9 +185,11 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     report : call the campaign's ``report`` hook, ``report(campaign, result, device)``, once the table is
         written (its failure is printed and recorded in ``result.report_error``, the table stays).
 
-    Raises :class:`CampaignError` or :class:`~validation.scene.SceneError` before anything runs, and
+    Raises :class:`CampaignError` or :class:`~validation.scene.SceneError` before anything runs,
     :class:`~validation.runner.OutputFolderError` for an output folder that cannot be created or
-    written.
+    written, :class:`~.lock.OutputFolderInUse` when another campaign holds the output folder (its
+    lock ``<out>/.campaign.lock`` is held for the whole call), and :class:`CampaignInterrupted` (a
+    KeyboardInterrupt) on Ctrl-C, after stopping every worker and writing the table of what finished.
     """
     # lazy: tqdm is only for the parent process; the validation.io package imports h5py
     from tqdm import tqdm
@@ -182,87 +216,97 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     from ..runner import check_output_folder  # lazy: the runner imports h5py
 
     check_output_folder(out)  # created and written to before any run, or OutputFolderError
-    _cleanup_temporaries(out)
-    campaign_json = json.dumps({"campaign": campaign.to_dict(), "device": device,
-                                "device_kind": device_kind(device),
-                                "runs": [s.summary(out) for s in specs]}, indent=2, default=str) + "\n"
-    write_text_atomic(out / "campaign.json", campaign_json)
+    # one campaign per output folder (held to the end; refused at once with the holder's pid): two
+    # would race on the temporaries, the runs and the table
+    with output_folder_lock(out):
+        _cleanup_temporaries(out)
+        campaign_json = json.dumps({"campaign": campaign.to_dict(), "device": device,
+                                    "device_kind": device_kind(device),
+                                    "runs": [s.summary(out) for s in specs]}, indent=2, default=str) + "\n"
+        write_text_atomic(out / "campaign.json", campaign_json)
 
-    records: dict[str, dict] = {}
-    todo: list[RunSpec] = []
-    n_skipped = 0
-    for s in specs:
-        state, rec = _status(s, retry_failed)
-        if state == "todo":
-            todo.append(s)
-        else:
-            records[s.run_id] = rec
-            n_skipped += 1
-    print(f"campaign {campaign.name}: {len(specs)} run(s) on {device}, {n_skipped} already done, "
-          f"{len(todo)} to run ({executor}) -> {out}")
-    est = _estimate(campaign, todo) if todo else None
-    if est is not None:
-        # workers on one GPU share it (2 gave 1.26x, not 2x): the estimate divides only over cpu workers
-        shared = device_kind(device) == "cuda" and not scheduler
-        n_par = 1 if executor == "local" or shared else min(workers or os.cpu_count() or 1, len(todo))
-        print(f"estimated: {_fmt_seconds(sum(est))} of compute for {len(todo)} run(s)"
-              + (f", about {_fmt_seconds(sum(est) / n_par)} on {n_par} workers" if n_par > 1 else "")
-              + (f" ({workers} worker processes share the GPU)" if shared and executor != "local" else ""))
+        records: dict[str, dict] = {}
+        todo: list[RunSpec] = []
+        n_skipped = 0
+        for s in specs:
+            state, rec = _status(s, retry_failed)
+            if state == "todo":
+                todo.append(s)
+            else:
+                records[s.run_id] = rec
+                n_skipped += 1
+        print(f"campaign {campaign.name}: {len(specs)} run(s) on {device}, {n_skipped} already done, "
+              f"{len(todo)} to run ({executor}) -> {out}")
+        est = _estimate(campaign, todo) if todo else None
+        if est is not None:
+            # workers on one GPU share it (2 gave 1.26x, not 2x): the estimate divides only over cpu workers
+            shared = device_kind(device) == "cuda" and not scheduler
+            n_par = 1 if executor == "local" or shared else min(workers or os.cpu_count() or 1, len(todo))
+            print(f"estimated: {_fmt_seconds(sum(est))} of compute for {len(todo)} run(s)"
+                  + (f", about {_fmt_seconds(sum(est) / n_par)} on {n_par} workers" if n_par > 1 else "")
+                  + (f" ({workers} worker processes share the GPU)" if shared and executor != "local" else ""))
 
-    n_done = 0
-    stepping = 0.0
-    t_run = t_table = time.perf_counter()
-    if todo:
-        tasks = plan_tasks(todo, members)
-        n_batched = [len(t) for t in tasks if isinstance(t, list)]
-        if n_batched:
-            print(f"{sum(n_batched)} bead run(s) in {len(n_batched)} batch(es) of {min(n_batched)}-{max(n_batched)} "
-                  f"members, {len(tasks) - len(n_batched)} single run(s)")
-        bar_on = progress and sys.stderr.isatty()  # a log file or a pipe gets the per-run lines, no bar
-        with ex, tqdm(total=len(todo), unit="run", desc=campaign.name, disable=not bar_on,
-                      dynamic_ncols=True) as bar:
-            for rec in ex.map_runs(tasks):
-                records[rec["run_id"]] = rec
-                n_done += 1
-                if time.perf_counter() - t_table > TABLE_EVERY:
-                    # a campaign stopped from outside still leaves the table of what finished
-                    _write_tables(out, specs, records, list(campaign.sweep), campaign_json)
-                    t_table = time.perf_counter()
-                sim = rec["result"].get("sim_seconds") if rec["status"] == "ok" else None
-                stepping += float(sim or 0.0)
-                line = (f"[{n_done}/{len(todo)}] {rec['label']}: {rec['status']} in "
-                        f"{rec['wall_seconds']:.2f} s" + (f" (stepping {sim:.2f} s)" if sim is not None else "")
-                        + (f" ({rec['error']})" if rec["error"] else ""))
-                if bar_on:
-                    bar.write(line, file=sys.stdout)
-                else:
-                    print(line, flush=True)
-                bar.update(1)
-    t_run = time.perf_counter() - t_run
+        n_done = 0
+        stepping = 0.0
+        t_run = t_table = time.perf_counter()
+        if todo:
+            tasks = plan_tasks(todo, members)
+            n_batched = [len(t) for t in tasks if isinstance(t, list)]
+            if n_batched:
+                print(f"{sum(n_batched)} bead run(s) in {len(n_batched)} batch(es) of {min(n_batched)}-{max(n_batched)} "
+                      f"members, {len(tasks) - len(n_batched)} single run(s)")
+            bar_on = progress and sys.stderr.isatty()  # a log file or a pipe gets the per-run lines, no bar
+            try:
+                with ex, tqdm(total=len(todo), unit="run", desc=campaign.name, disable=not bar_on,
+                              dynamic_ncols=True) as bar, contextlib.closing(ex.map_runs(tasks)) as finished:
+                    for rec in finished:
+                        records[rec["run_id"]] = rec
+                        n_done += 1
+                        if time.perf_counter() - t_table > TABLE_EVERY:
+                            # a campaign stopped from outside still leaves the table of what finished
+                            _write_tables(out, specs, records, list(campaign.sweep), campaign_json)
+                            t_table = time.perf_counter()
+                        sim = rec["result"].get("sim_seconds") if rec["status"] == "ok" else None
+                        stepping += float(sim or 0.0)
+                        line = (f"[{n_done}/{len(todo)}] {rec['label']}: {rec['status']} in "
+                                f"{rec['wall_seconds']:.2f} s" + (f" (stepping {sim:.2f} s)" if sim is not None else "")
+                                + (f" ({rec['error']})" if rec["error"] else ""))
+                        if bar_on:
+                            bar.write(line, file=sys.stdout)
+                        else:
+                            print(line, flush=True)
+                        bar.update(1)
+            except KeyboardInterrupt:
+                # Ctrl-C: the executor has cancelled the queued runs and stopped the running ones
+                # (closing() stops it too when the signal lands here rather than in it)
+                _interrupted(out, specs, records, retry_failed, list(campaign.sweep), campaign_json,
+                             device=device, executor=executor, workers=workers, n_done=n_done,
+                             n_skipped=n_skipped, wall_seconds=time.perf_counter() - t0, batch=members)
+        t_run = time.perf_counter() - t_run
 
-    rows = _write_tables(out, specs, records, list(campaign.sweep), campaign_json)
-    n_failed = sum(1 for r in rows if r["status"] != "ok")
-    wall = time.perf_counter() - t0
-    print(f"campaign {campaign.name}: {n_done} run(s) done, {n_skipped} skipped, {n_failed} failed "
-          f"in {_fmt_seconds(wall)}; table {out / 'campaign.csv'}")
-    if n_done:
-        # stepping: the runs' stepping loops (a batch member's share); the rest is assembly, kernel
-        # loading, preflight checks, recording, measurement and writing, spread over the workers
-        n_par = 1 if executor == "local" else max(1, min(workers or os.cpu_count() or 1, n_done))
-        print(f"time: {_fmt_seconds(t_run)} running, of which the runs' stepping loops took {_fmt_seconds(stepping)} "
-              f"of worker time ({n_par} worker(s)); the rest {_fmt_seconds(max(0.0, t_run * n_par - stepping))} "
-              f"of worker time (assembly, kernel loading, checks, recording, measurement, writing)")
-    _log_invocation(out, device=device, executor=executor, workers=workers, n_done=n_done,
-                    n_skipped=n_skipped, n_failed=n_failed, wall_seconds=wall, running_seconds=t_run,
-                    stepping_seconds=stepping, batch=members)
-    result = CampaignResult(output_dir=out, rows=rows, n_done=n_done, n_skipped=n_skipped,
-                            n_failed=n_failed, wall_seconds=wall, device=device)
-    if report and campaign.report:
-        try:
-            _, hook = _import_measure(campaign.report)
-            result.report = hook(campaign, result, device)
-        except Exception as exc:  # noqa: BLE001 - the runs and the table are safe on disk
-            result.report_error = f"{type(exc).__name__}: {exc}"
-            print(f"report {campaign.report} failed: {result.report_error}\n{_traceback_tail()}",
-                  file=sys.stderr)
-    return result
+        rows = _write_tables(out, specs, records, list(campaign.sweep), campaign_json)
+        n_failed = sum(1 for r in rows if r["status"] != "ok")
+        wall = time.perf_counter() - t0
+        print(f"campaign {campaign.name}: {n_done} run(s) done, {n_skipped} skipped, {n_failed} failed "
+              f"in {_fmt_seconds(wall)}; table {out / 'campaign.csv'}")
+        if n_done:
+            # stepping: the runs' stepping loops (a batch member's share); the rest is assembly, kernel
+            # loading, preflight checks, recording, measurement and writing, spread over the workers
+            n_par = 1 if executor == "local" else max(1, min(workers or os.cpu_count() or 1, n_done))
+            print(f"time: {_fmt_seconds(t_run)} running, of which the runs' stepping loops took {_fmt_seconds(stepping)} "
+                  f"of worker time ({n_par} worker(s)); the rest {_fmt_seconds(max(0.0, t_run * n_par - stepping))} "
+                  f"of worker time (assembly, kernel loading, checks, recording, measurement, writing)")
+        _log_invocation(out, device=device, executor=executor, workers=workers, n_done=n_done,
+                        n_skipped=n_skipped, n_failed=n_failed, wall_seconds=wall, running_seconds=t_run,
+                        stepping_seconds=stepping, batch=members)
+        result = CampaignResult(output_dir=out, rows=rows, n_done=n_done, n_skipped=n_skipped,
+                                n_failed=n_failed, wall_seconds=wall, device=device)
+        if report and campaign.report:
+            try:
+                _, hook = _import_measure(campaign.report)
+                result.report = hook(campaign, result, device)
+            except Exception as exc:  # noqa: BLE001 - the runs and the table are safe on disk
+                result.report_error = f"{type(exc).__name__}: {exc}"
+                print(f"report {campaign.report} failed: {result.report_error}\n{_traceback_tail()}",
+                      file=sys.stderr)
+        return result
