@@ -69,16 +69,22 @@ def _traceback_tail(limit_lines: int = 25, limit_chars: int = 4000) -> str:
     return tail[-limit_chars:]
 
 
+def _fresh_run_dir(spec: RunSpec) -> Path:
+    """Wipe and recreate the run's directory (a killed run's leftovers go); returns it."""
+    run_dir = Path(spec.run_dir)
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    run_dir.mkdir(parents=True)
+    return run_dir
+
+
 def execute_run(spec: RunSpec) -> dict:
     """Run one spec in this process: wipe and recreate ``run_dir``, call the measure, write
     ``result.json`` atomically (status "ok", or "failed" with the error and a traceback tail), and
     return the record. The measure is resolved through the registry with the spec's plugins
     (:mod:`.hooks`): an unregistered one fails the run and is never imported. Never raises for a
     failing measure."""
-    run_dir = Path(spec.run_dir)
-    if run_dir.exists():
-        shutil.rmtree(run_dir)
-    run_dir.mkdir(parents=True)
+    run_dir = _fresh_run_dir(spec)
     t0 = time.perf_counter()
     try:
         _, measure = hooks.load("measure", spec.measure, spec.plugins)
@@ -112,10 +118,7 @@ def execute_batch(specs: list[RunSpec]) -> list[dict]:
     if len(specs) == 1:
         return [execute_run(specs[0])]
     for spec in specs:
-        run_dir = Path(spec.run_dir)
-        if run_dir.exists():
-            shutil.rmtree(run_dir)
-        run_dir.mkdir(parents=True)
+        _fresh_run_dir(spec)
     t0 = time.perf_counter()
     try:
         batched = batch_measure(specs[0].measure, specs[0].plugins)
