@@ -3,7 +3,6 @@ r = 2a, positivity, the Swan-Brady wall self-mobility against the Faxen/Lorentz 
 tensor against Faxen operators applied to the Blake tensor, symmetry, kernel vs dense reference,
 and the scene registry (solver.mobility)."""
 import math
-import typing
 
 import numpy as np
 import pytest
@@ -289,13 +288,23 @@ def test_rpy_kernel_matches_dense(device, name):
 # --------------------------------------------------------------------------------------------
 # Registry and scene
 # --------------------------------------------------------------------------------------------
-def test_registry_matches_scene_literal():
-    """One registry: the scene accepts exactly the registered names, and make_mobility builds each."""
-    from validation.scene import BeadSolver
+def test_registry_is_what_the_scene_accepts():
+    """One registry: the scene accepts every registered name (with walls where it needs them) and
+    refuses any other, and make_mobility builds each."""
+    from validation.scene import SceneError, scene_from_dict
 
-    ann = BeadSolver.model_fields["mobility"].annotation
-    names = {x for arg in typing.get_args(ann) for x in typing.get_args(arg)}
-    assert names == set(MOBILITIES) == {"oseen", "blake", "rpy", "rpy_wall"}
+    assert {"oseen", "blake", "rpy", "rpy_wall", "blake_printed"} <= set(MOBILITIES)
+    for name, cls in MOBILITIES.items():
+        walls = "two" if cls.needs_walls else "none"
+        sc = scene_from_dict({"domain": {"d": 60.0, "walls": walls}, "flow": {"kind": "poiseuille", "u0": 0.05},
+                              "particle": {"kind": "capsule", "n_vertices": 42, "shear_modulus": 0.1,
+                                           "bead_radius": 0.2},
+                              "solver": {"kind": "bead", "mobility": name}, "run": {"steps": 10}})
+        assert sc.resolved_mobility() == name
+    with pytest.raises(SceneError, match="unknown mobility"):
+        scene_from_dict({"domain": {"d": 60.0, "walls": "two"}, "flow": {"kind": "poiseuille", "u0": 0.05},
+                         "particle": {"kind": "capsule", "n_vertices": 42, "shear_modulus": 0.1},
+                         "solver": {"kind": "bead", "mobility": "stokes"}, "run": {"steps": 10}})
     assert isinstance(make_mobility("rpy", 0.3), RPY)
     assert isinstance(make_mobility("rpy_wall", 0.3, 1.0, channel_walls(5.0)), RPYWall)
     with pytest.raises(ValueError, match="walls"):
