@@ -667,6 +667,9 @@ class Blake(_WallMobility):
     """
 
     name = "blake"
+    #: the index of the doublets' sign factor and of the source doublet's R_n: 0, the wall normal
+    #: (:class:`bead_model.mobility_printed.BlakePrinted` puts the paper's printed y here)
+    doublet_index = 0
 
     def velocities(self, positions: wp.array, forces: wp.array, out: wp.array, members: int = 1,
                    active: wp.array | None = None) -> None:
@@ -690,7 +693,7 @@ class Blake(_WallMobility):
         tl[:, 0] = sig * (tl[:, 0] - wall.position)
         xl[:, 0] = sig * (xl[:, 0] - wall.position)
         d = np.eye(3)
-        nrm = 0  # wall-normal index
+        nrm = self.doublet_index  # the wall-normal index (BlakePrinted's diagnostic: the printed y)
         s = np.array([1.0 - 2.0 * d[b, nrm] for b in range(3)])
         c = 1.0 / (8.0 * math.pi * self.eta)
         out = np.zeros((tl.shape[0], 3, xl.shape[0], 3))

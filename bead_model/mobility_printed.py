@@ -17,14 +17,11 @@ how much) and the tensor is not the no-slip Green's function. Two walls superpos
 """
 from __future__ import annotations
 
-import math
 from typing import Any
 
-import numpy as np
 import warp as wp
 
-from .mobility import (MOBILITIES, Blake, Wall, _as_positions, _scalar_type, _stokeslet_apply,
-                       eval_pair_velocities, pair_kernel)
+from .mobility import MOBILITIES, Blake, _scalar_type, _stokeslet_apply, eval_pair_velocities, pair_kernel
 
 __all__ = ["BlakePrinted"]
 
@@ -75,42 +72,13 @@ class BlakePrinted(Blake):
     :class:`bead_model.mobility.Blake`."""
 
     name = "blake_printed"
+    doublet_index = 1  # y: the dense reference (Blake.wall_correction) with the printed index
 
     def velocities(self, positions: wp.array, forces: wp.array, out: wp.array, members: int = 1,
                    active: wp.array | None = None) -> None:
         """Overwrite ``out`` with the printed tensor's velocities (:meth:`Mobility.velocities`)."""
         walls = self.wall_arrays(_scalar_type(positions), positions.device)
         eval_pair_velocities(self, _PRINTED_KERNEL, walls, positions, forces, out, members, active)
-
-    def wall_correction(self, targets: np.ndarray, sources: np.ndarray, wall: Wall) -> np.ndarray:
-        """``M_printed,w - M_Oseen`` of one wall, ``(T, 3, S, 3)`` float64 (numpy reference, from the
-        printed formula component by component in the wall's local frame, then ``P . P``)."""
-        tl = _as_positions(targets).copy()
-        xl = _as_positions(sources).copy()
-        sig = float(wall.fluid_side)
-        P = np.diag([sig, 1.0, 1.0])
-        tl[:, 0] = sig * (tl[:, 0] - wall.position)
-        xl[:, 0] = sig * (xl[:, 0] - wall.position)
-        d = np.eye(3)
-        y = 1  # the printed index (the correct one is the wall-normal 0)
-        s = np.array([1.0 - 2.0 * d[b, y] for b in range(3)])
-        c = 1.0 / (8.0 * math.pi * self.eta)
-        out = np.zeros((tl.shape[0], 3, xl.shape[0], 3))
-        for j in range(xl.shape[0]):
-            h = xl[j, 0]
-            image = xl[j].copy()
-            image[0] = -h
-            R = tl - image  # (T, 3)
-            Rm = np.linalg.norm(R, axis=1)
-            for a_ in range(3):
-                for b in range(3):
-                    G = d[a_, b] / Rm + R[:, a_] * R[:, b] / Rm**3
-                    D = 2.0 * h * h * s[b] * (d[a_, b] / Rm**3 - 3.0 * R[:, a_] * R[:, b] / Rm**5)
-                    SD = 2.0 * h * s[b] * (d[a_, b] * R[:, y] - d[a_, y] * R[:, b] + d[b, y] * R[:, a_]
-                                           - 3.0 * R[:, a_] * R[:, b] * R[:, y] / Rm**2) / Rm**3
-                    out[:, a_, j, b] = c * (-G + D - SD)
-            out[:, :, j, :] = np.einsum("ab,tbc,cd->tad", P, out[:, :, j, :], P)
-        return out
 
 
 MOBILITIES[BlakePrinted.name] = BlakePrinted  # its one registration (the scene schema reads the registry)
