@@ -4,7 +4,8 @@ each member at its own lateral position and force.
 
 ``python -m bead_model.bench_batch [--device cuda:0] [--sizes 162,642,2562] [--batches 1,2,...]
 [--seconds 1.0] [--out FILE]`` prints a markdown table and writes it (default
-``out/bench/bead_batch_<device>.md``). The saturation point of a size is the smallest B beyond
+``out/bench/bead_batch_<device>.md``). ``--profile N,B`` adds the GPU time of each kernel per step
+for one batch (:func:`kernel_profile`), against the step's wall time replayed from a graph. The saturation point of a size is the smallest B beyond
 which doubling B raises the bead-steps per second by less than 10 %.
 
 Timing: a warm-up advance (module loading, graph capture), then enough steps for about
@@ -25,7 +26,7 @@ from .flows import PoiseuilleFlow
 from .mobility import Blake, channel_walls
 from .particles import build_capsule
 
-__all__ = ["run_batch_benchmark", "saturation", "format_table", "main"]
+__all__ = ["run_batch_benchmark", "saturation", "format_table", "kernel_profile", "format_profile", "main"]
 
 D = 60.0
 
@@ -85,6 +86,56 @@ def run_batch_benchmark(device: str, sizes=(162, 642, 2562), batches=(1, 2, 4, 8
     return rows
 
 
+def kernel_profile(device: str, n: int, members: int, steps: int = 20) -> dict:
+    """Where a batched step's time goes on CUDA: ``steps`` steps of :func:`_batch` (N = ``n``, B =
+    ``members``) launched one kernel at a time under Warp's CUDA activity timer. Returns ``kernels``
+    (rows ``name``, ``calls_per_step``, ``ms_per_step``: GPU time of that kernel per step, summed over
+    its launches, ms, float), ``kernel_ms`` (their sum), ``graph_ms`` (the wall time of one step
+    replayed from a CUDA graph, ms) and ``launches_ms`` (one step launched kernel by kernel, ms). The
+    gap graph_ms - kernel_ms is idle time between kernels inside the graph."""
+    dev = wp.get_device(device)
+    if not dev.is_cuda:
+        raise ValueError(f"kernel_profile needs a CUDA device, got device={device!r}")
+    steps = max(2, 2 * (steps // 2))
+    solver, a, b = _batch(n, members, dev)
+    timed = {}
+    for mode in ("graph", "launches"):
+        a = solver.advance(a, b, 4, use_graph=(mode == "graph"))
+        other = b if a is not b else solver.new_state(a.member_positions())
+        wp.synchronize_device(dev)
+        t0 = time.perf_counter()
+        a = solver.advance(a, other, steps, use_graph=(mode == "graph"))
+        wp.synchronize_device(dev)
+        timed[mode] = (time.perf_counter() - t0) / steps * 1e3
+        b = other if a is not other else b
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+    other = b if a is not b else solver.new_state(a.member_positions())
+    solver.advance(a, other, steps, use_graph=False)
+    results = wp.timing_end()
+    agg: dict[str, list] = {}
+    for r in results:
+        name = r.name.split("forward kernel ")[-1]
+        e = agg.setdefault(name, [0, 0.0])
+        e[0] += 1
+        e[1] += r.elapsed
+    rows = sorted(({"name": k, "calls_per_step": v[0] / steps, "ms_per_step": v[1] / steps} for k, v in agg.items()),
+                  key=lambda r: -r["ms_per_step"])
+    return {"n": n, "members": members, "kernels": rows, "kernel_ms": sum(r["ms_per_step"] for r in rows),
+            "graph_ms": timed["graph"], "launches_ms": timed["launches"]}
+
+
+def format_profile(prof: dict) -> str:
+    """Markdown table of :func:`kernel_profile`."""
+    lines = [f"Kernel profile, N = {prof['n']}, B = {prof['members']}: one step {prof['graph_ms']:.3f} ms from a "
+             f"graph, {prof['launches_ms']:.3f} ms launched kernel by kernel; GPU time in kernels "
+             f"{prof['kernel_ms']:.3f} ms.\n",
+             "| kernel | launches / step | ms / step | share of the kernels |", "|---|---:|---:|---:|"]
+    for r in prof["kernels"]:
+        lines.append(f"| `{r['name']}` | {r['calls_per_step']:.1f} | {r['ms_per_step']:.4f} | "
+                     f"{100 * r['ms_per_step'] / prof['kernel_ms']:.1f} % |")
+    return "\n".join(lines) + "\n"
+
+
 def saturation(rows: list[dict], n: int, gain: float = 1.1) -> int | None:
     """The smallest B of size ``n`` beyond which doubling B raises the bead-steps per second by less
     than ``gain`` (None if every doubling gains more)."""
@@ -114,6 +165,7 @@ def main(argv=None) -> int:
     p.add_argument("--batches", default="1,2,4,8,16,32,64,128,256")
     p.add_argument("--seconds", type=float, default=1.0, help="timed wall time per row [s]")
     p.add_argument("--out", help="output markdown file (default out/bench/bead_batch_<device>.md)")
+    p.add_argument("--profile", help="N,B: also the GPU time per kernel of one batch (CUDA only)")
     args = p.parse_args(argv)
     wp.init()
     sizes = [int(s) for s in args.sizes.split(",")]
@@ -125,6 +177,9 @@ def main(argv=None) -> int:
             f"x = +-60, Heun, Poiseuille u0 = 0.05. Command: `python -m bead_model.bench_batch --device "
             f"{args.device} --sizes {args.sizes} --batches {args.batches}`.\n\n")
     text = head + format_table(rows)
+    if args.profile:
+        n, b = (int(v) for v in args.profile.split(","))
+        text += "\n" + format_profile(kernel_profile(args.device, n, b))
     print(text)
     out = args.out or os.path.join("out", "bench", f"bead_batch_{args.device.replace(':', '')}.md")
     os.makedirs(os.path.dirname(out) or ".", exist_ok=True)

@@ -179,3 +179,24 @@ def test_batched_watch_equals_each_members_own_watch():
     assert together[1]["particle"]["volume"] / together[0]["particle"]["volume"] == pytest.approx(1.3 ** 3, rel=0.05)
     with pytest.raises(ValueError, match="members"):
         eval_particle_watch(model, wp.array(np.concatenate(xs[:2]), dtype=wp.vec3d), batch.values, 0, members=3)
+
+
+def test_kernel_profile_refuses_the_cpu():
+    """The per-kernel profile reads CUDA activity timers: on the CPU it names the device and stops."""
+    from bead_model.bench_batch import kernel_profile
+    with pytest.raises(ValueError, match="device='cpu'"):
+        kernel_profile("cpu", 42, 2)
+
+
+@pytest.mark.gpu
+def test_kernel_profile_accounts_for_the_step():
+    """The kernels' GPU time per step fits inside the step launched kernel by kernel, the mobility
+    product is among them (two per Heun step), and the graph replay is no slower than launches."""
+    if not wp.is_cuda_available():
+        pytest.skip("no CUDA device")
+    from bead_model.bench_batch import kernel_profile
+    prof = kernel_profile("cuda:0", 162, 4, steps=6)
+    names = [r["name"] for r in prof["kernels"]]
+    assert any("velocit" in n or "mobil" in n or "blake" in n.lower() for n in names), names
+    assert 0.0 < prof["kernel_ms"] <= prof["launches_ms"] * 1.05
+    assert prof["graph_ms"] <= prof["launches_ms"] * 1.1
