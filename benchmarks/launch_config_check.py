@@ -80,7 +80,7 @@ def channel_model(shape, collision: str, precision: str, device, force_field: bo
     nx, ny, nz = shape
     g = 1e-6
     if u0 is not None:
-        nu = FluidModel(2, 1, 1, tau).nu  # the model's own nu(tau)
+        nu = FluidModel(2, 1, 1, tau, dtype=wp.float64).nu  # the model's own nu(tau)
         g = poiseuille_body_force(u0, nx / 2.0, nu)
     return FluidModel(nx, ny, nz, tau, collision=collision, walls="two", body_force=(0.0, g, 0.0),
                       force_field=force_field, device=str(device), **precision_options(precision))

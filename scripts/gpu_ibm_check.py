@@ -215,7 +215,7 @@ def lattice_drift_table(device, quick):
     for delta in ("trilinear", "roma", "peskin"):
         worst = 0.0
         for off in (0.0, 0.25):
-            fs = FluidSolver(FluidModel(L, L, L, TAU, walls="none", force_field=True, device=device, collision="trt"))
+            fs = FluidSolver(FluidModel(L, L, L, TAU, walls="none", force_field=True, device=device, collision="trt", dtype=wp.float64))
             cap = build_capsule(N, 1.0, shear_modulus=0.1, volume_modulus=1.0,
                                 external_force=(0.0, -F, 0.0), device=device)
             s = IBMSolver(fs, cap, delta=delta)
@@ -235,7 +235,7 @@ def lattice_drift_table(device, quick):
 # ------------------------------------------------------------------------------------------------
 def wall_case(device, G, mode, quick, F=4e-3):
     d, ny, nz, N = (32, 96, 64, 642) if not quick else (8, 16, 16, 42)
-    model = FluidModel(2 * d, ny, nz, TAU, walls="two", force_field=True, device=device, collision="trt")
+    model = FluidModel(2 * d, ny, nz, TAU, walls="two", force_field=True, device=device, collision="trt", dtype=wp.float64)
     fs = FluidSolver(model)
     Fg = (0.0, -F, 0.0)
     cap = build_capsule(N, 1.0, shear_modulus=G, volume_modulus=1.0,
@@ -305,7 +305,7 @@ def quiescent_table(device, quick):
 # CUDA graph consistency and timing
 # ------------------------------------------------------------------------------------------------
 def _graph_run(device, use_graph, steps, L=32, N=642, interior=True):
-    fs = FluidSolver(FluidModel(L, L, L, TAU, walls="none", force_field=True, device=device, collision="trt"))
+    fs = FluidSolver(FluidModel(L, L, L, TAU, walls="none", force_field=True, device=device, collision="trt", dtype=wp.float64))
     cap = build_capsule(N, 1.0, shear_modulus=0.05, volume_modulus=0.5, device=device)
     x0 = cap.reference_positions * np.array([1.1, 0.95, 1.0]) + np.array([0.3, L / 2 + 0.2, L / 2 - 0.1])
     s = IBMSolver(fs, cap, interior_force=(0.0, -1e-3, 0.0) if interior else None,
@@ -328,7 +328,7 @@ def graph_table(device, quick):
     print(f"{'L':>4} {'N':>5} {'graph':>6} {'ms/step':>8} {'Mnode/s':>8}")
     for L, N in ((32, 642), (64, 642), (128, 2562)) if not quick else ((16, 162),):
         for use_graph in (False, True):
-            fs = FluidSolver(FluidModel(L, L, L, TAU, walls="none", force_field=True, device=device, collision="trt"))
+            fs = FluidSolver(FluidModel(L, L, L, TAU, walls="none", force_field=True, device=device, collision="trt", dtype=wp.float64))
             cap = build_capsule(N, 1.0, shear_modulus=0.05, volume_modulus=0.5,
                                 external_force=(0.0, -1e-3, 0.0), device=device)
             s = IBMSolver(fs, cap, launch=LaunchConfig(use_graph=use_graph))

@@ -116,7 +116,7 @@ def test_surface_and_interior_force_same_momentum(device):
 
 
 def _shear_run(device, Ca, d=8, n=16, steps=600, gammadot=0.005):
-    model = shear_model(d, gammadot, 1.0, ny=n, nz=n, force_field=True, collision="trt", device=device)
+    model = shear_model(d, gammadot, 1.0, ny=n, nz=n, force_field=True, collision="trt", device=device, dtype=wp.float64)
     fs = FluidSolver(model)
     R = build_capsule(162, 1.0).radius
     G = model.eta * gammadot * R / Ca
@@ -262,5 +262,5 @@ def test_bad_parameters(device):
     with pytest.raises(ValueError, match="positions"):
         s.new_state(a.fluid, np.zeros((5, 3)))
     with pytest.raises(ValueError, match="force field"):
-        IBMSolver(FluidSolver(FluidModel(8, 8, 8, 1.0, walls="none", device=device, collision="trt")), cap) \
+        IBMSolver(FluidSolver(FluidModel(8, 8, 8, 1.0, walls="none", device=device, collision="trt", dtype=wp.float64)), cap) \
             .state_pair(cap.reference_positions)

@@ -217,7 +217,7 @@ def test_sweep_order_does_not_change_the_coupled_step(device, case):
 
 
 def test_fused_force_box_overflow(device):
-    model = FluidModel(40, 40, 40, 1.0, walls="two", force_field=True, device=device, collision="trt")
+    model = FluidModel(40, 40, 40, 1.0, walls="two", force_field=True, device=device, collision="trt", dtype=wp.float64)
     cap = build_capsule(162, 1.0, shear_modulus=0.02, device=device)
     s = IBMSolver(FluidSolver(model), cap, max_extent=2.0)  # the capsule spans ~6.6 nodes
     a, b = s.state_pair(cap.reference_positions + np.array([0.0, 20.0, 20.0]))

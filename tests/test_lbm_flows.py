@@ -58,7 +58,7 @@ def test_poiseuille_bgk_second_order(device):
     widths = [4, 8, 16]
     errors = []
     for d in widths:
-        model = flows.poiseuille_model(d, u0, tau, collision="bgk", device=device)
+        model = flows.poiseuille_model(d, u0, tau, collision="bgk", device=device, dtype=wp.float64)
         solver = FluidSolver(model)
         exact = flows.poiseuille_profile(model.x_coordinates(), u0, d)
         state = run(solver, decay_steps(d, model.nu, efolds=22.0), u_init=np.stack([0 * exact, exact, 0 * exact], -1))
@@ -75,7 +75,7 @@ def test_trt_with_bgk_magic_equals_bgk(device):
     d, u0, tau = 3, 0.04, 1.3
     out = []
     for coll, magic in (("bgk", None), ("trt", (tau - 0.5) ** 2)):
-        model = flows.poiseuille_model(d, u0, tau, collision=coll, magic=magic, device=device)
+        model = flows.poiseuille_model(d, u0, tau, collision=coll, magic=magic, device=device, dtype=wp.float64)
         solver = FluidSolver(model)
         out.append(profile_y(solver, run(solver, 300)))
     np.testing.assert_allclose(out[1], out[0], rtol=0, atol=1e-15)
@@ -89,7 +89,7 @@ def test_couette_linear_to_roundoff(device, collision, tau, rho0):
     rho0 != 1, and each wall feels the viscous stress eta gammadot = rho0 nu gammadot per unit area
     (momentum exchange), equal and opposite."""
     d, gd = 4, 0.01
-    model = flows.shear_model(d, gd, tau, ny=2, nz=1, collision=collision, device=device, rho0=rho0)
+    model = flows.shear_model(d, gd, tau, ny=2, nz=1, collision=collision, device=device, rho0=rho0, dtype=wp.float64)
     solver = FluidSolver(model)
     state = run(solver, decay_steps(d, model.nu))
     u = solver.fields(state)["u"]
@@ -110,7 +110,7 @@ def test_momentum_balance_body_force_equals_wall_shear(device, collision):
     although its profile slips; the x-forces (pressure) cancel. With TRT the wall stress also
     equals eta du/dx at x = +-d from a parabola fitted to the profile."""
     d, u0, tau = 4, 0.03, 1.1
-    model = flows.poiseuille_model(d, u0, tau, ny=1, nz=2, collision=collision, device=device)
+    model = flows.poiseuille_model(d, u0, tau, ny=1, nz=2, collision=collision, device=device, dtype=wp.float64)
     solver = FluidSolver(model)
     state = run(solver, decay_steps(d, model.nu))
     forces = solver.wall_forces(state)
@@ -132,7 +132,7 @@ def test_mass_conserved_to_roundoff(device):
     force, a random force field, random initial density), to float64 round-off."""
     for walls, uw in (("two", (0.02, -0.03)), ("one", (0.03, 0.0)), ("none", (0.0, 0.0))):
         model = FluidModel(6, 3, 4, 0.73, collision="trt", walls=walls, wall_velocity=uw,
-                           body_force=(1e-5, 2e-5, -1e-5), force_field=True, device=device)
+                           body_force=(1e-5, 2e-5, -1e-5), force_field=True, device=device, dtype=wp.float64)
         solver = FluidSolver(model)
         a, b = solver.state_pair()
         rng = np.random.default_rng(3)
@@ -153,7 +153,7 @@ def test_single_wall_free_slip_is_half_poiseuille(device):
     d, umax, tau = 3, 0.06, 0.9
     nu = (tau - 0.5) / 3
     g = flows.free_slip_body_force(umax, d, nu)
-    model = FluidModel(2 * d, 1, 1, tau, walls="one", body_force=(0.0, g, 0.0), device=device, collision="trt")
+    model = FluidModel(2 * d, 1, 1, tau, walls="one", body_force=(0.0, g, 0.0), device=device, collision="trt", dtype=wp.float64)
     solver = FluidSolver(model)
     state = run(solver, decay_steps(d, nu, width_factor=4.0))
     u = profile_y(solver, state)
@@ -168,8 +168,8 @@ def test_uniform_force_field_equals_body_force(device):
     (both go through the same Guo term), with TRT and walls, to round-off."""
     d, u0, tau = 3, 0.04, 0.8
     g = flows.poiseuille_body_force(u0, d, (tau - 0.5) / 3)
-    m_body = FluidModel(2 * d, 2, 1, tau, body_force=(0.0, g, 0.0), device=device, collision="trt")
-    m_field = FluidModel(2 * d, 2, 1, tau, force_field=True, device=device, collision="trt")
+    m_body = FluidModel(2 * d, 2, 1, tau, body_force=(0.0, g, 0.0), device=device, collision="trt", dtype=wp.float64)
+    m_field = FluidModel(2 * d, 2, 1, tau, force_field=True, device=device, collision="trt", dtype=wp.float64)
     results = []
     for model in (m_body, m_field):
         solver = FluidSolver(model)
@@ -207,7 +207,7 @@ def test_3d_box_equals_1d(device):
     gy, gz = flows.poiseuille_body_force(0.04, d, nu), flows.poiseuille_body_force(-0.02, d, nu)
     res = []
     for ny, nz in ((1, 1), (3, 5)):
-        model = FluidModel(2 * d, ny, nz, tau, body_force=(0.0, gy, gz), device=device, collision="trt")
+        model = FluidModel(2 * d, ny, nz, tau, body_force=(0.0, gy, gz), device=device, collision="trt", dtype=wp.float64)
         solver = FluidSolver(model)
         res.append(solver.fields(run(solver, decay_steps(d, nu)))["u"])
     u1, u3 = res
@@ -220,12 +220,12 @@ def test_3d_box_equals_1d(device):
 def test_quiescent_and_hydrostatic(device):
     """A fluid at rest stays exactly at rest; a wall-normal body force g_x builds the hydrostatic
     balance c_s^2 d(rho)/dx = g_x with no flow (velocity at round-off)."""
-    model = FluidModel(6, 1, 2, 0.8, device=device, collision="trt")
+    model = FluidModel(6, 1, 2, 0.8, device=device, collision="trt", dtype=wp.float64)
     solver = FluidSolver(model)
     state = run(solver, 50)
     assert not np.any(state.f.numpy())
     gx = 1e-5
-    model = FluidModel(8, 1, 1, 0.8, body_force=(gx, 0.0, 0.0), device=device, collision="trt")
+    model = FluidModel(8, 1, 1, 0.8, body_force=(gx, 0.0, 0.0), device=device, collision="trt", dtype=wp.float64)
     solver = FluidSolver(model)
     fields = solver.fields(run(solver, 4000))
     rho = fields["rho"][:, 0, 0]
@@ -236,7 +236,7 @@ def test_quiescent_and_hydrostatic(device):
 def test_step_macroscopic_and_init(device):
     """step(macroscopic=True) writes the same rho, u as macroscopic() of the new state; an
     equilibrium initialisation returns its own rho and u through macroscopic() (with a force field)."""
-    model = FluidModel(4, 3, 2, 0.7, wall_velocity=(0.01, 0.0), body_force=(0.0, 1e-5, 0.0), force_field=True, device=device, collision="trt")
+    model = FluidModel(4, 3, 2, 0.7, wall_velocity=(0.01, 0.0), body_force=(0.0, 1e-5, 0.0), force_field=True, device=device, collision="trt", dtype=wp.float64)
     solver = FluidSolver(model)
     a, b = solver.state_pair()
     rng = np.random.default_rng(9)
@@ -265,7 +265,7 @@ def test_shear_wave_decay_gives_viscosity(device, collision):
     tau, amp0 = 0.8, 1e-4
     errors = []
     for L in (16, 32):
-        model = FluidModel(L, 1, 1, tau, collision=collision, walls="none", device=device)
+        model = FluidModel(L, 1, 1, tau, collision=collision, walls="none", device=device, dtype=wp.float64)
         solver = FluidSolver(model)
         a, b = solver.state_pair()
         x = model.x_coordinates()

@@ -46,7 +46,7 @@ def test_model_storage_attributes_and_refusals():
     with pytest.raises(ValueError, match="storage='float16' computes in float32"):
         FluidModel(4, 2, 2, 0.8, dtype=wp.float64, storage="float16", collision="trt")
     with pytest.raises(ValueError, match="storage must be one of"):
-        FluidModel(4, 2, 2, 0.8, storage="bfloat16", collision="trt")
+        FluidModel(4, 2, 2, 0.8, storage="bfloat16", collision="trt", dtype=wp.float64)
     with pytest.raises(ValueError, match="precision must be one of"):
         precision_options("float8")
 

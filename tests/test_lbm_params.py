@@ -47,21 +47,21 @@ def test_speed_limit_is_the_scene_validator_constant():
     assert MAX_LATTICE_SPEED == 0.1
     nu = (0.9 - 0.5) / 3
     g_limit = 2 * nu * MAX_LATTICE_SPEED / 16  # u0 = g d^2 / (2 nu) with d = 4
-    FluidModel(8, 1, 1, 0.9, body_force=(0.0, 0.999 * g_limit, 0.0), collision="trt")
+    FluidModel(8, 1, 1, 0.9, body_force=(0.0, 0.999 * g_limit, 0.0), collision="trt", dtype=wp.float64)
     with pytest.raises(ValueError, match="body_force"):
-        FluidModel(8, 1, 1, 0.9, body_force=(0.0, 0.0, 1.001 * g_limit), collision="trt")
+        FluidModel(8, 1, 1, 0.9, body_force=(0.0, 0.0, 1.001 * g_limit), collision="trt", dtype=wp.float64)
     with pytest.raises(ValueError, match="u0"):
-        flows.poiseuille_model(4, 0.2, 0.9, collision="trt")
+        flows.poiseuille_model(4, 0.2, 0.9, collision="trt", dtype=wp.float64)
     with pytest.raises(ValueError, match="gammadot"):
         flows.shear_wall_velocities(0.03, 4)
     with pytest.raises(ValueError, match="tau"):
-        flows.poiseuille_model(4, 0.01, 0.5, collision="trt")
+        flows.poiseuille_model(4, 0.01, 0.5, collision="trt", dtype=wp.float64)
 
 
 def test_step_and_state_arguments_are_checked():
     """dt must be 1; a step into its own input is refused (pull scheme needs two lattices); a
     foreign force field and bad initial fields are refused."""
-    model = FluidModel(4, 1, 1, 0.8, collision="trt")
+    model = FluidModel(4, 1, 1, 0.8, collision="trt", dtype=wp.float64)
     solver = FluidSolver(model)
     a, b = solver.state_pair()
     with pytest.raises(ValueError, match="dt"):
@@ -82,21 +82,21 @@ def test_step_and_state_arguments_are_checked():
 def test_model_geometry():
     """Node positions follow the contract: walls at x = +-d half a spacing outside the end nodes,
     y and z boxes [0, n), flat index c = (i ny + j) nz + k."""
-    m = FluidModel(6, 2, 3, 0.8, collision="trt")
+    m = FluidModel(6, 2, 3, 0.8, collision="trt", dtype=wp.float64)
     assert m.d == 3.0 and m.ncell == 36
     np.testing.assert_allclose(m.x_coordinates(), [-2.5, -1.5, -0.5, 0.5, 1.5, 2.5])
     pos = m.node_positions()
     assert pos.shape == (6, 2, 3, 3)
     np.testing.assert_allclose(pos.reshape(-1, 3)[(4 * 2 + 1) * 3 + 2], [1.5, 1.5, 2.5])
-    m = FluidModel(5, 1, 1, 0.8, walls="none", collision="trt")
+    m = FluidModel(5, 1, 1, 0.8, walls="none", collision="trt", dtype=wp.float64)
     np.testing.assert_allclose(m.x_coordinates(), [-2.0, -1.0, 0.0, 1.0, 2.0])
-    assert FluidModel(4, 1, 1, 0.8, collision="bgk").magic is None
-    assert FluidModel(4, 1, 1, 0.8, collision="trt").magic == pytest.approx(3 / 16)
+    assert FluidModel(4, 1, 1, 0.8, collision="bgk", dtype=wp.float64).magic is None
+    assert FluidModel(4, 1, 1, 0.8, collision="trt", dtype=wp.float64).magic == pytest.approx(3 / 16)
 
 
 def test_model_is_immutable():
     """Recorded launches carry the model's values, so changing one afterwards is refused."""
-    m = FluidModel(4, 1, 1, 0.8, collision="trt")
+    m = FluidModel(4, 1, 1, 0.8, collision="trt", dtype=wp.float64)
     with pytest.raises(AttributeError, match="immutable"):
         m.body_force = (0.0, 1e-5, 0.0)
     with pytest.raises(AttributeError, match="immutable"):
@@ -109,7 +109,7 @@ def test_kinematic_viscosity_is_the_models_nu(tau):
     and the model's nu and eta = rho0 nu."""
     nu = kinematic_viscosity(tau)
     assert nu == (tau - 0.5) / 3.0 and nu > 0
-    m = FluidModel(8, 1, 1, tau, rho0=1.25, collision="trt")
+    m = FluidModel(8, 1, 1, tau, rho0=1.25, collision="trt", dtype=wp.float64)
     assert m.nu == nu and m.eta == 1.25 * nu
 
 

@@ -20,13 +20,13 @@ from ..launch import MAX_BLOCKS_LIMIT, SWEEPS, LaunchConfig, check_block_dim, ch
 from .indexing import division_factor, exact_quotient, floor_mod
 from .launchers import (eval_init_equilibrium, eval_macroscopic, eval_stream_collide, record_ibm_stream_collide,
                         stream_collide_inputs, sweep_reverse)
-from .model import (MAX_LATTICE_SPEED, PRECISIONS, WALLS, FluidModel, FluidState, kinematic_viscosity, max_nodes,
+from .model import (DEFAULT_PRECISION, MAX_LATTICE_SPEED, PRECISIONS, WALLS, FluidModel, FluidState, kinematic_viscosity, max_nodes,
                     precision_options)
 from .region import IBM_BOX, IBM_BOX_INTERIOR, IBM_NONE, IBM_PARTS, ibm_region_lo, ibm_region_size
 from .solver import FluidSolver
 
 __all__ = [
-    "FluidModel", "FluidState", "FluidSolver", "LaunchConfig", "MAX_LATTICE_SPEED", "WALLS", "PRECISIONS",
+    "FluidModel", "FluidState", "FluidSolver", "LaunchConfig", "MAX_LATTICE_SPEED", "WALLS", "PRECISIONS", "DEFAULT_PRECISION",
     "precision_options", "kinematic_viscosity", "max_nodes", "SWEEPS", "MAX_BLOCKS_LIMIT", "default_pdl", "check_block_dim",
     "check_max_blocks", "check_sweep", "sweep_reverse", "stream_collide_inputs", "eval_stream_collide",
     "record_ibm_stream_collide", "eval_macroscopic", "eval_init_equilibrium", "IBM_NONE", "IBM_BOX",

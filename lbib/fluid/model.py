@@ -51,6 +51,11 @@ PRECISIONS = {"float32": (wp.float32, "native"), "float64": (wp.float64, "native
 """Precision labels (scene ``solver.precision``, ``lbib.bench --precisions``) -> (arithmetic dtype,
 population storage) of :class:`FluidModel`: "float16" is float16 storage with float32 arithmetic."""
 
+DEFAULT_PRECISION = "float32"
+"""The one default precision of the fluid: :class:`FluidModel`'s ``dtype`` and ``storage`` and the
+scene's ``solver.precision``. float32 holds the campaigns' drifts (docs/accuracy.md) at half the bytes
+of float64; the analytic unit tests ask for float64 by name."""
+
 
 def precision_options(precision: str) -> dict:
     """The ``dtype`` and ``storage`` keyword arguments of :class:`FluidModel` for a precision label
@@ -117,7 +122,8 @@ class FluidModel:
         force_field: allocate a per-node force density field (IBM, interior force) that every step
             adds to g.
         dtype: wp.float32 or wp.float64: the arithmetic precision of the kernels and the dtype of
-            rho, u and the force fields (and of the populations with ``storage="native"``).
+            rho, u and the force fields (and of the populations with ``storage="native"``); default
+            that of :data:`DEFAULT_PRECISION` (float32).
         storage: how the populations are stored (:mod:`lbib.storage`): "native" (default, in
             ``dtype``) or "float16" (binary16 of (f_q - w_q) 2^15, float32 arithmetic; needs
             ``dtype`` float32). :func:`precision_options` maps the labels "float32", "float64" and
@@ -152,10 +158,10 @@ class FluidModel:
         wall_velocity=(0.0, 0.0),
         body_force=(0.0, 0.0, 0.0),
         force_field: bool = False,
-        dtype=wp.float64,
+        dtype=PRECISIONS[DEFAULT_PRECISION][0],
         device="cpu",
         rho0: float = 1.0,
-        storage: str = "native",
+        storage: str = PRECISIONS[DEFAULT_PRECISION][1],
     ):
         for name, n in (("nx", nx), ("ny", ny), ("nz", nz)):
             if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:

@@ -36,7 +36,7 @@ from bead_model.particles.mesh_file import membrane_from_file, place_mesh
 from bead_model.particles.skalak import SKALAK_C_MIN
 from bead_model.particles.terms import MEMBRANE_LAWS
 from lbib.collision import COLLISIONS, DEFAULT_COLLISION, DEFAULT_MAGIC  # the registry of collision operators (solver.collision)
-from lbib.fluid import MAX_LATTICE_SPEED, kinematic_viscosity  # the fluid model's own limit on |u|; nu(tau)
+from lbib.fluid import DEFAULT_PRECISION, MAX_LATTICE_SPEED, kinematic_viscosity  # the fluid model's own limit on |u|; nu(tau); its default precision
 from lbib.ibm.delta import max_membrane_edge  # the IBM's longest membrane edge (lattice units)
 
 from .effects import declared_effects
@@ -352,7 +352,7 @@ class LBMSolver(_Strict):
     collision: str = DEFAULT_COLLISION  # a name of lbib.collision.COLLISIONS (checked below)
     magic: Annotated[float, Field(gt=0)] = DEFAULT_MAGIC
     delta: Literal["2pt", "3pt", "4pt"] = "4pt"
-    precision: Literal["float32", "float64", "float16"] = "float32"
+    precision: Literal["float32", "float64", "float16"] = DEFAULT_PRECISION
     init: Literal["rest", "equilibrium"] = "equilibrium"
     rho0: Annotated[float, Field(gt=0)] = 1.0
 
