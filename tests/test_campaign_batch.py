@@ -11,6 +11,7 @@ import pytest
 from validation.running.batch import run_batch
 from validation.campaigns import load_campaign, load_table, run_campaign
 from validation.campaigns.batching import batch_key, batch_size, plan_tasks
+from validation.campaigns.cli import main
 from validation.running.runner import SimulationDiverged, run
 from validation.running.scene import SceneError, scene_from_dict
 
@@ -145,3 +146,28 @@ x_over_d = [0.5]
     assert res.report_error == "" and res.n_failed == 0
     assert (tmp_path / "elsewhere" / "trajectories.png").is_file()
     assert not (tmp_path / "default_never_used").exists()
+
+
+def test_remeasure_rebuilds_the_records_from_the_run_files(tmp_path, capsys):
+    """``--remeasure`` steps nothing: each finished run's measurement is made again from its run.h5,
+    so a record measured by older code (here: without the trajectory fit, and with a spoiled vm)
+    gets exactly what a fresh measurement gives; a run whose run.h5 is gone keeps its record."""
+    path = _campaign(tmp_path, "remeasure")
+    res = run_campaign(path, device="cpu", executor="local", progress=False, report=False, batch="off")
+    assert res.n_done == 8
+    specs = load_campaign(path).expand("cpu")
+    fresh = {s.run_id: json.loads((s.run_dir / "result.json").read_text()) for s in specs}
+    assert all("x_fit_c2" in r["result"] for r in fresh.values())
+    for s in specs:
+        rec = fresh[s.run_id]
+        old = {k: v for k, v in rec["result"].items() if not k.startswith("x_fit")} | {"vm": 123.0}
+        (s.run_dir / "result.json").write_text(json.dumps(rec | {"result": old}))
+    (specs[0].run_dir / "run.h5").unlink()
+    assert main([str(path), "--device", "cpu", "--remeasure", "--no-progress"]) == 0
+    assert "re-measured 7 of 8 finished run(s)" in capsys.readouterr().out
+    for s in specs:
+        got = json.loads((s.run_dir / "result.json").read_text())["result"]
+        if s is specs[0]:
+            assert got["vm"] == 123.0 and "x_fit_c2" not in got
+        else:
+            assert got == fresh[s.run_id]["result"]

@@ -384,8 +384,9 @@ def test_comparison_h5_stores_the_scene_of_its_run_the_overrides_and_units(tmp_p
     np.testing.assert_allclose([p["v_odd"] for p in res["pairs"][:3]], [2e-7 * x for x in (0.21, 0.41, 0.61)])
     printed = stream.getvalue().splitlines()
     i = next(k for k, ln in enumerate(printed) if ln.startswith("variant"))
-    assert printed[i].split() == ["variant", "x/d", "Ca", "D", "v_odd", "+-", "v_even", "leading", "odd/lead"]
-    assert printed[i + 1].split() == ["[1]", "[1]", "[1]", "[L/T]", "[L/T]", "[L/T]", "[L/T]", "[1]"]
+    assert printed[i].split() == ["variant", "x/d", "Ca", "D", "v_odd", "+-", "v_even", "leading", "odd/lead",
+                                      "v_odd@x", "+-"]
+    assert printed[i + 1].split() == ["[1]", "[1]", "[1]", "[L/T]", "[L/T]", "[L/T]", "[L/T]", "[1]", "[L/T]", "[L/T]"]
     legend = printed[i + 3 + 9 + 1]
     assert legend.startswith("x/d: measured mean x_c/d of the pair;") and "L/T: the scene's velocity unit" in legend
     eq = [ln for ln in printed if ln.startswith("stable position of the heavy particle (lbm_surface)")]

@@ -31,6 +31,7 @@ from ..running.solvers import solver_kind
 from ..running.units import UNIT_SYSTEM
 from . import analytic
 from .measure import equilibria, odd_even
+from .position_fit import fit_from_fields, odd_even_at
 from .vm import campaign_run_scene, describe_scene, scene_viscosity
 
 #: analytic models drawn, with their labels (validation.analysis.analytic)
@@ -81,7 +82,10 @@ def pair_runs(rows: list[dict], sweep_keys: list[str]) -> list[dict]:
 
     Returns one dict per pair: variant, the other sweep values (``x_over_d``, where swept, is the
     set position), F (= |F_g|), x_mean_over_d (the measured position: mean of the two runs'
-    x_mean / d), vm_plus/minus and errors, v_odd/v_even and errors, D_mean, Ca_local, the analytic
+    x_mean / d), vm_plus/minus and errors, v_odd/v_even and errors (the difference of the two
+    straight-line slopes, each at its own mean position), ``v_odd_x``/``v_even_x`` and errors (both
+    runs' velocities at the one position x_mean_over_d, :func:`validation.analysis.position_fit.odd_even_at`;
+    present when both records hold a trajectory fit; NaN where a window missed it), D_mean, Ca_local, the analytic
     values at x_mean for the heavy particle, and the summed wall time (units: :data:`PAIR_UNITS`).
     """
     others = [k for k in sweep_keys if k not in FORCE_KEYS]
@@ -103,6 +107,12 @@ def pair_runs(rows: list[dict], sweep_keys: list[str]) -> list[dict]:
                "v_odd": float(vo), "v_odd_se": float(so), "v_even": float(ve), "v_even_se": float(se),
                "D_mean": 0.5 * (p["D_mean"] + m["D_mean"]), "Ca_local": 0.5 * (p["Ca_local"] + m["Ca_local"]),
                "wall_seconds": float(p.get("wall_seconds", 0.0)) + float(m.get("wall_seconds", 0.0))}
+        fp, fm = fit_from_fields(p), fit_from_fields(m)
+        if fp is not None and fm is not None:
+            # the two runs drift apart: their odd part at one position, read off both curved fits
+            d = p["x_mean"] / p["x_mean_over_d"] if p["x_mean_over_d"] else math.nan
+            rec["v_odd_x"], rec["v_odd_x_se"], rec["v_even_x"], rec["v_even_x_se"] = (
+                float(v) for v in odd_even_at(fp, fm, rec["x_mean_over_d"] * d))
         for model in ("leading", "spheroid", "triaxial", "leading_triaxial"):
             if f"vm_{model}" in m:  # the heavy run's analytic value is the force-induced prediction
                 rec[f"analytic_{model}"] = m[f"vm_{model}"]
@@ -115,17 +125,21 @@ def pair_runs(rows: list[dict], sweep_keys: list[str]) -> list[dict]:
 #: the units of the pair records' fields (validation.running.units; a sweep key has its own)
 PAIR_UNITS = {"F": "F", "x_mean_over_d": "1", "vm_plus": "L/T", "vm_plus_se": "L/T", "vm_minus": "L/T",
               "vm_minus_se": "L/T", "v_odd": "L/T", "v_odd_se": "L/T", "v_even": "L/T", "v_even_se": "L/T",
+              "v_odd_x": "L/T", "v_odd_x_se": "L/T", "v_even_x": "L/T", "v_even_x_se": "L/T",
               "D_mean": "1", "Ca_local": "1", "analytic_leading": "L/T", "analytic_spheroid": "L/T",
               "analytic_triaxial": "L/T", "analytic_leading_triaxial": "L/T"}
 
 #: the printed table: (header, unit, width) per column, and the legend line printed under it
 TABLE_COLUMNS = (("x/d", "[1]", 6), ("Ca", "[1]", 7), ("D", "[1]", 6), ("v_odd", "[L/T]", 11), ("+-", "[L/T]", 9),
-                 ("v_even", "[L/T]", 11), ("leading", "[L/T]", 11), ("odd/lead", "[1]", 8))
+                 ("v_even", "[L/T]", 11), ("leading", "[L/T]", 11), ("odd/lead", "[1]", 8),
+                 ("v_odd@x", "[L/T]", 11), ("+-", "[L/T]", 9))
 TABLE_LEGEND = ("x/d: measured mean x_c/d of the pair; Ca: local capillary number gammadot(x_c) eta R / G; "
                 "D: Taylor deformation; v_odd = (v(-|F_g|) - v(+|F_g|))/2, the force-induced drift of the heavy "
                 "particle, +- its standard error; v_even = (v(-|F_g|) + v(+|F_g|))/2; leading: the Perrin "
-                "leading-order (5/96) prediction; odd/lead = v_odd / leading; L/T: the scene's velocity unit "
-                "(dx/dt for the LBM)")
+                "leading-order (5/96) prediction; odd/lead = v_odd / leading; v_odd@x: the same odd part with both "
+                "runs' velocities read at the one position x/d off curved fits of x_c(t) (the two runs drift apart, "
+                "so v_odd compares slopes at two positions; validation.analysis.position_fit), blank for runs "
+                "measured without the fit; L/T: the scene's velocity unit (dx/dt for the LBM)")
 
 
 def sample_bracket(xs, x: float) -> tuple[float, float]:
@@ -187,7 +201,8 @@ def comparison_report(output_dir: str | Path, rows: list[dict], sweep_keys: list
         lead = p.get("analytic_leading", math.nan)
         lines.append(f"{p['variant']:<14} {p['x_mean_over_d']:6.3f} {p['Ca_local']:7.4f} {p['D_mean']:6.3f} "
                      f"{p['v_odd']:11.3e} {p['v_odd_se']:9.1e} {p['v_even']:11.3e} {lead:11.3e} "
-                     f"{p['v_odd'] / lead if lead else math.nan:8.3f}")
+                     f"{p['v_odd'] / lead if lead else math.nan:8.3f} "
+                     + (f"{p['v_odd_x']:11.3e} {p['v_odd_x_se']:9.1e}" if "v_odd_x" in p else f"{'':>11} {'':>9}"))
     lines += ["-" * len(head), TABLE_LEGEND]
     if all(p.get("Ca_local") is not None for p in pairs) and scene.get("flow", {}).get("kind") == "poiseuille":
         for var, zs in heavy_equilibria(pairs).items():

@@ -17,7 +17,10 @@
 - the analytic force-induced drift at x_mean (``vm_leading``, ``vm_spheroid``, ``vm_triaxial``,
   ``vm_leading_triaxial``;
   :mod:`validation.analysis.analytic`) for capsules;
-- ``sim_seconds`` (wall time of the stepping loop), ``steps``.
+- ``sim_seconds`` (wall time of the stepping loop), ``steps``;
+- ``x_fit_*``: a quadratic fit of x_c(t) over the same window with its covariance
+  (:mod:`validation.analysis.position_fit`), from which a report reads the velocity at any
+  position the window covered: the +-F_g pairs' odd part at one common position.
 
 Units: the scene's (lattice units for the LBM). The force-induced (F_g-odd) part is obtained by the
 campaign report from the runs at +F_g and -F_g (:func:`validation.analysis.measure.odd_even`).
@@ -38,10 +41,11 @@ from ..running.solvers import solver_kind
 from ..running.units import SUMMARY_UNITS
 from . import analytic
 from .measure import fit_drift, local_velocity, migration_velocity, plateau_position
+from .position_fit import FIELD_UNITS as FIT_UNITS, fit_fields, fit_trajectory
 
 #: the units of this module's measures' result fields (validation.running.units; the campaign table states them)
 UNITS: dict[str, str] = {
-    **SUMMARY_UNITS, "vtk": "1", "batch_size": "1",
+    **SUMMARY_UNITS, **FIT_UNITS, "vtk": "1", "batch_size": "1",
     "x_start_over_d": "1", "x_final_over_d": "1", "D_final": "1", "settle_check": "1", "settled": "1",
     "x_eq": "L", "x_eq_se": "L", "x_eq_over_d": "1",
 }
@@ -150,6 +154,10 @@ def summarize(traj: Trajectory, scene: Scene) -> dict:
         "volume_drift": float(np.nanmax(np.abs(traj.volume_ratio - 1.0))) if p.kind == "capsule" else math.nan,
         "sim_seconds": float(traj.wall_seconds), "steps": int(traj.step[-1]),
     }
+    try:
+        out.update(fit_fields(fit_trajectory(t, com[:, 0], k0, n_blocks=N_BLOCKS)))
+    except ValueError:  # a window too short for the curved fit: the straight line stands alone
+        pass
     ef = scene.external_force
     out["F_g"] = float(ef.F_g) if ef is not None else 0.0
 
@@ -289,6 +297,16 @@ def _per_member(outcomes: list[tuple], measure) -> list:
         except Exception as exc:  # noqa: BLE001 - recorded as that member's failure
             out.append(exc)
     return out
+
+
+def measure_run_remeasure(scene: dict, run_dir: Path, previous: dict) -> dict:
+    """:func:`measure_run`'s measurement again from the run's own ``run.h5`` (its observables;
+    nothing is stepped) for the campaign's ``scene`` of that run: the record ``previous`` with every
+    field :func:`summarize` gives replaced (``sim_seconds`` kept: the file does not hold it)."""
+    traj = Trajectory.from_h5md(Path(run_dir) / "run.h5")
+    traj.wall_seconds = float(previous.get("sim_seconds", math.nan))
+    sc, _ = campaign_run_scene(scene, run_dir)
+    return {**previous, **summarize(traj, sc)}
 
 
 def measure_run_batch(scenes: list[dict], run_dirs: list, device: str, overrides: list[dict] | None = None) -> list:

@@ -44,6 +44,9 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--report-only", action="store_true",
                    help="run nothing: rebuild the table from the result.json files in the output folder (their "
                         "run files may be absent, e.g. results copied from another machine) and call the report")
+    p.add_argument("--remeasure", action="store_true",
+                   help="run nothing: measure every finished run again from its run.h5 with the current measure "
+                        "(rewriting its result.json; runs without the file keep theirs), then the table and the report")
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE:FUNCTION",
                    help="allow this measure or report hook besides the registered ones (repeatable)")
     p.add_argument("--batch", default="auto", type=_batch_arg,
@@ -93,8 +96,9 @@ def _cmd_campaign(args) -> int:
     try:
         if args.dry_run:
             return _dry_run(args)
-        if args.report_only:
-            report_campaign(args.file, device=args.device, output=args.out, plugins=args.plugin)
+        if args.report_only or args.remeasure:
+            report_campaign(args.file, device=args.device, output=args.out, plugins=args.plugin,
+                            remeasure=args.remeasure)
             return 0
         res = run_campaign(args.file, device=args.device, executor=args.executor, workers=args.workers,
                            scheduler=args.scheduler, output=args.out, retry_failed=args.retry_failed,

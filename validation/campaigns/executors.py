@@ -154,6 +154,30 @@ def batch_measure(measure: str, plugins: tuple[str, ...] = ()):
     return fn if callable(fn) else None
 
 
+def remeasure_measure(measure: str, plugins: tuple[str, ...] = ()):
+    """The re-measuring form of a registered measure (``function_remeasure`` in its module,
+    :func:`.hooks.remeasure_target`), or None."""
+    target = hooks.remeasure_target(measure, plugins)
+    if target is None:
+        return None
+    module_name, _, name = target.partition(":")
+    fn = getattr(importlib.import_module(module_name), name, None)
+    return fn if callable(fn) else None
+
+
+def remeasure_record(spec: RunSpec, rec: dict) -> dict | None:
+    """Measure a finished run again from its files with the current code of its measure and rewrite
+    its ``result.json`` (atomically; the record's other fields stay); None, writing nothing, when
+    the run has no ``run.h5`` (results copied without their run files), failed, or its measure has
+    no re-measuring form."""
+    fn = remeasure_measure(spec.measure, spec.plugins)
+    if fn is None or rec.get("status") != "ok" or not (Path(spec.run_dir) / "run.h5").is_file():
+        return None
+    new = dict(rec, result=_check_result(fn(copy.deepcopy(spec.scene), Path(spec.run_dir), dict(rec["result"])), spec))
+    _write_json_atomic(Path(spec.run_dir) / RESULT_FILE, new)
+    return new
+
+
 def execute_batch(specs: list[RunSpec]) -> list[dict]:
     """Run specs that share a batch (:mod:`.batching`) together in this process with the measure's
     batched form (:func:`batch_measure`; ``overrides=[...]``, one per member, when it takes that

@@ -23,7 +23,7 @@ from tqdm import tqdm
 from ..running.io.atomic import storage_full, storage_full_message, write_text_atomic
 from ..running.runner import check_output_folder
 from .batching import batch_size, plan_tasks
-from .executors import EXECUTORS, _traceback_tail, default_executor, result_problem
+from .executors import EXECUTORS, _traceback_tail, default_executor, remeasure_record, result_problem
 from .lock import output_folder_lock
 from .spec import Campaign, CampaignError, RunSpec, _import_measure, campaign_device, device_kind, load_campaign
 from .tables import _csv_text, _write_h5, build_table, column_units
@@ -354,17 +354,21 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
 
 
 def report_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto",
-                    output: str | Path | None = None, plugins=()) -> CampaignResult:
+                    output: str | Path | None = None, plugins=(), remeasure: bool = False) -> CampaignResult:
     """Run nothing: rebuild the table from the ``result.json`` records already in the output folder
     (their run files need not be there: results copied from another machine) and call the report
     hook on it, as :func:`run_campaign` does at its end (``lbib campaign FILE --report-only``).
     ``device`` picks the profile (the runs' scenes) as it does for a run; a run without a record is
     a missing row. Raises :class:`CampaignError` when the campaign has no report hook or no run
     has a record, and :class:`~.lock.OutputFolderInUse` while a campaign runs in that folder; a
-    hook that needs a run file that is not there fails with its own error (re-raised)."""
+    hook that needs a run file that is not there fails with its own error (re-raised).
+
+    ``remeasure``: first measure every finished run again from its ``run.h5`` with the current code
+    of its measure (:func:`.executors.remeasure_record`; nothing is stepped), rewriting its
+    ``result.json``; runs without their run file keep their record (``lbib campaign FILE --remeasure``)."""
     campaign = (campaign_or_path if isinstance(campaign_or_path, Campaign)
                 else load_campaign(campaign_or_path, plugins=plugins))
-    if not campaign.report:
+    if not campaign.report and not remeasure:
         raise CampaignError([("campaign.report", None, "this campaign has no report hook")], campaign.name)
     device = campaign_device(device)
     specs = campaign.expand(device, output)
@@ -378,6 +382,14 @@ def report_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto
         raise CampaignError([("--out", str(out), f"no run of the {len(specs)} has a result.json there")],
                             campaign.name)
     with output_folder_lock(out):
+        if remeasure:
+            redone = 0
+            for s in specs:
+                if s.run_id in records:
+                    new = remeasure_record(s, records[s.run_id])
+                    if new is not None:
+                        records[s.run_id], redone = new, redone + 1
+            print(f"campaign {campaign.name}: re-measured {redone} of {len(records)} finished run(s) from their run.h5")
         campaign_json = _write_campaign_json(out, campaign, device, specs)
         rows = _write_tables(out, specs, records, list(campaign.sweep), campaign_json, _measure_units(campaign))
     n_failed = sum(1 for r in rows if r["status"] != "ok")
@@ -385,7 +397,8 @@ def report_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto
           f"-> {out}")
     result = CampaignResult(output_dir=out, rows=rows, n_done=0, n_skipped=len(records), n_failed=n_failed,
                             wall_seconds=0.0, device=device)
-    _, hook = _import_measure(campaign.report)
-    result.report = hook(campaign, result, device)
+    if campaign.report:
+        _, hook = _import_measure(campaign.report)
+        result.report = hook(campaign, result, device)
     return result
 

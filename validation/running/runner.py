@@ -24,12 +24,14 @@ from __future__ import annotations
 
 import copy
 import errno
+import json
 import os
 import sys
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import h5py
 import numpy as np
 from tqdm import tqdm
 
@@ -166,6 +168,31 @@ class Trajectory:
     def as_dict(self) -> dict:
         """The arrays by name (for writers and tables)."""
         return {name: getattr(self, name) for name in self._FIELDS}
+
+    @classmethod
+    def from_h5md(cls, path: str | Path) -> "Trajectory":
+        """The trajectory a run wrote to its H5MD file (``run.h5``): the scene that ran
+        (``/parameters/scene``), its device and effects, and the observables of :attr:`_FIELDS`
+        (``/observables/<name>/{step,time,value}``; one absent, e.g. the volume of a ring, is NaN).
+        ``wall_seconds`` is not stored there and is NaN. Raises ValueError naming the file when it
+        holds no scene or no centre of mass."""
+        with h5py.File(path, "r") as f:
+            if "parameters/scene" not in f or "observables/center_of_mass" not in f:
+                raise ValueError(f"{path}: no /parameters/scene or /observables/center_of_mass: not a run's H5MD file")
+            raw = f["parameters/scene"][()]
+            scene = json.loads(raw.decode() if isinstance(raw, bytes) else raw)
+            effects = [e.decode() if isinstance(e, bytes) else str(e) for e in f["parameters/effects"][()]] \
+                if "parameters/effects" in f else []
+            com = f["observables/center_of_mass"]
+            traj = cls(scene=scene, device=str(scene.get("device", "")), effects=effects, units={},
+                       step=np.asarray(com["step"][()], dtype=np.int64), time=np.asarray(com["time"][()], dtype=np.float64),
+                       center_of_mass=np.asarray(com["value"][()], dtype=np.float64).reshape(-1, 3),
+                       wall_seconds=float("nan"))
+            for name in cls._FIELDS[3:]:
+                key = f"observables/{name}/value"
+                val = np.asarray(f[key][()], dtype=np.float64).reshape(-1) if key in f else np.full(len(traj.step), np.nan)
+                setattr(traj, name, val)
+        return traj
 
 
 # --------------------------------------------------------------------------------------------------
