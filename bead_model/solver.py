@@ -54,7 +54,9 @@ class BeadSolver:
 
     Args:
         particle: a :class:`bead_model.particles.ParticleModel` built with ``dtype=wp.float64``
-            (its terms give the forces, the external force included when declared).
+            (its terms give the forces, the external force included when declared), or a
+            :class:`bead_model.particles.ParticleGroup` of several (one mobility product over all
+            their beads; :meth:`new_state` then needs the positions, ``ParticleGroup.placed``).
         mobility: :class:`~bead_model.mobility.Oseen` (no walls) or
             :class:`~bead_model.mobility.Blake` (one or two walls).
         flow: an :class:`~bead_model.flows.ImposedFlow` or None (quiescent fluid: nothing launched).
@@ -92,6 +94,8 @@ class BeadSolver:
         """A state at ``positions`` (numpy ``(N, 3)``, default the particle's reference shape)
         shifted by ``offset`` (3,), e.g. ``(x_c, 0, 0)`` to place the particle at lateral x_c.
         Raises ValueError if a bead is outside the fluid."""
+        if positions is None and not hasattr(self.particle, "reference_positions"):
+            raise ValueError("a particle group has no one reference shape: give the positions (ParticleGroup.placed)")
         x = self.particle.reference_positions if positions is None else np.asarray(positions, dtype=np.float64)
         if x.shape != (self.n, 3):
             raise ValueError(f"positions must have shape ({self.n}, 3), got {x.shape}")

@@ -8,6 +8,8 @@ Public API:
     NeoHookeanMembrane, SkalakMembrane, DihedralBending,
     VolumeConservation, AreaConservation                 capsule terms
     UniformForce                                         external force F/N per vertex
+    ParticleGroup                                        several particles on one position array
+    MembraneRepulsion                                    short-range repulsion between particles
     center_of_mass, volume, surface_area, triangle_areas, gyration_tensor, inertia_tensor,
     principal_axes, vertex_taylor_deformation, inclination_angle
                                                          host-side geometry (numpy float64); D and
@@ -20,6 +22,7 @@ Public API:
 """
 from .bending import DihedralBending, dihedral_angles
 from .external import UniformForce
+from .group import ParticleGroup
 from .geometry import (
     center_of_mass,
     gyration_tensor,
@@ -37,6 +40,7 @@ from .mesh import capsule_radius, edge_hinges, icosphere_reference
 from .mesh_check import MeshError, check_membrane_mesh, mesh_defects
 from .mesh_file import membrane_from_file
 from .model import ParticleModel, build_capsule, build_membrane, build_ring
+from .repulsion import MembraneRepulsion
 from .ring import RingBending, RingSpring, ring_radius, ring_reference
 from .conservation import AreaConservation, VolumeConservation
 from .skalak import SkalakMembrane
@@ -58,6 +62,8 @@ __all__ = [
     "RingSpring",
     "RingBending",
     "UniformForce",
+    "ParticleGroup",
+    "MembraneRepulsion",
     "center_of_mass",
     "volume",
     "surface_area",
