@@ -3,6 +3,9 @@ builds it. A scene's effect list (:meth:`validation.running.scene.Scene.effects`
 simulations read back off what they built (``built_effects``) and the docs all read this table.
 
 An effect is a string ``"<family>:<variant>"`` (``"walls:two"``) or a bare family (``"volume"``).
+A scene of several particles (``[[particles]]``) declares a particle effect and a term effect when
+any of its particles does (each once: ``"particle:ring"`` before ``"particle:capsule"``, the terms
+in the order of their registry), and ``"repulsion"`` when it gives ``[repulsion]``.
 The particle's force terms come from their own registry, :data:`bead_model.particles.terms.TERMS`
 (one row per term: its class, the key that declares it and its effect string); the collision
 operators and mobilities likewise from :data:`lbib.collision.COLLISIONS` and
@@ -23,8 +26,8 @@ class Effect:
     Attributes: ``family`` (the effect's name before the colon, or the whole bare effect);
     ``declared_by`` (the scene key(s) that declare it); ``built_by`` (what a run builds for it);
     ``solvers`` (the solver kinds, ``solver.kind``, that can declare it); ``declare`` (scene ->
-    the variant; True for a bare effect, whose ``family`` is the whole string; None when the scene
-    does not declare it)."""
+    the variant, or a tuple of variants for one effect each; True for a bare effect, whose
+    ``family`` is the whole string; None when the scene does not declare it)."""
 
     family: str
     declared_by: str
@@ -35,16 +38,31 @@ class Effect:
 
 def _particle(fn):
     """``fn`` for scenes with a particle, None for a fluid-only scene."""
-    return lambda s: None if s.particle is None else fn(s)
+    return lambda s: None if not s.particle_entries() else fn(s)
 
 
 def _declares(term):
-    """The reader of a particle term's row: True when the scene's particle declares ``term``."""
+    """The reader of a particle term's row: True when one of the scene's particles declares ``term``."""
     def read(s):
-        p = s.particle
-        return True if term in declared_terms(p.kind, lambda key: getattr(p, key, None),
-                                              getattr(p, "membrane_law", None)) else None
+        return True if any(term in declared_terms(p.kind, lambda key: getattr(p, key, None),
+                                                  getattr(p, "membrane_law", None))
+                           for _, p in s.particle_entries()) else None
     return _particle(read)
+
+
+#: the particle kinds in the order a scene of several lists their effects
+PARTICLE_KINDS = ("ring", "capsule")
+
+
+def particle_kinds(kinds) -> tuple[str, ...]:
+    """The distinct particle kinds among ``kinds``, in the order of :data:`PARTICLE_KINDS`."""
+    given = set(kinds)
+    return tuple(k for k in PARTICLE_KINDS if k in given)
+
+
+def _kinds(s):
+    kinds = particle_kinds(p.kind for _, p in s.particle_entries())
+    return kinds[0] if len(kinds) == 1 else kinds
 
 
 BOTH = ("lbm", "bead")
@@ -61,14 +79,18 @@ EFFECTS: tuple[Effect, ...] = (
            lambda s: None if s.flow.kind == "none" else s.flow.kind),
     Effect("drive", "flow.drive", "lbib.fluid.FluidModel(body_force=) or (wall_velocity=) (lbib.flows)", ("lbm",),
            lambda s: None if s.flow.kind == "none" else s.flow.resolved_drive()),
-    Effect("particle", "particle.kind", "bead_model.particles.build_ring, build_capsule, build_membrane", BOTH,
-           _particle(lambda s: s.particle.kind)),
+    Effect("particle", "particle.kind (particles.<i>.kind)",
+           "bead_model.particles.build_ring, build_capsule, build_membrane (several: bead_model.particles.ParticleGroup)",
+           BOTH, _particle(_kinds)),
     *(Effect(t.effect, f"particle.{t.parameter}" + (f" with particle.membrane_law = {t.law!r}" if t.law else ""),
              f"{t.cls.__module__}.{t.cls.__name__}", BOTH, _declares(t))
       for t in TERMS.values() if t.parameter != "external_force"),
     Effect("external_force", "external_force.apply", "surface: the particle's "
            f"{TERMS['external_force'].cls.__name__} term; interior: lbib.coupled.IBMSolver(interior_force=)", BOTH,
            _particle(lambda s: None if s.external_force is None else s.external_force.apply)),
+    Effect("repulsion", "repulsion.strength, repulsion.range (with [[particles]])",
+           "bead_model.particles.MembraneRepulsion in the bead_model.particles.ParticleGroup", ("bead",),
+           lambda s: True if s.repulsion is not None and len(s.particle_entries()) > 1 else None),
     Effect("ibm", "solver.delta", "lbib.coupled.IBMSolver(delta=)", ("lbm",), _particle(lambda s: s.solver.delta)),
     Effect("fluid_force_field", "a particle in an LBM scene", "lbib.fluid.FluidModel(force_field=True)", ("lbm",),
            _particle(lambda s: True)),
@@ -98,5 +120,6 @@ def declared_effects(scene) -> list[str]:
             continue
         value = row.declare(scene)
         if value is not None:
-            out.append(effect(row.family, None if value is True else value))
+            for v in (value if isinstance(value, tuple) else (value,)):
+                out.append(effect(row.family, None if v is True else v))
     return out

@@ -12,7 +12,8 @@ exact where the code is):
   transient host and device arrays of the equilibrium initialisation.
 - IBM (:mod:`lbib.coupled`, :mod:`lbib.ibm.fused`): the particle's box (force and velocity, and the
   interior marker's flags), the vertex buffers of both states and of the fused step.
-- The particle (:mod:`bead_model.particles`): mesh, force terms, the watchdog's triangle data.
+- The particle (:mod:`bead_model.particles`): mesh, force terms, the watchdog's triangle data;
+  several particles (``[[particles]]``): each one's, and the repulsion's vertex ranges.
 - The bead model (:mod:`bead_model.solver`): positions of both states, forces, the integrator's
   velocity buffers, the mobility's wall arrays; the preflight's Lanczos basis of the mobility check
   (3N x min(80, 3N) float64, on the CPU).
@@ -219,10 +220,10 @@ def _particle_counts(p) -> dict:
     return {"v": v, "f": f, "e": e, "b": 0}
 
 
-def _particle_model_bytes(scene: Scene, c: dict) -> tuple[int, int]:
-    """(device, host) bytes of :func:`validation.running.sims.particle.build_particle` (float64): the mesh
-    or bonds and every declared term's arrays (:mod:`bead_model.particles`)."""
-    p = scene.particle
+def _particle_model_bytes(p, c: dict) -> tuple[int, int]:
+    """(device, host) bytes of :func:`validation.running.sims.particle.build_particle` (float64) of
+    the particle section ``p`` (``c`` its :func:`_particle_counts`): the mesh or bonds and every
+    declared term's arrays (:mod:`bead_model.particles`)."""
     v, f, e, b = c["v"], c["f"], c["e"], c["b"]
     dev, host = f * _VEC3I + b * _VEC2I, v * _VEC3D + f * _VEC3I + b * _VEC2I
     if p.kind == "ring":
@@ -241,10 +242,11 @@ def _particle_model_bytes(scene: Scene, c: dict) -> tuple[int, int]:
     return dev, host
 
 
-def _watch_bytes(c: dict, fluid: bool) -> int:
-    """The watchdog's device arrays: the particle's triangle data (:class:`ParticleWatchModel`) and
-    the watch buffer (values and its initial copy, WATCH_SLOTS x columns float64)."""
-    cols = len(PARTICLE_COLUMNS) + (len(FLUID_COLUMNS) if fluid else 0)
+def _watch_bytes(c: dict, fluid: bool, parts: int = 1) -> int:
+    """The watchdog's device arrays: the particles' triangle data (:class:`ParticleWatchModel`) and
+    the watch buffer (values and its initial copy, WATCH_SLOTS x columns float64; one set of the
+    particle's columns per particle of ``parts``)."""
+    cols = parts * len(PARTICLE_COLUMNS) + (len(FLUID_COLUMNS) if fluid else 0)
     return c["f"] * (2 * _VEC3I + _F64) + 2 * WATCH_SLOTS * cols * _F64
 
 
@@ -318,7 +320,7 @@ def ibm_items(scene: Scene, shape: tuple, it: int, out: Parts) -> None:
     vfix = "fewer vertices (particle.n_vertices)"
     out.add("IBM box", box, "device", "always",
             f"{bx} x {by} x {bz} nodes: force, u" + (", interior flags" if interior else ""))
-    dev, host = _particle_model_bytes(scene, c)
+    dev, host = _particle_model_bytes(p, c)
     out.add("particle mesh and terms", dev, "device", "always", f"{v} vertices, {f} triangles", vfix)
     out.add("particle reference data", host, "host", "always", "numpy copies of the mesh and terms", vfix)
     vol = p.volume_modulus is not None
@@ -340,12 +342,15 @@ def ibm_items(scene: Scene, shape: tuple, it: int, out: Parts) -> None:
 
 def bead_items(scene: Scene, cuda: bool, steps: int, out: "Parts") -> None:
     """The bead model's items (:mod:`bead_model.solver`, the preflight's Lanczos basis) into ``out``."""
-    sol, p, dom = scene.solver, scene.particle, scene.domain
-    c = _particle_counts(p)
+    sol, dom, entries = scene.solver, scene.domain, scene.particle_entries()
+    each = [_particle_counts(p) for _, p in entries]
+    c = {k: sum(ci[k] for ci in each) for k in each[0]}  # all particles' beads side by side
     v = c["v"]
-    what = "beads (particle.n_beads)" if p.kind == "ring" else "vertices (particle.n_vertices)"
-    vfix = f"fewer {what}"
-    dev, host = _particle_model_bytes(scene, c)
+    key, p = entries[0] if len(entries) == 1 else ("particles.<i>", entries[0][1])
+    what = f"beads ({key}.n_beads)" if p.kind == "ring" else f"vertices ({key}.n_vertices)"
+    vfix = f"fewer {what}" if len(entries) == 1 else f"fewer {what} or fewer particles"
+    sizes = [_particle_model_bytes(q, ci) for (_, q), ci in zip(entries, each)]
+    dev, host = sum(d for d, _ in sizes), sum(h for _, h in sizes)
     out.add("particle mesh and terms", dev, "device", "always", f"{v} beads" + (f", {c['f']} triangles" if c["f"] else ""),
             vfix)
     out.add("particle reference data", host, "host", "always", "numpy copies of the mesh and terms", vfix)
@@ -354,7 +359,10 @@ def bead_items(scene: Scene, cuda: bool, steps: int, out: "Parts") -> None:
     per = (2 + 1 + scratch) * v * _VEC3D  # two states, forces, the integrator's velocities
     out.add("bead states and work buffers", per + 2 * walls * _F64 + _I32, "device", "always",
             f"{v} beads: positions x 2, forces, {scratch} velocity buffer(s)", vfix)
-    out.add("watchdog (particle)", _watch_bytes(c, fluid=False), "device", "always", "triangle data, watch buffer")
+    out.add("watchdog (particle)", _watch_bytes(c, fluid=False, parts=len(entries)), "device", "always",
+            "triangle data, watch buffer")
+    if scene.repulsion is not None and len(entries) > 1:
+        out.add("repulsion", v * _VEC2I, "device", "always", "each bead's own particle's range", vfix)
     out.add("last good state (watchdog copy)", v * _VEC3D, "device", "running", "the positions", vfix)
     n3 = 3 * v
     k = min(LANCZOS_ITERATIONS, n3)
@@ -372,9 +380,8 @@ def run_items(scene: Scene, steps: int, out: Parts, fluid_observables: int = 0) 
     rfix = "fewer records (a larger output.every)"
     out.add("trajectory (in memory)", records * TRAJECTORY_BYTES, "host", "running", f"{records:,} records", rfix)
     if "hdf5" in scene.output.formats:
-        p = scene.particle
         elements = [_F64] * fluid_observables
-        if p is not None:  # positions, then one element per observable of the particle (the registry)
+        for _, p in scene.particle_entries():  # positions, then one element per observable of each particle
             elements += [_particle_counts(p)["v"] * _VEC3D]
             elements += [o.components * _F64 for o in observables_of(p.kind)]
         held = sum(_h5_element(b, records)[0] for b in elements)

@@ -110,6 +110,9 @@ class Trajectory:
         inclination_angle: ``(M,)`` [rad], major axis to +y, positive towards +x.
         volume_ratio: ``(M,)`` V/V0 (NaN for rings).
         wall_seconds: wall time of the stepping loop [s].
+        particles: a scene of several particles: one :class:`Trajectory` per particle, by its part
+            name ("particle_0", ...; its observables ``<name>/<observable>``), whose arrays are that
+            particle's; the arrays above are then NaN. Empty for one particle.
     """
 
     scene: dict
@@ -124,6 +127,7 @@ class Trajectory:
     inclination_angle: np.ndarray = field(default_factory=lambda: np.zeros(0))
     volume_ratio: np.ndarray = field(default_factory=lambda: np.zeros(0))
     wall_seconds: float = 0.0
+    particles: dict = field(default_factory=dict)
 
     _FIELDS = ("step", "time", "center_of_mass", "taylor_deformation", "taylor_deformation_vertices",
                "inclination_angle", "volume_ratio")
@@ -140,6 +144,15 @@ class Trajectory:
         self.center_of_mass = np.concatenate([self.center_of_mass, com])
         for name in self._FIELDS[3:]:
             setattr(self, name, np.append(getattr(self, name), float(val(name))))
+        parts: dict = {}
+        for name, value in obs.items():
+            head, sep, rest = name.partition("/")
+            if sep and head != "fluid":
+                parts.setdefault(head, {})[rest] = value
+        for head, sub in parts.items():
+            if head not in self.particles:
+                self.particles[head] = Trajectory(self.scene, self.device, self.effects, self.units)
+            self.particles[head].append(step, time, sub)
 
     # --- dimensionless views ------------------------------------------------------------------------
     @property
@@ -270,7 +283,7 @@ class Checkpoint(Operation):
 
 
 def vtk_positions(sim) -> np.ndarray:
-    """The particle's positions as the VTK files show them: along periodic axes (the LBM box) the
+    """The particles' positions as the VTK files show them: along periodic axes (the LBM box) each
     whole particle shifted by whole box lengths so that its centroid lies in the box, where the
     ``.vti`` fluid is (:func:`validation.running.io.vtk.wrap_into_box`); unchanged without periodic axes
     (the bead model). HDF5 keeps :meth:`positions` (unwrapped)."""
@@ -278,18 +291,45 @@ def vtk_positions(sim) -> np.ndarray:
     edges, boundary = sim.box()
     if "periodic" not in boundary:
         return pos
-    return wrap_into_box(pos, sim.box_lower(), edges, boundary)
+    parts = sim.particle_parts()
+    if len(parts) == 1:
+        return wrap_into_box(pos, sim.box_lower(), edges, boundary)
+    return np.concatenate([wrap_into_box(pos[p.vertices], sim.box_lower(), edges, boundary) for p in parts])
 
 
-def _write_particle_vtk(sim, path: Path, pos=None, point_data=None) -> Path:
-    """The particle's ``.vtp`` at ``path``: ``pos`` and ``point_data`` as given (one copy shared
-    with the XDMF series), else :func:`vtk_positions` and :meth:`Simulation.point_data`."""
+def _part_data(part, pos: np.ndarray, point_data: dict) -> tuple[np.ndarray, dict]:
+    """The rows of ``pos`` and of every ``point_data`` array that belong to ``part``."""
+    return pos[part.vertices], {k: v[part.vertices] for k, v in point_data.items()}
+
+
+def _write_particles_vtk(sim, directory: Path, pos=None, point_data=None) -> list[Path]:
+    """Each particle's ``.vtp`` (``<part name>_<step>.vtp``: ``particle_<step>.vtp`` for the one
+    particle) in ``directory``: ``pos`` and ``point_data`` as given (one copy shared with the XDMF
+    series), else :func:`vtk_positions` and :meth:`Simulation.point_data`. Returns the paths in the
+    order of :meth:`Simulation.particle_parts`."""
     pos = vtk_positions(sim) if pos is None else pos
     point_data = sim.point_data() if point_data is None else point_data
-    cells = sim.connectivity()
-    if cells.shape[1] == 3:
-        return write_membrane_vtp(path, pos, cells, point_data)
-    return write_ring_vtp(path, pos, point_data)
+    out = []
+    for part in sim.particle_parts():
+        x, data = _part_data(part, pos, point_data)
+        path = directory / f"{part.name}_{sim.step:08d}.vtp"
+        if part.cells.shape[1] == 3:
+            out.append(write_membrane_vtp(path, x, part.cells, data))
+        else:
+            out.append(write_ring_vtp(path, x, data))
+    return out
+
+
+def _fluid_part(sim) -> int:
+    """The ``.pvd`` part number of the fluid: after the particles' (0, 1, ...), and 1 at least."""
+    return max(1, len(sim.particle_parts()))
+
+
+def _part_file(name: str, part: str) -> str:
+    """The file of ``part`` for a file ``name`` of the one particle: "particle.xdmf" ->
+    "particle_0.xdmf" (unchanged for the one particle, whose part is "particle")."""
+    stem = "particle"
+    return part + name[len(stem):] if name.startswith(stem) else f"{part}_{name}"
 
 
 class FileOutput(Operation):
@@ -298,6 +338,11 @@ class FileOutput(Operation):
     ``particle_<step>.vtp``, ``fluid_<step>.vti``, ``series.pvd`` on one time axis) and XDMF
     (``xdmf``, default ``particle.xdmf`` + ``.h5``: the particle's mesh with its displacement,
     velocity and force every ``every`` steps, :class:`validation.running.io.XDMFWriter`).
+
+    A scene of several particles writes each under its own name (``particle_0``, ...): the H5MD
+    groups ``/particles/<name>``, ``/connectivity/<name>_triangles`` (or ``_bonds``) and
+    ``/observables/<name>/<observable>``, one ``<name>_<step>.vtp`` per particle (a part each of
+    ``series.pvd``) and ``<name>.xdmf``.
 
     ``/parameters/scene`` is the resolved scene as it ran: ``output.directory`` the directory
     written to (absolute), ``run.steps`` the step the run stops at, ``device`` the device;
@@ -310,7 +355,7 @@ class FileOutput(Operation):
         self.out = Path(out_dir)
         self.name = name
         self.xdmf_name = xdmf
-        self.xdmf = None
+        self.xdmf = []  # (part, XDMFWriter) of each particle
         self.parameters = dict(parameters or {})
         self.formats = set(formats)
         self.period = int(every)
@@ -333,15 +378,16 @@ class FileOutput(Operation):
             self.h5 = H5MDWriter(self.out / self.name, scene=self.scene_as_run(ctx),
                                  effects=ctx.trajectory.effects, units=sim.units, parameters=self.parameters)
             if sim.has_particle:
-                cells = sim.connectivity()
                 edges, boundary = sim.box()
-                self.h5.set_box(sim.particle_name, edges, boundary)
-                kind = "triangles" if cells.shape[1] == 3 else "bonds"
-                self.h5.set_connectivity(f"{sim.particle_name}_{kind}", cells, f"/particles/{sim.particle_name}")
+                for part in sim.particle_parts():
+                    self.h5.set_box(part.name, edges, boundary)
+                    kind = "triangles" if part.cells.shape[1] == 3 else "bonds"
+                    self.h5.set_connectivity(f"{part.name}_{kind}", part.cells, f"/particles/{part.name}")
         if "vtk" in self.formats:
             self.pvd = PVDCollection(self.out / "vtk" / "series.pvd")
         if "xdmf" in self.formats and sim.has_particle:
-            self.xdmf = XDMFWriter(self.out / self.xdmf_name, sim.connectivity())
+            self.xdmf = [(part, XDMFWriter(self.out / _part_file(self.xdmf_name, part.name), part.cells))
+                         for part in sim.particle_parts()]
 
     def scene_as_run(self, ctx) -> dict:
         """The resolved scene with what this run really did: its output directory (absolute), the
@@ -357,31 +403,34 @@ class FileOutput(Operation):
                                           or (step == 0 and self.fields_every is not None))
         if self.h5 is not None:
             if sim.has_particle:
-                self.h5.append_particles(sim.particle_name, step, sim.time, sim.positions())
+                pos = sim.positions()
+                for part in sim.particle_parts():
+                    self.h5.append_particles(part.name, step, sim.time, pos[part.vertices])
             for name, (value, unit) in ctx.observables(sim).items():
                 self.h5.append_observable(name, step, sim.time, value, unit)
-        if (self.pvd is not None or self.xdmf is not None) and sim.has_particle:
+        if (self.pvd is not None or self.xdmf) and sim.has_particle:
             pos, pdata = vtk_positions(sim), sim.point_data()
             if self.pvd is not None:
-                path = _write_particle_vtk(sim, self.out / "vtk" / f"particle_{step:08d}.vtp", pos, pdata)
-                self.pvd.add(sim.time, path, part=0)
-            if self.xdmf is not None:
-                self.xdmf.append(sim.time, pos, pdata)
+                for k, path in enumerate(_write_particles_vtk(sim, self.out / "vtk", pos, pdata)):
+                    self.pvd.add(sim.time, path, part=k)
+            for part, writer in self.xdmf:
+                writer.append(sim.time, *_part_data(part, pos, pdata))
         if with_fields:
             fl = sim.fields()
             if self.pvd is not None:
                 path = write_vti(self.out / "vtk" / f"fluid_{step:08d}.vti", fl["arrays"], fl["origin"], fl["spacing"])
-                self.pvd.add(sim.time, path, part=1)
+                self.pvd.add(sim.time, path, part=_fluid_part(sim))
             if self.h5 is not None:
                 for name, arr in fl["arrays"].items():
                     self.h5.append_observable(f"fluid/{name}", step, sim.time, arr, fl["units"].get(name, ""))
 
     def close(self, sim, ctx):
         self.h5_path = self.h5.close() if self.h5 is not None else None
-        self.xdmf_path = self.xdmf.close() if self.xdmf is not None else None
+        self.xdmf_paths = [writer.close() for _, writer in self.xdmf]
+        self.xdmf_path = self.xdmf_paths[0] if self.xdmf_paths else None
 
     def abort(self, sim, ctx, diverged):
-        for w in (self.h5, self.xdmf):
+        for w in [self.h5] + [writer for _, writer in self.xdmf]:
             if w is not None:
                 if diverged:
                     w.close()  # keep the trajectory up to the last good output, under its final name
@@ -402,11 +451,12 @@ class FinalSnapshot(Operation):
     def __call__(self, sim, ctx):
         pvd = PVDCollection(self.out / "vtk" / "series.pvd")
         if sim.has_particle:
-            pvd.add(sim.time, _write_particle_vtk(sim, self.out / "vtk" / f"particle_{sim.step:08d}.vtp"), part=0)
+            for k, path in enumerate(_write_particles_vtk(sim, self.out / "vtk")):
+                pvd.add(sim.time, path, part=k)
         if sim.has_fields:
             fl = sim.fields()
             pvd.add(sim.time, write_vti(self.out / "vtk" / f"fluid_{sim.step:08d}.vti", fl["arrays"],
-                                        fl["origin"], fl["spacing"]), part=1)
+                                        fl["origin"], fl["spacing"]), part=_fluid_part(sim))
 
 
 class Progress(Operation):
@@ -575,8 +625,9 @@ def run(scene: Scene | None, device: str | None = None, steps: int | None = None
 @dataclass
 class RunResult:
     """What :func:`run_scene` produced: output paths (H5MD file, ParaView collection, trajectory
-    figure), the number of steps, wall time [s], the effects, the last observables, the
-    :class:`Trajectory` and the XDMF series (``output.formats`` with "xdmf")."""
+    figure), the number of steps, wall time [s], the effects, the last observables (of several
+    particles: ``<part name>/<observable>``), the :class:`Trajectory` and the XDMF series
+    (``output.formats`` with "xdmf"; of several particles the first's, the others beside it)."""
 
     directory: Path
     h5: Path | None
@@ -638,11 +689,14 @@ def run_scene(scene: Scene | None, out_dir: str | Path | None = None, device: st
     h5_path = getattr(files, "h5_path", None)
     figure = None
     if h5_path is not None and files.h5 is not None and traj.center_of_mass.shape[0] and \
-            scene.particle is not None:
+            scene.particle_entries():
         figure = plot_trajectory(h5_path, out / "trajectory.png")
     last = {}
-    if len(traj.step):
-        last = {"center_of_mass": traj.center_of_mass[-1], "taylor_deformation": float(traj.taylor_deformation[-1]),
-                "inclination_angle": float(traj.inclination_angle[-1]), "volume_ratio": float(traj.volume_ratio[-1])}
+    for prefix, t in ([("", traj)] if not traj.particles else [(f"{k}/", v) for k, v in traj.particles.items()]):
+        if len(t.step):
+            last |= {f"{prefix}center_of_mass": t.center_of_mass[-1],
+                     f"{prefix}taylor_deformation": float(t.taylor_deformation[-1]),
+                     f"{prefix}inclination_angle": float(t.inclination_angle[-1]),
+                     f"{prefix}volume_ratio": float(t.volume_ratio[-1])}
     return RunResult(out, h5_path, files.pvd.path if files.pvd else None, figure, int(traj.step[-1]) if len(traj.step) else 0,
                      traj.wall_seconds, traj.effects, last, traj, getattr(files, "xdmf_path", None))

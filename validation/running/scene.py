@@ -284,6 +284,20 @@ class ExternalForce(_Strict):
     apply: Literal["surface", "interior"] = "surface"
 
 
+class Repulsion(_Strict):
+    """``[repulsion]``: the short-range repulsion between the vertices of different particles of a
+    ``[[particles]]`` scene (bead model), U = strength/2 sum (range - r)^2 over the pairs closer
+    than ``range`` (:mod:`bead_model.particles.repulsion`).
+
+    ``strength`` eps [force/length]: the stiffness of one contact; ``range`` r_c [length]: the
+    cutoff (no force at or beyond it). The explicit step limit 6 pi eta a / (z eps) (z the contact
+    partners of a vertex) bounds ``solver.dt`` like the membranes' own limit.
+    """
+
+    strength: Annotated[float, Field(gt=0)]
+    range: Annotated[float, Field(gt=0)]
+
+
 class BeadSolver(_Strict):
     """``[solver]`` with ``kind = "bead"``: Stokesian dynamics of the beads.
 
@@ -309,6 +323,8 @@ class BeadSolver(_Strict):
     needs_particle: ClassVar[bool] = True
     #: the external force acts on the beads only (no enclosed fluid)
     interior_force: ClassVar[bool] = False
+    #: several particles ([[particles]]) share one mobility product
+    several_particles: ClassVar[bool] = True
 
     def viscosity(self) -> float:
         """Dynamic viscosity eta [F T/L^2]: ``eta``."""
@@ -330,9 +346,9 @@ class BeadSolver(_Strict):
         out["solver"]["mobility"] = self.resolved_mobility(scene.domain.walls)
 
     def scene_errors(self, s: "Scene", particle_known: bool) -> list[tuple[str, Any, str]]:
-        """The consistency checks of a bead scene (:func:`_bead_errors`) once its particle's size
-        is known."""
-        return _bead_errors(s) if s.particle is not None and particle_known else []
+        """The consistency checks of a bead scene (:func:`_bead_errors`) once its particles' sizes
+        are known."""
+        return _bead_errors(s) if s.particle_entries() and particle_known else []
 
 
 class LBMSolver(_Strict):
@@ -368,6 +384,8 @@ class LBMSolver(_Strict):
     needs_particle: ClassVar[bool] = False
     #: F_g may act on the fluid the membrane encloses (external_force.apply = "interior")
     interior_force: ClassVar[bool] = True
+    #: one membrane per IBM coupling: [[particles]] is refused
+    several_particles: ClassVar[bool] = False
 
     def viscosity(self) -> float:
         """Dynamic viscosity eta = rho0 (tau - 1/2)/3 [lattice units]."""
@@ -425,14 +443,33 @@ class Scene(_Strict):
     meta: Meta = Meta()
     domain: Domain = Domain()
     flow: Flow = Flow()
-    particle: Particle | None = None  # absent: a fluid-only LBM run
+    particle: Particle | None = None  # absent: a fluid-only LBM run, or [[particles]]
+    particles: list[Particle] | None = None  # several particles (bead model), instead of [particle]
+    repulsion: Repulsion | None = None  # between the particles of [[particles]]
     external_force: ExternalForce | None = None
     solver: Solver
     run: Run
     output: Output = Output()
     device: Annotated[str, Field(pattern=r"^(auto|cpu|cuda(:\d+)?)$")] = "auto"
 
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        # a scene of one [particle] dumps as before the [[particles]] keys existed
+        out = handler(self)
+        for key in ("particles", "repulsion"):
+            if key in out and out[key] is None:
+                del out[key]
+        return out
+
     # ----------------------------------------------------------------------------------------------
+    def particle_entries(self) -> list[tuple[str, Ring | Capsule]]:
+        """The scene's particles with the dotted key of each: ``[("particle", p)]`` for one
+        ``[particle]``, ``[("particles.0", p0), ("particles.1", p1), ...]`` for ``[[particles]]``,
+        ``[]`` for a fluid-only scene (both given, which validation refuses: the ``[particle]``)."""
+        if self.particle is not None:
+            return [("particle", self.particle)]
+        return [(f"particles.{k}", p) for k, p in enumerate(self.particles or [])]
+
     def effects(self) -> list[str]:
         """The effects this scene declares, in a fixed order. Nothing else is built or launched.
 
@@ -457,6 +494,8 @@ class Scene(_Strict):
         out["run"]["check_every"] = self.check_every()
         out["derived"] = {"particle_radius": self.particle.radius() if self.particle else None,
                           "effects": self.effects()}
+        if self.particles is not None:
+            out["derived"]["particle_radii"] = [p.radius() for p in self.particles]
         self.solver.resolve(self, out)
         return out
 
@@ -505,7 +544,15 @@ def _consistency_errors(s: Scene) -> list[tuple[str, Any, str]]:
                 errs.append((f"flow.{key}", getattr(flow, key), "given but flow.kind = 'none'"))
 
     cell: list[tuple[str, Any, str]] = []  # problems of a cell's shape or law: its size is then unknown
-    if p is None:
+    entries = s.particle_entries()
+    if s.particles is not None:
+        several = _several_errors(s)
+        if several:
+            return errs + several + sol.scene_errors(s, particle_known=False)
+    if s.repulsion is not None and len(entries) < 2:
+        errs.append(("repulsion", s.repulsion.model_dump(),
+                     f"acts between particles: this scene has {len(entries)} (list them as [[particles]])"))
+    if not entries:
         if sol.needs_particle:
             errs.append(("particle", None, f"the {sol.kind} model needs a particle"))
         if s.external_force is not None:
@@ -514,53 +561,94 @@ def _consistency_errors(s: Scene) -> list[tuple[str, Any, str]]:
             errs.append(("output.formats", list(s.output.formats),
                          "'xdmf' writes the particle's mesh; this scene has no particle"))
     else:
-        cell = _cell_errors(s) if p.kind == "capsule" else []
-        errs += cell if cell else _particle_errors(s)
+        fits: list[tuple[str, Any, str]] = []
+        for key, p in entries:
+            own = _cell_errors(key, p) if p.kind == "capsule" else []
+            cell += own
+            fits += [] if own else _particle_errors(s, key, p)
+        errs += cell if cell else fits + _interior_force_errors(s) + _separation_errors(s)
     return errs + sol.scene_errors(s, particle_known=not cell)
 
 
-def _cell_errors(s: Scene) -> list[tuple[str, Any, str]]:
+def _several_errors(s: Scene) -> list[tuple[str, Any, str]]:
+    """What makes a ``[[particles]]`` list unusable as such: given with ``[particle]``, one entry
+    only, or a solver kind that takes one particle."""
+    n = len(s.particles)
+    if s.particle is not None:
+        return [("particles", n, "given together with [particle]: a scene has one [particle] or a list "
+                                 "[[particles]] of two or more, not both")]
+    if n < 2:
+        return [("particles", n, "[[particles]] lists two or more particles; give one particle as [particle]")]
+    if not s.solver.several_particles:
+        return [("particles", n, f"solver.kind = {s.solver.kind!r} takes one [particle]; several particles are "
+                                 "built for the bead model only (solver.kind = 'bead')")]
+    return []
+
+
+def _separation_errors(s: Scene) -> list[tuple[str, Any, str]]:
+    """Particles must start apart: the bounding spheres (centre, reach R = ``radius()``) of every
+    pair at least ``repulsion.range`` apart (0 without a repulsion: not intersecting), so that no
+    membrane starts inside another or within the repulsion's reach. Exact for spheres, cautious for
+    flat cells (their bounding sphere is larger than the cell)."""
+    entries = s.particle_entries()
+    gap_min = s.repulsion.range if s.repulsion is not None else 0.0
+    errs: list[tuple[str, Any, str]] = []
+    for j, (key, q) in enumerate(entries):
+        for i in range(j):
+            p = entries[i][1]
+            dist = float(np.linalg.norm(np.subtract(q.center, p.center)))
+            gap = dist - p.radius() - q.radius()
+            if gap < gap_min or gap <= 0.0:
+                what = ("intersect (or one encloses the other)" if gap <= 0.0 else
+                        f"are {gap:.4g} apart, closer than repulsion.range = {gap_min:.4g}")
+                errs.append((f"{key}.center", list(q.center),
+                             f"the bounding spheres of {entries[i][0]} (radius {p.radius():.4g} at "
+                             f"{list(p.center)}) and {key} (radius {q.radius():.4g}) {what}; move them apart"))
+    return errs
+
+
+def _cell_errors(key: str, p: Capsule) -> list[tuple[str, Any, str]]:
     """A capsule's shape keys (icosphere, ``shape``, ``mesh``, their size and rotation) and law
     (``membrane_law``, ``skalak_C``) must fit together, and a mesh file must pass every check of
-    :func:`bead_model.particles.mesh_defects` (read here, before any step)."""
-    p = s.particle
+    :func:`bead_model.particles.mesh_defects` (read here, before any step). ``key``: the capsule's
+    dotted key ("particle", "particles.1")."""
     errs: list[tuple[str, Any, str]] = []
     given = p.model_fields_set
     if p.mesh is not None and p.shape != "sphere":
-        errs.append(("particle.shape", p.shape, "a mesh file or a built-in shape, not both (particle.mesh is given)"))
+        errs.append((f"{key}.shape", p.shape, f"a mesh file or a built-in shape, not both ({key}.mesh is given)"))
     if p.mesh is not None and "n_vertices" in given:
-        errs.append(("particle.n_vertices", p.n_vertices, "the mesh file fixes the vertices (particle.mesh is given)"))
+        errs.append((f"{key}.n_vertices", p.n_vertices, f"the mesh file fixes the vertices ({key}.mesh is given)"))
     if not p.is_icosphere() and "edge_length" in given:
-        errs.append(("particle.edge_length", p.edge_length, "only for the icosphere: the mesh fixes its edges "
-                                                            "(scale it by particle.equivalent_radius or particle.volume)"))
+        errs.append((f"{key}.edge_length", p.edge_length, "only for the icosphere: the mesh fixes its edges "
+                                                             f"(scale it by {key}.equivalent_radius or {key}.volume)"))
     if p.is_icosphere():
-        for key in ("equivalent_radius", "volume", "rotation_axis"):
-            if getattr(p, key) is not None:
-                errs.append((f"particle.{key}", getattr(p, key), "only for particle.mesh or shape = 'evans_fung' "
-                                                                  "(the icosphere's size is particle.edge_length)"))
+        for name in ("equivalent_radius", "volume", "rotation_axis"):
+            if getattr(p, name) is not None:
+                errs.append((f"{key}.{name}", getattr(p, name), f"only for {key}.mesh or shape = 'evans_fung' "
+                                                                f"(the icosphere's size is {key}.edge_length)"))
         if p.rotation_angle != 0.0:
-            errs.append(("particle.rotation_angle", p.rotation_angle, "only for particle.mesh or shape = 'evans_fung'"))
+            errs.append((f"{key}.rotation_angle", p.rotation_angle, f"only for {key}.mesh or shape = 'evans_fung'"))
     else:
         if p.equivalent_radius is not None and p.volume is not None:
-            errs.append(("particle.volume", p.volume, "give particle.equivalent_radius or particle.volume, not both"))
+            errs.append((f"{key}.volume", p.volume, f"give {key}.equivalent_radius or {key}.volume, not both"))
         if p.rotation_axis is None and p.rotation_angle != 0.0:
-            errs.append(("particle.rotation_axis", None, "required with particle.rotation_angle"))
+            errs.append((f"{key}.rotation_axis", None, f"required with {key}.rotation_angle"))
         if p.rotation_axis is not None and not any(p.rotation_axis):
-            errs.append(("particle.rotation_axis", list(p.rotation_axis), "the zero vector has no direction"))
+            errs.append((f"{key}.rotation_axis", list(p.rotation_axis), "the zero vector has no direction"))
     if p.membrane_law == "skalak":
         if p.skalak_C is None:
-            errs.append(("particle.skalak_C", None, "required for membrane_law = 'skalak' (the area-dilation "
-                                                    "parameter C > -1/2; area modulus G (1 + 2 C))"))
+            errs.append((f"{key}.skalak_C", None, "required for membrane_law = 'skalak' (the area-dilation "
+                                                     "parameter C > -1/2; area modulus G (1 + 2 C))"))
         if p.shear_modulus is None:
-            errs.append(("particle.shear_modulus", None, "membrane_law = 'skalak' needs its shear modulus G_s"))
+            errs.append((f"{key}.shear_modulus", None, "membrane_law = 'skalak' needs its shear modulus G_s"))
     elif p.skalak_C is not None:
-        errs.append(("particle.skalak_C", p.skalak_C, "only for membrane_law = 'skalak'"))
+        errs.append((f"{key}.skalak_C", p.skalak_C, "only for membrane_law = 'skalak'"))
     if errs or p.is_icosphere():
         return errs
     try:
         p.reference_mesh()
     except MeshError as exc:
-        errs.append(("particle.mesh", p.mesh, "; ".join(f"{name}: {where}" for name, where in exc.defects)))
+        errs.append((f"{key}.mesh", p.mesh, "; ".join(f"{name}: {where}" for name, where in exc.defects)))
     return errs
 
 
@@ -582,21 +670,27 @@ def _ibm_edge_errors(s: Scene) -> list[tuple[str, Any, str]]:
     return [(key, value, f"{msg}: {why}; refine the mesh or scale it down")]
 
 
-def _particle_errors(s: Scene) -> list[tuple[str, Any, str]]:
-    """The particle must fit in the domain; the interior force needs a capsule in the LBM."""
-    dom, p = s.domain, s.particle
+def _particle_errors(s: Scene, key: str, p: Ring | Capsule) -> list[tuple[str, Any, str]]:
+    """The particle ``p`` (dotted key ``key``) must fit in the domain."""
+    dom = s.domain
     errs: list[tuple[str, Any, str]] = []
     R, cx = p.radius(), p.center[0]
     if dom.walls == "two" and abs(cx) + R >= dom.d:
-        errs.append(("particle.center", list(p.center),
+        errs.append((f"{key}.center", list(p.center),
                      f"particle of radius {R:.4g} at x = {cx:.4g} does not fit between the walls at x = +-{dom.d:.4g}"))
     if dom.walls == "one" and cx - R <= -dom.d:
-        errs.append(("particle.center", list(p.center),
+        errs.append((f"{key}.center", list(p.center),
                      f"particle of radius {R:.4g} at x = {cx:.4g} crosses the wall at x = {-dom.d:.4g}"))
+    return errs
+
+
+def _interior_force_errors(s: Scene) -> list[tuple[str, Any, str]]:
+    """The interior force needs the LBM and closed capsules."""
+    errs: list[tuple[str, Any, str]] = []
     if s.external_force is not None and s.external_force.apply == "interior":
         if not s.solver.interior_force:
             errs.append(("external_force.apply", "interior", "the interior force exists only for solver.kind = 'lbm'"))
-        if p.kind != "capsule":
+        if any(p.kind != "capsule" for _, p in s.particle_entries()):
             errs.append(("external_force.apply", "interior", "the interior force needs a closed capsule"))
     return errs
 
@@ -683,11 +777,24 @@ def _bead_errors(s: Scene) -> list[tuple[str, Any, str]]:
             errs.append((f"domain.{key}", getattr(dom, key), "only for solver.kind = 'lbm'"))
     if s.flow.drive is not None:
         errs.append(("flow.drive", s.flow.drive, "only for solver.kind = 'lbm' (the bead model imposes the profile)"))
-    a, p = s.particle.bead_radius, s.particle
-    spacing = p.bond_length if p.kind == "ring" else p.mean_edge()
-    if 2 * a > spacing and not MOBILITIES[mob].overlap_safe:
-        errs.append(("particle.bead_radius", a,
-                     f"beads overlap (2 a > bead spacing {spacing:.4g}); the Oseen tensor is not positive there"))
+    entries = s.particle_entries()
+    for key, p in entries:
+        a = p.bead_radius
+        spacing = p.bond_length if p.kind == "ring" else p.mean_edge()
+        if 2 * a > spacing and not MOBILITIES[mob].overlap_safe:
+            errs.append((f"{key}.bead_radius", a,
+                         f"beads overlap (2 a > bead spacing {spacing:.4g}); the Oseen tensor is not positive there"))
+    key0, a0 = entries[0][0], entries[0][1].bead_radius
+    for key, p in entries[1:]:
+        if p.bead_radius != a0:
+            errs.append((f"{key}.bead_radius", p.bead_radius,
+                         f"differs from {key0}.bead_radius = {a0!r}: the particles share one mobility (one bead radius)"))
+    rep = s.repulsion
+    if rep is not None and rep.range < 2 * a0 and not MOBILITIES[mob].overlap_safe:
+        errs.append(("repulsion.range", rep.range,
+                     f"below 2 a = {2 * a0:.4g}: contacts closer than the bead diameter make the {mob!r} mobility "
+                     "indefinite (its relative mobility turns negative below 1.5 a); use a larger range or an "
+                     "overlap-safe mobility (rpy)"))
     return errs
 
 
@@ -725,11 +832,15 @@ def scene_from_dict(data: dict, source: str = "scene") -> Scene:
 
 def resolve_paths(data: dict, directory: str | Path) -> dict:
     """``data`` (a scene's nested dict, changed in place and returned) with a relative
-    ``particle.mesh`` made absolute against ``directory`` (the scene file's)."""
-    p = data.get("particle") if isinstance(data, dict) else None
-    mesh = p.get("mesh") if isinstance(p, dict) else None
-    if isinstance(mesh, str) and mesh and not os.path.isabs(mesh):
-        p["mesh"] = os.path.normpath(os.path.join(os.path.abspath(directory), mesh))
+    ``particle.mesh`` (and ``particles.<i>.mesh``) made absolute against ``directory`` (the scene
+    file's)."""
+    if not isinstance(data, dict):
+        return data
+    several = data.get("particles")
+    for p in [data.get("particle")] + (several if isinstance(several, list) else []):
+        mesh = p.get("mesh") if isinstance(p, dict) else None
+        if isinstance(mesh, str) and mesh and not os.path.isabs(mesh):
+            p["mesh"] = os.path.normpath(os.path.join(os.path.abspath(directory), mesh))
     return data
 
 

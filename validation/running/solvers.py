@@ -27,8 +27,8 @@ from .sims.lbm import LBMSimulation, preflight as lbm_preflight
 
 
 def _vertex_count(scene: Scene) -> int:
-    p = scene.particle
-    return 0 if p is None else (p.n_beads if p.kind == "ring" else p.vertex_count())
+    """The beads of all the scene's particles."""
+    return sum(p.n_beads if p.kind == "ring" else p.vertex_count() for _, p in scene.particle_entries())
 
 
 @dataclass(frozen=True)

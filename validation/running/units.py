@@ -44,7 +44,11 @@ SCENE_KEY_UNITS: dict[str, str] = {
     "run.steps": "1", "run.check_every": "1",
     "output.every": "1", "output.fields_every": "1", "output.formats": "1", "output.directory": "1",
     "output.checkpoint_every": "1",
+    "repulsion.strength": "F/L", "repulsion.range": "L",
 }
+# [[particles]]: each entry is a [particle] table ("particles.0.center" -> "particles.center")
+SCENE_KEY_UNITS |= {"particles." + k.removeprefix("particle."): u for k, u in SCENE_KEY_UNITS.items()
+                    if k.startswith("particle.")}
 
 #: the fields of :func:`validation.analysis.vm.summarize` (a run's migration measurement) -> unit
 SUMMARY_UNITS: dict[str, str] = {
@@ -59,7 +63,7 @@ SUMMARY_UNITS: dict[str, str] = {
 
 def scene_key_unit(key: str) -> str:
     """The unit of a dotted scene key (``"flow.u0"`` -> ``"L/T"``; a list index such as
-    ``"particle.center.0"`` has its list's unit), :data:`UNKNOWN` for a key not in
+    ``"particle.center.0"`` or ``"particles.1.center"`` has its list's unit), :data:`UNKNOWN` for a key not in
     :data:`SCENE_KEY_UNITS`."""
     parts = [p for p in key.split(".") if not p.isdigit()]
     return SCENE_KEY_UNITS.get(".".join(parts), UNKNOWN)

@@ -30,7 +30,7 @@ class Simulation(Protocol):
         step: steps taken (int); time: simulated time (float, scene units).
         dt: time per step (scene units; 1 for the LBM).
         has_particle, has_fields: whether :meth:`positions` / :meth:`fields` return data.
-        particle_name: H5MD particle group name.
+        particle_name: H5MD particle group name (of the one particle; several: their parts' names).
         units: unit names, keys "system", "length", "time", "velocity", "force".
     """
 
@@ -50,13 +50,18 @@ class Simulation(Protocol):
         """Take ``n`` steps without host reads (CUDA graphs where the solver has them)."""
 
     def positions(self) -> np.ndarray:
-        """``(N, 3)`` float64 particle positions, paper frame (host copy)."""
+        """``(N, 3)`` float64 particle positions, paper frame (host copy): every particle's, laid
+        out as :meth:`particle_parts` says."""
 
     def observables(self) -> dict:
         """name -> (value, unit string); see :func:`validation.running.sims.particle.particle_observables`."""
 
     def connectivity(self) -> np.ndarray:
-        """``(F, 3)`` triangles or ``(B, 2)`` bonds, int."""
+        """``(F, 3)`` triangles or ``(B, 2)`` bonds, int (of the one particle)."""
+
+    def particle_parts(self) -> list:
+        """One :class:`validation.running.sims.particle.ParticlePart` per particle (its output name,
+        its vertex range of :meth:`positions`, its cells); the writers store each on its own."""
 
     def box(self) -> tuple[list, list]:
         """(edges (3,) [length], boundary 3 x "periodic"/"none") of the domain. A simulation with

@@ -3,6 +3,11 @@ effects only (mobility: the declared one of :data:`bead_model.mobility.MOBILITIE
 unbounded or Blake/RPYWall with the declared walls; imposed flow only when declared;
 particle terms as declared), and the positivity check of the mobility before any step.
 
+A scene of several particles (``[[particles]]``) steps them as one
+:class:`bead_model.particles.ParticleGroup` (one mobility product over all their beads, the
+``[repulsion]`` between them when given) and reports each as a part of its own
+(:class:`validation.running.sims.particle.ParticlePart`: observables, watchdog, outputs).
+
 Units: the bead model's own (the scene's: eta, d, F_g as given); time step ``solver.dt``.
 """
 from __future__ import annotations
@@ -15,15 +20,18 @@ import warp as wp
 
 from bead_model.flows import PoiseuilleFlow, ShearFlow
 from bead_model.mobility import MOBILITIES, channel_walls, lower_wall, make_mobility
-from bead_model.particles.terms import term_effects
+from bead_model.particles import MembraneRepulsion
+from bead_model.particles.repulsion import contact_partners, repulsion_step_limit
+from bead_model.particles.terms import TERMS, term_effects
 from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel, eval_particle_watch
 from bead_model.solver import BeadSolver
 from bead_model.stability import explicit_step_limit, smallest_mobility_eigenvalue
 
-from ..effects import effect
+from ..effects import effect, particle_kinds
 from ..scene import Scene, SceneError
 from .observables import with_units
-from .particle import build_particle, particle_observables, reference_volume
+from .particle import (build_particles, initial_positions, particle_observables, particle_parts, reference_volume,
+                       stepped_particle)
 from .state import StateMixin
 from .watchdog import WatchBuffer, WatchdogLimits, format_failures, particle_failures
 
@@ -32,7 +40,11 @@ class BeadSimulation(StateMixin):
     """A bead-model run of one scene: :class:`bead_model.solver.BeadSolver` + two states
     (ping-pong). Implements :class:`validation.running.sims.Simulation`. The whole state is the bead
     positions, the step and the time: Euler and Heun keep no history between steps (their scratch
-    is rewritten before it is read in every step)."""
+    is rewritten before it is read in every step).
+
+    ``models``: one :class:`bead_model.particles.ParticleModel` per particle; ``particle``: what the
+    solver steps (the one model, or their :class:`bead_model.particles.ParticleGroup`); ``parts``:
+    the :class:`validation.running.sims.particle.ParticlePart` of each."""
 
     particle_name = "particle"
     has_particle = True
@@ -46,8 +58,10 @@ class BeadSimulation(StateMixin):
         self.scene = scene
         self.device = device
         dom, sol, flow = scene.domain, scene.solver, scene.flow
-        self.particle = build_particle(scene, device)
-        self._v0 = reference_volume(self.particle)
+        self.models = build_particles(scene, device)
+        self.parts = particle_parts(self.models)
+        self.particle = stepped_particle(scene, self.models)
+        self._v0 = [reference_volume(m) for m in self.models]
         mobility = build_mobility(scene)
         imposed = None
         if flow.kind == "poiseuille":
@@ -57,11 +71,15 @@ class BeadSimulation(StateMixin):
         self.solver = BeadSolver(self.particle, mobility, imposed, integrator=sol.integrator, device=device)
         self.dt = sol.dt
         preflight_once(scene)
-        self.a = self.solver.new_state(offset=scene.particle.center)
-        self.b = self.solver.new_state(offset=scene.particle.center)
+        if len(self.models) == 1:
+            self.a = self.solver.new_state(offset=scene.particle.center)
+            self.b = self.solver.new_state(offset=scene.particle.center)
+        else:
+            x0 = initial_positions(scene, self.particle)
+            self.a, self.b = self.solver.new_state(x0), self.solver.new_state(x0)
         self.limits = WatchdogLimits()
-        self._pwatch = ParticleWatchModel(self.particle)
-        self._watch = WatchBuffer(device, [("particle", PARTICLE_COLUMNS)])
+        self._pwatches = [ParticleWatchModel(m) for m in self.models]
+        self._watch = WatchBuffer(device, [(part.name, PARTICLE_COLUMNS) for part in self.parts])
         self.last_watch: dict = {}
 
     # --- the Simulation interface -----------------------------------------------------------------
@@ -81,12 +99,18 @@ class BeadSimulation(StateMixin):
             self.a, self.b = self.b, self.a
 
     def positions(self) -> np.ndarray:
-        """(N, 3) float64 bead positions, paper frame."""
+        """(N, 3) float64 bead positions of every particle (:attr:`parts`), paper frame."""
         return self.a.positions_numpy()
 
+    def particle_parts(self) -> list:
+        """The :class:`validation.running.sims.particle.ParticlePart` of each particle."""
+        return self.parts
+
     def connectivity(self) -> np.ndarray:
-        p = self.particle
-        return p.triangles_np if p.triangles_np is not None else p.bonds_np
+        """The one particle's cells; a scene of several has them per part (:meth:`particle_parts`)."""
+        if len(self.parts) > 1:
+            raise ValueError("a scene of several particles has cells per particle: particle_parts()")
+        return self.parts[0].cells
 
     def box(self):
         """Edges (3,) [L]: 2 d across the channel with walls, 0 along unbounded axes (H5MD's
@@ -95,7 +119,15 @@ class BeadSimulation(StateMixin):
         return [2.0 * d.d if d.walls != "none" else 0.0, 0.0, 0.0], ["none"] * 3
 
     def observables(self) -> dict:
-        return with_units(particle_observables(self.positions(), self.particle, self._v0), self.units)
+        """name -> (value, unit): the registered observables of the particle, or of each of several
+        as ``<part name>/<observable>`` (``particle_0/center_of_mass``, ...)."""
+        x = self.positions()
+        if len(self.parts) == 1:
+            return with_units(particle_observables(x, self.particle, self._v0[0]), self.units)
+        obs = {}
+        for part, m, v0 in zip(self.parts, self.models, self._v0):
+            obs.update({f"{part.name}/{k}": v for k, v in particle_observables(x[part.vertices], m, v0).items()})
+        return with_units(obs, self.units)
 
     def point_data(self) -> dict:
         """Per-bead ``velocity`` (dr/dt of the last evaluation: flow + M F) and ``force`` (N, 3)."""
@@ -109,8 +141,8 @@ class BeadSimulation(StateMixin):
     def check(self) -> tuple[bool, str]:
         """The watchdog (:func:`check_beads`): one device reduction over the beads and one small
         copy. Returns (ok, cause); the reduced values are kept in ``last_watch``."""
-        ok, cause, self.last_watch = check_beads(self._pwatch, self._watch, self.a.positions, self.solver.mobility,
-                                                 self.limits)
+        ok, cause, self.last_watch = check_beads(self._pwatches, self._watch, self.a.positions, self.parts,
+                                                 self.solver.mobility, self.limits)
         return ok, cause
 
     # --- the whole state (validation.running.sims.state) ---------------------------------------------------
@@ -131,27 +163,41 @@ class BeadSimulation(StateMixin):
 
 def bead_effects(mobility, flow: str | None, particle) -> list[str]:
     """The effects of a built bead model: the solver, the mobility's walls, the imposed ``flow``
-    (its name, or None), the particle and its built terms (:func:`bead_model.particles.terms.term_effects`)
-    and the mobility (:mod:`validation.running.effects` names them all)."""
+    (its name, or None), the particle kinds and their built terms
+    (:func:`bead_model.particles.terms.term_effects`; ``particle`` a model or a
+    :class:`bead_model.particles.ParticleGroup`, whose members' kinds and terms count once each),
+    the repulsion between them and the mobility (:mod:`validation.running.effects` names them all)."""
     eff = [effect("solver", "bead")]
     if mobility.walls:
         eff.append(effect("walls", "two" if len(mobility.walls) == 2 else "one"))
     if flow is not None:
         eff.append(effect("flow", flow))
-    eff += [effect("particle", particle.kind)] + term_effects(particle.term_names)
+    members = getattr(particle, "members", [particle])
+    eff += [effect("particle", k) for k in particle_kinds(m.kind for m in members)]
+    eff += term_effects([n for n in TERMS if any(n in m.term_names for m in members)])
+    if MembraneRepulsion.name in getattr(particle, "term_names", []) and len(members) > 1:
+        eff.append(effect("repulsion"))
     return eff + [effect("mobility", mobility.name)]
 
 
-def check_beads(pwatch, watch: WatchBuffer, positions, mobility, limits: WatchdogLimits) -> tuple[bool, str, dict]:
+def check_beads(pwatches: list, watch: WatchBuffer, positions, parts: list, mobility,
+                limits: WatchdogLimits) -> tuple[bool, str, dict]:
     """The bead model's watchdog (:mod:`validation.running.sims.watchdog`) on ``positions`` (``(N,)`` vec3d on
-    the device): one reduction over the beads (finiteness, extent along x against the walls, the
-    capsule's triangles and volume) into ``watch`` and one small copy. Returns (ok, cause, the
-    reduced values)."""
+    the device): one reduction per particle (``pwatches`` and ``parts``, one each: finiteness, extent
+    along x against the walls, the capsule's triangles and volume) into ``watch`` and one small
+    copy. Returns (ok, cause: each failing particle's checks, named by its part for several, the
+    reduced values: the columns of the one particle, else ``{part name: columns}``)."""
     watch.reset()
-    eval_particle_watch(pwatch, positions, watch.values, watch.col("particle"))
-    v = watch.read()["particle"]
-    ok, cause = judge_beads(v, pwatch.volume0, mobility, limits)
-    return ok, cause, v
+    one = len(parts) == 1
+    for pw, part in zip(pwatches, parts):
+        eval_particle_watch(pw, positions if one else positions[part.vertices], watch.values, watch.col(part.name))
+    v = watch.read()
+    causes = []
+    for pw, part in zip(pwatches, parts):
+        ok, cause = judge_beads(v[part.name], pw.volume0, mobility, limits)
+        if not ok:
+            causes.append(cause if one else f"{part.name}: {cause}")
+    return not causes, "; ".join(causes), v[parts[0].name] if one else v
 
 
 def judge_beads(v: dict, volume0: float | None, mobility, limits: WatchdogLimits) -> tuple[bool, str]:
@@ -174,8 +220,8 @@ def build_mobility(scene: Scene):
     """The declared mobility (``scene.resolved_mobility()``, a name of the registry
     :data:`bead_model.mobility.MOBILITIES`: "oseen", "rpy" unbounded; "blake", "rpy_wall" with the
     declared walls, one at x = -d or two at x = +-d by superposition); bead radius
-    ``particle.bead_radius``, viscosity ``solver.eta``."""
-    a, eta, dom = scene.particle.bead_radius, scene.solver.eta, scene.domain
+    ``particle.bead_radius`` (of several particles: theirs, one for all), viscosity ``solver.eta``."""
+    a, eta, dom = scene.particle_entries()[0][1].bead_radius, scene.solver.eta, scene.domain
     name = scene.resolved_mobility()
     walls = []
     if MOBILITIES[name].needs_walls:
@@ -197,13 +243,17 @@ _PREFLIGHT: dict = {}
 
 def preflight_once(scene: Scene) -> None:
     """The single run's checks before its first step (positive mobility, explicit time-step limit,
-    on the CPU as :func:`validation.running.sims.bead.preflight`), reached once per distinct (particle,
-    solver, domain, position) in this process: members of a sweep that differ only in their flow or
-    force share the verdict. Raises the check's :class:`validation.running.scene.SceneError`."""
-    key = json.dumps([scene.particle.model_dump(mode="json"), scene.solver.model_dump(mode="json"),
-                      scene.domain.model_dump(mode="json")], sort_keys=True, default=str)
+    on the CPU as :func:`validation.running.sims.bead.preflight`), reached once per distinct
+    (particles, repulsion, solver, domain, positions) in this process: members of a sweep that
+    differ only in their flow or force share the verdict. Raises the check's
+    :class:`validation.running.scene.SceneError`."""
+    key = json.dumps([[p.model_dump(mode="json") for _, p in scene.particle_entries()],
+                      scene.repulsion.model_dump(mode="json") if scene.repulsion is not None else None,
+                      scene.solver.model_dump(mode="json"), scene.domain.model_dump(mode="json")],
+                     sort_keys=True, default=str)
     if key not in _PREFLIGHT:
-        mobility, particle = build_mobility(scene), build_particle(scene, "cpu", with_external_force=False)
+        mobility = build_mobility(scene)
+        particle = stepped_particle(scene, build_particles(scene, "cpu", with_external_force=False))
         try:
             check_positive_mobility(scene, mobility, particle)
             check_time_step(scene, mobility, particle)
@@ -214,35 +264,59 @@ def preflight_once(scene: Scene) -> None:
         raise _PREFLIGHT[key]
 
 
+def repulsion_limit(scene: Scene, particle) -> tuple[float, int] | None:
+    """The repulsion's explicit step limit (:func:`bead_model.particles.repulsion.repulsion_step_limit`:
+    6 pi eta a / (z eps)) and its z, the most contact partners of a vertex over the particles'
+    reference meshes (:func:`bead_model.particles.repulsion.contact_partners`); None without a
+    repulsion. ``particle``: the stepped particle (:func:`validation.running.sims.particle.stepped_particle`)."""
+    rep = scene.repulsion
+    members = getattr(particle, "members", None)
+    if rep is None or not members:
+        return None
+    z = max(contact_partners(m.reference_positions, rep.range) for m in members)
+    a = scene.particle_entries()[0][1].bead_radius
+    return repulsion_step_limit(rep.strength, a, scene.solver.eta, z), z
+
+
 def check_time_step(scene: Scene, mobility, particle) -> None:
     """Refuse (SceneError on ``solver.dt``) or warn, as ``solver.stability_check`` says, when the
-    time step exceeds :func:`explicit_step_limit` at the initial shape."""
+    time step exceeds :func:`explicit_step_limit` at the initial shape (of all particles together,
+    ``particle`` the stepped one on the CPU) or, with a ``[repulsion]``, its contacts' limit
+    (:func:`repulsion_limit`)."""
     mode = scene.solver.stability_check
     if mode == "off":
         return
-    base = particle if str(particle.device) == "cpu" else build_particle(scene, "cpu", with_external_force=False)
-    x = base.reference_positions + np.asarray(scene.particle.center, dtype=np.float64)
-    limit = explicit_step_limit(mobility, base, x)
+    if str(particle.device) != "cpu":
+        particle = stepped_particle(scene, build_particles(scene, "cpu", with_external_force=False))
+    limit = explicit_step_limit(mobility, particle, initial_positions(scene, particle))
+    contacts = repulsion_limit(scene, particle)
     dt = scene.solver.dt
-    if dt <= limit:
+    if dt <= limit and (contacts is None or dt <= contacts[0]):
         return
-    msg = (f"above the explicit stability limit 2 / lambda_max(M K) = {limit:.3g} of this particle's "
-           f"stiffness and mobility at its initial shape: the run would blow up; use dt <= {limit:.3g}")
+    if dt > limit:
+        whose = "this particle's" if scene.particle is not None else "the particles'"
+        msg = (f"above the explicit stability limit 2 / lambda_max(M K) = {limit:.3g} of {whose} "
+               f"stiffness and mobility at its initial shape: the run would blow up; use dt <= {limit:.3g}")
+    else:
+        rep, (dt_rep, z) = scene.repulsion, contacts
+        msg = (f"above the repulsion's explicit step limit 6 pi eta a / (z eps) = {dt_rep:.3g} (repulsion.strength "
+               f"eps = {rep.strength:g}, z = {z} contact partners of a vertex within repulsion.range = "
+               f"{rep.range:g}): contacts would blow up; use dt <= {dt_rep:.3g} or a weaker repulsion.strength")
     if mode == "refuse":
         raise SceneError([("solver.dt", dt, msg)], scene.meta.name)
     print(f"warning: {scene.meta.name}: solver.dt = {dt!r} is {msg}", file=sys.stderr)
 
 
 def check_positive_mobility(scene: Scene, mobility, particle) -> None:
-    """Refuse (SceneError on ``particle.bead_radius``) a bead model whose mobility matrix at the
-    initial shape is not positive definite: beads too large for their spacing make the Oseen
-    tensor indefinite, and the inflation mode then grows without bound (seen with the paper's
-    capsule, N = 642, b = 1, a = 0.4: smallest eigenvalue -0.034)."""
-    p = scene.particle
-    x = particle.reference_positions + np.asarray(p.center, dtype=np.float64)
-    lam = smallest_mobility_eigenvalue(mobility, x)
+    """Refuse (SceneError on ``particle.bead_radius``, or ``particles.0.bead_radius``: one radius
+    for all) a bead model whose mobility matrix at the initial shape (of all its particles) is not
+    positive definite: beads too large for their spacing make the Oseen tensor indefinite, and the
+    inflation mode then grows without bound (seen with the paper's capsule, N = 642, b = 1,
+    a = 0.4: smallest eigenvalue -0.034)."""
+    key, p = scene.particle_entries()[0]
+    lam = smallest_mobility_eigenvalue(mobility, initial_positions(scene, particle))
     if lam <= 0.0:
-        raise SceneError([("particle.bead_radius", p.bead_radius,
+        raise SceneError([(f"{key}.bead_radius", p.bead_radius,
                            f"the {scene.resolved_mobility()} mobility of the initial shape is not positive "
                            f"definite (smallest eigenvalue {lam:.3g}): beads too large for their spacing; "
                            f"the run would blow up. Use a smaller bead_radius")], scene.meta.name)

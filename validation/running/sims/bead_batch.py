@@ -20,7 +20,7 @@ from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel, 
 from ..scene import Scene
 from .bead import BeadSimulation, bead_effects, build_mobility, judge_beads, preflight_once
 from .observables import batch_observables, with_units
-from .particle import build_particle, reference_volume
+from .particle import build_particle, cells_of, particle_parts, reference_volume
 from .state import StateMixin
 from .watchdog import WatchBuffer, WatchdogLimits
 
@@ -37,7 +37,7 @@ def batch_problems(scenes: list[Scene]) -> list[str]:
     s0 = scenes[0]
     for k, s in enumerate(scenes):
         if s.solver.kind != "bead" or s.particle is None:
-            out.append(f"member {k} ({s.meta.name}) is not a bead-model scene with a particle")
+            out.append(f"member {k} ({s.meta.name}) is not a bead-model scene with one [particle]")
             continue
         if s.solver.integrator != s0.solver.integrator:
             out.append(f"member {k}: integrator {s.solver.integrator!r}, member 0 {s0.solver.integrator!r}")
@@ -178,8 +178,11 @@ class MemberSimulation(StateMixin):
         return self.batch.host_positions()[self.k]
 
     def connectivity(self) -> np.ndarray:
-        p = self.particle
-        return p.triangles_np if p.triangles_np is not None else p.bonds_np
+        return cells_of(self.particle)
+
+    def particle_parts(self) -> list:
+        """The member's particle as a :class:`validation.running.sims.particle.ParticlePart`."""
+        return particle_parts([self.particle])
 
     box = BeadSimulation.box
 

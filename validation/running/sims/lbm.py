@@ -28,7 +28,7 @@ from lbib.watchdog import FLUID_COLUMNS, eval_lbm_watch
 from ..effects import effect
 from ..scene import Scene, SceneError
 from .observables import with_units
-from .particle import build_particle, particle_observables, reference_volume
+from .particle import build_particle, particle_observables, particle_parts, reference_volume
 from .state import StateMixin
 from .watchdog import WatchBuffer, WatchdogLimits, format_failures, particle_failures
 
@@ -144,6 +144,10 @@ class LBMSimulation(StateMixin):
         if self.particle is None:
             return np.zeros((0, 3), dtype=np.int32)
         return self.particle.triangles_np
+
+    def particle_parts(self) -> list:
+        """The one membrane as a :class:`validation.running.sims.particle.ParticlePart` (none without one)."""
+        return [] if self.particle is None else particle_parts([self.particle])
 
     def box(self):
         m = self.fluid_model

@@ -123,10 +123,11 @@ def batch_observables(positions: np.ndarray, particle, reference_volume: float |
 def with_units(obs: dict, units: dict) -> dict:
     """``{name: value}`` -> ``{name: (value, unit string)}`` with the simulation's ``units`` table
     (an observable's unit that names a unit key is looked up there; names not in
-    :data:`OBSERVABLES` are dimensionless)."""
+    :data:`OBSERVABLES` are dimensionless). A name ``<part>/<observable>`` (one particle of
+    several) has its observable's unit."""
     unit = {o.name: o.unit for o in OBSERVABLES}
     out = {}
     for name, value in obs.items():
-        u = unit.get(name, "1")
+        u = unit.get(name.rsplit("/", 1)[-1], "1")
         out[name] = (value, units.get(u, u) or "1")
     return out

@@ -5,16 +5,61 @@ particle with :func:`build_particle` (the mechanics of :mod:`bead_model.particle
 and describe it with :func:`particle_observables` (the registry
 :mod:`validation.running.sims.observables`), so a bead run and an LBM run of the same scene report
 the same quantities with the same definitions.
+
+A scene of several particles (``[[particles]]``, bead model) builds one model per particle
+(:func:`build_particles`) and steps them as one :class:`bead_model.particles.ParticleGroup`
+(:func:`stepped_particle`, with the scene's repulsion); each particle is a :class:`ParticlePart`
+of the simulation's positions, which the writers store under its own name (:func:`part_names`).
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
-from bead_model.particles import build_capsule, build_membrane, build_ring, volume
+from bead_model.particles import (MembraneRepulsion, ParticleGroup, build_capsule, build_membrane, build_ring,
+                                  volume)
 
 from ..scene import Scene
 from .observables import batch_observables
+
+
+@dataclass(frozen=True)
+class ParticlePart:
+    """One particle of a simulation's position array: its output name (the H5MD group
+    ``/particles/<name>``, the VTK and XDMF files' stem), its vertices ``start ... stop - 1`` of
+    :meth:`Simulation.positions` and its cells ((F, 3) triangles or (B, 2) bonds, int, indices
+    within the part)."""
+
+    name: str
+    start: int
+    stop: int
+    cells: np.ndarray
+
+    @property
+    def vertices(self) -> slice:
+        return slice(self.start, self.stop)
+
+
+def cells_of(model) -> np.ndarray:
+    """A :class:`bead_model.particles.ParticleModel`'s cells: its triangles, else its bonds."""
+    return model.triangles_np if model.triangles_np is not None else model.bonds_np
+
+
+def part_names(n: int) -> list[str]:
+    """The output names of a scene's ``n`` particles: "particle" for the one ``[particle]``,
+    "particle_0", "particle_1", ... for ``[[particles]]``."""
+    return ["particle"] if n == 1 else [f"particle_{k}" for k in range(n)]
+
+
+def particle_parts(models: list) -> list[ParticlePart]:
+    """The :class:`ParticlePart` of each model, laid side by side in the order given."""
+    out, start = [], 0
+    for name, m in zip(part_names(len(models)), models):
+        out.append(ParticlePart(name, start, start + m.n_vertices, cells_of(m)))
+        start += m.n_vertices
+    return out
 
 
 def build_particle(scene: Scene, device: str, dtype=wp.float64, with_external_force: bool = True):
@@ -24,7 +69,41 @@ def build_particle(scene: Scene, device: str, dtype=wp.float64, with_external_fo
     capsule is the icosphere (:func:`bead_model.particles.build_capsule`) or, for a mesh file or
     the Evans-Fung shape, a membrane about the scene's checked reference mesh
     (:meth:`validation.running.scene.Capsule.reference_mesh`, :func:`bead_model.particles.build_membrane`)."""
-    p, ef = scene.particle, scene.external_force
+    return _build(scene.particle, scene, device, dtype, with_external_force)
+
+
+def build_particles(scene: Scene, device: str, dtype=wp.float64, with_external_force: bool = True) -> list:
+    """One :class:`bead_model.particles.ParticleModel` per particle of the scene (its
+    :meth:`validation.running.scene.Scene.particle_entries`), each as :func:`build_particle` builds
+    one; the surface external force F_g e_y acts on *each* particle (F_g its total)."""
+    return [_build(p, scene, device, dtype, with_external_force) for _, p in scene.particle_entries()]
+
+
+def stepped_particle(scene: Scene, models: list):
+    """What the bead solver steps: the one model, or for several a
+    :class:`bead_model.particles.ParticleGroup` of them with the scene's ``[repulsion]``
+    (:class:`bead_model.particles.MembraneRepulsion`) between them when it is given."""
+    if len(models) == 1:
+        return models[0]
+    rep = scene.repulsion
+    group = ParticleGroup(models)
+    if rep is None:
+        return group
+    m0 = models[0]
+    return ParticleGroup(models, [MembraneRepulsion(group.offsets, rep.strength, rep.range, m0.dtype, m0.device)])
+
+
+def initial_positions(scene: Scene, particle) -> np.ndarray:
+    """``(N, 3)`` float64: the stepped particle (:func:`stepped_particle`) at the scene's centres,
+    every reference shape shifted by its particle's ``center``."""
+    centers = [p.center for _, p in scene.particle_entries()]
+    if isinstance(particle, ParticleGroup):
+        return particle.placed(centers)
+    return particle.reference_positions + np.asarray(centers[0], dtype=np.float64)
+
+
+def _build(p, scene: Scene, device: str, dtype, with_external_force: bool):
+    ef = scene.external_force
     fext = None
     if with_external_force and ef is not None and ef.apply == "surface":
         fext = (0.0, float(ef.F_g), 0.0)
