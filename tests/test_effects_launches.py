@@ -1,6 +1,7 @@
 """Only the effects a scene declares are simulated: every Warp kernel launched while a simulation
 advances is recorded, and each kernel is attributed to the effect it belongs to. An effect that the
-scene does not declare launches nothing; a declared one launches its kernels."""
+scene does not declare launches nothing; a declared one launches its kernels (scenes of several
+particles too: a term one of them declares, the repulsion only with [repulsion])."""
 import pytest
 import warp as wp
 
@@ -21,6 +22,7 @@ KERNELS = {
     "area": ["area"],
     "external_force:surface": ["uniform_force"],
     "external_force:interior": ["interior", "mark"],
+    "repulsion": ["repulsion"],
 }
 
 
@@ -45,6 +47,9 @@ def _attributed(names, effect):
 BEAD = {"domain": {"walls": "none", "d": 60.0}, "particle": {"kind": "ring", "center": [20.0, 0.0, 0.0]},
         "solver": {"kind": "bead", "dt": 0.1}, "run": {"steps": 2}, "device": "cpu"}
 CAPSULE = {"kind": "capsule", "n_vertices": 42, "edge_length": 1.0, "bead_radius": 0.2, "center": [5.0, 6.0, 6.0]}
+SEVERAL = {"domain": {"walls": "none"}, "solver": {"kind": "bead", "mobility": "rpy", "dt": 0.1}, "run": {"steps": 2},
+           "particles": [{"kind": "ring", "bead_radius": 0.2, "bending": None, "center": [-10.0, 0.0, 0.0]},
+                         {**CAPSULE, "shear_modulus": None, "center": [5.0, 0.0, 0.0]}]}
 
 
 @pytest.mark.parametrize("data", [
@@ -54,6 +59,8 @@ CAPSULE = {"kind": "capsule", "n_vertices": 42, "edge_length": 1.0, "bead_radius
      "particle": {"kind": "ring", "bending": None, "center": [5.0, 0.0, 0.0]}},
     {**BEAD, "particle": {**CAPSULE, "bending": None, "area_modulus": 0.5}, "domain": {"walls": "one", "d": 30.0}},
     {**BEAD, "particle": {**CAPSULE, "shear_modulus": None, "volume_modulus": None}, "external_force": {"F_g": -0.01}},
+    SEVERAL,
+    {**SEVERAL, "repulsion": {"strength": 0.1, "range": 0.5}, "external_force": {"F_g": -0.01}},
     {"domain": {"walls": "two", "d": 8, "length_y": 12, "length_z": 12}, "particle": CAPSULE,
      "external_force": {"F_g": -1e-5, "apply": "interior"}, "solver": {"kind": "lbm"}, "run": {"steps": 2}},
     {"domain": {"walls": "two", "d": 8, "length_y": 12, "length_z": 12},

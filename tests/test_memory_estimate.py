@@ -88,6 +88,15 @@ def bead(kind):
             "output": {"every": 2}}
 
 
+def several() -> dict:
+    """Two capsules and a ring ([[particles]]) with a repulsion: each one's arrays, one state."""
+    cap = {"kind": "capsule", "n_vertices": 162, "bead_radius": 0.25, "area_modulus": 0.1}
+    data = {k: v for k, v in bead("capsule").items() if k != "particle"}
+    return data | {"repulsion": {"strength": 0.1, "range": 0.6}, "particles": [
+        cap | {"center": [-20.0, 0.0, 0.0]}, cap | {"center": [0.0, 0.0, 0.0]},
+        {"kind": "ring", "bead_radius": 0.25, "center": [20.0, 0.0, 0.0]}]}
+
+
 def held_estimate(est) -> int:
     """The estimate's device arrays held while stepping (allocated at assembly or the first step)."""
     return sum(i.nbytes for i in est.items if i.where == "device" and i.when in MOMENTS["stepping"])
@@ -110,8 +119,9 @@ def exercise(scene):
 # --------------------------------------------------------------------------------------------------
 # 1. the estimate against the arrays a simulation holds
 @pytest.mark.parametrize("data", [lbm("float64"), lbm("float16"), lbm("float32", capsule=True, force="interior"),
-                                  bead("ring"), bead("capsule")],
-                         ids=["lbm-float64", "lbm-float16", "lbm-capsule-interior", "bead-ring", "bead-capsule"])
+                                  bead("ring"), bead("capsule"), several()],
+                         ids=["lbm-float64", "lbm-float16", "lbm-capsule-interior", "bead-ring", "bead-capsule",
+                              "bead-several"])
 def test_estimate_equals_the_warp_arrays_a_simulation_holds(data, counting):
     scene = scene_from_dict(data)
     exercise(scene)  # once: kernels loaded, module-level caches filled

@@ -47,6 +47,8 @@ def _x_over_d(scene: dict, value) -> None:
         raise ValueError(f"must be a number, got {type(value).__name__}")
     particle = scene.get("particle")
     if not isinstance(particle, dict):
+        if isinstance(scene.get("particles"), list):
+            raise ValueError("the scene has several particles ([[particles]]): sweep 'particles.<i>.center' instead")
         raise ValueError("the scene has no [particle] table")
     domain = scene.get("domain", {})
     if "d" in domain:

@@ -570,13 +570,15 @@ def _consistency_errors(s: Scene) -> list[tuple[str, Any, str]]:
     return errs + sol.scene_errors(s, particle_known=not cell)
 
 
+_BOTH = "given together with [particle]: a scene has one [particle] or a list [[particles]] of two or more, not both"
+
+
 def _several_errors(s: Scene) -> list[tuple[str, Any, str]]:
     """What makes a ``[[particles]]`` list unusable as such: given with ``[particle]``, one entry
     only, or a solver kind that takes one particle."""
     n = len(s.particles)
     if s.particle is not None:
-        return [("particles", n, "given together with [particle]: a scene has one [particle] or a list "
-                                 "[[particles]] of two or more, not both")]
+        return [("particles", n, _BOTH)]
     if n < 2:
         return [("particles", n, "[[particles]] lists two or more particles; give one particle as [particle]")]
     if not s.solver.several_particles:
@@ -823,6 +825,9 @@ def scene_from_dict(data: dict, source: str = "scene") -> Scene:
             if e["type"] == "missing":
                 value = None
             problems.append((_loc(e), value, e["msg"]))
+        if isinstance(data, dict) and "particle" in data and "particles" in data:  # said even when a table is broken
+            several = data["particles"]
+            problems.append(("particles", len(several) if isinstance(several, list) else several, _BOTH))
         raise SceneError(problems, source) from None
     problems = _consistency_errors(scene)
     if problems:

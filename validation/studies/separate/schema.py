@@ -166,7 +166,9 @@ def load_population(path: str | Path, d: float | None = None, steps: int | None 
         problems.append(("flow.kind", scene.flow.kind, "the channel flow is Poiseuille: flow.kind = 'poiseuille'"))
     if scene.domain.walls != "two":
         problems.append(("domain.walls", scene.domain.walls, "the channel has two walls: domain.walls = 'two'"))
-    if scene.particle is None:
+    if scene.particles is not None:
+        problems.append(("particles", len(scene.particles), "a population is one particle: give it as [particle]"))
+    elif scene.particle is None:
         problems.append(("particle", None, "a population needs a particle"))
     elif scene.solver.kind == "bead" and not MOBILITIES[scene.resolved_mobility()].needs_walls:
         problems.append(("solver.mobility", scene.resolved_mobility(),
