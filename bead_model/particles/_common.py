@@ -100,6 +100,20 @@ def recorded_launches(term, positions: wp.array, forces: wp.array, record) -> li
     return entry[2]
 
 
+def replay_launch(term, kernel, positions: wp.array, forces: wp.array, params: list) -> None:
+    """Launch ``kernel(positions, *params, forces)`` over ``term.count`` threads, recorded once per
+    ``(positions, forces)`` pair and replayed after that (:func:`recorded_launches`); ``params`` the
+    term's fixed arguments. Returns at once when the term has no elements."""
+    if term.count == 0:
+        return
+
+    def record(x, f):
+        return [wp.launch(kernel, dim=term.count, inputs=[x, *params], outputs=[f], device=x.device, record_cmd=True)]
+
+    for cmd in recorded_launches(term, positions, forces, record):
+        cmd.launch()
+
+
 class ForceTerm:
     """Base of the force terms: public attributes become read-only once ``_freeze()`` is called.
 

@@ -6,7 +6,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from ._common import NP_TYPES, ForceTerm, check_arrays, check_dtype, host_positions, positive, recorded_launches
+from ._common import NP_TYPES, ForceTerm, check_arrays, check_dtype, host_positions, positive, replay_launch
 from .mesh import edge_hinges
 
 
@@ -82,14 +82,7 @@ def _dihedral_kernel(
 
 def eval_dihedral_forces(term: "DihedralBending", positions: wp.array, forces: wp.array) -> None:
     """Accumulate the dihedral bending forces of ``term`` into ``forces`` (one thread per edge)."""
-    if term.count == 0:
-        return
-    def record(x, f):
-        return [wp.launch(_dihedral_kernel, dim=term.count, inputs=[x, term.hinges, term.theta0, term.dtype(term.kappa)],
-                          outputs=[f], device=x.device, record_cmd=True)]
-
-    for cmd in recorded_launches(term, positions, forces, record):
-        cmd.launch()
+    replay_launch(term, _dihedral_kernel, positions, forces, [term.hinges, term.theta0, term.dtype(term.kappa)])
 
 
 class DihedralBending(ForceTerm):

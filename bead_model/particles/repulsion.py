@@ -43,7 +43,7 @@ import numpy as np
 import warp as wp
 from scipy.spatial import cKDTree
 
-from ._common import ForceTerm, check_arrays, check_dtype, host_positions, positive, recorded_launches
+from ._common import ForceTerm, check_arrays, check_dtype, host_positions, positive, replay_launch
 
 __all__ = ["MembraneRepulsion", "contact_partners", "repulsion_step_limit"]
 
@@ -105,14 +105,8 @@ class MembraneRepulsion(ForceTerm):
     def eval_forces(self, positions: wp.array, forces: wp.array) -> None:
         """Accumulate ``-grad U`` into ``forces`` (wp.array of vec3, shape (N,), on ``device``)."""
         check_arrays(self, positions, forces)
-
-        def record(x, f):
-            return [wp.launch(_repulsion_kernel, dim=self.count,
-                              inputs=[x, self.span, self.dtype(self.strength), self.dtype(self.range)],
-                              outputs=[f], device=x.device, record_cmd=True)]
-
-        for cmd in recorded_launches(self, positions, forces, record):
-            cmd.launch()
+        replay_launch(self, _repulsion_kernel, positions, forces,
+                      [self.span, self.dtype(self.strength), self.dtype(self.range)])
 
     def pairs(self, positions) -> tuple[np.ndarray, np.ndarray]:
         """The interacting pairs at ``positions`` ((N, 3), Warp or numpy): ``(i, j)`` int arrays,

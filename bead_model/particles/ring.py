@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from ._common import ForceTerm, check_arrays, check_dtype, host_positions, positive, recorded_launches
+from ._common import ForceTerm, check_arrays, check_dtype, host_positions, positive, replay_launch
 
 
 def ring_radius(n_beads: int, bond_length: float) -> float:
@@ -74,16 +74,7 @@ def _ring_spring_kernel(
 
 def eval_ring_spring_forces(term: "RingSpring", positions: wp.array, forces: wp.array) -> None:
     """Accumulate the spring forces of ``term`` into ``forces`` (one thread per bond)."""
-    if term.count == 0:
-        return
-
-    def record(x, f):
-        return [wp.launch(_ring_spring_kernel, dim=term.count,
-                          inputs=[x, term.bonds, term.dtype(term.k), term.dtype(term.rest_length)],
-                          outputs=[f], device=x.device, record_cmd=True)]
-
-    for cmd in recorded_launches(term, positions, forces, record):
-        cmd.launch()
+    replay_launch(term, _ring_spring_kernel, positions, forces, [term.bonds, term.dtype(term.k), term.dtype(term.rest_length)])
 
 
 class RingSpring(ForceTerm):
@@ -154,15 +145,7 @@ def _ring_bending_kernel(x: wp.array(dtype=Any), n: int, kappa: Any, f: wp.array
 
 def eval_ring_bending_forces(term: "RingBending", positions: wp.array, forces: wp.array) -> None:
     """Accumulate the bending forces of ``term`` into ``forces`` (one thread per bending angle)."""
-    if term.count == 0:
-        return
-
-    def record(x, f):
-        return [wp.launch(_ring_bending_kernel, dim=term.count, inputs=[x, term.count, term.dtype(term.kappa)],
-                          outputs=[f], device=x.device, record_cmd=True)]
-
-    for cmd in recorded_launches(term, positions, forces, record):
-        cmd.launch()
+    replay_launch(term, _ring_bending_kernel, positions, forces, [term.count, term.dtype(term.kappa)])
 
 
 class RingBending(ForceTerm):

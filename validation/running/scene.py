@@ -5,7 +5,8 @@ A scene is validated completely before anything runs. Validation has two passes,
 
 1. structure (pydantic): unknown keys, wrong types, out-of-range values of single keys;
 2. consistency (:func:`_consistency_errors`): relations between keys (a capsule that does not fit
-   between the walls, a lattice speed over :data:`MAX_LATTICE_SPEED`, Blake mobility without walls...).
+   between the walls, a lattice speed over :data:`MAX_LATTICE_SPEED`, Blake mobility without walls,
+   particles of a ``[[particles]]`` list that start intersecting...).
 
 A validated :class:`Scene` resolves to the list of **effects** it needs (:meth:`Scene.effects`).
 Solvers are assembled from that list only (:func:`validation.running.solvers.assemble`; the rows
@@ -425,7 +426,7 @@ class Output(_Strict):
     """``[output]``: ``every`` cadence of particle output [steps]; ``fields_every`` cadence of LBM
     field output (absent: fields only at the end of an LBM run); ``formats`` any of "hdf5", "vtk",
     "xdmf" (the particle's mesh as an XDMF + HDF5 time series, :mod:`validation.running.io.xdmf`; needs a
-    particle);
+    particle; one series per particle of ``[[particles]]``);
     ``directory`` where outputs go ("{name}" is replaced by ``meta.name``); ``checkpoint_every``
     cadence of the HDF5 checkpoint ``checkpoint.h5`` of the whole state (and at the end; absent: none;
     ``lbib run --restart``)."""
@@ -438,7 +439,11 @@ class Output(_Strict):
 
 
 class Scene(_Strict):
-    """A whole validated scene. Build it with :func:`load_scene` or :func:`scene_from_dict`."""
+    """A whole validated scene. Build it with :func:`load_scene` or :func:`scene_from_dict`.
+
+    Its particle is ``particle`` (one ``[particle]``) or ``particles`` (``[[particles]]``: two or
+    more, bead model only, with an optional ``repulsion`` between them); :meth:`particle_entries`
+    lists either with their dotted keys."""
 
     meta: Meta = Meta()
     domain: Domain = Domain()
