@@ -99,6 +99,35 @@ def test_workers_and_python_built_campaigns_refuse_unregistered_measures(tmp_pat
     assert rec["status"] == "ok" and rec["result"] == {"x": 1.0} and probe.exists()
 
 
+def test_a_one_particle_measure_is_refused_on_a_scene_of_several(tmp_path, capsys):
+    """measure_run reads one particle's trajectory: a base scene with [[particles]] is refused by
+    load_campaign, the CLI's --dry-run (exit 2) and expand, naming campaign.measure, before any run."""
+    base = ROOT / "scenes" / "two_capsules_shear_bead.toml"
+    assert hooks.SEVERAL_PARTICLES.isdisjoint(hooks.MEASURES.values())
+    assert all(hooks.reads_one_particle(t) for t in hooks.MEASURES.values())
+    for measure in ("measure_run", "measure_equilibrium"):
+        path = write_campaign(tmp_path, "[sweep]\nrepeat = [0, 1]\n", measure=measure, base=base)
+        with pytest.raises(CampaignError) as exc:
+            load_campaign(path)
+        value, reason = _problem(exc, "campaign.measure")
+        assert value == measure and [k for k, _, _ in exc.value.problems] == ["campaign.measure"]
+        assert f"{hooks.MEASURES[measure]} reads one particle's trajectory" in reason
+        assert f"'particles' of the base scene {base} holds 2 ([[particles]])" in reason
+    assert main([str(path), "--device", "cpu", "--dry-run"]) == 2
+    assert "campaign.measure = 'measure_equilibrium': validation.analysis.vm:measure_equilibrium reads one " \
+           "particle's trajectory" in capsys.readouterr().err
+    # a plugin's measure is its author's to check: loaded, expanded; the built-in one is refused by expand
+    path = write_campaign(tmp_path, "[sweep]\nrepeat = [0, 1]\n", base=base)
+    camp = load_campaign(path, plugins=["campaign_fixtures:measure_ok"])
+    assert [len(s.scene["particles"]) for s in camp.expand("cpu")] == [2, 2]
+    camp.measure = "measure_run"
+    with pytest.raises(CampaignError) as exc:
+        camp.expand("cpu")
+    assert [(k, v) for k, v, _ in exc.value.problems] == [("campaign.measure", hooks.MEASURES["measure_run"])] * 2
+    assert "'particles' of run 'repeat=1' holds 2" in exc.value.problems[1][2]
+    assert not (tmp_path / "out").exists()
+
+
 def test_malformed_or_unimportable_plugins_are_campaign_problems(tmp_path, monkeypatch):
     path = write_campaign(tmp_path, SWEEP, measure="no_such_module_xyz:measure")
     with pytest.raises(CampaignError) as exc:

@@ -38,6 +38,11 @@ REPORTS: dict[str, str] = {
 
 BUILTIN: dict[str, dict[str, str]] = {"measure": MEASURES, "report": REPORTS}
 
+#: the targets of the built-in measures that read every particle of a scene of several
+#: (``[[particles]]``); every other built-in measure reads one particle's trajectory, and a campaign
+#: refuses it on such a scene before any run (:func:`reads_one_particle`). None does yet.
+SEVERAL_PARTICLES: frozenset[str] = frozenset()
+
 #: the targets the built-in hooks had before ``validation`` was split into sub-packages, as campaign
 #: files and stored records (``result.json``, ``campaign.json``) name them: old target -> target
 ALIASES: dict[str, str] = {
@@ -64,6 +69,13 @@ def run_identity(target: str) -> str:
     built-in hook the target it was first registered under (:data:`ALIASES`), so that moving its
     code changes no run id and an output folder made before resumes; any other target itself."""
     return _FIRST_NAME.get(target, target)
+
+def reads_one_particle(target: str) -> bool:
+    """Whether the measure ``target`` (a "module:function" that :func:`resolve` gave) is a built-in
+    one that reads a single particle's trajectory (not in :data:`SEVERAL_PARTICLES`). A plugin's
+    measure is its author's to check: False."""
+    return target in MEASURES.values() and target not in SEVERAL_PARTICLES
+
 
 #: the entry-point groups of installed packages' hooks: ``name = "module:function"``
 ENTRY_POINT_GROUPS: dict[str, str] = {"measure": "softmigration.measures", "report": "softmigration.reports"}

@@ -292,6 +292,20 @@ def campaign_device(device: str = "auto") -> str:
         raise CampaignError([("device", device, "expected auto, cpu, cuda or cuda:N")], "device") from None
 
 
+def _several_particles_problem(measure: str, value: str, scene: dict | None,
+                               where: str) -> tuple[str, Any, str] | None:
+    """The problem ``("campaign.measure", value, reason)`` when ``scene`` (a scene dict, or None)
+    holds several particles (``[[particles]]``) and the resolved ``measure`` reads one particle's
+    trajectory (:func:`.hooks.reads_one_particle`); None otherwise. ``value``: the measure as the
+    file wrote it; ``where``: the scene's name in the reason."""
+    particles = (scene or {}).get("particles")
+    if not isinstance(particles, list) or not hooks.reads_one_particle(measure):
+        return None
+    return ("campaign.measure", value,
+            f"{measure} reads one particle's trajectory, and 'particles' of {where} holds {len(particles)} "
+            "([[particles]]); measure a scene of one [particle]")
+
+
 #: imports a "module:function" that load_campaign resolved (a Campaign's measure and report)
 _import_measure = hooks.import_target
 
@@ -422,6 +436,10 @@ class Campaign:
                                      run_dir=out / "runs" / f"{label[:MAX_LABEL_IN_PATH]}-{run_id[:8]}",
                                      measure=self.measure, device=device, plugins=self.plugins,
                                      overrides=merged))
+        several = [p for s in specs
+                   if (p := _several_particles_problem(self.measure, self.measure, s.scene, f"run {s.label!r}"))]
+        if several:  # the measure cannot read these runs: refused before their scenes' own problems
+            raise CampaignError(several, str(self.path))
         if problems:
             raise SceneError(problems, f"{self.path}: {n_bad} of {len(specs)} run(s) invalid")
         seen: dict[str, str] = {}
@@ -575,6 +593,11 @@ def load_campaign(path: str | Path, plugins: Iterable[str] = ()) -> Campaign:
         if base is None:
             problems.append(("campaign.base", None, "required when the file has no [[variant]] with a base"))
         variants.append(Variant("", base, base_scene, {}, {k: {} for k in DEVICE_KINDS}))
+    for v in variants:
+        if targets["measure"] is not None and v.base is not None:
+            p = _several_particles_problem(targets["measure"], c.measure, v.base_scene, f"the base scene {v.base}")
+            if p and p not in problems:  # variants sharing the campaign's base: one problem
+                problems.append(p)
 
     sweep: dict[str, list] = {}
     for key, values in _flatten(dict(model.sweep.model_extra or {})).items():
