@@ -251,7 +251,8 @@ def test_a_repulsion_needs_several_particles():
 def test_campaign_sweeps_particles_by_index_and_refuses_particle_keys(tmp_path):
     """A campaign over a [[particles]] scene sweeps ``particles.<i>.<key>``; ``particle.center``
     (which would add a [particle]) and ``x_over_d`` (which moves the one [particle]) are refused
-    before any run, each naming the key."""
+    before any run, each naming the key. (A plugin's measure: the built-in ones read one particle
+    and are refused on such a scene, tests/test_campaign_hooks.py.)"""
     base = tmp_path / "two.toml"
     base.write_text('[domain]\nwalls = "none"\n[solver]\nkind = "bead"\nmobility = "rpy"\n[run]\nsteps = 5\n'
                     + "".join('[[particles]]\nkind = "capsule"\nn_vertices = 42\nbead_radius = 0.2\n'
@@ -259,9 +260,9 @@ def test_campaign_sweeps_particles_by_index_and_refuses_particle_keys(tmp_path):
 
     def campaign(sweep):
         path = tmp_path / "c.toml"
-        path.write_text(f'[campaign]\nname = "c"\nmeasure = "measure_run"\nbase = "{base.name}"\n'
+        path.write_text(f'[campaign]\nname = "c"\nmeasure = "campaign_fixtures:measure_ok"\nbase = "{base.name}"\n'
                         f'output = "out"\n[sweep]\n{sweep}\n')
-        return load_campaign(path)
+        return load_campaign(path, plugins=["campaign_fixtures:measure_ok"])
 
     specs = campaign('"particles.1.center" = [[5.0, 0.0, 0.0], [6.0, 0.0, 0.0]]').expand(device="cpu")
     assert [s.scene["particles"][1]["center"] for s in specs] == [[5.0, 0.0, 0.0], [6.0, 0.0, 0.0]]
