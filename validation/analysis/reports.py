@@ -138,8 +138,9 @@ TABLE_LEGEND = ("x/d: measured mean x_c/d of the pair; Ca: local capillary numbe
                 "particle, +- its standard error; v_even = (v(-|F_g|) + v(+|F_g|))/2; leading: the Perrin "
                 "leading-order (5/96) prediction; odd/lead = v_odd / leading; v_odd@x: the same odd part with both "
                 "runs' velocities read at the one position x/d off curved fits of x_c(t) (the two runs drift apart, "
-                "so v_odd compares slopes at two positions; validation.analysis.position_fit), blank for runs "
-                "measured without the fit; L/T: the scene's velocity unit (dx/dt for the LBM)")
+                "so v_odd compares slopes at two positions; validation.analysis.position_fit), nan where the two fit "
+                "windows share no position (near the centre the runs move apart in opposite directions; v_even "
+                "changes slowly there and v_odd has no such bias), blank for runs measured without the fit; L/T: the scene's velocity unit (dx/dt for the LBM)")
 
 
 def sample_bracket(xs, x: float) -> tuple[float, float]:
