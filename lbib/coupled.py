@@ -34,6 +34,8 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+from bead_model.particles.group import ParticleGroup
+
 from .box import MARGIN
 from .graph_priority import launch_function, prioritise, programmatic_chain, replay_pairs
 from .ibm.delta import KERNEL_IDS, kernel_id
@@ -82,11 +84,17 @@ class IBMSolver:
     Args:
         fluid: the fluid solver; its model must have a force field (``FluidModel`` built with the
             per-node Guo force; every state's ``force`` is ``(ncell,)`` vec3 of the fluid dtype).
-        particle: a ``ParticleModel`` (ring or capsule) on the same device. A surface external
-            force is its ``UniformForce`` term (name ``"external_force"``), F_g / N per vertex.
+        particle: a ``ParticleModel`` (ring or capsule) on the same device, or several as one
+            :class:`bead_model.particles.ParticleGroup` (their vertices end to end: the forces of all
+            are spread onto the one fluid and its velocity interpolated at all). A surface external
+            force is a ``UniformForce`` term (name ``"external_force"``), F_g / N per vertex of each
+            particle that has one; :attr:`total_external_force` is their sum.
         delta: ``"trilinear"`` (2-point), ``"roma"`` (3-point) or ``"peskin"`` (4-point).
         interior_force: total force F_g (3 floats, lattice units) applied to the fluid nodes enclosed
-            by the membrane (capsules only), or None. A particle that also has an ``external_force``
+            by the membrane (capsules only), or None; for a group, F_g on the nodes enclosed by each
+            member (P F_g in all, spread evenly over every enclosed node: the parity of the ray
+            crossings over all the members' triangles marks the inside of any of them, their
+            surfaces being closed and disjoint). A particle that also has an ``external_force``
             term would get F_g twice: rejected.
         counter_force: subtract the total external force uniformly from the fluid,
             ``-F_total / n_cell`` per node, so that the total momentum of a fully periodic box stays
@@ -95,7 +103,9 @@ class IBMSolver:
             when ``walls == "none"`` and the total external force is non-zero, else False.
         advection: ``"euler"`` (X += U) or ``"ab2"`` (X += 3/2 U^n - 1/2 U^{n-1}).
         max_extent: largest extent (lattice units) the capsule may reach, sizing the interior
-            marking box and the fused step's force box (default 3 R + 4).
+            marking box and the fused step's force box (default 3 R + 4). For a group the one box
+            holds every member (the union of their bounding boxes): the largest extent of all the
+            vertices together (default: the largest lattice edge, a box over the whole lattice).
         launch: the launch configuration of the coupled step (:class:`lbib.launch.LaunchConfig`:
             CUDA graphs, the fused and overlapped step, programmatic edges, the region launch's block
             and grid; see its docstring for what each trades); None: the fluid solver's
@@ -124,32 +134,41 @@ class IBMSolver:
             raise ValueError(f"IBMSolver: advection must be one of {_ADVECTION}, got {advection!r}")
         self.advection = advection
         self.launch = self._launch_config(launch)
-        ext = float(max_extent) if max_extent is not None else 3.0 * particle.radius + 4.0
+        members = particle.members if isinstance(particle, ParticleGroup) else [particle]
+        #: the particles of the immersed boundary: ``particle``, or the members of a group
+        self.members = members
+        ext = float(max_extent) if max_extent is not None else self._default_extent(particle)
         if not (np.isfinite(ext) and ext > 0):
             raise ValueError(f"IBMSolver: max_extent must be > 0, got {max_extent!r}")
 
         surface = None
-        if "external_force" in particle.term_names:
-            surface = np.asarray(particle.term("external_force").total_force, dtype=np.float64)
+        for m in members:  # F_g on each particle: the total is their sum
+            if "external_force" in m.term_names:
+                f = np.asarray(m.term("external_force").total_force, dtype=np.float64)
+                surface = f if surface is None else surface + f
         self.surface_force = surface
         self.interior_force = None
+        self.interior_total = None
         self.marker = None
         if interior_force is not None:
             f = np.asarray(interior_force, dtype=np.float64)
             if f.shape != (3,) or not np.all(np.isfinite(f)):
                 raise ValueError(f"IBMSolver: interior_force must be 3 finite numbers, got {interior_force!r}")
-            if particle.kind != "capsule":
-                raise ValueError(f"IBMSolver: interior_force needs a closed membrane (capsule), "
-                                 f"got particle kind {particle.kind!r}")
+            kinds = sorted({m.kind for m in members} - {"capsule"})
+            if kinds:
+                raise ValueError(f"IBMSolver: interior_force needs closed membranes (capsules), "
+                                 f"got particle kind {kinds[0]!r}")
             if surface is not None:
                 raise ValueError("IBMSolver: interior_force given and the particle has an "
                                  "'external_force' term: F_g would be applied twice")
             self.interior_force = f
+            #: the force on all the enclosed nodes: F_g of each member (exact: times 1 for one)
+            self.interior_total = f * len(members)
             # fused: the marker's box is the particle box (room for the delta kernels' support)
             self.marker = InteriorMarker(self.geometry, particle.triangles_np,
                                          ext + 2 * MARGIN if self.launch.fused else ext, self.device)
         total = np.zeros(3)
-        for f in (surface, self.interior_force):
+        for f in (surface, self.interior_total):
             if f is not None:
                 total = total + f
         self.total_external_force = total
@@ -166,6 +185,15 @@ class IBMSolver:
         self._graphs = {}
         self._plans = {}
         self._fused = FusedStep(self, ext) if self.launch.fused else None
+
+    def _default_extent(self, particle) -> float:
+        """The box extent when ``max_extent`` is not given: 3 R + 4 for one particle (room to
+        stretch); the largest lattice edge for a group, so that the box covers the lattice and holds
+        the members wherever they move (give ``max_extent`` for a smaller box)."""
+        if isinstance(particle, ParticleGroup):
+            g = self.geometry
+            return float(max(g.nx, g.ny, g.nz))
+        return 3.0 * particle.radius + 4.0
 
     def _launch_config(self, launch) -> LaunchConfig:
         """``launch`` resolved for the device, or the fluid solver's; ValueError where a knob of the
@@ -230,7 +258,7 @@ class IBMSolver:
         plan = [spread_forces(g, self.kernel, pos, self._forces, force, record_cmd=True)]
         if self.marker is not None:
             plan += self.marker.mark(pos, record_cmd=True)
-            plan.append(self.marker.add_interior_force(self.interior_force, force, record_cmd=True))
+            plan.append(self.marker.add_interior_force(self.interior_total, force, record_cmd=True))
         if self.counter_force:
             plan.append(add_uniform_force(self._counter, force, record_cmd=True))
         return [p for p in plan if p is not None]

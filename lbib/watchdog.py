@@ -147,17 +147,19 @@ def ibm_watch_arrays(ibm, state) -> dict:
 
 
 def eval_lbm_watch(model, fluid_state, values: wp.array, fluid_col: int, ibm=None, ibm_state=None,
-                   particle_watch=None, particle_col: int | None = None) -> None:
+                   particle_watch=None, particle_col: int | None = None, parts=None) -> None:
     """The device reductions of one watchdog check of a lattice with, optionally, an immersed
     particle: :func:`eval_fluid_watch` of ``fluid_state`` into columns ``fluid_col ..`` (with the
     particle's box when ``ibm`` is an :class:`lbib.coupled.IBMSolver`), then
     :func:`bead_model.particles.watchdog.eval_particle_watch` of ``ibm_state.positions`` (with
     ``particle_watch``, a ``ParticleWatchModel``) into columns ``particle_col ..``. ``values`` is the
     ``(S, M)`` float64 watch array, initialised by the caller. Two launches at most, no host read:
-    what :meth:`validation.running.sims.LBMSimulation.check` runs and ``lbib.bench_watchdog`` times."""
+    what :meth:`validation.running.sims.LBMSimulation.check` runs and ``lbib.bench_watchdog`` times.
+    Several particles (``ibm`` on a group): ``parts``, one ``(ParticleWatchModel, vertex slice,
+    column)`` per member, instead of ``particle_watch`` and ``particle_col`` (one launch more each)."""
     box = {} if ibm is None else ibm_watch_arrays(ibm, ibm_state)
     eval_fluid_watch(model, fluid_state, values, fluid_col, **box)
     if ibm is not None:
-        # lazy: bead_model.particles loads trimesh (seconds), and lbib.fluid imports this module
-
-        eval_particle_watch(particle_watch, ibm_state.positions, values, particle_col)
+        for watch, vertices, col in parts if parts is not None else [(particle_watch, None, particle_col)]:
+            x = ibm_state.positions if vertices is None else ibm_state.positions[vertices]
+            eval_particle_watch(watch, x, values, col)

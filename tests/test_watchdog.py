@@ -54,7 +54,7 @@ def test_healthy_lbm_capsule_passes_with_its_values(lbm):
     assert fl["nonfinite_cells"] == 0 and 0.0 < np.sqrt(fl["speed2_max"]) < 0.04  # walls at +-0.032
     assert fl["box_overflow"] == 0 and fl["box_excess"] < 0
     assert pa["inverted_triangles"] == 0 and pa["orientation_min"] > 0.5
-    assert abs(pa["volume"] / lbm._pwatch.volume0 - 1.0) < 1e-2
+    assert abs(pa["volume"] / lbm._pwatches[0].volume0 - 1.0) < 1e-2
 
 
 def test_nan_in_one_population_trips(lbm):

@@ -11,9 +11,11 @@ particles of different kinds and sizes mix freely; terms between particles (the 
 have a member axis too, but for copies of *one* mesh (one vertex count, one term list): a group's
 particles need not share either.
 
-A group reads like one particle to :class:`bead_model.solver.BeadSolver` and
+A group reads like one particle to :class:`bead_model.solver.BeadSolver`,
 :func:`bead_model.stability.explicit_step_limit` (``n_vertices``, ``dtype``, ``device``,
-``compute_forces``, ``energy``).
+``compute_forces``, ``energy``) and the immersed boundary of :class:`lbib.coupled.IBMSolver`
+(``zeros_forces``, ``vec_type``, ``triangles``/``triangles_np``: every member's faces in the
+group's vertex numbering).
 """
 from __future__ import annotations
 
@@ -35,7 +37,9 @@ class ParticleGroup:
             :attr:`offsets`; evaluated after the members' own terms.
 
     Attributes: members, interactions, offsets (numpy (P + 1,) int64), n_vertices (N), dtype,
-    vec_type, device.
+    vec_type, device; triangles_np (numpy (F, 3) int32, every member's faces shifted by its
+    offset, in member order) and triangles (the same as wp.array(dtype=wp.vec3i) (F,)) when every
+    member is a capsule, else None.
     """
 
     def __init__(self, members: list, interactions=()):
@@ -57,6 +61,11 @@ class ParticleGroup:
                 raise ValueError(f"interaction {t.name!r} is built for {t.n_vertices} vertices, the group has "
                                  f"{self.n_vertices}")
         self._views: dict = {}
+        self.triangles_np = self.triangles = None
+        if all(m.triangles_np is not None for m in self.members):
+            self.triangles_np = np.concatenate([m.triangles_np + np.int32(o) for m, o in
+                                                zip(self.members, self.offsets[:-1])]).astype(np.int32)
+            self.triangles = wp.array(self.triangles_np, dtype=wp.vec3i, device=self.device)
 
     def slices(self) -> list[slice]:
         """The vertex range of each member in the group's arrays."""
@@ -66,6 +75,10 @@ class ParticleGroup:
     def term_names(self) -> list[str]:
         """The interactions' names (the members' own terms are ``members[k].term_names``)."""
         return [t.name for t in self.interactions]
+
+    def zeros_forces(self) -> wp.array:
+        """A zeroed force array (dtype ``vec_type``, shape (N,), on ``device``)."""
+        return wp.zeros(self.n_vertices, dtype=self.vec_type, device=self.device)
 
     def placed(self, centers) -> np.ndarray:
         """``(N, 3)`` float64: each member's reference shape shifted by its centre (``centers``

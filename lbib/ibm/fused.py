@@ -41,6 +41,12 @@ walled x axis it covers entirely. Box-local index ``(jj * B_z + kk) * B_x + ii``
 ``lo`` and ``count`` describe the last step). If the capsule outgrows the box an overflow flag is
 raised on the device and :meth:`IBMSolver.check` raises.
 
+Several particles (a :class:`bead_model.particles.ParticleGroup`): one box around all their
+vertices (the union of their bounding boxes, ``max_extent`` the extent of the whole group), their
+forces by the group's ``compute_forces`` (the members' own terms on their slices) before K1, the
+interior marking over all their triangles (the parity of the crossings marks the inside of any of
+the disjoint closed surfaces).
+
 The dense force field. The fluid state's ``force`` stays the force density of the last step
 everywhere (what ``FluidSolver.fields``/``macroscopic`` and the writers read): it is filled with
 the counter force (or zeroed) at the start of each ``run``/``step`` call, K3 writes it inside the
@@ -61,6 +67,7 @@ from bead_model.particles.bending import DihedralBending, dihedral_hinge_forces
 from bead_model.particles.conservation import (AreaConservation, VolumeConservation, area_triangle, constraint_scale,
                                                volume_triangle)
 from bead_model.particles.external import UniformForce
+from bead_model.particles.group import ParticleGroup
 from bead_model.particles.membrane import NeoHookeanMembrane, neo_hookean_triangle_forces
 from bead_model.particles.terms import TERMS
 
@@ -636,7 +643,9 @@ class FusedStep:
         nbox = bx * by * bz
         self.nbox = nbox
         names = list(p.term_names)
-        self.native = all(nm in _SUPPORTED for nm in names) and len(set(names)) == len(names)
+        # a group's members have terms of their own (volume sums per member): its compute_forces
+        self.native = (not isinstance(p, ParticleGroup) and all(nm in _SUPPORTED for nm in names)
+                       and len(set(names)) == len(names))
         terms = {t.name: t for t in p.terms} if self.native else {}
         self.terms = terms
         self.vec = p.vec_type
@@ -764,7 +773,7 @@ class FusedStep:
         def k3(part):  # the region launch is one of the particle's chain (LaunchConfig.coupled_fluid_launch)
             return record_ibm_stream_collide(
                 model, s_in.fluid, s_out.fluid, self.box_force, self.u_box, self.boxinfo, self.box,
-                counter=self._counter, interior=None if not interior else tuple(s.interior_force),
+                counter=self._counter, interior=None if not interior else tuple(s.interior_total),
                 flags=self.flags if interior else None, count=self.count if interior else None,
                 part=part, bbox=bb_in if part != "all" else None, launch=s.launch.coupled_fluid_launch(part))
 

@@ -58,6 +58,8 @@ from lbib.lattice import Q
 from lbib.storage import BYTES_PER_POPULATION, get_storage
 from lbib.watchdog import FLUID_COLUMNS
 
+from .sims.lbm import group_extent
+
 from .io.h5md import H5MDWriter
 from .scene import Scene
 from .sims.observables import observables_of
@@ -261,7 +263,7 @@ def _lattice_fix(nx: int, ny: int, nz: int, precision: str) -> str:
 
 def lbm_items(scene: Scene, cuda: bool, steps: int, out: "Parts") -> None:
     """The LBM's items (:mod:`lbib.fluid`, and with a particle :func:`ibm_items`) into ``out``."""
-    sol, p = scene.solver, scene.particle
+    sol, p = scene.solver, (scene.particle_entries() or [(None, None)])[0][1]
     nx, ny, nz = scene.lattice_shape()
     n = nx * ny * nz
     dtype, storage = PRECISIONS[sol.precision]
@@ -307,24 +309,30 @@ def lbm_items(scene: Scene, cuda: bool, steps: int, out: "Parts") -> None:
 
 
 def ibm_items(scene: Scene, shape: tuple, it: int, out: Parts) -> None:
-    """The IBM's items (:mod:`lbib.coupled`, :mod:`lbib.ibm.fused`) of the LBM particle into ``out``."""
-    """The capsule in the lattice (:class:`lbib.coupled.IBMSolver`, fused step, default max_extent)."""
-    p, ef = scene.particle, scene.external_force
-    c = _particle_counts(p)
+    """The IBM's items (:mod:`lbib.coupled`, :mod:`lbib.ibm.fused`) of the LBM particle into ``out``:
+    the capsule in the lattice (:class:`lbib.coupled.IBMSolver`, fused step, default max_extent), or
+    several side by side in one box (:func:`validation.running.sims.lbm.group_extent`)."""
+    ef, entries = scene.external_force, scene.particle_entries()
+    each = [_particle_counts(q) for _, q in entries]
+    c = {k: sum(ci[k] for ci in each) for k in each[0]}  # all particles' vertices side by side
     v, f = c["v"], c["f"]
-    ext = 3.0 * p.radius() + 4.0  # IBMSolver's default max_extent
+    ext = group_extent(scene)
+    if ext is None:
+        ext = 3.0 * entries[0][1].radius() + 4.0  # IBMSolver's default max_extent
     bx, by, bz = box_size(SimpleNamespace(nx=shape[0], ny=shape[1], nz=shape[2]), ext)
     nbox = bx * by * bz
     interior = ef is not None and ef.apply == "interior"
     box = 2 * nbox * 3 * it + (3 * nbox * _I32 if interior else 0)  # force, u [, toggles, flags x 2]
-    vfix = "fewer vertices (particle.n_vertices)"
+    vfix = ("fewer vertices (particle.n_vertices)" if len(entries) == 1 else
+            "fewer vertices (particles.<i>.n_vertices) or fewer particles")
     out.add("IBM box", box, "device", "always",
             f"{bx} x {by} x {bz} nodes: force, u" + (", interior flags" if interior else ""))
-    dev, host = _particle_model_bytes(p, c)
+    sizes = [_particle_model_bytes(q, ci) for (_, q), ci in zip(entries, each)]
+    dev, host = sum(d for d, _ in sizes), sum(h for _, h in sizes)
     out.add("particle mesh and terms", dev, "device", "always", f"{v} vertices, {f} triangles", vfix)
     out.add("particle reference data", host, "host", "always", "numpy copies of the mesh and terms", vfix)
-    vol = p.volume_modulus is not None
-    area = p.area_modulus is not None
+    vol = any(q.volume_modulus is not None for _, q in entries)
+    area = any(q.area_modulus is not None for _, q in entries)
     per_vertex = (4 * _VEC3D  # positions, velocities of both states
                   + 2 * _VEC3D  # IBMSolver forces, fused accumulator
                   + 3 * (_I32 + _VEC4D)  # fused stencils (3 per vertex)
@@ -335,7 +343,7 @@ def ibm_items(scene: Scene, shape: tuple, it: int, out: Parts) -> None:
     else:
         small += 2 * _I32 + 3 * _I32  # count, overflow, marker origin
     out.add("IBM vertex buffers", v * per_vertex + small, "device", "always", f"{v} vertices, both states", vfix)
-    out.add("watchdog (particle)", _watch_bytes(c, fluid=True), "device", "always", "triangle data, watch buffer")
+    out.add("watchdog (particle)", _watch_bytes(c, fluid=True, parts=len(entries)), "device", "always", "triangle data, watch buffer")
     good = 2 * v * _VEC3D + 6 * _I32 + BOXINFO_SIZE * _VEC4I + nbox * 3 * it + _I32
     out.add("last good state (particle)", good, "device", "running", "positions, velocities, IBM box", vfix)
 

@@ -385,8 +385,8 @@ class LBMSolver(_Strict):
     needs_particle: ClassVar[bool] = False
     #: F_g may act on the fluid the membrane encloses (external_force.apply = "interior")
     interior_force: ClassVar[bool] = True
-    #: one membrane per IBM coupling: [[particles]] is refused
-    several_particles: ClassVar[bool] = False
+    #: several membranes ([[particles]]) share the fluid: one IBM coupling over all their vertices
+    several_particles: ClassVar[bool] = True
 
     def viscosity(self) -> float:
         """Dynamic viscosity eta = rho0 (tau - 1/2)/3 [lattice units]."""
@@ -664,17 +664,19 @@ def _ibm_edge_errors(s: Scene) -> list[tuple[str, Any, str]]:
     (:func:`lbib.ibm.delta.max_membrane_edge`). The icosphere is not checked, so that the scenes it
     accepted stay accepted (its longest edge is 1.03-1.10 b; :mod:`validation.running.scaling` keeps b
     near one lattice unit)."""
-    p, delta = s.particle, s.solver.delta
-    if p.is_icosphere():
-        return []
+    delta = s.solver.delta
     limit = max_membrane_edge(int(delta[0]))
     why = (f"the {delta} IBM kernel couples membrane edges up to {limit:g} lattice units (its support width: "
            "vertices farther apart have disjoint stencils and the fluid leaks between them)")
-    msg = long_edges(*p.reference_mesh(), limit)
-    if msg is None:
-        return []
-    key, value = ("particle.mesh", p.mesh) if p.mesh is not None else ("particle.n_vertices", p.n_vertices)
-    return [(key, value, f"{msg}: {why}; refine the mesh or scale it down")]
+    errs: list[tuple[str, Any, str]] = []
+    for key, p in s.particle_entries():
+        if p.kind != "capsule" or p.is_icosphere():
+            continue
+        msg = long_edges(*p.reference_mesh(), limit)
+        if msg is not None:
+            name, value = ("mesh", p.mesh) if p.mesh is not None else ("n_vertices", p.n_vertices)
+            errs.append((f"{key}.{name}", value, f"{msg}: {why}; refine the mesh or scale it down"))
+    return errs
 
 
 def _particle_errors(s: Scene, key: str, p: Ring | Capsule) -> list[tuple[str, Any, str]]:
@@ -703,10 +705,12 @@ def _interior_force_errors(s: Scene) -> list[tuple[str, Any, str]]:
 
 
 def _lbm_errors(s: Scene, particle_known: bool = True) -> list[tuple[str, Any, str]]:
-    dom, flow, p, sol = s.domain, s.flow, s.particle, s.solver
+    dom, flow, sol = s.domain, s.flow, s.solver
+    entries = s.particle_entries()
     errs: list[tuple[str, Any, str]] = []
-    if p is not None and p.kind != "capsule":
-        errs.append(("particle.kind", p.kind, "the IBM coupling of solver.kind = 'lbm' takes a capsule"))
+    for key, p in entries:
+        if p.kind != "capsule":
+            errs.append((f"{key}.kind", p.kind, "the IBM coupling of solver.kind = 'lbm' takes a capsule"))
     if dom.walls != "none":
         if abs(2 * dom.d - round(2 * dom.d)) > 1e-12:
             errs.append(("domain.d", dom.d, "2 d must be an integer number of lattice nodes"))
@@ -733,36 +737,72 @@ def _lbm_errors(s: Scene, particle_known: bool = True) -> list[tuple[str, Any, s
         errs.append(("solver.tau", sol.tau,
                      f"below {MIN_TAU}: nu = (tau - 1/2)/3 = {kinematic_viscosity(sol.tau):.2g}, the collision is "
                      "unstable at any finite lattice speed"))
-    if p is None or not particle_known:
+    if not entries or not particle_known:
         return errs
-    if p.kind == "capsule":
-        errs += _ibm_edge_errors(s)
-    # the particle (plus the delta kernel's support) must fit in the periodic extents
-    R = p.radius()
+    errs += _ibm_edge_errors(s)
     support = {"2pt": 1.0, "3pt": 1.5, "4pt": 2.0}[sol.delta]
+    for key, p in entries:
+        errs += _ibm_support_errors(s, key, p, support)
+    # the particle (plus the delta kernel's support) must fit in the periodic extents
+    R = max(p.radius() for _, p in entries)
+    lengths = [("y", dom.length_y), ("z", dom.length_z)]
+    if dom.walls == "none" and dom.length_x is not None:
+        lengths.append(("x", dom.length_x))
+    for axis, length in lengths:
+        if 2 * (R + support) >= length:
+            errs.append((f"domain.length_{axis}", length,
+                         f"shorter than the particle diameter plus the IBM support ({2 * (R + support):.4g})"))
+    return errs + _union_box_errors(s, support)
+
+
+def _ibm_support_errors(s: Scene, key: str, p: Capsule, support: float) -> list[tuple[str, Any, str]]:
+    """The capsule ``p`` (dotted key ``key``) of an LBM scene: its IBM support away from the walls
+    and its centre inside the periodic box."""
+    dom, sol = s.domain, s.solver
+    errs: list[tuple[str, Any, str]] = []
+    R = p.radius()
     # near a wall the kernel's nodes beyond it are dropped and the weights renormalised; closer
     # than one node spacing the dropped part grows past ~10 % of the 4-point kernel's weight and
     # the membrane meets the bounce-back links: refused
     cx = p.center[0]
     gap = dom.d - abs(cx) - R if dom.walls == "two" else (cx - R + dom.d if dom.walls == "one" else math.inf)
     if gap < WALL_GAP:
-        errs.append(("particle.center", list(p.center),
+        errs.append((f"{key}.center", list(p.center),
                      f"the membrane (radius {R:.4g}) at x = {cx:.4g} comes within {gap:.3g} < {WALL_GAP:g} node "
                      f"of a wall (x = +-{dom.d:.4g}): its {sol.delta} IBM support reaches past the wall"))
     for i, (axis, length) in enumerate((("y", dom.length_y), ("z", dom.length_z)), start=1):
         if not 0.0 <= p.center[i] < length:
-            errs.append(("particle.center", list(p.center),
+            errs.append((f"{key}.center", list(p.center),
                          f"{axis} = {p.center[i]:.4g} outside the periodic box [0, {length}) along {axis}"))
     if dom.walls == "none" and dom.length_x is not None and not -dom.length_x / 2 <= cx < dom.length_x / 2:
-        errs.append(("particle.center", list(p.center),
+        errs.append((f"{key}.center", list(p.center),
                      f"x = {cx:.4g} outside the periodic box [-{dom.length_x / 2:g}, {dom.length_x / 2:g})"))
-    for axis, length in (("y", dom.length_y), ("z", dom.length_z)):
-        if 2 * (R + support) >= length:
-            errs.append((f"domain.length_{axis}", length,
-                         f"shorter than the particle diameter plus the IBM support ({2 * (R + support):.4g})"))
-    if dom.walls == "none" and dom.length_x is not None and 2 * (R + support) >= dom.length_x:
-        errs.append(("domain.length_x", dom.length_x,
-                     f"shorter than the particle diameter plus the IBM support ({2 * (R + support):.4g})"))
+    return errs
+
+
+def _union_box_errors(s: Scene, support: float) -> list[tuple[str, Any, str]]:
+    """Several particles of an LBM scene share one IBM box, the union of their bounding boxes in
+    unwrapped coordinates: along each periodic axis it must stay shorter than the lattice (the
+    span of the centres plus each end's reach R and IBM support), else the box would overlap
+    itself. Named by the particle of the largest coordinate along that axis."""
+    entries = s.particle_entries()
+    if len(entries) < 2:
+        return []
+    dom = s.domain
+    axes = [(1, "y", dom.length_y), (2, "z", dom.length_z)]
+    if dom.walls == "none" and dom.length_x is not None:
+        axes.insert(0, (0, "x", dom.length_x))
+    errs: list[tuple[str, Any, str]] = []
+    for i, axis, length in axes:
+        lo = min(p.center[i] - p.radius() for _, p in entries) - support
+        k = max(range(len(entries)), key=lambda j: entries[j][1].center[i] + entries[j][1].radius())
+        key, p = entries[k]
+        hi = p.center[i] + p.radius() + support
+        if hi - lo >= length:
+            errs.append((f"{key}.center", list(p.center),
+                         f"the particles and their IBM support span {hi - lo:.4g} along {axis} (from {lo:.4g} to "
+                         f"{hi:.4g}), not shorter than the periodic box ({length:g}): one IBM box holds them all; "
+                         f"place them closer along {axis} (within the box) or lengthen domain.length_{axis}"))
     return errs
 
 

@@ -20,18 +20,15 @@ import warp as wp
 
 from bead_model.flows import PoiseuilleFlow, ShearFlow
 from bead_model.mobility import MOBILITIES, channel_walls, lower_wall, make_mobility
-from bead_model.particles import MembraneRepulsion
 from bead_model.particles.repulsion import contact_partners, repulsion_step_limit
-from bead_model.particles.terms import TERMS, term_effects
 from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel, eval_particle_watch
 from bead_model.solver import BeadSolver
 from bead_model.stability import explicit_step_limit, smallest_mobility_eigenvalue
 
-from ..effects import effect, particle_kinds
+from ..effects import effect
 from ..scene import Scene, SceneError
-from .observables import with_units
-from .particle import (build_particles, initial_positions, particle_observables, particle_parts, reference_volume,
-                       stepped_particle)
+from .particle import (build_particles, initial_positions, particle_effects, particle_parts, parts_observables,
+                       reference_volume, stepped_particle)
 from .state import StateMixin
 from .watchdog import WatchBuffer, WatchdogLimits, format_failures, particle_failures
 
@@ -121,13 +118,7 @@ class BeadSimulation(StateMixin):
     def observables(self) -> dict:
         """name -> (value, unit): the registered observables of the particle, or of each of several
         as ``<part name>/<observable>`` (``particle_0/center_of_mass``, ...)."""
-        x = self.positions()
-        if len(self.parts) == 1:
-            return with_units(particle_observables(x, self.particle, self._v0[0]), self.units)
-        obs = {}
-        for part, m, v0 in zip(self.parts, self.models, self._v0):
-            obs.update({f"{part.name}/{k}": v for k, v in particle_observables(x[part.vertices], m, v0).items()})
-        return with_units(obs, self.units)
+        return parts_observables(self.positions(), self.particle, self.models, self.parts, self._v0, self.units)
 
     def point_data(self) -> dict:
         """Per-bead ``velocity`` (dr/dt of the last evaluation: flow + M F) and ``force`` (N, 3)."""
@@ -172,12 +163,7 @@ def bead_effects(mobility, flow: str | None, particle) -> list[str]:
         eff.append(effect("walls", "two" if len(mobility.walls) == 2 else "one"))
     if flow is not None:
         eff.append(effect("flow", flow))
-    members = getattr(particle, "members", [particle])
-    eff += [effect("particle", k) for k in particle_kinds(m.kind for m in members)]
-    eff += term_effects([n for n in TERMS if any(n in m.term_names for m in members)])
-    if MembraneRepulsion.name in getattr(particle, "term_names", []) and len(members) > 1:
-        eff.append(effect("repulsion"))
-    return eff + [effect("mobility", mobility.name)]
+    return eff + particle_effects(particle) + [effect("mobility", mobility.name)]
 
 
 def check_beads(pwatches: list, watch: WatchBuffer, positions, parts: list, mobility,

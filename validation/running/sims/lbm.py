@@ -11,13 +11,16 @@ Lattice units throughout (dx = dt = 1). Mapping of the scene onto the solvers:
   the enclosed fluid nodes (the particle is then built without the surface term);
 - ``solver.init = "equilibrium"``: populations at equilibrium with the analytic profile;
 - ``solver.precision``: the fluid's dtype and population storage (:func:`lbib.fluid.precision_options`;
-  "float16" stores the populations in float16 and computes in float32).
+  "float16" stores the populations in float16 and computes in float32);
+- ``[[particles]]``: one :class:`bead_model.particles.ParticleGroup` (as the bead adapter builds
+  it: :func:`validation.running.sims.particle.stepped_particle`) as the immersed boundary of one
+  IBMSolver, its box the union of the members' (:func:`group_extent`); each particle a part of its
+  own (observables, watchdog, outputs), F_g on each.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from bead_model.particles.terms import term_effects
 from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel
 from lbib.collision import get_collision
 from lbib.coupled import IBMSolver
@@ -27,8 +30,8 @@ from lbib.watchdog import FLUID_COLUMNS, eval_lbm_watch
 
 from ..effects import effect
 from ..scene import Scene, SceneError
-from .observables import with_units
-from .particle import build_particle, particle_observables, particle_parts, reference_volume
+from .particle import (build_particles, initial_positions, particle_effects, particle_parts, parts_observables,
+                       reference_volume, stepped_particle)
 from .state import StateMixin
 from .watchdog import WatchBuffer, WatchdogLimits, format_failures, particle_failures
 
@@ -50,11 +53,27 @@ def preflight(scene: Scene) -> None:
                            f"domain.length_x, length_y, length_z)")], scene.meta.name)
 
 
+def group_extent(scene: Scene) -> float | None:
+    """The IBM box extent (``IBMSolver(max_extent=...)``, lattice units) of a scene's particles:
+    None for one (the solver's default 3 R + 4); for several, the largest span of their centres
+    along an axis plus 3 R + 4 with the largest reach R (``radius()``): the union of their boxes at
+    the start, with the slack of one box for their deformation and relative motion."""
+    entries = scene.particle_entries()
+    if len(entries) < 2:
+        return None
+    c = np.array([p.center for _, p in entries], dtype=np.float64)
+    return float((c.max(axis=0) - c.min(axis=0)).max() + 3.0 * max(p.radius() for _, p in entries) + 4.0)
+
+
 class LBMSimulation(StateMixin):
-    """An LBM run of one scene (fluid-only, or a capsule coupled by the IBM). Implements
+    """An LBM run of one scene (fluid-only, or capsules coupled by the IBM). Implements
     :class:`validation.running.sims.Simulation`; ``dt`` = 1 (lattice time). The whole state: the
     populations, the force field, the vertex positions and interpolated velocities (the AB2
-    history), the fused IBM's bounding box and box buffers (:meth:`state_arrays`)."""
+    history), the fused IBM's bounding box and box buffers (:meth:`state_arrays`).
+
+    ``models``: one :class:`bead_model.particles.ParticleModel` per particle; ``particle``: the
+    immersed boundary (the one model, or their group); ``parts``: the
+    :class:`validation.running.sims.particle.ParticlePart` of each."""
 
     particle_name = "particle"
     has_fields = True
@@ -67,8 +86,8 @@ class LBMSimulation(StateMixin):
         self.device = device
         self.limits = WatchdogLimits()
         self.last_watch: dict = {}
-        dom, flow, sol, p = scene.domain, scene.flow, scene.solver, scene.particle
-        self.has_particle = p is not None
+        dom, flow, sol = scene.domain, scene.flow, scene.solver
+        self.has_particle = bool(scene.particle_entries())
         nx, ny, nz = scene.lattice_shape()
         nu = kinematic_viscosity(sol.tau)
         body = (0.0, 0.0, 0.0)
@@ -84,7 +103,7 @@ class LBMSimulation(StateMixin):
         self.fluid_model = FluidModel(nx, ny, nz, tau=sol.tau, collision=sol.collision,
                                       magic=sol.magic if get_collision(sol.collision).uses_magic else None,
                                       walls=dom.walls,
-                                      wall_velocity=walls_u, body_force=body, force_field=p is not None,
+                                      wall_velocity=walls_u, body_force=body, force_field=self.has_particle,
                                       device=device, **precision_options(sol.precision))
         self.fluid = FluidSolver(self.fluid_model)
         fa, fb = self.fluid.state_pair()
@@ -94,22 +113,27 @@ class LBMSimulation(StateMixin):
             u_init[:, 1] = profile
         self.fluid.init_equilibrium(fa, rho=sol.rho0, u=u_init)
         self.particle = None
+        self.models, self.parts = [], []
         self.ibm = None
         self._step = 0
-        if p is None:
+        if not self.has_particle:
             self.fa, self.fb = fa, fb
             self._watch = WatchBuffer(device, [("fluid", FLUID_COLUMNS)])
             return
         ef = scene.external_force
         interior = (0.0, ef.F_g, 0.0) if ef is not None and ef.apply == "interior" else None
-        self.particle = build_particle(scene, device)
-        self._v0 = reference_volume(self.particle)
-        self.ibm = IBMSolver(self.fluid, self.particle, delta=_DELTA[sol.delta], interior_force=interior)
-        x0 = self.particle.reference_positions + np.asarray(p.center, dtype=np.float64)
+        self.models = build_particles(scene, device)
+        self.parts = particle_parts(self.models)
+        self.particle = stepped_particle(scene, self.models)
+        self._v0 = [reference_volume(m) for m in self.models]
+        self.ibm = IBMSolver(self.fluid, self.particle, delta=_DELTA[sol.delta], interior_force=interior,
+                             max_extent=group_extent(scene))
+        x0 = initial_positions(scene, self.particle)
         self.a = self.ibm.new_state(fa, x0)
         self.b = self.ibm.new_state(fb, x0)
-        self._pwatch = ParticleWatchModel(self.particle)
-        self._watch = WatchBuffer(device, [("fluid", FLUID_COLUMNS), ("particle", PARTICLE_COLUMNS)])
+        self._pwatches = [ParticleWatchModel(m) for m in self.models]
+        self._watch = WatchBuffer(device, [("fluid", FLUID_COLUMNS)] + [(part.name, PARTICLE_COLUMNS)
+                                                                         for part in self.parts])
 
     # --- what the runner uses ---------------------------------------------------------------------
     @property
@@ -141,13 +165,16 @@ class LBMSimulation(StateMixin):
         return self.ibm.positions(self.a)
 
     def connectivity(self) -> np.ndarray:
+        """The one membrane's triangles; a scene of several has them per part (:meth:`particle_parts`)."""
         if self.particle is None:
             return np.zeros((0, 3), dtype=np.int32)
-        return self.particle.triangles_np
+        if len(self.parts) > 1:
+            raise ValueError("a scene of several particles has cells per particle: particle_parts()")
+        return self.parts[0].cells
 
     def particle_parts(self) -> list:
-        """The one membrane as a :class:`validation.running.sims.particle.ParticlePart` (none without one)."""
-        return [] if self.particle is None else particle_parts([self.particle])
+        """The :class:`validation.running.sims.particle.ParticlePart` of each membrane (none without one)."""
+        return self.parts
 
     def box(self):
         m = self.fluid_model
@@ -165,7 +192,7 @@ class LBMSimulation(StateMixin):
         out = {"mass": (self.fluid.total_mass(self._fluid_state()), "rho0 dx^3")}
         if self.ibm is None:
             return out
-        out.update(with_units(particle_observables(self.positions(), self.particle, self._v0), self.units))
+        out.update(parts_observables(self.positions(), self.particle, self.models, self.parts, self._v0, self.units))
         return out
 
     def point_data(self) -> dict:
@@ -189,15 +216,18 @@ class LBMSimulation(StateMixin):
 
     def check(self) -> tuple[bool, str]:
         """The watchdog (:mod:`validation.running.sims.watchdog`): one reduction over the lattice
-        (finiteness, max |u|, the IBM box), one over the membrane (finiteness, triangles, volume),
-        one small copy. Returns (ok, cause); the reduced values are kept in ``last_watch``."""
+        (finiteness, max |u|, the IBM box), one over each membrane (finiteness, triangles, volume;
+        of several, each named by its part), one small copy. Returns (ok, cause); the reduced values
+        are kept in ``last_watch`` (``fluid`` and each part's columns by its name)."""
         w = self._watch
         w.reset()
         if self.ibm is None:
             eval_lbm_watch(self.fluid_model, self._fluid_state(), w.values, w.col("fluid"))
         else:
+            one = len(self.parts) == 1
             eval_lbm_watch(self.fluid_model, self._fluid_state(), w.values, w.col("fluid"), self.ibm, self.a,
-                           self._pwatch, w.col("particle"))
+                           parts=[(pw, None if one else part.vertices, w.col(part.name))
+                                  for pw, part in zip(self._pwatches, self.parts)])
         v = self.last_watch = w.read()
         fl, fails = v["fluid"], []
         if fl["nonfinite_cells"] > 0:
@@ -215,8 +245,9 @@ class LBMSimulation(StateMixin):
             elif fl["box_excess"] > 0:
                 fails.append(("ibm_box", f"the particle's bounding box exceeds the force box {size} by "
                                          f"{int(fl['box_excess'])} nodes"))
-            fails += particle_failures(v["particle"], "membrane vertex", "vertices", self._pwatch.volume0,
-                                       self.limits)
+            for pw, part in zip(self._pwatches, self.parts):
+                own = particle_failures(v[part.name], "membrane vertex", "vertices", pw.volume0, self.limits)
+                fails += own if len(self.parts) == 1 else [(c, f"{part.name}: {msg}") for c, msg in own]
         return (not fails), format_failures(fails)
 
     # --- the whole state (validation.running.sims.state) ---------------------------------------------------
@@ -254,8 +285,7 @@ class LBMSimulation(StateMixin):
             eff += [effect("flow", "shear"), effect("drive", "walls")]
         if self.ibm is None:
             return eff
-        eff.append(effect("particle", self.particle.kind))
-        eff += term_effects(self.particle.term_names)
+        eff += particle_effects(self.particle)
         if self.ibm.interior_force is not None:
             eff.append(effect("external_force", "interior"))
         eff.append(effect("ibm", {v: k for k, v in _DELTA.items()}[self.ibm.delta]))

@@ -6,10 +6,11 @@ and describe it with :func:`particle_observables` (the registry
 :mod:`validation.running.sims.observables`), so a bead run and an LBM run of the same scene report
 the same quantities with the same definitions.
 
-A scene of several particles (``[[particles]]``, bead model) builds one model per particle
+A scene of several particles (``[[particles]]``, either solver) builds one model per particle
 (:func:`build_particles`) and steps them as one :class:`bead_model.particles.ParticleGroup`
 (:func:`stepped_particle`, with the scene's repulsion); each particle is a :class:`ParticlePart`
-of the simulation's positions, which the writers store under its own name (:func:`part_names`).
+of the simulation's positions, which the writers store under its own name (:func:`part_names`),
+with its own observables (:func:`parts_observables`) and effects (:func:`particle_effects`).
 """
 from __future__ import annotations
 
@@ -20,9 +21,11 @@ import warp as wp
 
 from bead_model.particles import (MembraneRepulsion, ParticleGroup, build_capsule, build_membrane, build_ring,
                                   volume)
+from bead_model.particles.terms import TERMS, term_effects
 
+from ..effects import effect, particle_kinds
 from ..scene import Scene
-from .observables import batch_observables
+from .observables import batch_observables, with_units
 
 
 @dataclass(frozen=True)
@@ -132,6 +135,34 @@ def particle_observables(positions: np.ndarray, particle, reference_volume: floa
     that apply to the particle (their definitions and units are there).
     """
     return batch_observables(np.asarray(positions, dtype=np.float64)[None], particle, reference_volume)[0]
+
+
+def parts_observables(positions: np.ndarray, particle, models: list, parts: list, volumes: list,
+                      units: dict) -> dict:
+    """name -> (value, unit) of a simulation's particles at ``positions`` (``(N, 3)`` float64, all
+    of them): the observables of the one particle (``particle`` the stepped model), or of each of
+    several as ``<part name>/<observable>`` (``particle_0/center_of_mass``, ...), ``models``,
+    ``parts`` (:class:`ParticlePart`) and ``volumes`` (:func:`reference_volume`) one per particle;
+    ``units`` the simulation's unit table (:func:`validation.running.sims.observables.with_units`)."""
+    if len(parts) == 1:
+        return with_units(particle_observables(positions, particle, volumes[0]), units)
+    obs = {}
+    for part, m, v0 in zip(parts, models, volumes):
+        obs.update({f"{part.name}/{k}": v for k, v in particle_observables(positions[part.vertices], m, v0).items()})
+    return with_units(obs, units)
+
+
+def particle_effects(particle) -> list[str]:
+    """The effects of a built particle (:mod:`validation.running.effects`): its kinds, its built
+    terms (:func:`bead_model.particles.terms.term_effects`; of a
+    :class:`bead_model.particles.ParticleGroup`, its members' kinds and terms once each) and the
+    repulsion between several."""
+    members = getattr(particle, "members", [particle])
+    eff = [effect("particle", k) for k in particle_kinds(m.kind for m in members)]
+    eff += term_effects([n for n in TERMS if any(n in m.term_names for m in members)])
+    if MembraneRepulsion.name in getattr(particle, "term_names", []) and len(members) > 1:
+        eff.append(effect("repulsion"))
+    return eff
 
 
 def reference_volume(particle) -> float | None:
