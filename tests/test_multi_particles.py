@@ -9,6 +9,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from particles_fixtures import with_particles
 
 from validation.campaigns import load_campaign
 from validation.running.runner import run, run_scene
@@ -30,11 +31,7 @@ def _scene(centers=None, particles=None, flow=None, steps=10, dt=0.1, **extra):
     if flow is not None:
         data["flow"] = flow
     ps = particles if particles is not None else [{**CAP, "center": list(c)} for c in centers]
-    if len(ps) == 1:
-        data["particle"] = ps[0]
-    else:
-        data["particles"] = ps
-    return scene_from_dict(data | extra)
+    return scene_from_dict(with_particles(data, ps) | extra)
 
 
 def _velocity(traj) -> np.ndarray:
@@ -191,16 +188,6 @@ def _has(problems, key, *words):
 def test_both_particle_and_particles_are_refused():
     p = _problems(BASE | {"particle": {**CAP, "center": [0.0, 0.0, 0.0]}})
     assert _has(p, "particles", "[particle]", "not both"), p
-
-
-def test_an_lbm_scene_of_several_particles_is_refused():
-    data = {"domain": {"walls": "two", "d": 20, "length_y": 40, "length_z": 40}, "solver": {"kind": "lbm"},
-            "run": {"steps": 5}, "particles": [{**CAP, "center": [-6.0, 20.0, 20.0]},
-                                                 {**CAP, "center": [6.0, 20.0, 20.0]}]}
-    p = _problems(data)
-    assert _has(p, "particles", "'lbm'", "bead model"), p
-    with pytest.raises(SceneError):  # assemble never sees it: the scene itself does not validate
-        assemble(scene_from_dict(data), "cpu")
 
 
 @pytest.mark.parametrize("centers, words", [

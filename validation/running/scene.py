@@ -287,12 +287,14 @@ class ExternalForce(_Strict):
 
 class Repulsion(_Strict):
     """``[repulsion]``: the short-range repulsion between the vertices of different particles of a
-    ``[[particles]]`` scene (bead model), U = strength/2 sum (range - r)^2 over the pairs closer
-    than ``range`` (:mod:`bead_model.particles.repulsion`).
+    ``[[particles]]`` scene (either solver: in the LBM its forces are spread onto the fluid with
+    the membranes'), U = strength/2 sum (range - r)^2 over the pairs closer than ``range``
+    (:mod:`bead_model.particles.repulsion`).
 
     ``strength`` eps [force/length]: the stiffness of one contact; ``range`` r_c [length]: the
     cutoff (no force at or beyond it). The explicit step limit 6 pi eta a / (z eps) (z the contact
-    partners of a vertex) bounds ``solver.dt`` like the membranes' own limit.
+    partners of a vertex) bounds the bead model's ``solver.dt`` like the membranes' own limit (the
+    LBM's time step is 1; no such check there).
     """
 
     strength: Annotated[float, Field(gt=0)]
@@ -324,8 +326,6 @@ class BeadSolver(_Strict):
     needs_particle: ClassVar[bool] = True
     #: the external force acts on the beads only (no enclosed fluid)
     interior_force: ClassVar[bool] = False
-    #: several particles ([[particles]]) share one mobility product
-    several_particles: ClassVar[bool] = True
 
     def viscosity(self) -> float:
         """Dynamic viscosity eta [F T/L^2]: ``eta``."""
@@ -385,8 +385,6 @@ class LBMSolver(_Strict):
     needs_particle: ClassVar[bool] = False
     #: F_g may act on the fluid the membrane encloses (external_force.apply = "interior")
     interior_force: ClassVar[bool] = True
-    #: several membranes ([[particles]]) share the fluid: one IBM coupling over all their vertices
-    several_particles: ClassVar[bool] = True
 
     def viscosity(self) -> float:
         """Dynamic viscosity eta = rho0 (tau - 1/2)/3 [lattice units]."""
@@ -442,14 +440,14 @@ class Scene(_Strict):
     """A whole validated scene. Build it with :func:`load_scene` or :func:`scene_from_dict`.
 
     Its particle is ``particle`` (one ``[particle]``) or ``particles`` (``[[particles]]``: two or
-    more, bead model only, with an optional ``repulsion`` between them); :meth:`particle_entries`
+    more, either solver, with an optional ``repulsion`` between them); :meth:`particle_entries`
     lists either with their dotted keys."""
 
     meta: Meta = Meta()
     domain: Domain = Domain()
     flow: Flow = Flow()
     particle: Particle | None = None  # absent: a fluid-only LBM run, or [[particles]]
-    particles: list[Particle] | None = None  # several particles (bead model), instead of [particle]
+    particles: list[Particle] | None = None  # several particles, instead of [particle]
     repulsion: Repulsion | None = None  # between the particles of [[particles]]
     external_force: ExternalForce | None = None
     solver: Solver
@@ -579,16 +577,13 @@ _BOTH = "given together with [particle]: a scene has one [particle] or a list [[
 
 
 def _several_errors(s: Scene) -> list[tuple[str, Any, str]]:
-    """What makes a ``[[particles]]`` list unusable as such: given with ``[particle]``, one entry
-    only, or a solver kind that takes one particle."""
+    """What makes a ``[[particles]]`` list unusable as such: given with ``[particle]``, or one entry
+    only."""
     n = len(s.particles)
     if s.particle is not None:
         return [("particles", n, _BOTH)]
     if n < 2:
         return [("particles", n, "[[particles]] lists two or more particles; give one particle as [particle]")]
-    if not s.solver.several_particles:
-        return [("particles", n, f"solver.kind = {s.solver.kind!r} takes one [particle]; several particles are "
-                                 "built for the bead model only (solver.kind = 'bead')")]
     return []
 
 
