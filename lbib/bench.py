@@ -20,7 +20,11 @@ Every run measures, on the same device and in the same process:
   capsule (neo-Hookean, bending, volume; 4-point kernel) in the BGK float32 Poiseuille channel
   120x100x100 with F_g on the surface or on the enclosed nodes, as microseconds per step (median
   of repeats of ``IBMSolver.run``, CUDA-graph replay) and as a ratio to the fluid-only step of the
-  same lattice; both the fused step (default) and the reference formulation (``LaunchConfig(fused=False)``).
+  same lattice; both the fused step (default) and the reference formulation (``LaunchConfig(fused=False)``);
+- with ``--particles CASE ...`` the same rows for other particles in the comparison lattice
+  (:mod:`lbib.bench_cases`: ``rbc2562``, one 2562-vertex red blood cell; ``capsules10x642``, ten
+  642-vertex capsules as one particle group, target ratio <= 1.3; ``capsule642``, the comparison
+  capsule), ``--quick`` shrinking each for a CPU smoke run.
 
 Run ``python -m lbib.bench --device cuda:0`` (or ``lbib bench fluid --device cuda:0``); the markdown
 tables go to ``out/bench/fluid_<device name>.md`` under the current directory (``--out`` to change).
@@ -39,8 +43,7 @@ from dataclasses import replace
 import numpy as np
 import warp as wp
 
-from bead_model.particles.model import build_capsule
-
+from .bench_cases import CASES, COMPARISON_SHAPE, DELTA, ParticleCase, build_case, get_case, quick_case
 from .collision import COLLISIONS
 from .coupled import IBMSolver
 from .flows import poiseuille_body_force, poiseuille_profile
@@ -49,8 +52,6 @@ from .launch import MAX_BLOCKS_LIMIT, SWEEPS, LaunchConfig, default_pdl
 
 DEFAULT_PRECISIONS = ("float32", "float64", "float16")
 """Precisions the fluid benchmark times by default ("float16": float16 storage, float32 arithmetic)."""
-COMPARISON_SHAPE = (120, 100, 100)
-"""Lattice of the comparison scenes (scenes/fig7_lbm_capsule_*.toml)."""
 PERSISTENT_BLOCKS_PER_SM = (4, 8)
 """``--variants`` on CUDA: grid-stride launches capped at ``max_blocks`` = k * (number of SMs) for
 these k (a persistent grid, without the tail of a last partial wave of blocks)."""
@@ -294,29 +295,32 @@ def format_table(rows: list[dict]) -> str:
 # coupled LBM + IBM step of the comparison scene
 # ------------------------------------------------------------------------------------------------
 def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int = 642,
-                     launch: LaunchConfig | None = None):
+                     launch: LaunchConfig | None = None, case: ParticleCase | None = None):
     """The LBM comparison scene of scenes/fig7_lbm_capsule_{surface,interior}_force.toml, built
     from lbib and bead_model alone: BGK, tau = 1, float32, walls at x = +-60, Poiseuille body force
     for u0 = 0.01, the capsule (G = kappa = 0.001, k_v = 0.01; float64) at (30, 50, 50) with
-    F_g = -1e-4 e_y on its surface or its enclosed nodes, 4-point kernel; ``launch``: the launch
-    configuration of its fluid and coupled solvers (:class:`lbib.launch.LaunchConfig`), None:
-    ``LaunchConfig(overlap=False)``, the serial fused step.
+    F_g = -1e-4 e_y on its surface or its enclosed nodes (each particle's), 4-point kernel;
+    ``launch``: the launch configuration of its fluid and coupled solvers
+    (:class:`lbib.launch.LaunchConfig`), None: ``LaunchConfig(overlap=False)``, the serial fused step;
+    ``case``: other particles and their lattice (:mod:`lbib.bench_cases`; ``shape`` and
+    ``n_vertices`` are then ignored), None: the capsule of ``n_vertices`` in ``shape``.
 
     Returns (IBMSolver, state_a, state_b)."""
     if mode not in ("surface", "interior"):
         raise ValueError(f"mode must be 'surface' or 'interior', got {mode!r}")
-    nx, ny, nz = shape
+    if case is None:
+        case = ParticleCase("capsule", tuple(shape), "capsule", n_vertices, 1)
+    nx, ny, nz = case.shape
     d = nx / 2.0
     tau, u0, Fg = 1.0, 0.01, -1e-4
     model = FluidModel(nx, ny, nz, tau, collision="bgk", walls="two",
                        body_force=(0.0, poiseuille_body_force(u0, d, kinematic_viscosity(tau)), 0.0), force_field=True,
                        dtype=wp.float32, device=str(device))
     fs = FluidSolver(model, launch=LaunchConfig(overlap=False) if launch is None else launch)
-    cap = build_capsule(n_vertices, 1.0, shear_modulus=0.001, bending=0.001, volume_modulus=0.01,
-                        external_force=(0.0, Fg, 0.0) if mode == "surface" else None, device=str(device))
-    s = IBMSolver(fs, cap, delta="peskin", interior_force=(0.0, Fg, 0.0) if mode == "interior" else None)
-    centre = np.array([0.25 * nx, 0.5 * ny, 0.5 * nz])
-    a, b = s.state_pair(cap.reference_positions + centre)
+    particle, positions, max_extent = build_case(case, (0.0, Fg, 0.0) if mode == "surface" else None, device)
+    s = IBMSolver(fs, particle, delta=DELTA, interior_force=(0.0, Fg, 0.0) if mode == "interior" else None,
+                  max_extent=max_extent)
+    a, b = s.state_pair(positions)
     x = model.x_coordinates()
     prof = np.zeros((nx, 3))
     prof[:, 1] = poiseuille_profile(x, u0, d)
@@ -373,7 +377,7 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
                           modes=("surface", "interior"), fused_options=(True, False), steps=None,
                           repeats: int | None = None, target_seconds: float = 1.0,
                           overlap_options=(False, True), pdl: bool = False,
-                          launch: LaunchConfig | None = None) -> list[dict]:
+                          launch: LaunchConfig | None = None, particles=None) -> list[dict]:
     """Microseconds per coupled step of the comparison scene (median of ``repeats`` runs of
     ``steps`` steps through :meth:`IBMSolver.run`, after a warm-up run that captures the graph),
     and of the fluid-only step of the same lattice (BGK float32 channel, no force field; also with
@@ -384,59 +388,72 @@ def run_coupled_benchmark(device="cuda:0", shape=COMPARISON_SHAPE, n_vertices: i
     ``pdl``: also the fluid row in the other form than :func:`lbib.launch.default_pdl`'s, and the fused
     rows with programmatic edges into the fluid launch (``LaunchConfig.coupled_pdl``). The fluid rows'
     case names say ", pdl" where their graphs had programmatic edges; the ratios are against the
-    first fluid row (the fluid solver's default form)."""
+    first fluid row of the same lattice (the fluid solver's default form).
+    ``particles``: None, the capsule of ``n_vertices`` in ``shape``; or a list of
+    :class:`lbib.bench_cases.ParticleCase` (or their names in :data:`lbib.bench_cases.CASES`), each
+    timed in its own lattice (``shape``, ``n_vertices`` ignored; the fluid rows once per lattice), its
+    coupled rows' case names carrying the case's title.
+    Every row also has ``particles`` (count; 0 for fluid rows) and ``vertices`` (their total)."""
     dev = wp.get_device(device)
     name = device_name(dev)
     if repeats is None:
         repeats = 5 if dev.is_cuda else 1
+    cases = [None] if particles is None else [get_case(c) if isinstance(c, str) else c for c in particles]
     rows = []
     base = LaunchConfig() if launch is None else launch
     other = not default_pdl(dev)
-    for field, p in [(False, base.pdl), (True, base.pdl)] + ([(False, other)] if pdl else []):
-        r = run_fluid_benchmark(dev, sizes=(), shapes=(shape,), precisions=("float32",), collision="bgk",
-                                copy_bandwidth=1.0, repeats=repeats, target_seconds=target_seconds,
-                                force_field=field, steps=steps, launch=replace(base, pdl=p))[0]
-        rows.append(dict(device=name, case="fluid" + (" + dense force field" if field else "") + (", pdl" if r["pdl"] else ""),
-                         label=r["label"], steps=r["steps"], us_per_step=r["us_per_step"], mlups=r["mlups"],
-                         ratio=None))
-    fluid_us = rows[0]["us_per_step"]
+    fluid_us = {}  # lattice -> us per step of its first fluid row
     variants = _variants(dev, fused_options, overlap_options, pdl, base)
-    for mode in modes:
-        for variant in variants:
-            s, a, b = comparison_scene(mode, dev, shape, n_vertices, launch=variant)
-            state = {"cur": a, "nxt": b}
-            n_run = [2]
+    for case in cases:
+        lattice = tuple(shape) if case is None else case.shape
+        if lattice not in fluid_us:
+            for field, p in [(False, base.pdl), (True, base.pdl)] + ([(False, other)] if pdl else []):
+                r = run_fluid_benchmark(dev, sizes=(), shapes=(lattice,), precisions=("float32",), collision="bgk",
+                                        copy_bandwidth=1.0, repeats=repeats, target_seconds=target_seconds,
+                                        force_field=field, steps=steps, launch=replace(base, pdl=p))[0]
+                rows.append(dict(device=name, case="fluid" + (" + dense force field" if field else "")
+                                 + (", pdl" if r["pdl"] else ""), label=r["label"], steps=r["steps"],
+                                 us_per_step=r["us_per_step"], mlups=r["mlups"], ratio=None, particles=0,
+                                 vertices=0))
+                fluid_us.setdefault(lattice, r["us_per_step"])
+        for mode in modes:
+            for variant in variants:
+                s, a, b = comparison_scene(mode, dev, shape, n_vertices, launch=variant, case=case)
+                state = {"cur": a, "nxt": b}
+                n_run = [2]
 
-            def work():
-                out = s.run(state["cur"], state["nxt"], n_run[0])
-                if out is not state["cur"]:
-                    state["cur"], state["nxt"] = state["nxt"], state["cur"]
+                def work():
+                    out = s.run(state["cur"], state["nxt"], n_run[0])
+                    if out is not state["cur"]:
+                        state["cur"], state["nxt"] = state["nxt"], state["cur"]
 
-            work()  # compile, record, capture
-            if steps is None:
-                n_run[0] = 2 * max(1, _calibrate(dev, work, target_seconds / repeats, max_calls=1 << 12))
-            else:
-                n_run[0] = max(2, int(steps) + int(steps) % 2)
-            sec = _median_seconds(dev, work, 1, repeats)
-            s.check(state["cur"])
-            us = sec / n_run[0] * 1e6
-            label = _variant_label(s.launch)
-            rows.append(dict(device=name, case=f"coupled, {mode} force, {label}",
-                             label=_shape_label(shape), steps=n_run[0], us_per_step=us,
-                             mlups=s.geometry.ncell / us, ratio=us / fluid_us))
-            del s, a, b, state
+                work()  # compile, record, capture
+                if steps is None:
+                    n_run[0] = 2 * max(1, _calibrate(dev, work, target_seconds / repeats, max_calls=1 << 12))
+                else:
+                    n_run[0] = max(2, int(steps) + int(steps) % 2)
+                sec = _median_seconds(dev, work, 1, repeats)
+                s.check(state["cur"])
+                us = sec / n_run[0] * 1e6
+                title = "" if case is None else f"{case.title}, "
+                rows.append(dict(device=name, case=f"coupled, {title}{mode} force, {_variant_label(s.launch)}",
+                                 label=_shape_label(lattice), steps=n_run[0], us_per_step=us,
+                                 mlups=s.geometry.ncell / us, ratio=us / fluid_us[lattice],
+                                 particles=len(s.members), vertices=s.particle.n_vertices))
+                del s, a, b, state
     return rows
 
 
 def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fused_options=(True, False),
                             calls: int = 200, repeats: int = 3, overlap_options=(False, True),
                             shape=COMPARISON_SHAPE, n_vertices: int = 642,
-                            launch: LaunchConfig | None = None) -> list[dict]:
+                            launch: LaunchConfig | None = None, case: ParticleCase | None = None) -> list[dict]:
     """Microseconds per launch of each kernel of one coupled step of the comparison scene, each
     replayed ``calls`` times back to back from a CUDA graph (on the CPU: plain replays). The
     repeated launches leave the scene's state meaningless; the solver is discarded afterwards.
     ``overlap_options``: the fused step serial and overlapped (its region and bulk launches);
-    ``launch``: the configuration the variants start from (:func:`_variants`; None: the default).
+    ``launch``: the configuration the variants start from (:func:`_variants`; None: the default);
+    ``case``: other particles (:func:`comparison_scene`; their title leads the rows' case names).
     Rows: device, case, index, kernel (Warp key), us (median over repeats)."""
     dev = wp.get_device(device)
     name = device_name(dev)
@@ -444,7 +461,8 @@ def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fuse
     variants = _variants(dev, fused_options, overlap_options, base=launch)
     for mode in modes:
         for variant in variants:
-            s, a, b = comparison_scene(mode, dev, shape, n_vertices, launch=replace(variant, use_graph=False))
+            s, a, b = comparison_scene(mode, dev, shape, n_vertices, launch=replace(variant, use_graph=False),
+                                       case=case)
             fused, overlap = s.launch.fused, s.launch.overlap
             s.run(a, b, 2)  # record the launches of a -> b
             plan = s._plans[next(iter(s._plans))]
@@ -466,7 +484,8 @@ def profile_coupled_kernels(device="cuda:0", modes=("surface", "interior"), fuse
                 else:
                     sec = _median_seconds(dev, launch.launch, calls, repeats)
                 label = _variant_label(s.launch)
-                rows.append(dict(device=name, case=f"{mode}, {label}", index=idx,
+                title = "" if case is None else f"{case.title}, "
+                rows.append(dict(device=name, case=f"{title}{mode}, {label}", index=idx,
                                  kernel=launch.kernel.key, us=sec / calls * 1e6))
             del s, a, b, plan, launches
     return rows
@@ -512,7 +531,7 @@ def _parse_shape(text: str) -> tuple[int, int, int]:
 def main(argv=None) -> int:
     """Command line: ``python -m lbib.bench [--device D] [--sizes 256] [--shapes 120x100x100]
     [--precisions float32 float64 float16] [--steps N] [--grid-stride] [--max-blocks N] [--min-blocks N] [--variants]
-    [--coupled|--no-coupled] [--out PATH]``;
+    [--coupled|--no-coupled] [--particles CASE ...] [--quick] [--out PATH]``;
     prints the tables and writes them to out/bench/fluid_<device>.md."""
     p = argparse.ArgumentParser(prog="python -m lbib.bench", description=__doc__.split("\n")[0])
     p.add_argument("--device", default="cpu")
@@ -547,6 +566,10 @@ def main(argv=None) -> int:
     p.add_argument("--coupled", dest="coupled", action="store_true", default=None,
                    help="time the coupled IBM step of the comparison scene (default on cuda)")
     p.add_argument("--no-coupled", dest="coupled", action="store_false")
+    p.add_argument("--particles", nargs="+", default=None, choices=sorted(CASES), metavar="CASE",
+                   help="time the coupled step with these particles instead of the comparison capsule (implies "
+                        "--coupled): " + ", ".join(sorted(CASES)) + " (lbib.bench_cases); with --quick each "
+                        "shrunk to 24x20x22, 42-vertex capsules, a 162-vertex cell, at most two particles")
     p.add_argument("--profile", action="store_true", help="with --coupled: time each kernel of the coupled step")
     p.add_argument("--out", default=None, help="markdown output (default out/bench/fluid_<device>.md)")
     p.add_argument("--quick", action="store_true", help="small sizes, about 0.2 s per case")
@@ -573,7 +596,12 @@ def main(argv=None) -> int:
     if args.min_blocks is not None and not (1 <= args.min_blocks <= 32 and args.min_blocks * args.block_dim <= 2048):
         p.error(f"--min-blocks: must be an int >= 1 with min-blocks * block-dim <= 2048 threads per SM, "
                 f"got {args.min_blocks} with --block-dim {args.block_dim}")
-    coupled = dev.is_cuda if args.coupled is None else args.coupled
+    if args.particles is not None and args.coupled is False:
+        p.error(f"--particles {' '.join(args.particles)} times the coupled step: drop --no-coupled")
+    coupled = args.particles is not None or (dev.is_cuda if args.coupled is None else args.coupled)
+    cases = None
+    if args.particles is not None:
+        cases = [quick_case(get_case(c)) if args.quick else get_case(c) for c in args.particles]
     target = 0.2 if args.quick else 1.0
     t_start = time.time()
     copy_bw = measure_copy_bandwidth(dev)
@@ -616,11 +644,20 @@ def main(argv=None) -> int:
     text = header + "## Fluid step\n\n" + table
     if coupled:
         crows = run_coupled_benchmark(dev, repeats=args.repeats, target_seconds=target, steps=args.steps,
-                                      pdl=args.pdl, launch=LaunchConfig(sweep=args.sweep))
-        text += ("\n## Coupled LBM + IBM step (comparison scene: 120x100x100, BGK float32, walls, Poiseuille force, "
-                 "642-vertex capsule, 4-point kernel)\n\n" + format_coupled_table(crows))
+                                      pdl=args.pdl, launch=LaunchConfig(sweep=args.sweep), particles=cases)
+        if cases is None:
+            text += ("\n## Coupled LBM + IBM step (comparison scene: 120x100x100, BGK float32, walls, Poiseuille "
+                     "force, 642-vertex capsule, 4-point kernel)\n\n")
+        else:
+            text += ("\n## Coupled LBM + IBM step, particle cases (the comparison scene's channel: BGK float32, "
+                     "walls, Poiseuille force, 4-point kernel; lbib.bench_cases)\n\n"
+                     + "".join(f"- `{c.name}`: {c.title} vertices ({c.total_vertices} in all) in "
+                               f"{_shape_label(c.shape)}\n" for c in cases) + "\n")
+        text += format_coupled_table(crows)
         if args.profile:
-            prow = profile_coupled_kernels(dev, launch=LaunchConfig(sweep=args.sweep))
+            prow = []
+            for case in cases or [None]:
+                prow += profile_coupled_kernels(dev, launch=LaunchConfig(sweep=args.sweep), case=case)
             text += ("\n### Kernels of one coupled step, each replayed back to back (graph; the reference "
                      "step's memset of the force field and its particle-term launches are not in this list)\n\n"
                      + format_profile_table(prow))

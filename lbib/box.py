@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import warp as wp
 
 MARGIN = 2
@@ -25,6 +26,16 @@ def box_size(geometry, max_extent: float) -> tuple[int, int, int]:
     """Nodes per axis of the particle box: ``min(ceil(max_extent) + 2 + 2 MARGIN, n)``."""
     n = int(math.ceil(max_extent)) + 2 + 2 * MARGIN
     return (min(n, geometry.nx), min(n, geometry.ny), min(n, geometry.nz))
+
+
+def group_extent(centers, reach: float) -> float:
+    """The box extent (``IBMSolver(max_extent=...)``, lattice units) of several particles: the
+    largest span of their centres (``centers``, (P, 3) float64 [lattice units]) along an axis plus
+    3 R + 4 with the largest reach R (``reach``, the greatest vertex distance from a centre): the
+    union of their boxes at the start, with the slack of one particle's box for their deformation
+    and relative motion."""
+    c = np.asarray(centers, dtype=np.float64)
+    return float((c.max(axis=0) - c.min(axis=0)).max() + 3.0 * reach + 4.0)
 
 
 @wp.func

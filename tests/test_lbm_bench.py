@@ -53,3 +53,73 @@ def test_coupled_rows_and_profile_include_the_overlapped_step():
     over = [r["kernel"] for r in prof if r["case"] == "surface, fused, overlapped"]
     assert over[2] == "stream_collide_ibm_box_region" and over[-1] == "stream_collide_ibm_box_bulk"
     assert "stream_collide_ibm_box" in [r["kernel"] for r in prof if r["case"] == "surface, fused"]
+
+
+def test_particle_cases_quick_rows_and_cli(tmp_path):
+    """The ``--quick`` particle cases (a 162-vertex red blood cell, two 42-vertex capsules in one
+    group, 24x20x22) give fluid rows and coupled rows with finite ratios above 1 (the coupled step
+    does the fluid step and more), each row with its particle count and vertex total; the full
+    cases hold 1 x 2562 and 10 x 642 vertices in the comparison lattice; the CLI prints their table."""
+    import math
+
+    from lbib import bench_cases
+
+    full = [bench_cases.get_case(n) for n in ("rbc2562", "capsules10x642")]
+    assert [(c.shape, c.count, c.total_vertices) for c in full] == [((120, 100, 100), 1, 2562),
+                                                                    ((120, 100, 100), 10, 6420)]
+    cases = [bench_cases.quick_case(c) for c in full]
+    rows = bench.run_coupled_benchmark("cpu", particles=cases, modes=("surface", "interior"), fused_options=(True,),
+                                       overlap_options=(False,), steps=8, repeats=3)
+    assert [r["case"] for r in rows if r["ratio"] is None] == ["fluid", "fluid + dense force field"]
+    coupled = {r["case"]: r for r in rows if r["ratio"] is not None}
+    expect = {"1 RBC x 162": (1, 162), "2 capsules x 42": (2, 84)}
+    for title, (count, vertices) in expect.items():
+        for mode in ("surface", "interior"):
+            r = coupled.pop(f"coupled, {title}, {mode} force, fused")
+            assert (r["particles"], r["vertices"], r["label"]) == (count, vertices, "24x20x22")
+            assert math.isfinite(r["ratio"]) and r["ratio"] > 1.0
+    assert not coupled
+    out = tmp_path / "cases.md"
+    assert bench.main(["--device", "cpu", "--sizes", "8", "--precisions", "float32", "--steps", "2", "--quick",
+                       "--particles", "rbc2562", "capsules10x642", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "`capsules10x642`: 2 capsules x 42 vertices (84 in all) in 24x20x22" in text
+    assert "| coupled, 1 RBC x 162, interior force, reference | 24x20x22 |" in text
+
+
+def test_particle_cases_refuse_bad_input():
+    """An unknown case is refused naming the key; a cell that does not fit the lattice is refused
+    before any step; --particles with --no-coupled is a usage error."""
+    from lbib import bench_cases
+
+    with pytest.raises(ValueError, match="particles must be among"):
+        bench_cases.get_case("rbc9999")
+    tight = bench_cases.ParticleCase("tight", (12, 8, 8), "rbc", 162, 1)
+    with pytest.raises(ValueError, match="particles='tight'"):
+        bench_cases.build_case(tight, None, "cpu")
+    with pytest.raises(SystemExit):
+        bench.main(["--device", "cpu", "--particles", "rbc2562", "--no-coupled"])
+
+
+def test_full_particle_cases_geometry():
+    """The full cases as built: the cell's mesh has mean edge 1 lattice spacing (R = 11.31) and no
+    edge beyond the 4-point kernel's reach; the ten capsules' centres are at least 2 R + 4 apart,
+    every vertex at least 4 nodes from the walls, and their one IBM box is the span of the centres
+    plus 3 R + 4."""
+    import numpy as np
+
+    from bead_model.particles.mesh_check import edge_lengths
+    from lbib import bench_cases
+    from lbib.ibm.delta import max_membrane_edge
+
+    x, tri, radius = bench_cases.rbc_reference(2562)
+    length = edge_lengths(x, tri)[1]
+    assert np.mean(length) == pytest.approx(1.0, rel=1e-12) and radius == pytest.approx(11.312, abs=1e-3)
+    assert length.max() < max_membrane_edge("peskin")
+    group, pos, extent = bench_cases.build_case(bench_cases.get_case("capsules10x642"), None, "cpu")
+    centers = pos.reshape(10, 642, 3).mean(axis=1)
+    r = group.members[0].radius
+    gaps = np.linalg.norm(centers[:, None] - centers[None], axis=-1)[np.triu_indices(10, 1)]
+    assert gaps.min() >= 2 * r + 4 - 1e-9
+    assert np.abs(pos[:, 0]).max() <= 60 - 4  # walls at x = +-60
+    assert extent == pytest.approx(np.ptp(centers, axis=0).max() + 3 * r + 4)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel
+from lbib.box import group_extent as box_group_extent
 from lbib.collision import get_collision
 from lbib.coupled import IBMSolver
 from lbib.flows import poiseuille_body_force, poiseuille_profile, shear_profile, shear_wall_velocities
@@ -55,14 +56,12 @@ def preflight(scene: Scene) -> None:
 
 def group_extent(scene: Scene) -> float | None:
     """The IBM box extent (``IBMSolver(max_extent=...)``, lattice units) of a scene's particles:
-    None for one (the solver's default 3 R + 4); for several, the largest span of their centres
-    along an axis plus 3 R + 4 with the largest reach R (``radius()``): the union of their boxes at
-    the start, with the slack of one box for their deformation and relative motion."""
+    None for one (the solver's default 3 R + 4); for several, :func:`lbib.box.group_extent` of their
+    centres with the largest reach R (``radius()``)."""
     entries = scene.particle_entries()
     if len(entries) < 2:
         return None
-    c = np.array([p.center for _, p in entries], dtype=np.float64)
-    return float((c.max(axis=0) - c.min(axis=0)).max() + 3.0 * max(p.radius() for _, p in entries) + 4.0)
+    return box_group_extent([p.center for _, p in entries], max(p.radius() for _, p in entries))
 
 
 class LBMSimulation(StateMixin):
