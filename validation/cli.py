@@ -185,7 +185,7 @@ BENCHES = {
 """``lbib bench WHAT``: the benchmark modules, each with ``main(argv)``."""
 
 BENCH_HELP = {
-    "fluid": "fluid MLUPS against the copy roofline; the coupled IBM step and its kernels",
+    "fluid": "fluid MLUPS against the copy roofline; the coupled IBM step (--particles: other cells), its kernels",
     "bead": "step time of the bead solver (ring N = 16, capsule N = 642)",
     "bead-batch": "batched bead model: bead-steps / s against the batch size",
     "watchdog": "cost of the run-time watchdog against the step",
