@@ -34,6 +34,7 @@ REPORTS: dict[str, str] = {
     "regime_report": "validation.analysis.regime:regime_report",
     "sizes_report": "validation.analysis.regime:sizes_report",
     "accuracy_report": "validation.studies.accuracy:accuracy_report",
+    "reversal_report": "validation.analysis.reversal:reversal_report",
 }
 
 BUILTIN: dict[str, dict[str, str]] = {"measure": MEASURES, "report": REPORTS}
