@@ -52,6 +52,8 @@ FIGURES = (
               "python3 -m validation campaign campaigns/x_eq_force.toml --device cpu (the reduced size)"),
     DocFigure("shear_cross_check.png", "shear_cross_check", "comparison.png", "linear shear (Sec. on shear)"),
     DocFigure("upstream_threshold.png", "upstream_threshold", "curves.png", "upstream threshold (last inequality)"),
+    DocFigure("rbc_reversal.png", "rbc_reversal", "reversal.png", "the migration reversal with a red blood cell",
+              "python3 -m validation campaign campaigns/rbc_reversal.toml --device cpu (the reduced size)"),
 )
 
 
