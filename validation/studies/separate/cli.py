@@ -14,7 +14,8 @@ from .designer import design, prepare
 from .schema import Channel, SeparateError, load_channel
 
 _OPTION_KEYS = ("name", "d", "u0_min", "u0_max", "n_u0", "directions", "x_over_d", "steps", "refine", "refine_x", "robustness",
-                "fraction", "n_inlet", "verify_offset", "verify_sides", "verify_steps", "verify_max_steps", "verify_tol")
+                "fraction", "n_inlet", "verify_offset", "verify_sides", "verify_steps", "verify_max_steps", "verify_tol",
+                "confirm_lbm", "confirm_delta", "confirm_length", "confirm_steps")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -43,6 +44,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--verify-steps", dest="verify_steps", type=int, help="their steps (default: from the map)")
     p.add_argument("--verify-max-steps", dest="verify_max_steps", type=int, help="cap of the automatic steps (200000)")
     p.add_argument("--verify-tol", dest="verify_tol", type=float, help="agreement tolerance of x_eq [d] (0.03)")
+    p.add_argument("--confirm-lbm", dest="confirm_lbm", action="store_true", default=None,
+                   help="confirm each x_eq with LBM runs of the same particle at x_eq -+ delta d")
+    p.add_argument("--confirm-delta", dest="confirm_delta", type=float, help="their distance delta from x_eq [d] (0.1)")
+    p.add_argument("--confirm-length", dest="confirm_length", type=int,
+                   help="periodic extent L of their lattice 2d x L x L (default: even, >= max(2R + 4, 28))")
+    p.add_argument("--confirm-steps", dest="confirm_steps", type=int,
+                   help="their steps (default: the map run's duration run.steps x solver.dt)")
     p.add_argument("--device", default="auto", help="auto (default), cpu, cuda or cuda:N")
     p.add_argument("--executor", choices=["local", "processes", "dask"], help="as lbib campaign")
     p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
@@ -53,7 +61,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_cli(args) -> int:
     """Handler of ``lbib separate``: 0 done, 1 a run failed, a verification trajectory disagrees
-    with the map or no separation could be measured, 2 invalid input (the message names the key
+    with the map, the LBM does not confirm an x_eq (``--confirm-lbm``) or no separation could be measured, 2 invalid input (the message names the key
     and value)."""
     overrides = {k: getattr(args, k) for k in _OPTION_KEYS + ("verify",)}
     try:
@@ -70,6 +78,7 @@ def run_cli(args) -> int:
         print(f"separate: {n_failed} map run(s) failed (their samples are left out; see the map/ run "
               "directories' result.json)", file=sys.stderr)
     bad = any(r.get("status") != "ok" or r.get("verdict") == "disagrees" for r in res.verify)
+    bad = bad or any(r.get("status") not in ("ok", "no x_eq") or not r.get("confirms") for r in res.lbm)
     return 1 if bad or not math.isfinite(res.separation) else 0
 
 

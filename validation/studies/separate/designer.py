@@ -15,6 +15,7 @@ import warp as wp
 from ...campaigns import Campaign, Variant, campaign_device, run_campaign
 from ...running.scene import SceneError, scene_from_dict
 from ...running.solvers import preflight
+from .confirm import LBM_MEASURE, check_lbm, confirm_lbm
 from .maths import _approach_time, _nodes, approach, equilibrium_from_samples, exact_paths, refine_positions
 from .measures import MAP_MEASURE, TRAJECTORY_MEASURE
 from .outputs import print_summary, write_outputs
@@ -75,6 +76,14 @@ class _Designer:
         self.n_reused += skipped
         for label, (_, _, key, u0c, x) in jobs.items():
             self.samples.setdefault((key, u0c), {})[x] = rows[label]
+
+    def run_lbm(self, jobs: dict[str, tuple[dict, dict]]) -> dict[str, dict]:
+        """Run the LBM confirmation's ``jobs`` (campaign ``<out>/lbm/``); label -> result row."""
+        rows, done, skipped = _run_batch("lbm", self.out / "lbm", jobs, LBM_MEASURE, self.device, self.executor,
+                                         self.workers, self.progress)
+        self.n_runs += done
+        self.n_reused += skipped
+        return rows
 
     def curve(self, k: int, u0: float) -> dict:
         """Population k's samples at physical u0: x [L], v, se, vy_rel (sorted by x), x_eq."""
@@ -181,11 +190,12 @@ def design(a_path, b_path, channel: Channel | None = None, device: str = "cpu", 
               "loss": 1.0 - min(s_m, s_p) / s_best if s_best > 0 else math.nan}
     app = approach(cs_best, d, u_best, ch.n_inlet, ch.fraction)
     verify = _verify(D, u_best, cs_best) if ch.verify else []
-    return _finish(D, stage, u_best, s_best, app, verify, t0, robust)
+    lbm = confirm_lbm(pops, ch, d, u_best, cs_best, D.run_lbm, D.log) if ch.confirm_lbm else []
+    return _finish(D, stage, u_best, s_best, app, verify, t0, robust, lbm)
 
 
 def _finish(D: "_Designer", stage: dict, u_best: float, s_best: float, app, verify: list, t0: float,
-            robust: dict | None = None) -> "SeparationResult":
+            robust: dict | None = None, lbm: list | None = None) -> "SeparationResult":
     """Tables, outputs and the printed summary of a design."""
     pops, d, ch = D.pops, D.d, D.ch
     map_rows = []
@@ -213,7 +223,8 @@ def _finish(D: "_Designer", stage: dict, u_best: float, s_best: float, app, veri
                            separation=s_best, x_eq_over_d=tuple(c["x_eq"] / d for c in cs_best),
                            x_eq_se_over_d=tuple(c["x_eq_se"] / d for c in cs_best),
                            how=tuple(c["how"] for c in cs_best), robust=robust, approach=app, verify=verify,
-                           n_runs=D.n_runs, wall_seconds=0.0, output_dir=D.out, device=D.device, n_reused=D.n_reused)
+                           n_runs=D.n_runs, wall_seconds=0.0, output_dir=D.out, device=D.device, n_reused=D.n_reused,
+                           lbm=list(lbm or []))
     res.wall_seconds = time.perf_counter() - t0
     res.paths = write_outputs(res)
     print_summary(res, D.stream)
@@ -249,6 +260,9 @@ def prepare(a_path, b_path, ch: Channel) -> tuple[tuple[Population, Population],
         except SceneError as exc:
             where = f"at the largest sampled position x_c/d = {max(ch.x_over_d)} (u0 = {ch.u0_max}): "
             problems += [(f"{p.path.name}: {k}", v, where + r) for k, v, r in exc.problems]
+        if ch.confirm_lbm:  # the LBM twin of the particle, at the centre and u0_max, before any run
+            problems += [(f"{p.path.name}: {k}", v, "with separate.confirm_lbm: " + r)
+                         for k, v, r in check_lbm(p, ch, ch.u0_max, 0.0)]
     if problems:
         raise SeparateError(problems, f"{a_path} + {b_path}")
     return (a, b), d

@@ -67,6 +67,14 @@ def write_outputs(res: SeparationResult) -> dict:
                             gi.create_dataset("x_predicted", data=val[2])
                     elif isinstance(val, (int, float, str, bool, np.floating, np.integer)):
                         gi.attrs[key] = val
+            lb = f.create_group("lbm")
+            for rec in res.lbm:
+                gi = lb.create_group(str(rec["population"]))
+                for key, val in rec.items():
+                    if key in ("x_over_d", "vm", "vm_se", "lattice"):
+                        gi.create_dataset(key, data=np.asarray(val))
+                    elif isinstance(val, (int, float, str, bool, np.floating, np.integer)):
+                        gi.attrs[key] = val
     paths["h5"] = out / "separation.h5"
     cols = ["u0", "stage", "separation"] + [f"{c}_{n}" for n in names for c in ("x_eq_over_d", "x_eq_se_over_d", "how",
                                                                                    "direction")]
@@ -115,6 +123,12 @@ def summary_dict(res: SeparationResult) -> dict:
     out["verify_disagree"] = len(verdicts) - out["verify_agree"] - out["verify_inconclusive"]
     out["verify_max_difference_over_d"] = max((r.get("difference_over_d", math.nan) for r in res.verify),
                                               default=math.nan)
+    for rec in res.lbm:
+        ab = "AB"[rec["population"]]
+        out[f"lbm_status_{ab}"] = rec.get("status", "")
+        for key in ("confirms", "within_error", "x_eq_lbm_over_d", "x_eq_lbm_se_over_d", "difference_over_d"):
+            if key in rec:
+                out[f"lbm_{key}_{ab}"] = rec[key]
     return out
 
 
@@ -211,6 +225,17 @@ def print_summary(res: SeparationResult, stream=None) -> None:
                      f"final x/d = {rec['x_final_over_d']:.4f}): {rec['how']} x/d = {rec['x_direct_over_d']:.4f} vs map "
                      f"{rec['x_eq_map_over_d']:.4f} (|diff| = {rec['difference_over_d']:.4f} d): {rec['verdict'].upper()}; "
                      f"rms vs the map's predicted path {rec['rms_vs_prediction_over_d']:.2g} d")
+    for rec in res.lbm:
+        head = f"LBM {names[rec['population']]} at u0 = {res.best_u0:.5g}"
+        if rec.get("status") != "ok":
+            lines.append(f"{head}: {rec.get('status')}" + (f" ({rec['refused']})" if "refused" in rec else ""))
+            continue
+        pts = ", ".join(f"v_x({x:.3f} d) = {v:.3g} +- {e:.2g}" for x, v, e in zip(rec["x_over_d"], rec["vm"], rec["vm_se"]))
+        lines.append(f"{head} ({rec['lattice'][0]} x {rec['lattice'][1]} x {rec['lattice'][2]}, {rec['steps']} steps): "
+                     f"{pts}: {'CONFIRMS' if rec['confirms'] else 'DOES NOT CONFIRM'} x_eq; LBM x_eq/d = "
+                     f"{rec['x_eq_lbm_over_d']:.4f} +- {rec['x_eq_lbm_se_over_d']:.2g} vs map {rec['x_eq_over_d']:.4f} "
+                     f"+- {rec['x_eq_se_over_d']:.2g} (diff {rec['difference_over_d']:+.4f} d, "
+                     f"{'within' if rec['within_error'] else 'outside'} 2 sigma)")
     lines.append(f"{res.n_runs} run(s) executed, {res.n_reused} reused, {res.wall_seconds:.1f} s; outputs in "
                  f"{res.output_dir}")
     print("\n".join(lines), file=stream)

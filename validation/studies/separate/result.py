@@ -18,7 +18,9 @@ class SeparationResult:
     ``best_u0``, ``separation`` (S at best_u0), ``x_eq_over_d`` (2,), ``x_eq_se_over_d`` (2,),
     ``how`` (2,); ``robust`` (dict: u0_minus, u0_plus, S_minus, S_plus, dS_dlnu0, loss, window);
     ``approach`` (:class:`Approach`); ``verify`` list of dicts (one per trajectory); ``n_runs``
-    (executed), ``n_reused`` (found finished in the output directory), ``wall_seconds``, ``output_dir``, ``paths``."""
+    (executed), ``n_reused`` (found finished in the output directory), ``wall_seconds``, ``output_dir``, ``paths``;
+    ``lbm`` list of dicts (one per population: the LBM confirmation,
+    :func:`validation.studies.separate.confirm.confirm_lbm`; empty without ``confirm_lbm``)."""
     populations: tuple
     channel: Channel
     d: float
@@ -38,5 +40,6 @@ class SeparationResult:
     paths: dict = dataclasses.field(default_factory=dict)
     device: str = "cpu"
     n_reused: int = 0
+    lbm: list = dataclasses.field(default_factory=list)
 
 

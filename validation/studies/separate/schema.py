@@ -18,6 +18,7 @@ from bead_model.mobility import MOBILITIES
 from ...campaigns import canonical_json, pydantic_problems
 from ...running.problems import ProblemsError
 from ...running.scene import load_scene, resolve_paths, scene_from_dict
+from .mirror import mirror_symmetric
 
 
 class SeparateError(ProblemsError):
@@ -44,7 +45,11 @@ class Channel(BaseModel):
     ``verify_offset``: their start distance from x_eq [d]; ``verify_sides``: "both" (from
     x_eq - offset and x_eq + offset) or "above" (x_eq + offset only); ``verify_steps``: their steps (None:
     from the map's predicted approach, capped at ``verify_max_steps``); ``verify_tol``: agreement
-    tolerance [d] of x_eq. ``name``: output name.
+    tolerance [d] of x_eq. ``confirm_lbm``: run the LBM confirmation at the chosen u0
+    (:mod:`validation.studies.separate.confirm`): the same particle in the LBM at x_eq -+
+    ``confirm_delta`` [d], on the lattice 2d x L x L with L = ``confirm_length`` (None: the even
+    integer >= max(2R + 4, 28)), ``confirm_steps`` steps (None: the map run's duration). ``name``:
+    output name.
     """
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
@@ -68,6 +73,10 @@ class Channel(BaseModel):
     verify_steps: Annotated[int, Field(gt=0)] | None = None
     verify_max_steps: Annotated[int, Field(gt=0)] = 200000
     verify_tol: Annotated[float, Field(gt=0, lt=1)] = 0.03
+    confirm_lbm: bool = False
+    confirm_delta: Annotated[float, Field(gt=0, lt=0.5)] = 0.1
+    confirm_length: Annotated[int, Field(ge=8)] | None = None
+    confirm_steps: Annotated[int, Field(gt=0)] | None = None
 
     def u0_grid(self) -> list[float]:
         """The coarse map's signed u0 values [L/T], ascending (negative ones first)."""
@@ -117,9 +126,14 @@ def load_channel(path: str | Path | None, overrides: dict | None = None) -> Chan
 @dataclasses.dataclass
 class Population:
     """One particle population: ``name`` (file stem), ``path``, ``scene`` (the validated scene dict,
-    with the channel's d), ``radius`` R [L], ``F_g`` [F] (0 without an external force), ``eta``,
-    ``dt`` [T], ``key`` (8 hex digits naming its mirror-canonical scene: populations with equal
-    keys share every run), ``canonical`` (that scene: F_g <= 0, u0 = 0, centre at the origin)."""
+    with the channel's d), ``radius`` R [L] (the icosphere's radius; for a mesh file or an
+    Evans-Fung cell the reach, the largest vertex distance from the centre, so that x_c + R < d
+    keeps the shape off the walls in any orientation), ``F_g`` [F] (0 without an external force),
+    ``eta``, ``dt`` [T], ``key`` (8 hex digits naming its mirror-canonical scene and, for a mesh
+    file, the file's content: populations with equal keys share every run), ``canonical`` (that
+    scene: u0 = 0, centre at the origin, F_g <= 0 when ``mirror``), ``mirror`` (the particle maps
+    onto itself under y -> -y, :func:`mirror_symmetric`: the icosphere, the ring, an unturned
+    Evans-Fung cell; a mesh file or a turned cell only when its mesh does)."""
     name: str
     path: Path
     scene: dict
@@ -129,11 +143,15 @@ class Population:
     dt: float
     key: str
     canonical: dict
+    mirror: bool = True
 
     def canonical_u0(self, u0: float) -> float:
         """The u0 of the canonical (F_g <= 0) run equivalent to this population at ``u0``: the
         mirror y -> -y maps (u0, F_g) to (-u0, -F_g) and leaves v_x unchanged; a neutral particle
-        (F_g = 0) has v_x even in u0."""
+        (F_g = 0) has v_x even in u0. A particle without that symmetry (``mirror`` False) runs at
+        its own u0."""
+        if not self.mirror:
+            return u0
         if self.F_g > 0 or (self.F_g == 0 and u0 < 0):
             return -u0
         return u0
@@ -192,12 +210,19 @@ def load_population(path: str | Path, d: float | None = None, steps: int | None 
     canon["flow"]["u0"] = 0.0
     canon["particle"]["center"] = [0.0, 0.0, 0.0]
     F = float(sc.external_force.F_g) if sc.external_force is not None else 0.0
-    if sc.external_force is not None:
+    part = sc.particle
+    # only a capsule of another shape than the icosphere can lack the mirror symmetry (the icosphere
+    # and the ring have it: tests/test_separate.py::test_mirror_symmetry_of_the_bead_model)
+    mirror = part.kind != "capsule" or part.is_icosphere() or mirror_symmetric(*part.reference_mesh())
+    if sc.external_force is not None and mirror:
         canon["external_force"]["F_g"] = -abs(F)
     canon = scene_from_dict(canon, source=src).model_dump(mode="json")  # defaults filled: one key per physics
-    key = hashlib.sha1(canonical_json(canon).encode()).hexdigest()[:8]
-    return Population(name=path.stem, path=path, scene=data, radius=float(sc.particle.radius()), F_g=F,
-                      eta=float(sc.solver.eta), dt=float(sc.solver.dt), key=key, canonical=canon)
+    material = canonical_json(canon)
+    if part.kind == "capsule" and part.mesh is not None:  # the scene names the file: its content is the physics
+        material += hashlib.sha1(Path(part.mesh).read_bytes()).hexdigest()
+    key = hashlib.sha1(material.encode()).hexdigest()[:8]
+    return Population(name=path.stem, path=path, scene=data, radius=float(part.radius()), F_g=F,
+                      eta=float(sc.solver.eta), dt=float(sc.solver.dt), key=key, canonical=canon, mirror=mirror)
 
 
 def check_pair(a: Population, b: Population, channel: Channel) -> None:
