@@ -146,6 +146,26 @@ def test_lbm_scene_is_the_same_particle_at_tau_one(tmp_path):
     assert any(k == "lbm: particle.center" for k, _, _ in confirm.check_lbm(p, ch, 0.02, 14.5))
 
 
+def test_confirm_tau_keeps_the_stokes_problem_and_lowers_re(tmp_path):
+    """confirm_tau = 2 (eta' = 1/2 = 3 eta): tau 2, every modulus and F_g times 3, so the capillary
+    number eta u0 R / (d G), the force number F_g / (eta u0 R) and the membrane time eta R / G are
+    the scene's; the Reynolds number u0 d / nu is a third of tau = 1's."""
+    p = schema.load_population(_write(tmp_path, "rbc", RBC))
+    base = confirm.lbm_scene(p, schema.Channel(confirm_lbm=True), 0.02, 9.0)
+    sc = confirm.lbm_scene(p, schema.Channel(confirm_lbm=True, confirm_tau=2.0), 0.02, 9.0)
+    assert sc["solver"]["tau"] == 2.0 and base["solver"]["tau"] == pytest.approx(1.0)
+    eta, eta2 = (base["solver"]["tau"] - 0.5) / 3, (sc["solver"]["tau"] - 0.5) / 3
+    for key in confirm.SCALED_WITH_ETA:
+        if base["particle"].get(key) is not None:
+            assert eta2 / sc["particle"][key] == pytest.approx(eta / base["particle"][key], rel=1e-12)
+    assert eta2 / sc["external_force"]["F_g"] == pytest.approx(eta / base["external_force"]["F_g"], rel=1e-12)
+    assert {k: v for k, v in sc["particle"].items() if k not in confirm.SCALED_WITH_ETA} == \
+        {k: v for k, v in base["particle"].items() if k not in confirm.SCALED_WITH_ETA}
+    assert sc["flow"] == base["flow"] and sc["run"] == base["run"]
+    with pytest.raises(Exception, match="confirm_tau"):
+        schema.Channel(confirm_tau=0.5)
+
+
 def test_lbm_verdict_on_known_drifts():
     # v = -k (x - 7): the linear zero is exact; an error on each drift propagates
     k = 1e-5

@@ -15,7 +15,7 @@ from .schema import Channel, SeparateError, load_channel
 
 _OPTION_KEYS = ("name", "d", "u0_min", "u0_max", "n_u0", "directions", "x_over_d", "steps", "refine", "refine_x", "robustness",
                 "fraction", "n_inlet", "verify_offset", "verify_sides", "verify_steps", "verify_max_steps", "verify_tol",
-                "confirm_lbm", "confirm_delta", "confirm_length", "confirm_steps")
+                "confirm_lbm", "confirm_delta", "confirm_length", "confirm_steps", "confirm_tau")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -51,6 +51,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="periodic extent L of their lattice 2d x L x L (default: even, >= max(2R + 4, 28))")
     p.add_argument("--confirm-steps", dest="confirm_steps", type=int,
                    help="their steps (default: the map run's duration run.steps x solver.dt)")
+    p.add_argument("--confirm-tau", dest="confirm_tau", type=float,
+                   help="their relaxation time (default 3 eta + 1/2); larger: the same Stokes problem at a lower "
+                        "Reynolds number, the moduli and F_g scaled with eta")
     p.add_argument("--device", default="auto", help="auto (default), cpu, cuda or cuda:N")
     p.add_argument("--executor", choices=["local", "processes", "dask"], help="as lbib campaign")
     p.add_argument("--workers", type=int, help="worker processes (default: all cores)")

@@ -28,11 +28,18 @@ def lattice_length(p: Population, ch: Channel) -> int:
     return max(MIN_LENGTH, 2 * math.ceil((2 * p.radius + 4) / 2))
 
 
+#: the particle's moduli (force per length, or per length^-1 etc.: all proportional to a force) that
+#: scale with the viscosity when ``confirm_tau`` changes it (:func:`lbm_scene`)
+SCALED_WITH_ETA = ("shear_modulus", "bending", "volume_modulus", "area_modulus", "spring_k")
+
+
 def lbm_scene(p: Population, ch: Channel, u0: float, x: float) -> dict:
     """The LBM scene (nested dict, lattice units) of population ``p`` at centre-line speed ``u0``
     [L/T] with the particle's centre at lateral position ``x`` [L]: the population's particle,
     F_g (on the surface: F_g/N per vertex), channel and flow, with ``solver`` = BGK, tau = 3 eta +
-    1/2 (eta the scene's ``solver.eta``, rho0 = 1), the 4-point kernel, float32, equilibrium start;
+    1/2 (eta the scene's ``solver.eta``, rho0 = 1) or ``confirm_tau`` (then eta' = (tau - 1/2)/3 and
+    every modulus of :data:`SCALED_WITH_ETA` and F_g times eta'/eta: the same Ca, force number and
+    membrane time, Re = u0 d / nu smaller by eta/eta'), the 4-point kernel, float32, equilibrium start;
     ``domain.length_y = length_z = L`` (:func:`lattice_length`), the centre at y = z = L/2;
     ``run.steps`` = ``confirm_steps`` or the map run's duration ``run.steps * solver.dt`` (the LBM's
     time step is 1), ``output.every`` = the map's ``output.every * solver.dt``, at most steps / 100;
@@ -48,7 +55,18 @@ def lbm_scene(p: Population, ch: Channel, u0: float, x: float) -> dict:
     if "external_force" in sc:
         sc["external_force"]["apply"] = "surface"
     eta, dt = p.eta, p.dt
-    sc["solver"] = {"kind": "lbm", "tau": 3.0 * eta + 0.5, "collision": "bgk", "delta": "4pt",
+    tau = 3.0 * eta + 0.5 if ch.confirm_tau is None else float(ch.confirm_tau)
+    # a larger tau: eta' = k eta with every modulus and force times k keeps Ca = eta u0 R / (d G), the
+    # force's F_g / (eta u0 R) and the membrane time eta R / G, so the Stokes trajectory is the same in
+    # time while Re = u0 d / nu falls by k
+    k = (tau - 0.5) / 3.0 / eta
+    if k != 1.0:
+        for key in SCALED_WITH_ETA:
+            if sc["particle"].get(key) is not None:
+                sc["particle"][key] = k * float(sc["particle"][key])
+        if "external_force" in sc:
+            sc["external_force"]["F_g"] = k * float(sc["external_force"]["F_g"])
+    sc["solver"] = {"kind": "lbm", "tau": tau, "collision": "bgk", "delta": "4pt",
                     "precision": "float32", "init": "equilibrium"}
     steps = ch.confirm_steps or max(1, round(sc["run"]["steps"] * dt))
     sc["run"] = {"steps": int(steps)}

@@ -48,8 +48,10 @@ class Channel(BaseModel):
     tolerance [d] of x_eq. ``confirm_lbm``: run the LBM confirmation at the chosen u0
     (:mod:`validation.studies.separate.confirm`): the same particle in the LBM at x_eq -+
     ``confirm_delta`` [d], on the lattice 2d x L x L with L = ``confirm_length`` (None: the even
-    integer >= max(2R + 4, 28)), ``confirm_steps`` steps (None: the map run's duration). ``name``:
-    output name.
+    integer >= max(2R + 4, 28)), ``confirm_steps`` steps (None: the map run's duration);
+    ``confirm_tau``: the LBM's relaxation time (None: tau = 3 eta + 1/2, the scene's viscosity); a
+    larger one runs the same Stokes problem at a lower Reynolds number (every modulus and F_g scaled
+    with eta, :func:`validation.studies.separate.confirm.lbm_scene`). ``name``: output name.
     """
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
@@ -77,6 +79,7 @@ class Channel(BaseModel):
     confirm_delta: Annotated[float, Field(gt=0, lt=0.5)] = 0.1
     confirm_length: Annotated[int, Field(ge=8)] | None = None
     confirm_steps: Annotated[int, Field(gt=0)] | None = None
+    confirm_tau: Annotated[float, Field(gt=0.5)] | None = None
 
     def u0_grid(self) -> list[float]:
         """The coarse map's signed u0 values [L/T], ascending (negative ones first)."""
