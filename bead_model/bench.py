@@ -138,6 +138,15 @@ def _device_description(device) -> str:
     return f"CPU: {platform.processor() or platform.machine()}, {os.cpu_count()} logical cores (Warp CPU kernels run serially)"
 
 
+def write_report(text: str, out: str) -> None:
+    """Print a benchmark's Markdown ``text`` and write it to the path ``out`` (folders made): what
+    every benchmark script of the package does with its table."""
+    print(text)
+    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
+    with open(out, "w") as fh:
+        fh.write(text)
+
+
 def main(argv=None) -> int:
     """Command line entry point; see the module docstring."""
     p = argparse.ArgumentParser(prog="python -m bead_model.bench", description=__doc__.splitlines()[0])
@@ -153,12 +162,7 @@ def main(argv=None) -> int:
             f"u0 = 0.5, d = 60, F_g = -0.01; ring k = 0.175, kappa = 6, a = 0.5; capsule G = 0.1, "
             f"kappa = 0.1, k_v = 3, a = 0.3 b. Command: `python -m bead_model.bench --device "
             f"{args.device}{' --quick' if args.quick else ''}`.\n\n")
-    text = head + table + "\n"
-    print(text)
-    out = args.out or os.path.join("out", "bench", f"bead_{args.device.replace(':', '')}.md")
-    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-    with open(out, "w") as fh:
-        fh.write(text)
+    write_report(head + table + "\n", args.out or os.path.join("out", "bench", f"bead_{args.device.replace(':', '')}.md"))
     return 0
 
 

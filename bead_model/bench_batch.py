@@ -22,6 +22,7 @@ import numpy as np
 import warp as wp
 
 from .batched import BatchedBeadSolver
+from .bench import write_report
 from .flows import PoiseuilleFlow
 from .mobility import Blake, channel_walls
 from .particles import build_capsule
@@ -180,11 +181,7 @@ def main(argv=None) -> int:
     if args.profile:
         n, b = (int(v) for v in args.profile.split(","))
         text += "\n" + format_profile(kernel_profile(args.device, n, b))
-    print(text)
-    out = args.out or os.path.join("out", "bench", f"bead_batch_{args.device.replace(':', '')}.md")
-    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-    with open(out, "w") as fh:
-        fh.write(text)
+    write_report(text, args.out or os.path.join("out", "bench", f"bead_batch_{args.device.replace(':', '')}.md"))
     return 0
 
 

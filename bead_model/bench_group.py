@@ -27,6 +27,7 @@ import time
 import numpy as np
 import warp as wp
 
+from .bench import write_report
 from .flows import PoiseuilleFlow
 from .mobility import Blake, channel_walls
 from .particles import MembraneRepulsion, ParticleGroup, build_capsule, capsule_radius
@@ -138,11 +139,7 @@ def main(argv=None) -> int:
             f"x = +-{D:g}, Heun, dt = {DT}, Poiseuille u0 = 0.05. Command: `python -m bead_model.bench_group "
             f"--device {args.device} --size {args.size} --counts {args.counts}`.\n\n")
     text = head + format_table(rows)
-    print(text)
-    out = args.out or os.path.join("out", "bench", f"bead_group_{args.device.replace(':', '')}.md")
-    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-    with open(out, "w") as fh:
-        fh.write(text)
+    write_report(text, args.out or os.path.join("out", "bench", f"bead_group_{args.device.replace(':', '')}.md"))
     return 0
 
 

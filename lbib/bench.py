@@ -43,6 +43,8 @@ from dataclasses import replace
 import numpy as np
 import warp as wp
 
+from bead_model.bench import write_report as bead_write_report
+
 from .bench_cases import CASES, COMPARISON_SHAPE, DELTA, ParticleCase, build_case, get_case, quick_case
 from .collision import COLLISIONS
 from .coupled import IBMSolver
@@ -509,11 +511,9 @@ def format_coupled_table(rows: list[dict]) -> str:
 
 
 def write_report(text: str, out: str) -> None:
-    """Print a benchmark's Markdown ``text`` and write it to the path ``out`` (folders made)."""
-    print(text)
-    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-    with open(out, "w") as fh:
-        fh.write(text)
+    """Print a benchmark's Markdown ``text`` and write it to the path ``out`` (folders made;
+    :func:`bead_model.bench.write_report`), then name the file."""
+    bead_write_report(text, out)
     print(f"written {out}")
 
 

@@ -109,10 +109,9 @@ def pair_runs(rows: list[dict], sweep_keys: list[str]) -> list[dict]:
                "wall_seconds": float(p.get("wall_seconds", 0.0)) + float(m.get("wall_seconds", 0.0))}
         fp, fm = fit_from_fields(p), fit_from_fields(m)
         if fp is not None and fm is not None:
-            # the two runs drift apart: their odd part at one position, read off both curved fits
-            d = p["x_mean"] / p["x_mean_over_d"] if p["x_mean_over_d"] else math.nan
+            # the two runs drift apart: their odd part at one position (x_mean_over_d's), read off both curved fits
             rec["v_odd_x"], rec["v_odd_x_se"], rec["v_even_x"], rec["v_even_x_se"] = (
-                float(v) for v in odd_even_at(fp, fm, rec["x_mean_over_d"] * d))
+                float(v) for v in odd_even_at(fp, fm, 0.5 * (p["x_mean"] + m["x_mean"])))
         for model in ("leading", "spheroid", "triaxial", "leading_triaxial"):
             if f"vm_{model}" in m:  # the heavy run's analytic value is the force-induced prediction
                 rec[f"analytic_{model}"] = m[f"vm_{model}"]
