@@ -16,8 +16,8 @@
   origin of a cubic lattice of spacing 2 R + :data:`GROUP_GAP`
   (:func:`bead_model.bench_group.lattice_centers`: no two membranes closer than the gap, every one
   at least the gap from the walls; a 3 x 3 x 3 block less 17 points, spans 2 (2 R + gap) along
-  each axis), the cluster's middle at the lattice's, one IBM box around all of them
-  (:func:`lbib.box.group_extent`, as a scene of ``[[particles]]``).
+  each axis), the cluster's middle at the lattice's, one IBM box per capsule (the solver's default
+  3 R + 4, as a scene of ``[[particles]]``).
 
 Every case sits in the comparison lattice (:data:`COMPARISON_SHAPE`); positions are in the paper
 frame of :mod:`lbib.ibm.geometry` (walls at x = +-nx/2, y in [0, ny], z in [0, nz]), so the
@@ -39,7 +39,7 @@ from bead_model.particles.mesh_check import edge_lengths, long_edges
 from bead_model.particles.mesh_file import place_mesh
 from bead_model.particles.model import build_capsule, build_membrane
 
-from .box import MARGIN, group_extent
+from .box import MARGIN
 from .ibm.delta import kernel_width, max_membrane_edge
 
 COMPARISON_SHAPE = (120, 100, 100)
@@ -146,7 +146,7 @@ def build_case(case: ParticleCase, external_force, device):
     Returns:
         (particle, positions, max_extent): a ``ParticleModel`` (one cell) or a ``ParticleGroup``;
         numpy (N, 3) float64 vertex positions in the paper frame (module docstring); the IBM box's
-        ``max_extent`` (None for one cell: the solver's default 3 R + 4).
+        ``max_extent`` (None: the solver's default 3 R + 4, for a group per member).
 
     Raises:
         ValueError: a vertex lies less than :data:`lbib.box.MARGIN` from a wall or from a periodic
@@ -162,7 +162,7 @@ def build_case(case: ParticleCase, external_force, device):
         centers = lattice_centers(case.count, reach, d=0.5 * nx, gap=GROUP_GAP)
         centers += 0.5 * (np.array([0.0, ny, nz]) - centers.max(axis=0) - centers.min(axis=0))  # mid-lattice
         particle = ParticleGroup(members)
-        positions, max_extent = particle.placed(centers), group_extent(centers, reach)
+        positions, max_extent = particle.placed(centers), None
     lo, hi = positions.min(axis=0), positions.max(axis=0)
     low, high = np.array([-0.5 * nx, 0.0, 0.0]), np.array([0.5 * nx, ny, nz])
     if np.any(lo < low + MARGIN) or np.any(hi > high - MARGIN):

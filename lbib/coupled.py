@@ -18,9 +18,10 @@ construction, the number of enclosed nodes stays on the device, so on CUDA pairs
 (:meth:`IBMSolver.run`). Host reads happen only in :meth:`IBMSolver.check` and the output helpers.
 
 By default (``LaunchConfig.fused``) the steps above run as four launches with the force field and u only in a
-box around the particle (:mod:`lbib.ibm.fused`); the fluid state's ``force`` still holds the force of
-the last step everywhere, but its ``rho``/``u`` arrays are not written by the step (use
-``FluidSolver.macroscopic``/``fields`` or :meth:`IBMSolver.snapshot`, which evaluate them).
+box around the particle, one per particle of a group (:mod:`lbib.ibm.fused`); the fluid state's
+``force`` still holds the force of the last step everywhere, but its ``rho``/``u`` arrays are not
+written by the step (use ``FluidSolver.macroscopic``/``fields`` or :meth:`IBMSolver.snapshot`, which
+evaluate them).
 ``LaunchConfig(fused=False)`` runs the steps one launch each as written (the reference formulation).
 
 Delta kernels and the wall treatment: see :mod:`lbib.ibm.delta` (nodes beyond a wall are dropped
@@ -61,9 +62,10 @@ class IBMState:
             (lattice units); also the Adams-Bashforth history: an ``advection="ab2"`` step from this
             state uses them as U^{n-1}, so the state holds all the particle's solver history.
         step: number of coupled steps done (host int; time = step in lattice units).
-        bbox: ``(6,)`` int32 integer bounding box of ``positions`` in node-index units (fused step:
-            ``ceil`` of the minima, then ``floor`` of the maxima; see :mod:`lbib.ibm.fused`), written
-            by the step that produced this state; None until a fused solver first uses the state.
+        bbox: ``(6 P,)`` int32 integer bounding boxes of ``positions`` in node-index units, one per
+            particle (P = 1, or the members of a group; fused step: per particle the ``ceil`` of the
+            minima, then the ``floor`` of the maxima; see :mod:`lbib.ibm.fused`), written by the step
+            that produced this state; None until a fused solver first uses the state.
     """
 
     fluid: Any
@@ -93,8 +95,9 @@ class IBMSolver:
         interior_force: total force F_g (3 floats, lattice units) applied to the fluid nodes enclosed
             by the membrane (capsules only), or None; for a group, F_g on the nodes enclosed by each
             member (P F_g in all, spread evenly over every enclosed node: the parity of the ray
-            crossings over all the members' triangles marks the inside of any of them, their
-            surfaces being closed and disjoint). A particle that also has an ``external_force``
+            crossings marks the inside of each member, in its own box in the fused step, over all
+            the members' triangles in the reference formulation, their surfaces being closed and
+            disjoint). A particle that also has an ``external_force``
             term would get F_g twice: rejected.
         counter_force: subtract the total external force uniformly from the fluid,
             ``-F_total / n_cell`` per node, so that the total momentum of a fully periodic box stays
@@ -103,9 +106,10 @@ class IBMSolver:
             when ``walls == "none"`` and the total external force is non-zero, else False.
         advection: ``"euler"`` (X += U) or ``"ab2"`` (X += 3/2 U^n - 1/2 U^{n-1}).
         max_extent: largest extent (lattice units) the capsule may reach, sizing the interior
-            marking box and the fused step's force box (default 3 R + 4). For a group the one box
-            holds every member (the union of their bounding boxes): the largest extent of all the
-            vertices together (default: the largest lattice edge, a box over the whole lattice).
+            marking box and the fused step's force box (default 3 R + 4). For a group, the extent
+            any one member may reach: the fused step keeps one box per member, all of this size
+            (default 3 R + 4 with the largest member radius R), each following its member; the
+            reference formulation's interior marking keeps one box over the whole lattice.
         launch: the launch configuration of the coupled step (:class:`lbib.launch.LaunchConfig`:
             CUDA graphs, the fused and overlapped step, programmatic edges, the region launch's block
             and grid; see its docstring for what each trades); None: the fluid solver's
@@ -164,9 +168,15 @@ class IBMSolver:
             self.interior_force = f
             #: the force on all the enclosed nodes: F_g of each member (exact: times 1 for one)
             self.interior_total = f * len(members)
-            # fused: the marker's box is the particle box (room for the delta kernels' support)
-            self.marker = InteriorMarker(self.geometry, particle.triangles_np,
-                                         ext + 2 * MARGIN if self.launch.fused else ext, self.device)
+            # fused: the marker holds the particle boxes (room for the delta kernels' support), one
+            # per member; the reference marks all the triangles in one box, over the lattice for a group
+            g = self.geometry
+            if self.launch.fused:
+                self.marker = InteriorMarker(g, particle.triangles_np, ext + 2 * MARGIN, self.device,
+                                             boxes=len(members))
+            else:
+                self.marker = InteriorMarker(g, particle.triangles_np, ext if len(members) == 1 else
+                                             float(max(g.nx, g.ny, g.nz)), self.device)
         total = np.zeros(3)
         for f in (surface, self.interior_total):
             if f is not None:
@@ -187,13 +197,9 @@ class IBMSolver:
         self._fused = FusedStep(self, ext) if self.launch.fused else None
 
     def _default_extent(self, particle) -> float:
-        """The box extent when ``max_extent`` is not given: 3 R + 4 for one particle (room to
-        stretch); the largest lattice edge for a group, so that the box covers the lattice and holds
-        the members wherever they move (give ``max_extent`` for a smaller box)."""
-        if isinstance(particle, ParticleGroup):
-            g = self.geometry
-            return float(max(g.nx, g.ny, g.nz))
-        return 3.0 * particle.radius + 4.0
+        """The box extent when ``max_extent`` is not given: 3 R + 4 (room to stretch), R the
+        particle's radius or, for a group (one box per member), the largest member's."""
+        return 3.0 * max(float(m.radius) for m in self.members) + 4.0
 
     def _launch_config(self, launch) -> LaunchConfig:
         """``launch`` resolved for the device, or the fluid solver's; ValueError where a knob of the
@@ -389,13 +395,13 @@ class IBMSolver:
             raise RuntimeError(f"IBMSolver: non-finite vertex positions at step {state.step}")
         if self._fused is not None and int(self._fused.overflow.numpy()[0]) == OVERFLOW_MOTION:
             raise RuntimeError(
-                f"IBMSolver: the particle's bounding box moved more than one node in a step (overlap=True needs "
+                f"IBMSolver: a particle's bounding box moved more than one node in a step (overlap=True needs "
                 f"|U| < 1 per step); last state at step {state.step}")
         if self.marker is not None:
             self.marker.check()
         elif self._fused is not None and int(self._fused.overflow.numpy()[0]) != 0:
             raise RuntimeError(
-                f"IBMSolver: the particle's bounding box exceeded the force box {self._fused.box}; "
+                f"IBMSolver: a particle's bounding box exceeded its force box {self._fused.box}; "
                 "increase max_extent")
 
     def positions(self, state: IBMState) -> np.ndarray:

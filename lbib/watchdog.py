@@ -11,12 +11,13 @@ one copy), see :data:`FLUID_COLUMNS`:
 - ``speed2_max`` (max): the largest ``|u|^2`` of the finite cells, ``u = (sum_q c_q f*_q - F/2) / rho``
   with ``F = g + force`` (the half-force corrected velocity of :meth:`FluidSolver.macroscopic`)
   [(dx/dt)^2];
-- ``box_overflow`` (max): the fused IBM's sticky overflow flag (``1``: the particle outgrew its
+- ``box_overflow`` (max): the fused IBM's sticky overflow flag (``1``: a particle outgrew its
   marking/force box in some step since the solver was built; ``2``: with ``overlap=True`` an end of
-  its bounding box moved more than one node in a step), 0 without a box;
+  a particle's bounding box moved more than one node in a step), 0 without a box;
 - ``box_excess`` (max): for the current positions, ``max_a (extent_a - allowed_a)`` in nodes of the
   integer bounding box (the state's ``bbox``) against the box (``B_a - 2 MARGIN``, or ``n_a`` when
-  the box spans the axis): > 0 means the next step's box cannot hold the particle; -1e300 without;
+  the box spans the axis), the largest over the particles (one box each, ``bbox`` holding 6 entries
+  per particle): > 0 means the next step's box cannot hold that particle; -1e300 without;
 - ``density_shift_sum`` (sum): ``sum_cells (rho - 1)`` over all cells (NaN when any cell is), each
   cell's 19 stored values summed in float64, so that ``ncell + density_shift_sum`` is the total mass
   to float64 round-off: what :func:`total_mass` (:meth:`lbib.fluid.FluidSolver.total_mass`) reads
@@ -43,7 +44,7 @@ import warp as wp
 from bead_model.particles.watchdog import eval_particle_watch
 from bead_model.watch import MAX, SUM, reduce_watch, watch_init, watch_threads
 
-from .box import MARGIN
+from .box import BBOX_SIZE, MARGIN
 from .lattice import density_shift, half_force_momentum, momentum
 from .storage import get_storage
 
@@ -89,13 +90,15 @@ def _fluid_watch_kernel(forcing: bool, storage: str, access: tuple):
         if t == 0:
             if overflow.shape[0] > 0:
                 values[slot, col + 2] = wp.max(values[slot, col + 2], wp.float64(overflow[0]))
-            if bbox.shape[0] >= 6:
+            if bbox.shape[0] >= BBOX_SIZE:
                 worst = int(-(1 << 30))
-                for a in range(3):
-                    lim = box[a] - 2 * MARGIN
-                    if box[a] >= n[a]:
-                        lim = n[a]
-                    worst = wp.max(worst, bbox[a + 3] - bbox[a] + 1 - lim)
+                for pm in range(bbox.shape[0] // BBOX_SIZE):  # every particle against its box
+                    for a in range(3):
+                        lim = box[a] - 2 * MARGIN
+                        if box[a] >= n[a]:
+                            lim = n[a]
+                        o = BBOX_SIZE * pm + a
+                        worst = wp.max(worst, bbox[o + 3] - bbox[o] + 1 - lim)
                 values[slot, col + 3] = wp.max(values[slot, col + 3], wp.float64(worst))
 
     return wp.kernel(fluid_watch, enable_backward=False, module="unique", name="fluid_watch")
@@ -105,10 +108,10 @@ def eval_fluid_watch(model, state, values: wp.array, col: int, bbox: wp.array | 
                      overflow: wp.array | None = None, box=None) -> None:
     """Reduce the watch quantities of ``state`` (a :class:`lbib.fluid.FluidState` of ``model``) into
     columns ``col .. col + 4`` of ``values`` (``(S, M)`` float64 on the model's device, initialised
-    by :func:`bead_model.watch.watch_init`). With an IBM box, ``bbox`` is the particle
-    state's ``(6,)`` int32 bounding box, ``overflow`` the solver's ``(1,)`` int32 flag and ``box`` the
-    box size ``(B_x, B_y, B_z)``; ``overflow`` alone (the unfused interior marker) sets the flag
-    column only. One launch, no host read; returns at once without cells."""
+    by :func:`bead_model.watch.watch_init`). With IBM boxes, ``bbox`` is the particle
+    state's ``(6 P,)`` int32 bounding boxes (one per particle), ``overflow`` the solver's ``(1,)``
+    int32 flag and ``box`` the size ``(B_x, B_y, B_z)`` of every box; ``overflow`` alone (the
+    unfused interior marker) sets the flag column only. One launch, no host read; returns at once without cells."""
     if model.ncell == 0:
         return
     d = model.device

@@ -18,6 +18,7 @@ from lbib.fluid.kernels import stream_collide_kernel
 from lbib.ibm import fused
 from lbib.launch import LaunchConfig
 
+from test_ibm_boxes import _solver as _boxes_solver
 from test_ibm_fused import _scene
 
 
@@ -103,3 +104,32 @@ def test_cuda_forms_of_the_overlapped_step_build(case, tmp_path):
     for kernel in [cuda_k2] + fluid_kernels:
         assert kernel.overloads or not kernel.is_generic, kernel.key  # the launches hold concrete overloads
         _build_sm90(kernel, fused.BLOCK if kernel is cuda_k2 else s.launch.block_dim, tmp_path)
+
+
+@pytest.mark.skipif(90 not in _nvrtc_archs(), reason="this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
+@pytest.mark.parametrize("overlap", [False, True])
+def test_cuda_forms_of_the_per_particle_boxes_build(overlap, tmp_path):
+    """Two capsules with a box each (tests/test_ibm_boxes.py, interior force between walls): K1, K2
+    in its CUDA form (the column scan over both boxes' columns; with ``overlap`` each box's motion
+    check), K4's split form and the fluid kernel of two boxes (the serial launch, or the bulk and
+    region launches) build for sm_90."""
+    s, a, b = _boxes_solver("close_walls_interior_seam", overlap=overlap)
+    s.run(a, b, 2)
+    assert s._fused.boxes == 2 and s.marker is not None
+    k1 = fused.prep_kernel(False, False, False, False, True, s.kernel)
+    k2 = (fused.finish_kernel(s.kernel, False, False, False, True, False, overlap),
+          fused.finish_kernel(s.kernel, False, False, False, True, True, overlap))
+    k4 = (fused.move_kernel(s.kernel, False), fused.move_kernel(s.kernel, True))
+    for cpu_form, cuda_form in (k2, k4):
+        _overload_like(cpu_form, cuda_form)
+    plan = next(iter(s._plans.values()))[0]
+    fluid_kernels = [c.kernel for c in plan if c.kernel.key.startswith("stream_collide")]
+    want = ["stream_collide_ibm_box_region_2boxes", "stream_collide_ibm_box_bulk_2boxes"] if overlap else \
+        ["stream_collide_ibm_box_2boxes"]
+    assert [k.key for k in fluid_kernels] == want
+    for kernel in [k1, k2[1], k4[1]]:
+        assert kernel.overloads, kernel.key
+        _build_sm90(kernel, fused.BLOCK, tmp_path)
+    for kernel in fluid_kernels:
+        assert kernel.overloads or not kernel.is_generic, kernel.key
+        _build_sm90(kernel, s.launch.block_dim, tmp_path)

@@ -104,8 +104,8 @@ def test_particle_cases_refuse_bad_input():
 def test_full_particle_cases_geometry():
     """The full cases as built: the cell's mesh has mean edge 1 lattice spacing (R = 11.31) and no
     edge beyond the 4-point kernel's reach; the ten capsules' centres are at least 2 R + 4 apart,
-    every vertex at least 4 nodes from the walls, and their one IBM box is the span of the centres
-    plus 3 R + 4."""
+    every vertex at least 4 nodes from the walls, and the IBM keeps one box per capsule (the
+    solver's default 3 R + 4: no max_extent passed)."""
     import numpy as np
 
     from bead_model.particles.mesh_check import edge_lengths
@@ -122,4 +122,4 @@ def test_full_particle_cases_geometry():
     gaps = np.linalg.norm(centers[:, None] - centers[None], axis=-1)[np.triu_indices(10, 1)]
     assert gaps.min() >= 2 * r + 4 - 1e-9
     assert np.abs(pos[:, 0]).max() <= 60 - 4  # walls at x = +-60
-    assert extent == pytest.approx(np.ptp(centers, axis=0).max() + 3 * r + 4)
+    assert extent is None

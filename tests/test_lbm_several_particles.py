@@ -2,7 +2,7 @@
 the shared fluid. Two capsules side by side sediment together (mirror symmetry) and faster than one
 alone, swapping them permutes the outputs, the fluid's mass is conserved and the force spread onto
 it is the sum of the particles' forces, the interior force marks the inside of both, and what does
-not fit is refused before any step with its key named ``particles.<i>.<key>``."""
+not fit is refused before any step with its key named ``particles.<i>.<key>`` (or ``domain.<key>``)."""
 import numpy as np
 import pytest
 from particles_fixtures import with_particles
@@ -181,11 +181,25 @@ def test_a_particle_outside_the_periodic_box_is_refused_by_its_index():
     assert _has(p, "particles.0.center", "outside the periodic box", "along z"), p
 
 
-def test_particles_whose_union_box_leaves_the_lattice_are_refused():
-    """Centres at y = 2 and 22 (near each other through the periodic boundary): the one IBM box
-    around both would span the whole lattice along y and more."""
-    p = _problems({"centers": [(0.0, 2.0, 12.0), (0.0, 22.0, 12.0)]})
-    assert _has(p, "particles.1.center", "span", "along y", "domain.length_y"), p
+def test_particles_near_each_other_through_the_periodic_boundary_are_accepted():
+    """Centres at y = 2 and 22 (near each other through the periodic boundary, 20 apart in the
+    coordinates): each particle has an IBM box of its own, so nothing need span less than the lattice
+    but each particle with its support; the scene builds, steps, and the watchdog finds each in
+    its box."""
+    sim = assemble(_scene([(0.0, 2.0, 12.0), (0.0, 22.0, 12.0)], steps=2), "cpu")
+    assert sim.ibm._fused.boxes == 2 and sim.ibm._fused.box == (15, 15, 15)
+    sim.advance(4)
+    ok, cause = sim.check()
+    assert ok, cause
+    assert sim.last_watch["fluid"]["box_excess"] < 0
+
+
+def test_a_particle_wider_than_the_periodic_box_is_refused():
+    """What several particles still need: each, with its IBM support, shorter than the lattice
+    along every periodic axis (a 642-vertex capsule of edge 1.6, R = 10.6, in 24 nodes)."""
+    p = _problems({"particles": [{**CAP, "center": [-8.0, 12.0, 12.0]},
+                                 {**CAP, "n_vertices": 642, "edge_length": 1.6, "center": [5.0, 12.0, 12.0]}]})
+    assert _has(p, "domain.length_y", "shorter than the particle diameter plus the IBM support"), p
 
 
 def test_an_lbm_ring_among_particles_is_refused_by_its_index():

@@ -80,6 +80,13 @@ def lbm(precision="float32", capsule=False, force="surface", **output):
     return data
 
 
+def lbm_several() -> dict:
+    """Two capsules in an LBM channel under the interior force: one IBM box each."""
+    data = lbm("float32", capsule=True, force="interior")
+    cap = data.pop("particle")
+    return data | {"particles": [cap | {"center": [-6.0, 10.0, 20.0]}, cap | {"center": [6.0, 30.0, 20.0]}]}
+
+
 def bead(kind):
     particle = {"kind": kind, "center": [10.0, 0.0, 0.0]} | ({"bead_radius": 0.25} if kind == "capsule" else {})
     return {"meta": {"name": "bead"}, "device": "cpu", "domain": {"walls": "two", "d": 60.0},
@@ -119,9 +126,9 @@ def exercise(scene):
 # --------------------------------------------------------------------------------------------------
 # 1. the estimate against the arrays a simulation holds
 @pytest.mark.parametrize("data", [lbm("float64"), lbm("float16"), lbm("float32", capsule=True, force="interior"),
-                                  bead("ring"), bead("capsule"), several()],
-                         ids=["lbm-float64", "lbm-float16", "lbm-capsule-interior", "bead-ring", "bead-capsule",
-                              "bead-several"])
+                                  lbm_several(), bead("ring"), bead("capsule"), several()],
+                         ids=["lbm-float64", "lbm-float16", "lbm-capsule-interior", "lbm-several-interior", "bead-ring",
+                              "bead-capsule", "bead-several"])
 def test_estimate_equals_the_warp_arrays_a_simulation_holds(data, counting):
     scene = scene_from_dict(data)
     exercise(scene)  # once: kernels loaded, module-level caches filled

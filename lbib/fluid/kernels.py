@@ -32,19 +32,21 @@ from typing import Any
 
 import warp as wp
 
+from ..box import BOXINFO_SIZE
 from ..collision import get_collision
 from ..graph_priority import grid_dependency_wait, grid_launch_dependents
 from ..lattice import CX, CY, CZ, MIRROR_X, OPP, W_DEN, density_shift, equilibrium, half_force_momentum, momentum
 from ..storage import get_storage
 from .indexing import exact_quotient
-from .region import IBM_BOX_INTERIOR, IBM_NONE, IBM_PARTS, PART_ALL, PART_BULK, PART_REGION, ibm_region_lo, ibm_region_size
+from .region import (IBM_BOX_INTERIOR, IBM_NONE, IBM_PARTS, PART_ALL, PART_BULK, PART_REGION, ibm_region_lo,
+                     ibm_region_size, region_test)
 
 
 # ----------------------------------------------------------------------------------------------
 # 1. The node of a thread
 # ----------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
-def node_operator(part: int, x_periodic: bool):
+def node_operator(part: int, x_periodic: bool, boxes: int = 1):
     """``node(t, nx, ny, nz, inv_nz, inv_ny, inv_nx, reverse, box, bbox) -> (c, i, j, k, live)``: the
     flat index and the (i, j, k) of the node thread ``t`` updates; ``live = 0`` where the thread has
     none (a constant on each path, so that the kernel's test of it compiles into the branch itself).
@@ -55,36 +57,64 @@ def node_operator(part: int, x_periodic: bool):
     instead of two integer divisions (a few instructions instead of about forty). ``part`` "region":
     thread t -> node of this step's region, z fastest as the lattice, whose origin and size follow
     from the input state's integer bounding box ``bbox`` and the box size ``box``; the launch has the
-    threads of the largest region, the rest (and, on a walled x axis, nodes beyond a wall) get none."""
+    threads of the largest region, the rest (and, on a walled x axis, nodes beyond a wall) get none.
+    With ``boxes`` = P > 1 particles the region launch has P times those threads, thread t one of
+    region ``m = t // prod(min(box_a + 2, n_a))`` (particle m's bounding box at ``bbox[6 m]``), and
+    a node that also lies in the region of a particle ``q < m`` is left to that region's thread
+    (none here): each node is updated once."""
     if part == PART_REGION:
+        in_region = region_test(x_periodic)
 
         @wp.func
-        def region_node(t: int, nx: int, ny: int, nz: int, inv_nz: wp.float64, inv_ny: wp.float64,
-                        inv_nx: wp.float64, reverse: int, box: wp.vec3i, bbox: wp.array(dtype=wp.int32)):
+        def member_region_node(t: int, m: int, nx: int, ny: int, nz: int, inv_nz: wp.float64, inv_ny: wp.float64,
+                               inv_nx: wp.float64, box: wp.vec3i, bbox: wp.array(dtype=wp.int32)):
             xb = int(1)
             if wp.static(x_periodic):
                 xb = 0
-            rx = ibm_region_size(bbox, 0, nx, box[0])
-            ry = ibm_region_size(bbox, 1, ny, box[1])
-            rz = ibm_region_size(bbox, 2, nz, box[2])
+            rx = ibm_region_size(bbox, m, 0, nx, box[0])
+            ry = ibm_region_size(bbox, m, 1, ny, box[1])
+            rz = ibm_region_size(bbox, m, 2, nz, box[2])
             if t >= rx * ry * rz:
                 return 0, 0, 0, 0, 0
             kk = t % rz
             tt = t // rz
             jj = tt % ry
-            i = ibm_region_lo(bbox, 0, nx, box[0], xb, inv_nx) + tt // ry
+            i = ibm_region_lo(bbox, m, 0, nx, box[0], xb, inv_nx) + tt // ry
             if wp.static(x_periodic):
                 i = wp.where(i >= nx, i - nx, i)
             else:
                 if i < 0 or i >= nx:
                     return 0, 0, 0, 0, 0
-            j = ibm_region_lo(bbox, 1, ny, box[1], 0, inv_ny) + jj
+            j = ibm_region_lo(bbox, m, 1, ny, box[1], 0, inv_ny) + jj
             j = wp.where(j >= ny, j - ny, j)
-            k = ibm_region_lo(bbox, 2, nz, box[2], 0, inv_nz) + kk
+            k = ibm_region_lo(bbox, m, 2, nz, box[2], 0, inv_nz) + kk
             k = wp.where(k >= nz, k - nz, k)
             return (i * ny + j) * nz + k, i, j, k, 1
 
-        return region_node
+        if boxes == 1:
+
+            @wp.func
+            def region_node(t: int, nx: int, ny: int, nz: int, inv_nz: wp.float64, inv_ny: wp.float64,
+                            inv_nx: wp.float64, reverse: int, box: wp.vec3i, bbox: wp.array(dtype=wp.int32)):
+                return member_region_node(t, 0, nx, ny, nz, inv_nz, inv_ny, inv_nx, box, bbox)
+
+            return region_node
+
+        @wp.func
+        def owned_region_node(t: int, nx: int, ny: int, nz: int, inv_nz: wp.float64, inv_ny: wp.float64,
+                              inv_nx: wp.float64, reverse: int, box: wp.vec3i, bbox: wp.array(dtype=wp.int32)):
+            per = wp.min(box[0] + 2, nx) * wp.min(box[1] + 2, ny) * wp.min(box[2] + 2, nz)
+            m = t // per
+            if m >= wp.static(boxes):
+                return 0, 0, 0, 0, 0
+            c, i, j, k, live = member_region_node(t - m * per, m, nx, ny, nz, inv_nz, inv_ny, inv_nx, box, bbox)
+            for q in range(wp.static(boxes - 1)):
+                if q < m and live != 0:
+                    if in_region(bbox, q, i, j, k, nx, ny, nz, inv_nz, inv_ny, inv_nx, box) != 0:
+                        live = 0  # owned by the lower-index region q
+            return c, i, j, k, live
+
+        return owned_region_node
 
     @wp.func
     def lattice_node(t: int, nx: int, ny: int, nz: int, inv_nz: wp.float64, inv_ny: wp.float64,
@@ -105,7 +135,7 @@ def node_operator(part: int, x_periodic: bool):
 # 2. The particle box's force on the node
 # ----------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
-def box_force_operator(ibm: int, part: int, x_periodic: bool):
+def box_force_operator(ibm: int, part: int, x_periodic: bool, boxes: int = 1):
     """``force_at(i, j, k, nx, ny, nz, box_force, flags, count, boxinfo, box, interior, counter) ->
     (lidx, in_prev, field)``: the node's box-local index (-1 outside this step's box), whether it lay
     in the previous step's box (1) and the force density the box adds to g there.
@@ -114,7 +144,13 @@ def box_force_operator(ibm: int, part: int, x_periodic: bool):
     force ``box_force[lidx]``, plus ``interior / count[0]`` on the enclosed nodes (``flags[lidx] ==
     1``, mode :data:`~lbib.fluid.region.IBM_BOX_INTERIOR`), plus the uniform ``counter``; elsewhere
     ``counter``. ``in_prev`` tests the previous step's box (``boxinfo[1]``, valid where its w is 1).
-    Without the box (no IBM mode, or a bulk launch, which adds only ``counter``): (-1, 0, counter)."""
+    Without the box (no IBM mode, or a bulk launch, which adds only ``counter``): (-1, 0, counter).
+
+    ``boxes`` = P > 1 particle boxes (box m: origins ``boxinfo[5 m]``, ``boxinfo[5 m + 1]``, its
+    ``B = box_x box_y box_z`` entries of ``box_force`` and ``flags`` at ``[m B, (m + 1) B)``): ``lidx``
+    is a vector of P indices into those arrays (-1 where the node is outside box m), the force the
+    sum over the boxes holding the node, in box order, plus ``counter``; ``in_prev`` is 1 where the
+    node lies in no box of this step but in one of the previous step's."""
     if ibm == IBM_NONE or part == PART_BULK:
 
         @wp.func
@@ -128,14 +164,9 @@ def box_force_operator(ibm: int, part: int, x_periodic: bool):
     interior_mode = ibm == IBM_BOX_INTERIOR
 
     @wp.func
-    def force_at(i: int, j: int, k: int, nx: int, ny: int, nz: int, box_force: wp.array(dtype=Any),
-                 flags: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
-                 boxinfo: wp.array(dtype=wp.vec4i), box: wp.vec3i, interior: wp.vec3d, counter: Any):
-        lidx = int(-1)
-        in_prev = int(0)
-        field = counter
-        b0 = boxinfo[0]
-        b1 = boxinfo[1]
+    def box_local(i: int, j: int, k: int, nx: int, ny: int, nz: int, b0: wp.vec4i, box: wp.vec3i):
+        # box-local index of node (i, j, k) in the box of origin b0 (periodic axes wrapped), or -1
+        r = int(-1)
         li = i - b0[0]
         if wp.static(x_periodic):
             li = wp.where(li < 0, li + nx, li)
@@ -144,25 +175,69 @@ def box_force_operator(ibm: int, part: int, x_periodic: bool):
         lk = k - b0[2]
         lk = wp.where(lk < 0, lk + nz, lk)
         if li >= 0 and li < box[0] and lj < box[1] and lk < box[2]:
-            lidx = (lj * box[2] + lk) * box[0] + li
-            fb = box_force[lidx]
-            if wp.static(interior_mode):
-                if flags[lidx] == 1:
-                    fb = fb + type(fb)(interior / wp.float64(count[0]))
-            field = fb + counter
-        elif b1[3] != 0:
-            pi = i - b1[0]
-            if wp.static(x_periodic):
-                pi = wp.where(pi < 0, pi + nx, pi)
-            pj = j - b1[1]
-            pj = wp.where(pj < 0, pj + ny, pj)
-            pk = k - b1[2]
-            pk = wp.where(pk < 0, pk + nz, pk)
-            if pi >= 0 and pi < box[0] and pj < box[1] and pk < box[2]:
-                in_prev = 1
+            r = (lj * box[2] + lk) * box[0] + li
+        return r
+
+    if boxes == 1:
+
+        @wp.func
+        def force_at(i: int, j: int, k: int, nx: int, ny: int, nz: int, box_force: wp.array(dtype=Any),
+                     flags: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                     boxinfo: wp.array(dtype=wp.vec4i), box: wp.vec3i, interior: wp.vec3d, counter: Any):
+            in_prev = int(0)
+            field = counter
+            b1 = boxinfo[1]
+            lidx = box_local(i, j, k, nx, ny, nz, boxinfo[0], box)
+            if lidx >= 0:
+                fb = box_force[lidx]
+                if wp.static(interior_mode):
+                    if flags[lidx] == 1:
+                        fb = fb + type(fb)(interior / wp.float64(count[0]))
+                field = fb + counter
+            elif b1[3] != 0:
+                if box_local(i, j, k, nx, ny, nz, b1, box) >= 0:
+                    in_prev = 1
+            return lidx, in_prev, field
+
+        return force_at
+
+    @wp.func
+    def force_at_boxes(i: int, j: int, k: int, nx: int, ny: int, nz: int, box_force: wp.array(dtype=Any),
+                       flags: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                       boxinfo: wp.array(dtype=wp.vec4i), box: wp.vec3i, interior: wp.vec3d, counter: Any):
+        nb = box[0] * box[1] * box[2]
+        lidx = wp.vector(length=wp.static(boxes), dtype=int)
+        hit = int(0)
+        prev = int(0)
+        total = counter
+        for m in range(wp.static(boxes)):
+            lm = box_local(i, j, k, nx, ny, nz, boxinfo[wp.static(BOXINFO_SIZE) * m], box)
+            lidx[m] = -1
+            if lm >= 0:
+                lidx[m] = m * nb + lm
+                fb = box_force[m * nb + lm]
+                if wp.static(interior_mode):
+                    if flags[m * nb + lm] == 1:
+                        fb = fb + type(fb)(interior / wp.float64(count[0]))
+                if hit == 0:
+                    total = fb
+                else:
+                    total = total + fb
+                hit = 1
+            else:
+                b1 = boxinfo[wp.static(BOXINFO_SIZE) * m + 1]
+                if b1[3] != 0:
+                    if box_local(i, j, k, nx, ny, nz, b1, box) >= 0:
+                        prev = 1
+        field = counter
+        in_prev = int(0)
+        if hit != 0:
+            field = total + counter
+        else:
+            in_prev = prev
         return lidx, in_prev, field
 
-    return force_at
+    return force_at_boxes
 
 
 # ----------------------------------------------------------------------------------------------
@@ -279,11 +354,12 @@ def collide_operator(collision: str, forcing: bool, dense_field: bool, box_field
 # 5. The bulk launch leaves the region's nodes to the region launch
 # ----------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
-def bulk_skip_operator(part: int, x_periodic: bool):
+def bulk_skip_operator(part: int, x_periodic: bool, boxes: int = 1):
     """``skip(i, j, k, nx, ny, nz, inv_nz, inv_ny, inv_nx, box, bbox) -> int``: 1 where a bulk launch
-    must not store the node because it lies in the particle's region (:data:`IBM_PARTS`), else 0;
-    always 0 for the other parts. Called after the collision, not as an early return, so that the
-    bounding-box loads do not delay the pull (their values are not live across the collision)."""
+    must not store the node because it lies in a particle's region (:data:`IBM_PARTS`; of any of
+    the ``boxes`` particles), else 0; always 0 for the other parts. Called after the collision, not
+    as an early return, so that the bounding-box loads do not delay the pull (their values are not
+    live across the collision)."""
     if part != PART_BULK:
 
         @wp.func
@@ -293,40 +369,59 @@ def bulk_skip_operator(part: int, x_periodic: bool):
 
         return store_all
 
+    in_region = region_test(x_periodic)
+
     @wp.func
-    def in_region(i: int, j: int, k: int, nx: int, ny: int, nz: int, inv_nz: wp.float64, inv_ny: wp.float64,
-                  inv_nx: wp.float64, box: wp.vec3i, bbox: wp.array(dtype=wp.int32)):
-        xb = int(1)
-        if wp.static(x_periodic):
-            xb = 0
+    def in_any_region(i: int, j: int, k: int, nx: int, ny: int, nz: int, inv_nz: wp.float64, inv_ny: wp.float64,
+                      inv_nx: wp.float64, box: wp.vec3i, bbox: wp.array(dtype=wp.int32)):
         r = int(0)
-        ri = i - ibm_region_lo(bbox, 0, nx, box[0], xb, inv_nx)
-        if wp.static(x_periodic):
-            ri = wp.where(ri < 0, ri + nx, ri)
-        rj = j - ibm_region_lo(bbox, 1, ny, box[1], 0, inv_ny)
-        rj = wp.where(rj < 0, rj + ny, rj)
-        rk = k - ibm_region_lo(bbox, 2, nz, box[2], 0, inv_nz)
-        rk = wp.where(rk < 0, rk + nz, rk)
-        if ri >= 0 and ri < ibm_region_size(bbox, 0, nx, box[0]) and rj < ibm_region_size(bbox, 1, ny, box[1]) \
-                and rk < ibm_region_size(bbox, 2, nz, box[2]):
-            r = 1
+        for m in range(wp.static(boxes)):
+            if in_region(bbox, m, i, j, k, nx, ny, nz, inv_nz, inv_ny, inv_nx, box) != 0:
+                r = 1
         return r
 
-    return in_region
+    return in_any_region
 
 
 # ----------------------------------------------------------------------------------------------
 # 6. The node's outputs
 # ----------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
-def write_operator(storage: str, access: tuple, write_macro: bool, box_field: bool):
+def write_operator(storage: str, access: tuple, write_macro: bool, box_field: bool, boxes: int = 1):
     """``write(f_out, c, post, skip, rho_out, u_out, rho, u, force, box_force, lidx, in_prev, field,
     counter)``: store the post-collision populations of node c unless ``skip``; with
     ``write_macro`` rho and u at c; with ``box_field`` (the IBM modes but the bulk) the box's
     write-back: inside this step's box (``lidx`` >= 0) the box force is zeroed after reading, the
     dense ``force[c]`` gets the force this step used and the box-local ``u_out[lidx]`` the velocity;
-    in the previous step's box (``in_prev``) ``force[c]`` goes back to the uniform ``counter``."""
+    in the previous step's box (``in_prev``) ``force[c]`` goes back to the uniform ``counter``.
+    ``boxes`` > 1: ``lidx`` holds the node's index in each particle box (:func:`box_force_operator`)
+    and every box holding the node gets the write-back, so that each box has u at all its nodes."""
     store = get_storage(storage).accessors(*access)[2]
+
+    if box_field and boxes > 1:
+
+        @wp.func
+        def write_boxes(f_out: wp.array2d(dtype=Any), c: int, post: Any, skip: int, rho_out: wp.array(dtype=Any),
+                        u_out: wp.array(dtype=Any), rho: Any, u: Any, force: wp.array(dtype=Any),
+                        box_force: wp.array(dtype=Any), lidx: Any, in_prev: int, field: Any, counter: Any):
+            if skip == 0:
+                for q in range(wp.static(19)):
+                    wp.static(store)(f_out, q, c, post[q])
+            if wp.static(write_macro):
+                rho_out[c] = rho
+                u_out[c] = u
+            hit = int(0)
+            for m in range(wp.static(boxes)):
+                if lidx[m] >= 0:
+                    box_force[lidx[m]] = type(field)()
+                    u_out[lidx[m]] = u
+                    hit = 1
+            if hit != 0:
+                force[c] = field
+            elif in_prev != 0:
+                force[c] = counter  # previous step's boxes only: back to the uniform part
+
+        return write_boxes
 
     @wp.func
     def write(f_out: wp.array2d(dtype=Any), c: int, post: Any, skip: int, rho_out: wp.array(dtype=Any),
@@ -355,7 +450,7 @@ def write_operator(storage: str, access: tuple, write_macro: bool, box_field: bo
 @functools.lru_cache(maxsize=None)
 def stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: bool, write_macro: bool,
                           ibm: int = IBM_NONE, launch_bounds=None, lean: bool = False, storage: str = "native",
-                          part: int = PART_ALL, pdl: bool = False, *, access: tuple):
+                          part: int = PART_ALL, pdl: bool = False, boxes: int = 1, *, access: tuple):
     """The fused pull stream-collide kernel for one static configuration (its arguments:
     :func:`lbib.fluid.launchers.stream_collide_inputs`).
 
@@ -378,18 +473,26 @@ def stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: 
     integer bounding box; box nodes outside the region (their force is zero) keep their u and dense
     force. ``pdl``: the kernel may run behind a programmatic graph edge
     (:func:`lbib.graph_priority.programmatic_chain`): each block first lets the next launch start,
-    then waits for the previous one to complete before its first load. ``access``: (arithmetic
-    dtype, 32-bit element index) of the population accessors, :attr:`lbib.fluid.FluidModel.access`."""
+    then waits for the previous one to complete before its first load. ``boxes`` (IBM modes): the
+    number P of particle boxes, one per particle of a group, of one size ``box`` (box m's entries of
+    ``box_force``, ``u_out`` and ``flags`` at ``[m B, (m + 1) B)``, ``B = box_x box_y box_z``, its
+    origins at ``boxinfo[5 m]``, its particle's bounding box at ``bbox[6 m]``): the force at a node
+    is the sum over the boxes holding it, u is written into each, the bulk skips every region and
+    the region launch visits each node of the regions once (:func:`node_operator`). ``access``:
+    (arithmetic dtype, 32-bit element index) of the population accessors,
+    :attr:`lbib.fluid.FluidModel.access`."""
     if part != PART_ALL and ibm == IBM_NONE:
         raise ValueError("internal: a bulk or region launch needs an IBM mode")
+    if boxes < 1 or (boxes > 1 and ibm == IBM_NONE):
+        raise ValueError(f"internal: boxes={boxes!r} needs an IBM mode and at least one box")
     x_periodic = walls == "none"
     box_field = ibm != IBM_NONE and part != PART_BULK
-    node = node_operator(part, x_periodic)
-    force_at = box_force_operator(ibm, part, x_periodic)
+    node = node_operator(part, x_periodic, boxes)
+    force_at = box_force_operator(ibm, part, x_periodic, boxes)
     pull = pull_operator(walls, storage, access)
     collide = collide_operator(collision, forcing, has_field and ibm == IBM_NONE, ibm != IBM_NONE)
-    skip_node = bulk_skip_operator(part, x_periodic)
-    write = write_operator(storage, access, write_macro, box_field)
+    skip_node = bulk_skip_operator(part, x_periodic, boxes)
+    write = write_operator(storage, access, write_macro, box_field, boxes)
 
     def stream_collide(
         f_in: wp.array2d(dtype=Any),
@@ -439,6 +542,8 @@ def stream_collide_kernel(collision: str, walls: str, forcing: bool, has_field: 
     name = "stream_collide" if ibm == IBM_NONE else "stream_collide_ibm_box"
     if part != PART_ALL:
         name += "_" + IBM_PARTS[part]
+    if boxes > 1:
+        name += f"_{boxes}boxes"
     if storage != "native":
         name += "_" + get_storage(storage).name
     if pdl:

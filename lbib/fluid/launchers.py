@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from ..box import BOXINFO_SIZE
 from ..launch import LaunchConfig, check_max_blocks, check_sweep
 from .indexing import division_factor
 from .kernels import init_kernel, macroscopic_kernel, stream_collide_kernel
@@ -157,47 +158,62 @@ def record_ibm_stream_collide(
     part: str = "all",
     bbox: wp.array | None = None,
     launch: LaunchConfig | None = None,
+    boxes: int = 1,
 ):
     """The recorded (``wp.Launch``) immersed-boundary stream-collide step (see
     :func:`lbib.fluid.kernels.stream_collide_kernel`, ``ibm`` modes): force from the particle's box,
     the dense field ``state_in.force`` written with the force this step uses, u into the box-local
-    ``u_box``.
+    ``u_box``; with ``boxes`` > 1 particle boxes, the sum of their forces and u into each.
 
     Args:
-        box_force, u_box: box-local (bx*by*bz,) vec3 arrays of the model precision, index
-            ``(jj * bz + kk) * bx + ii``.
-        boxinfo: vec4i device array (box origin, previous box origin and valid flag; see
-            :mod:`lbib.ibm.fused`).
-        box: (bx, by, bz).
+        box_force, u_box: box-local (boxes*bx*by*bz,) vec3 arrays of the model precision, box m's
+            node ``(ii, jj, kk)`` at ``m bx by bz + (jj * bz + kk) * bx + ii``.
+        boxinfo: vec4i device array, :data:`lbib.box.BOXINFO_SIZE` entries per box (box m's origin at
+            ``[5 m]``, its previous origin and valid flag at ``[5 m + 1]``; see :mod:`lbib.ibm.fused`).
+        box: (bx, by, bz), the size of every box.
         counter: uniform force density added everywhere (3 floats).
         interior: total interior force (3 floats) spread as interior / count over the nodes with
             ``flags == 1``, or None.
-        part: "all" (every node, one thread each), "bulk" (the nodes outside the particle's region)
-            or "region" (the region's nodes: ``prod(min(B_a + 2, n_a))`` threads, the largest region,
-            of which those beyond this step's return); see :data:`IBM_PARTS`.
-        bbox: for "bulk" and "region", the input state's integer bounding box (int32 (6,) device
-            array, :attr:`lbib.coupled.IBMState.bbox`), which fixes the region.
+        part: "all" (every node, one thread each), "bulk" (the nodes outside the particles' regions)
+            or "region" (the regions' nodes: ``boxes * prod(min(B_a + 2, n_a))`` threads, the
+            largest region per box, of which those beyond this step's region or at a node owned by a
+            lower-index region return); see :data:`IBM_PARTS`.
+        bbox: for "bulk" and "region", the input state's integer bounding boxes (int32 (6 boxes,)
+            device array, :attr:`lbib.coupled.IBMState.bbox`), which fix the regions.
         launch: this launch's configuration (:class:`lbib.launch.LaunchConfig`: its fluid knobs, with
             ``pdl`` selecting the kernel form that may run behind a programmatic graph edge; the
             coupled step passes :meth:`LaunchConfig.coupled_fluid_launch`); None:
             :meth:`LaunchConfig.for_device` of the model's device.
+        boxes: the number of particle boxes (an int >= 1).
     """
     if not model.force_field:
         raise ValueError("record_ibm_stream_collide: the model has no force field")
     if part not in IBM_PARTS:
         raise ValueError(f"record_ibm_stream_collide: part must be one of {IBM_PARTS}, got part={part!r}")
+    if isinstance(boxes, bool) or not isinstance(boxes, (int, np.integer)) or boxes < 1:
+        raise ValueError(f"record_ibm_stream_collide: boxes must be an int >= 1, got boxes={boxes!r}")
+    boxes = int(boxes)
     ip = IBM_PARTS.index(part)
-    if ip != PART_ALL and (bbox is None or bbox.shape != (6,) or bbox.dtype != wp.int32):
-        raise ValueError(f"record_ibm_stream_collide: part={part!r} needs the state's (6,) int32 bbox, got {bbox!r}")
+    if ip != PART_ALL and (bbox is None or bbox.shape != (6 * boxes,) or bbox.dtype != wp.int32):
+        raise ValueError(f"record_ibm_stream_collide: part={part!r} needs the state's ({6 * boxes},) int32 bbox, "
+                         f"got {bbox!r}")
+    nb = int(np.prod(box))
+    for name, arr in (("box_force", box_force), ("u_box", u_box)):
+        if arr.shape != (boxes * nb,):
+            raise ValueError(f"record_ibm_stream_collide: {name} must have shape ({boxes * nb},) for {boxes} "
+                             f"box(es) of {tuple(box)}, got {arr.shape}")
+    if boxinfo.shape[0] < BOXINFO_SIZE * (boxes - 1) + 2:  # the kernel reads [5 m] and [5 m + 1]
+        raise ValueError(f"record_ibm_stream_collide: boxinfo of shape {boxinfo.shape} is too short for "
+                         f"{boxes} box(es)")
     launch = _config(model, launch)
     rev = 0 if ip == PART_REGION else sweep_reverse(launch.sweep, state_in, state_out)
     mode = IBM_BOX if interior is None else IBM_BOX_INTERIOR
     kernel = stream_collide_kernel(model.collision, model.walls, model.forcing, model.force_field, False, mode,
-                                   _launch_bounds(launch), launch.lean, model.storage, ip, launch.pdl,
+                                   _launch_bounds(launch), launch.lean, model.storage, ip, launch.pdl, boxes,
                                    access=model.access)
     dim = model.ncell
     if ip == PART_REGION:
-        dim = int(np.prod([min(b + 2, n) for b, n in zip(box, (model.nx, model.ny, model.nz))]))
+        dim = boxes * int(np.prod([min(b + 2, n) for b, n in zip(box, (model.nx, model.ny, model.nz))]))
     inputs = stream_collide_inputs(model, state_in, state_out, rev, force=state_in.force, u_out=u_box,
                                    box_force=box_force, flags=flags, count=count, boxinfo=boxinfo, box=box,
                                    interior=interior, counter=counter, bbox=bbox)

@@ -31,7 +31,7 @@ terms K1/K2 do not know: those fall back to ``particle.compute_forces`` before K
 
 The box. Per step the particle's vertices have the integer bounding box
 ``cmin_a = min_v ceil(X_v,a - o_a)``, ``fmax_a = max_v floor(X_v,a - o_a)`` (node-index units,
-``o`` the lattice origin; kept per state in an int32 ``bbox`` buffer of 6 entries, reduced with
+``o`` the lattice origin; kept per state in an int32 ``bbox`` buffer of 6 entries per particle, reduced with
 integer atomics by K4 of the previous step and at the start of every ``run``/``step`` call). The box
 has ``B_a = min(ceil(max_extent) + 2 + 2 MARGIN, n_a)`` nodes per axis and starts at
 ``lo_a = cmin_a - MARGIN`` (:data:`lbib.box.MARGIN` = 2 nodes: the support of every delta kernel fits), at
@@ -41,16 +41,30 @@ walled x axis it covers entirely. Box-local index ``(jj * B_z + kk) * B_x + ii``
 ``lo`` and ``count`` describe the last step). If the capsule outgrows the box an overflow flag is
 raised on the device and :meth:`IBMSolver.check` raises.
 
-Several particles (a :class:`bead_model.particles.ParticleGroup`): one box around all their
-vertices (the union of their bounding boxes, ``max_extent`` the extent of the whole group), their
-forces by the group's ``compute_forces`` (the members' own terms on their slices) before K1, the
-interior marking over all their triangles (the parity of the crossings marks the inside of any of
-the disjoint closed surfaces).
+Several particles (P members of a :class:`bead_model.particles.ParticleGroup`): one box per
+member, all of the same static size (``max_extent`` the extent any member may reach, by default
+3 R + 4 for the largest member), box ``m`` at member ``m``'s own integer bounding box
+(``bbox[6 m : 6 m + 6]``, ``boxinfo[5 m : 5 m + 5]``; the box-local arrays ``box_force``, ``u_box``,
+``toggles`` and the marker's ``flags`` hold the P boxes back to back, box ``m`` at ``[m B, (m + 1) B)``
+for ``B = B_x B_y B_z``; ``vmember`` gives each vertex's member). Their forces come from the group's
+``compute_forces`` (the members' own terms on their slices) before K1. A vertex spreads into its
+member's box only (K2) and interpolates from it (K4); a triangle's ray crossings mark its
+member's box only (K1), so box ``m`` flags the nodes inside member ``m`` and the count sums the
+boxes (the surfaces are disjoint: each enclosed node is counted once). Boxes of members close
+together overlap: K3 gives a node the sum of the forces of every box holding it, in box order,
+and writes u into each of those boxes, so that each box holds u at all its nodes; the overlapped
+step's region launch visits a node lying in several regions once, from the lowest-index one
+(:data:`lbib.fluid.IBM_PARTS`). Every check is per member: the particle fits its box (K1), its
+region moved at most one node (K2). One box per member rather than one around all of them costs
+``P B`` nodes however far apart the members are; where no node lies in two boxes, the arithmetic is
+the single box's and so the reference's, bit for bit on the CPU; where boxes share nodes, the
+sum over boxes differs from the reference's one accumulator by round-off. Static sizes (P, B) keep
+the launches fixed for CUDA graph capture; nothing is read back to the host.
 
 The dense force field. The fluid state's ``force`` stays the force density of the last step
 everywhere (what ``FluidSolver.fields``/``macroscopic`` and the writers read): it is filled with
 the counter force (or zeroed) at the start of each ``run``/``step`` call, K3 writes it inside the
-step's box and resets the previous step's box; nothing else touches it.
+step's boxes and resets the previous step's; nothing else touches it.
 
 Round-off. The arithmetic of every term, of the spreading and of the interpolation is that of the
 reference kernels, in the same order per accumulator, so on the CPU (serial launches) the fused
@@ -61,6 +75,7 @@ from __future__ import annotations
 import functools
 from typing import Any
 
+import numpy as np
 import warp as wp
 
 from bead_model.particles.bending import DihedralBending, dihedral_hinge_forces
@@ -71,7 +86,7 @@ from bead_model.particles.group import ParticleGroup
 from bead_model.particles.membrane import NeoHookeanMembrane, neo_hookean_triangle_forces
 from bead_model.particles.terms import TERMS
 
-from ..box import MARGIN, box_lo, box_size
+from ..box import BBOX_SIZE, BOXINFO_SIZE, MARGIN, box_lo, box_size
 from ..fluid import record_ibm_stream_collide
 from ..graph_priority import grid_dependency_wait, grid_launch_dependents
 from .delta import KERNEL_WIDTHS, axis_stencil, wrap_index
@@ -87,13 +102,19 @@ _SUPPORTED = tuple(t.name for t in TERMS.values() if t.cls in _OWN_KERNELS)
 """Particle force terms (of the registry :data:`bead_model.particles.terms.TERMS`) that K1/K2
 evaluate themselves with their element functions (others: ``particle.compute_forces``)."""
 
-# boxinfo layout (vec4i): [0] box origin as the fluid kernel reads it (periodic axes wrapped into
-# [0, n)), [1] the previous step's and (w) whether it is valid, [2] box origin (unwrapped node index),
-# [3] and [4] (overlapped step) the previous step's integer bounding box, cmin (w: valid) and fmax
-BOXINFO_SIZE = 5
 BLOCK = 32
 """Threads per block of K1, K2, K4: a few hundred vertices spread over as many SMs as possible
 (their atomics and gathers are limited per SM, not by the memory system)."""
+
+
+@wp.func
+def member_of(vmember: wp.array(dtype=wp.int32), v: int):
+    """The particle (box) of vertex ``v``: ``vmember[v]``, 0 for a single particle (``vmember``
+    empty)."""
+    m = int(0)
+    if vmember.shape[0] > 0:
+        m = vmember[v]
+    return m
 
 
 @wp.func
@@ -150,12 +171,14 @@ def block_dim_round(threads: int, device) -> int:
 
 
 @wp.func
-def bbox_add(bbox: wp.array(dtype=wp.int32), p: wp.vec3d):
-    """Reduce the node-index position ``p`` into the integer bounding box."""
+def bbox_add(bbox: wp.array(dtype=wp.int32), m: int, p: wp.vec3d):
+    """Reduce the node-index position ``p`` into the integer bounding box of particle ``m``
+    (``bbox[6 m : 6 m + 6]``)."""
+    o = wp.static(BBOX_SIZE) * m
     for a in range(3):
         s = wp.clamp(p[a], wp.float64(-1.0e9), wp.float64(1.0e9))
-        wp.atomic_min(bbox, a, int(wp.ceil(s)))
-        wp.atomic_max(bbox, a + 3, int(wp.floor(s)))
+        wp.atomic_min(bbox, o + a, int(wp.ceil(s)))
+        wp.atomic_max(bbox, o + a + 3, int(wp.floor(s)))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -165,17 +188,21 @@ def bbox_add(bbox: wp.array(dtype=wp.int32), p: wp.vec3d):
 def _refresh_kernel(bbox: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.float64),
                     count: wp.array(dtype=wp.int32), boxinfo: wp.array(dtype=wp.vec4i),
                     acc: wp.array(dtype=Any), box_force: wp.array(dtype=Any),
-                    toggles: wp.array(dtype=wp.int32), gvol: wp.array(dtype=Any), garea: wp.array(dtype=Any)):
+                    toggles: wp.array(dtype=wp.int32), gvol: wp.array(dtype=Any), garea: wp.array(dtype=Any),
+                    boxes: int):
     t = wp.tid()
-    if t < 3:
-        bbox[t] = _SENT
-        bbox[t + 3] = -_SENT
+    if t < 3 * boxes:
+        m = t // 3
+        o = BBOX_SIZE * m + t - 3 * m
+        bbox[o] = _SENT
+        bbox[o + 3] = -_SENT
     if t == 0:
         sums[0] = wp.float64(0.0)
         sums[1] = wp.float64(0.0)
         count[0] = 0
-        boxinfo[1] = wp.vec4i(0, 0, 0, 0)
-        boxinfo[3] = wp.vec4i(0, 0, 0, 0)
+    if t < boxes:
+        boxinfo[BOXINFO_SIZE * t + 1] = wp.vec4i(0, 0, 0, 0)
+        boxinfo[BOXINFO_SIZE * t + 3] = wp.vec4i(0, 0, 0, 0)
     if t < acc.shape[0]:
         acc[t] = acc.dtype()
     if t < gvol.shape[0]:
@@ -189,9 +216,10 @@ def _refresh_kernel(bbox: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.floa
 
 
 @wp.kernel(enable_backward=False, name="ibm_bbox")
-def _bbox_kernel(positions: wp.array(dtype=wp.vec3d), origin: wp.vec3d, bbox: wp.array(dtype=wp.int32)):
+def _bbox_kernel(positions: wp.array(dtype=wp.vec3d), origin: wp.vec3d, bbox: wp.array(dtype=wp.int32),
+                 vmember: wp.array(dtype=wp.int32)):
     v = wp.tid()
-    bbox_add(bbox, positions[v] - origin)
+    bbox_add(bbox, member_of(vmember, v), positions[v] - origin)
 
 
 @wp.kernel(enable_backward=False, name="ibm_fill")
@@ -215,7 +243,9 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid
     the delta kernel ``kid``. Threads ``[0, n_tri)``: triangles; then ``n_hinge`` hinges; then
     ``3 n_vert`` axis stencils, one per vertex and axis (base node and weights at X^n, read by K2
     and K4: off K2's dependent chain, in parallel with the element terms); then, with ``interior``,
-    ``n_tri`` threads for the triangles' ray crossings of the interior marking (:func:`k1_threads`)."""
+    ``n_tri`` threads for the triangles' ray crossings of the interior marking (:func:`k1_threads`).
+    Several particles (``boxes`` > 1, ``vmember`` each vertex's particle): thread 0 checks and resets
+    every particle's bounding box, and a triangle's crossings go into its own particle's box."""
 
     def prep(
         positions: wp.array(dtype=wp.vec3d),
@@ -244,6 +274,8 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid
         n_tri: int,
         n_hinge: int,
         n_vert: int,
+        vmember: wp.array(dtype=wp.int32),  # (N,) each vertex's particle; empty for one particle
+        boxes: int,
     ):
         if wp.static(pdl):  # behind a programmatic edge: let the next launch start, wait for ours
             grid_launch_dependents()
@@ -253,15 +285,17 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid
         dv = wp.float64(0.0)
         da = wp.float64(0.0)
         if t == 0:
-            for a in range(3):
-                bbox_out[a] = _SENT
-                bbox_out[a + 3] = -_SENT
-                ext = bbox_in[a + 3] - bbox_in[a] + 1
-                lim = box[a] - 2 * MARGIN
-                if box[a] >= n[a]:
-                    lim = n[a]
-                if ext > lim:
-                    overflow[0] = wp.static(OVERFLOW_BOX)
+            for m in range(boxes):  # every particle fits its box
+                for a in range(3):
+                    o = wp.static(BBOX_SIZE) * m + a
+                    bbox_out[o] = _SENT
+                    bbox_out[o + 3] = -_SENT
+                    ext = bbox_in[o + 3] - bbox_in[o] + 1
+                    lim = box[a] - 2 * MARGIN
+                    if box[a] >= n[a]:
+                        lim = n[a]
+                    if ext > lim:
+                        overflow[0] = wp.static(OVERFLOW_BOX)
             count[0] = 0
         if t < n_tri:
             tri = tris[t]
@@ -319,11 +353,12 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid
             m = t - n_tri - n_hinge - 3 * n_vert
             if m >= 0 and m < n_tri:
                 mt = tris[m]
-                lo0 = box_lo(bbox_in, 0, n[0], box[0], x_bounded)
-                lo1 = box_lo(bbox_in, 1, n[1], box[1], 0)
-                lo2 = box_lo(bbox_in, 2, n[2], box[2], 0)
+                mb = member_of(vmember, mt[0])  # the triangle's particle: its box
+                lo0 = box_lo(bbox_in, mb, 0, n[0], box[0], x_bounded)
+                lo1 = box_lo(bbox_in, mb, 1, n[1], box[1], 0)
+                lo2 = box_lo(bbox_in, mb, 2, n[2], box[2], 0)
                 mark_triangle_crossings(positions[mt[0]], positions[mt[1]], positions[mt[2]], mt[0], mt[1], mt[2],
-                                        origin, wp.vec3i(lo0, lo1, lo2), box, toggles)
+                                        origin, wp.vec3i(lo0, lo1, lo2), box, toggles, mb * box[0] * box[1] * box[2])
         # V and A: one atomic per block instead of one per triangle on the same two addresses
         if wp.static(vol):
             block_sum_add(sums, 0, dv, lane)
@@ -353,7 +388,10 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
     in order, that is the reference's (:func:`lbib.ibm.spread.spread_forces_kernel`).
     ``motion`` (the overlapped step): thread 0 also checks that the integer bounding box's ``cmin``
     and ``fmax`` moved at most one node since the previous step along every axis the fluid's region
-    does not cover (:data:`lbib.fluid.IBM_PARTS`), else raises ``overflow`` = :data:`OVERFLOW_MOTION`."""
+    does not cover (:data:`lbib.fluid.IBM_PARTS`), else raises ``overflow`` = :data:`OVERFLOW_MOTION`.
+    Several particles (``boxes`` > 1, ``vmember`` each vertex's particle): thread 0 sets up (and
+    checks) every box; a vertex spreads into its own particle's box only; the column threads cover
+    the columns of every box, box after box."""
     width = KERNEL_WIDTHS[kid]
     lanes = width * width
 
@@ -385,47 +423,57 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
         x_bounded: int,
         n_vert: int,
         vert_threads: int,
+        vmember: wp.array(dtype=wp.int32),  # (N,) each vertex's particle; empty for one particle
+        boxes: int,
     ):
         if wp.static(pdl):
             grid_launch_dependents()
             grid_dependency_wait()
         t = wp.tid()
-        lo0 = box_lo(bbox_in, 0, n[0], box[0], x_bounded)
-        lo1 = box_lo(bbox_in, 1, n[1], box[1], 0)
-        lo2 = box_lo(bbox_in, 2, n[2], box[2], 0)
+        nb = box[0] * box[1] * box[2]
         if t == 0:
-            f0 = lo0
-            if x_bounded == 0:
-                f0 = wrap_index(lo0, n[0])
-            fnew = wp.vec3i(f0, wrap_index(lo1, n[1]), wrap_index(lo2, n[2]))
-            if wp.static(motion):
-                # the region of this step must hold the previous step's core: cmin and fmax moved
-                # at most one node (boxinfo[3], [4]: the previous input's bounding box, valid if w != 0)
-                plo = boxinfo[3]
-                phi = boxinfo[4]
-                if plo[3] != 0:
-                    for a in range(3):
-                        if box[a] + 2 < n[a]:
-                            for side in range(2):
-                                d = bbox_in[a + 3 * side] - wp.where(side == 0, plo[a], phi[a])
-                                if a > 0 or x_bounded == 0:  # periodic: the shorter way round
-                                    if d > n[a] // 2:
-                                        d = d - n[a]
-                                    if d < -(n[a] // 2):
-                                        d = d + n[a]
-                                if d > 1 or d < -1:
-                                    overflow[0] = wp.static(OVERFLOW_MOTION)
-                boxinfo[3] = wp.vec4i(bbox_in[0], bbox_in[1], bbox_in[2], 1)
-                boxinfo[4] = wp.vec4i(bbox_in[3], bbox_in[4], bbox_in[5], 0)
-            boxinfo[0] = wp.vec4i(fnew[0], fnew[1], fnew[2], 0)
-            boxinfo[2] = wp.vec4i(lo0, lo1, lo2, 0)
-            if wp.static(interior):
-                marker_lo[0] = lo0
-                marker_lo[1] = lo1
-                marker_lo[2] = lo2
+            for mb in range(boxes):
+                b_lo0 = box_lo(bbox_in, mb, 0, n[0], box[0], x_bounded)
+                b_lo1 = box_lo(bbox_in, mb, 1, n[1], box[1], 0)
+                b_lo2 = box_lo(bbox_in, mb, 2, n[2], box[2], 0)
+                bi = wp.static(BOXINFO_SIZE) * mb
+                ob = wp.static(BBOX_SIZE) * mb
+                b_f0 = b_lo0
+                if x_bounded == 0:
+                    b_f0 = wrap_index(b_lo0, n[0])
+                b_new = wp.vec3i(b_f0, wrap_index(b_lo1, n[1]), wrap_index(b_lo2, n[2]))
+                if wp.static(motion):
+                    # the region of this step must hold the previous step's core: cmin and fmax moved
+                    # at most one node (boxinfo[3], [4]: the previous input's bounding box, valid if w != 0)
+                    plo = boxinfo[bi + 3]
+                    phi = boxinfo[bi + 4]
+                    if plo[3] != 0:
+                        for a in range(3):
+                            if box[a] + 2 < n[a]:
+                                for side in range(2):
+                                    d = bbox_in[ob + a + 3 * side] - wp.where(side == 0, plo[a], phi[a])
+                                    if a > 0 or x_bounded == 0:  # periodic: the shorter way round
+                                        if d > n[a] // 2:
+                                            d = d - n[a]
+                                        if d < -(n[a] // 2):
+                                            d = d + n[a]
+                                    if d > 1 or d < -1:
+                                        overflow[0] = wp.static(OVERFLOW_MOTION)
+                    boxinfo[bi + 3] = wp.vec4i(bbox_in[ob], bbox_in[ob + 1], bbox_in[ob + 2], 1)
+                    boxinfo[bi + 4] = wp.vec4i(bbox_in[ob + 3], bbox_in[ob + 4], bbox_in[ob + 5], 0)
+                boxinfo[bi] = wp.vec4i(b_new[0], b_new[1], b_new[2], 0)
+                boxinfo[bi + 2] = wp.vec4i(b_lo0, b_lo1, b_lo2, 0)
+                if wp.static(interior):
+                    marker_lo[3 * mb] = b_lo0
+                    marker_lo[3 * mb + 1] = b_lo1
+                    marker_lo[3 * mb + 2] = b_lo2
         if t < n_vert * wp.static(lanes):
             v = t // wp.static(lanes)
             r = t - v * wp.static(lanes)
+            mv = member_of(vmember, v)  # the vertex's particle: it spreads into that box only
+            lo0 = box_lo(bbox_in, mv, 0, n[0], box[0], x_bounded)
+            lo1 = box_lo(bbox_in, mv, 1, n[1], box[1], 0)
+            lo2 = box_lo(bbox_in, mv, 2, n[2], box[2], 0)
             ia = r // wp.static(width)
             ib = r - ia * wp.static(width)
             fv = acc[v]
@@ -451,15 +499,16 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                 for ic in range(wp.static(width)):
                     lk = local_index(bz + ic, lo2, n[2], 0)
                     if lk < box[2]:
-                        wp.atomic_add(box_force, (lj * box[2] + lk) * box[0] + li,
+                        wp.atomic_add(box_force, mv * nb + (lj * box[2] + lk) * box[0] + li,
                                       box_force.dtype(fd * (wab * wz[ic])))
         if wp.static(interior):
             c = t - vert_threads
             if wp.static(coop):
                 # vert_threads is a whole number of blocks, so this branch is uniform per block
                 if c >= 0:
-                    col = c // wp.static(BLOCK)
+                    col = c // wp.static(BLOCK)  # over the columns of every box, box after box
                     lane = c - col * wp.static(BLOCK)
+                    lo0 = box_lo(bbox_in, col // (box[1] * box[2]), 0, n[0], box[0], x_bounded)
                     chunk = (box[0] + wp.static(BLOCK) - 1) // wp.static(BLOCK)
                     i_beg = wp.min(lane * chunk, box[0])
                     i_end = wp.min(i_beg + chunk, box[0])
@@ -475,8 +524,9 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                     if lane == 0 and tot[0] > 0:
                         wp.atomic_add(count, 0, tot[0])
             else:
-                col = c
-                if col >= 0 and col < box[1] * box[2]:
+                col = c  # over the columns of every box, box after box
+                if col >= 0 and col < boxes * box[1] * box[2]:
+                    lo0 = box_lo(bbox_in, col // (box[1] * box[2]), 0, n[0], box[0], x_bounded)
                     # lbib.ibm.inside._parity_kernel, loads in chunks of 8
                     run = int(0)
                     n_in = int(0)
@@ -510,7 +560,10 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False):
     :data:`BLOCK` threads holds ``BLOCK // width`` whole vertices, the remaining lanes idle; launch
     size :func:`move_threads`). The order of the additions differs from the reference (round-off).
     The next bounding box is reduced with per-vertex atomics: on the H100 a block reduction of the
-    six bounds cost 1.5 us more than the atomics (docs/performance.md)."""
+    six bounds cost 1.5 us more than the atomics (docs/performance.md). Several particles
+    (``boxes`` > 1, ``vmember`` each vertex's particle): a vertex interpolates from its own
+    particle's box (which holds u at all its nodes, whichever box's region updated them) and reduces
+    into its particle's bounding box."""
     width = KERNEL_WIDTHS[kid]
     tpv = width if split else 1
     per_block = BLOCK // tpv
@@ -535,6 +588,8 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False):
         x_bounded: int,
         use_prev: int,
         n_vert: int,
+        vmember: wp.array(dtype=wp.int32),  # (N,) each vertex's particle; empty for one particle
+        boxes: int,
     ):
         if wp.static(pdl):
             grid_launch_dependents()
@@ -551,19 +606,23 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False):
                 v = n_vert  # idle lane
         part = wp.vec3d()
         x = wp.vec3d()
+        mv = int(0)
         if tid == 0:
-            b0 = boxinfo[0]
-            boxinfo[1] = wp.vec4i(b0[0], b0[1], b0[2], 1)
+            for mb in range(boxes):
+                b0 = boxinfo[wp.static(BOXINFO_SIZE) * mb]
+                boxinfo[wp.static(BOXINFO_SIZE) * mb + 1] = wp.vec4i(b0[0], b0[1], b0[2], 1)
             sums[0] = wp.float64(0.0)
             sums[1] = wp.float64(0.0)
         if v < n_vert:
+            mv = member_of(vmember, v)
             if ia0 == 0:
                 facc[v] = facc.dtype()
                 if gvol.shape[0] > 0:
                     gvol[v] = gvol.dtype()
                 if garea.shape[0] > 0:
                     garea[v] = garea.dtype()
-            b2 = boxinfo[2]
+            b2 = boxinfo[wp.static(BOXINFO_SIZE) * mv + 2]
+            ub = mv * box[0] * box[1] * box[2]  # the particle's box in u_box
             lo0 = b2[0]
             lo1 = b2[1]
             lo2 = b2[2]
@@ -588,7 +647,7 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False):
                     wab = wa * wy[ib]
                     for ic in range(wp.static(width)):
                         lk = wp.min(local_index(bz + ic, lo2, n[2], 0), box[2] - 1)
-                        acc = acc + wp.vec3d(u_box[(lj * box[2] + lk) * box[0] + li]) * (wab * wz[ic])
+                        acc = acc + wp.vec3d(u_box[ub + (lj * box[2] + lk) * box[0] + li]) * (wab * wz[ic])
             part = acc
         if wp.static(split):
             # the planes of each vertex, added in plane order from the block's tile of partial sums
@@ -608,7 +667,7 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False):
             if use_prev != 0:
                 xn = x + dt * (wp.float64(1.5) * part - wp.float64(0.5) * vel_prev[v])
             pos_out[v] = xn
-            bbox_add(bbox_out, xn - origin)  # the next step's integer bounding box
+            bbox_add(bbox_out, mv, xn - origin)  # the next step's integer bounding box
 
     return wp.kernel(move, enable_backward=False, module="unique",
                      name="ibm_interp_advect" + ("_split" if split else "") + ("_pdl" if pdl else ""))
@@ -626,7 +685,11 @@ class FusedStep:
     are given the device's greatest priority by :func:`lbib.graph_priority.prioritise`, so that their
     blocks are dispatched ahead of the bulk's queued ones). Each node is updated once, with the
     arithmetic of the serial step, so both give the same populations; on the CPU the launches run
-    in order (bulk first)."""
+    in order (bulk first).
+
+    ``boxes``: one box per particle (the members of a :class:`ParticleGroup`, else 1), each of
+    :attr:`box` nodes sized by ``max_extent`` (the largest member's); ``vmember`` (N,) int32 each
+    vertex's particle (empty for one box)."""
 
     def __init__(self, solver, max_extent: float):
         s = solver
@@ -641,7 +704,13 @@ class FusedStep:
         self.box = box_size(g, max_extent)
         bx, by, bz = self.box
         nbox = bx * by * bz
+        #: nodes of one particle box
         self.nbox = nbox
+        #: particle boxes: one per member of a group
+        self.boxes = len(s.members)
+        owner = (np.repeat(np.arange(self.boxes, dtype=np.int32), [m.n_vertices for m in s.members])
+                 if self.boxes > 1 else np.zeros(0, dtype=np.int32))
+        self.vmember = wp.array(owner, dtype=wp.int32, device=d)
         names = list(p.term_names)
         # a group's members have terms of their own (volume sums per member): its compute_forces
         self.native = (not isinstance(p, ParticleGroup) and all(nm in _SUPPORTED for nm in names)
@@ -652,23 +721,24 @@ class FusedStep:
         T = p.dtype
         self.acc = wp.zeros(p.n_vertices, dtype=self.vec, device=d)
         self.sums = wp.zeros(2, dtype=wp.float64, device=d)
-        self.boxinfo = wp.zeros(BOXINFO_SIZE, dtype=wp.vec4i, device=d)
-        self.box_force = wp.zeros(nbox, dtype=model.vec3, device=d)
-        self.u_box = wp.zeros(nbox, dtype=model.vec3, device=d)  # finite everywhere, always
+        self.boxinfo = wp.zeros(BOXINFO_SIZE * self.boxes, dtype=wp.vec4i, device=d)
+        self.box_force = wp.zeros(self.boxes * nbox, dtype=model.vec3, device=d)
+        self.u_box = wp.zeros(self.boxes * nbox, dtype=model.vec3, device=d)  # finite everywhere, always
         # each vertex's stencil at X^n, per axis: written by K1, read by K2 and K4 of the same step
         self.st_base = wp.zeros(3 * p.n_vertices, dtype=wp.int32, device=d)
         self.st_w = wp.zeros(3 * p.n_vertices, dtype=wp.vec4d, device=d)
-        self.toggles = wp.zeros(nbox if s.marker is not None else 0, dtype=wp.int32, device=d)
+        self.toggles = wp.zeros(self.boxes * nbox if s.marker is not None else 0, dtype=wp.int32, device=d)
         if s.marker is not None:
-            if tuple(s.marker.box) != self.box:
-                raise RuntimeError(f"internal: marker box {s.marker.box} != particle box {self.box}")
+            if tuple(s.marker.box) != self.box or s.marker.boxes != self.boxes:
+                raise RuntimeError(f"internal: marker boxes {s.marker.boxes} x {s.marker.box} != particle boxes "
+                                   f"{self.boxes} x {self.box}")
             self.count, self.flags, self.overflow = s.marker.count, s.marker.flags, s.marker.overflow
             self.marker_lo = s.marker.lo
         else:
             self.count = wp.zeros(1, dtype=wp.int32, device=d)
             self.flags = wp.zeros(0, dtype=wp.int32, device=d)
             self.overflow = wp.zeros(1, dtype=wp.int32, device=d)
-            self.marker_lo = wp.zeros(3, dtype=wp.int32, device=d)
+            self.marker_lo = wp.zeros(3 * self.boxes, dtype=wp.int32, device=d)
         # per-term data (empty arrays where a term is absent)
         ei = wp.zeros(0, dtype=wp.int32, device=d)
         self._ei = ei
@@ -701,17 +771,21 @@ class FusedStep:
 
     # ---- per-state integer bounding boxes ----------------------------------------------------
     def bbox(self, state) -> wp.array:
-        """The state's ``(6,)`` int32 bounding box (:attr:`lbib.coupled.IBMState.bbox`), allocated on
-        first use."""
+        """The state's ``(6 boxes,)`` int32 bounding boxes, one per particle
+        (:attr:`lbib.coupled.IBMState.bbox`), allocated on first use."""
         if state.bbox is None:
-            state.bbox = wp.zeros(6, dtype=wp.int32, device=self.solver.device)
+            state.bbox = wp.zeros(BBOX_SIZE * self.boxes, dtype=wp.int32, device=self.solver.device)
+        elif state.bbox.shape != (BBOX_SIZE * self.boxes,):
+            raise ValueError(f"FusedStep.bbox: the state's bbox has shape {state.bbox.shape}, this solver's "
+                             f"{self.boxes} box(es) need ({BBOX_SIZE * self.boxes},)")
         return state.bbox
 
     def scratch_arrays(self) -> dict:
         """The solver-side buffers of the fused step that outlive a launch, by name (device arrays):
-        ``boxinfo`` ``(3,)`` vec4i (box origin as the fluid kernel reads it, the previous step's box
-        and its validity, the unwrapped box origin), ``box_force`` ``(B,)`` vec3 of the fluid dtype
-        (zero between steps), ``overflow`` ``(1,)`` int32 (sticky: the particle outgrew the box).
+        ``boxinfo`` ``(5 boxes,)`` vec4i (per box :data:`lbib.box.BOXINFO_SIZE` entries: its origin
+        as the fluid kernel reads it, the previous step's and its validity, the unwrapped origin, the
+        previous bounding box), ``box_force`` ``(boxes B,)`` vec3 of the fluid dtype (zero between
+        steps), ``overflow`` ``(1,)`` int32 (sticky: a particle outgrew its box).
         :meth:`refresh` recomputes all but ``overflow`` from the state at every ``run``/``step`` call,
         so a trajectory does not depend on them; checkpoints save them for a complete picture."""
         return {"boxinfo": self.boxinfo, "box_force": self.box_force, "overflow": self.overflow}
@@ -722,12 +796,13 @@ class FusedStep:
         s = self.solver
         d = s.device
         bb = self.bbox(state)
-        n = max(6, s.particle.n_vertices, self.nbox)
+        n = max(3 * self.boxes, s.particle.n_vertices, self.boxes * self.nbox)
         wp.launch(_refresh_kernel, dim=n, inputs=[bb, self.sums, self.count, self.boxinfo, self.acc,
-                                                  self.box_force, self.toggles, self.gvol, self.garea], device=d)
+                                                  self.box_force, self.toggles, self.gvol, self.garea, self.boxes],
+                  device=d)
         if s.particle.n_vertices > 0:
             wp.launch(_bbox_kernel, dim=s.particle.n_vertices,
-                      inputs=[state.positions, s.geometry.origin_vec, bb], device=d)
+                      inputs=[state.positions, s.geometry.origin_vec, bb, self.vmember], device=d)
         force = state.fluid.force
         if any(v != 0.0 for v in self._counter):
             model = s.fluid.model
@@ -756,9 +831,9 @@ class FusedStep:
         launches = [wp.launch(k1, dim=block_dim_round(k1_threads(nt, nh, nv, interior), d), inputs=[
             s_in.positions, self.acc, self.tris, *self._neo_args, *self._dih_args, self.sums, self.gvol,
             self.garea, bb_in, bb_out, self.count, self.overflow, self.toggles, self.st_base, self.st_w,
-            origin, n, box, g.x_bounded, nt, nh, nv],
+            origin, n, box, g.x_bounded, nt, nh, nv, self.vmember, self.boxes],
             device=d, record_cmd=True, block_dim=BLOCK)]
-        ncol = self.box[1] * self.box[2] if interior else 0
+        ncol = self.boxes * self.box[1] * self.box[2] if interior else 0
         coop = wp.get_device(d).is_cuda
         k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior, coop, self.overlap, cp)
         width = KERNEL_WIDTHS[s.kernel]
@@ -768,14 +843,16 @@ class FusedStep:
             s_in.positions, self.acc, s._forces, self.gvol, self.garea, self.sums, *self._vol_args,
             *self._area_args, self._f_each, bb_in, self.boxinfo, self.marker_lo, self.box_force,
             self.st_base, self.st_w, self.toggles, self.flags, self.count, self.overflow, origin, n, box,
-            g.x_bounded, p.n_vertices, vert_threads], device=d, record_cmd=True, block_dim=BLOCK))
+            g.x_bounded, p.n_vertices, vert_threads, self.vmember, self.boxes], device=d, record_cmd=True,
+            block_dim=BLOCK))
 
         def k3(part):  # the region launch is one of the particle's chain (LaunchConfig.coupled_fluid_launch)
             return record_ibm_stream_collide(
                 model, s_in.fluid, s_out.fluid, self.box_force, self.u_box, self.boxinfo, self.box,
                 counter=self._counter, interior=None if not interior else tuple(s.interior_total),
                 flags=self.flags if interior else None, count=self.count if interior else None,
-                part=part, bbox=bb_in if part != "all" else None, launch=s.launch.coupled_fluid_launch(part))
+                part=part, bbox=bb_in if part != "all" else None, launch=s.launch.coupled_fluid_launch(part),
+                boxes=self.boxes)
 
         launches.append(k3("region" if self.overlap else "all"))
         if p.n_vertices > 0:
@@ -826,7 +903,7 @@ class FusedStep:
         return wp.launch(move_kernel(s.kernel, split, s.launch.chain_pdl), dim=move_threads(p.n_vertices, s.kernel, split, d), inputs=[
             s_in.positions, s_out.positions, s_out.velocities, vel_prev, self.acc, self.gvol, self.garea,
             self.u_box, self.st_base, self.st_w, self.boxinfo, bb_out, self.sums, origin, n, box, g.x_bounded, int(ab2 and not first),
-            p.n_vertices], device=d, record_cmd=True, block_dim=BLOCK)
+            p.n_vertices, self.vmember, self.boxes], device=d, record_cmd=True, block_dim=BLOCK)
 
     def pre_launch(self, s_in) -> None:
         """Force terms K1/K2 do not evaluate: ``particle.compute_forces`` into the accumulator."""

@@ -105,10 +105,12 @@ def _accept(e: wp.float64, own: int):
 
 @wp.func
 def mark_triangle_crossings(p0: wp.vec3d, p1: wp.vec3d, p2: wp.vec3d, i0: int, i1: int, i2: int,
-                            origin: wp.vec3d, lo: wp.vec3i, box: wp.vec3i, toggles: wp.array(dtype=wp.int32)):
+                            origin: wp.vec3d, lo: wp.vec3i, box: wp.vec3i, toggles: wp.array(dtype=wp.int32),
+                            base: int):
     """Toggle, for every lattice node column (y, z) of the marking box inside the triangle's
     (y, z) bounding box, the first node beyond the point where the ray along +x crosses the
     triangle (exact edge-function test with a tie-break rule, barycentric x of the crossing).
+    The box's toggles start at ``toggles[base]`` (0, or the box of one particle of several).
     The one implementation, used by :func:`_crossing_kernel` and by the fused IBM step."""
     j_first = int(wp.ceil(wp.min(wp.min(p0[1], p1[1]), p2[1]) - origin[1]))
     j_last = int(wp.floor(wp.max(wp.max(p0[1], p1[1]), p2[1]) - origin[1]))
@@ -140,7 +142,7 @@ def mark_triangle_crossings(p0: wp.vec3d, p1: wp.vec3d, p2: wp.vec3d, i0: int, i
                             if ii < 0:
                                 ii = 0
                             if ii < box[0]:
-                                wp.atomic_add(toggles, (jj * box[2] + kk) * box[0] + ii, 1)
+                                wp.atomic_add(toggles, base + (jj * box[2] + kk) * box[0] + ii, 1)
 
 
 @wp.kernel(enable_backward=False)
@@ -154,7 +156,7 @@ def _crossing_kernel(positions: wp.array(dtype=wp.vec3d), triangles: wp.array(dt
     i1 = tri[1]
     i2 = tri[2]
     mark_triangle_crossings(positions[i0], positions[i1], positions[i2], i0, i1, i2, origin,
-                            wp.vec3i(lo[0], lo[1], lo[2]), box, toggles)
+                            wp.vec3i(lo[0], lo[1], lo[2]), box, toggles, 0)
 
 
 @wp.func
@@ -218,21 +220,29 @@ class InteriorMarker:
             axis during the run (e.g. 3 R for a capsule of radius R that may stretch); the local
             box has ``ceil(max_extent) + 2`` nodes per axis (capped at the lattice size).
         device: Warp device of the positions and of the fluid.
+        boxes: the number of marking boxes of that size the flags hold (an int >= 1): 1 for
+            :meth:`mark`, which marks every triangle in one box; the fused IBM step of P particles
+            marks each particle's triangles in a box of its own (:mod:`lbib.ibm.fused`) and keeps
+            its flags, origins and count here (P boxes).
 
     Attributes:
-        box: (bx, by, bz) nodes of the local marking box.
-        flags: ``(bx*by*bz,)`` int32 device array, 1 for enclosed nodes, ordered
-            ``(jj * bz + kk) * bx + ii`` (x fastest) relative to :attr:`lo`.
-        lo: ``(3,)`` int32 device array, unwrapped lattice index of the box's first node.
-        count: ``(1,)`` int32 device array, number of enclosed nodes after :meth:`mark`.
+        box: (bx, by, bz) nodes of each local marking box.
+        flags: ``(boxes*bx*by*bz,)`` int32 device array, 1 for enclosed nodes, box m's node
+            ``(ii, jj, kk)`` at ``m bx by bz + (jj * bz + kk) * bx + ii`` (x fastest) relative to its
+            origin ``lo[3 m : 3 m + 3]``.
+        lo: ``(3 boxes,)`` int32 device array, unwrapped lattice index of each box's first node.
+        count: ``(1,)`` int32 device array, number of enclosed nodes (of all boxes) after marking.
     """
 
-    def __init__(self, geometry: LatticeGeometry, triangles, max_extent: float, device=None):
+    def __init__(self, geometry: LatticeGeometry, triangles, max_extent: float, device=None, boxes: int = 1):
         tri = np.asarray(triangles)
         if tri.ndim != 2 or tri.shape[1] != 3 or tri.shape[0] == 0:
             raise ValueError(f"InteriorMarker: triangles must have shape (T, 3), got {tri.shape}")
         if not (np.isfinite(max_extent) and max_extent > 0):
             raise ValueError(f"InteriorMarker: max_extent must be > 0, got {max_extent!r}")
+        if isinstance(boxes, bool) or not isinstance(boxes, (int, np.integer)) or boxes < 1:
+            raise ValueError(f"InteriorMarker: boxes must be an int >= 1, got boxes={boxes!r}")
+        self.boxes = int(boxes)
         self.geometry = geometry
         self.device = wp.get_device(device)
         n = int(math.ceil(max_extent)) + 2
@@ -241,18 +251,19 @@ class InteriorMarker:
         d = self.device
         self.triangles = wp.array(tri.astype(np.int32), dtype=wp.vec3i, device=d)
         self._bbox = wp.zeros(6, dtype=wp.float64, device=d)
-        self.lo = wp.zeros(3, dtype=wp.int32, device=d)
+        self.lo = wp.zeros(3 * self.boxes, dtype=wp.int32, device=d)
         self.count = wp.zeros(1, dtype=wp.int32, device=d)
         self.overflow = wp.zeros(1, dtype=wp.int32, device=d)
         bx, by, bz = self.box
-        self._toggles = wp.zeros(bx * by * bz, dtype=wp.int32, device=d)
-        self.flags = wp.zeros(bx * by * bz, dtype=wp.int32, device=d)
+        self._toggles = wp.zeros(bx * by * bz if self.boxes == 1 else 0, dtype=wp.int32, device=d)
+        self.flags = wp.zeros(self.boxes * bx * by * bz, dtype=wp.int32, device=d)
 
     def mark(self, positions: wp.array, record_cmd: bool = False):
         """Recompute the enclosed nodes for the vertex positions ``(N,)`` ``wp.vec3d`` (no host sync).
 
         With ``record_cmd`` nothing runs and the list of recorded ``wp.Launch`` is returned (replay
-        them in order)."""
+        them in order). Needs ``boxes == 1`` (ValueError otherwise)."""
+        self._one_box("mark")
         if positions.shape[0] == 0:
             return []
         g = self.geometry
@@ -283,14 +294,20 @@ class InteriorMarker:
             total: 3 floats, the total force F_g (lattice units).
             out: ``(ncell,)`` ``wp.vec3f``/``wp.vec3d`` force density, accumulated into.
             record_cmd: do not launch; return the recorded ``wp.Launch``.
-        Call after :meth:`mark`; a capsule enclosing no node adds nothing.
+        Call after :meth:`mark`; a capsule enclosing no node adds nothing. Needs ``boxes == 1``.
         """
+        self._one_box("add_interior_force")
         g = self.geometry
         ncol = self.box[1] * self.box[2]
         return wp.launch(_interior_force_kernel, dim=(ncol, self.box[0]),
                          inputs=[self.flags, self.lo, wp.vec3i(*self.box), g.nx, g.ny, g.nz,
                                  g.x_bounded, self.count, wp.vec3d(*[float(x) for x in total]), out],
                          device=self.device, record_cmd=record_cmd)
+
+    def _one_box(self, what: str) -> None:
+        if self.boxes != 1:
+            raise ValueError(f"InteriorMarker.{what}: marks one box over all triangles, this marker holds "
+                             f"boxes={self.boxes} (the fused IBM step's, which marks them itself)")
 
     # ---- host-side readers (output / check cadence only) ----------------------------------------
     def n_inside(self) -> int:
@@ -305,21 +322,23 @@ class InteriorMarker:
                 "increase max_extent")
 
     def inside_mask(self) -> np.ndarray:
-        """Boolean ``(ncell,)`` mask of the enclosed nodes in flat cell order (host, for output/tests)."""
+        """Boolean ``(ncell,)`` mask of the enclosed nodes (in any box) in flat cell order (host, for
+        output/tests)."""
         g = self.geometry
         bx, by, bz = self.box
-        flags = self.flags.numpy().reshape(by, bz, bx)
-        lo = self.lo.numpy()
-        ii = lo[0] + np.arange(bx)
-        jj = np.mod(lo[1] + np.arange(by), g.ny)
-        kk = np.mod(lo[2] + np.arange(bz), g.nz)
-        if g.x_bounded:
-            okx = (ii >= 0) & (ii < g.nx)
-        else:
-            okx = np.ones(bx, dtype=bool)
-        ii = np.mod(ii, g.nx)
+        all_flags = self.flags.numpy().reshape(self.boxes, by, bz, bx)
+        all_lo = self.lo.numpy().reshape(self.boxes, 3)
         mask = np.zeros((g.nx, g.ny, g.nz), dtype=bool)
-        sel = np.transpose(flags, (2, 0, 1)).astype(bool) & okx[:, None, None]
-        I, J, K = np.meshgrid(ii, jj, kk, indexing="ij")
-        mask[I[sel], J[sel], K[sel]] = True
+        for flags, lo in zip(all_flags, all_lo):
+            ii = lo[0] + np.arange(bx)
+            jj = np.mod(lo[1] + np.arange(by), g.ny)
+            kk = np.mod(lo[2] + np.arange(bz), g.nz)
+            if g.x_bounded:
+                okx = (ii >= 0) & (ii < g.nx)
+            else:
+                okx = np.ones(bx, dtype=bool)
+            ii = np.mod(ii, g.nx)
+            sel = np.transpose(flags, (2, 0, 1)).astype(bool) & okx[:, None, None]
+            I, J, K = np.meshgrid(ii, jj, kk, indexing="ij")
+            mask[I[sel], J[sel], K[sel]] = True
         return mask.reshape(-1)

@@ -14,9 +14,10 @@ Layout (format ``softmigration-checkpoint``, version :data:`VERSION`)::
         fluid/force             (ncell, 3) force density of the last step (IBM runs)
         ibm/positions           (N, 3) float64 vertex positions
         ibm/velocities          (N, 3) float64 interpolated velocities U^{n-1} (the AB2 history)
-        ibm/bbox                (6,) int32 integer bounding box of the positions (fused step)
-        ibm/fused/boxinfo       (3, 4) int32 box origin, previous box, unwrapped origin
-        ibm/fused/box_force     (B, 3) box-local force density (zero between steps)
+        ibm/bbox                (6 P,) int32 integer bounding box of each particle's positions (fused step)
+        ibm/fused/boxinfo       (5 P, 4) int32 per box: origin, previous origin, unwrapped origin,
+                                previous bounding box (lbib.box.BOXINFO_SIZE)
+        ibm/fused/box_force     (P B, 3) box-local force density of the P boxes (zero between steps)
         ibm/fused/overflow      (1,) int32 sticky box-overflow flag
 
 Files are written under a temporary name in the same directory, flushed to disk and renamed

@@ -51,14 +51,12 @@ import warp as wp
 from bead_model.mobility import MOBILITIES
 from bead_model.particles.watchdog import PARTICLE_COLUMNS
 from bead_model.watch import WATCH_SLOTS
-from lbib.box import box_size
+from lbib.box import BBOX_SIZE, BOXINFO_SIZE, box_size
 from lbib.fluid import PRECISIONS
-from lbib.ibm.fused import BOXINFO_SIZE
 from lbib.lattice import Q
 from lbib.storage import BYTES_PER_POPULATION, get_storage
 from lbib.watchdog import FLUID_COLUMNS
 
-from .sims.lbm import group_extent
 
 from .io.h5md import H5MDWriter
 from .scene import Scene
@@ -311,22 +309,23 @@ def lbm_items(scene: Scene, cuda: bool, steps: int, out: "Parts") -> None:
 def ibm_items(scene: Scene, shape: tuple, it: int, out: Parts) -> None:
     """The IBM's items (:mod:`lbib.coupled`, :mod:`lbib.ibm.fused`) of the LBM particle into ``out``:
     the capsule in the lattice (:class:`lbib.coupled.IBMSolver`, fused step, default max_extent), or
-    several side by side in one box (:func:`validation.running.sims.lbm.group_extent`)."""
+    several side by side, one box each of the size the largest needs (3 R + 4)."""
     ef, entries = scene.external_force, scene.particle_entries()
     each = [_particle_counts(q) for _, q in entries]
     c = {k: sum(ci[k] for ci in each) for k in each[0]}  # all particles' vertices side by side
     v, f = c["v"], c["f"]
-    ext = group_extent(scene)
-    if ext is None:
-        ext = 3.0 * entries[0][1].radius() + 4.0  # IBMSolver's default max_extent
+    P = len(entries)
+    ext = 3.0 * max(q.radius() for _, q in entries) + 4.0  # IBMSolver's default max_extent
     bx, by, bz = box_size(SimpleNamespace(nx=shape[0], ny=shape[1], nz=shape[2]), ext)
     nbox = bx * by * bz
     interior = ef is not None and ef.apply == "interior"
-    box = 2 * nbox * 3 * it + (3 * nbox * _I32 if interior else 0)  # force, u [, toggles, flags x 2]
+    # force, u [, the step's toggles, the marker's flags, and for one box the marker's own toggles]
+    box = 2 * P * nbox * 3 * it + ((2 * P + (P == 1)) * nbox * _I32 if interior else 0)
     vfix = ("fewer vertices (particle.n_vertices)" if len(entries) == 1 else
             "fewer vertices (particles.<i>.n_vertices) or fewer particles")
     out.add("IBM box", box, "device", "always",
-            f"{bx} x {by} x {bz} nodes: force, u" + (", interior flags" if interior else ""))
+            ("" if P == 1 else f"{P} boxes of ") + f"{bx} x {by} x {bz} nodes: force, u"
+            + (", interior flags" if interior else ""))
     sizes = [_particle_model_bytes(q, ci) for (_, q), ci in zip(entries, each)]
     dev, host = sum(d for d, _ in sizes), sum(h for _, h in sizes)
     out.add("particle mesh and terms", dev, "device", "always", f"{v} vertices, {f} triangles", vfix)
@@ -337,14 +336,15 @@ def ibm_items(scene: Scene, shape: tuple, it: int, out: Parts) -> None:
                   + 2 * _VEC3D  # IBMSolver forces, fused accumulator
                   + 3 * (_I32 + _VEC4D)  # fused stencils (3 per vertex)
                   + (_VEC3D if vol else 0) + (_VEC3D if area else 0))  # constraint gradients
-    small = 2 * 6 * _I32 + 2 * _F64 + BOXINFO_SIZE * _VEC4I  # bounding boxes, sums, box info
-    if interior:  # the marker: triangles, its box's bounds, origin, count, overflow
-        small += f * _VEC3I + 6 * _F64 + 3 * _I32 + 2 * _I32
+    # bounding boxes, sums, box info [, each vertex's particle]
+    small = 2 * BBOX_SIZE * P * _I32 + 2 * _F64 + BOXINFO_SIZE * P * _VEC4I + (v * _I32 if P > 1 else 0)
+    if interior:  # the marker: triangles, its box's bounds, origins, count, overflow
+        small += f * _VEC3I + 6 * _F64 + 3 * P * _I32 + 2 * _I32
     else:
-        small += 2 * _I32 + 3 * _I32  # count, overflow, marker origin
+        small += 2 * _I32 + 3 * P * _I32  # count, overflow, box origins
     out.add("IBM vertex buffers", v * per_vertex + small, "device", "always", f"{v} vertices, both states", vfix)
     out.add("watchdog (particle)", _watch_bytes(c, fluid=True, parts=len(entries)), "device", "always", "triangle data, watch buffer")
-    good = 2 * v * _VEC3D + 6 * _I32 + BOXINFO_SIZE * _VEC4I + nbox * 3 * it + _I32
+    good = 2 * v * _VEC3D + BBOX_SIZE * P * _I32 + BOXINFO_SIZE * P * _VEC4I + P * nbox * 3 * it + _I32
     out.add("last good state (particle)", good, "device", "running", "positions, velocities, IBM box", vfix)
 
 

@@ -738,7 +738,8 @@ def _lbm_errors(s: Scene, particle_known: bool = True) -> list[tuple[str, Any, s
     support = {"2pt": 1.0, "3pt": 1.5, "4pt": 2.0}[sol.delta]
     for key, p in entries:
         errs += _ibm_support_errors(s, key, p, support)
-    # the particle (plus the delta kernel's support) must fit in the periodic extents
+    # each particle (plus the delta kernel's support) must fit in the periodic extents; several
+    # need nothing more: the IBM keeps one box per particle, each of the size the largest needs
     R = max(p.radius() for _, p in entries)
     lengths = [("y", dom.length_y), ("z", dom.length_z)]
     if dom.walls == "none" and dom.length_x is not None:
@@ -747,7 +748,7 @@ def _lbm_errors(s: Scene, particle_known: bool = True) -> list[tuple[str, Any, s
         if 2 * (R + support) >= length:
             errs.append((f"domain.length_{axis}", length,
                          f"shorter than the particle diameter plus the IBM support ({2 * (R + support):.4g})"))
-    return errs + _union_box_errors(s, support)
+    return errs
 
 
 def _ibm_support_errors(s: Scene, key: str, p: Capsule, support: float) -> list[tuple[str, Any, str]]:
@@ -772,32 +773,6 @@ def _ibm_support_errors(s: Scene, key: str, p: Capsule, support: float) -> list[
     if dom.walls == "none" and dom.length_x is not None and not -dom.length_x / 2 <= cx < dom.length_x / 2:
         errs.append((f"{key}.center", list(p.center),
                      f"x = {cx:.4g} outside the periodic box [-{dom.length_x / 2:g}, {dom.length_x / 2:g})"))
-    return errs
-
-
-def _union_box_errors(s: Scene, support: float) -> list[tuple[str, Any, str]]:
-    """Several particles of an LBM scene share one IBM box, the union of their bounding boxes in
-    unwrapped coordinates: along each periodic axis it must stay shorter than the lattice (the
-    span of the centres plus each end's reach R and IBM support), else the box would overlap
-    itself. Named by the particle of the largest coordinate along that axis."""
-    entries = s.particle_entries()
-    if len(entries) < 2:
-        return []
-    dom = s.domain
-    axes = [(1, "y", dom.length_y), (2, "z", dom.length_z)]
-    if dom.walls == "none" and dom.length_x is not None:
-        axes.insert(0, (0, "x", dom.length_x))
-    errs: list[tuple[str, Any, str]] = []
-    for i, axis, length in axes:
-        lo = min(p.center[i] - p.radius() for _, p in entries) - support
-        k = max(range(len(entries)), key=lambda j: entries[j][1].center[i] + entries[j][1].radius())
-        key, p = entries[k]
-        hi = p.center[i] + p.radius() + support
-        if hi - lo >= length:
-            errs.append((f"{key}.center", list(p.center),
-                         f"the particles and their IBM support span {hi - lo:.4g} along {axis} (from {lo:.4g} to "
-                         f"{hi:.4g}), not shorter than the periodic box ({length:g}): one IBM box holds them all; "
-                         f"place them closer along {axis} (within the box) or lengthen domain.length_{axis}"))
     return errs
 
 

@@ -14,15 +14,14 @@ Lattice units throughout (dx = dt = 1). Mapping of the scene onto the solvers:
   "float16" stores the populations in float16 and computes in float32);
 - ``[[particles]]``: one :class:`bead_model.particles.ParticleGroup` (as the bead adapter builds
   it: :func:`validation.running.sims.particle.stepped_particle`) as the immersed boundary of one
-  IBMSolver, its box the union of the members' (:func:`group_extent`); each particle a part of its
-  own (observables, watchdog, outputs), F_g on each.
+  IBMSolver, one IBM box per particle (the solver's default size, 3 R + 4 for the largest radius
+  R); each particle a part of its own (observables, watchdog, outputs), F_g on each.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel
-from lbib.box import group_extent as box_group_extent
 from lbib.collision import get_collision
 from lbib.coupled import IBMSolver
 from lbib.flows import poiseuille_body_force, poiseuille_profile, shear_profile, shear_wall_velocities
@@ -52,16 +51,6 @@ def preflight(scene: Scene) -> None:
                            f"would exceed Warp's int32 array strides (at most {limit:,} nodes with "
                            f"solver.precision = {scene.solver.precision!r}); use fewer nodes (domain.d or "
                            f"domain.length_x, length_y, length_z)")], scene.meta.name)
-
-
-def group_extent(scene: Scene) -> float | None:
-    """The IBM box extent (``IBMSolver(max_extent=...)``, lattice units) of a scene's particles:
-    None for one (the solver's default 3 R + 4); for several, :func:`lbib.box.group_extent` of their
-    centres with the largest reach R (``radius()``)."""
-    entries = scene.particle_entries()
-    if len(entries) < 2:
-        return None
-    return box_group_extent([p.center for _, p in entries], max(p.radius() for _, p in entries))
 
 
 class LBMSimulation(StateMixin):
@@ -125,8 +114,7 @@ class LBMSimulation(StateMixin):
         self.parts = particle_parts(self.models)
         self.particle = stepped_particle(scene, self.models)
         self._v0 = [reference_volume(m) for m in self.models]
-        self.ibm = IBMSolver(self.fluid, self.particle, delta=_DELTA[sol.delta], interior_force=interior,
-                             max_extent=group_extent(scene))
+        self.ibm = IBMSolver(self.fluid, self.particle, delta=_DELTA[sol.delta], interior_force=interior)
         x0 = initial_positions(scene, self.particle)
         self.a = self.ibm.new_state(fa, x0)
         self.b = self.ibm.new_state(fb, x0)
@@ -239,10 +227,10 @@ class LBMSimulation(StateMixin):
             fused = self.ibm._fused
             size = fused.box if fused is not None else self.ibm.marker.box if self.ibm.marker is not None else None
             if fl["box_overflow"] > 0:
-                fails.append(("ibm_box", f"the particle's bounding box exceeded the force box {size}; "
+                fails.append(("ibm_box", f"a particle's bounding box exceeded its force box {size}; "
                                          "increase max_extent"))
             elif fl["box_excess"] > 0:
-                fails.append(("ibm_box", f"the particle's bounding box exceeds the force box {size} by "
+                fails.append(("ibm_box", f"a particle's bounding box exceeds its force box {size} by "
                                          f"{int(fl['box_excess'])} nodes"))
             for pw, part in zip(self._pwatches, self.parts):
                 own = particle_failures(v[part.name], "membrane vertex", "vertices", pw.volume0, self.limits)

@@ -1,0 +1,201 @@
+"""One IBM box per particle in the fused coupled step (lbib.ibm.fused, the fluid's IBM launches of
+lbib.fluid): two capsules of a ParticleGroup, each with its own box, against the reference
+formulation (LaunchConfig(fused=False): the dense force field, no box); the overlapped step (bulk
+and region launches, a node in two regions updated once by the lower-index region) against the
+serial one; the momentum budget; the per-particle box checks; the box memory."""
+import numpy as np
+import pytest
+import warp as wp
+
+from bead_model.particles import ParticleGroup, build_capsule
+from lbib.box import BBOX_SIZE, box_size
+from lbib.coupled import IBMSolver
+from lbib.fluid import FluidModel, FluidSolver
+from lbib.ibm.fused import OVERFLOW_BOX, OVERFLOW_MOTION
+from lbib.lattice import CX, CY, CZ
+from lbib.launch import LaunchConfig
+from lbib.watchdog import FLUID_COLUMNS, eval_fluid_watch, ibm_watch_arrays
+from bead_model.watch import reduce_watch, watch_init
+
+F_G = (0.0, -2e-3, 4e-4)
+LONG = (16, 36, 16)  # long along y: two boxes of 15 nodes fit side by side
+SHORT = (24, 20, 22)  # any two boxes of 15 nodes overlap
+# name: (lattice, walls, interior force, centres in the paper frame)
+CASES = {
+    "far_periodic_surface": (LONG, "none", False, [(0.3, 8.2, 7.6), (-0.4, 26.1, 8.3)]),
+    "far_walls_interior": (LONG, "two", True, [(0.6, 8.4, 7.9), (-0.7, 26.3, 8.2)]),
+    "close_periodic_surface": (SHORT, "none", False, [(-3.0, 10.0, 11.0), (3.0, 10.6, 11.4)]),
+    # across the y seam: unwrapped positions, so that the reference's one marking box over the
+    # lattice holds both (the fused step's boxes would hold them at y = 18.8 as well)
+    "close_walls_interior_seam": (SHORT, "two", True, [(-2.5, 1.0, 11.0), (2.6, -1.2, 11.5)]),
+}
+STEPS = 30
+
+
+def _solver(case, fused=True, overlap=False, counter=None, steps_u=True):
+    """The case's float64 lattice (a y velocity varying along x, so that the capsules move and
+    deform) and an IBMSolver over two 42-vertex capsules (F_g on the surface of each or on the
+    enclosed nodes), with the fused step (``overlap`` or serial) or the reference formulation."""
+    shape, walls, interior, centres = CASES[case]
+    model = FluidModel(*shape, 0.9, collision="bgk", walls=walls, force_field=True, dtype=wp.float64, device="cpu")
+    fluid = FluidSolver(model)
+    members = [build_capsule(42, 1.0, shear_modulus=0.02, bending=0.01, volume_modulus=0.2,
+                             external_force=None if interior else F_G, dtype=wp.float64, device="cpu")
+               for _ in centres]
+    group = ParticleGroup(members)
+    ibm = IBMSolver(fluid, group, delta="peskin", interior_force=F_G if interior else None, counter_force=counter,
+                    launch=LaunchConfig(fused=fused, overlap=overlap if fused else False, use_graph=False))
+    a, b = ibm.state_pair(group.placed(centres))
+    u = np.zeros((shape[0], 3))
+    if steps_u:
+        u[:, 1] = 0.01 * np.cos(np.linspace(0.0, 2.0, shape[0]))
+    fluid.init_equilibrium(a.fluid, u=u)
+    return ibm, a, b
+
+
+def _state(ibm, s) -> list:
+    return [s.positions.numpy(), s.velocities.numpy(), s.fluid.f.numpy(), s.fluid.force.numpy()]
+
+
+def _box_ranges(ibm, state) -> list:
+    """Per particle, the set of lattice nodes (i, j, k) of its box for ``state``'s bounding boxes."""
+    g, box = ibm.geometry, ibm._fused.box
+    n = (g.nx, g.ny, g.nz)
+    bb = ibm._fused.bbox(state).numpy().reshape(-1, BBOX_SIZE)
+    out = []
+    for cmin in bb[:, :3]:
+        axes = []
+        for a in range(3):
+            lo = cmin[a] - 2 if box[a] < n[a] else (0 if a == 0 and g.x_bounded else cmin[a])
+            axes.append(np.arange(lo, lo + box[a]) % n[a])
+        out.append({(i, j, k) for i in axes[0] for j in axes[1] for k in axes[2]})
+    return out
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_per_particle_boxes_give_the_reference_trajectory(case):
+    """30 steps of two capsules, each in its own box: positions, velocities, populations and the
+    force field of the last step equal the reference formulation's to round-off, bit for bit where
+    the boxes are disjoint (no node gets the force of both, so every sum is the reference's); the
+    overlapped step (bulk and region launches) gives the serial step's state bit for bit, also where
+    the boxes, and so the regions, overlap (each node updated once, the forces of both boxes summed).
+    The interior force marks as many nodes as the reference's one marking over the lattice."""
+    fused, a, b = _solver(case)
+    fused._fused.refresh(a)  # the state's bounding boxes (run does it again)
+    boxes = _box_ranges(fused, a)
+    shared = boxes[0] & boxes[1]
+    assert fused._fused.boxes == 2 and fused._fused.box == (15, 15, 15)
+    assert (len(shared) == 0) == case.startswith("far")
+    out = fused.run(a, b, STEPS)
+    fused.check(out)
+    got = _state(fused, out)
+    ref, ra, rb = _solver(case, fused=False)
+    want = _state(ref, ref.run(ra, rb, STEPS))
+    moved = np.abs(got[0] - fused.particle.placed(CASES[case][3])).max()
+    assert moved > 0.05  # the capsules moved and deformed: the comparison is not of a state at rest
+    for x, y in zip(got, want):
+        if case.startswith("far"):
+            np.testing.assert_array_equal(x, y)
+        else:
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-13 * max(1.0, np.abs(y).max()))
+    if fused.marker is not None:
+        assert fused.marker.n_inside() == ref.marker.n_inside() > 0
+        np.testing.assert_array_equal(fused.marker.inside_mask(), ref.marker.inside_mask())
+    over, oa, ob = _solver(case, overlap=True)
+    for x, y in zip(_state(over, over.run(oa, ob, STEPS)), got):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_bulk_and_region_launches_cover_two_overlapping_regions_once():
+    """Capsules close together across the y seam: the bulk launch leaves exactly the union of the two
+    regions (the nodes outside both are its), and the region launch writes every node of both."""
+    ibm, a, b = _solver("close_walls_interior_seam", overlap=True)
+    st = ibm._fused
+    st.refresh(a)
+    k1, k2, region, _, bulk = st.plan(a, b, True)
+    boxes = _box_ranges(ibm, a)
+    assert boxes[0] & boxes[1]
+    b.fluid.f.fill_(float("nan"))
+    bulk.launch()
+    g = ibm.geometry
+    untouched = np.isnan(b.fluid.f.numpy()).all(axis=0).reshape(g.nx, g.ny, g.nz)
+    assert 0 < untouched.sum() < untouched.size
+    # every box node near its particle (the core: its bounding box and the kernel's support) is
+    # a region node, whichever particle's
+    bb = a.bbox.numpy().reshape(-1, BBOX_SIZE)
+    for lo, hi in zip(bb[:, :3], bb[:, 3:]):
+        idx = [np.arange(lo[ax] - 2, hi[ax] + 3) % n for ax, n in enumerate((g.nx, g.ny, g.nz))]
+        assert untouched[np.ix_(*idx)].all()
+    for launch in (k1, k2, region):
+        launch.launch()
+    assert np.isfinite(b.fluid.f.numpy()).all()
+
+
+@pytest.mark.parametrize("case", ["close_periodic_surface", "far_periodic_surface"])
+def test_momentum_budget_of_the_coupled_step(case):
+    """A periodic box: the populations' momentum sum_x sum_q c_q f_q changes each step by the total
+    force on the fluid, the vertex forces spread (2 F_g, the membranes' own forces summing to zero)
+    plus the counter force -F_total (every node once, however many boxes hold it). With the counter
+    force it stays zero to round-off; without, it grows by 2 F_g per step."""
+    c = np.stack([CX, CY, CZ], axis=1).astype(np.float64)
+    for counter, per_step in ((True, np.zeros(3)), (False, 2 * np.asarray(F_G))):
+        ibm, a, b = _solver(case, counter=counter, steps_u=False)
+        out = ibm.run(a, b, 20)
+        p = c.T @ out.fluid.f.numpy().sum(axis=1)
+        np.testing.assert_allclose(p, 20 * per_step, rtol=0, atol=1e-12)
+        field = out.fluid.force.numpy().sum(axis=0)
+        np.testing.assert_allclose(field, per_step, rtol=0, atol=1e-14)
+
+
+def test_each_particle_is_checked_against_its_own_box():
+    """The second particle's bounding box grown past its box (the first's fits): the watchdog's
+    box_excess reports it and the next step raises the overflow flag; moved by 3 nodes in a step
+    (overlapped step), the motion check of that particle raises its flag."""
+    ibm, a, b = _solver("close_periodic_surface")
+    r = ibm.run(a, b, 2)
+    other = b if r is a else a
+    bb = r.bbox.numpy()
+    values = wp.array(watch_init(FLUID_COLUMNS), dtype=wp.float64, device="cpu")
+    eval_fluid_watch(ibm.fluid.model, r.fluid, values, 0, **ibm_watch_arrays(ibm, r))
+    assert reduce_watch(values.numpy(), FLUID_COLUMNS)["box_excess"] < 0
+    grown = bb.copy()
+    # particle 1 along y: 3 nodes more than its box holds (B - 2 MARGIN = 11 nodes)
+    grown[BBOX_SIZE + 4] = grown[BBOX_SIZE + 1] + 11 - 1 + 3
+    r.bbox.assign(grown)
+    values = wp.array(watch_init(FLUID_COLUMNS), dtype=wp.float64, device="cpu")
+    eval_fluid_watch(ibm.fluid.model, r.fluid, values, 0, **ibm_watch_arrays(ibm, r))
+    assert reduce_watch(values.numpy(), FLUID_COLUMNS)["box_excess"] == 3
+    ibm._step_kernels(r, other)
+    assert int(ibm._fused.overflow.numpy()[0]) == OVERFLOW_BOX
+    with pytest.raises(RuntimeError, match="max_extent"):
+        ibm.check(other)
+
+    ibm, a, b = _solver("close_periodic_surface", overlap=True)
+    r = ibm.run(a, b, 2)
+    other = b if r is a else a
+    jumped = r.bbox.numpy()
+    jumped[BBOX_SIZE + 1] += 3  # particle 1 as if it had moved 3 nodes along y in one step
+    jumped[BBOX_SIZE + 4] += 3
+    r.bbox.assign(jumped)
+    ibm._step_kernels(r, other)
+    assert int(ibm._fused.overflow.numpy()[0]) == OVERFLOW_MOTION
+    with pytest.raises(RuntimeError, match="moved more than one node"):
+        ibm.check(other)
+
+
+def test_the_box_memory_is_per_particle():
+    """Two capsules 32 nodes apart along y in a 24 x 64 x 24 lattice: their force (and u) buffer holds
+    2 boxes of 15^3 nodes (3 R + 4 = 8.98 for R = 1.66), a quarter of the one box around both
+    (the span of the centres plus 3 R + 4 along y: 24 x 47 x 24 nodes)."""
+    model = FluidModel(24, 64, 24, 0.9, walls="none", force_field=True, dtype=wp.float64, device="cpu")
+    members = [build_capsule(42, 1.0, shear_modulus=0.02, dtype=wp.float64, device="cpu") for _ in range(2)]
+    ibm = IBMSolver(FluidSolver(model), ParticleGroup(members), interior_force=F_G)
+    st = ibm._fused
+    assert st.box == (15, 15, 15) and st.boxes == 2
+    assert st.box_force.shape == st.u_box.shape == st.toggles.shape == ibm.marker.flags.shape == (2 * 15 ** 3,)
+    assert st.boxinfo.shape == (10,) and ibm.marker.lo.shape == (6,)
+    union = box_size(ibm.geometry, 32.0 + 3.0 * members[0].radius + 4.0)
+    assert union == (24, 47, 24)
+    assert 4 * st.box_force.shape[0] < int(np.prod(union))
+    one = IBMSolver(FluidSolver(model), members[0])
+    assert one._fused.box == st.box and one._fused.box_force.shape == (15 ** 3,)
