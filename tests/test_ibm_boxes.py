@@ -8,6 +8,7 @@ import pytest
 import warp as wp
 
 from bead_model.particles import ParticleGroup, build_capsule
+from bead_model.watch import reduce_watch, watch_init
 from lbib.box import BBOX_SIZE, box_size
 from lbib.coupled import IBMSolver
 from lbib.fluid import FluidModel, FluidSolver
@@ -15,7 +16,6 @@ from lbib.ibm.fused import OVERFLOW_BOX, OVERFLOW_MOTION
 from lbib.lattice import CX, CY, CZ
 from lbib.launch import LaunchConfig
 from lbib.watchdog import FLUID_COLUMNS, eval_fluid_watch, ibm_watch_arrays
-from bead_model.watch import reduce_watch, watch_init
 
 F_G = (0.0, -2e-3, 4e-4)
 LONG = (16, 36, 16)  # long along y: two boxes of 15 nodes fit side by side
