@@ -319,9 +319,8 @@ def comparison_scene(mode: str, device, shape=COMPARISON_SHAPE, n_vertices: int 
                        body_force=(0.0, poiseuille_body_force(u0, d, kinematic_viscosity(tau)), 0.0), force_field=True,
                        dtype=wp.float32, device=str(device))
     fs = FluidSolver(model, launch=LaunchConfig(overlap=False) if launch is None else launch)
-    particle, positions, max_extent = build_case(case, (0.0, Fg, 0.0) if mode == "surface" else None, device)
-    s = IBMSolver(fs, particle, delta=DELTA, interior_force=(0.0, Fg, 0.0) if mode == "interior" else None,
-                  max_extent=max_extent)
+    particle, positions = build_case(case, (0.0, Fg, 0.0) if mode == "surface" else None, device)
+    s = IBMSolver(fs, particle, delta=DELTA, interior_force=(0.0, Fg, 0.0) if mode == "interior" else None)
     a, b = s.state_pair(positions)
     x = model.x_coordinates()
     prof = np.zeros((nx, 3))

@@ -144,9 +144,9 @@ def build_case(case: ParticleCase, external_force, device):
         device: Warp device.
 
     Returns:
-        (particle, positions, max_extent): a ``ParticleModel`` (one cell) or a ``ParticleGroup``;
-        numpy (N, 3) float64 vertex positions in the paper frame (module docstring); the IBM box's
-        ``max_extent`` (None: the solver's default 3 R + 4, for a group per member).
+        (particle, positions): a ``ParticleModel`` (one cell) or a ``ParticleGroup``; numpy (N, 3)
+        float64 vertex positions in the paper frame (module docstring). The IBM boxes are the
+        solver's default (3 R + 4, for a group one per member).
 
     Raises:
         ValueError: a vertex lies less than :data:`lbib.box.MARGIN` from a wall or from a periodic
@@ -155,18 +155,18 @@ def build_case(case: ParticleCase, external_force, device):
     nx, ny, nz = case.shape
     members = [_cell(case, external_force, device) for _ in range(case.count)]
     if case.count == 1:
-        particle, max_extent = members[0], None
+        particle = members[0]
         positions = particle.reference_positions + np.array([0.25 * nx, 0.5 * ny, 0.5 * nz])
     else:
         reach = members[0].radius
         centers = lattice_centers(case.count, reach, d=0.5 * nx, gap=GROUP_GAP)
         centers += 0.5 * (np.array([0.0, ny, nz]) - centers.max(axis=0) - centers.min(axis=0))  # mid-lattice
         particle = ParticleGroup(members)
-        positions, max_extent = particle.placed(centers), None
+        positions = particle.placed(centers)
     lo, hi = positions.min(axis=0), positions.max(axis=0)
     low, high = np.array([-0.5 * nx, 0.0, 0.0]), np.array([0.5 * nx, ny, nz])
     if np.any(lo < low + MARGIN) or np.any(hi > high - MARGIN):
         raise ValueError(f"particles={case.name!r}: the particles span {np.round(lo, 2).tolist()} .. "
                          f"{np.round(hi, 2).tolist()}, beyond the lattice {low.tolist()} .. {high.tolist()} "
                          f"less {MARGIN} nodes")
-    return particle, positions, max_extent
+    return particle, positions

@@ -28,6 +28,13 @@ BBOX_SIZE = 6
 of the maxima."""
 
 
+def default_extent(radius: float) -> float:
+    """The extent (lattice units) a particle box holds when ``IBMSolver(max_extent=...)`` is not
+    given: ``3 R + 4`` for the particle radius ``radius`` (for a group, the largest member's), room
+    for the particle to stretch."""
+    return 3.0 * float(radius) + 4.0
+
+
 def box_size(geometry, max_extent: float) -> tuple[int, int, int]:
     """Nodes per axis of a particle box: ``min(ceil(max_extent) + 2 + 2 MARGIN, n)``."""
     n = int(math.ceil(max_extent)) + 2 + 2 * MARGIN

@@ -37,7 +37,7 @@ import warp as wp
 
 from bead_model.particles.group import ParticleGroup
 
-from .box import MARGIN
+from .box import MARGIN, default_extent
 from .graph_priority import launch_function, prioritise, programmatic_chain, replay_pairs
 from .ibm.delta import KERNEL_IDS, kernel_id
 from .ibm.fused import OVERFLOW_MOTION, FusedStep
@@ -199,7 +199,7 @@ class IBMSolver:
     def _default_extent(self, particle) -> float:
         """The box extent when ``max_extent`` is not given: 3 R + 4 (room to stretch), R the
         particle's radius or, for a group (one box per member), the largest member's."""
-        return 3.0 * max(float(m.radius) for m in self.members) + 4.0
+        return default_extent(max(float(m.radius) for m in self.members))
 
     def _launch_config(self, launch) -> LaunchConfig:
         """``launch`` resolved for the device, or the fluid solver's; ValueError where a knob of the

@@ -116,10 +116,9 @@ def test_full_particle_cases_geometry():
     length = edge_lengths(x, tri)[1]
     assert np.mean(length) == pytest.approx(1.0, rel=1e-12) and radius == pytest.approx(11.312, abs=1e-3)
     assert length.max() < max_membrane_edge("peskin")
-    group, pos, extent = bench_cases.build_case(bench_cases.get_case("capsules10x642"), None, "cpu")
+    group, pos = bench_cases.build_case(bench_cases.get_case("capsules10x642"), None, "cpu")
     centers = pos.reshape(10, 642, 3).mean(axis=1)
     r = group.members[0].radius
     gaps = np.linalg.norm(centers[:, None] - centers[None], axis=-1)[np.triu_indices(10, 1)]
     assert gaps.min() >= 2 * r + 4 - 1e-9
     assert np.abs(pos[:, 0]).max() <= 60 - 4  # walls at x = +-60
-    assert extent is None

@@ -51,7 +51,7 @@ import warp as wp
 from bead_model.mobility import MOBILITIES
 from bead_model.particles.watchdog import PARTICLE_COLUMNS
 from bead_model.watch import WATCH_SLOTS
-from lbib.box import BBOX_SIZE, BOXINFO_SIZE, box_size
+from lbib.box import BBOX_SIZE, BOXINFO_SIZE, box_size, default_extent
 from lbib.fluid import PRECISIONS
 from lbib.lattice import Q
 from lbib.storage import BYTES_PER_POPULATION, get_storage
@@ -315,7 +315,7 @@ def ibm_items(scene: Scene, shape: tuple, it: int, out: Parts) -> None:
     c = {k: sum(ci[k] for ci in each) for k in each[0]}  # all particles' vertices side by side
     v, f = c["v"], c["f"]
     P = len(entries)
-    ext = 3.0 * max(q.radius() for _, q in entries) + 4.0  # IBMSolver's default max_extent
+    ext = default_extent(max(q.radius() for _, q in entries))  # IBMSolver's default max_extent
     bx, by, bz = box_size(SimpleNamespace(nx=shape[0], ny=shape[1], nz=shape[2]), ext)
     nbox = bx * by * bz
     interior = ef is not None and ef.apply == "interior"
