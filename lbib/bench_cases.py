@@ -12,7 +12,8 @@
   membrane G_s = 0.001, C = 10, bending kappa = 0.005 G_s R^2, volume k_v = 100 G_s / R and area
   k_a = 10 G_s (the ratios of scenes/rbc_shear_lbm.toml), the default box 3 R + 4 (R its reach);
 - ``capsules10x642``: ten comparison capsules as one
-  :class:`bead_model.particles.group.ParticleGroup`, their centres the ten points nearest the
+  :class:`bead_model.particles.group.ParticleGroup` (:func:`bead_model.batched.group.build_group`:
+  one launch per term for the ten), their centres the ten points nearest the
   origin of a cubic lattice of spacing 2 R + :data:`GROUP_GAP`
   (:func:`bead_model.bench_group.lattice_centers`: no two membranes closer than the gap, every one
   at least the gap from the walls; a 3 x 3 x 3 block less 17 points, spans 2 (2 R + gap) along
@@ -32,9 +33,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from bead_model.batched.group import build_group
 from bead_model.bench_group import lattice_centers
 from bead_model.particles.evans_fung import evans_fung_reference
-from bead_model.particles.group import ParticleGroup
 from bead_model.particles.mesh_check import edge_lengths, long_edges
 from bead_model.particles.mesh_file import place_mesh
 from bead_model.particles.model import build_capsule, build_membrane
@@ -161,7 +162,7 @@ def build_case(case: ParticleCase, external_force, device):
         reach = members[0].radius
         centers = lattice_centers(case.count, reach, d=0.5 * nx, gap=GROUP_GAP)
         centers += 0.5 * (np.array([0.0, ny, nz]) - centers.max(axis=0) - centers.min(axis=0))  # mid-lattice
-        particle = ParticleGroup(members)
+        particle = build_group(members)
         positions = particle.placed(centers)
     lo, hi = positions.min(axis=0), positions.max(axis=0)
     low, high = np.array([-0.5 * nx, 0.0, 0.0]), np.array([0.5 * nx, ny, nz])

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from bead_model.particles import ParticleGroup, build_capsule
+from bead_model.batched.group import build_group
+from bead_model.particles import build_capsule
 from bead_model.watch import reduce_watch, watch_init
 from lbib.box import BBOX_SIZE, box_size
 from lbib.coupled import IBMSolver
@@ -42,7 +43,7 @@ def _solver(case, fused=True, overlap=False, counter=None, steps_u=True):
     members = [build_capsule(42, 1.0, shear_modulus=0.02, bending=0.01, volume_modulus=0.2,
                              external_force=None if interior else F_G, dtype=wp.float64, device="cpu")
                for _ in centres]
-    group = ParticleGroup(members)
+    group = build_group(members)
     ibm = IBMSolver(fluid, group, delta="peskin", interior_force=F_G if interior else None, counter_force=counter,
                     launch=LaunchConfig(fused=fused, overlap=overlap if fused else False, use_graph=False))
     a, b = ibm.state_pair(group.placed(centres))
@@ -189,7 +190,7 @@ def test_the_box_memory_is_per_particle():
     (the span of the centres plus 3 R + 4 along y: 24 x 47 x 24 nodes)."""
     model = FluidModel(24, 64, 24, 0.9, walls="none", force_field=True, dtype=wp.float64, device="cpu")
     members = [build_capsule(42, 1.0, shear_modulus=0.02, dtype=wp.float64, device="cpu") for _ in range(2)]
-    ibm = IBMSolver(FluidSolver(model), ParticleGroup(members), interior_force=F_G)
+    ibm = IBMSolver(FluidSolver(model), build_group(members), interior_force=F_G)
     st = ibm._fused
     assert st.box == (15, 15, 15) and st.boxes == 2
     assert st.box_force.shape == st.u_box.shape == st.toggles.shape == ibm.marker.flags.shape == (2 * 15 ** 3,)

@@ -8,7 +8,8 @@ import pytest
 from particles_fixtures import with_particles
 import warp as wp
 
-from bead_model.particles import ParticleGroup, build_capsule, volume
+from bead_model.batched.group import build_group
+from bead_model.particles import build_capsule, volume
 from lbib.coupled import IBMSolver
 from lbib.fluid import FluidModel, FluidSolver
 from lbib.launch import LaunchConfig
@@ -86,7 +87,7 @@ def _coupled(interior: bool, centers, fused: bool = True, n_vertices: int = 42):
     fext = None if interior else (0.0, F_G, 0.0)
     members = [build_capsule(n_vertices=n_vertices, edge_length=1.0, shear_modulus=0.05, bending=0.01, volume_modulus=1.0,
                              external_force=fext, dtype=wp.float64, device="cpu") for _ in centers]
-    particle = members[0] if len(members) == 1 else ParticleGroup(members)
+    particle = members[0] if len(members) == 1 else build_group(members)
     x0 = particle.placed(centers) if len(members) > 1 else members[0].reference_positions + np.asarray(centers[0])
     ibm = IBMSolver(fluid, particle, interior_force=(0.0, F_G, 0.0) if interior else None, counter_force=False,
                     launch=LaunchConfig(fused=fused))

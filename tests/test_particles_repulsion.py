@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import warp as wp
 
+from bead_model.batched.group import build_group
 from bead_model.mobility import make_mobility
 from bead_model.particles import build_capsule, build_ring
 from bead_model.particles.group import ParticleGroup
@@ -110,7 +111,7 @@ def test_the_step_bound_is_below_the_measured_limit_of_pressed_capsules():
     caps = [build_capsule(n, 1.0), build_capsule(n, 1.0)]
     R = caps[0].radius
     rep = MembraneRepulsion([0, n, 2 * n], eps, rc, wp.float64, "cpu")
-    group = ParticleGroup(caps, [rep])
+    group = build_group(caps, [rep])
     x = group.placed([[0.0, 0.0, 0.0], [2 * R + 0.1 * rc, 0.0, 0.0]])
     x[:n, 0] = np.minimum(x[:n, 0], R)
     x[n:, 0] = np.maximum(x[n:, 0], R + 0.1 * rc)

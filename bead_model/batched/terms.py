@@ -24,7 +24,7 @@ from ..particles.bending import dihedral_hinge_forces
 from ..particles.conservation import area_triangle, constraint_scale, volume_triangle
 from ..particles.membrane import TriangleMembrane
 
-__all__ = ["BatchedTerm", "batched_terms", "check_same_particle"]
+__all__ = ["BatchedTerm", "batched_terms", "batch_mismatch", "check_same_particle"]
 
 
 def _triangle_law_batch(element):
@@ -240,16 +240,17 @@ class BatchedTerm:
 BATCHED_TERMS = ("neo_hookean", "skalak", "dihedral_bending", "volume", "area", "external_force", "ring_spring", "ring_bending")
 
 
-def check_same_particle(particles: list) -> None:
-    """Raise ValueError unless every member is the same particle up to its parameters: the same kind,
-    vertex count, float64, term names in the same order, and bitwise the same reference mesh
-    (positions, triangles or bonds). Names the first member that differs and how."""
+def batch_mismatch(particles: list) -> str | None:
+    """Why ``particles`` cannot be one batch, in words naming the first member that differs, or None
+    when they can: every member the same particle up to its parameters (the same kind, vertex
+    count, float64, term names in the same order, and bitwise the same reference mesh: positions,
+    triangles or bonds)."""
     if not particles:
-        raise ValueError("a batch needs at least one member")
+        return "a batch needs at least one member"
     p0 = particles[0]
     for k, p in enumerate(particles):
         if p.dtype != wp.float64:
-            raise ValueError(f"member {k}: particle dtype {p.dtype!r}; batches are float64 (as BeadSolver)")
+            return f"member {k}: particle dtype {p.dtype!r}; batches are float64 (as BeadSolver)"
         why = None
         if p.kind != p0.kind or p.n_vertices != p0.n_vertices:
             why = f"is a {p.kind} of {p.n_vertices} vertices, member 0 a {p0.kind} of {p0.n_vertices}"
@@ -262,7 +263,16 @@ def check_same_particle(particles: list) -> None:
         elif p.kind == "ring" and not np.array_equal(p.bonds_np, p0.bonds_np):
             why = "has other bonds"
         if why:
-            raise ValueError(f"member {k} {why}: members of a batch share the particle's mesh and terms")
+            return f"member {k} {why}: members of a batch share the particle's mesh and terms"
+    return None
+
+
+def check_same_particle(particles: list) -> None:
+    """Raise ValueError unless every member is the same particle up to its parameters
+    (:func:`batch_mismatch`, whose words the error carries)."""
+    why = batch_mismatch(particles)
+    if why is not None:
+        raise ValueError(why)
 
 
 def batched_terms(particles: list, device) -> list[BatchedTerm]:

@@ -4,12 +4,20 @@ through the one mobility product over all N = sum_k N_k beads.
 
 Particle k owns the vertices ``offsets[k] ... offsets[k+1] - 1`` of the ``(N,)`` position and force
 arrays. Its own terms (:class:`bead_model.particles.ParticleModel`: membrane law, bending, volume,
-external force...) are evaluated by their single-particle kernels on *views* of those arrays (a
-Warp slice of a 1-d array is the same memory at an offset), so no kernel is written twice and
-particles of different kinds and sizes mix freely; terms between particles (the repulsion of
-:mod:`.repulsion`) act on the whole arrays. The batched terms of :mod:`bead_model.batched.terms`
-have a member axis too, but for copies of *one* mesh (one vertex count, one term list): a group's
-particles need not share either.
+external force...) are evaluated in one of two ways:
+
+- by default, by their single-particle kernels on *views* of those arrays (a Warp slice of a 1-d
+  array is the same memory at an offset), so no kernel is written twice and particles of different
+  kinds and sizes mix freely: P launches per term;
+- through a ``member_terms`` evaluator over the whole arrays, given at construction, e.g. the
+  batched terms of :mod:`bead_model.batched.group` when every member is a copy of one particle
+  (one mesh and term list, parameters free): one launch per term for all P members.
+  :func:`bead_model.batched.group.build_group` builds a group with it where the members allow.
+
+The member terms touch only their own particle's vertices, so either way each vertex receives its
+contributions in the same order (bitwise the same forces on the CPU, where a launch's threads run in
+order). Terms between particles (the repulsion of :mod:`.repulsion`) act on the whole arrays, after
+the members' own.
 
 A group reads like one particle to :class:`bead_model.solver.BeadSolver`,
 :func:`bead_model.stability.explicit_step_limit` (``n_vertices``, ``dtype``, ``device``,
@@ -35,14 +43,18 @@ class ParticleGroup:
         interactions: terms over the whole ``(N,)`` arrays (``eval_forces(positions, forces)``,
             ``energy(positions)``, ``name``), e.g. :class:`.repulsion.MembraneRepulsion` built on
             :attr:`offsets`; evaluated after the members' own terms.
+        member_terms: None (each member's terms on its views of the arrays), or an evaluator of
+            every member's own terms over the whole arrays: ``eval_forces(positions, forces)``
+            accumulating into the ``(N,)`` forces (no zeroing), with ``n_vertices`` (N) and
+            ``device``; it must add exactly the members' terms, in each member's term order.
 
-    Attributes: members, interactions, offsets (numpy (P + 1,) int64), n_vertices (N), dtype,
-    vec_type, device; triangles_np (numpy (F, 3) int32, every member's faces shifted by its
+    Attributes: members, interactions, member_terms, offsets (numpy (P + 1,) int64), n_vertices
+    (N), dtype, vec_type, device; triangles_np (numpy (F, 3) int32, every member's faces shifted by its
     offset, in member order) and triangles (the same as wp.array(dtype=wp.vec3i) (F,)) when every
     member is a capsule, else None.
     """
 
-    def __init__(self, members: list, interactions=()):
+    def __init__(self, members: list, interactions=(), member_terms=None):
         if not members:
             raise ValueError("a particle group needs at least one member")
         m0 = members[0]
@@ -60,6 +72,11 @@ class ParticleGroup:
             if t.n_vertices != self.n_vertices:
                 raise ValueError(f"interaction {t.name!r} is built for {t.n_vertices} vertices, the group has "
                                  f"{self.n_vertices}")
+        if member_terms is not None and (member_terms.n_vertices != self.n_vertices
+                                         or wp.get_device(member_terms.device) != self.device):
+            raise ValueError(f"member_terms are built for {member_terms.n_vertices} vertices on "
+                             f"{member_terms.device}, the group has {self.n_vertices} on {self.device}")
+        self.member_terms = member_terms
         self._views: dict = {}
         self.triangles_np = self.triangles = None
         if all(m.triangles_np is not None for m in self.members):
@@ -101,16 +118,20 @@ class ParticleGroup:
         return entry[2]
 
     def compute_forces(self, positions: wp.array, forces: wp.array) -> None:
-        """Zero ``forces`` and accumulate every member's terms on its own vertices, then the
-        interactions over all. ``positions``, ``forces``: wp.array(dtype=vec_type), shape (N,), on
-        ``device``; no host synchronisation."""
+        """Zero ``forces`` and accumulate every member's terms on its own vertices (through
+        ``member_terms`` when given, else member by member on views), then the interactions over
+        all. ``positions``, ``forces``: wp.array(dtype=vec_type), shape (N,), on ``device``; no
+        host synchronisation."""
         if positions.shape != (self.n_vertices,) or forces.shape != (self.n_vertices,):
             raise ValueError(f"positions and forces must have shape ({self.n_vertices},), got "
                              f"{positions.shape} and {forces.shape}")
         forces.zero_()
-        for m, (x, f) in zip(self.members, self._member_views(positions, forces)):
-            for t in m.terms:
-                t.eval_forces(x, f)
+        if self.member_terms is not None:
+            self.member_terms.eval_forces(positions, forces)
+        else:
+            for m, (x, f) in zip(self.members, self._member_views(positions, forces)):
+                for t in m.terms:
+                    t.eval_forces(x, f)
         for t in self.interactions:
             t.eval_forces(positions, forces)
 

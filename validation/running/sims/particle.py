@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from bead_model.batched.group import build_group
 from bead_model.particles import (MembraneRepulsion, ParticleGroup, build_capsule, build_membrane, build_ring,
                                   volume)
 from bead_model.particles.terms import TERMS, term_effects
@@ -84,16 +85,17 @@ def build_particles(scene: Scene, device: str, dtype=wp.float64, with_external_f
 
 def stepped_particle(scene: Scene, models: list):
     """What the bead solver steps: the one model, or for several a
-    :class:`bead_model.particles.ParticleGroup` of them with the scene's ``[repulsion]``
+    :class:`bead_model.particles.ParticleGroup` of them (:func:`bead_model.batched.group.build_group`:
+    one launch per term for copies of one float64 particle) with the scene's ``[repulsion]``
     (:class:`bead_model.particles.MembraneRepulsion`) between them when it is given."""
     if len(models) == 1:
         return models[0]
     rep = scene.repulsion
-    group = ParticleGroup(models)
     if rep is None:
-        return group
+        return build_group(models)
     m0 = models[0]
-    return ParticleGroup(models, [MembraneRepulsion(group.offsets, rep.strength, rep.range, m0.dtype, m0.device)])
+    offsets = np.concatenate([[0], np.cumsum([m.n_vertices for m in models])])
+    return build_group(models, [MembraneRepulsion(offsets, rep.strength, rep.range, m0.dtype, m0.device)])
 
 
 def initial_positions(scene: Scene, particle) -> np.ndarray:
