@@ -17,6 +17,7 @@ KERNELS = {
     "springs": ["spring"],
     "bending:ring": ["ring_bending"],
     "membrane:neo_hookean": ["neo_hookean", "nh_"],
+    "membrane:skalak": ["skalak"],
     "bending:dihedral": ["dihedral"],
     "volume": ["volume"],
     "area": ["area"],
@@ -66,6 +67,9 @@ SEVERAL = {"domain": {"walls": "none"}, "solver": {"kind": "bead", "mobility": "
     {"domain": {"walls": "two", "d": 8, "length_y": 12, "length_z": 12},
      "particle": {**CAPSULE, "volume_modulus": None}, "flow": {"kind": "poiseuille", "u0": 0.01},
      "solver": {"kind": "lbm"}, "run": {"steps": 2}},
+    {"domain": {"walls": "two", "d": 8, "length_y": 12, "length_z": 12},
+     "particle": {**CAPSULE, "membrane_law": "skalak", "skalak_C": 5.0, "area_modulus": 0.5},
+     "external_force": {"F_g": -1e-5}, "solver": {"kind": "lbm"}, "run": {"steps": 2}},
 ])
 def test_undeclared_effects_launch_no_kernel(data, launched):
     scene = scene_from_dict(data)

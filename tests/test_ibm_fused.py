@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from bead_model.particles.model import build_capsule, build_ring
+from bead_model.particles.model import ParticleModel, build_capsule, build_membrane, build_ring
+from lbib.bench_cases import rbc_reference
 from lbib.coupled import IBMSolver
 from lbib.fluid import FluidModel, FluidSolver
 from lbib.launch import LaunchConfig
@@ -42,12 +43,21 @@ def _scene(device, case):
         kw = dict(delta="trilinear", interior_force=(0.0, 3e-4, -1e-4), counter_force=True, max_extent=13.0)
         centre = np.array([2.4, 20.1, 11.3])
         steps = 24
-    elif case == "skalak_fallback":  # a term K1 does not carry: the particle's kernels before K1
+    elif case == "skalak_surface":  # K1 with the Skalak law, the force on the vertices (K2)
         model = FluidModel(18, 18, 16, 0.9, walls="two", force_field=True, dtype=wp.float32, device=device, collision="trt")
         cap = build_capsule(162, 1.0, shear_modulus=0.01, membrane_law="skalak", skalak_C=5.0, bending=0.01,
-                            volume_modulus=0.1, area_modulus=0.05, device=device)
+                            volume_modulus=0.1, area_modulus=0.05, external_force=(2e-4, -1e-3, 0.0), device=device)
         kw = dict(delta="peskin")
         centre = np.array([0.4, 9.2, 8.3])
+        steps = 20
+    elif case == "rbc_interior":  # the Evans-Fung cell (Skalak, float32 terms), the force on the enclosed nodes
+        model = FluidModel(18, 22, 20, 1.0, walls="two", force_field=True, dtype=wp.float64, device=device,
+                           collision="trt")
+        x, tri, _ = rbc_reference(162)  # R = 2.82: disc diameter 7.9 along y and z, thickness 2.6 along x
+        cap = build_membrane(x, tri, shear_modulus=0.01, bending=0.004, volume_modulus=0.2, area_modulus=0.05,
+                             membrane_law="skalak", skalak_C=10.0, dtype=wp.float32, device=device)
+        kw = dict(delta="roma", interior_force=(1e-4, -3e-4, 2e-4), advection="ab2")
+        centre = np.array([-1.3, 10.6, 18.1])  # across the z seam
         steps = 20
     elif case == "ring_fallback":
         model = FluidModel(12, 14, 10, 0.7, walls="two", force_field=True, dtype=wp.float64, device=device, collision="trt")
@@ -118,13 +128,17 @@ def _run(device, case, fused, mode, sweep="alternate", overlap=False, region_blo
     return snap
 
 
+F32_TERMS = ("walls_surface", "periodic_interior_ab2", "skalak_surface", "rbc_interior")
+"""Cases whose fluid or particle terms are float32 (a GPU's atomics round to 2e-5)."""
+
+
 @pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2", "onewall_interior_f64", "ring_fallback",
-                                  "skalak_fallback"])
+                                  "skalak_surface", "rbc_interior"])
 @pytest.mark.parametrize("mode", ["run", "step"])
 def test_fused_equals_reference(device, case, mode):
     ref = _run(device, case, False, mode)
     new = _run(device, case, True, mode)
-    f32 = new["f"].dtype == np.float32 or case in ("walls_surface", "periodic_interior_ab2", "skalak_fallback")
+    f32 = new["f"].dtype == np.float32 or case in F32_TERMS
     exact = device == "cpu"
     for key in ("positions", "velocities", "forces", "f", "field", "rho", "u"):
         a, b = new[key], ref[key]
@@ -145,11 +159,64 @@ def test_fused_equals_reference(device, case, mode):
     assert np.abs(new["field"].sum(axis=0) - ref["field"].sum(axis=0)).max() < 1e-6
 
 
+@pytest.mark.parametrize("case", ["skalak_surface", "rbc_interior"])
+def test_skalak_particles_run_natively_in_the_fused_step(device, case, monkeypatch):
+    """A Skalak particle (with bending, volume, area and a surface or interior force) is one the fused
+    step carries itself: K1 is the Skalak form, and the particle's own ``compute_forces`` (the path of
+    a term K1 does not know) is never called, while the reference step does call it."""
+    model, cap, kw, x0, _, _ = _scene(device, case)
+    assert cap.term_names[0] == "skalak" and {"dihedral_bending", "volume", "area"} <= set(cap.term_names)
+    calls = []
+    real = type(cap).compute_forces
+
+    def counted(self, *args, **kwargs):
+        calls.append(self)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(type(cap), "compute_forces", counted)
+    for fused in (True, False):
+        calls.clear()
+        s = IBMSolver(FluidSolver(model, launch=LaunchConfig(fused=fused)), cap, **kw)
+        a, b = s.state_pair(x0)
+        out = s.run(a, b, 2)
+        s.step(out, b if out is a else a)
+        if fused:
+            assert s._fused.native and s._fused.law == "skalak"
+            k1 = {c.kernel.key for entry in s._plans.values() for c in entry[0] if c.kernel.key.startswith("ibm_prep")}
+            assert k1 == {"ibm_prep_skalak_dihedral_volume_area" + ("_interior_mark" if s.marker else "")}, k1
+            assert not calls
+        else:
+            assert calls  # per step (on CUDA at least once, while a graph is captured)
+
+
+def test_a_particle_of_two_membrane_laws_falls_back_to_its_own_kernels(device):
+    """K1 carries one in-plane law: a particle with both a neo-Hookean and a Skalak term takes the
+    particle's ``compute_forces`` before K1, and its step equals the reference step (bit for bit on
+    the CPU)."""
+    cap = build_capsule(42, 1.0, shear_modulus=0.01, bending=0.01, volume_modulus=0.1, device=device)
+    sk = build_capsule(42, 1.0, shear_modulus=0.02, membrane_law="skalak", skalak_C=2.0, device=device)
+    two = ParticleModel("capsule", cap.reference_positions, cap.radius, [cap.terms[0], sk.terms[0], *cap.terms[1:]],
+                        cap.dtype, device, triangles=cap.triangles_np)
+    model = FluidModel(14, 14, 14, 0.9, walls="two", force_field=True, dtype=wp.float64, device=device,
+                       collision="trt")
+    x0 = two.reference_positions * np.array([1.05, 0.97, 1.0]) + np.array([0.3, 7.2, 6.9])
+    got = {}
+    for fused in (True, False):
+        s = IBMSolver(FluidSolver(model, launch=LaunchConfig(fused=fused)), two, delta="peskin")
+        a, b = s.state_pair(x0)
+        got[fused] = s.snapshot(s.run(a, b, 4))
+        if fused:
+            assert not s._fused.native and s._fused.law is None
+    for key in ("positions", "velocities", "forces"):
+        err = np.abs(got[True][key] - got[False][key]).max() / np.abs(got[False][key]).max()
+        assert err <= (0.0 if device == "cpu" else 1e-11), (key, err)
+
+
 def _assert_same_step(device, case, new, ser):
     """``new`` (a variant of the fused step) against the serial fused step ``ser``: positions,
     velocities, vertex forces, populations and force field finite and bit for bit equal on the CPU;
     on a GPU within the float32 (2e-5) or float64 (1e-11) atomics' round-off, relative to the largest."""
-    f32 = ser["f"].dtype == np.float32 or case in ("walls_surface", "periodic_interior_ab2")
+    f32 = ser["f"].dtype == np.float32 or case in F32_TERMS
     limit = 0.0 if device == "cpu" else (2e-5 if f32 else 1e-11)
     errs = {}
     for key in ("positions", "velocities", "forces", "f", "field"):
@@ -159,7 +226,8 @@ def _assert_same_step(device, case, new, ser):
     assert max(errs.values()) <= limit, errs
 
 
-@pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2", "onewall_interior_f64", "ring_fallback"])
+@pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2", "onewall_interior_f64", "ring_fallback",
+                                  "rbc_interior"])
 @pytest.mark.parametrize("mode", ["run", "step"])
 def test_overlapped_equals_serial_fused_step(device, case, mode):
     """The overlapped fused step (bulk and region launches, the particle kernels on a side stream of

@@ -66,9 +66,9 @@ def _cpu_and_cuda_forms(case):
     """(CPU form, CUDA form) of K1, K2, K4 of one scene of tests/test_ibm_fused.py."""
     s = _stepped_solver(case)
     st = s._fused
-    neo, dih, vol, area = st.flags_terms
+    law, dih, vol, area = st.flags_terms
     interior = s.marker is not None
-    k1 = fused.prep_kernel(neo, dih, vol, area, interior, s.kernel)
+    k1 = fused.prep_kernel(law, dih, vol, area, interior, s.kernel)
     return [(k1, k1),
             (fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, False),
              fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, True)),
@@ -76,9 +76,14 @@ def _cpu_and_cuda_forms(case):
 
 
 @pytest.mark.skipif(90 not in _nvrtc_archs(), reason="this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
-@pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2", "onewall_interior_f64"])
+@pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2", "onewall_interior_f64", "skalak_surface",
+                                  "rbc_interior"])
 def test_cuda_forms_of_the_fused_kernels_build(case, tmp_path):
-    for cpu_form, cuda_form in _cpu_and_cuda_forms(case):
+    """K1 (neo-Hookean or, in the Skalak cases, the Skalak law), K2 and K4 in their CUDA forms."""
+    forms = _cpu_and_cuda_forms(case)
+    law = {"skalak_surface": "skalak", "rbc_interior": "skalak"}.get(case, "neo_hookean")
+    assert forms[0][0].key.startswith("ibm_prep_" + law), forms[0][0].key
+    for cpu_form, cuda_form in forms:
         if cuda_form is not cpu_form:
             _overload_like(cpu_form, cuda_form)
         assert cuda_form.overloads, cuda_form.key
@@ -92,7 +97,7 @@ def test_cuda_forms_of_the_overlapped_step_build(case, tmp_path):
     bulk and region launches) build for sm_90."""
     s = _stepped_solver(case, overlap=True)
     st = s._fused
-    neo, dih, vol, area = st.flags_terms
+    _, dih, vol, area = st.flags_terms
     interior = s.marker is not None
     cpu_k2 = fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, False, True)
     cuda_k2 = fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, True, True)
@@ -116,7 +121,7 @@ def test_cuda_forms_of_the_per_particle_boxes_build(overlap, tmp_path):
     s, a, b = _boxes_solver("close_walls_interior_seam", overlap=overlap)
     s.run(a, b, 2)
     assert s._fused.boxes == 2 and s.marker is not None
-    k1 = fused.prep_kernel(False, False, False, False, True, s.kernel)
+    k1 = fused.prep_kernel(None, False, False, False, True, s.kernel)
     k2 = (fused.finish_kernel(s.kernel, False, False, False, True, False, overlap),
           fused.finish_kernel(s.kernel, False, False, False, True, True, overlap))
     k4 = (fused.move_kernel(s.kernel, False), fused.move_kernel(s.kernel, True))

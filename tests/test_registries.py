@@ -45,7 +45,9 @@ def test_the_term_registry_is_what_the_builders_build_in_its_order():
     ring = build_ring(16, spring_k=0.1, bending=6.0)
     assert term_effects(ring.term_names) == ["springs", "bending:ring"]
     assert MEMBRANE_LAWS == ("neo_hookean", "skalak")
-    assert set(_SUPPORTED) < set(TERMS) and "skalak" not in _SUPPORTED  # the fused step's own kernels
+    # the fused step's own kernels: both in-plane laws, not the ring's terms
+    assert set(_SUPPORTED) < set(TERMS) and {"neo_hookean", "skalak"} <= set(_SUPPORTED)
+    assert not {"ring_spring", "ring_bending"} & set(_SUPPORTED)
     assert all(name == t.cls.name for name, t in TERMS.items())
 
 

@@ -49,8 +49,8 @@ def neo_hookean_triangle_forces(x0: Any, x1: Any, x2: Any, m: Any, area0: Any, g
     """Minus the neo-Hookean forces on vertices 1 and 2 of one triangle, ``(h1, h2)`` (vertex 0
     gets ``h1 + h2``): the gradient of ``A0 w`` (the docstring of :class:`NeoHookeanMembrane`)
     with respect to x1 and x2. ``m`` = Dm^-1 as a vec4 (row-major 2x2), ``area0`` the reference
-    area, ``g`` the shear modulus. The one implementation of the element, used by the particle
-    kernel below and by the fused IBM step (lbib.ibm.fused)."""
+    area, ``g`` the shear modulus. The one implementation of the element, used (through
+    :func:`neo_hookean_element`) by the particle kernel below and by the fused IBM step (lbib.ibm.fused)."""
     e1 = x1 - x0
     e2 = x2 - x0
     # deformation gradient F = Ds Dm^-1 (3x2), columns c1, c2

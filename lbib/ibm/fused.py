@@ -3,10 +3,11 @@
 :class:`lbib.coupled.IBMSolver` (``LaunchConfig.fused``, the default) advances a step as
 
     K1  prep      one thread per triangle and per hinge: the membrane terms with per-element
-                  atomics (neo-Hookean, dihedral bending), the volume/area sums (one atomic per
-                  thread block) and their per-vertex gradients (atomics), the ray crossings of
-                  the interior marking; one thread per vertex and axis: the axis stencil (base
-                  node and weights) at X^n, kept for K2 and K4; thread 0 resets the step's counters
+                  atomics (the in-plane law, neo-Hookean or Skalak, and dihedral bending), the
+                  volume/area sums (one atomic per thread block) and their per-vertex gradients
+                  (atomics), the ray crossings of the interior marking; one thread per vertex and
+                  axis: the axis stencil (base node and weights) at X^n, kept for K2 and K4;
+                  thread 0 resets the step's counters
     K2  finish    ``width^2`` threads per vertex, one per x-y column of its stencil: the
                   global-constraint forces (the gradient of K1 times the now known prefactor) and
                   the external force, the vertex force, spread into the box-local force field;
@@ -83,7 +84,8 @@ from bead_model.particles.conservation import (AreaConservation, VolumeConservat
                                                volume_triangle)
 from bead_model.particles.external import UniformForce
 from bead_model.particles.group import ParticleGroup
-from bead_model.particles.membrane import NeoHookeanMembrane, neo_hookean_triangle_forces
+from bead_model.particles.membrane import NeoHookeanMembrane
+from bead_model.particles.skalak import SkalakMembrane
 from bead_model.particles.terms import TERMS
 
 from ..box import BBOX_SIZE, BOXINFO_SIZE, MARGIN, box_lo, box_size
@@ -97,10 +99,14 @@ OVERFLOW_BOX, OVERFLOW_MOTION = 1, 2
 """Values of the sticky ``overflow`` flag: the particle outgrew its box; (overlapped step) its bounding
 box moved more than one node in a step, so the fluid's region launch missed the previous step's core."""
 _SENT = 1 << 30
-_OWN_KERNELS = (NeoHookeanMembrane, DihedralBending, VolumeConservation, AreaConservation, UniformForce)
+_OWN_KERNELS = (NeoHookeanMembrane, SkalakMembrane, DihedralBending, VolumeConservation, AreaConservation,
+                UniformForce)
 _SUPPORTED = tuple(t.name for t in TERMS.values() if t.cls in _OWN_KERNELS)
 """Particle force terms (of the registry :data:`bead_model.particles.terms.TERMS`) that K1/K2
 evaluate themselves with their element functions (others: ``particle.compute_forces``)."""
+_LAWS = {t.law: t.cls for t in TERMS.values() if t.law is not None and t.cls in _OWN_KERNELS}
+"""The in-plane membrane laws K1 evaluates, by law name (:attr:`bead_model.particles.terms.Term.law`):
+the term class, whose ``element`` function ``(x0, x1, x2, dm_inv, area0, g, c) -> (h1, h2)`` K1 calls."""
 
 BLOCK = 32
 """Threads per block of K1, K2, K4: a few hundred vertices spread over as many SMs as possible
@@ -238,14 +244,21 @@ def k1_threads(n_tri: int, n_hinge: int, n_vert: int, interior: bool) -> int:
 
 
 @functools.lru_cache(maxsize=None)
-def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid: int, pdl: bool = False):
+def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: bool, kid: int, pdl: bool = False):
     """K1 for one set of terms (the kernel's name lists them, see tests/test_effects_launches.py) and
-    the delta kernel ``kid``. Threads ``[0, n_tri)``: triangles; then ``n_hinge`` hinges; then
-    ``3 n_vert`` axis stencils, one per vertex and axis (base node and weights at X^n, read by K2
-    and K4: off K2's dependent chain, in parallel with the element terms); then, with ``interior``,
-    ``n_tri`` threads for the triangles' ray crossings of the interior marking (:func:`k1_threads`).
-    Several particles (``boxes`` > 1, ``vmember`` each vertex's particle): thread 0 checks and resets
-    every particle's bounding box, and a triangle's crossings go into its own particle's box."""
+    the delta kernel ``kid``. ``law``: the in-plane membrane law (a key of :data:`_LAWS`,
+    ``"neo_hookean"`` or ``"skalak"``; None: no membrane term), evaluated with its term class's
+    element function, shear modulus ``shear`` and second parameter ``law_c`` (Skalak's C; unused
+    by neo-Hookean), both in the particle's dtype. Threads ``[0, n_tri)``: triangles; then
+    ``n_hinge`` hinges; then ``3 n_vert`` axis stencils, one per vertex and axis (base node and
+    weights at X^n, read by K2 and K4: off K2's dependent chain, in parallel with the element
+    terms); then, with ``interior``, ``n_tri`` threads for the triangles' ray crossings of the
+    interior marking (:func:`k1_threads`). Several particles (``boxes`` > 1, ``vmember`` each
+    vertex's particle): thread 0 checks and resets every particle's bounding box, and a triangle's
+    crossings go into its own particle's box."""
+    if law is not None and law not in _LAWS:
+        raise ValueError(f"prep_kernel: law must be None or one of {sorted(_LAWS)}, got law={law!r}")
+    element = _LAWS[law].element if law is not None else None
 
     def prep(
         positions: wp.array(dtype=wp.vec3d),
@@ -254,6 +267,7 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid
         dm_inv: wp.array(dtype=Any),
         area0: wp.array(dtype=Any),
         shear: Any,
+        law_c: Any,  # the law's second parameter (Skalak's C), particle precision
         hinges: wp.array(dtype=wp.vec4i),
         theta0: wp.array(dtype=Any),
         kappa: Any,
@@ -302,9 +316,9 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid
             i0 = tri[0]
             i1 = tri[1]
             i2 = tri[2]
-            if wp.static(neo):
-                h1, h2 = neo_hookean_triangle_forces(acc.dtype(positions[i0]), acc.dtype(positions[i1]),
-                                                     acc.dtype(positions[i2]), dm_inv[t], area0[t], shear)
+            if wp.static(law is not None):
+                h1, h2 = element(acc.dtype(positions[i0]), acc.dtype(positions[i1]), acc.dtype(positions[i2]),
+                                 dm_inv[t], area0[t], shear, law_c)
                 wp.atomic_sub(acc, i1, h1)
                 wp.atomic_sub(acc, i2, h2)
                 wp.atomic_add(acc, i0, h1 + h2)
@@ -365,8 +379,9 @@ def prep_kernel(neo: bool, dih: bool, vol: bool, area: bool, interior: bool, kid
         if wp.static(area):
             block_sum_add(sums, 1, da, lane)
 
-    name = "ibm_prep" + "".join(s for s, on in (("_neo_hookean", neo), ("_dihedral", dih), ("_volume", vol),
-                                                ("_area", area), ("_interior_mark", interior)) if on)
+    name = "ibm_prep" + "".join(s for s, on in (("_" + str(law), law is not None), ("_dihedral", dih),
+                                                ("_volume", vol), ("_area", area),
+                                                ("_interior_mark", interior)) if on)
     name += "_pdl" if pdl else ""
     return wp.kernel(prep, enable_backward=False, module="unique", name=name, launch_bounds=(BLOCK, 16))
 
@@ -712,11 +727,15 @@ class FusedStep:
                  if self.boxes > 1 else np.zeros(0, dtype=np.int32))
         self.vmember = wp.array(owner, dtype=wp.int32, device=d)
         names = list(p.term_names)
-        # a group's members have terms of their own (volume sums per member): its compute_forces
+        laws = [TERMS[nm].law for nm in names if nm in TERMS and TERMS[nm].law is not None]
+        # a group's members have terms of their own (volume sums per member): its compute_forces;
+        # K1 carries one in-plane law
         self.native = (not isinstance(p, ParticleGroup) and all(nm in _SUPPORTED for nm in names)
-                       and len(set(names)) == len(names))
+                       and len(set(names)) == len(names) and len(laws) <= 1)
         terms = {t.name: t for t in p.terms} if self.native else {}
         self.terms = terms
+        #: the in-plane membrane law K1 evaluates (a key of :data:`_LAWS`), None without one
+        self.law = laws[0] if self.native and laws else None
         self.vec = p.vec_type
         T = p.dtype
         self.acc = wp.zeros(p.n_vertices, dtype=self.vec, device=d)
@@ -745,12 +764,15 @@ class FusedStep:
         tris = p.triangles if p.triangles is not None else wp.zeros(0, dtype=wp.vec3i, device=d)
         self.tris = tris
         self.n_tri = 0 if p.triangles is None else p.triangles.shape[0]
-        neo, dih = terms.get("neo_hookean"), terms.get("dihedral_bending")
+        mem = next((t for nm, t in terms.items() if TERMS[nm].law is not None), None)
+        dih = terms.get("dihedral_bending")
         vol, area, ext = terms.get("volume"), terms.get("area"), terms.get("external_force")
-        self.flags_terms = (neo is not None, dih is not None, vol is not None, area is not None)
+        self.flags_terms = (self.law, dih is not None, vol is not None, area is not None)
         V4 = {wp.float32: wp.vec4f, wp.float64: wp.vec4d}[T]
-        self._neo_args = ([neo.dm_inv, neo.area0, T(neo.shear_modulus)] if neo is not None else
-                          [wp.zeros(0, dtype=V4, device=d), wp.zeros(0, dtype=T, device=d), T(0.0)])
+        # the law's reference data, shear modulus and second parameter (Skalak's C; 0 for neo-Hookean)
+        self._membrane_args = ([mem.dm_inv, mem.area0, T(mem.shear_modulus), T(mem.law_parameter())]
+                               if mem is not None else
+                               [wp.zeros(0, dtype=V4, device=d), wp.zeros(0, dtype=T, device=d), T(0.0), T(0.0)])
         self._dih_args = ([dih.hinges, dih.theta0, T(dih.kappa)] if dih is not None else
                           [wp.zeros(0, dtype=wp.vec4i, device=d), wp.zeros(0, dtype=T, device=d), T(0.0)])
         self.n_hinge = dih.count if dih is not None else 0
@@ -818,18 +840,18 @@ class FusedStep:
         p = s.particle
         model = s.fluid.model
         interior = s.marker is not None
-        neo, dih, vol, area = self.flags_terms
+        law, dih, vol, area = self.flags_terms
         bb_in, bb_out = self.bbox(s_in), self.bbox(s_out)
         n = wp.vec3i(g.nx, g.ny, g.nz)
         box = wp.vec3i(*self.box)
         origin = g.origin_vec
-        nt = self.n_tri if (neo or vol or area or interior) else 0
+        nt = self.n_tri if (law is not None or vol or area or interior) else 0
         nh = self.n_hinge if dih else 0
         cp = s.launch.chain_pdl
-        k1 = prep_kernel(neo, dih, vol, area, interior, s.kernel, cp)
+        k1 = prep_kernel(law, dih, vol, area, interior, s.kernel, cp)
         nv = p.n_vertices
         launches = [wp.launch(k1, dim=block_dim_round(k1_threads(nt, nh, nv, interior), d), inputs=[
-            s_in.positions, self.acc, self.tris, *self._neo_args, *self._dih_args, self.sums, self.gvol,
+            s_in.positions, self.acc, self.tris, *self._membrane_args, *self._dih_args, self.sums, self.gvol,
             self.garea, bb_in, bb_out, self.count, self.overflow, self.toggles, self.st_base, self.st_w,
             origin, n, box, g.x_bounded, nt, nh, nv, self.vmember, self.boxes],
             device=d, record_cmd=True, block_dim=BLOCK)]
