@@ -1,9 +1,10 @@
 """The CUDA-only forms of the fused IBM kernels build for sm_90 (H100/H200), also without a GPU.
 
-K1, K2 and K4 of :mod:`lbib.ibm.fused` reduce over thread blocks on CUDA (block tiles of
-:data:`lbib.ibm.fused.BLOCK` threads), and K2 (``coop``: one block per node column, a block scan)
-and K4 (``split``: one thread per x plane of a vertex's stencil) have forms that only run there. CI
-has no GPU, so without this file a mistake in those forms would first show on a GPU.
+K1, K2, K4 and the start-of-step bounding box of :mod:`lbib.ibm.fused` reduce over thread blocks
+on CUDA (block tiles of :data:`lbib.ibm.fused.BLOCK` threads), and K2 (``coop``: one block per node
+column, a block scan) and K4 (``split``: one thread per x plane of a vertex's stencil) have forms
+that only run there. CI has no GPU, so without this file a mistake in those forms would first show
+on a GPU.
 Warp compiles CUDA through NVRTC without a driver: every such kernel is built here for sm_90 with
 the argument types the CPU launches of tests/test_ibm_fused.py use, with 32 threads per block
 (tile shapes are fixed at compile time). That they compute the same as the reference is checked on
@@ -88,6 +89,12 @@ def test_cuda_forms_of_the_fused_kernels_build(case, tmp_path):
             _overload_like(cpu_form, cuda_form)
         assert cuda_form.overloads, cuda_form.key
         _build_sm90(cuda_form, fused.BLOCK, tmp_path)
+    # K4 in its one-thread-per-vertex form too, and the start-of-step bounding box: both reduce
+    # the bounds over the block
+    k4 = forms[2][0]
+    assert k4.key == "ibm_interp_advect" and k4.overloads
+    for kernel in (k4, fused._bbox_kernel):
+        _build_sm90(kernel, fused.BLOCK, tmp_path)
 
 
 @pytest.mark.skipif(90 not in _nvrtc_archs(), reason="this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
@@ -116,8 +123,9 @@ def test_cuda_forms_of_the_overlapped_step_build(case, tmp_path):
 def test_cuda_forms_of_the_per_particle_boxes_build(overlap, tmp_path):
     """Two capsules with a box each (tests/test_ibm_boxes.py, interior force between walls): K1, K2
     in its CUDA form (the column scan over both boxes' columns; with ``overlap`` each box's motion
-    check), K4's split form and the fluid kernel of two boxes (the serial launch, or the bulk and
-    region launches) build for sm_90."""
+    check), K4 in both forms (the bounding boxes reduced per block and particle), the start-of-step
+    bounding box and the fluid kernel of two boxes (the serial launch, or the bulk and region
+    launches) build for sm_90."""
     s, a, b = _boxes_solver("close_walls_interior_seam", overlap=overlap)
     s.run(a, b, 2)
     assert s._fused.boxes == 2 and s.marker is not None
@@ -132,9 +140,10 @@ def test_cuda_forms_of_the_per_particle_boxes_build(overlap, tmp_path):
     want = ["stream_collide_ibm_box_region_2boxes", "stream_collide_ibm_box_bulk_2boxes"] if overlap else \
         ["stream_collide_ibm_box_2boxes"]
     assert [k.key for k in fluid_kernels] == want
-    for kernel in [k1, k2[1], k4[1]]:
+    for kernel in [k1, k2[1], k4[0], k4[1]]:
         assert kernel.overloads, kernel.key
         _build_sm90(kernel, fused.BLOCK, tmp_path)
+    _build_sm90(fused._bbox_kernel, fused.BLOCK, tmp_path)
     for kernel in fluid_kernels:
         assert kernel.overloads or not kernel.is_generic, kernel.key
         _build_sm90(kernel, s.launch.block_dim, tmp_path)

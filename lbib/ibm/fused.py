@@ -24,7 +24,9 @@
 
 The CUDA forms (block reductions, the column scan, the split K4) cannot run on the CPU, where a
 thread block is one thread; there each kernel is the serial form, whose arithmetic order is the
-reference's. tests/test_ibm_fused_cuda_build.py builds the CUDA forms for sm_90 without a GPU.
+reference's. tests/test_ibm_fused_cuda_build.py builds the CUDA forms for sm_90 without a GPU;
+tests/test_ibm_bbox.py runs the bounding-box reductions (K4 in both forms, the start of a step) in
+blocks of :data:`BLOCK` threads on the CPU too, with Warp's cooperative CPU blocks.
 
 instead of ~12-17 launches, a memset of the whole force field and a dense u/rho write every step
 (the *reference* formulation, ``LaunchConfig(fused=False)``, kept for comparison and for particles whose force
@@ -32,8 +34,9 @@ terms K1/K2 do not know: those fall back to ``particle.compute_forces`` before K
 
 The box. Per step the particle's vertices have the integer bounding box
 ``cmin_a = min_v ceil(X_v,a - o_a)``, ``fmax_a = max_v floor(X_v,a - o_a)`` (node-index units,
-``o`` the lattice origin; kept per state in an int32 ``bbox`` buffer of 6 entries per particle, reduced with
-integer atomics by K4 of the previous step and at the start of every ``run``/``step`` call). The box
+``o`` the lattice origin; kept per state in an int32 ``bbox`` buffer of 6 entries per particle, reduced over
+each thread block, then with integer atomics, by K4 of the previous step and at the start of every
+``run``/``step`` call: :func:`block_bbox_add`). The box
 has ``B_a = min(ceil(max_extent) + 2 + 2 MARGIN, n_a)`` nodes per axis and starts at
 ``lo_a = cmin_a - MARGIN`` (:data:`lbib.box.MARGIN` = 2 nodes: the support of every delta kernel fits), at
 ``lo_a = cmin_a`` on a periodic axis the box covers entirely (``B_a = n_a``) and at ``lo_x = 0`` on a
@@ -168,23 +171,69 @@ def move_threads(n_vert: int, kid: int, split: bool, device) -> int:
 
 def block_dim_round(threads: int, device) -> int:
     """Launch size for the block reductions: ``threads`` rounded up to whole blocks of
-    :data:`BLOCK` on CUDA (every thread of a block must reach a tile operation); unchanged on the
-    CPU, where a block is one thread. At least 1."""
+    :data:`BLOCK` on CUDA (every thread of a block must reach a tile operation), and on the CPU with
+    Warp's cooperative CPU blocks (``warp.config.enable_cpu_blocks``); unchanged on the CPU otherwise,
+    where a block is one thread. At least 1."""
     threads = max(1, int(threads))
-    if wp.get_device(device).is_cuda:
+    if wp.get_device(device).is_cuda or wp.config.enable_cpu_blocks:
         return -(-threads // BLOCK) * BLOCK
     return threads
 
 
+_BOUNDS = wp.types.vector(length=6, dtype=wp.int32)
+"""A vertex's contribution to its particle's integer bounding box as six minima:
+``(ceil p_x, ceil p_y, ceil p_z, -floor p_x, -floor p_y, -floor p_z)`` (one block reduction for
+the six bounds)."""
+
+
 @wp.func
-def bbox_add(bbox: wp.array(dtype=wp.int32), m: int, p: wp.vec3d):
-    """Reduce the node-index position ``p`` into the integer bounding box of particle ``m``
-    (``bbox[6 m : 6 m + 6]``)."""
-    o = wp.static(BBOX_SIZE) * m
-    for a in range(3):
-        s = wp.clamp(p[a], wp.float64(-1.0e9), wp.float64(1.0e9))
-        wp.atomic_min(bbox, o + a, int(wp.ceil(s)))
-        wp.atomic_max(bbox, o + a + 3, int(wp.floor(s)))
+def vertex_bounds(p: wp.vec3d):
+    """The node-index position ``p``'s bounds as :data:`_BOUNDS` (clamped to +-1e9 nodes, so that
+    a diverged vertex stays in int32 and below the reset's :data:`_SENT`)."""
+    s = wp.vec3d(wp.clamp(p[0], wp.float64(-1.0e9), wp.float64(1.0e9)),
+                 wp.clamp(p[1], wp.float64(-1.0e9), wp.float64(1.0e9)),
+                 wp.clamp(p[2], wp.float64(-1.0e9), wp.float64(1.0e9)))
+    return _BOUNDS(int(wp.ceil(s[0])), int(wp.ceil(s[1])), int(wp.ceil(s[2])),
+                   -int(wp.floor(s[0])), -int(wp.floor(s[1])), -int(wp.floor(s[2])))
+
+
+@wp.func
+def block_bbox_add(bbox: wp.array(dtype=wp.int32), vmember: wp.array(dtype=wp.int32), v: int, p: wp.vec3d,
+                   valid: int, first: int, last: int, lane: int):
+    """Reduce the node-index positions ``p`` of the block's vertices into their particles' integer
+    bounding boxes (``bbox[6 m : 6 m + 6]``: ``min ceil p_a``, then ``max floor p_a``) with one
+    atomic min and max per axis, per block and per particle present in the block.
+
+    Every thread of the block must call it (``lane`` = thread index in the block) with the same
+    ``first`` and ``last``, the block's first and last vertex (``first > last``: a block without a
+    vertex; nothing is added). Thread ``lane`` holds vertex ``v`` if ``valid`` (idle lanes, e.g.
+    beyond the last vertex, contribute the identity). A particle's vertices are contiguous
+    (``vmember``, empty for one particle), so the particles present are
+    ``vmember[first] .. vmember[last]``: a loop of the same trip count on every thread, one
+    reduction of the six bounds (:data:`_BOUNDS`) per particle, each lane contributing its vertex
+    to its own particle only. Many threads' atomics on the same six addresses serialise in the L2;
+    per block there are six per particle. On the CPU a block is one thread (unless Warp's
+    cooperative CPU blocks are on): its own vertex's bounds, as a per-vertex atomic would add them."""
+    mine = vertex_bounds(p)
+    mv = int(-1)
+    if valid != 0:
+        mv = member_of(vmember, v)
+    m0 = int(0)
+    m1 = int(-1)
+    if first <= last:
+        m0 = member_of(vmember, first)
+        m1 = member_of(vmember, last)
+    for m in range(m0, m1 + 1):
+        b = _BOUNDS(_SENT, _SENT, _SENT, _SENT, _SENT, _SENT)
+        if mv == m:
+            b = mine
+        red = wp.tile_reduce(wp.min, wp.tile(b, preserve_type=True))
+        r = red[0]  # on every thread: the extraction synchronises the block
+        if lane == 0:
+            o = wp.static(BBOX_SIZE) * m
+            for a in range(3):
+                wp.atomic_min(bbox, o + a, r[a])
+                wp.atomic_max(bbox, o + a + 3, -r[a + 3])
 
 
 # ------------------------------------------------------------------------------------------------
@@ -221,11 +270,19 @@ def _refresh_kernel(bbox: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.floa
         toggles[t] = 0
 
 
-@wp.kernel(enable_backward=False, name="ibm_bbox")
+@wp.kernel(enable_backward=False, name="ibm_bbox", module="unique")
 def _bbox_kernel(positions: wp.array(dtype=wp.vec3d), origin: wp.vec3d, bbox: wp.array(dtype=wp.int32),
-                 vmember: wp.array(dtype=wp.int32)):
+                 vmember: wp.array(dtype=wp.int32), n_vert: int):
+    # one thread per vertex in whole blocks (block_dim_round), reduced per block (block_bbox_add)
     v = wp.tid()
-    bbox_add(bbox, member_of(vmember, v), positions[v] - origin)
+    lane = v % wp.block_dim()
+    p = wp.vec3d()
+    valid = int(0)
+    if v < n_vert:
+        p = positions[v] - origin
+        valid = 1
+    first = v - lane
+    block_bbox_add(bbox, vmember, v, p, valid, first, wp.min(first + wp.block_dim() - 1, n_vert - 1), lane)
 
 
 @wp.kernel(enable_backward=False, name="ibm_fill")
@@ -574,11 +631,12 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False):
     tile, so the gathers of one vertex are in flight on ``width`` threads instead of one (a block of
     :data:`BLOCK` threads holds ``BLOCK // width`` whole vertices, the remaining lanes idle; launch
     size :func:`move_threads`). The order of the additions differs from the reference (round-off).
-    The next bounding box is reduced with per-vertex atomics: on the H100 a block reduction of the
-    six bounds cost 1.5 us more than the atomics (docs/performance.md). Several particles
-    (``boxes`` > 1, ``vmember`` each vertex's particle): a vertex interpolates from its own
-    particle's box (which holds u at all its nodes, whichever box's region updated them) and reduces
-    into its particle's bounding box."""
+    The next bounding box is reduced over the block first (:func:`block_bbox_add`: one reduction of
+    the six bounds and six atomics per block and particle present, instead of six atomics per vertex
+    on the same six addresses; the leading thread of each vertex contributes it, the other lanes the
+    identity). Several particles (``boxes`` > 1, ``vmember`` each vertex's particle): a vertex
+    interpolates from its own particle's box (which holds u at all its nodes, whichever box's region
+    updated them) and reduces into its particle's bounding box."""
     width = KERNEL_WIDTHS[kid]
     tpv = width if split else 1
     per_block = BLOCK // tpv
@@ -675,6 +733,8 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False):
                 tot = tot + wp.vec3d(wp.tile_extract(planes, 0, j), wp.tile_extract(planes, 1, j),
                                      wp.tile_extract(planes, 2, j))
             part = tot
+        rel = wp.vec3d()
+        lead = int(0)
         if v < n_vert and ia0 == 0:
             vel_out[v] = part
             dt = wp.float64(1.0)
@@ -682,7 +742,16 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False):
             if use_prev != 0:
                 xn = x + dt * (wp.float64(1.5) * part - wp.float64(0.5) * vel_prev[v])
             pos_out[v] = xn
-            bbox_add(bbox_out, mv, xn - origin)  # the next step's integer bounding box
+            rel = xn - origin
+            lead = 1
+        # the next step's integer bounding box, reduced over the block's vertices (whole blocks on
+        # CUDA: move_threads); the block's vertices are [first, last]
+        first = tid - lane
+        last = first + wp.block_dim() - 1
+        if wp.static(split):
+            first = (tid // wp.static(BLOCK)) * wp.static(per_block)
+            last = first + wp.static(per_block - 1)
+        block_bbox_add(bbox_out, vmember, v, rel, lead, first, wp.min(last, n_vert - 1), lane)
 
     return wp.kernel(move, enable_backward=False, module="unique",
                      name="ibm_interp_advect" + ("_split" if split else "") + ("_pdl" if pdl else ""))
@@ -823,14 +892,23 @@ class FusedStep:
                                                   self.box_force, self.toggles, self.gvol, self.garea, self.boxes],
                   device=d)
         if s.particle.n_vertices > 0:
-            wp.launch(_bbox_kernel, dim=s.particle.n_vertices,
-                      inputs=[state.positions, s.geometry.origin_vec, bb, self.vmember], device=d)
+            self.reduce_bbox(state.positions, bb)
         force = state.fluid.force
         if any(v != 0.0 for v in self._counter):
             model = s.fluid.model
             wp.launch(_fill_kernel, dim=force.shape[0], inputs=[model.vec3(*self._counter), force], device=d)
         else:
             force.zero_()
+
+    def reduce_bbox(self, positions: wp.array, bbox: wp.array) -> None:
+        """Reduce ``positions`` ``(N,)`` vec3d (lattice units) into ``bbox`` ``(6 boxes,)`` int32, each
+        particle's ``min ceil(X_a - o_a)`` and ``max floor(X_a - o_a)`` (node-index units; atomic min
+        and max into what ``bbox`` holds, the reset's sentinels at the start of a call)."""
+        s = self.solver
+        n = s.particle.n_vertices
+        wp.launch(_bbox_kernel, dim=block_dim_round(n, s.device),
+                  inputs=[positions, s.geometry.origin_vec, bbox, self.vmember, n], device=s.device,
+                  block_dim=BLOCK)
 
     # ---- recorded launches of one step ---------------------------------------------------------
     def plan(self, s_in, s_out, first: bool) -> list:
