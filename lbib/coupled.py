@@ -112,8 +112,8 @@ class IBMSolver:
             reference formulation's interior marking keeps one box over the whole lattice.
         launch: the launch configuration of the coupled step (:class:`lbib.launch.LaunchConfig`:
             CUDA graphs, the fused and overlapped step, programmatic edges, the region launch's block
-            and grid; see its docstring for what each trades); None: the fluid solver's
-            (``fluid.launch``). Knobs left None are decided for the device
+            and grid, the bounding boxes' reduction; see its docstring for what each trades); None: the
+            fluid solver's (``fluid.launch``). Knobs left None are decided for the device
             (:meth:`LaunchConfig.resolved`); the knobs of the stream-collide launch
             (:data:`lbib.launch.STREAM_COLLIDE_KNOBS`) must equal the fluid solver's, whose step the
             reference formulation launches. The result is :attr:`launch`.

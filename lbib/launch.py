@@ -28,6 +28,16 @@ step starts at the end of the lattice the previous step finished with. The popul
 evicted, which saves that many DRAM reads per step. It cannot change a result: every node's update
 reads only the input array and writes only its own entries of the output array."""
 
+BBOX_REDUCES = ("atomic", "block")
+"""How the fused coupled step reduces each particle's integer bounding box
+(:attr:`LaunchConfig.bbox_reduce`).
+
+"atomic": every vertex adds its six bounds (min ceil and max floor per axis) with six integer
+atomics into its particle's six entries. "block": the bounds are first reduced over each thread
+block (one tile reduction of the six bounds per particle present in the block), then added with six
+atomics per block and particle. Integer min and max are exact and order-free: both give the same
+boxes on every device."""
+
 MAX_BLOCKS_LIMIT = 2**31 - 1
 """Largest ``max_blocks`` (Warp passes it to its CUDA launcher as a C int)."""
 
@@ -79,6 +89,13 @@ def check_sweep(sweep) -> str:
     if sweep not in SWEEPS:
         raise ValueError(f"sweep must be one of {SWEEPS}, got sweep={sweep!r}")
     return sweep
+
+
+def check_bbox_reduce(bbox_reduce) -> str:
+    """``bbox_reduce`` if it is one of :data:`BBOX_REDUCES`, else ValueError naming it."""
+    if not isinstance(bbox_reduce, str) or bbox_reduce not in BBOX_REDUCES:
+        raise ValueError(f"bbox_reduce must be one of {BBOX_REDUCES}, got bbox_reduce={bbox_reduce!r}")
+    return bbox_reduce
 
 
 def _flag(name: str, value, optional: bool) -> None:
@@ -161,6 +178,18 @@ class LaunchConfig:
             (each thread loops over the region's nodes, so no block is dispatched only to return),
             or None (one thread per node of the largest region; those beyond this step's region
             return at once). An experiment ``lbib bench fluid --coupled`` times.
+        bbox_reduce: how the fused step reduces each particle's integer bounding box (in K4, for the
+            next step, and at the start of every ``run``/``step`` call), one of
+            :data:`BBOX_REDUCES`: "atomic", six integer atomics per vertex; "block", the six bounds
+            reduced over each thread block first, then six atomics per block and particle present.
+            All of a particle's per-vertex atomics go to the same six addresses and serialise in the
+            L2; the block reduction trades them for a tile reduction (and its barriers) per block and
+            particle. The kernels are built for the one chosen (a static switch). The default,
+            "atomic" on every device, keeps the measured form until the other is measured: an
+            earlier block reduction of K4 was slower than the atomics for one capsule on an H100.
+            Both give the same boxes (integer min and max are exact in any order), so the choice
+            never changes a result; the reference step (``fused=False``) has no bounding box and ignores it. ``lbib bench fluid``
+            times the other value in a coupled row of its own on CUDA.
     """
 
     block_dim: int = 256
@@ -177,6 +206,7 @@ class LaunchConfig:
     chain_pdl: bool | None = None
     region_block: int | None = 64
     region_max_blocks: int | None = None
+    bbox_reduce: str = "atomic"
 
     def __post_init__(self):
         check_block_dim(self.block_dim)
@@ -190,6 +220,7 @@ class LaunchConfig:
             _flag(name, getattr(self, name), optional)
         check_max_blocks(self.max_blocks, bool(self.lean))
         check_sweep(self.sweep)
+        check_bbox_reduce(self.bbox_reduce)
         gp = self.graph_pairs
         if isinstance(gp, bool) or not isinstance(gp, (int, np.integer)) or gp < 1:
             raise ValueError(f"graph_pairs must be an int >= 1, got graph_pairs={gp!r}")

@@ -3,13 +3,14 @@
 ``ceil(min_v X_v,a - o_a)`` and ``floor(max_v X_v,a - o_a)`` of that particle's vertices (node-index
 units, ``o`` the lattice origin), computed here in numpy from the positions the step wrote.
 
-Both reduce the bounds over a thread block first, then add one atomic min / max per block, axis and
-particle present in the block. On the CPU a block is one thread unless Warp's cooperative CPU blocks
-are on (``warp.config.enable_cpu_blocks``): the block tests turn them on, so that the reduction, the
-loop over the particles of a block and the idle lanes (past the last vertex; in K4's split form
-the non-leading threads of a vertex and the lanes past the block's whole vertices) run on the CPU
-as on CUDA, in blocks of :data:`lbib.ibm.fused.BLOCK` threads. The groups' members are smaller
-than a block: blocks holding several members, members straddling blocks.
+Both add the bounds as :attr:`lbib.launch.LaunchConfig.bbox_reduce` says: "atomic", six atomics
+per vertex; "block", the bounds reduced over a thread block first, then one atomic min / max per
+block, axis and particle present in the block. On the CPU a block is one thread unless Warp's
+cooperative CPU blocks are on (``warp.config.enable_cpu_blocks``): the block tests turn them on, so
+that the reduction, the loop over the particles of a block and the idle lanes (past the last vertex;
+in K4's split form the non-leading threads of a vertex and the lanes past the block's whole vertices)
+run on the CPU as on CUDA, in blocks of :data:`lbib.ibm.fused.BLOCK` threads. The groups' members
+are smaller than a block: blocks holding several members, members straddling blocks.
 """
 import numpy as np
 import pytest
@@ -22,7 +23,7 @@ from lbib.coupled import IBMSolver
 from lbib.fluid import FluidModel, FluidSolver
 from lbib.ibm import fused
 from lbib.ibm.delta import KERNEL_WIDTHS
-from lbib.launch import LaunchConfig
+from lbib.launch import BBOX_REDUCES, LaunchConfig
 
 RESET = 1 << 30
 """|bound| of the reset before a reduction (beyond any lattice): min from +RESET, max from -RESET."""
@@ -54,9 +55,10 @@ CASES = {
 }
 
 
-def _solver(device, case):
+def _solver(device, case, bbox_reduce):
     """The case's float64 lattice (18 x 40 x 18, a y velocity varying along x and z so that the
-    particles move and deform) and an IBMSolver over its particle or group (fused step)."""
+    particles move and deform) and an IBMSolver over its particle or group (fused step, the bounding
+    boxes reduced as ``bbox_reduce`` says)."""
     sizes, delta, walls, centres = CASES[case]
     model = FluidModel(18, 40, 18, 0.9, collision="bgk", walls=walls, force_field=True, dtype=wp.float64,
                        device=device)
@@ -64,7 +66,8 @@ def _solver(device, case):
     members = [build_capsule(n, 1.0, shear_modulus=0.02, device=device) if n else
                build_membrane(*_octahedron(1.4), shear_modulus=0.02, device=device) for n in sizes]
     particle = members[0] if len(members) == 1 else build_group(members)
-    ibm = IBMSolver(fluid, particle, delta=delta, launch=LaunchConfig(fused=True, use_graph=False))
+    launch = LaunchConfig(fused=True, use_graph=False, bbox_reduce=bbox_reduce)
+    ibm = IBMSolver(fluid, particle, delta=delta, launch=launch)
     x0 = particle.reference_positions + np.array(centres[0]) if len(members) == 1 else particle.placed(centres)
     a, b = ibm.state_pair(x0)
     u = np.zeros((model.nx, model.ny, model.nz, 3))
@@ -92,12 +95,15 @@ def _reset(ibm, bbox: wp.array) -> None:
     bbox.assign(np.tile(np.array([RESET] * 3 + [-RESET] * 3, dtype=np.int32), len(ibm.members)))
 
 
+@pytest.mark.parametrize("bbox_reduce", BBOX_REDUCES)
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_the_step_writes_each_particles_exact_bounding_box(device, case):
-    """Four steps: the input state's boxes of every step's start and the boxes K4 writes for the
-    next step equal the exact per-particle bounds of the positions; the particles moved, and no box
-    is that of another particle (the members' boxes differ)."""
-    ibm, a, b = _solver(device, case)
+def test_the_step_writes_each_particles_exact_bounding_box(device, case, bbox_reduce):
+    """Four steps, the boxes reduced per vertex or per block: the input state's boxes of every step's
+    start and the boxes K4 writes for the next step equal the exact per-particle bounds of the
+    positions; the particles moved, and no box is that of another particle (the members' boxes
+    differ)."""
+    ibm, a, b = _solver(device, case, bbox_reduce)
+    assert ibm._fused.bbox_reduce == bbox_reduce and ibm._fused.multi == (len(ibm.members) > 1)
     x0 = a.positions.numpy().copy()
     for _ in range(4):
         ibm.step(a, b)
@@ -124,8 +130,8 @@ def test_the_block_reductions_give_the_exact_bounding_box(device, case, form, mo
     one-thread-per-vertex form or its split form (width threads per vertex) from the new positions it
     writes: the exact per-particle bounds. The last block has idle lanes; the groups' blocks hold
     several members and their members straddle blocks (asserted), so a member's box is the min / max
-    over blocks of partial reductions."""
-    ibm, a, b = _solver(device, case)
+    over blocks of partial reductions (``bbox_reduce="block"``: the kernels' block forms, asserted)."""
+    ibm, a, b = _solver(device, case, "block")
     ibm.step(a, b)
     st = ibm._fused
     per_block = fused.BLOCK // KERNEL_WIDTHS[ibm.kernel] if form == "k4_split" else fused.BLOCK
@@ -138,12 +144,35 @@ def test_the_block_reductions_give_the_exact_bounding_box(device, case, form, mo
     x1 = b.positions.numpy().copy()
     _reset(ibm, b.bbox)
     if form == "refresh":
+        assert fused.bbox_kernel(st.multi, "block").key == "ibm_bbox_block"
         st.reduce_bbox(b.positions, b.bbox)
     else:
-        st.move_launch(a, b, first=True, split=form == "k4_split").launch()
+        k4 = st.move_launch(a, b, first=True, split=form == "k4_split")
+        assert k4.kernel.key == "ibm_interp_advect" + ("_split" if form == "k4_split" else "") + "_block_bbox"
+        k4.launch()
     x2 = b.positions.numpy()
     np.testing.assert_array_equal(b.bbox.numpy(), _exact(ibm, x2))
     # K4 again wrote the step's positions (to round-off in the split form's order of the planes)
     np.testing.assert_allclose(x2, x1, rtol=0, atol=1e-12)
     if form != "k4_split" and not wp.get_device(device).is_cuda:
         np.testing.assert_array_equal(x2, x1)
+
+
+@pytest.mark.parametrize("case", ["one_capsule", "mixed_small"])
+def test_the_bbox_reduction_does_not_change_the_step(device, case):
+    """Three steps with the boxes reduced per block and per vertex from the same state: the same
+    boxes, and the same positions and populations (bit for bit on the CPU, where the threads run in
+    order; to the round-off of the spreading's float atomics on a GPU)."""
+    runs = {}
+    for mode in BBOX_REDUCES:
+        ibm, a, b = _solver(device, case, mode)
+        out = ibm.run(a, b, 3)
+        runs[mode] = (out.bbox.numpy(), out.positions.numpy(), out.fluid.f.numpy())
+    (box_a, x_a, f_a), (box_b, x_b, f_b) = runs["atomic"], runs["block"]
+    np.testing.assert_array_equal(box_a, box_b)
+    if wp.get_device(device).is_cuda:
+        np.testing.assert_allclose(x_a, x_b, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(f_a, f_b, rtol=0, atol=1e-12)
+    else:
+        np.testing.assert_array_equal(x_a, x_b)
+        np.testing.assert_array_equal(f_a, f_b)

@@ -9,7 +9,14 @@ Warp compiles CUDA through NVRTC without a driver: every such kernel is built he
 the argument types the CPU launches of tests/test_ibm_fused.py use, with 32 threads per block
 (tile shapes are fixed at compile time). That they compute the same as the reference is checked on
 the GPU by tests/test_ibm_fused.py (cuda:0 cases, ``pytest -m gpu``).
+
+The kernels of one particle are built with box 0 built in (the factories' static ``multi``): their
+generated CUDA source names the arguments ``vmember`` and ``boxes`` in the parameter list only (no
+member lookup, no loop over boxes).
 """
+import glob
+import os
+
 import pytest
 import warp as wp
 
@@ -17,7 +24,7 @@ from lbib.coupled import IBMSolver
 from lbib.fluid import IBM_PARTS, FluidSolver
 from lbib.fluid.kernels import stream_collide_kernel
 from lbib.ibm import fused
-from lbib.launch import LaunchConfig
+from lbib.launch import BBOX_REDUCES, LaunchConfig
 
 from test_ibm_boxes import _solver as _boxes_solver
 from test_ibm_fused import _scene
@@ -35,9 +42,10 @@ def _overload_like(src, dst):
         wp.overload(dst, {a.label: a.type for a in ov.adj.args})
 
 
-def _build_sm90(kernel, block_dim: int, tmp_path) -> None:
+def _build_sm90(kernel, block_dim: int, tmp_path) -> str:
     """Build ``kernel``'s module for sm_90 with ``block_dim`` threads per block (tile shapes are
-    fixed at build time) and assert that the binaries were written; the module's options are restored."""
+    fixed at build time) and assert that the binaries were written; the module's options are restored.
+    Returns the module's generated CUDA source."""
     opts = kernel.module.options
     had, old = "block_dim" in opts, opts.get("block_dim")
     opts["block_dim"] = block_dim
@@ -49,6 +57,19 @@ def _build_sm90(kernel, block_dim: int, tmp_path) -> None:
         else:
             del opts["block_dim"]
     assert paths and all(p.exists() and p.stat().st_size > 0 for p in paths), kernel.key
+    (source,) = glob.glob(os.path.join(str(tmp_path / kernel.key), "*.cu"))
+    with open(source) as fh:
+        return fh.read()
+
+
+def _one_particle_form(source: str) -> bool:
+    """Whether a fused kernel's generated source (one entry point per overload) has the one-particle
+    form: its arguments ``vmember`` (each vertex's particle) and ``boxes`` appear in parameter lists
+    and nowhere else."""
+    uses = [source.count(name) - source.count(decl + " " + name)
+            for decl, name in (("wp::array_t<wp::int32>", "var_vmember"), ("wp::int32", "var_boxes"))]
+    assert source.count("var_vmember") > 0
+    return uses == [0, 0]
 
 
 def _stepped_solver(case, overlap=False):
@@ -64,23 +85,27 @@ def _stepped_solver(case, overlap=False):
 
 
 def _cpu_and_cuda_forms(case):
-    """(CPU form, CUDA form) of K1, K2, K4 of one scene of tests/test_ibm_fused.py."""
+    """(CPU form, CUDA form) of K1, K2, K4 of one scene of tests/test_ibm_fused.py (one particle:
+    the factories' one-particle forms, ``multi`` False, and the default per-vertex bounding box)."""
     s = _stepped_solver(case)
     st = s._fused
+    assert not st.multi and st.bbox_reduce == "atomic"
     law, dih, vol, area = st.flags_terms
     interior = s.marker is not None
-    k1 = fused.prep_kernel(law, dih, vol, area, interior, s.kernel)
+    k1 = fused.prep_kernel(law, dih, vol, area, interior, s.kernel, False, False)
     return [(k1, k1),
-            (fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, False),
-             fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, True)),
-            (fused.move_kernel(s.kernel, False), fused.move_kernel(s.kernel, True))]
+            (fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, False, False, False, False),
+             fused.finish_kernel(s.kernel, vol, area, st.has_ext, interior, True, False, False, False)),
+            (fused.move_kernel(s.kernel, False, False, False, "atomic"),
+             fused.move_kernel(s.kernel, True, False, False, "atomic"))]
 
 
 @pytest.mark.skipif(90 not in _nvrtc_archs(), reason="this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
 @pytest.mark.parametrize("case", ["walls_surface", "periodic_interior_ab2", "onewall_interior_f64", "skalak_surface",
                                   "rbc_interior"])
 def test_cuda_forms_of_the_fused_kernels_build(case, tmp_path):
-    """K1 (neo-Hookean or, in the Skalak cases, the Skalak law), K2 and K4 in their CUDA forms."""
+    """K1 (neo-Hookean or, in the Skalak cases, the Skalak law), K2 and K4 in their CUDA forms, and
+    K4 in its one-thread-per-vertex form, each in its one-particle form."""
     forms = _cpu_and_cuda_forms(case)
     law = {"skalak_surface": "skalak", "rbc_interior": "skalak"}.get(case, "neo_hookean")
     assert forms[0][0].key.startswith("ibm_prep_" + law), forms[0][0].key
@@ -88,13 +113,10 @@ def test_cuda_forms_of_the_fused_kernels_build(case, tmp_path):
         if cuda_form is not cpu_form:
             _overload_like(cpu_form, cuda_form)
         assert cuda_form.overloads, cuda_form.key
-        _build_sm90(cuda_form, fused.BLOCK, tmp_path)
-    # K4 in its one-thread-per-vertex form too, and the start-of-step bounding box: both reduce
-    # the bounds over the block
+        assert _one_particle_form(_build_sm90(cuda_form, fused.BLOCK, tmp_path)), cuda_form.key
     k4 = forms[2][0]
     assert k4.key == "ibm_interp_advect" and k4.overloads
-    for kernel in (k4, fused._bbox_kernel):
-        _build_sm90(kernel, fused.BLOCK, tmp_path)
+    assert _one_particle_form(_build_sm90(k4, fused.BLOCK, tmp_path))
 
 
 @pytest.mark.skipif(90 not in _nvrtc_archs(), reason="this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
@@ -123,16 +145,15 @@ def test_cuda_forms_of_the_overlapped_step_build(case, tmp_path):
 def test_cuda_forms_of_the_per_particle_boxes_build(overlap, tmp_path):
     """Two capsules with a box each (tests/test_ibm_boxes.py, interior force between walls): K1, K2
     in its CUDA form (the column scan over both boxes' columns; with ``overlap`` each box's motion
-    check), K4 in both forms (the bounding boxes reduced per block and particle), the start-of-step
-    bounding box and the fluid kernel of two boxes (the serial launch, or the bulk and region
-    launches) build for sm_90."""
+    check), K4 in both forms and the fluid kernel of two boxes (the serial launch, or the bulk and
+    region launches) build for sm_90; the particle kernels in their several-particle form."""
     s, a, b = _boxes_solver("close_walls_interior_seam", overlap=overlap)
     s.run(a, b, 2)
-    assert s._fused.boxes == 2 and s.marker is not None
-    k1 = fused.prep_kernel(None, False, False, False, True, s.kernel)
-    k2 = (fused.finish_kernel(s.kernel, False, False, False, True, False, overlap),
-          fused.finish_kernel(s.kernel, False, False, False, True, True, overlap))
-    k4 = (fused.move_kernel(s.kernel, False), fused.move_kernel(s.kernel, True))
+    assert s._fused.boxes == 2 and s._fused.multi and s.marker is not None
+    k1 = fused.prep_kernel(None, False, False, False, True, s.kernel, False, True)
+    k2 = (fused.finish_kernel(s.kernel, False, False, False, True, False, overlap, False, True),
+          fused.finish_kernel(s.kernel, False, False, False, True, True, overlap, False, True))
+    k4 = (fused.move_kernel(s.kernel, False, False, True), fused.move_kernel(s.kernel, True, False, True))
     for cpu_form, cuda_form in (k2, k4):
         _overload_like(cpu_form, cuda_form)
     plan = next(iter(s._plans.values()))[0]
@@ -142,8 +163,37 @@ def test_cuda_forms_of_the_per_particle_boxes_build(overlap, tmp_path):
     assert [k.key for k in fluid_kernels] == want
     for kernel in [k1, k2[1], k4[0], k4[1]]:
         assert kernel.overloads, kernel.key
-        _build_sm90(kernel, fused.BLOCK, tmp_path)
-    _build_sm90(fused._bbox_kernel, fused.BLOCK, tmp_path)
+        assert not _one_particle_form(_build_sm90(kernel, fused.BLOCK, tmp_path)), kernel.key
     for kernel in fluid_kernels:
         assert kernel.overloads or not kernel.is_generic, kernel.key
         _build_sm90(kernel, s.launch.block_dim, tmp_path)
+
+
+@pytest.mark.skipif(90 not in _nvrtc_archs(), reason="this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
+@pytest.mark.parametrize("multi", [False, True])
+def test_the_bounding_box_reductions_build_in_both_modes(multi, tmp_path):
+    """K4 in both forms and the start-of-step bounding-box kernel with each ``bbox_reduce``, for one
+    capsule and for two (tests/test_ibm_boxes.py), build for sm_90: per vertex (atomics) and per
+    block (a tile reduction per particle present in the block); the one-particle kernels in their
+    one-particle form, the several-particle ones reading ``vmember``."""
+    if multi:
+        s, a, b = _boxes_solver("close_walls_interior_seam", overlap=False)
+        s.run(a, b, 2)
+    else:
+        s = _stepped_solver("walls_surface")
+    assert s._fused.multi == multi and s._fused.bbox_reduce == "atomic"
+    stepped = fused.move_kernel(s.kernel, False, False, multi, "atomic")  # the CPU form the steps ran
+    assert stepped.overloads
+    keys = set()
+    for mode in BBOX_REDUCES:
+        kernels = [fused.bbox_kernel(multi, mode)]
+        for split in (False, True):
+            k4 = fused.move_kernel(s.kernel, split, False, multi, mode)
+            if k4 is not stepped:
+                _overload_like(stepped, k4)
+            kernels.append(k4)
+        for kernel in kernels:
+            keys.add(kernel.key)
+            assert _one_particle_form(_build_sm90(kernel, fused.BLOCK, tmp_path)) == (not multi), kernel.key
+    assert keys == {"ibm_bbox", "ibm_bbox_block", "ibm_interp_advect", "ibm_interp_advect_split",
+                    "ibm_interp_advect_block_bbox", "ibm_interp_advect_split_block_bbox"}

@@ -7,6 +7,7 @@ import dataclasses
 import importlib.util
 import inspect
 import os
+import re
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ from bead_model.particles.model import build_capsule
 from lbib.coupled import IBMSolver
 from lbib.fluid import FluidModel, FluidSolver, division_factor, stream_collide_inputs
 from lbib.fluid.kernels import stream_collide_kernel
-from lbib.launch import STREAM_COLLIDE_KNOBS, LaunchConfig, default_pdl
+from lbib.launch import BBOX_REDUCES, STREAM_COLLIDE_KNOBS, LaunchConfig, default_pdl
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -30,13 +31,25 @@ def test_for_device_decides_every_open_knob_and_keeps_the_given_ones(device):
     assert (cfg.pdl, cfg.chain_pdl, cfg.overlap) == (default_pdl(dev), default_pdl(dev), dev.is_cuda)
     assert (cfg.block_dim, cfg.min_blocks, cfg.lean, cfg.max_blocks, cfg.sweep, cfg.graph_pairs) == \
         (256, None, True, None, "alternate", 8)
-    assert (cfg.use_graph, cfg.fused, cfg.coupled_pdl, cfg.region_block, cfg.region_max_blocks) == \
-        (True, True, False, 64, None)
+    assert (cfg.use_graph, cfg.fused, cfg.coupled_pdl, cfg.region_block, cfg.region_max_blocks, cfg.bbox_reduce) == \
+        (True, True, False, 64, None, "atomic")
     assert cfg.resolved(device) == cfg and LaunchConfig().resolved(device) == cfg
     ref = LaunchConfig.for_device(device, fused=False)
     assert ref.overlap is False and ref.chain_pdl is False
     given = LaunchConfig.for_device(device, pdl=True, overlap=False, chain_pdl=True, sweep="forward")
     assert (given.pdl, given.overlap, given.chain_pdl, given.sweep) == (True, False, True, "forward")
+
+
+@pytest.mark.parametrize("bad", ["tile", "Block", "", None, 1, True])
+def test_a_bad_bbox_reduce_is_refused_naming_the_knob_and_the_value(bad):
+    """bbox_reduce is one of BBOX_REDUCES ("atomic", "block"); anything else is refused on
+    construction (also through for_device), the message naming the knob, the value and the choices."""
+    for make in (lambda: LaunchConfig(bbox_reduce=bad), lambda: LaunchConfig.for_device("cpu", bbox_reduce=bad)):
+        with pytest.raises(ValueError, match=rf"bbox_reduce must be one of \('atomic', 'block'\), "
+                                             rf"got bbox_reduce={re.escape(repr(bad))}$"):
+            make()
+    assert BBOX_REDUCES == ("atomic", "block")
+    assert [LaunchConfig.for_device("cpu", bbox_reduce=m).bbox_reduce for m in BBOX_REDUCES] == list(BBOX_REDUCES)
 
 
 def test_a_configuration_is_frozen_and_normalised():

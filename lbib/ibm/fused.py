@@ -25,8 +25,9 @@
 The CUDA forms (block reductions, the column scan, the split K4) cannot run on the CPU, where a
 thread block is one thread; there each kernel is the serial form, whose arithmetic order is the
 reference's. tests/test_ibm_fused_cuda_build.py builds the CUDA forms for sm_90 without a GPU;
-tests/test_ibm_bbox.py runs the bounding-box reductions (K4 in both forms, the start of a step) in
-blocks of :data:`BLOCK` threads on the CPU too, with Warp's cooperative CPU blocks.
+tests/test_ibm_bbox.py runs the block reductions of the bounding boxes (``bbox_reduce="block"``: K4
+in both forms, the start of a step) in blocks of :data:`BLOCK` threads on the CPU too, with Warp's
+cooperative CPU blocks.
 
 instead of ~12-17 launches, a memset of the whole force field and a dense u/rho write every step
 (the *reference* formulation, ``LaunchConfig(fused=False)``, kept for comparison and for particles whose force
@@ -34,9 +35,9 @@ terms K1/K2 do not know: those fall back to ``particle.compute_forces`` before K
 
 The box. Per step the particle's vertices have the integer bounding box
 ``cmin_a = min_v ceil(X_v,a - o_a)``, ``fmax_a = max_v floor(X_v,a - o_a)`` (node-index units,
-``o`` the lattice origin; kept per state in an int32 ``bbox`` buffer of 6 entries per particle, reduced over
-each thread block, then with integer atomics, by K4 of the previous step and at the start of every
-``run``/``step`` call: :func:`block_bbox_add`). The box
+``o`` the lattice origin; kept per state in an int32 ``bbox`` buffer of 6 entries per particle, reduced with
+integer atomics by K4 of the previous step and at the start of every ``run``/``step`` call, per vertex
+or per thread block as :attr:`lbib.launch.LaunchConfig.bbox_reduce` says). The box
 has ``B_a = min(ceil(max_extent) + 2 + 2 MARGIN, n_a)`` nodes per axis and starts at
 ``lo_a = cmin_a - MARGIN`` (:data:`lbib.box.MARGIN` = 2 nodes: the support of every delta kernel fits), at
 ``lo_a = cmin_a`` on a periodic axis the box covers entirely (``B_a = n_a``) and at ``lo_x = 0`` on a
@@ -63,7 +64,9 @@ region moved at most one node (K2). One box per member rather than one around al
 ``P B`` nodes however far apart the members are; where no node lies in two boxes, the arithmetic is
 the single box's and so the reference's, bit for bit on the CPU; where boxes share nodes, the
 sum over boxes differs from the reference's one accumulator by round-off. Static sizes (P, B) keep
-the launches fixed for CUDA graph capture; nothing is read back to the host.
+the launches fixed for CUDA graph capture; nothing is read back to the host. The kernel factories
+take ``multi`` = P > 1 as a static switch: for one particle K1, K2 and K4 are built with box 0 at
+constant indices (no member lookup, no loop over boxes, no box offsets).
 
 The dense force field. The fluid state's ``force`` stays the force density of the last step
 everywhere (what ``FluidSolver.fields``/``macroscopic`` and the writers read): it is filled with
@@ -94,6 +97,7 @@ from bead_model.particles.terms import TERMS
 from ..box import BBOX_SIZE, BOXINFO_SIZE, MARGIN, box_lo, box_size
 from ..fluid import record_ibm_stream_collide
 from ..graph_priority import grid_dependency_wait, grid_launch_dependents
+from ..launch import check_bbox_reduce
 from .delta import KERNEL_WIDTHS, axis_stencil, wrap_index
 from .geometry import copy_positions
 from .inside import mark_triangle_crossings, parity_step
@@ -117,13 +121,10 @@ BLOCK = 32
 
 
 @wp.func
-def member_of(vmember: wp.array(dtype=wp.int32), v: int):
-    """The particle (box) of vertex ``v``: ``vmember[v]``, 0 for a single particle (``vmember``
-    empty)."""
-    m = int(0)
-    if vmember.shape[0] > 0:
-        m = vmember[v]
-    return m
+def box_origin(bbox: wp.array(dtype=wp.int32), m: int, n: wp.vec3i, box: wp.vec3i, x_bounded: int):
+    """Unwrapped first node (x, y, z) of particle ``m``'s box (:func:`lbib.box.box_lo` per axis)."""
+    return wp.vec3i(box_lo(bbox, m, 0, n[0], box[0], x_bounded), box_lo(bbox, m, 1, n[1], box[1], 0),
+                    box_lo(bbox, m, 2, n[2], box[2], 0))
 
 
 @wp.func
@@ -180,6 +181,17 @@ def block_dim_round(threads: int, device) -> int:
     return threads
 
 
+@wp.func
+def bbox_add(bbox: wp.array(dtype=wp.int32), m: int, p: wp.vec3d):
+    """Reduce the node-index position ``p`` into the integer bounding box of particle ``m``
+    (``bbox[6 m : 6 m + 6]``) with six atomics (``bbox_reduce="atomic"``)."""
+    o = wp.static(BBOX_SIZE) * m
+    for a in range(3):
+        s = wp.clamp(p[a], wp.float64(-1.0e9), wp.float64(1.0e9))
+        wp.atomic_min(bbox, o + a, int(wp.ceil(s)))
+        wp.atomic_max(bbox, o + a + 3, int(wp.floor(s)))
+
+
 _BOUNDS = wp.types.vector(length=6, dtype=wp.int32)
 """A vertex's contribution to its particle's integer bounding box as six minima:
 ``(ceil p_x, ceil p_y, ceil p_z, -floor p_x, -floor p_y, -floor p_z)`` (one block reduction for
@@ -187,53 +199,74 @@ the six bounds)."""
 
 
 @wp.func
-def vertex_bounds(p: wp.vec3d):
+def vertex_bounds(p: wp.vec3d, valid: int):
     """The node-index position ``p``'s bounds as :data:`_BOUNDS` (clamped to +-1e9 nodes, so that
-    a diverged vertex stays in int32 and below the reset's :data:`_SENT`)."""
-    s = wp.vec3d(wp.clamp(p[0], wp.float64(-1.0e9), wp.float64(1.0e9)),
-                 wp.clamp(p[1], wp.float64(-1.0e9), wp.float64(1.0e9)),
-                 wp.clamp(p[2], wp.float64(-1.0e9), wp.float64(1.0e9)))
-    return _BOUNDS(int(wp.ceil(s[0])), int(wp.ceil(s[1])), int(wp.ceil(s[2])),
-                   -int(wp.floor(s[0])), -int(wp.floor(s[1])), -int(wp.floor(s[2])))
+    a diverged vertex stays in int32 and below the reset's :data:`_SENT`); the identity of the
+    reduction (every entry :data:`_SENT`) where ``valid`` is 0."""
+    b = _BOUNDS(_SENT, _SENT, _SENT, _SENT, _SENT, _SENT)
+    if valid != 0:
+        s = wp.vec3d(wp.clamp(p[0], wp.float64(-1.0e9), wp.float64(1.0e9)),
+                     wp.clamp(p[1], wp.float64(-1.0e9), wp.float64(1.0e9)),
+                     wp.clamp(p[2], wp.float64(-1.0e9), wp.float64(1.0e9)))
+        b = _BOUNDS(int(wp.ceil(s[0])), int(wp.ceil(s[1])), int(wp.ceil(s[2])),
+                    -int(wp.floor(s[0])), -int(wp.floor(s[1])), -int(wp.floor(s[2])))
+    return b
+
+
+@wp.func
+def block_bounds_add(bbox: wp.array(dtype=wp.int32), m: int, b: _BOUNDS, lane: int):
+    """Add the block's minimum of the bounds ``b`` into particle ``m``'s bounding box with six
+    atomics from lane 0 (every thread of the block must call it)."""
+    red = wp.tile_reduce(wp.min, wp.tile(b, preserve_type=True))
+    r = red[0]  # on every thread: the extraction synchronises the block
+    if lane == 0:
+        o = wp.static(BBOX_SIZE) * m
+        for a in range(3):
+            wp.atomic_min(bbox, o + a, r[a])
+            wp.atomic_max(bbox, o + a + 3, -r[a + 3])
+
+
+@wp.func
+def block_bbox_add_one(bbox: wp.array(dtype=wp.int32), p: wp.vec3d, valid: int, lane: int):
+    """One particle, ``bbox_reduce="block"``: reduce the node-index positions ``p`` of the block's
+    vertices (thread ``lane`` holds one if ``valid``; idle lanes contribute the identity) into the
+    bounding box ``bbox[0:6]`` with one reduction of the six bounds and six atomics per block. Every
+    thread of the block must call it. On the CPU a block is one thread (unless Warp's cooperative
+    CPU blocks are on): its own vertex's bounds, as a per-vertex atomic would add them."""
+    block_bounds_add(bbox, 0, vertex_bounds(p, valid), lane)
 
 
 @wp.func
 def block_bbox_add(bbox: wp.array(dtype=wp.int32), vmember: wp.array(dtype=wp.int32), v: int, p: wp.vec3d,
                    valid: int, first: int, last: int, lane: int):
-    """Reduce the node-index positions ``p`` of the block's vertices into their particles' integer
-    bounding boxes (``bbox[6 m : 6 m + 6]``: ``min ceil p_a``, then ``max floor p_a``) with one
-    atomic min and max per axis, per block and per particle present in the block.
+    """Several particles, ``bbox_reduce="block"``: reduce the node-index positions ``p`` of the
+    block's vertices into their particles' integer bounding boxes (``bbox[6 m : 6 m + 6]``:
+    ``min ceil p_a``, then ``max floor p_a``) with one atomic min and max per axis, per block and
+    per particle present in the block.
 
     Every thread of the block must call it (``lane`` = thread index in the block) with the same
     ``first`` and ``last``, the block's first and last vertex (``first > last``: a block without a
     vertex; nothing is added). Thread ``lane`` holds vertex ``v`` if ``valid`` (idle lanes, e.g.
     beyond the last vertex, contribute the identity). A particle's vertices are contiguous
-    (``vmember``, empty for one particle), so the particles present are
+    (``vmember`` (N,) each vertex's particle), so the particles present are
     ``vmember[first] .. vmember[last]``: a loop of the same trip count on every thread, one
     reduction of the six bounds (:data:`_BOUNDS`) per particle, each lane contributing its vertex
-    to its own particle only. Many threads' atomics on the same six addresses serialise in the L2;
-    per block there are six per particle. On the CPU a block is one thread (unless Warp's
-    cooperative CPU blocks are on): its own vertex's bounds, as a per-vertex atomic would add them."""
-    mine = vertex_bounds(p)
+    to its own particle only. On the CPU a block is one thread (unless Warp's cooperative CPU
+    blocks are on): its own vertex's bounds, as a per-vertex atomic would add them."""
+    mine = vertex_bounds(p, valid)
     mv = int(-1)
     if valid != 0:
-        mv = member_of(vmember, v)
+        mv = vmember[v]
     m0 = int(0)
     m1 = int(-1)
     if first <= last:
-        m0 = member_of(vmember, first)
-        m1 = member_of(vmember, last)
+        m0 = vmember[first]
+        m1 = vmember[last]
     for m in range(m0, m1 + 1):
         b = _BOUNDS(_SENT, _SENT, _SENT, _SENT, _SENT, _SENT)
         if mv == m:
             b = mine
-        red = wp.tile_reduce(wp.min, wp.tile(b, preserve_type=True))
-        r = red[0]  # on every thread: the extraction synchronises the block
-        if lane == 0:
-            o = wp.static(BBOX_SIZE) * m
-            for a in range(3):
-                wp.atomic_min(bbox, o + a, r[a])
-                wp.atomic_max(bbox, o + a + 3, -r[a + 3])
+        block_bounds_add(bbox, m, b, lane)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -270,19 +303,39 @@ def _refresh_kernel(bbox: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.floa
         toggles[t] = 0
 
 
-@wp.kernel(enable_backward=False, name="ibm_bbox", module="unique")
-def _bbox_kernel(positions: wp.array(dtype=wp.vec3d), origin: wp.vec3d, bbox: wp.array(dtype=wp.int32),
-                 vmember: wp.array(dtype=wp.int32), n_vert: int):
-    # one thread per vertex in whole blocks (block_dim_round), reduced per block (block_bbox_add)
-    v = wp.tid()
-    lane = v % wp.block_dim()
-    p = wp.vec3d()
-    valid = int(0)
-    if v < n_vert:
-        p = positions[v] - origin
-        valid = 1
-    first = v - lane
-    block_bbox_add(bbox, vmember, v, p, valid, first, wp.min(first + wp.block_dim() - 1, n_vert - 1), lane)
+@functools.lru_cache(maxsize=None)
+def bbox_kernel(multi: bool = False, bbox_reduce: str = "atomic"):
+    """The start-of-step bounding boxes: ``positions`` (N,) vec3d reduced into ``bbox`` (6 P,) int32,
+    each particle's ``min ceil(X_a - o_a)`` and ``max floor(X_a - o_a)`` (node-index units, ``o`` =
+    ``origin``), as :attr:`lbib.launch.LaunchConfig.bbox_reduce` says: "atomic", one thread per
+    vertex and six atomics each (:func:`bbox_add`; launch size ``n_vert``); "block", whole blocks of
+    :data:`BLOCK` threads (:func:`block_dim_round`), reduced per block and particle. ``multi``: several
+    particles (``vmember`` (N,) each vertex's particle); else one, member 0 (``vmember`` unused)."""
+    block = check_bbox_reduce(bbox_reduce) == "block"
+
+    def bbox(positions: wp.array(dtype=wp.vec3d), origin: wp.vec3d, bbox: wp.array(dtype=wp.int32),
+             vmember: wp.array(dtype=wp.int32), n_vert: int):
+        v = wp.tid()
+        if wp.static(not block):
+            if wp.static(multi):
+                bbox_add(bbox, vmember[v], positions[v] - origin)
+            else:
+                bbox_add(bbox, 0, positions[v] - origin)
+        else:
+            lane = v % wp.block_dim()
+            p = wp.vec3d()
+            valid = int(0)
+            if v < n_vert:
+                p = positions[v] - origin
+                valid = 1
+            if wp.static(multi):
+                first = v - lane
+                block_bbox_add(bbox, vmember, v, p, valid, first, wp.min(first + wp.block_dim() - 1, n_vert - 1),
+                               lane)
+            else:
+                block_bbox_add_one(bbox, p, valid, lane)
+
+    return wp.kernel(bbox, enable_backward=False, module="unique", name="ibm_bbox" + ("_block" if block else ""))
 
 
 @wp.kernel(enable_backward=False, name="ibm_fill")
@@ -300,8 +353,27 @@ def k1_threads(n_tri: int, n_hinge: int, n_vert: int, interior: bool) -> int:
     return n_tri + n_hinge + 3 * n_vert + (n_tri if interior else 0)
 
 
+@wp.func
+def reset_and_check_box(bbox_in: wp.array(dtype=wp.int32), bbox_out: wp.array(dtype=wp.int32),
+                        overflow: wp.array(dtype=wp.int32), m: int, n: wp.vec3i, box: wp.vec3i):
+    """K1's thread 0, per particle ``m``: reset the next step's bounding box ``bbox_out`` to the
+    sentinels and raise ``overflow`` = :data:`OVERFLOW_BOX` if this step's ``bbox_in`` outgrew the
+    box (its extent beyond ``box - 2 MARGIN`` nodes, or beyond ``n`` where the box spans the axis)."""
+    for a in range(3):
+        o = wp.static(BBOX_SIZE) * m + a
+        bbox_out[o] = _SENT
+        bbox_out[o + 3] = -_SENT
+        ext = bbox_in[o + 3] - bbox_in[o] + 1
+        lim = box[a] - 2 * MARGIN
+        if box[a] >= n[a]:
+            lim = n[a]
+        if ext > lim:
+            overflow[0] = wp.static(OVERFLOW_BOX)
+
+
 @functools.lru_cache(maxsize=None)
-def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: bool, kid: int, pdl: bool = False):
+def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: bool, kid: int, pdl: bool = False,
+                multi: bool = False):
     """K1 for one set of terms (the kernel's name lists them, see tests/test_effects_launches.py) and
     the delta kernel ``kid``. ``law``: the in-plane membrane law (a key of :data:`_LAWS`,
     ``"neo_hookean"`` or ``"skalak"``; None: no membrane term), evaluated with its term class's
@@ -310,9 +382,10 @@ def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: boo
     ``n_hinge`` hinges; then ``3 n_vert`` axis stencils, one per vertex and axis (base node and
     weights at X^n, read by K2 and K4: off K2's dependent chain, in parallel with the element
     terms); then, with ``interior``, ``n_tri`` threads for the triangles' ray crossings of the
-    interior marking (:func:`k1_threads`). Several particles (``boxes`` > 1, ``vmember`` each
-    vertex's particle): thread 0 checks and resets every particle's bounding box, and a triangle's
-    crossings go into its own particle's box."""
+    interior marking (:func:`k1_threads`). ``multi``, several particles (``boxes`` > 1, ``vmember``
+    each vertex's particle): thread 0 checks and resets every particle's bounding box, and a
+    triangle's crossings go into its own particle's box; else one particle, box 0 (``vmember`` and
+    ``boxes`` unused)."""
     if law is not None and law not in _LAWS:
         raise ValueError(f"prep_kernel: law must be None or one of {sorted(_LAWS)}, got law={law!r}")
     element = _LAWS[law].element if law is not None else None
@@ -345,7 +418,7 @@ def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: boo
         n_tri: int,
         n_hinge: int,
         n_vert: int,
-        vmember: wp.array(dtype=wp.int32),  # (N,) each vertex's particle; empty for one particle
+        vmember: wp.array(dtype=wp.int32),  # (N,) each vertex's particle (multi); empty for one particle
         boxes: int,
     ):
         if wp.static(pdl):  # behind a programmatic edge: let the next launch start, wait for ours
@@ -356,17 +429,11 @@ def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: boo
         dv = wp.float64(0.0)
         da = wp.float64(0.0)
         if t == 0:
-            for m in range(boxes):  # every particle fits its box
-                for a in range(3):
-                    o = wp.static(BBOX_SIZE) * m + a
-                    bbox_out[o] = _SENT
-                    bbox_out[o + 3] = -_SENT
-                    ext = bbox_in[o + 3] - bbox_in[o] + 1
-                    lim = box[a] - 2 * MARGIN
-                    if box[a] >= n[a]:
-                        lim = n[a]
-                    if ext > lim:
-                        overflow[0] = wp.static(OVERFLOW_BOX)
+            if wp.static(multi):
+                for m in range(boxes):  # every particle fits its box
+                    reset_and_check_box(bbox_in, bbox_out, overflow, m, n, box)
+            else:
+                reset_and_check_box(bbox_in, bbox_out, overflow, 0, n, box)
             count[0] = 0
         if t < n_tri:
             tri = tris[t]
@@ -424,12 +491,14 @@ def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: boo
             m = t - n_tri - n_hinge - 3 * n_vert
             if m >= 0 and m < n_tri:
                 mt = tris[m]
-                mb = member_of(vmember, mt[0])  # the triangle's particle: its box
-                lo0 = box_lo(bbox_in, mb, 0, n[0], box[0], x_bounded)
-                lo1 = box_lo(bbox_in, mb, 1, n[1], box[1], 0)
-                lo2 = box_lo(bbox_in, mb, 2, n[2], box[2], 0)
-                mark_triangle_crossings(positions[mt[0]], positions[mt[1]], positions[mt[2]], mt[0], mt[1], mt[2],
-                                        origin, wp.vec3i(lo0, lo1, lo2), box, toggles, mb * box[0] * box[1] * box[2])
+                if wp.static(multi):
+                    mb = vmember[mt[0]]  # the triangle's particle: its box
+                    mark_triangle_crossings(positions[mt[0]], positions[mt[1]], positions[mt[2]], mt[0], mt[1],
+                                            mt[2], origin, box_origin(bbox_in, mb, n, box, x_bounded), box, toggles,
+                                            mb * box[0] * box[1] * box[2])
+                else:
+                    mark_triangle_crossings(positions[mt[0]], positions[mt[1]], positions[mt[2]], mt[0], mt[1],
+                                            mt[2], origin, box_origin(bbox_in, 0, n, box, x_bounded), box, toggles, 0)
         # V and A: one atomic per block instead of one per triangle on the same two addresses
         if wp.static(vol):
             block_sum_add(sums, 0, dv, lane)
@@ -448,7 +517,7 @@ def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: boo
 # ------------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
 def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, coop: bool = False,
-                  motion: bool = False, pdl: bool = False):
+                  motion: bool = False, pdl: bool = False, multi: bool = False):
     """K2 for the delta kernel ``kid`` and one set of terms: ``width^2`` threads per vertex (one per
     x-y column ``(ia, ib)`` of its stencil, with K1's stencil; each evaluates the vertex force, the
     first one stores it, and spreads it onto the column's ``width`` nodes) in the first
@@ -461,11 +530,50 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
     ``motion`` (the overlapped step): thread 0 also checks that the integer bounding box's ``cmin``
     and ``fmax`` moved at most one node since the previous step along every axis the fluid's region
     does not cover (:data:`lbib.fluid.IBM_PARTS`), else raises ``overflow`` = :data:`OVERFLOW_MOTION`.
-    Several particles (``boxes`` > 1, ``vmember`` each vertex's particle): thread 0 sets up (and
-    checks) every box; a vertex spreads into its own particle's box only; the column threads cover
-    the columns of every box, box after box."""
+    ``multi``, several particles (``boxes`` > 1, ``vmember`` each vertex's particle): thread 0 sets
+    up (and checks) every box; a vertex spreads into its own particle's box only; the column threads
+    cover the columns of every box, box after box; else one particle, box 0 (``vmember`` and
+    ``boxes`` unused)."""
     width = KERNEL_WIDTHS[kid]
     lanes = width * width
+
+    @wp.func
+    def setup_box(mb: int, bbox_in: wp.array(dtype=wp.int32), boxinfo: wp.array(dtype=wp.vec4i),
+                  marker_lo: wp.array(dtype=wp.int32), overflow: wp.array(dtype=wp.int32), n: wp.vec3i,
+                  box: wp.vec3i, x_bounded: int):
+        # thread 0, per box mb: its origin for the fluid kernel and the marker, the motion check
+        lo = box_origin(bbox_in, mb, n, box, x_bounded)
+        bi = wp.static(BOXINFO_SIZE) * mb
+        ob = wp.static(BBOX_SIZE) * mb
+        f0 = lo[0]
+        if x_bounded == 0:
+            f0 = wrap_index(lo[0], n[0])
+        fnew = wp.vec3i(f0, wrap_index(lo[1], n[1]), wrap_index(lo[2], n[2]))
+        if wp.static(motion):
+            # the region of this step must hold the previous step's core: cmin and fmax moved
+            # at most one node (boxinfo[3], [4]: the previous input's bounding box, valid if w != 0)
+            plo = boxinfo[bi + 3]
+            phi = boxinfo[bi + 4]
+            if plo[3] != 0:
+                for a in range(3):
+                    if box[a] + 2 < n[a]:
+                        for side in range(2):
+                            d = bbox_in[ob + a + 3 * side] - wp.where(side == 0, plo[a], phi[a])
+                            if a > 0 or x_bounded == 0:  # periodic: the shorter way round
+                                if d > n[a] // 2:
+                                    d = d - n[a]
+                                if d < -(n[a] // 2):
+                                    d = d + n[a]
+                            if d > 1 or d < -1:
+                                overflow[0] = wp.static(OVERFLOW_MOTION)
+            boxinfo[bi + 3] = wp.vec4i(bbox_in[ob], bbox_in[ob + 1], bbox_in[ob + 2], 1)
+            boxinfo[bi + 4] = wp.vec4i(bbox_in[ob + 3], bbox_in[ob + 4], bbox_in[ob + 5], 0)
+        boxinfo[bi] = wp.vec4i(fnew[0], fnew[1], fnew[2], 0)
+        boxinfo[bi + 2] = wp.vec4i(lo[0], lo[1], lo[2], 0)
+        if wp.static(interior):
+            marker_lo[3 * mb] = lo[0]
+            marker_lo[3 * mb + 1] = lo[1]
+            marker_lo[3 * mb + 2] = lo[2]
 
     def finish(
         positions: wp.array(dtype=wp.vec3d),
@@ -495,57 +603,31 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
         x_bounded: int,
         n_vert: int,
         vert_threads: int,
-        vmember: wp.array(dtype=wp.int32),  # (N,) each vertex's particle; empty for one particle
+        vmember: wp.array(dtype=wp.int32),  # (N,) each vertex's particle (multi); empty for one particle
         boxes: int,
     ):
         if wp.static(pdl):
             grid_launch_dependents()
             grid_dependency_wait()
         t = wp.tid()
-        nb = box[0] * box[1] * box[2]
         if t == 0:
-            for mb in range(boxes):
-                b_lo0 = box_lo(bbox_in, mb, 0, n[0], box[0], x_bounded)
-                b_lo1 = box_lo(bbox_in, mb, 1, n[1], box[1], 0)
-                b_lo2 = box_lo(bbox_in, mb, 2, n[2], box[2], 0)
-                bi = wp.static(BOXINFO_SIZE) * mb
-                ob = wp.static(BBOX_SIZE) * mb
-                b_f0 = b_lo0
-                if x_bounded == 0:
-                    b_f0 = wrap_index(b_lo0, n[0])
-                b_new = wp.vec3i(b_f0, wrap_index(b_lo1, n[1]), wrap_index(b_lo2, n[2]))
-                if wp.static(motion):
-                    # the region of this step must hold the previous step's core: cmin and fmax moved
-                    # at most one node (boxinfo[3], [4]: the previous input's bounding box, valid if w != 0)
-                    plo = boxinfo[bi + 3]
-                    phi = boxinfo[bi + 4]
-                    if plo[3] != 0:
-                        for a in range(3):
-                            if box[a] + 2 < n[a]:
-                                for side in range(2):
-                                    d = bbox_in[ob + a + 3 * side] - wp.where(side == 0, plo[a], phi[a])
-                                    if a > 0 or x_bounded == 0:  # periodic: the shorter way round
-                                        if d > n[a] // 2:
-                                            d = d - n[a]
-                                        if d < -(n[a] // 2):
-                                            d = d + n[a]
-                                    if d > 1 or d < -1:
-                                        overflow[0] = wp.static(OVERFLOW_MOTION)
-                    boxinfo[bi + 3] = wp.vec4i(bbox_in[ob], bbox_in[ob + 1], bbox_in[ob + 2], 1)
-                    boxinfo[bi + 4] = wp.vec4i(bbox_in[ob + 3], bbox_in[ob + 4], bbox_in[ob + 5], 0)
-                boxinfo[bi] = wp.vec4i(b_new[0], b_new[1], b_new[2], 0)
-                boxinfo[bi + 2] = wp.vec4i(b_lo0, b_lo1, b_lo2, 0)
-                if wp.static(interior):
-                    marker_lo[3 * mb] = b_lo0
-                    marker_lo[3 * mb + 1] = b_lo1
-                    marker_lo[3 * mb + 2] = b_lo2
+            if wp.static(multi):
+                for mb in range(boxes):
+                    setup_box(mb, bbox_in, boxinfo, marker_lo, overflow, n, box, x_bounded)
+            else:
+                setup_box(0, bbox_in, boxinfo, marker_lo, overflow, n, box, x_bounded)
         if t < n_vert * wp.static(lanes):
             v = t // wp.static(lanes)
             r = t - v * wp.static(lanes)
-            mv = member_of(vmember, v)  # the vertex's particle: it spreads into that box only
-            lo0 = box_lo(bbox_in, mv, 0, n[0], box[0], x_bounded)
-            lo1 = box_lo(bbox_in, mv, 1, n[1], box[1], 0)
-            lo2 = box_lo(bbox_in, mv, 2, n[2], box[2], 0)
+            if wp.static(multi):
+                mv = vmember[v]  # the vertex's particle: it spreads into that box only
+                lo = box_origin(bbox_in, mv, n, box, x_bounded)
+                ub = mv * box[0] * box[1] * box[2]  # its box in box_force
+            else:
+                lo = box_origin(bbox_in, 0, n, box, x_bounded)
+            lo0 = lo[0]
+            lo1 = lo[1]
+            lo2 = lo[2]
             ia = r // wp.static(width)
             ib = r - ia * wp.static(width)
             fv = acc[v]
@@ -571,8 +653,10 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                 for ic in range(wp.static(width)):
                     lk = local_index(bz + ic, lo2, n[2], 0)
                     if lk < box[2]:
-                        wp.atomic_add(box_force, mv * nb + (lj * box[2] + lk) * box[0] + li,
-                                      box_force.dtype(fd * (wab * wz[ic])))
+                        node = (lj * box[2] + lk) * box[0] + li
+                        if wp.static(multi):
+                            node = node + ub
+                        wp.atomic_add(box_force, node, box_force.dtype(fd * (wab * wz[ic])))
         if wp.static(interior):
             c = t - vert_threads
             if wp.static(coop):
@@ -580,7 +664,10 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                 if c >= 0:
                     col = c // wp.static(BLOCK)  # over the columns of every box, box after box
                     lane = c - col * wp.static(BLOCK)
-                    lo0 = box_lo(bbox_in, col // (box[1] * box[2]), 0, n[0], box[0], x_bounded)
+                    if wp.static(multi):
+                        lo0 = box_lo(bbox_in, col // (box[1] * box[2]), 0, n[0], box[0], x_bounded)
+                    else:
+                        lo0 = box_lo(bbox_in, 0, 0, n[0], box[0], x_bounded)
                     chunk = (box[0] + wp.static(BLOCK) - 1) // wp.static(BLOCK)
                     i_beg = wp.min(lane * chunk, box[0])
                     i_end = wp.min(i_beg + chunk, box[0])
@@ -597,8 +684,14 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                         wp.atomic_add(count, 0, tot[0])
             else:
                 col = c  # over the columns of every box, box after box
-                if col >= 0 and col < boxes * box[1] * box[2]:
-                    lo0 = box_lo(bbox_in, col // (box[1] * box[2]), 0, n[0], box[0], x_bounded)
+                ncol = box[1] * box[2]
+                if wp.static(multi):
+                    ncol = boxes * ncol
+                if col >= 0 and col < ncol:
+                    if wp.static(multi):
+                        lo0 = box_lo(bbox_in, col // (box[1] * box[2]), 0, n[0], box[0], x_bounded)
+                    else:
+                        lo0 = box_lo(bbox_in, 0, 0, n[0], box[0], x_bounded)
                     # lbib.ibm.inside._parity_kernel, loads in chunks of 8
                     run = int(0)
                     n_in = int(0)
@@ -621,7 +714,7 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
 # K4: interpolation + advection (+ bounding box of the new positions)
 # ------------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
-def move_kernel(kid: int, split: bool = False, pdl: bool = False):
+def move_kernel(kid: int, split: bool = False, pdl: bool = False, multi: bool = False, bbox_reduce: str = "atomic"):
     """K4 for the delta kernel ``kid``. With ``use_prev`` it advects by Adams-Bashforth 2 with
     ``vel_prev`` = U^{n-1} (the input state's velocities, read only).
 
@@ -631,12 +724,15 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False):
     tile, so the gathers of one vertex are in flight on ``width`` threads instead of one (a block of
     :data:`BLOCK` threads holds ``BLOCK // width`` whole vertices, the remaining lanes idle; launch
     size :func:`move_threads`). The order of the additions differs from the reference (round-off).
-    The next bounding box is reduced over the block first (:func:`block_bbox_add`: one reduction of
-    the six bounds and six atomics per block and particle present, instead of six atomics per vertex
-    on the same six addresses; the leading thread of each vertex contributes it, the other lanes the
-    identity). Several particles (``boxes`` > 1, ``vmember`` each vertex's particle): a vertex
-    interpolates from its own particle's box (which holds u at all its nodes, whichever box's region
-    updated them) and reduces into its particle's bounding box."""
+    The next bounding box, as :attr:`lbib.launch.LaunchConfig.bbox_reduce` says: "atomic", six
+    atomics per vertex (:func:`bbox_add`); "block", reduced over the block first
+    (:func:`block_bbox_add_one`, :func:`block_bbox_add`: one reduction of the six bounds and six
+    atomics per block and particle present; the leading thread of each vertex contributes it, the
+    other lanes the identity; launch size :func:`move_threads`, whole blocks). ``multi``, several
+    particles (``boxes`` > 1, ``vmember`` each vertex's particle): a vertex interpolates from its own
+    particle's box (which holds u at all its nodes, whichever box's region updated them) and reduces
+    into its particle's bounding box; else one particle, box 0 (``vmember`` and ``boxes`` unused)."""
+    block = check_bbox_reduce(bbox_reduce) == "block"
     width = KERNEL_WIDTHS[kid]
     tpv = width if split else 1
     per_block = BLOCK // tpv
@@ -661,7 +757,7 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False):
         x_bounded: int,
         use_prev: int,
         n_vert: int,
-        vmember: wp.array(dtype=wp.int32),  # (N,) each vertex's particle; empty for one particle
+        vmember: wp.array(dtype=wp.int32),  # (N,) each vertex's particle (multi); empty for one particle
         boxes: int,
     ):
         if wp.static(pdl):
@@ -679,23 +775,31 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False):
                 v = n_vert  # idle lane
         part = wp.vec3d()
         x = wp.vec3d()
-        mv = int(0)
+        if wp.static(multi):
+            mv = int(0)
         if tid == 0:
-            for mb in range(boxes):
-                b0 = boxinfo[wp.static(BOXINFO_SIZE) * mb]
-                boxinfo[wp.static(BOXINFO_SIZE) * mb + 1] = wp.vec4i(b0[0], b0[1], b0[2], 1)
+            if wp.static(multi):
+                for mb in range(boxes):
+                    b0 = boxinfo[wp.static(BOXINFO_SIZE) * mb]
+                    boxinfo[wp.static(BOXINFO_SIZE) * mb + 1] = wp.vec4i(b0[0], b0[1], b0[2], 1)
+            else:
+                b0 = boxinfo[0]
+                boxinfo[1] = wp.vec4i(b0[0], b0[1], b0[2], 1)
             sums[0] = wp.float64(0.0)
             sums[1] = wp.float64(0.0)
         if v < n_vert:
-            mv = member_of(vmember, v)
             if ia0 == 0:
                 facc[v] = facc.dtype()
                 if gvol.shape[0] > 0:
                     gvol[v] = gvol.dtype()
                 if garea.shape[0] > 0:
                     garea[v] = garea.dtype()
-            b2 = boxinfo[wp.static(BOXINFO_SIZE) * mv + 2]
-            ub = mv * box[0] * box[1] * box[2]  # the particle's box in u_box
+            if wp.static(multi):
+                mv = vmember[v]
+                b2 = boxinfo[wp.static(BOXINFO_SIZE) * mv + 2]
+                ub = mv * box[0] * box[1] * box[2]  # the particle's box in u_box
+            else:
+                b2 = boxinfo[2]
             lo0 = b2[0]
             lo1 = b2[1]
             lo2 = b2[2]
@@ -720,7 +824,10 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False):
                     wab = wa * wy[ib]
                     for ic in range(wp.static(width)):
                         lk = wp.min(local_index(bz + ic, lo2, n[2], 0), box[2] - 1)
-                        acc = acc + wp.vec3d(u_box[ub + (lj * box[2] + lk) * box[0] + li]) * (wab * wz[ic])
+                        node = (lj * box[2] + lk) * box[0] + li
+                        if wp.static(multi):
+                            node = node + ub
+                        acc = acc + wp.vec3d(u_box[node]) * (wab * wz[ic])
             part = acc
         if wp.static(split):
             # the planes of each vertex, added in plane order from the block's tile of partial sums
@@ -733,8 +840,9 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False):
                 tot = tot + wp.vec3d(wp.tile_extract(planes, 0, j), wp.tile_extract(planes, 1, j),
                                      wp.tile_extract(planes, 2, j))
             part = tot
-        rel = wp.vec3d()
-        lead = int(0)
+        if wp.static(block):
+            rel = wp.vec3d()
+            lead = int(0)
         if v < n_vert and ia0 == 0:
             vel_out[v] = part
             dt = wp.float64(1.0)
@@ -742,19 +850,29 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False):
             if use_prev != 0:
                 xn = x + dt * (wp.float64(1.5) * part - wp.float64(0.5) * vel_prev[v])
             pos_out[v] = xn
-            rel = xn - origin
-            lead = 1
-        # the next step's integer bounding box, reduced over the block's vertices (whole blocks on
-        # CUDA: move_threads); the block's vertices are [first, last]
-        first = tid - lane
-        last = first + wp.block_dim() - 1
-        if wp.static(split):
-            first = (tid // wp.static(BLOCK)) * wp.static(per_block)
-            last = first + wp.static(per_block - 1)
-        block_bbox_add(bbox_out, vmember, v, rel, lead, first, wp.min(last, n_vert - 1), lane)
+            if wp.static(block):
+                rel = xn - origin
+                lead = 1
+            elif wp.static(multi):
+                bbox_add(bbox_out, mv, xn - origin)  # the next step's integer bounding box
+            else:
+                bbox_add(bbox_out, 0, xn - origin)
+        if wp.static(block):
+            # the next step's integer bounding box, reduced over the block's vertices (whole blocks on
+            # CUDA: move_threads)
+            if wp.static(multi):
+                first = tid - lane  # the block's vertices are [first, last]
+                last = first + wp.block_dim() - 1
+                if wp.static(split):
+                    first = (tid // wp.static(BLOCK)) * wp.static(per_block)
+                    last = first + wp.static(per_block - 1)
+                block_bbox_add(bbox_out, vmember, v, rel, lead, first, wp.min(last, n_vert - 1), lane)
+            else:
+                block_bbox_add_one(bbox_out, rel, lead, lane)
 
     return wp.kernel(move, enable_backward=False, module="unique",
-                     name="ibm_interp_advect" + ("_split" if split else "") + ("_pdl" if pdl else ""))
+                     name="ibm_interp_advect" + ("_split" if split else "") + ("_block_bbox" if block else "")
+                     + ("_pdl" if pdl else ""))
 
 
 class FusedStep:
@@ -792,6 +910,10 @@ class FusedStep:
         self.nbox = nbox
         #: particle boxes: one per member of a group
         self.boxes = len(s.members)
+        #: the kernels' static switches: several particles (the one-particle kernels have box 0
+        #: built in), and how the bounding boxes are reduced (LaunchConfig.bbox_reduce)
+        self.multi = self.boxes > 1
+        self.bbox_reduce = s.launch.bbox_reduce
         owner = (np.repeat(np.arange(self.boxes, dtype=np.int32), [m.n_vertices for m in s.members])
                  if self.boxes > 1 else np.zeros(0, dtype=np.int32))
         self.vmember = wp.array(owner, dtype=wp.int32, device=d)
@@ -903,12 +1025,16 @@ class FusedStep:
     def reduce_bbox(self, positions: wp.array, bbox: wp.array) -> None:
         """Reduce ``positions`` ``(N,)`` vec3d (lattice units) into ``bbox`` ``(6 boxes,)`` int32, each
         particle's ``min ceil(X_a - o_a)`` and ``max floor(X_a - o_a)`` (node-index units; atomic min
-        and max into what ``bbox`` holds, the reset's sentinels at the start of a call)."""
+        and max into what ``bbox`` holds, the reset's sentinels at the start of a call), with
+        :func:`bbox_kernel` as ``launch.bbox_reduce`` says."""
         s = self.solver
         n = s.particle.n_vertices
-        wp.launch(_bbox_kernel, dim=block_dim_round(n, s.device),
-                  inputs=[positions, s.geometry.origin_vec, bbox, self.vmember, n], device=s.device,
-                  block_dim=BLOCK)
+        kernel = bbox_kernel(self.multi, self.bbox_reduce)
+        inputs = [positions, s.geometry.origin_vec, bbox, self.vmember, n]
+        if self.bbox_reduce == "block":
+            wp.launch(kernel, dim=block_dim_round(n, s.device), inputs=inputs, device=s.device, block_dim=BLOCK)
+        else:
+            wp.launch(kernel, dim=n, inputs=inputs, device=s.device)
 
     # ---- recorded launches of one step ---------------------------------------------------------
     def plan(self, s_in, s_out, first: bool) -> list:
@@ -926,7 +1052,7 @@ class FusedStep:
         nt = self.n_tri if (law is not None or vol or area or interior) else 0
         nh = self.n_hinge if dih else 0
         cp = s.launch.chain_pdl
-        k1 = prep_kernel(law, dih, vol, area, interior, s.kernel, cp)
+        k1 = prep_kernel(law, dih, vol, area, interior, s.kernel, cp, self.multi)
         nv = p.n_vertices
         launches = [wp.launch(k1, dim=block_dim_round(k1_threads(nt, nh, nv, interior), d), inputs=[
             s_in.positions, self.acc, self.tris, *self._membrane_args, *self._dih_args, self.sums, self.gvol,
@@ -935,7 +1061,7 @@ class FusedStep:
             device=d, record_cmd=True, block_dim=BLOCK)]
         ncol = self.boxes * self.box[1] * self.box[2] if interior else 0
         coop = wp.get_device(d).is_cuda
-        k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior, coop, self.overlap, cp)
+        k2 = finish_kernel(s.kernel, vol, area, self.has_ext, interior, coop, self.overlap, cp, self.multi)
         width = KERNEL_WIDTHS[s.kernel]
         vert_threads = block_dim_round(width * width * nv, d)
         col_threads = ncol * (BLOCK if coop else 1)
@@ -1000,7 +1126,8 @@ class FusedStep:
         ab2 = s._ab2  # U^{n-1} is the input state's velocities (read only: the state holds the history)
         vel_prev = s_in.velocities
         bb_out = self.bbox(s_out)
-        return wp.launch(move_kernel(s.kernel, split, s.launch.chain_pdl), dim=move_threads(p.n_vertices, s.kernel, split, d), inputs=[
+        k4 = move_kernel(s.kernel, split, s.launch.chain_pdl, self.multi, self.bbox_reduce)
+        return wp.launch(k4, dim=move_threads(p.n_vertices, s.kernel, split, d), inputs=[
             s_in.positions, s_out.positions, s_out.velocities, vel_prev, self.acc, self.gvol, self.garea,
             self.u_box, self.st_base, self.st_w, self.boxinfo, bb_out, self.sums, origin, n, box, g.x_bounded, int(ab2 and not first),
             p.n_vertices, self.vmember, self.boxes], device=d, record_cmd=True, block_dim=BLOCK)
