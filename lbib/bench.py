@@ -50,7 +50,7 @@ from .collision import COLLISIONS
 from .coupled import IBMSolver
 from .flows import poiseuille_body_force, poiseuille_profile
 from .fluid import PRECISIONS, FluidModel, FluidSolver, kinematic_viscosity, precision_options
-from .launch import MAX_BLOCKS_LIMIT, SWEEPS, LaunchConfig, default_pdl
+from .launch import BBOX_REDUCES, MAX_BLOCKS_LIMIT, SWEEPS, LaunchConfig, default_pdl
 
 DEFAULT_PRECISIONS = ("float32", "float64", "float16")
 """Precisions the fluid benchmark times by default ("float16": float16 storage, float32 arithmetic)."""
@@ -334,21 +334,30 @@ EXPERIMENT_REGION_BLOCK = 256
 default is :attr:`lbib.launch.LaunchConfig.region_block`)."""
 
 
+BBOX_LABELS = {"atomic": "bbox atomics per vertex", "block": "bbox reduced per block"}
+"""How a coupled row's case name says its :attr:`lbib.launch.LaunchConfig.bbox_reduce` (where not the
+default)."""
+
+
 def _variants(dev, fused_options, overlap_options, pdl: bool = False,
               base: LaunchConfig | None = None) -> list[LaunchConfig]:
     """The launch configurations of the coupled rows, variants of ``base`` (default
     ``LaunchConfig()``): the fused step serial and overlapped, the reference; on CUDA also the
-    overlapped step with region blocks of :data:`EXPERIMENT_REGION_BLOCK` threads and with the region
-    launch on a grid of one block per SM (these with the default ``chain_pdl``, None); with ``pdl``
-    also the fused steps with programmatic edges into their fluid launch (``coupled_pdl``, with the
-    fluid's ``pdl`` on), with the other ``chain_pdl`` than the default, and both."""
+    overlapped step with region blocks of :data:`EXPERIMENT_REGION_BLOCK` threads, with the region
+    launch on a grid of one block per SM and with the other ``bbox_reduce`` (the bounding boxes
+    reduced per thread block instead of per vertex, or the reverse) (these with the default
+    ``chain_pdl``, None); with ``pdl`` also the fused steps with programmatic edges into their fluid
+    launch (``coupled_pdl``, with the fluid's ``pdl`` on), with the other ``chain_pdl`` than the
+    default, and both."""
     base = LaunchConfig() if base is None else base
 
-    def cfg(fused, overlap, region_block=None, region_max_blocks=None, coupled_pdl=False, chain_pdl=None):
+    def cfg(fused, overlap, region_block=None, region_max_blocks=None, coupled_pdl=False, chain_pdl=None,
+            bbox_reduce=None):
         return replace(base, fused=fused, overlap=overlap, coupled_pdl=coupled_pdl, chain_pdl=chain_pdl,
                        pdl=True if coupled_pdl else base.pdl,
                        region_block=base.region_block if region_block is None else region_block,
-                       region_max_blocks=region_max_blocks)
+                       region_max_blocks=region_max_blocks,
+                       bbox_reduce=base.bbox_reduce if bbox_reduce is None else bbox_reduce)
 
     keys = [(f, o) for f in fused_options for o in (overlap_options if f else (False,))]
     out = [cfg(f, o) for f, o in keys]
@@ -356,6 +365,8 @@ def _variants(dev, fused_options, overlap_options, pdl: bool = False,
         i = keys.index((True, True)) + 1
         out[i:i] = [cfg(True, True, region_block=EXPERIMENT_REGION_BLOCK),
                     cfg(True, True, region_max_blocks=wp.get_device(dev).sm_count)]
+        other_bbox = next(m for m in BBOX_REDUCES if m != base.bbox_reduce)
+        out.insert(i + 2, cfg(True, True, bbox_reduce=other_bbox))
     if pdl and True in fused_options:
         other = not default_pdl(dev)
         out += [cfg(True, o, coupled_pdl=p, chain_pdl=c) for p, c in ((True, None), (False, other), (True, other))
@@ -371,6 +382,7 @@ def _variant_label(launch: LaunchConfig) -> str:
     return ("fused" + (", overlapped" if launch.overlap else "")
             + (f", region blocks of {rb or launch.block_dim}" if rb != LaunchConfig.region_block else "")
             + (f", region grid of {launch.region_max_blocks} blocks" if launch.region_max_blocks else "")
+            + (f", {BBOX_LABELS[launch.bbox_reduce]}" if launch.bbox_reduce != LaunchConfig.bbox_reduce else "")
             + (", pdl" if launch.coupled_pdl else "") + (", chain pdl" if launch.chain_pdl else ""))
 
 

@@ -55,6 +55,34 @@ def test_coupled_rows_and_profile_include_the_overlapped_step():
     assert "stream_collide_ibm_box" in [r["kernel"] for r in prof if r["case"] == "surface, fused"]
 
 
+def test_the_coupled_variants_time_both_bounding_box_reductions(monkeypatch):
+    """On a CUDA device the coupled rows include the overlapped step with the other ``bbox_reduce``
+    (default "atomic": a row with the boxes reduced per block), next to the region rows; its case
+    name says so. On the CPU (smoke run, a block is one thread) the default rows only, and a base
+    configuration with ``bbox_reduce="block"`` reaches the solver (its rows' case names)."""
+    from lbib.launch import LaunchConfig
+
+    class Cuda:  # what _variants reads of a device
+        is_cuda = True
+        sm_count = 132
+
+    cpu = [bench._variant_label(v) for v in bench._variants("cpu", (True, False), (False, True))]
+    assert cpu == ["fused", "fused, overlapped", "reference"]
+    monkeypatch.setattr(bench.wp, "get_device", lambda device: Cuda())
+    cuda = [bench._variant_label(v) for v in bench._variants("cuda:0", (True, False), (False, True))]
+    assert cuda == ["fused", "fused, overlapped", "fused, overlapped, region blocks of 256",
+                    "fused, overlapped, region grid of 132 blocks", "fused, overlapped, bbox reduced per block",
+                    "reference"]
+    block = bench._variants("cuda:0", (True,), (True,), base=LaunchConfig(bbox_reduce="block"))
+    assert [v.bbox_reduce for v in block] == ["block", "block", "block", "atomic"]
+    monkeypatch.undo()
+    rows = bench.run_coupled_benchmark("cpu", shape=(24, 20, 22), n_vertices=42, modes=("surface",), steps=2,
+                                       repeats=1, fused_options=(True,), overlap_options=(False,),
+                                       launch=LaunchConfig(bbox_reduce="block"))
+    coupled = [r["case"] for r in rows if r["ratio"] is not None]
+    assert coupled == ["coupled, surface force, fused, bbox reduced per block"]
+
+
 def test_particle_cases_quick_rows_and_cli(tmp_path):
     """The ``--quick`` particle cases (a 162-vertex red blood cell, two 42-vertex capsules in one
     group, 24x20x22) give fluid rows and coupled rows with finite ratios above 1 (the coupled step
