@@ -31,7 +31,7 @@ from .batched.group import build_group
 from .bench import write_report
 from .flows import PoiseuilleFlow
 from .mobility import Blake, channel_walls
-from .particles import MembraneRepulsion, build_capsule, capsule_radius
+from .particles import MembraneRepulsion, build_capsule, capsule_radius, member_offsets
 from .solver import BeadSolver
 
 __all__ = ["lattice_centers", "run_group_benchmark", "growth_exponent", "format_table", "main"]
@@ -61,8 +61,8 @@ def _group(n: int, count: int, device):
     """The solver and two states of ``count`` capsules of ``n`` vertices (module docstring)."""
     members = [build_capsule(n, 1.0, shear_modulus=0.1, bending=0.1, volume_modulus=3.0,
                              dtype=wp.float64, device=device) for _ in range(count)]
-    offsets = np.concatenate([[0], np.cumsum([m.n_vertices for m in members])])
-    group = build_group(members, [MembraneRepulsion(offsets, dtype=wp.float64, device=device, **REPULSION)])
+    group = build_group(members, [MembraneRepulsion(member_offsets(members), dtype=wp.float64, device=device,
+                                                    **REPULSION)])
     solver = BeadSolver(group, Blake(0.2, 1.0, channel_walls(D)), PoiseuilleFlow(0.05, D), "heun", device=device)
     x0 = group.placed(lattice_centers(count, capsule_radius(n, 1.0)))
     return solver, solver.new_state(x0), solver.new_state(x0)

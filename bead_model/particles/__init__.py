@@ -22,7 +22,7 @@ Public API:
 """
 from .bending import DihedralBending, dihedral_angles
 from .external import UniformForce
-from .group import ParticleGroup
+from .group import ParticleGroup, member_offsets
 from .geometry import (
     center_of_mass,
     gyration_tensor,
@@ -62,7 +62,7 @@ __all__ = [
     "RingSpring",
     "RingBending",
     "UniformForce",
-    "ParticleGroup",
+    "ParticleGroup", "member_offsets",
     "MembraneRepulsion",
     "center_of_mass",
     "volume",

@@ -32,7 +32,15 @@ import warp as wp
 
 from ._common import LAUNCH_CACHE_SIZE, VEC_TYPES, host_positions
 
-__all__ = ["ParticleGroup"]
+__all__ = ["ParticleGroup", "member_offsets"]
+
+
+def member_offsets(members: list) -> np.ndarray:
+    """numpy (P + 1,) int64: where each of the P ``members`` starts in a group's concatenated
+    vertex arrays (``offsets[k]``; ``offsets[P]`` = N, the total vertex count), as
+    :class:`ParticleGroup` lays them out and terms between particles
+    (:class:`.repulsion.MembraneRepulsion`) expect them."""
+    return np.concatenate([[0], np.cumsum([m.n_vertices for m in members])]).astype(np.int64)
 
 
 class ParticleGroup:
@@ -63,7 +71,7 @@ class ParticleGroup:
                 raise ValueError(f"member {k} is {m.dtype.__name__} on {m.device}, member 0 "
                                  f"{m0.dtype.__name__} on {m0.device}: a group has one dtype and device")
         self.members = list(members)
-        self.offsets = np.concatenate([[0], np.cumsum([m.n_vertices for m in members])]).astype(np.int64)
+        self.offsets = member_offsets(members)
         self.n_vertices = int(self.offsets[-1])
         self.dtype, self.device = m0.dtype, wp.get_device(m0.device)
         self.vec_type = VEC_TYPES[self.dtype]

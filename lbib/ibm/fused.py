@@ -65,8 +65,9 @@ region moved at most one node (K2). One box per member rather than one around al
 the single box's and so the reference's, bit for bit on the CPU; where boxes share nodes, the
 sum over boxes differs from the reference's one accumulator by round-off. Static sizes (P, B) keep
 the launches fixed for CUDA graph capture; nothing is read back to the host. The kernel factories
-take ``multi`` = P > 1 as a static switch: for one particle K1, K2 and K4 are built with box 0 at
-constant indices (no member lookup, no loop over boxes, no box offsets).
+take ``multi`` = P > 1 as a static switch: for one particle K1, K2 and K4 are built with the member
+index the constant 0 and the loops over the boxes of trip count 1 (no ``vmember`` read, no read of
+``boxes``), so that the compiler folds the box indices and offsets to the one-box code's.
 
 The dense force field. The fluid state's ``force`` stays the force density of the last step
 everywhere (what ``FluidSolver.fields``/``macroscopic`` and the writers read): it is filled with
@@ -317,10 +318,10 @@ def bbox_kernel(multi: bool = False, bbox_reduce: str = "atomic"):
              vmember: wp.array(dtype=wp.int32), n_vert: int):
         v = wp.tid()
         if wp.static(not block):
+            m = int(0)  # one particle: box 0, a constant
             if wp.static(multi):
-                bbox_add(bbox, vmember[v], positions[v] - origin)
-            else:
-                bbox_add(bbox, 0, positions[v] - origin)
+                m = vmember[v]
+            bbox_add(bbox, m, positions[v] - origin)
         else:
             lane = v % wp.block_dim()
             p = wp.vec3d()
@@ -429,11 +430,11 @@ def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: boo
         dv = wp.float64(0.0)
         da = wp.float64(0.0)
         if t == 0:
+            nbx = int(1)  # one particle: box 0 only, a constant trip count
             if wp.static(multi):
-                for m in range(boxes):  # every particle fits its box
-                    reset_and_check_box(bbox_in, bbox_out, overflow, m, n, box)
-            else:
-                reset_and_check_box(bbox_in, bbox_out, overflow, 0, n, box)
+                nbx = boxes
+            for m in range(nbx):  # every particle fits its box
+                reset_and_check_box(bbox_in, bbox_out, overflow, m, n, box)
             count[0] = 0
         if t < n_tri:
             tri = tris[t]
@@ -491,14 +492,12 @@ def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: boo
             m = t - n_tri - n_hinge - 3 * n_vert
             if m >= 0 and m < n_tri:
                 mt = tris[m]
+                mb = int(0)  # the triangle's particle: its box (one particle: box 0, a constant)
                 if wp.static(multi):
-                    mb = vmember[mt[0]]  # the triangle's particle: its box
-                    mark_triangle_crossings(positions[mt[0]], positions[mt[1]], positions[mt[2]], mt[0], mt[1],
-                                            mt[2], origin, box_origin(bbox_in, mb, n, box, x_bounded), box, toggles,
-                                            mb * box[0] * box[1] * box[2])
-                else:
-                    mark_triangle_crossings(positions[mt[0]], positions[mt[1]], positions[mt[2]], mt[0], mt[1],
-                                            mt[2], origin, box_origin(bbox_in, 0, n, box, x_bounded), box, toggles, 0)
+                    mb = vmember[mt[0]]
+                mark_triangle_crossings(positions[mt[0]], positions[mt[1]], positions[mt[2]], mt[0], mt[1], mt[2],
+                                        origin, box_origin(bbox_in, mb, n, box, x_bounded), box, toggles,
+                                        mb * box[0] * box[1] * box[2])
         # V and A: one atomic per block instead of one per triangle on the same two addresses
         if wp.static(vol):
             block_sum_add(sums, 0, dv, lane)
@@ -611,20 +610,19 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
             grid_dependency_wait()
         t = wp.tid()
         if t == 0:
+            nbx = int(1)  # one particle: box 0 only, a constant trip count
             if wp.static(multi):
-                for mb in range(boxes):
-                    setup_box(mb, bbox_in, boxinfo, marker_lo, overflow, n, box, x_bounded)
-            else:
-                setup_box(0, bbox_in, boxinfo, marker_lo, overflow, n, box, x_bounded)
+                nbx = boxes
+            for mb in range(nbx):
+                setup_box(mb, bbox_in, boxinfo, marker_lo, overflow, n, box, x_bounded)
         if t < n_vert * wp.static(lanes):
             v = t // wp.static(lanes)
             r = t - v * wp.static(lanes)
+            mv = int(0)  # the vertex's particle: it spreads into that box only (one particle: box 0)
             if wp.static(multi):
-                mv = vmember[v]  # the vertex's particle: it spreads into that box only
-                lo = box_origin(bbox_in, mv, n, box, x_bounded)
-                ub = mv * box[0] * box[1] * box[2]  # its box in box_force
-            else:
-                lo = box_origin(bbox_in, 0, n, box, x_bounded)
+                mv = vmember[v]
+            lo = box_origin(bbox_in, mv, n, box, x_bounded)
+            ub = mv * box[0] * box[1] * box[2]  # its box in box_force
             lo0 = lo[0]
             lo1 = lo[1]
             lo2 = lo[2]
@@ -653,10 +651,8 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                 for ic in range(wp.static(width)):
                     lk = local_index(bz + ic, lo2, n[2], 0)
                     if lk < box[2]:
-                        node = (lj * box[2] + lk) * box[0] + li
-                        if wp.static(multi):
-                            node = node + ub
-                        wp.atomic_add(box_force, node, box_force.dtype(fd * (wab * wz[ic])))
+                        wp.atomic_add(box_force, ub + (lj * box[2] + lk) * box[0] + li,
+                                      box_force.dtype(fd * (wab * wz[ic])))
         if wp.static(interior):
             c = t - vert_threads
             if wp.static(coop):
@@ -664,10 +660,10 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                 if c >= 0:
                     col = c // wp.static(BLOCK)  # over the columns of every box, box after box
                     lane = c - col * wp.static(BLOCK)
+                    mb = int(0)  # the column's box (one particle: box 0, a constant)
                     if wp.static(multi):
-                        lo0 = box_lo(bbox_in, col // (box[1] * box[2]), 0, n[0], box[0], x_bounded)
-                    else:
-                        lo0 = box_lo(bbox_in, 0, 0, n[0], box[0], x_bounded)
+                        mb = col // (box[1] * box[2])
+                    lo0 = box_lo(bbox_in, mb, 0, n[0], box[0], x_bounded)
                     chunk = (box[0] + wp.static(BLOCK) - 1) // wp.static(BLOCK)
                     i_beg = wp.min(lane * chunk, box[0])
                     i_end = wp.min(i_beg + chunk, box[0])
@@ -688,10 +684,10 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
                 if wp.static(multi):
                     ncol = boxes * ncol
                 if col >= 0 and col < ncol:
+                    mb = int(0)  # the column's box (one particle: box 0, a constant)
                     if wp.static(multi):
-                        lo0 = box_lo(bbox_in, col // (box[1] * box[2]), 0, n[0], box[0], x_bounded)
-                    else:
-                        lo0 = box_lo(bbox_in, 0, 0, n[0], box[0], x_bounded)
+                        mb = col // (box[1] * box[2])
+                    lo0 = box_lo(bbox_in, mb, 0, n[0], box[0], x_bounded)
                     # lbib.ibm.inside._parity_kernel, loads in chunks of 8
                     run = int(0)
                     n_in = int(0)
@@ -775,16 +771,14 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False, multi: bool = 
                 v = n_vert  # idle lane
         part = wp.vec3d()
         x = wp.vec3d()
-        if wp.static(multi):
-            mv = int(0)
+        mv = int(0)  # the vertex's particle (one particle: box 0, a constant)
         if tid == 0:
+            nbx = int(1)  # one particle: box 0 only, a constant trip count
             if wp.static(multi):
-                for mb in range(boxes):
-                    b0 = boxinfo[wp.static(BOXINFO_SIZE) * mb]
-                    boxinfo[wp.static(BOXINFO_SIZE) * mb + 1] = wp.vec4i(b0[0], b0[1], b0[2], 1)
-            else:
-                b0 = boxinfo[0]
-                boxinfo[1] = wp.vec4i(b0[0], b0[1], b0[2], 1)
+                nbx = boxes
+            for mb in range(nbx):
+                b0 = boxinfo[wp.static(BOXINFO_SIZE) * mb]
+                boxinfo[wp.static(BOXINFO_SIZE) * mb + 1] = wp.vec4i(b0[0], b0[1], b0[2], 1)
             sums[0] = wp.float64(0.0)
             sums[1] = wp.float64(0.0)
         if v < n_vert:
@@ -796,10 +790,8 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False, multi: bool = 
                     garea[v] = garea.dtype()
             if wp.static(multi):
                 mv = vmember[v]
-                b2 = boxinfo[wp.static(BOXINFO_SIZE) * mv + 2]
-                ub = mv * box[0] * box[1] * box[2]  # the particle's box in u_box
-            else:
-                b2 = boxinfo[2]
+            b2 = boxinfo[wp.static(BOXINFO_SIZE) * mv + 2]
+            ub = mv * box[0] * box[1] * box[2]  # the particle's box in u_box
             lo0 = b2[0]
             lo1 = b2[1]
             lo2 = b2[2]
@@ -824,10 +816,7 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False, multi: bool = 
                     wab = wa * wy[ib]
                     for ic in range(wp.static(width)):
                         lk = wp.min(local_index(bz + ic, lo2, n[2], 0), box[2] - 1)
-                        node = (lj * box[2] + lk) * box[0] + li
-                        if wp.static(multi):
-                            node = node + ub
-                        acc = acc + wp.vec3d(u_box[node]) * (wab * wz[ic])
+                        acc = acc + wp.vec3d(u_box[ub + (lj * box[2] + lk) * box[0] + li]) * (wab * wz[ic])
             part = acc
         if wp.static(split):
             # the planes of each vertex, added in plane order from the block's tile of partial sums
@@ -853,10 +842,8 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False, multi: bool = 
             if wp.static(block):
                 rel = xn - origin
                 lead = 1
-            elif wp.static(multi):
-                bbox_add(bbox_out, mv, xn - origin)  # the next step's integer bounding box
             else:
-                bbox_add(bbox_out, 0, xn - origin)
+                bbox_add(bbox_out, mv, xn - origin)  # the next step's integer bounding box
         if wp.static(block):
             # the next step's integer bounding box, reduced over the block's vertices (whole blocks on
             # CUDA: move_threads)

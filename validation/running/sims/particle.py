@@ -21,7 +21,7 @@ import warp as wp
 
 from bead_model.batched.group import build_group
 from bead_model.particles import (MembraneRepulsion, ParticleGroup, build_capsule, build_membrane, build_ring,
-                                  volume)
+                                  member_offsets, volume)
 from bead_model.particles.terms import TERMS, term_effects
 
 from ..effects import effect, particle_kinds
@@ -94,8 +94,8 @@ def stepped_particle(scene: Scene, models: list):
     if rep is None:
         return build_group(models)
     m0 = models[0]
-    offsets = np.concatenate([[0], np.cumsum([m.n_vertices for m in models])])
-    return build_group(models, [MembraneRepulsion(offsets, rep.strength, rep.range, m0.dtype, m0.device)])
+    return build_group(models, [MembraneRepulsion(member_offsets(models), rep.strength, rep.range, m0.dtype,
+                                                  m0.device)])
 
 
 def initial_positions(scene: Scene, particle) -> np.ndarray:
