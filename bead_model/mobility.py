@@ -105,6 +105,20 @@ closed form against finite-difference Laplacians of :class:`Blake`). The walls a
 local frame and superposed exactly as for Blake: ``M = M_RPY + sum_w (M_SB,w - M_RPY)``. Beads must
 be more than ``a`` from every wall (the formula assumes the sphere does not cut the wall).
 
+Pair precision. ``pair_precision`` (:data:`PAIR_PRECISIONS`, every mobility's parameter) is an
+accuracy/cost knob of :meth:`Mobility.velocities`. ``"float64"`` (default) does everything in the
+arrays' precision. ``"float32"`` keeps the quantities formed from absolute positions in float64 --
+``r = r_i - r_j`` and, per wall, the source height ``h = sig (x_j - x_w)`` and the image separation
+``R`` -- then rounds r, R, h, a, 1/a and the (local) force to float32, evaluates the same bulk and
+wall rules in float32 (:func:`float32_bulk`, :func:`float32_wall`) and adds each pair's result,
+back in float64, to the float64 sum over sources; the self term and ``1/(8 pi eta)`` stay float64.
+Rounding separations rather than positions keeps each pair's relative error near float32's 6e-8
+wherever the particle is: on a 162-bead capsule in the channel the product differs from float64
+by about 1e-7 of max|u| (``tests/test_mobility_f32pairs.py``). On a GPU, float64 square roots and
+divisions are long instruction sequences and are what the wall kernels spend their time on. The
+float32 kernels are ``<rule>_f32pair_accumulate_kernel`` (e.g. ``blake_f32pair_accumulate_kernel``);
+:meth:`Mobility.dense` stays the float64 reference.
+
 Positivity. Unlike Rotne-Prager, the Oseen matrix with the point self term is not positive
 definite when beads are dense: for beads on a sphere its uniform-inflation mode has mobility about
 ``1/(6 pi eta a) - 1/(4 pi eta l)`` (``l`` the radius of a mesh cell; the continuum value is zero,
@@ -137,7 +151,11 @@ __all__ = [
     "RPYWall",
     "MOBILITIES",
     "make_mobility",
+    "PAIR_PRECISIONS",
 ]
+
+#: the arithmetic of each pair's tensor in :meth:`Mobility.velocities` (module docstring)
+PAIR_PRECISIONS = ("float64", "float32")
 
 
 # --------------------------------------------------------------------------------------------
@@ -231,15 +249,21 @@ def _store_velocity(out: wp.array(dtype=Any), i: int, s: int, nsplit: int, pair_
         wp.atomic_add(out, i, acc)
 
 
-@wp.func
-def _oseen_accumulate(acc: Any, xi: Any, xj: Any, fj: Any, other: int, a: Any, wall_pos: wp.array(dtype=Any),
-                      wall_side: wp.array(dtype=Any)):
-    """``acc`` plus source j's Oseen term (8 pi eta M_ij f_j) at target i, skipped for j = i
-    (``other`` = 0). The signature every mobility's accumulate shares (:func:`pair_kernel`)."""
-    out = acc
-    if other != 0:
-        out = acc + _stokeslet_apply(xi - xj, fj)
-    return out
+def bulk_accumulate(name: str, bulk):
+    """The pair rule of an unbounded mobility: ``acc`` plus source j's bulk term
+    ``bulk(r_i - r_j, a, f_j)`` (8 pi eta M_ij f_j at target i), skipped for j = i (``other`` = 0:
+    the kernel adds the self term); no wall code. The signature every mobility's accumulate shares
+    (:func:`pair_kernel`); called ``<name>_accumulate`` (its kernel ``<name>_accumulate_kernel``)."""
+
+    @wp.func(name=f"{name}_accumulate")
+    def accumulate(acc: Any, xi: Any, xj: Any, fj: Any, other: int, a: Any, wall_pos: wp.array(dtype=Any),
+                   wall_side: wp.array(dtype=Any)):
+        out = acc
+        if other != 0:
+            out = acc + bulk(xi - xj, a, fj)
+        return out
+
+    return accumulate
 
 
 def wall_accumulate(name: str, bulk, correction):
@@ -251,13 +275,12 @@ def wall_accumulate(name: str, bulk, correction):
     source's height. Superposing the walls this way is how Blake, the printed tensor and wall RPY
     treat two walls; the result has :func:`pair_kernel`'s accumulate signature and is called
     ``<name>_accumulate`` (its kernel ``<name>_accumulate_kernel``)."""
+    unbounded = bulk_accumulate(f"{name}_bulk", bulk)
 
     @wp.func(name=f"{name}_accumulate")
     def accumulate(acc: Any, xi: Any, xj: Any, fj: Any, other: int, a: Any, wall_pos: wp.array(dtype=Any),
                    wall_side: wp.array(dtype=Any)):
-        out = acc
-        if other != 0:
-            out = out + bulk(xi - xj, a, fj)
+        out = unbounded(acc, xi, xj, fj, other, a, wall_pos, wall_side)
         inv_a = type(a)(1.0) / a  # once per pair, not per wall (a correction that ignores it drops it)
         for w in range(wall_pos.shape[0]):
             sig = wall_side[w]
@@ -270,6 +293,33 @@ def wall_accumulate(name: str, bulk, correction):
         return out
 
     return accumulate
+
+
+def float32_bulk(bulk):
+    """``bulk(r, a, f)`` (a bulk pair rule, as :func:`bulk_accumulate` and :func:`wall_accumulate`
+    take it: 8 pi eta M(r) f, vec3) evaluated in float32: r (formed from the absolute positions in
+    the caller's precision), a and f are cast to float32 and the result back to the type of r.
+    Called ``<bulk>_f32``."""
+
+    @wp.func(name=f"{bulk.key.strip('_')}_f32")
+    def rule(r: Any, a: Any, f: Any):
+        return type(r)(bulk(wp.vec3f(r), wp.float32(a), wp.vec3f(f)))
+
+    return rule
+
+
+def float32_wall(correction):
+    """``correction(R, h, a, inv_a, f)`` (a wall rule of :func:`wall_accumulate`: 8 pi eta times a
+    wall's correction applied to the local force, vec3) evaluated in float32: the image separation
+    R and source height h (formed by :func:`wall_accumulate` from the absolute positions in the
+    caller's precision), a, 1/a and the local force are cast to float32 and the result back to the
+    type of R. Called ``<correction>_f32``."""
+
+    @wp.func(name=f"{correction.key.strip('_')}_f32")
+    def rule(R: Any, h: Any, a: Any, inv_a: Any, f: Any):
+        return type(R)(correction(wp.vec3f(R), wp.float32(h), wp.float32(a), wp.float32(inv_a), wp.vec3f(f)))
+
+    return rule
 
 
 @wp.func
@@ -364,20 +414,23 @@ def _rpy_wall_correction_apply(R: Any, h: Any, a: Any, inv_a: Any, f: Any):
     return (f * ca + e * (cb * ef + cc * f[0]) + nvec * (cd * ef + ce * f[0])) * inv_a
 
 
-@wp.func
-def _rpy_accumulate(acc: Any, xi: Any, xj: Any, fj: Any, other: int, a: Any, wall_pos: wp.array(dtype=Any),
-                    wall_side: wp.array(dtype=Any)):
-    """``acc`` plus source j's RPY term (not for j = i: the self term is added by the kernel)."""
-    out = acc
-    if other != 0:
-        out = acc + _rpy_apply(xi - xj, a, fj)
-    return out
-
-
-_OSEEN_KERNEL = pair_kernel(_oseen_accumulate)
+_OSEEN_KERNEL = pair_kernel(bulk_accumulate("oseen", _oseen_pair))
 _BLAKE_KERNEL = pair_kernel(wall_accumulate("blake", _oseen_pair, _blake_wall))
-_RPY_KERNEL = pair_kernel(_rpy_accumulate)
+_RPY_KERNEL = pair_kernel(bulk_accumulate("rpy", _rpy_apply))
 _RPY_WALL_KERNEL = pair_kernel(wall_accumulate("rpy_wall", _rpy_apply, _rpy_wall_correction_apply))
+
+# the same rules with each pair's arithmetic in float32 (pair_precision = "float32"): the geometry
+# from absolute positions and the sum over sources stay in the arrays' precision
+_oseen_pair_f32 = float32_bulk(_oseen_pair)
+_rpy_apply_f32 = float32_bulk(_rpy_apply)
+#: the pair kernel of each mobility by ``pair_precision``
+_OSEEN_KERNELS = {"float64": _OSEEN_KERNEL, "float32": pair_kernel(bulk_accumulate("oseen_f32pair", _oseen_pair_f32))}
+_BLAKE_KERNELS = {"float64": _BLAKE_KERNEL,
+                  "float32": pair_kernel(wall_accumulate("blake_f32pair", _oseen_pair_f32, float32_wall(_blake_wall)))}
+_RPY_KERNELS = {"float64": _RPY_KERNEL, "float32": pair_kernel(bulk_accumulate("rpy_f32pair", _rpy_apply_f32))}
+_RPY_WALL_KERNELS = {"float64": _RPY_WALL_KERNEL,
+                     "float32": pair_kernel(wall_accumulate("rpy_wall_f32pair", _rpy_apply_f32,
+                                                            float32_wall(_rpy_wall_correction_apply)))}
 
 
 _VEC_SCALAR = {wp.vec3d: wp.float64, wp.vec3f: wp.float32}
@@ -427,6 +480,8 @@ class Mobility(ABC):
         a: bead (hydrodynamic) radius, bead-model length units, float > 0.
         eta: dynamic viscosity, bead-model units, float > 0.
         walls: tuple of :class:`Wall` (empty for the unbounded Oseen mobility).
+        pair_precision: the arithmetic of each pair's tensor in :meth:`velocities`, one of
+            :data:`PAIR_PRECISIONS` (module docstring, "Pair precision"); :meth:`dense` is float64.
     """
 
     walls: tuple = ()
@@ -439,12 +494,19 @@ class Mobility(ABC):
     #: whether the matrix stays positive definite for overlapping beads (2 a > their spacing: RPY)
     overlap_safe: bool = False
 
-    def __init__(self, a: float, eta: float = 1.0, split: int | None = None):
+    def __init__(self, a: float, eta: float = 1.0, split: int | None = None, pair_precision: str = "float64"):
         self.a = positive("a", a)
         self.eta = positive("eta", eta)
         if split is not None and (isinstance(split, bool) or not isinstance(split, int) or split < 1):
             raise ValueError(f"split must be None or an integer >= 1, got {split!r}")
         self.split = split
+        if not isinstance(pair_precision, str) or pair_precision not in PAIR_PRECISIONS:
+            raise ValueError(f"pair_precision must be one of {PAIR_PRECISIONS}, got {pair_precision!r}")
+        self.pair_precision = pair_precision
+
+    def _precision_repr(self) -> str:
+        """``", pair_precision='float32'"`` for float32 pairs, nothing for the default (its repr unchanged)."""
+        return "" if self.pair_precision == "float64" else f", pair_precision={self.pair_precision!r}"
 
     def source_split(self, n: int, device, members: int = 1) -> int:
         """Number of threads sharing one target bead's sum over sources (``split`` if given).
@@ -581,13 +643,15 @@ class Oseen(Mobility):
         eta: viscosity (> 0), default 1.
         split: threads per target bead sharing the source sum (None: automatic, see
             :meth:`Mobility.source_split`).
+        pair_precision: "float64" (default) or "float32": each pair's tensor arithmetic in
+            :meth:`velocities` (module docstring, "Pair precision").
     """
 
     name = "oseen"
     wall_form = "blake"
 
     def __repr__(self):
-        return f"Oseen(a={self.a}, eta={self.eta})"
+        return f"Oseen(a={self.a}, eta={self.eta}{self._precision_repr()})"
 
     def velocities(self, positions: wp.array, forces: wp.array, out: wp.array, members: int = 1,
                    active: wp.array | None = None) -> None:
@@ -608,8 +672,9 @@ class _WallMobility(Mobility):
 
     needs_walls = True
 
-    def __init__(self, a: float, eta: float = 1.0, walls: Wall | Sequence[Wall] = (), split: int | None = None):
-        super().__init__(a, eta, split)
+    def __init__(self, a: float, eta: float = 1.0, walls: Wall | Sequence[Wall] = (), split: int | None = None,
+                 pair_precision: str = "float64"):
+        super().__init__(a, eta, split, pair_precision)
         cls = type(self).__name__
         if isinstance(walls, Wall):
             walls = (walls,)
@@ -637,7 +702,7 @@ class _WallMobility(Mobility):
         return cls(a, eta, channel_walls(d))
 
     def __repr__(self):
-        return f"{type(self).__name__}(a={self.a}, eta={self.eta}, walls={list(self.walls)})"
+        return f"{type(self).__name__}(a={self.a}, eta={self.eta}, walls={list(self.walls)}{self._precision_repr()})"
 
     def wall_arrays(self, dtype, device):
         """Wall positions and fluid sides as ``(n_walls,)`` Warp arrays of ``dtype`` on ``device``
@@ -680,7 +745,7 @@ class Blake(_WallMobility):
         walls: one :class:`Wall` or a non-empty sequence of them. The constructors
             :meth:`one_wall` (default: the wall at ``x = -d``) and :meth:`channel` (walls at
             ``x = -d`` and ``x = +d``) build the paper's cases.
-        split: as for :class:`Oseen`.
+        split, pair_precision: as for :class:`Oseen`.
     """
 
     name = "blake"
@@ -773,14 +838,14 @@ class RPY(_RPYPairs, Mobility):
     Args:
         a: bead radius (> 0), float [length].
         eta: viscosity (> 0), float.
-        split: as for :class:`Oseen`.
+        split, pair_precision: as for :class:`Oseen`.
     """
 
     name = "rpy"
     wall_form = "rpy_wall"
 
     def __repr__(self):
-        return f"RPY(a={self.a}, eta={self.eta})"
+        return f"RPY(a={self.a}, eta={self.eta}{self._precision_repr()})"
 
     def velocities(self, positions: wp.array, forces: wp.array, out: wp.array, members: int = 1,
                    active: wp.array | None = None) -> None:
@@ -803,7 +868,7 @@ class RPYWall(_RPYPairs, _WallMobility):
         a: bead radius (> 0), float [length]; beads must stay more than ``a`` from every wall.
         eta: viscosity (> 0), float.
         walls: one :class:`Wall` or a non-empty sequence (:meth:`one_wall`, :meth:`channel`).
-        split: as for :class:`Oseen`.
+        split, pair_precision: as for :class:`Oseen`.
     """
 
     name = "rpy_wall"
@@ -866,18 +931,21 @@ class RPYWall(_RPYPairs, _WallMobility):
 MOBILITIES: dict[str, type] = {cls.name: cls for cls in (Oseen, Blake, RPY, RPYWall)}
 
 
-def make_mobility(name: str, a: float, eta: float = 1.0, walls: Sequence[Wall] = ()) -> Mobility:
+def make_mobility(name: str, a: float, eta: float = 1.0, walls: Sequence[Wall] = (),
+                  pair_precision: str = "float64") -> Mobility:
     """The mobility registered as ``name`` (:data:`MOBILITIES`) for bead radius ``a`` and viscosity
-    ``eta``; ``walls`` must be non-empty for a wall-bounded one and empty for an unbounded one."""
+    ``eta``; ``walls`` must be non-empty for a wall-bounded one and empty for an unbounded one;
+    ``pair_precision`` one of :data:`PAIR_PRECISIONS` (the arithmetic of each pair in
+    :meth:`Mobility.velocities`; ValueError naming it otherwise)."""
     if name not in MOBILITIES:
         raise ValueError(f"unknown mobility {name!r}; known: {sorted(MOBILITIES)}")
     cls = MOBILITIES[name]
     walls = tuple(walls)
     if cls.needs_walls:
-        return cls(a, eta, walls)
+        return cls(a, eta, walls, pair_precision=pair_precision)
     if walls:
         raise ValueError(f"mobility {name!r} is unbounded; it takes no walls, got {list(walls)}")
-    return cls(a, eta)
+    return cls(a, eta, pair_precision=pair_precision)
 
 
 def _as_positions(positions) -> np.ndarray:
@@ -935,24 +1003,28 @@ def eval_pair_velocities(mobility: Mobility, kernel, walls, positions: wp.array,
 def eval_oseen_velocities(mobility: Mobility, positions: wp.array, forces: wp.array, out: wp.array,
                           members: int = 1, active: wp.array | None = None) -> None:
     """The Oseen velocities (:func:`eval_pair_velocities`); touches no wall code."""
-    eval_pair_velocities(mobility, _OSEEN_KERNEL, None, positions, forces, out, members, active)
+    eval_pair_velocities(mobility, _OSEEN_KERNELS[mobility.pair_precision], None, positions, forces, out, members,
+                         active)
 
 
 def eval_blake_velocities(mobility: Blake, positions: wp.array, forces: wp.array, out: wp.array,
                           members: int = 1, active: wp.array | None = None) -> None:
     """The wall-bounded velocities (Oseen + every wall's Blake image correction)."""
     walls = mobility.wall_arrays(_scalar_type(positions), positions.device)
-    eval_pair_velocities(mobility, _BLAKE_KERNEL, walls, positions, forces, out, members, active)
+    eval_pair_velocities(mobility, _BLAKE_KERNELS[mobility.pair_precision], walls, positions, forces, out, members,
+                         active)
 
 
 def eval_rpy_velocities(mobility: RPY, positions: wp.array, forces: wp.array, out: wp.array,
                         members: int = 1, active: wp.array | None = None) -> None:
     """The unbounded RPY velocities (:func:`eval_pair_velocities`)."""
-    eval_pair_velocities(mobility, _RPY_KERNEL, None, positions, forces, out, members, active)
+    eval_pair_velocities(mobility, _RPY_KERNELS[mobility.pair_precision], None, positions, forces, out, members,
+                         active)
 
 
 def eval_rpy_wall_velocities(mobility: RPYWall, positions: wp.array, forces: wp.array, out: wp.array,
                              members: int = 1, active: wp.array | None = None) -> None:
     """RPY + every wall's Swan-Brady correction (:func:`eval_pair_velocities`)."""
     walls = mobility.wall_arrays(_scalar_type(positions), positions.device)
-    eval_pair_velocities(mobility, _RPY_WALL_KERNEL, walls, positions, forces, out, members, active)
+    eval_pair_velocities(mobility, _RPY_WALL_KERNELS[mobility.pair_precision], walls, positions, forces, out, members,
+                         active)

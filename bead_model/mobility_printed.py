@@ -21,8 +21,8 @@ from typing import Any
 
 import warp as wp
 
-from .mobility import (MOBILITIES, Blake, _oseen_pair, _scalar_type, _stokeslet_apply, eval_pair_velocities, pair_kernel,
-                       wall_accumulate)
+from .mobility import (MOBILITIES, Blake, _oseen_pair, _oseen_pair_f32, _scalar_type, _stokeslet_apply,
+                       eval_pair_velocities, float32_wall, pair_kernel, wall_accumulate)
 
 __all__ = ["BlakePrinted"]
 
@@ -54,11 +54,14 @@ def _printed_wall(R: Any, h: Any, a: Any, inv_a: Any, f: Any):
 
 
 _PRINTED_KERNEL = pair_kernel(wall_accumulate("printed", _oseen_pair, _printed_wall))
+#: the kernel by ``pair_precision`` (float32: each pair's arithmetic, as for Blake)
+_PRINTED_KERNELS = {"float64": _PRINTED_KERNEL,
+                    "float32": pair_kernel(wall_accumulate("printed_f32pair", _oseen_pair_f32, float32_wall(_printed_wall)))}
 
 
 class BlakePrinted(Blake):
     """The paper's printed Blake tensor (diagnostic; see the module docstring). Same arguments as
-    :class:`bead_model.mobility.Blake`."""
+    :class:`bead_model.mobility.Blake`, ``pair_precision`` included."""
 
     name = "blake_printed"
     doublet_index = 1  # y: the dense reference (Blake.wall_correction) with the printed index
@@ -67,7 +70,7 @@ class BlakePrinted(Blake):
                    active: wp.array | None = None) -> None:
         """Overwrite ``out`` with the printed tensor's velocities (:meth:`Mobility.velocities`)."""
         walls = self.wall_arrays(_scalar_type(positions), positions.device)
-        eval_pair_velocities(self, _PRINTED_KERNEL, walls, positions, forces, out, members, active)
+        eval_pair_velocities(self, _PRINTED_KERNELS[self.pair_precision], walls, positions, forces, out, members, active)
 
 
 MOBILITIES[BlakePrinted.name] = BlakePrinted  # its one registration (the scene schema reads the registry)
