@@ -312,7 +312,10 @@ class BeadSolver(_Strict):
     ``eta`` viscosity; ``integrator`` "euler" or "heun" (2nd order); ``dt`` time step [time];
     ``stability_check``: what to do when ``dt`` exceeds the explicit limit 2 / lambda_max(M K)
     predicted at the initial shape (:func:`bead_model.stability.explicit_step_limit`): "refuse"
-    (default, before any step), "warn" (print it and run), "off".
+    (default, before any step), "warn" (print it and run), "off"; ``pair_precision``: the
+    arithmetic of each bead pair's mobility tensor, "float64" (default) or "float32" (separations
+    formed and pair results summed in float64: about 1e-7 of the velocities, cheaper on a GPU;
+    :mod:`bead_model.mobility`, "Pair precision").
     """
 
     kind: Literal["bead"]
@@ -321,6 +324,9 @@ class BeadSolver(_Strict):
     integrator: Literal["euler", "heun"] = DEFAULT_INTEGRATOR
     dt: Annotated[float, Field(gt=0)] = 0.1
     stability_check: Literal["refuse", "warn", "off"] = "refuse"
+    # bead_model.mobility.PAIR_PRECISIONS; left out of a dump at its default, so that the keys
+    # hashed from dumps with defaults filled (the separate study's populations) stay as they were
+    pair_precision: Literal["float64", "float32"] = Field("float64", exclude_if=lambda v: v == "float64")
 
     #: a bead model moves a particle: a scene without one is refused
     needs_particle: ClassVar[bool] = True
@@ -345,6 +351,7 @@ class BeadSolver(_Strict):
         """Fill this kind's resolved values into ``out`` (:meth:`Scene.resolved`)."""
         out["flow"]["drive"] = None
         out["solver"]["mobility"] = self.resolved_mobility(scene.domain.walls)
+        out["solver"]["pair_precision"] = self.pair_precision
 
     def scene_errors(self, s: "Scene", particle_known: bool) -> list[tuple[str, Any, str]]:
         """The consistency checks of a bead scene (:func:`_bead_errors`) once its particles' sizes

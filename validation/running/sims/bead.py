@@ -206,13 +206,14 @@ def build_mobility(scene: Scene):
     """The declared mobility (``scene.resolved_mobility()``, a name of the registry
     :data:`bead_model.mobility.MOBILITIES`: "oseen", "rpy" unbounded; "blake", "rpy_wall" with the
     declared walls, one at x = -d or two at x = +-d by superposition); bead radius
-    ``particle.bead_radius`` (of several particles: theirs, one for all), viscosity ``solver.eta``."""
+    ``particle.bead_radius`` (of several particles: theirs, one for all), viscosity ``solver.eta``,
+    pair arithmetic ``solver.pair_precision``."""
     a, eta, dom = scene.particle_entries()[0][1].bead_radius, scene.solver.eta, scene.domain
     name = scene.resolved_mobility()
     walls = []
     if MOBILITIES[name].needs_walls:
         walls = channel_walls(dom.d) if dom.walls == "two" else [lower_wall(dom.d)]
-    return make_mobility(name, a, eta, walls)
+    return make_mobility(name, a, eta, walls, scene.solver.pair_precision)
 
 
 def preflight(scene: Scene, device="cpu") -> None:

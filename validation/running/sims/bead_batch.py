@@ -4,7 +4,7 @@ member seen through a :class:`MemberSimulation` that reads like a single
 checkpoints), so the run loop's operations (recorder, writers, checker) serve each member unchanged.
 
 Members share what one solver must share (:func:`batch_problems`): the particle's mesh and terms,
-the mobility (kind, bead radius, viscosity, walls), the integrator and the kind of imposed flow.
+the mobility (kind, bead radius, viscosity, walls, pair precision), the integrator and the kind of imposed flow.
 They may differ in the moduli, the external force, the flow's u0 or shear rate, the time step and
 the initial position. Units: the scenes' own (bead model).
 """
@@ -26,7 +26,7 @@ from .watchdog import WatchBuffer, WatchdogLimits
 
 
 def _mobility_signature(mobility) -> tuple:
-    return (type(mobility).__name__, float(mobility.a), float(mobility.eta),
+    return (type(mobility).__name__, float(mobility.a), float(mobility.eta), mobility.pair_precision,
             tuple((float(w.position), int(w.fluid_side)) for w in mobility.walls))
 
 
@@ -45,7 +45,7 @@ def batch_problems(scenes: list[Scene]) -> list[str]:
             out.append(f"member {k}: flow {s.flow.kind!r}, member 0 {s0.flow.kind!r}")
         if _mobility_signature(build_mobility(s)) != _mobility_signature(build_mobility(s0)):
             out.append(f"member {k}: another mobility ({s.resolved_mobility()}, a = {s.particle.bead_radius}, "
-                       f"walls {s.domain.walls})")
+                       f"walls {s.domain.walls}, pair_precision {s.solver.pair_precision!r})")
     return out
 
 
