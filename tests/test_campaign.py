@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from campaign_fixtures import PLUGINS, comparable, executions, write_bead_scene, write_campaign
+from validation.campaigns.spec import parse_override
 from validation.campaigns import (DERIVED_KEYS, EXECUTORS, GPU_WORKERS, CampaignError, default_executor, ExecutorUnavailable, add_cli,
                                   load_campaign, load_table, load_units, main, run_campaign, set_path)
 from validation.running.scene import SceneError
@@ -263,6 +264,40 @@ x_over_d = [0.5, 0.95, -0.99]
 
 # --------------------------------------------------------------------------------------------------
 # running, results, resume
+def test_command_line_set_applies_last_gives_new_run_ids_and_refuses_swept_keys(tmp_path, capsys):
+    assert parse_override("run.steps=70") == ("run.steps", 70)
+    assert parse_override("particle.bending = 2.5") == ("particle.bending", 2.5)
+    assert parse_override("solver.pair_precision=float32") == ("solver.pair_precision", "float32")  # bare string
+    assert parse_override("particle.center=[1, 2, 3]") == ("particle.center", [1, 2, 3])
+    for bad in ("run.steps", "=3"):
+        with pytest.raises(ValueError, match="KEY=VALUE"):
+            parse_override(bad)
+    path = write_campaign(tmp_path, """
+[profile.cpu]
+"run.steps" = 50
+""" + SWEEP)
+    plain = load_campaign(path).expand("cpu")
+    setc = load_campaign(path, overrides={"run.steps": 70, "particle.bending": 2.5})
+    over = setc.expand("cpu")
+    assert [s.label for s in over] == [s.label for s in plain] == LABELS
+    # after the profile; the sweep points still differ; every run is a new run (id and folder)
+    assert all(s.scene["run"]["steps"] == 70 and s.scene["particle"]["bending"] == 2.5 for s in over)
+    assert len({s.run_id for s in over}) == 6 and not {s.run_id for s in over} & {s.run_id for s in plain}
+    assert [s.scene["particle"]["center"] for s in over] == [s.scene["particle"]["center"] for s in plain]
+    assert setc.to_dict()["overrides"] == {"run.steps": 70, "particle.bending": 2.5}
+    res = run(setc)
+    assert [r["steps"] for r in res.rows] == [70] * 6
+    with pytest.raises(CampaignError) as exc:
+        load_campaign(path, overrides={"external_force.F_g": 1e-3, "nokey": 1})
+    keys = {k for k, _, _ in exc.value.problems}
+    assert keys == {"--set external_force.F_g", "--set nokey"}
+    # the command line: a bad scene value is refused naming the key, before any run
+    assert main([str(path), "--device", "cpu", "--executor", "local", "--no-progress",
+                 "--set", "run.steps=-1"]) == 2
+    assert "run.steps" in capsys.readouterr().err
+    assert not (tmp_path / "out" / "runs").exists() or len(list((tmp_path / "out" / "runs").iterdir())) == 6
+
+
 def test_run_writes_results_table_and_never_recomputes(tmp_path, capsys):
     path = write_campaign(tmp_path, SWEEP)
     res = run(path)

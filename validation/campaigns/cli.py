@@ -12,7 +12,7 @@ from ..running.scene import SceneError
 from .executors import EXECUTORS, GPU_WORKERS
 from .lock import OutputFolderInUse
 from .run import CampaignInterrupted, _estimate, _fmt_seconds, _status, report_campaign, run_campaign
-from .spec import CampaignError, campaign_device, load_campaign
+from .spec import CampaignError, campaign_device, load_campaign, parse_override
 
 
 def _batch_arg(text: str):
@@ -25,6 +25,13 @@ def _batch_arg(text: str):
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
     return value
+
+
+def _set_arg(text: str):
+    try:
+        return parse_override(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _add_arguments(p: argparse.ArgumentParser) -> None:
@@ -55,6 +62,10 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch", default="auto", type=_batch_arg,
                    help="members per batch of bead runs that can share one: auto (default: a few hundred on cuda, "
                         "off on the cpu), off, or a number")
+    p.add_argument("--set", action="append", default=[], type=_set_arg, metavar="KEY=VALUE", dest="overrides",
+                   help="set a dotted scene key in every run after the file's profiles, variants and sweep, e.g. "
+                        "solver.pair_precision=float32 (a TOML value or a bare string; repeatable); the runs get "
+                        "their own ids, so give the same --set to --report-only")
 
 
 def add_cli(subparsers) -> argparse.ArgumentParser:
@@ -71,7 +82,7 @@ def add_cli(subparsers) -> argparse.ArgumentParser:
 
 
 def _dry_run(args) -> int:
-    campaign = load_campaign(args.file, plugins=args.plugin)
+    campaign = load_campaign(args.file, plugins=args.plugin, overrides=dict(args.overrides))
     device = campaign_device(args.device)
     specs = campaign.expand(device, args.out)
     found = [_status(s, args.retry_failed, args.keep_without_files) for s in specs]
@@ -101,13 +112,13 @@ def _cmd_campaign(args) -> int:
             return _dry_run(args)
         if args.report_only or args.remeasure:
             report_campaign(args.file, device=args.device, output=args.out, plugins=args.plugin,
-                            remeasure=args.remeasure)
+                            remeasure=args.remeasure, overrides=dict(args.overrides))
             return 0
         res = run_campaign(args.file, device=args.device, executor=args.executor, workers=args.workers,
                            scheduler=args.scheduler, output=args.out, retry_failed=args.retry_failed,
                            absent_files_ok=args.keep_without_files,
                            progress=not args.no_progress, report=not args.no_report, batch=args.batch,
-                           plugins=args.plugin)
+                           plugins=args.plugin, overrides=dict(args.overrides))
     except (CampaignError, SceneError) as exc:
         print(exc, file=sys.stderr)
         return 2

@@ -199,7 +199,8 @@ def _interrupted(out: Path, specs: list[RunSpec], records: dict, retry_failed: b
 def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", executor: str | None = None,
                  workers: int | None = None, scheduler: str | None = None, output: str | Path | None = None,
                  retry_failed: bool = False, progress: bool = True, report: bool = True,
-                 batch="auto", plugins=(), absent_files_ok: bool = False) -> CampaignResult:
+                 batch="auto", plugins=(), absent_files_ok: bool = False,
+                 overrides: dict | None = None) -> CampaignResult:
     """Expand, validate and run a campaign; skip runs already finished; write the table.
 
     Parameters
@@ -224,6 +225,8 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
         another size still makes the run run again. Default: such a run runs again.
     report : call the campaign's ``report`` hook, ``report(campaign, result, device)``, once the table is
         written (its failure is printed and recorded in ``result.report_error``, the table stays).
+    overrides : dotted scene key -> value set in every run's scene after the file's own layers
+        (``--set KEY=VALUE``; :func:`.spec.load_campaign`); ignored when a Campaign is passed.
 
     Raises :class:`CampaignError` or :class:`~validation.running.scene.SceneError` before anything runs,
     :class:`~validation.running.runner.OutputFolderError` for an output folder that cannot be created or
@@ -236,7 +239,7 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
 
     t0 = time.perf_counter()
     campaign = (campaign_or_path if isinstance(campaign_or_path, Campaign)
-                else load_campaign(campaign_or_path, plugins=plugins))
+                else load_campaign(campaign_or_path, plugins=plugins, overrides=overrides))
     device = campaign_device(device)
     executor, workers = default_executor(device_kind(device), executor, workers, scheduler)
     if executor not in EXECUTORS:
@@ -358,12 +361,14 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
 
 
 def report_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto",
-                    output: str | Path | None = None, plugins=(), remeasure: bool = False) -> CampaignResult:
+                    output: str | Path | None = None, plugins=(), remeasure: bool = False,
+                    overrides: dict | None = None) -> CampaignResult:
     """Run nothing: rebuild the table from the ``result.json`` records already in the output folder
     (their run files need not be there: results copied from another machine) and call the report
     hook on it, as :func:`run_campaign` does at its end (``lbib campaign FILE --report-only``).
     ``device`` picks the profile (the runs' scenes) as it does for a run; a run without a record is
-    a missing row. Raises :class:`CampaignError` when the campaign has no report hook or no run
+    a missing row; ``overrides``: the ``--set`` values the runs were made with. Raises
+    :class:`CampaignError` when the campaign has no report hook or no run
     has a record, and :class:`~.lock.OutputFolderInUse` while a campaign runs in that folder; a
     hook that needs a run file that is not there fails with its own error (re-raised).
 
@@ -371,7 +376,7 @@ def report_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto
     of its measure (:func:`.executors.remeasure_record`; nothing is stepped), rewriting its
     ``result.json``; runs without their run file keep their record (``lbib campaign FILE --remeasure``)."""
     campaign = (campaign_or_path if isinstance(campaign_or_path, Campaign)
-                else load_campaign(campaign_or_path, plugins=plugins))
+                else load_campaign(campaign_or_path, plugins=plugins, overrides=overrides))
     if not campaign.report and not remeasure:
         raise CampaignError([("campaign.report", None, "this campaign has no report hook")], campaign.name)
     device = campaign_device(device)

@@ -328,9 +328,11 @@ class Campaign:
                  base: Path | None, base_scene: dict | None, profile: dict, variants: list[Variant],
                  has_variants: bool, sweep_mode: str, sweep: dict[str, list], report: str | None = None,
                  report_options: dict | None = None, profile_sweep: dict | None = None,
-                 plugins: tuple[str, ...] = ()):
+                 plugins: tuple[str, ...] = (), overrides: dict | None = None):
         self.path = path
         self.plugins = tuple(plugins)
+        #: the command line's ``--set`` overrides (dotted key -> value), applied last to every run
+        self.overrides = dict(overrides or {})
         #: device kind -> {sweep key: values} replacing [sweep]'s values on that kind of device
         self.profile_sweep = {k: dict(v) for k, v in (profile_sweep or {}).items()}
         self.report = report
@@ -375,8 +377,9 @@ class Campaign:
 
     def layers(self, variant: Variant, kind: str, point: dict) -> list[dict[str, Any]]:
         """The override layers of one run, in the order they apply: campaign profile, variant
-        overrides, variant profile (for device kind ``kind``), sweep point."""
-        return [self.profile.get(kind, {}), variant.overrides, variant.profile.get(kind, {}), point]
+        overrides, variant profile (for device kind ``kind``), sweep point, the command line's
+        ``--set`` (:attr:`overrides`: they change every run's scene, hence its run id and folder)."""
+        return [self.profile.get(kind, {}), variant.overrides, variant.profile.get(kind, {}), point, self.overrides]
 
     def _expand_scene(self, variant: Variant, kind: str, point: dict) -> tuple[dict, list]:
         scene = copy.deepcopy(variant.base_scene)
@@ -480,6 +483,7 @@ class Campaign:
             "variants": [{"name": v.name, "base": {"path": str(v.base), "scene": v.base_scene},
                           "overrides": v.overrides, "profile": v.profile} for v in self.variants],
             "sweep": {"mode": self.sweep_mode, "keys": self.sweep},
+            "overrides": self.overrides,
         }
 
 
@@ -527,13 +531,32 @@ def _resolve_hooks(c: _CampaignSection, plugins: tuple[str, ...], problems: list
     return targets
 
 
-def load_campaign(path: str | Path, plugins: Iterable[str] = ()) -> Campaign:
+def parse_override(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of the command line's ``--set`` as (dotted key, value): VALUE is read as a TOML
+    value (``0.5``, ``true``, ``[1, 2]``, ``"x"``), or kept as the bare string when it is not one
+    (``float32``). Raises ValueError naming the text when there is no ``=`` or no key."""
+    key, sep, value = text.partition("=")
+    key, value = key.strip(), value.strip()
+    if not sep or not key:
+        raise ValueError(f"--set takes KEY=VALUE (a dotted scene key), got {text!r}")
+    try:
+        return key, tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        return key, value
+
+
+def load_campaign(path: str | Path, plugins: Iterable[str] = (), overrides: dict | None = None) -> Campaign:
     """Read and validate a campaign TOML file (schema, keys, sweep shape, measure and report
     registered and importable, base scenes readable). Raises :class:`CampaignError` with every
     problem. Scenes are expanded and validated later, by :meth:`Campaign.expand`.
 
+    ``overrides``: dotted scene key -> value applied to every run after all of the file's layers
+    (``lbib campaign FILE --set KEY=VALUE``); a swept key cannot be overridden (it would make the
+    sweep's runs one scene).
+
     ``plugins``: "module:function" hooks that the file may name besides the registered ones
     (:mod:`.hooks`; ``--plugin``), with those of the environment variable ``SOFTMIGRATION_PLUGINS``."""
+    cli_set = dict(overrides or {})  # before the helper below takes the name
     path = Path(path).resolve()
     src = str(path)
     try:
@@ -630,10 +653,14 @@ def load_campaign(path: str | Path, plugins: Iterable[str] = ()) -> Campaign:
                     problems.append((f"profile.{k}.sweep.{key}", values,
                                      "with mode = 'zip' a per-device sweep gives every zipped key "
                                      f"({', '.join(sweep)}), lists of one length"))
+    for key, value in cli_set.items():
+        why = _key_problem(key) or ("a swept key: --set would make its runs one scene" if key in sweep else None)
+        if why:
+            problems.append((f"--set {key}", value, why))
     if problems:
         raise CampaignError(problems, src)
     return Campaign(path=path, name=c.name, description=c.description, measure=targets["measure"],
                     output=c.output, base=base, base_scene=base_scene, profile=profile,
                     variants=variants, has_variants=bool(model.variant), sweep_mode=model.sweep.mode,
                     sweep=sweep, report=targets["report"], report_options=model.report,
-                    profile_sweep=profile_sweep, plugins=plugins)
+                    profile_sweep=profile_sweep, plugins=plugins, overrides=cli_set)
