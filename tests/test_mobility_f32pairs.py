@@ -8,6 +8,7 @@ pairs closer to a wall image than a bead radius, a batch of members equals each 
 sedimentation velocity moves by less than 1e-6; bad values are refused naming the key, and scenes
 pass the key to the mobility and never batch members of different pair precisions."""
 import copy
+import glob
 import tomllib
 from pathlib import Path
 
@@ -185,3 +186,38 @@ def test_scene_key():
     other = copy.deepcopy(spec)
     other.scene["solver"]["pair_precision"] = "float32"
     assert batch_key(spec) is not None and batch_key(other) != batch_key(spec)
+
+
+
+def _nvrtc_archs():
+    wp.init()
+    return set(getattr(wp._src.context.runtime, "nvrtc_supported_archs", None) or ())
+
+
+#: each registered mobility's kernels by pair precision, as the modules define them
+KERNELS = {"oseen": mm._OSEEN_KERNELS, "blake": mm._BLAKE_KERNELS, "rpy": mm._RPY_KERNELS,
+           "rpy_wall": mm._RPY_WALL_KERNELS, "blake_printed": mp._PRINTED_KERNELS}
+
+
+@pytest.mark.skipif(90 not in _nvrtc_archs(), reason="this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
+@pytest.mark.parametrize("name", NAMES)
+def test_both_pair_kernels_build_for_sm90_and_the_float32_one_computes_in_float32(name, tmp_path):
+    """CI has no GPU: each mobility's two pair kernels are built for sm_90 (H100/H200) through NVRTC
+    with the overload a CPU product creates; the float32 kernel's generated CUDA source has float32
+    vectors (its pair rules) and the float64 one has none."""
+    assert set(KERNELS) == set(MOBILITIES)
+    p, f = _capsule()
+    sources = {}
+    for precision, kernel in KERNELS[name].items():
+        x, F = (wp.array(v, dtype=wp.vec3d, device="cpu") for v in (p, f))
+        out = wp.zeros(len(p), dtype=wp.vec3d, device="cpu")
+        _mobility(name, precision).velocities(x, F, out)  # creates the vec3d overload
+        d = tmp_path / precision
+        paths = wp.compile_aot_module(kernel.module, arch=90, module_dir=str(d))
+        assert paths and all(q.exists() and q.stat().st_size > 0 for q in paths)
+        (src,) = glob.glob(str(d / "*.cu"))
+        with open(src) as fh:
+            sources[precision] = fh.read()
+    assert set(sources) == {"float64", "float32"}
+    assert "vec_t<3, wp::float32>" in sources["float32"]
+    assert "vec_t<3, wp::float32>" not in sources["float64"]
