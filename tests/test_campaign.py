@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from campaign_fixtures import PLUGINS, comparable, executions, write_bead_scene, write_campaign
+from validation.campaigns.run import report_campaign
 from validation.campaigns.spec import parse_override
 from validation.campaigns import (DERIVED_KEYS, EXECUTORS, GPU_WORKERS, CampaignError, default_executor, ExecutorUnavailable, add_cli,
                                   load_campaign, load_table, load_units, main, run_campaign, set_path)
@@ -291,6 +292,12 @@ def test_command_line_set_applies_last_gives_new_run_ids_and_refuses_swept_keys(
         load_campaign(path, overrides={"external_force.F_g": 1e-3, "nokey": 1})
     keys = {k for k, _, _ in exc.value.problems}
     assert keys == {"--set external_force.F_g", "--set nokey"}
+    # --report-only with the same --set finds those runs (and the report sees them); without it, none
+    rep = write_campaign(tmp_path / "r", SWEEP, extra='report = "campaign_fixtures:report_ok"')
+    run(rep, overrides={"run.steps": 70})
+    assert report_campaign(rep, device="cpu", overrides={"run.steps": 70}).report["n_ok"] == 6
+    with pytest.raises(CampaignError):
+        report_campaign(rep, device="cpu")
     # the command line: a bad scene value is refused naming the key, before any run
     assert main([str(path), "--device", "cpu", "--executor", "local", "--no-progress",
                  "--set", "run.steps=-1"]) == 2
