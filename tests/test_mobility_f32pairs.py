@@ -9,6 +9,7 @@ sedimentation velocity moves by less than 1e-6; bad values are refused naming th
 pass the key to the mobility and never batch members of different pair precisions."""
 import copy
 import glob
+import re
 import tomllib
 from pathlib import Path
 
@@ -203,8 +204,8 @@ KERNELS = {"oseen": mm._OSEEN_KERNELS, "blake": mm._BLAKE_KERNELS, "rpy": mm._RP
 @pytest.mark.parametrize("name", NAMES)
 def test_both_pair_kernels_build_for_sm90_and_the_float32_one_computes_in_float32(name, tmp_path):
     """CI has no GPU: each mobility's two pair kernels are built for sm_90 (H100/H200) through NVRTC
-    with the overload a CPU product creates; the float32 kernel's generated CUDA source has float32
-    vectors (its pair rules) and the float64 one has none."""
+    with the overload a CPU product creates; the float32 kernel's generated CUDA source calls the
+    float32 forms of its pair rules and the float64 one does not."""
     assert set(KERNELS) == set(MOBILITIES)
     p, f = _capsule()
     sources = {}
@@ -219,5 +220,8 @@ def test_both_pair_kernels_build_for_sm90_and_the_float32_one_computes_in_float3
         with open(src) as fh:
             sources[precision] = fh.read()
     assert set(sources) == {"float64", "float32"}
-    assert "vec_t<3, wp::float32>" in sources["float32"]
-    assert "vec_t<3, wp::float32>" not in sources["float64"]
+    # the float32 casts of the pair rules (float32_bulk / float32_wall, named "<rule>_f32") are
+    # compiled into the float32 kernel and nowhere into the float64 one (whose module may also hold
+    # vec3f overloads that other tests launched)
+    assert re.search(r"\b\w+_f32_\d+\b", sources["float32"])
+    assert not re.search(r"\b\w+_f32_\d+\b", sources["float64"])
