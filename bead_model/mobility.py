@@ -129,6 +129,7 @@ wrong side (lowest eigenvalue -0.26/(6 pi eta a)); a <= 0.3 is positive. See
 """
 from __future__ import annotations
 
+import functools
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -295,11 +296,12 @@ def wall_accumulate(name: str, bulk, correction):
     return accumulate
 
 
+@functools.lru_cache(maxsize=None)
 def float32_bulk(bulk):
     """``bulk(r, a, f)`` (a bulk pair rule, as :func:`bulk_accumulate` and :func:`wall_accumulate`
     take it: 8 pi eta M(r) f, vec3) evaluated in float32: r (formed from the absolute positions in
     the caller's precision), a and f are cast to float32 and the result back to the type of r.
-    Called ``<bulk>_f32``."""
+    Called ``<bulk>_f32``; one per rule (cached), however many mobilities share it."""
 
     @wp.func(name=f"{bulk.key.strip('_')}_f32")
     def rule(r: Any, a: Any, f: Any):
@@ -308,12 +310,13 @@ def float32_bulk(bulk):
     return rule
 
 
+@functools.lru_cache(maxsize=None)
 def float32_wall(correction):
     """``correction(R, h, a, inv_a, f)`` (a wall rule of :func:`wall_accumulate`: 8 pi eta times a
     wall's correction applied to the local force, vec3) evaluated in float32: the image separation
     R and source height h (formed by :func:`wall_accumulate` from the absolute positions in the
     caller's precision), a, 1/a and the local force are cast to float32 and the result back to the
-    type of R. Called ``<correction>_f32``."""
+    type of R. Called ``<correction>_f32``; one per rule (cached)."""
 
     @wp.func(name=f"{correction.key.strip('_')}_f32")
     def rule(R: Any, h: Any, a: Any, inv_a: Any, f: Any):
@@ -414,23 +417,26 @@ def _rpy_wall_correction_apply(R: Any, h: Any, a: Any, inv_a: Any, f: Any):
     return (f * ca + e * (cb * ef + cc * f[0]) + nvec * (cd * ef + ce * f[0])) * inv_a
 
 
-_OSEEN_KERNEL = pair_kernel(bulk_accumulate("oseen", _oseen_pair))
-_BLAKE_KERNEL = pair_kernel(wall_accumulate("blake", _oseen_pair, _blake_wall))
-_RPY_KERNEL = pair_kernel(bulk_accumulate("rpy", _rpy_apply))
-_RPY_WALL_KERNEL = pair_kernel(wall_accumulate("rpy_wall", _rpy_apply, _rpy_wall_correction_apply))
+def pair_kernels(name: str, bulk, correction=None) -> dict:
+    """The pair kernels of one mobility by ``pair_precision`` (:data:`PAIR_PRECISIONS`), from its bulk
+    rule ``bulk(r, a, f)`` and, for a wall-bounded one, its wall rule ``correction(R, h, a, inv_a,
+    f)``: "float64" the rules in the arrays' precision (kernel ``<name>_accumulate_kernel``),
+    "float32" the same rules through :func:`float32_bulk` / :func:`float32_wall`
+    (``<name>_f32pair_accumulate_kernel``)."""
+    if correction is None:
+        return {"float64": pair_kernel(bulk_accumulate(name, bulk)),
+                "float32": pair_kernel(bulk_accumulate(f"{name}_f32pair", float32_bulk(bulk)))}
+    return {"float64": pair_kernel(wall_accumulate(name, bulk, correction)),
+            "float32": pair_kernel(wall_accumulate(f"{name}_f32pair", float32_bulk(bulk), float32_wall(correction)))}
 
-# the same rules with each pair's arithmetic in float32 (pair_precision = "float32"): the geometry
-# from absolute positions and the sum over sources stay in the arrays' precision
-_oseen_pair_f32 = float32_bulk(_oseen_pair)
-_rpy_apply_f32 = float32_bulk(_rpy_apply)
-#: the pair kernel of each mobility by ``pair_precision``
-_OSEEN_KERNELS = {"float64": _OSEEN_KERNEL, "float32": pair_kernel(bulk_accumulate("oseen_f32pair", _oseen_pair_f32))}
-_BLAKE_KERNELS = {"float64": _BLAKE_KERNEL,
-                  "float32": pair_kernel(wall_accumulate("blake_f32pair", _oseen_pair_f32, float32_wall(_blake_wall)))}
-_RPY_KERNELS = {"float64": _RPY_KERNEL, "float32": pair_kernel(bulk_accumulate("rpy_f32pair", _rpy_apply_f32))}
-_RPY_WALL_KERNELS = {"float64": _RPY_WALL_KERNEL,
-                     "float32": pair_kernel(wall_accumulate("rpy_wall_f32pair", _rpy_apply_f32,
-                                                            float32_wall(_rpy_wall_correction_apply)))}
+
+#: the pair kernels of each mobility by ``pair_precision``
+_OSEEN_KERNELS = pair_kernels("oseen", _oseen_pair)
+_BLAKE_KERNELS = pair_kernels("blake", _oseen_pair, _blake_wall)
+_RPY_KERNELS = pair_kernels("rpy", _rpy_apply)
+_RPY_WALL_KERNELS = pair_kernels("rpy_wall", _rpy_apply, _rpy_wall_correction_apply)
+_OSEEN_KERNEL, _BLAKE_KERNEL, _RPY_KERNEL, _RPY_WALL_KERNEL = (
+    k["float64"] for k in (_OSEEN_KERNELS, _BLAKE_KERNELS, _RPY_KERNELS, _RPY_WALL_KERNELS))
 
 
 _VEC_SCALAR = {wp.vec3d: wp.float64, wp.vec3f: wp.float32}

@@ -21,8 +21,7 @@ from typing import Any
 
 import warp as wp
 
-from .mobility import (MOBILITIES, Blake, _oseen_pair, _oseen_pair_f32, _scalar_type, _stokeslet_apply,
-                       eval_pair_velocities, float32_wall, pair_kernel, wall_accumulate)
+from .mobility import MOBILITIES, Blake, _oseen_pair, _scalar_type, _stokeslet_apply, eval_pair_velocities, pair_kernels
 
 __all__ = ["BlakePrinted"]
 
@@ -53,10 +52,9 @@ def _printed_wall(R: Any, h: Any, a: Any, inv_a: Any, f: Any):
     return _printed_correction_apply(R, h, f)
 
 
-_PRINTED_KERNEL = pair_kernel(wall_accumulate("printed", _oseen_pair, _printed_wall))
-#: the kernel by ``pair_precision`` (float32: each pair's arithmetic, as for Blake)
-_PRINTED_KERNELS = {"float64": _PRINTED_KERNEL,
-                    "float32": pair_kernel(wall_accumulate("printed_f32pair", _oseen_pair_f32, float32_wall(_printed_wall)))}
+#: the kernels by ``pair_precision`` (float32: each pair's arithmetic, as for Blake)
+_PRINTED_KERNELS = pair_kernels("printed", _oseen_pair, _printed_wall)
+_PRINTED_KERNEL = _PRINTED_KERNELS["float64"]
 
 
 class BlakePrinted(Blake):

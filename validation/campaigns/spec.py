@@ -556,7 +556,6 @@ def load_campaign(path: str | Path, plugins: Iterable[str] = (), overrides: dict
 
     ``plugins``: "module:function" hooks that the file may name besides the registered ones
     (:mod:`.hooks`; ``--plugin``), with those of the environment variable ``SOFTMIGRATION_PLUGINS``."""
-    cli_set = dict(overrides or {})  # before the helper below takes the name
     path = Path(path).resolve()
     src = str(path)
     try:
@@ -576,7 +575,7 @@ def load_campaign(path: str | Path, plugins: Iterable[str] = (), overrides: dict
     c = model.campaign
     targets = _resolve_hooks(c, plugins, problems)
 
-    def overrides(table: dict, where: str) -> dict[str, Any]:
+    def flat_layer(table: dict, where: str) -> dict[str, Any]:
         flat = _flatten(table)
         for key, value in flat.items():
             why = _key_problem(key)
@@ -584,7 +583,7 @@ def load_campaign(path: str | Path, plugins: Iterable[str] = (), overrides: dict
                 problems.append((f"{where}.{key}" if where else key, value, why))
         return flat
 
-    profile = {k: overrides(getattr(model.profile, k), f"profile.{k}") for k in DEVICE_KINDS}
+    profile = {k: flat_layer(getattr(model.profile, k), f"profile.{k}") for k in DEVICE_KINDS}
     # [profile.<kind>.sweep]: per-device sweep values (a GPU can afford more points)
     profile_sweep: dict[str, dict[str, list]] = {}
     for k in DEVICE_KINDS:
@@ -610,8 +609,8 @@ def load_campaign(path: str | Path, plugins: Iterable[str] = (), overrides: dict
             vbase, vscene = None, None
         else:
             vbase, vscene = base, base_scene
-        vprofile = {k: overrides(getattr(v.profile, k), f"{where}.profile.{k}") for k in DEVICE_KINDS}
-        variants.append(Variant(v.name, vbase, vscene, overrides(dict(v.model_extra or {}), where), vprofile))
+        vprofile = {k: flat_layer(getattr(v.profile, k), f"{where}.profile.{k}") for k in DEVICE_KINDS}
+        variants.append(Variant(v.name, vbase, vscene, flat_layer(dict(v.model_extra or {}), where), vprofile))
     if not model.variant:
         if base is None:
             problems.append(("campaign.base", None, "required when the file has no [[variant]] with a base"))
@@ -653,7 +652,8 @@ def load_campaign(path: str | Path, plugins: Iterable[str] = (), overrides: dict
                     problems.append((f"profile.{k}.sweep.{key}", values,
                                      "with mode = 'zip' a per-device sweep gives every zipped key "
                                      f"({', '.join(sweep)}), lists of one length"))
-    for key, value in cli_set.items():
+    overrides = dict(overrides or {})
+    for key, value in overrides.items():
         why = _key_problem(key) or ("a swept key: --set would make its runs one scene" if key in sweep else None)
         if why:
             problems.append((f"--set {key}", value, why))
@@ -663,4 +663,4 @@ def load_campaign(path: str | Path, plugins: Iterable[str] = (), overrides: dict
                     output=c.output, base=base, base_scene=base_scene, profile=profile,
                     variants=variants, has_variants=bool(model.variant), sweep_mode=model.sweep.mode,
                     sweep=sweep, report=targets["report"], report_options=model.report,
-                    profile_sweep=profile_sweep, plugins=plugins, overrides=cli_set)
+                    profile_sweep=profile_sweep, plugins=plugins, overrides=overrides)
