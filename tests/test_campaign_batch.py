@@ -12,6 +12,7 @@ from validation.running.batch import run_batch
 from validation.campaigns import load_campaign, load_table, run_campaign
 from validation.campaigns.batching import batch_key, batch_size, plan_tasks
 from validation.campaigns.cli import main
+from validation.campaigns.run import busy_workers, overhead_seconds
 from validation.running.runner import SimulationDiverged, run
 from validation.running.scene import SceneError, scene_from_dict
 
@@ -171,3 +172,14 @@ def test_remeasure_rebuilds_the_records_from_the_run_files(tmp_path, capsys):
             assert got["vm"] == 123.0 and "x_fit_c2" not in got
         else:
             assert got == fresh[s.run_id]["result"]
+
+
+def test_overhead_counts_only_the_workers_that_had_a_task():
+    """A campaign of one batch keeps one worker of a pool of two busy: its rest is the running time
+    minus the stepping (43.4 s - 35.3 s = 8.1 s), not twice the running time minus the stepping
+    (the idle worker once counted as 43 s of overhead). Several tasks fill the pool up to its size."""
+    assert busy_workers("processes", 2, 1) == 1
+    assert busy_workers("processes", 2, 5) == 2
+    assert busy_workers("local", 8, 5) == 1
+    assert overhead_seconds(43.4, 35.3, busy_workers("processes", 2, 1)) == pytest.approx(8.1)
+    assert overhead_seconds(10.0, 25.0, 2) == 0.0  # stepping shares that overlap never go negative

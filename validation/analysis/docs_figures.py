@@ -52,6 +52,8 @@ FIGURES = (
     DocFigure("plateau_lbm.png", "plateau_lbm", "trajectories.png",
               "Figs. 1 and 6(a) above the regime boundary in both solvers (the reduced size)",
               "python3 -m validation campaign campaigns/plateau_lbm.toml --device cpu (the reduced size)"),
+    DocFigure("plateau_lbm_paper.png", "plateau_lbm_paper", "trajectories.png",
+              "Figs. 1 and 6(a) above the regime boundary, the LBM at the paper's size"),
     DocFigure("x_eq_force.png", "x_eq_force", "equilibrium.png", "x_eq against the force (why 0.85 d?)"),
     DocFigure("shear_cross_check.png", "shear_cross_check", "comparison.png", "linear shear (Sec. on shear)"),
     DocFigure("upstream_threshold.png", "upstream_threshold", "curves.png", "upstream threshold (last inequality)"),

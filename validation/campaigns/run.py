@@ -107,6 +107,24 @@ def device_name(device: str) -> str:
     return f"{model} ({os.cpu_count()} cores)"
 
 
+def busy_workers(executor: str, workers: int | None, n_tasks: int) -> int:
+    """The number of workers that had work: 1 for the local executor, else the pool's size
+    (``workers``, default the CPU count) capped by the number of tasks (a batch is one task, so a
+    campaign of one batch keeps one worker busy however large the pool). Returns an int >= 1."""
+    if executor == "local":
+        return 1
+    return max(1, min(workers or os.cpu_count() or 1, n_tasks))
+
+
+def overhead_seconds(running_s: float, stepping_s: float, n_busy: int) -> float:
+    """Worker time outside the runs' stepping loops, in seconds: ``running_s * n_busy - stepping_s``
+    (assembly, kernel loading, preflight checks, recording, measurement, writing), floored at 0.
+    ``stepping_s`` sums every run's stepping loop (a batch member's share of its batch's loop), so
+    for ``n_busy`` workers busy through ``running_s`` seconds of wall time the rest is what they
+    spent outside those loops."""
+    return max(0.0, running_s * n_busy - stepping_s)
+
+
 def _log_invocation(out: Path, **fields) -> None:
     """Append this invocation (device and its name, host, executor, counts, wall time, finish time)
     to ``<out>/history.json``: the record of where and how long each part of a campaign ran."""
@@ -338,11 +356,9 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
             print(f"{len(unkept)} run(s) not kept, the storage was full ({', '.join(unkept)}): free space and run "
                   "the same command again; only they run again", file=sys.stderr)
         if n_done:
-            # stepping: the runs' stepping loops (a batch member's share); the rest is assembly, kernel
-            # loading, preflight checks, recording, measurement and writing, spread over the workers
-            n_par = 1 if executor == "local" else max(1, min(workers or os.cpu_count() or 1, n_done))
+            n_par = busy_workers(executor, workers, len(tasks))
             print(f"time: {_fmt_seconds(t_run)} running, of which the runs' stepping loops took {_fmt_seconds(stepping)} "
-                  f"of worker time ({n_par} worker(s)); the rest {_fmt_seconds(max(0.0, t_run * n_par - stepping))} "
+                  f"of worker time ({n_par} worker(s)); the rest {_fmt_seconds(overhead_seconds(t_run, stepping, n_par))} "
                   f"of worker time (assembly, kernel loading, checks, recording, measurement, writing)")
         _log_invocation(out, device=device, executor=executor, workers=workers, n_done=n_done,
                         n_skipped=n_skipped, n_failed=n_failed, wall_seconds=wall, running_seconds=t_run,
