@@ -86,6 +86,7 @@ class H5MDWriter:
         self._buffers: dict = {}
         self._groups: dict = {}
         self._shapes: dict = {}
+        self._datasets: dict = {}  # key -> its (step, time, value) datasets
         h = self.file.create_group("h5md")
         h.attrs["version"] = np.array([1, 1], dtype=np.int32)
         h.create_group("author").attrs["name"] = author or default_author()
@@ -107,16 +108,16 @@ class H5MDWriter:
             ds.attrs["unit"] = DIMENSIONLESS
 
     # ----------------------------------------------------------------------------------------------
-    def _element(self, group: str, name: str, value: np.ndarray, unit: str) -> h5py.Group:
-        """The element ``<group>/<name>`` (created on first use; looked up in a dict after that:
-        h5py lookups cost tens of microseconds each)."""
+    def _element(self, group: str, name: str, value: np.ndarray, unit: str) -> str:
+        """The key ``<group>/<name>`` of its element (created on first use; the group is kept in a
+        dict by that key after that: h5py lookups, and even a group's ``.name``, cost microseconds to
+        tens of microseconds each)."""
         key = f"{group}/{name}"
-        g = self._groups.get(key)
-        if g is not None:
-            return g
+        if key in self._groups:
+            return key
         g = self.file.require_group(group).create_group(name)
         self._groups[key] = g
-        self._shapes[g.name] = value.shape
+        self._shapes[key] = value.shape
         g.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(256,))
         g.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(256,))
         chunk = (1,) + value.shape if value.size > 256 else (64,) + value.shape
@@ -125,36 +126,37 @@ class H5MDWriter:
         v.attrs["unit"] = _unit(unit)
         g["step"].attrs["unit"] = DIMENSIONLESS
         g["time"].attrs["unit"] = _unit(self.units["time"])
-        return g
+        self._datasets[key] = (g["step"], g["time"], v)
+        return key
 
     #: bytes of buffered samples per element before they are written (one resize per block)
     BUFFER_BYTES = 1 << 18
 
-    def _append(self, g: h5py.Group, step: int, time: float, value: np.ndarray) -> None:
-        """Buffer one sample of element ``g``; the block is written when it reaches
-        :data:`BUFFER_BYTES` and at :meth:`flush` / :meth:`close` (a resize per block, not per
-        sample: per-sample resizes cost milliseconds each)."""
-        if self._shapes[g.name] != value.shape:
-            raise ValueError(f"{g.name}: value shape {value.shape} differs from {self._shapes[g.name]}")
-        buf = self._buffers.get(g.name)
+    def _append(self, key: str, step: int, time: float, value: np.ndarray) -> None:
+        """Buffer one sample of the element ``key`` (:meth:`_element`); the block is written when
+        it reaches :data:`BUFFER_BYTES` and at :meth:`flush` / :meth:`close` (a resize per block,
+        not per sample: per-sample resizes cost milliseconds each)."""
+        if self._shapes[key] != value.shape:
+            raise ValueError(f"/{key}: value shape {value.shape} differs from {self._shapes[key]}")
+        buf = self._buffers.get(key)
         if buf is None:
-            buf = self._buffers[g.name] = (g, [], [], [])
+            buf = self._buffers[key] = (self._datasets[key], [], [], [])
         buf[1].append(step)
         buf[2].append(time)
         buf[3].append(np.array(value, copy=True))
         if len(buf[3]) * max(1, value.nbytes) >= self.BUFFER_BYTES:
-            self._write(g.name)
+            self._write(key)
 
     def _write(self, name: str) -> None:
-        g, steps, times, values = self._buffers.pop(name)
+        (step_ds, time_ds, value_ds), steps, times, values = self._buffers.pop(name)
         if not steps:
             return
-        n, k = g["step"].shape[0], len(steps)
-        for ds in ("step", "time", "value"):
-            g[ds].resize(n + k, axis=0)
-        g["step"][n:] = np.asarray(steps, dtype=np.int64)
-        g["time"][n:] = np.asarray(times, dtype=np.float64)
-        g["value"][n:] = np.stack(values)
+        n, k = step_ds.shape[0], len(steps)
+        for ds in (step_ds, time_ds, value_ds):
+            ds.resize(n + k, axis=0)
+        step_ds[n:] = np.asarray(steps, dtype=np.int64)
+        time_ds[n:] = np.asarray(times, dtype=np.float64)
+        value_ds[n:] = np.stack(values)
 
     def _write_all(self) -> None:
         for name in list(self._buffers):
