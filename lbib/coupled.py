@@ -320,8 +320,7 @@ class IBMSolver:
                 self._plans.clear()
             entry = [self._fused.plan(s_in, s_out, first), s_in, s_out]  # keeps the arrays alive
             self._plans[key] = entry
-        self._fused.pre_launch(s_in)
-        self._fused.issue(entry[0])
+        self._fused.issue(entry[0], s_in)
         s_out.fluid.step = s_in.fluid.step + 1
 
     def _capture(self, cur: IBMState, nxt: IBMState, pairs: int):

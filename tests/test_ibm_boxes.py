@@ -33,20 +33,21 @@ CASES = {
 STEPS = 30
 
 
-def _solver(case, fused=True, overlap=False, counter=None, steps_u=True, bulk_early_exit=None):
+def _solver(case, fused=True, overlap=False, counter=None, steps_u=True, bulk_early_exit=None, device="cpu",
+            use_graph=False):
     """The case's float64 lattice (a y velocity varying along x, so that the capsules move and
     deform) and an IBMSolver over two 42-vertex capsules (F_g on the surface of each or on the
     enclosed nodes), with the fused step (``overlap`` or serial; ``bulk_early_exit`` None: the
     device's form of the bulk launch) or the reference formulation."""
     shape, walls, interior, centres = CASES[case]
-    model = FluidModel(*shape, 0.9, collision="bgk", walls=walls, force_field=True, dtype=wp.float64, device="cpu")
+    model = FluidModel(*shape, 0.9, collision="bgk", walls=walls, force_field=True, dtype=wp.float64, device=device)
     fluid = FluidSolver(model)
     members = [build_capsule(42, 1.0, shear_modulus=0.02, bending=0.01, volume_modulus=0.2,
-                             external_force=None if interior else F_G, dtype=wp.float64, device="cpu")
+                             external_force=None if interior else F_G, dtype=wp.float64, device=device)
                for _ in centres]
     group = build_group(members)
     ibm = IBMSolver(fluid, group, delta="peskin", interior_force=F_G if interior else None, counter_force=counter,
-                    launch=LaunchConfig(fused=fused, overlap=overlap if fused else False, use_graph=False,
+                    launch=LaunchConfig(fused=fused, overlap=overlap if fused else False, use_graph=use_graph,
                                         bulk_early_exit=bulk_early_exit))
     a, b = ibm.state_pair(group.placed(centres))
     u = np.zeros((shape[0], 3))
@@ -107,6 +108,22 @@ def test_per_particle_boxes_give_the_reference_trajectory(case):
     over, oa, ob = _solver(case, overlap=True)
     for x, y in zip(_state(over, over.run(oa, ob, STEPS)), got):
         np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("case", ["far_walls_interior", "close_periodic_surface"])
+def test_overlapped_group_step_on_cuda_equals_the_serial_step(case):
+    """On CUDA the group's own force terms run on the side stream beside the bulk launch (the bulk
+    reads none of them): replayed from graphs, the overlapped step gives the serial step's state
+    to round-off (both sum with atomics in no fixed order)."""
+    over, oa, ob = _solver(case, overlap=True, device="cuda:0", use_graph=True)
+    got = _state(over, over.run(oa, ob, STEPS))
+    ser, sa, sb = _solver(case, overlap=False, device="cuda:0")
+    want = _state(ser, ser.run(sa, sb, STEPS))
+    assert np.abs(got[0] - over.particle.placed(CASES[case][3])).max() > 0.05
+    for x, y in zip(got, want):
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * max(1.0, np.abs(y).max()))
 
 
 def test_bulk_and_region_launches_cover_two_overlapping_regions_once():
