@@ -365,8 +365,9 @@ def _variants(dev, fused_options, overlap_options, pdl: bool = False,
         i = keys.index((True, True)) + 1
         out[i:i] = [cfg(True, True, region_block=EXPERIMENT_REGION_BLOCK),
                     cfg(True, True, region_max_blocks=wp.get_device(dev).sm_count)]
-        other_bbox = next(m for m in BBOX_REDUCES if m != base.bbox_reduce)
-        out.insert(i + 2, cfg(True, True, bbox_reduce=other_bbox))
+        # the explicit forms beside the default ("auto" resolves per case: both, so each case has the other)
+        others = [m for m in BBOX_REDUCES if m not in ("auto", base.bbox_reduce)]
+        out[i + 2:i + 2] = [cfg(True, True, bbox_reduce=m) for m in others]
     if pdl and True in fused_options:
         other = not default_pdl(dev)
         out += [cfg(True, o, coupled_pdl=p, chain_pdl=c) for p, c in ((True, None), (False, other), (True, other))

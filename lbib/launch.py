@@ -28,15 +28,29 @@ step starts at the end of the lattice the previous step finished with. The popul
 evicted, which saves that many DRAM reads per step. It cannot change a result: every node's update
 reads only the input array and writes only its own entries of the output array."""
 
-BBOX_REDUCES = ("atomic", "block")
+BBOX_REDUCES = ("atomic", "block", "auto")
 """How the fused coupled step reduces each particle's integer bounding box
 (:attr:`LaunchConfig.bbox_reduce`).
 
 "atomic": every vertex adds its six bounds (min ceil and max floor per axis) with six integer
 atomics into its particle's six entries. "block": the bounds are first reduced over each thread
 block (one tile reduction of the six bounds per particle present in the block), then added with six
-atomics per block and particle. Integer min and max are exact and order-free: both give the same
-boxes on every device."""
+atomics per block and particle. "auto": "block" for several particles on CUDA, "atomic" otherwise
+(:func:`bbox_reduce_for`). Integer min and max are exact and order-free: all give the same boxes on
+every device."""
+
+
+def bbox_reduce_for(bbox_reduce: str, several: bool, cuda: bool) -> str:
+    """The form ``bbox_reduce`` (:data:`BBOX_REDUCES`) takes for a step of ``several`` particles
+    (more than one) on a CUDA device (``cuda``) or the CPU: "auto" is "block" for several particles
+    on CUDA (measured: the coupled step of ten 642-vertex capsules 0.93 x, 175 -> 163 us on an H200)
+    and "atomic" for one particle (where the block form gained nothing for a cell of 2562 vertices
+    and was slower for one capsule on an H100) and on the CPU (a thread block is one thread there);
+    "atomic" and "block" are themselves. Returns "atomic" or "block"."""
+    mode = check_bbox_reduce(bbox_reduce)
+    if mode == "auto":
+        return "block" if several and cuda else "atomic"
+    return mode
 
 MAX_BLOCKS_LIMIT = 2**31 - 1
 """Largest ``max_blocks`` (Warp passes it to its CUDA launcher as a C int)."""
@@ -187,9 +201,9 @@ class LaunchConfig:
             reduced over each thread block first, then six atomics per block and particle present.
             All of a particle's per-vertex atomics go to the same six addresses and serialise in the
             L2; the block reduction trades them for a tile reduction (and its barriers) per block and
-            particle. The kernels are built for the one chosen (a static switch). The default,
-            "atomic" on every device, keeps the measured form until the other is measured: an
-            earlier block reduction of K4 was slower than the atomics for one capsule on an H100.
+            particle; "auto" (the default), "block" for several particles on CUDA and "atomic"
+            otherwise (:func:`bbox_reduce_for`). The kernels are built for the one chosen (a
+            static switch).
             Both give the same boxes (integer min and max are exact in any order), so the choice
             never changes a result; the reference step (``fused=False``) has no bounding box and ignores it. ``lbib bench fluid``
             times the other value in a coupled row of its own on CUDA.
@@ -220,7 +234,7 @@ class LaunchConfig:
     chain_pdl: bool | None = None
     region_block: int | None = 64
     region_max_blocks: int | None = None
-    bbox_reduce: str = "atomic"
+    bbox_reduce: str = "auto"
     bulk_early_exit: bool | None = None
     static_shape: bool | None = None
 

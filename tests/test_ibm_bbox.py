@@ -23,7 +23,7 @@ from lbib.coupled import IBMSolver
 from lbib.fluid import FluidModel, FluidSolver
 from lbib.ibm import fused
 from lbib.ibm.delta import KERNEL_WIDTHS
-from lbib.launch import BBOX_REDUCES, LaunchConfig
+from lbib.launch import BBOX_REDUCES, LaunchConfig, bbox_reduce_for
 
 RESET = 1 << 30
 """|bound| of the reset before a reduction (beyond any lattice): min from +RESET, max from -RESET."""
@@ -103,7 +103,9 @@ def test_the_step_writes_each_particles_exact_bounding_box(device, case, bbox_re
     positions; the particles moved, and no box is that of another particle (the members' boxes
     differ)."""
     ibm, a, b = _solver(device, case, bbox_reduce)
-    assert ibm._fused.bbox_reduce == bbox_reduce and ibm._fused.multi == (len(ibm.members) > 1)
+    several = len(ibm.members) > 1
+    assert ibm._fused.bbox_reduce == bbox_reduce_for(bbox_reduce, several, wp.get_device(device).is_cuda)
+    assert ibm._fused.multi == several
     x0 = a.positions.numpy().copy()
     for _ in range(4):
         ibm.step(a, b)
@@ -164,7 +166,7 @@ def test_the_bbox_reduction_does_not_change_the_step(device, case):
     boxes, and the same positions and populations (bit for bit on the CPU, where the threads run in
     order; to the round-off of the spreading's float atomics on a GPU)."""
     runs = {}
-    for mode in BBOX_REDUCES:
+    for mode in ("atomic", "block"):
         ibm, a, b = _solver(device, case, mode)
         out = ibm.run(a, b, 3)
         runs[mode] = (out.bbox.numpy(), out.positions.numpy(), out.fluid.f.numpy())

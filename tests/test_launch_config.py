@@ -17,7 +17,7 @@ from bead_model.particles.model import build_capsule
 from lbib.coupled import IBMSolver
 from lbib.fluid import FluidModel, FluidSolver, division_factor, stream_collide_inputs
 from lbib.fluid.kernels import stream_collide_kernel
-from lbib.launch import BBOX_REDUCES, STREAM_COLLIDE_KNOBS, LaunchConfig, default_pdl
+from lbib.launch import BBOX_REDUCES, STREAM_COLLIDE_KNOBS, LaunchConfig, bbox_reduce_for, default_pdl
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -34,7 +34,7 @@ def test_for_device_decides_every_open_knob_and_keeps_the_given_ones(device):
     assert (cfg.block_dim, cfg.min_blocks, cfg.lean, cfg.max_blocks, cfg.sweep, cfg.graph_pairs) == \
         (256, None, True, None, "alternate", 8)
     assert (cfg.use_graph, cfg.fused, cfg.coupled_pdl, cfg.region_block, cfg.region_max_blocks, cfg.bbox_reduce) == \
-        (True, True, False, 64, None, "atomic")
+        (True, True, False, 64, None, "auto")
     assert cfg.resolved(device) == cfg and LaunchConfig().resolved(device) == cfg
     ref = LaunchConfig.for_device(device, fused=False)
     assert ref.overlap is False and ref.chain_pdl is False
@@ -46,13 +46,13 @@ def test_for_device_decides_every_open_knob_and_keeps_the_given_ones(device):
 
 @pytest.mark.parametrize("bad", ["tile", "Block", "", None, 1, True])
 def test_a_bad_bbox_reduce_is_refused_naming_the_knob_and_the_value(bad):
-    """bbox_reduce is one of BBOX_REDUCES ("atomic", "block"); anything else is refused on
+    """bbox_reduce is one of BBOX_REDUCES ("atomic", "block", "auto"); anything else is refused on
     construction (also through for_device), the message naming the knob, the value and the choices."""
     for make in (lambda: LaunchConfig(bbox_reduce=bad), lambda: LaunchConfig.for_device("cpu", bbox_reduce=bad)):
-        with pytest.raises(ValueError, match=rf"bbox_reduce must be one of \('atomic', 'block'\), "
+        with pytest.raises(ValueError, match=rf"bbox_reduce must be one of \('atomic', 'block', 'auto'\), "
                                              rf"got bbox_reduce={re.escape(repr(bad))}$"):
             make()
-    assert BBOX_REDUCES == ("atomic", "block")
+    assert BBOX_REDUCES == ("atomic", "block", "auto")
     assert [LaunchConfig.for_device("cpu", bbox_reduce=m).bbox_reduce for m in BBOX_REDUCES] == list(BBOX_REDUCES)
 
 
@@ -156,3 +156,14 @@ def test_the_speed_check_script_runs_on_the_cpu(tmp_path):
         med, lo, hi = (float(v) for v in row[4:7])
         assert 0 < lo <= med <= hi and int(row[2]) == 2 and int(row[3]) == 2
     assert f"Launch configuration (coupled): {mod.describe(LaunchConfig.for_device('cpu'))}" in text
+
+
+def test_auto_bbox_reduce_is_block_for_several_particles_on_cuda_only():
+    """"auto" takes the per-block reduction where it was measured faster (several particles on
+    CUDA) and the per-vertex atomics elsewhere; explicit forms are kept; others are refused by name."""
+    assert bbox_reduce_for("auto", True, True) == "block"
+    assert bbox_reduce_for("auto", False, True) == "atomic"
+    assert bbox_reduce_for("auto", True, False) == "atomic"
+    assert bbox_reduce_for("block", False, False) == "block" and bbox_reduce_for("atomic", True, True) == "atomic"
+    with pytest.raises(ValueError, match="bbox_reduce"):
+        bbox_reduce_for("tiles", True, True)

@@ -57,9 +57,9 @@ def test_coupled_rows_and_profile_include_the_overlapped_step():
 
 
 def test_the_coupled_variants_time_both_bounding_box_reductions(monkeypatch):
-    """On a CUDA device the coupled rows include the overlapped step with the other ``bbox_reduce``
-    (default "atomic": a row with the boxes reduced per block), next to the region rows; its case
-    name says so. On the CPU (smoke run, a block is one thread) the default rows only, and a base
+    """On a CUDA device the coupled rows include the overlapped step with each explicit
+    ``bbox_reduce`` besides the default "auto" (rows with the boxes reduced per vertex and per
+    block), next to the region rows; their case names say so; with a base "block", the other one. On the CPU (smoke run, a block is one thread) the default rows only, and a base
     configuration with ``bbox_reduce="block"`` reaches the solver (its rows' case names)."""
     from lbib.launch import LaunchConfig
 
@@ -72,8 +72,8 @@ def test_the_coupled_variants_time_both_bounding_box_reductions(monkeypatch):
     monkeypatch.setattr(bench.wp, "get_device", lambda device: Cuda())
     cuda = [bench._variant_label(v) for v in bench._variants("cuda:0", (True, False), (False, True))]
     assert cuda == ["fused", "fused, overlapped", "fused, overlapped, region blocks of 256",
-                    "fused, overlapped, region grid of 132 blocks", "fused, overlapped, bbox reduced per block",
-                    "reference"]
+                    "fused, overlapped, region grid of 132 blocks", "fused, overlapped, bbox atomics per vertex",
+                    "fused, overlapped, bbox reduced per block", "reference"]
     block = bench._variants("cuda:0", (True,), (True,), base=LaunchConfig(bbox_reduce="block"))
     assert [v.bbox_reduce for v in block] == ["block", "block", "block", "atomic"]
     monkeypatch.undo()

@@ -98,7 +98,7 @@ from bead_model.particles.terms import TERMS
 from ..box import BBOX_SIZE, BOXINFO_SIZE, MARGIN, box_lo, box_size
 from ..fluid import record_ibm_stream_collide
 from ..graph_priority import grid_dependency_wait, grid_launch_dependents
-from ..launch import check_bbox_reduce
+from ..launch import bbox_reduce_for, check_bbox_reduce
 from .delta import KERNEL_WIDTHS, axis_stencil, wrap_index
 from .geometry import copy_positions
 from .inside import mark_triangle_crossings, parity_step
@@ -900,7 +900,7 @@ class FusedStep:
         #: the kernels' static switches: several particles (the one-particle kernels have box 0
         #: built in), and how the bounding boxes are reduced (LaunchConfig.bbox_reduce)
         self.multi = self.boxes > 1
-        self.bbox_reduce = s.launch.bbox_reduce
+        self.bbox_reduce = bbox_reduce_for(s.launch.bbox_reduce, self.multi, wp.get_device(d).is_cuda)
         owner = (np.repeat(np.arange(self.boxes, dtype=np.int32), [m.n_vertices for m in s.members])
                  if self.boxes > 1 else np.zeros(0, dtype=np.int32))
         self.vmember = wp.array(owner, dtype=wp.int32, device=d)
