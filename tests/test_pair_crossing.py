@@ -99,3 +99,45 @@ def test_the_campaign_measures_and_reports_a_short_crossing(tmp_path):
     assert np.isnan(row["dx_mirror_over_R"])  # 300 steps: still approaching
     out = Path(res.output_dir)
     assert (out / "pair_crossing.csv").is_file() and (out / "pair_crossing.png").is_file()
+
+
+def test_the_lbm_campaign_expands_to_the_two_stiffnesses_of_one_no_contact_start():
+    """pair_crossing_lbm.toml: Ca = eta gammadot R / G_s = 0.1 and 0.01 (eta = (tau - 1/2)/3 = 1/6,
+    R = 3.32 the icosphere's), the moduli and the repulsion in the bead scene's ratios to G_s, the
+    same no-contact start (Delta x_0 = 6.64 = 2 R, Delta y_0 = -19.92 = -6 R), the wall speed
+    gammadot d within the lattice's 0.08."""
+    specs = {s.variant: s.scene for s in load_campaign(ROOT / "campaigns" / "pair_crossing_lbm.toml").expand("cpu")}
+    assert sorted(specs) == ["Ca0.01", "Ca0.1"]
+    for want_ca, sc in ((0.1, specs["Ca0.1"]), (0.01, specs["Ca0.01"])):
+        assert sc["solver"]["kind"] == "lbm" and sc["solver"]["tau"] == 1.0
+        p0, p1 = sc["particles"]
+        G = p0["shear_modulus"]
+        assert {k: p1[k] for k in ("shear_modulus", "bending", "volume_modulus")} == \
+            {k: p0[k] for k in ("shear_modulus", "bending", "volume_modulus")}
+        assert (1 / 6) * sc["flow"]["gammadot"] * 3.32 / G == pytest.approx(want_ca, rel=1e-3)
+        assert p0["bending"] / G == pytest.approx(0.05) and p0["volume_modulus"] / G == pytest.approx(20.0)
+        assert sc["repulsion"]["strength"] / G == pytest.approx(2.0)
+        assert np.subtract(p0["center"], p1["center"]) == pytest.approx([6.64, -19.92, 0.0])
+        assert sc["flow"]["gammadot"] * sc["domain"]["d"] <= 0.08 + 1e-12
+
+
+def test_the_lbm_campaign_measures_two_particles_of_a_tiny_run(tmp_path):
+    """pair_crossing_lbm.toml's measure and report on a tiny form of its scene (42-vertex capsules,
+    a 16 x 24 x 12 lattice, 40 steps): the row holds the offsets of both particles' centre-of-mass
+    series in the LBM run's run.h5 (Delta x_0 = 3 / R), Ca from the LBM's eta = 1/6, and the
+    report writes its table and figure."""
+    base = (ROOT / "scenes" / "two_capsules_shear_lbm_wide.toml").read_text().replace("n_vertices = 162", "n_vertices = 42")
+    (tmp_path / "two.toml").write_text(base)
+    (tmp_path / "c.toml").write_text(
+        '[campaign]\nname = "pc"\nmeasure = "measure_pair_crossing"\nreport = "pair_crossing_report"\n'
+        'base = "two.toml"\noutput = "out"\n[sweep]\n"run.steps" = [40]\n"output.every" = [10]\n'
+        '"output.fields_every" = [40]\n"domain.d" = [8]\n"domain.length_y" = [24]\n"domain.length_z" = [12]\n'
+        '"particles.0.center" = [[1.5, 9.0, 6.0]]\n"particles.1.center" = [[-1.5, 15.0, 6.0]]\nmode = "zip"\n')
+    res = run_campaign(tmp_path / "c.toml", device="cpu", executor="local", progress=False)
+    (row,) = [r for r in res.rows if r["status"] == "ok"]
+    assert row["records"] == 5 and 1.0 < row["R"] < 1.66
+    assert row["dx0_over_R"] == pytest.approx(3.0 / row["R"], rel=1e-5)  # float32 vertices
+    assert row["Ca"] == pytest.approx((1 / 6) * 0.002 * row["R"] / 0.01107, rel=1e-12)
+    assert np.isnan(row["dx_mirror_over_R"])  # 40 steps: still approaching
+    out = Path(res.output_dir)
+    assert (out / "pair_crossing.csv").is_file() and (out / "pair_crossing.png").is_file()

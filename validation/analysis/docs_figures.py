@@ -65,6 +65,9 @@ FIGURES = (
     DocFigure("pair_crossing.png", "pair_crossing", "pair_crossing.png",
               "two capsules crossing in shear against the rigid limit (not in the paper)",
               "python3 -m validation campaign campaigns/pair_crossing.toml --device cpu"),
+    DocFigure("pair_crossing_lbm.png", "pair_crossing_lbm", "pair_crossing.png",
+              "two capsules crossing in a wide channel's shear, LBM, against the rigid limit (not in the paper)",
+              "python3 -m validation campaign campaigns/pair_crossing_lbm.toml --device cpu"),
 )
 
 
