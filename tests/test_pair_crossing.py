@@ -3,7 +3,8 @@ known answer: a fore-aft symmetric encounter (Delta x an even function of Delta 
 spheres in Stokes shear) has zero asymmetry and zero net shift, a shifted one returns its shift, the
 mirror point is interpolated; bad input is refused; the campaign measure is registered as one that
 reads several particles, so pair_crossing.toml expands on its [[particles]] scene, and its measure and
-report run end to end on a cheap form of the scene."""
+report run end to end on a cheap form of the scene; the same for the LBM's pair_crossing_lbm.toml
+(its two stiffnesses, and a tiny LBM run whose run.h5 holds both particles' series)."""
 from pathlib import Path
 
 import numpy as np
@@ -91,7 +92,8 @@ def test_the_campaign_measures_and_reports_a_short_crossing(tmp_path):
         '[campaign]\nname = "pc"\nmeasure = "measure_pair_crossing"\nreport = "pair_crossing_report"\n'
         'base = "two.toml"\noutput = "out"\n[sweep]\n"run.steps" = [300]\n"output.every" = [30]\n'
         '"particles.0.center" = [[0.9, -6.0, 0.0]]\n"particles.1.center" = [[-0.9, 6.0, 0.0]]\nmode = "zip"\n')
-    res = run_campaign(tmp_path / "c.toml", device="cpu", executor="local", progress=False)
+    res = run_campaign(tmp_path / "c.toml", device="cpu", executor="local", progress=False,
+                       output=tmp_path / "out")
     (row,) = [r for r in res.rows if r["status"] == "ok"]
     assert row["records"] == 11 and 1.0 < row["R"] < 1.66  # inside the icosphere's circumradius
     assert row["dx0_over_R"] == pytest.approx(1.8 / row["R"], rel=1e-9)
@@ -123,21 +125,24 @@ def test_the_lbm_campaign_expands_to_the_two_stiffnesses_of_one_no_contact_start
 
 def test_the_lbm_campaign_measures_two_particles_of_a_tiny_run(tmp_path):
     """pair_crossing_lbm.toml's measure and report on a tiny form of its scene (42-vertex capsules,
-    a 16 x 24 x 12 lattice, 40 steps): the row holds the offsets of both particles' centre-of-mass
-    series in the LBM run's run.h5 (Delta x_0 = 3 / R), Ca from the LBM's eta = 1/6, and the
-    report writes its table and figure."""
+    a 16 x 24 x 12 lattice, 100 steps): the row holds the offsets of both particles' centre-of-mass
+    series in the LBM run's run.h5 (Delta x_0 = 3 / R, Delta y closing at the shear's relative
+    speed), Ca from the LBM's eta = 1/6, and the report writes its table and figure."""
     base = (ROOT / "scenes" / "two_capsules_shear_lbm_wide.toml").read_text().replace("n_vertices = 162", "n_vertices = 42")
     (tmp_path / "two.toml").write_text(base)
     (tmp_path / "c.toml").write_text(
         '[campaign]\nname = "pc"\nmeasure = "measure_pair_crossing"\nreport = "pair_crossing_report"\n'
-        'base = "two.toml"\noutput = "out"\n[sweep]\n"run.steps" = [40]\n"output.every" = [10]\n'
-        '"output.fields_every" = [40]\n"domain.d" = [8]\n"domain.length_y" = [24]\n"domain.length_z" = [12]\n'
-        '"particles.0.center" = [[1.5, 9.0, 6.0]]\n"particles.1.center" = [[-1.5, 15.0, 6.0]]\nmode = "zip"\n')
-    res = run_campaign(tmp_path / "c.toml", device="cpu", executor="local", progress=False)
+        'base = "two.toml"\noutput = "out"\n[[variant]]\nname = "tiny"\n"run.steps" = 100\n"output.every" = 20\n'
+        '"output.fields_every" = 100\n"domain.d" = 8\n"domain.length_y" = 24\n"domain.length_z" = 12\n'
+        '"particles.0.center" = [1.5, 9.0, 6.0]\n"particles.1.center" = [-1.5, 15.0, 6.0]\n')
+    res = run_campaign(tmp_path / "c.toml", device="cpu", executor="local", progress=False,
+                       output=tmp_path / "out")
     (row,) = [r for r in res.rows if r["status"] == "ok"]
-    assert row["records"] == 5 and 1.0 < row["R"] < 1.66
-    assert row["dx0_over_R"] == pytest.approx(3.0 / row["R"], rel=1e-5)  # float32 vertices
+    assert row["records"] == 6 and 1.0 < row["R"] < 1.66
+    assert row["dx0_over_R"] == pytest.approx(3.0 / row["R"], rel=1e-9)
+    # both series move: the pair closes in along the flow by about gammadot Delta x t = 0.6
+    assert row["dy_end_over_R"] * row["R"] + 6.0 == pytest.approx(0.002 * 3.0 * 100, rel=0.1)
     assert row["Ca"] == pytest.approx((1 / 6) * 0.002 * row["R"] / 0.01107, rel=1e-12)
-    assert np.isnan(row["dx_mirror_over_R"])  # 40 steps: still approaching
+    assert np.isnan(row["dx_mirror_over_R"])  # 100 steps: still approaching
     out = Path(res.output_dir)
     assert (out / "pair_crossing.csv").is_file() and (out / "pair_crossing.png").is_file()
