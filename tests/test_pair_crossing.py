@@ -123,6 +123,35 @@ def test_the_lbm_campaign_expands_to_the_two_stiffnesses_of_one_no_contact_start
         assert sc["flow"]["gammadot"] * sc["domain"]["d"] <= 0.08 + 1e-12
 
 
+def _icosphere_radius(n_vertices: int) -> float:
+    # build_capsule's R = b sqrt((N - 2) sqrt(3) / (8 pi)) at b = 1
+    return float(np.sqrt((n_vertices - 2) * np.sqrt(3.0) / (8.0 * np.pi)))
+
+
+def test_the_lbm_campaigns_cuda_profile_is_the_cpu_one_at_twice_the_resolution():
+    """The cuda profile doubles every length in lattice spacings (R 3.32 -> 6.64, N 162 -> 642 at
+    edge 1) and keeps every dimensionless group of the cpu profile: Re = gammadot R^2 / nu, Ca =
+    eta gammadot R / G_s, kappa / (G_s R^2), k_v R / G_s, eps / G_s, the start and the box in units
+    of R, and the shear strain gammadot t of the run."""
+    camp = load_campaign(ROOT / "campaigns" / "pair_crossing_lbm.toml")
+    nu = 1.0 / 6.0  # tau = 1
+
+    def groups(sc):
+        p0, p1 = sc["particles"]
+        R, G, gd = _icosphere_radius(p0["n_vertices"]), p0["shear_modulus"], sc["flow"]["gammadot"]
+        return np.array([gd * R * R / nu, nu * gd * R / G, p0["bending"] / (G * R * R), p0["volume_modulus"] * R / G,
+                         sc["repulsion"]["strength"] / G, *(np.subtract(p0["center"], p1["center"]) / R),
+                         sc["domain"]["d"] / R, sc["domain"]["length_y"] / R, sc["domain"]["length_z"] / R,
+                         gd * sc["run"]["steps"], p1["shear_modulus"] / G])
+
+    cpu = {s.variant: s.scene for s in camp.expand("cpu")}
+    cuda = {s.variant: s.scene for s in camp.expand("cuda:0")}
+    assert sorted(cuda) == sorted(cpu)
+    for name in cpu:
+        assert cuda[name]["particles"][0]["n_vertices"] == 642 and cuda[name]["domain"]["d"] == 2 * cpu[name]["domain"]["d"]
+        np.testing.assert_allclose(groups(cuda[name]), groups(cpu[name]), rtol=2e-3)
+
+
 def test_the_lbm_campaign_measures_two_particles_of_a_tiny_run(tmp_path):
     """pair_crossing_lbm.toml's measure and report on a tiny form of its scene (42-vertex capsules,
     a 16 x 24 x 12 lattice, 100 steps): the row holds the offsets of both particles' centre-of-mass
