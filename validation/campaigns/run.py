@@ -315,7 +315,9 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
             n_batched = [len(t) for t in tasks if isinstance(t, list)]
             if n_batched:
                 print(f"{sum(n_batched)} bead run(s) in {len(n_batched)} batch(es) of {min(n_batched)}-{max(n_batched)} "
-                      f"members, {len(tasks) - len(n_batched)} single run(s)")
+                      f"members, {len(tasks) - len(n_batched)} single run(s)"
+                      + (" (the estimate counts each member as a single run: a batch shares its launches and "
+                         "costs less)" if est is not None else ""))
             bar_on = progress and sys.stderr.isatty()  # a log file or a pipe gets the per-run lines, no bar
             try:
                 with ex, tqdm(total=len(todo), unit="run", desc=campaign.name, disable=not bar_on,
