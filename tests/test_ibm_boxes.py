@@ -9,11 +9,12 @@ import warp as wp
 
 from bead_model.batched.group import build_group
 from bead_model.particles import build_capsule
+from bead_model.particles.repulsion import MembraneRepulsion
 from bead_model.watch import reduce_watch, watch_init
 from lbib.box import BBOX_SIZE, box_size
 from lbib.coupled import IBMSolver
 from lbib.fluid import FluidModel, FluidSolver
-from lbib.ibm.fused import OVERFLOW_BOX, OVERFLOW_MOTION
+from lbib.ibm.fused import OVERFLOW_BOX, OVERFLOW_MOTION, FusedStep
 from lbib.lattice import CX, CY, CZ
 from lbib.launch import LaunchConfig
 from lbib.watchdog import FLUID_COLUMNS, eval_fluid_watch, ibm_watch_arrays
@@ -34,18 +35,28 @@ STEPS = 30
 
 
 def _solver(case, fused=True, overlap=False, counter=None, steps_u=True, bulk_early_exit=None, device="cpu",
-            use_graph=False):
+            use_graph=False, varied=False, interactions=None):
     """The case's float64 lattice (a y velocity varying along x, so that the capsules move and
     deform) and an IBMSolver over two 42-vertex capsules (F_g on the surface of each or on the
     enclosed nodes), with the fused step (``overlap`` or serial; ``bulk_early_exit`` None: the
-    device's form of the bulk launch) or the reference formulation."""
+    device's form of the bulk launch) or the reference formulation. ``varied``: the second capsule
+    has other moduli (G, kappa, k_v, k_a, the Skalak law's C) and twice the surface force, both an
+    area constraint and the Skalak law; ``interactions``: a function of the members giving the
+    group's interactions."""
     shape, walls, interior, centres = CASES[case]
     model = FluidModel(*shape, 0.9, collision="bgk", walls=walls, force_field=True, dtype=wp.float64, device=device)
     fluid = FluidSolver(model)
-    members = [build_capsule(42, 1.0, shear_modulus=0.02, bending=0.01, volume_modulus=0.2,
-                             external_force=None if interior else F_G, dtype=wp.float64, device=device)
-               for _ in centres]
-    group = build_group(members)
+    if varied:
+        members = [build_capsule(42, 1.0, shear_modulus=0.02 * (1 + k), bending=0.01 * (1 + 2 * k),
+                                 volume_modulus=0.2 * (1 + k), area_modulus=0.1 * (1 + 3 * k),
+                                 external_force=None if interior else tuple((1 + k) * np.asarray(F_G)),
+                                 membrane_law="skalak", skalak_C=1.0 + k, dtype=wp.float64, device=device)
+                   for k in range(len(centres))]
+    else:
+        members = [build_capsule(42, 1.0, shear_modulus=0.02, bending=0.01, volume_modulus=0.2,
+                                 external_force=None if interior else F_G, dtype=wp.float64, device=device)
+                   for _ in centres]
+    group = build_group(members, interactions(members) if interactions is not None else ())
     ibm = IBMSolver(fluid, group, delta="peskin", interior_force=F_G if interior else None, counter_force=counter,
                     launch=LaunchConfig(fused=fused, overlap=overlap if fused else False, use_graph=use_graph,
                                         bulk_early_exit=bulk_early_exit))
@@ -219,3 +230,76 @@ def test_the_box_memory_is_per_particle():
     assert 4 * st.box_force.shape[0] < int(np.prod(union))
     one = IBMSolver(FluidSolver(model), members[0])
     assert one._fused.box == st.box and one._fused.box_force.shape == (15 ** 3,)
+
+
+@pytest.mark.parametrize("varied", [False, True])
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_native_group_terms_give_the_group_forces_path_bit_for_bit(case, varied, monkeypatch):
+    """A group of copies of one capsule (build_group's batched members) has its members' terms
+    evaluated by K1/K2 (per-member volume and area sums, each member's moduli): 30 steps give bit for
+    bit the state of the step that runs the group's compute_forces before K1 (positions, velocities,
+    populations, force field), with the boxes disjoint or overlapping, the serial and the
+    overlapped step; also with the members' moduli, areas and surface forces differing."""
+    got = []
+    for native in (True, False):
+        monkeypatch.setattr(FusedStep, "_native_groups", native)
+        for overlap in (False, True):
+            ibm, a, b = _solver(case, overlap=overlap, varied=varied)
+            assert ibm._fused.native == native and ibm._fused.multi
+            if native:
+                assert ibm._fused.flags_terms == (("skalak", True, True, True) if varied else
+                                                  ("neo_hookean", True, True, False))
+            got.append(_state(ibm, ibm.run(a, b, STEPS)))
+    assert np.abs(got[0][0] - ibm.particle.placed(CASES[case][3])).max() > 0.05
+    for other in got[1:]:
+        for x, y in zip(got[0], other):
+            np.testing.assert_array_equal(x, y)
+
+
+def test_native_group_step_launches_no_group_term_kernel(monkeypatch):
+    """Every Warp launch of 3 steps after the first (the steps' launches recorded): with the native
+    group terms no kernel of the group's batched terms runs, and K1's name lists the terms it
+    evaluates; with the group's compute_forces before K1, its batched kernels run every step (one
+    per term, two for the volume: 5 per step with the neo-Hookean law, bending and the surface force)."""
+    names = []
+    real = wp.launch
+
+    def spy(kernel, *args, **kwargs):
+        names.append(kernel.key)
+        return real(kernel, *args, **kwargs)
+
+    counts = {}
+    for native in (True, False):
+        monkeypatch.setattr(FusedStep, "_native_groups", native)
+        ibm, a, b = _solver("far_periodic_surface")
+        out = ibm.run(a, b, 1)
+        k1 = next(iter(ibm._plans.values()))[0][0].kernel.key
+        assert k1 == ("ibm_prep_neo_hookean_dihedral_volume" if native else "ibm_prep")
+        names.clear()
+        monkeypatch.setattr(wp, "launch", spy)
+        ibm.run(out, b if out is a else a, 3)
+        monkeypatch.setattr(wp, "launch", real)
+        counts[native] = sum(n.endswith("_batch") for n in names)
+    assert counts == {True: 0, False: 5 * 3}
+
+
+def test_a_group_with_a_repulsion_keeps_its_compute_forces():
+    """Two capsules close together with a membrane repulsion between them: the fused step runs the
+    group's compute_forces (the members' terms and the repulsion, not K1/K2's own terms), so the
+    vertex forces of a step are those of compute_forces at its input positions bit for bit, and the
+    repulsion's share of them is not zero."""
+    def repulsion(members):
+        offsets = np.cumsum([0] + [m.n_vertices for m in members])
+        return [MembraneRepulsion(offsets, 0.01, 3.0, wp.float64, "cpu")]
+
+    ibm, a, b = _solver("close_periodic_surface", interactions=repulsion)
+    assert not ibm._fused.native and ibm._fused.terms == {}
+    x0 = a.positions.numpy()
+    ibm.run(a, b, 1)
+    group = ibm.particle
+    want = group.zeros_forces()
+    group.compute_forces(a.positions, want)
+    np.testing.assert_array_equal(ibm._forces.numpy(), want.numpy())
+    bare = group.zeros_forces()
+    build_group(group.members).compute_forces(wp.array(x0, dtype=wp.vec3d, device="cpu"), bare)
+    assert np.abs(want.numpy() - bare.numpy()).max() > 1e-6

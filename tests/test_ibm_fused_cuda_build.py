@@ -151,9 +151,11 @@ def test_cuda_forms_of_the_per_particle_boxes_build(overlap, tmp_path):
     s, a, b = _boxes_solver("close_walls_interior_seam", overlap=overlap, bulk_early_exit=False)  # CUDA's bulk
     s.run(a, b, 2)
     assert s._fused.boxes == 2 and s._fused.multi and s.marker is not None
-    k1 = fused.prep_kernel(None, False, False, False, True, s.kernel, False, True)
-    k2 = (fused.finish_kernel(s.kernel, False, False, False, True, False, overlap, False, True),
-          fused.finish_kernel(s.kernel, False, False, False, True, True, overlap, False, True))
+    law, dih, vol, area = s._fused.flags_terms  # the members' terms, K1/K2's own (copies of one capsule)
+    assert s._fused.native and law == "neo_hookean"
+    k1 = fused.prep_kernel(law, dih, vol, area, True, s.kernel, False, True)
+    k2 = (fused.finish_kernel(s.kernel, vol, area, False, True, False, overlap, False, True),
+          fused.finish_kernel(s.kernel, vol, area, False, True, True, overlap, False, True))
     k4 = (fused.move_kernel(s.kernel, False, False, True), fused.move_kernel(s.kernel, True, False, True))
     for cpu_form, cuda_form in (k2, k4):
         _overload_like(cpu_form, cuda_form)
@@ -198,3 +200,25 @@ def test_the_bounding_box_reductions_build_in_both_modes(multi, tmp_path):
             assert _one_particle_form(_build_sm90(kernel, fused.BLOCK, tmp_path)) == (not multi), kernel.key
     assert keys == {"ibm_bbox", "ibm_bbox_block", "ibm_interp_advect", "ibm_interp_advect_split",
                     "ibm_interp_advect_block_bbox", "ibm_interp_advect_split_block_bbox"}
+
+
+@pytest.mark.skipif(90 not in _nvrtc_archs(), reason="this Warp build cannot compile CUDA for sm_90 (no NVRTC)")
+@pytest.mark.parametrize("case", ["far_periodic_surface", "close_walls_interior_seam"])
+def test_cuda_forms_of_the_native_group_terms_build(case, tmp_path):
+    """Two copies of one capsule whose terms K1/K2 evaluate (tests/test_ibm_boxes.py, the second
+    with other moduli, the Skalak law and an area constraint): K1 (each member's volume and area
+    sums reduced per member present in a block) and K2 in its CUDA form (each vertex's member's
+    sums and moduli) build for sm_90 in their several-particle form."""
+    s, a, b = _boxes_solver(case, varied=True)
+    s.run(a, b, 2)
+    st = s._fused
+    assert st.native and st.multi and st.flags_terms == ("skalak", True, True, True)
+    interior = s.marker is not None
+    k1 = fused.prep_kernel("skalak", True, True, True, interior, s.kernel, False, True)
+    assert k1.key == "ibm_prep_skalak_dihedral_volume_area" + ("_interior_mark" if interior else "")
+    cpu_k2 = fused.finish_kernel(s.kernel, True, True, st.has_ext, interior, False, False, False, True)
+    cuda_k2 = fused.finish_kernel(s.kernel, True, True, st.has_ext, interior, True, False, False, True)
+    _overload_like(cpu_k2, cuda_k2)
+    for kernel in (k1, cuda_k2):
+        assert kernel.overloads, kernel.key
+        assert not _one_particle_form(_build_sm90(kernel, fused.BLOCK, tmp_path)), kernel.key

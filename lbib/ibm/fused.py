@@ -30,8 +30,8 @@ in both forms, the start of a step) in blocks of :data:`BLOCK` threads on the CP
 cooperative CPU blocks.
 
 instead of ~12-17 launches, a memset of the whole force field and a dense u/rho write every step
-(the *reference* formulation, ``LaunchConfig(fused=False)``, kept for comparison and for particles whose force
-terms K1/K2 do not know: those fall back to ``particle.compute_forces`` before K1).
+(the *reference* formulation, ``LaunchConfig(fused=False)``, kept for comparison; particles whose force
+terms K1/K2 do not know fall back to ``particle.compute_forces`` before K1).
 
 The box. Per step the particle's vertices have the integer bounding box
 ``cmin_a = min_v ceil(X_v,a - o_a)``, ``fmax_a = max_v floor(X_v,a - o_a)`` (node-index units,
@@ -51,8 +51,17 @@ member, all of the same static size (``max_extent`` the extent any member may re
 3 R + 4 for the largest member), box ``m`` at member ``m``'s own integer bounding box
 (``bbox[6 m : 6 m + 6]``, ``boxinfo[5 m : 5 m + 5]``; the box-local arrays ``box_force``, ``u_box``,
 ``toggles`` and the marker's ``flags`` hold the P boxes back to back, box ``m`` at ``[m B, (m + 1) B)``
-for ``B = B_x B_y B_z``; ``vmember`` gives each vertex's member). Their forces come from the group's
-``compute_forces`` (the members' own terms on their slices) before K1. A vertex spreads into its
+for ``B = B_x B_y B_z``; ``vmember`` gives each vertex's member). When the members are copies of one
+float64 particle whose terms K1/K2 know and the group has no interactions (:func:`native_terms`),
+K1 and K2 evaluate every member's terms as for one particle: K1 over the group's triangles and
+hinges (each member's, shifted by its vertex offset, with its reference arrays and moduli), the
+volume with the member's first vertex as reference point, the volume and area sums per member
+(``sums`` ``(2 P,)``: ``(V_m, A_m)`` at ``[2 m, 2 m + 1]``, on CUDA one atomic per block and member
+present in the block), K2 with its vertex's member's sums, moduli and external force; no launch
+runs before K1. On the CPU each member's sums and forces accumulate in the order of the group's
+``compute_forces`` (its batched terms), so both paths give the same step bit for bit. Otherwise
+(members that differ, float32, a repulsion or any interaction) their forces come from the group's
+``compute_forces`` (the members' own terms and the interactions) before K1. A vertex spreads into its
 member's box only (K2) and interpolates from it (K4); a triangle's ray crossings mark its
 member's box only (K1), so box ``m`` flags the nodes inside member ``m`` and the count sums the
 boxes (the surfaces are disjoint: each enclosed node is counted once). Boxes of members close
@@ -86,6 +95,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+from bead_model.batched.group import batchable_reason
 from bead_model.particles.bending import DihedralBending, dihedral_hinge_forces
 from bead_model.particles.conservation import (AreaConservation, VolumeConservation, area_triangle, constraint_scale,
                                                volume_triangle)
@@ -160,6 +170,23 @@ def block_sum_add(out: wp.array(dtype=wp.float64), i: int, value: wp.float64, la
     s = wp.tile_sum(wp.tile(value))
     if lane == 0:
         wp.atomic_add(out, i, s[0])
+
+
+@wp.func
+def block_member_sum_add(out: wp.array(dtype=wp.float64), slot: int, value: wp.float64, mine: int, m0: int, m1: int,
+                         lane: int):
+    """Several particles: ``out[2 m + slot] += sum of value over the block's threads of particle m``
+    for every particle ``m`` in ``[m0, m1]`` (the particles present in the block, ``m0 > m1``: none),
+    with one block reduction and one atomic per particle present (:func:`block_sum_add`; every
+    thread of the block must call it with the same ``m0``, ``m1``). Thread ``lane`` contributes
+    ``value`` to its own particle ``mine`` only (-1: to none). On the CPU a block is one thread
+    (unless Warp's cooperative CPU blocks are on): its own value added to its particle's entry, in
+    thread order, as one atomic per thread would add it."""
+    for m in range(m0, m1 + 1):
+        x = wp.float64(0.0)
+        if mine == m:
+            x = value
+        block_sum_add(out, 2 * m + slot, x, lane)
 
 
 def move_threads(n_vert: int, kid: int, split: bool, device) -> int:
@@ -285,9 +312,9 @@ def _refresh_kernel(bbox: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.floa
         o = BBOX_SIZE * m + t - 3 * m
         bbox[o] = _SENT
         bbox[o + 3] = -_SENT
+    if t < sums.shape[0]:  # (volume, area) of every particle
+        sums[t] = wp.float64(0.0)
     if t == 0:
-        sums[0] = wp.float64(0.0)
-        sums[1] = wp.float64(0.0)
         count[0] = 0
     if t < boxes:
         boxinfo[BOXINFO_SIZE * t + 1] = wp.vec4i(0, 0, 0, 0)
@@ -385,8 +412,12 @@ def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: boo
     terms); then, with ``interior``, ``n_tri`` threads for the triangles' ray crossings of the
     interior marking (:func:`k1_threads`). ``multi``, several particles (``boxes`` > 1, ``vmember``
     each vertex's particle): thread 0 checks and resets every particle's bounding box, and a
-    triangle's crossings go into its own particle's box; else one particle, box 0 (``vmember`` and
-    ``boxes`` unused)."""
+    triangle's crossings go into its own particle's box; with terms (a group of copies, N / P
+    vertices each, :func:`native_terms`) a triangle or hinge takes its particle's moduli from the
+    ``(P,)`` arrays ``shear_m``, ``law_c_m``, ``kappa_m`` (particle precision), the volume's reference
+    point is the particle's first vertex and the volume and area go into ``sums[2 m]``,
+    ``sums[2 m + 1]`` (:func:`block_member_sum_add`); else one particle, box 0 (``vmember``,
+    ``boxes`` and the ``(P,)`` arrays unused, the scalars read, the sums in ``sums[0:2]``)."""
     if law is not None and law not in _LAWS:
         raise ValueError(f"prep_kernel: law must be None or one of {sorted(_LAWS)}, got law={law!r}")
     element = _LAWS[law].element if law is not None else None
@@ -402,7 +433,10 @@ def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: boo
         hinges: wp.array(dtype=wp.vec4i),
         theta0: wp.array(dtype=Any),
         kappa: Any,
-        sums: wp.array(dtype=wp.float64),  # (volume, area), zero on entry
+        shear_m: wp.array(dtype=Any),  # multi: (P,) each particle's shear, law_c, kappa; else empty
+        law_c_m: wp.array(dtype=Any),
+        kappa_m: wp.array(dtype=Any),
+        sums: wp.array(dtype=wp.float64),  # (2 P,) (volume, area) per particle, zero on entry
         gvol: wp.array(dtype=Any),  # (N,) 6 dV/dx, zero on entry (K4 clears it)
         garea: wp.array(dtype=Any),  # (N,) 2 dA/dx, zero on entry
         bbox_in: wp.array(dtype=wp.int32),
@@ -436,20 +470,30 @@ def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: boo
             for m in range(nbx):  # every particle fits its box
                 reset_and_check_box(bbox_in, bbox_out, overflow, m, n, box)
             count[0] = 0
+        tm = int(-1)  # the triangle's particle (multi; -1: this thread holds no triangle)
         if t < n_tri:
             tri = tris[t]
             i0 = tri[0]
             i1 = tri[1]
             i2 = tri[2]
+            first_v = int(0)  # the first vertex of the triangle's particle: the volume's reference point
+            g_t = shear
+            c_t = law_c
+            if wp.static(multi and (law is not None or vol or area)):
+                tm = vmember[i0]
+                first_v = tm * (n_vert // boxes)  # the members are copies: N / P vertices each
+                if wp.static(law is not None):
+                    g_t = shear_m[tm]
+                    c_t = law_c_m[tm]
             if wp.static(law is not None):
                 h1, h2 = element(acc.dtype(positions[i0]), acc.dtype(positions[i1]), acc.dtype(positions[i2]),
-                                 dm_inv[t], area0[t], shear, law_c)
+                                 dm_inv[t], area0[t], g_t, c_t)
                 wp.atomic_sub(acc, i1, h1)
                 wp.atomic_sub(acc, i2, h2)
                 wp.atomic_add(acc, i0, h1 + h2)
             if wp.static(vol):
                 # bead_model.particles.conservation._volume_sum_kernel: V and 6 dV/dx
-                vp = acc.dtype(positions[0])
+                vp = acc.dtype(positions[first_v])
                 dv, g0, g1, g2 = volume_triangle(acc.dtype(positions[i0]) - vp, acc.dtype(positions[i1]) - vp,
                                                  acc.dtype(positions[i2]) - vp)
                 wp.atomic_add(gvol, i0, g0)
@@ -466,9 +510,12 @@ def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: boo
             h = t - n_tri
             if h >= 0 and h < n_hinge:
                 hv = hinges[h]
+                k_h = kappa
+                if wp.static(multi):
+                    k_h = kappa_m[vmember[hv[0]]]  # the hinge's particle's modulus
                 fi, fj, fk, fl = dihedral_hinge_forces(
                     acc.dtype(positions[hv[0]]), acc.dtype(positions[hv[1]]), acc.dtype(positions[hv[2]]),
-                    acc.dtype(positions[hv[3]]), kappa, theta0[h])
+                    acc.dtype(positions[hv[3]]), k_h, theta0[h])
                 wp.atomic_add(acc, hv[0], fi)
                 wp.atomic_add(acc, hv[1], fj)
                 wp.atomic_add(acc, hv[2], fk)
@@ -499,10 +546,24 @@ def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: boo
                                         origin, box_origin(bbox_in, mb, n, box, x_bounded), box, toggles,
                                         mb * box[0] * box[1] * box[2])
         # V and A: one atomic per block instead of one per triangle on the same two addresses
-        if wp.static(vol):
-            block_sum_add(sums, 0, dv, lane)
-        if wp.static(area):
-            block_sum_add(sums, 1, da, lane)
+        if wp.static(multi and (vol or area)):
+            # per particle present in the block (a particle's triangles are contiguous)
+            first = t - lane
+            last = wp.min(first + wp.block_dim() - 1, n_tri - 1)
+            m0 = int(0)
+            m1 = int(-1)
+            if first <= last:
+                m0 = vmember[tris[first][0]]
+                m1 = vmember[tris[last][0]]
+            if wp.static(vol):
+                block_member_sum_add(sums, 0, dv, tm, m0, m1, lane)
+            if wp.static(area):
+                block_member_sum_add(sums, 1, da, tm, m0, m1, lane)
+        else:
+            if wp.static(vol):
+                block_sum_add(sums, 0, dv, lane)
+            if wp.static(area):
+                block_sum_add(sums, 1, da, lane)
 
     name = "ibm_prep" + "".join(s for s, on in (("_" + str(law), law is not None), ("_dihedral", dih),
                                                 ("_volume", vol), ("_area", area),
@@ -531,8 +592,11 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
     does not cover (:data:`lbib.fluid.IBM_PARTS`), else raises ``overflow`` = :data:`OVERFLOW_MOTION`.
     ``multi``, several particles (``boxes`` > 1, ``vmember`` each vertex's particle): thread 0 sets
     up (and checks) every box; a vertex spreads into its own particle's box only; the column threads
-    cover the columns of every box, box after box; else one particle, box 0 (``vmember`` and
-    ``boxes`` unused)."""
+    cover the columns of every box, box after box; with terms (a group of copies) a vertex's
+    constraint and external forces use its particle's sums ``sums[2 m : 2 m + 2]`` and the ``(P,)``
+    arrays ``kv_m``, ``ka_m`` (particle precision), ``v0_m``, ``a0_m`` (float64), ``f_m`` (the
+    particle's vec type); else one particle, box 0 (``vmember``, ``boxes`` and the ``(P,)`` arrays
+    unused)."""
     width = KERNEL_WIDTHS[kid]
     lanes = width * width
 
@@ -580,12 +644,17 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
         forces: wp.array(dtype=Any),  # out: total vertex force (particle precision)
         gvol: wp.array(dtype=Any),  # K1's 6 dV/dx and 2 dA/dx per vertex
         garea: wp.array(dtype=Any),
-        sums: wp.array(dtype=wp.float64),
+        sums: wp.array(dtype=wp.float64),  # (2 P,) K1's (volume, area) per particle
         kv_over_v0: Any,
         v0: wp.float64,
         ka_over_a0: Any,
         a0: wp.float64,
         f_each: Any,
+        kv_m: wp.array(dtype=Any),  # multi: (P,) each particle's kv_over_v0, v0, ka_over_a0, a0, f_each
+        v0_m: wp.array(dtype=wp.float64),
+        ka_m: wp.array(dtype=Any),
+        a0_m: wp.array(dtype=wp.float64),
+        f_m: wp.array(dtype=Any),
         bbox_in: wp.array(dtype=wp.int32),
         boxinfo: wp.array(dtype=wp.vec4i),
         marker_lo: wp.array(dtype=wp.int32),
@@ -630,12 +699,26 @@ def finish_kernel(kid: int, vol: bool, area: bool, ext: bool, interior: bool, co
             ib = r - ia * wp.static(width)
             fv = acc[v]
             if wp.static(vol):
-                # bead_model.particles.conservation._constraint_force_kernel (volume, then area)
-                fv = fv + gvol[v] * constraint_scale(kv_over_v0, sums[0], v0, type(kv_over_v0)(6.0))
+                # bead_model.particles.conservation._constraint_force_kernel (volume, then area), with
+                # the vertex's particle's sums and moduli
+                kv = kv_over_v0
+                v0v = v0
+                if wp.static(multi):
+                    kv = kv_m[mv]
+                    v0v = v0_m[mv]
+                fv = fv + gvol[v] * constraint_scale(kv, sums[2 * mv], v0v, type(kv_over_v0)(6.0))
             if wp.static(area):
-                fv = fv + garea[v] * constraint_scale(ka_over_a0, sums[1], a0, type(ka_over_a0)(2.0))
+                ka = ka_over_a0
+                a0v = a0
+                if wp.static(multi):
+                    ka = ka_m[mv]
+                    a0v = a0_m[mv]
+                fv = fv + garea[v] * constraint_scale(ka, sums[2 * mv + 1], a0v, type(ka_over_a0)(2.0))
             if wp.static(ext):
-                fv = fv + f_each
+                fe = f_each
+                if wp.static(multi):
+                    fe = f_m[mv]
+                fv = fv + fe
             if r == 0:
                 forces[v] = fv
             # lbib.ibm.spread.spread_forces_kernel into the box, column (ia, ib) of the stencil
@@ -727,7 +810,8 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False, multi: bool = 
     other lanes the identity; launch size :func:`move_threads`, whole blocks). ``multi``, several
     particles (``boxes`` > 1, ``vmember`` each vertex's particle): a vertex interpolates from its own
     particle's box (which holds u at all its nodes, whichever box's region updated them) and reduces
-    into its particle's bounding box; else one particle, box 0 (``vmember`` and ``boxes`` unused)."""
+    into its particle's bounding box; thread 0 zeroes every particle's K1 sums (``sums`` ``(2 P,)``);
+    else one particle, box 0 (``vmember`` and ``boxes`` unused)."""
     block = check_bbox_reduce(bbox_reduce) == "block"
     width = KERNEL_WIDTHS[kid]
     tpv = width if split else 1
@@ -746,7 +830,7 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False, multi: bool = 
         st_w: wp.array(dtype=wp.vec4d),
         boxinfo: wp.array(dtype=wp.vec4i),
         bbox_out: wp.array(dtype=wp.int32),
-        sums: wp.array(dtype=wp.float64),
+        sums: wp.array(dtype=wp.float64),  # (2 P,) K1's (volume, area) per particle: zeroed here
         origin: wp.vec3d,
         n: wp.vec3i,
         box: wp.vec3i,
@@ -779,8 +863,8 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False, multi: bool = 
             for mb in range(nbx):
                 b0 = boxinfo[wp.static(BOXINFO_SIZE) * mb]
                 boxinfo[wp.static(BOXINFO_SIZE) * mb + 1] = wp.vec4i(b0[0], b0[1], b0[2], 1)
-            sums[0] = wp.float64(0.0)
-            sums[1] = wp.float64(0.0)
+                sums[2 * mb] = wp.float64(0.0)  # K1's (volume, area) of particle mb
+                sums[2 * mb + 1] = wp.float64(0.0)
         if v < n_vert:
             if ia0 == 0:
                 facc[v] = facc.dtype()
@@ -862,6 +946,33 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False, multi: bool = 
                      + ("_pdl" if pdl else ""))
 
 
+def _evaluable(terms) -> bool:
+    """Whether K1/K2 evaluate every one of ``terms`` (a particle's): each of :data:`_SUPPORTED`, none
+    twice, at most one in-plane law."""
+    names = [t.name for t in terms]
+    laws = [TERMS[nm].law for nm in names if nm in TERMS and TERMS[nm].law is not None]
+    return all(nm in _SUPPORTED for nm in names) and len(set(names)) == len(names) and len(laws) <= 1
+
+
+def native_terms(particle) -> list[dict] | None:
+    """The terms K1/K2 evaluate themselves, by name, per particle of the immersed boundary (one dict
+    for a :class:`bead_model.particles.ParticleModel`, one per member of a group), or None where they
+    do not (then ``particle.compute_forces`` runs before K1). A group qualifies when its members are
+    copies of one float64 particle (:func:`bead_model.batched.group.batchable_reason` is None: one
+    mesh and term list, the parameters each member's own) whose terms K1/K2 know, and it has no
+    interactions (terms over all members, e.g. a membrane repulsion: their forces come from the
+    group's ``compute_forces``, which also evaluates the members' own terms, in its order)."""
+    if isinstance(particle, ParticleGroup):
+        if particle.interactions or batchable_reason(particle.members) is not None:
+            return None
+        members = particle.members
+    else:
+        members = [particle]
+    if not all(_evaluable(m.terms) for m in members):
+        return None
+    return [{t.name: t for t in m.terms} for m in members]
+
+
 class FusedStep:
     """Buffers and recorded launches of the fused coupled step of one :class:`IBMSolver`, launched as
     its :attr:`~lbib.coupled.IBMSolver.launch` says (:class:`lbib.launch.LaunchConfig`).
@@ -879,6 +990,10 @@ class FusedStep:
     ``boxes``: one box per particle (the members of a :class:`ParticleGroup`, else 1), each of
     :attr:`box` nodes sized by ``max_extent`` (the largest member's); ``vmember`` (N,) int32 each
     vertex's particle (empty for one box)."""
+
+    _native_groups = True
+    """Whether a group of copies gets K1/K2's own terms (:func:`native_terms`); False: its
+    ``compute_forces`` before K1 (the tests compare both)."""
 
     def __init__(self, solver, max_extent: float):
         s = solver
@@ -904,20 +1019,20 @@ class FusedStep:
         owner = (np.repeat(np.arange(self.boxes, dtype=np.int32), [m.n_vertices for m in s.members])
                  if self.boxes > 1 else np.zeros(0, dtype=np.int32))
         self.vmember = wp.array(owner, dtype=wp.int32, device=d)
-        names = list(p.term_names)
-        laws = [TERMS[nm].law for nm in names if nm in TERMS and TERMS[nm].law is not None]
-        # a group's members have terms of their own (volume sums per member): its compute_forces;
-        # K1 carries one in-plane law
-        self.native = (not isinstance(p, ParticleGroup) and all(nm in _SUPPORTED for nm in names)
-                       and len(set(names)) == len(names) and len(laws) <= 1)
-        terms = {t.name: t for t in p.terms} if self.native else {}
+        per = native_terms(p) if self._native_groups or not isinstance(p, ParticleGroup) else None
+        #: K1/K2 evaluate the particle's terms (each member's, of a group of copies): no compute_forces
+        self.native = per is not None
+        terms = per[0] if self.native else {}
+        #: the terms K1/K2 evaluate by name (a group's: its first member's; ``per_member`` each member's)
         self.terms = terms
+        self.per_member = per if self.native else []
+        laws = [TERMS[nm].law for nm in terms if TERMS[nm].law is not None]
         #: the in-plane membrane law K1 evaluates (a key of :data:`_LAWS`), None without one
-        self.law = laws[0] if self.native and laws else None
+        self.law = laws[0] if laws else None
         self.vec = p.vec_type
         T = p.dtype
         self.acc = wp.zeros(p.n_vertices, dtype=self.vec, device=d)
-        self.sums = wp.zeros(2, dtype=wp.float64, device=d)
+        self.sums = wp.zeros(2 * self.boxes, dtype=wp.float64, device=d)  # (volume, area) per particle
         self.boxinfo = wp.zeros(BOXINFO_SIZE * self.boxes, dtype=wp.vec4i, device=d)
         self.box_force = wp.zeros(self.boxes * nbox, dtype=model.vec3, device=d)
         self.u_box = wp.zeros(self.boxes * nbox, dtype=model.vec3, device=d)  # finite everywhere, always
@@ -964,10 +1079,52 @@ class FusedStep:
         self._f_each = (self.vec(*(ext.total_force / ext.n_vertices).tolist()) if ext is not None
                         else self.vec())
         self.has_ext = ext is not None
+        self._member_arrays(T, d)
         self._counter = tuple(float(v) for v in (s._counter if s.counter_force else (0.0, 0.0, 0.0)))
         self._pos_model = None
         if not self.native and p.vec_type is not wp.vec3d:
             self._pos_model = p.zeros_forces()
+
+    def _member_arrays(self, T, d) -> None:
+        """The per-member data of a group of copies whose terms K1/K2 evaluate (``multi`` and
+        ``native``): each member's reference arrays back to back (the law's ``dm_inv``, ``area0`` per
+        triangle in the group's triangle order; the hinges shifted by the member's vertex offset and
+        their ``theta0``) and its parameters as ``(P,)`` arrays (K1: shear modulus, the law's second
+        parameter, kappa; K2: k_v / V0, V0, k_a / A0, A0, the external force per vertex), in the
+        particle's dtype (V0, A0 float64). Otherwise the ``(P,)`` arrays are empty and K1/K2 read
+        the scalars."""
+        V4 = {wp.float32: wp.vec4f, wp.float64: wp.vec4d}[T]
+        arr = lambda v, dt=T: wp.array(np.asarray(v), dtype=dt, device=d)  # noqa: E731
+        empty = lambda dt=T: wp.zeros(0, dtype=dt, device=d)  # noqa: E731
+        self._member_k1 = [empty(), empty(), empty()]
+        self._member_k2 = [empty(), empty(wp.float64), empty(), empty(wp.float64), empty(self.vec)]
+        if not (self.multi and self.native):
+            return
+        per = self.per_member
+        offsets = self.solver.particle.offsets
+        law, dih, vol, area = self.flags_terms
+        each = lambda name: [m[name] for m in per]  # noqa: E731
+        if law is not None:
+            mems = each(next(nm for nm in self.terms if TERMS[nm].law is not None))
+            self._membrane_args[:2] = [arr(np.concatenate([t.dm_inv.numpy() for t in mems]), V4),
+                                       arr(np.concatenate([t.area0.numpy() for t in mems]))]
+            self._member_k1[:2] = [arr([t.shear_modulus for t in mems]), arr([t.law_parameter() for t in mems])]
+        if dih:
+            hs = each("dihedral_bending")
+            self._dih_args[:2] = [
+                arr(np.concatenate([t.hinges.numpy() + np.int32(o) for t, o in zip(hs, offsets)]), wp.vec4i),
+                arr(np.concatenate([t.theta0.numpy() for t in hs]))]
+            self._member_k1[2] = arr([t.kappa for t in hs])
+            self.n_hinge = sum(t.count for t in hs)
+        if vol:
+            vs = each("volume")
+            self._member_k2[:2] = [arr([t.modulus / t.v0 for t in vs]), arr([t.v0 for t in vs], wp.float64)]
+        if area:
+            a_s = each("area")
+            self._member_k2[2:4] = [arr([t.modulus / t.a0 for t in a_s]), arr([t.a0 for t in a_s], wp.float64)]
+        if self.has_ext:
+            self._member_k2[4] = arr(np.stack([t.total_force / t.n_vertices for t in each("external_force")]),
+                                     self.vec)
 
     # ---- per-state integer bounding boxes ----------------------------------------------------
     def bbox(self, state) -> wp.array:
@@ -1042,7 +1199,8 @@ class FusedStep:
         k1 = prep_kernel(law, dih, vol, area, interior, s.kernel, cp, self.multi)
         nv = p.n_vertices
         launches = [wp.launch(k1, dim=block_dim_round(k1_threads(nt, nh, nv, interior), d), inputs=[
-            s_in.positions, self.acc, self.tris, *self._membrane_args, *self._dih_args, self.sums, self.gvol,
+            s_in.positions, self.acc, self.tris, *self._membrane_args, *self._dih_args, *self._member_k1,
+            self.sums, self.gvol,
             self.garea, bb_in, bb_out, self.count, self.overflow, self.toggles, self.st_base, self.st_w,
             origin, n, box, g.x_bounded, nt, nh, nv, self.vmember, self.boxes],
             device=d, record_cmd=True, block_dim=BLOCK)]
@@ -1054,7 +1212,7 @@ class FusedStep:
         col_threads = ncol * (BLOCK if coop else 1)
         launches.append(wp.launch(k2, dim=max(1, vert_threads + col_threads), inputs=[
             s_in.positions, self.acc, s._forces, self.gvol, self.garea, self.sums, *self._vol_args,
-            *self._area_args, self._f_each, bb_in, self.boxinfo, self.marker_lo, self.box_force,
+            *self._area_args, self._f_each, *self._member_k2, bb_in, self.boxinfo, self.marker_lo, self.box_force,
             self.st_base, self.st_w, self.toggles, self.flags, self.count, self.overflow, origin, n, box,
             g.x_bounded, p.n_vertices, vert_threads, self.vmember, self.boxes], device=d, record_cmd=True,
             block_dim=BLOCK))
@@ -1080,7 +1238,7 @@ class FusedStep:
         stream and :meth:`pre_launch` and the others on the side stream beside it, forked from and
         joined into the current stream (on the CPU: bulk first, then the rest). The bulk reads
         nothing :meth:`pre_launch` writes, so the force terms K1/K2 do not evaluate (a group's
-        members, one launch per term) are the chain's, not a wait before the bulk."""
+        interactions and members, one launch per term) are the chain's, not a wait before the bulk."""
         if not self.overlap:
             if s_in is not None:
                 self.pre_launch(s_in)
@@ -1130,7 +1288,8 @@ class FusedStep:
             p.n_vertices, self.vmember, self.boxes], device=d, record_cmd=True, block_dim=BLOCK)
 
     def pre_launch(self, s_in) -> None:
-        """Force terms K1/K2 do not evaluate: ``particle.compute_forces`` into the accumulator."""
+        """Force terms K1/K2 do not evaluate: ``particle.compute_forces`` into the accumulator (nothing
+        where :attr:`native`, a group of copies without interactions included)."""
         if self.native:
             return
         p = self.solver.particle
