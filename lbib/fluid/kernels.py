@@ -179,22 +179,18 @@ def box_force_operator(ibm: int, part: int, x_periodic: bool, boxes: int = 1):
 
     @wp.func
     def box_local(i: int, j: int, k: int, nx: int, ny: int, nz: int, b0: wp.vec4i, box: wp.vec3i):
-        # box-local index of node (i, j, k) in the box of origin b0 (periodic axes wrapped), or -1;
-        # one axis at a time, returning at the first the node lies outside
+        # box-local index of node (i, j, k) in the box of origin b0 (periodic axes wrapped), or -1
+        r = int(-1)
         li = i - b0[0]
         if wp.static(x_periodic):
             li = wp.where(li < 0, li + nx, li)
-        if li < 0 or li >= box[0]:
-            return -1
         lj = j - b0[1]
         lj = wp.where(lj < 0, lj + ny, lj)
-        if lj >= box[1]:
-            return -1
         lk = k - b0[2]
         lk = wp.where(lk < 0, lk + nz, lk)
-        if lk >= box[2]:
-            return -1
-        return (lj * box[2] + lk) * box[0] + li
+        if li >= 0 and li < box[0] and lj < box[1] and lk < box[2]:
+            r = (lj * box[2] + lk) * box[0] + li
+        return r
 
     if boxes == 1:
 

@@ -81,25 +81,21 @@ def region_test(x_periodic: bool):
     @wp.func
     def in_region(bbox: wp.array(dtype=wp.int32), m: int, i: int, j: int, k: int, nx: int, ny: int, nz: int,
                   inv_nz: wp.float64, inv_ny: wp.float64, inv_nx: wp.float64, box: wp.vec3i):
-        # one axis at a time, returning at the first it fails: a node of the bulk lies outside
-        # most regions along x already, so it needs the bounding box of y and z of none of them
         xb = int(1)
         if wp.static(x_periodic):
             xb = 0
+        r = int(0)
         ri = i - ibm_region_lo(bbox, m, 0, nx, box[0], xb, inv_nx)
         if wp.static(x_periodic):
             ri = wp.where(ri < 0, ri + nx, ri)
-        if ri < 0 or ri >= ibm_region_size(bbox, m, 0, nx, box[0]):
-            return 0
         rj = j - ibm_region_lo(bbox, m, 1, ny, box[1], 0, inv_ny)
         rj = wp.where(rj < 0, rj + ny, rj)
-        if rj >= ibm_region_size(bbox, m, 1, ny, box[1]):
-            return 0
         rk = k - ibm_region_lo(bbox, m, 2, nz, box[2], 0, inv_nz)
         rk = wp.where(rk < 0, rk + nz, rk)
-        if rk >= ibm_region_size(bbox, m, 2, nz, box[2]):
-            return 0
-        return 1
+        if ri >= 0 and ri < ibm_region_size(bbox, m, 0, nx, box[0]) and rj < ibm_region_size(bbox, m, 1, ny, box[1]) \
+                and rk < ibm_region_size(bbox, m, 2, nz, box[2]):
+            r = 1
+        return r
 
     return in_region
 
