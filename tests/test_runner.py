@@ -3,6 +3,7 @@ its effects, builds exactly the declared effects, and a diverging run stops with
 state saved instead of writing NaN."""
 import copy
 import json
+import pickle
 
 import h5py
 import numpy as np
@@ -13,7 +14,7 @@ from validation.running.sims import built_effects
 from validation.running.solvers import assemble
 from validation.cli import main
 from validation.running.checkpoint import read_checkpoint
-from validation.running.runner import SimulationDiverged, run_scene
+from validation.running.runner import SimulationDiverged, Trajectory, run_scene
 from validation.running.scene import scene_from_dict
 
 RING = {
@@ -259,3 +260,27 @@ def test_unwritable_output_directory_is_a_clear_error_before_any_step(tmp_path, 
     assert main(["run", str(scene), "--out", str(blocker / "out"), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "cannot write the outputs" in err and str(blocker) in err
+
+
+def test_trajectory_append_grows_buffers_and_keeps_every_record():
+    """Records appended one by one (past several buffer doublings) give exactly the arrays of the
+    records, with their dtypes; an array replaced from outside is taken over; a pickled trajectory
+    carries its arrays and not the growth buffers."""
+    tr = Trajectory(scene={}, device="cpu", effects=[], units={})
+    m = 70
+    for s in range(m):
+        tr.append(10 * s, 0.5 * s, {"center_of_mass": (np.array([s, -s, 2.0 * s]), "L"), "taylor_deformation": 0.01 * s,
+                                    "volume_ratio": 1.0 + s})
+    np.testing.assert_array_equal(tr.step, 10 * np.arange(m))
+    assert tr.step.dtype == np.int64 and tr.time.dtype == np.float64 and tr.center_of_mass.shape == (m, 3)
+    np.testing.assert_array_equal(tr.time, 0.5 * np.arange(m))
+    np.testing.assert_array_equal(tr.center_of_mass[:, 1], -np.arange(m))
+    np.testing.assert_array_equal(tr.taylor_deformation, 0.01 * np.arange(m))
+    assert np.isnan(tr.inclination_angle).all() and len(tr.inclination_angle) == m  # absent: NaN
+    tr.time = np.zeros(m)  # replaced from outside, then appended to
+    tr.append(10 * m, 99.0, {"center_of_mass": np.ones(3)})
+    assert len(tr.time) == m + 1 and tr.time[-1] == 99.0 and not tr.time[:m].any()
+    back = pickle.loads(pickle.dumps(tr))
+    assert "_bufs" not in back.__dict__
+    np.testing.assert_array_equal(back.center_of_mass, tr.center_of_mass)
+    np.testing.assert_array_equal(back.step, tr.step)

@@ -135,17 +135,34 @@ class Trajectory:
                "inclination_angle", "volume_ratio")
 
     def append(self, step: int, time: float, obs: dict) -> None:
-        """Append one record from an observables dict (name -> (value, unit) or value)."""
+        """Append one record from an observables dict (name -> (value, unit) or value).
+
+        The arrays of :attr:`_FIELDS` are views of buffers that double when full, so that M records
+        cost O(M) copies rather than the O(M^2) of growing each array by one; an array replaced from
+        outside (a view of no buffer) is taken over into new buffers first."""
         def val(name):
             v = obs.get(name, np.nan)
             return v[0] if isinstance(v, tuple) else v
 
-        self.step = np.append(self.step, np.int64(step))
-        self.time = np.append(self.time, float(time))
-        com = np.broadcast_to(np.asarray(val("center_of_mass"), dtype=np.float64), (3,)).reshape(1, 3)
-        self.center_of_mass = np.concatenate([self.center_of_mass, com])
+        n = len(self.step)
+        bufs = self.__dict__.get("_bufs")
+        if bufs is None or bufs["step"].shape[0] <= n or \
+                any(getattr(self, k).base is not bufs[k] for k in self._FIELDS if len(getattr(self, k))):
+            cap = max(16, 2 * (n + 1))
+            bufs = {}
+            for k in self._FIELDS:
+                cur = getattr(self, k)
+                b = np.empty((cap,) + cur.shape[1:], dtype=cur.dtype)
+                b[:n] = cur
+                bufs[k] = b
+            self.__dict__["_bufs"] = bufs
+        bufs["step"][n] = np.int64(step)
+        bufs["time"][n] = float(time)
+        bufs["center_of_mass"][n] = np.broadcast_to(np.asarray(val("center_of_mass"), dtype=np.float64), (3,))
         for name in self._FIELDS[3:]:
-            setattr(self, name, np.append(getattr(self, name), float(val(name))))
+            bufs[name][n] = float(val(name))
+        for k in self._FIELDS:
+            setattr(self, k, bufs[k][:n + 1])
         parts: dict = {}
         for name, value in obs.items():
             head, sep, rest = name.partition("/")
@@ -155,6 +172,12 @@ class Trajectory:
             if head not in self.particles:
                 self.particles[head] = Trajectory(self.scene, self.device, self.effects, self.units)
             self.particles[head].append(step, time, sub)
+
+    def __getstate__(self) -> dict:
+        # the arrays travel as themselves; their growth buffers stay behind
+        state = dict(self.__dict__)
+        state.pop("_bufs", None)
+        return state
 
     # --- dimensionless views ------------------------------------------------------------------------
     @property
