@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bead_model.particles.mesh import capsule_radius
 from validation.analysis.pair_crossing import crossing_offsets
 from validation.campaigns import hooks, load_campaign, run_campaign
 
@@ -81,25 +82,33 @@ def test_the_measure_reads_several_particles_and_the_campaign_expands():
                   for s in specs) == [1.66, 1.66, 6.64, 6.64]
 
 
+def _run_small(tmp_path, scene: str, tail: str):
+    """Run a one-run campaign of the pair-crossing measure and report on ``scene`` with 42-vertex
+    capsules, ``tail`` its [sweep] or [[variant]] text; returns (the ok row, the output folder)."""
+    base = (ROOT / "scenes" / scene).read_text().replace("n_vertices = 162", "n_vertices = 42")
+    (tmp_path / "two.toml").write_text(base)
+    (tmp_path / "c.toml").write_text(
+        '[campaign]\nname = "pc"\nmeasure = "measure_pair_crossing"\nreport = "pair_crossing_report"\n'
+        'base = "two.toml"\noutput = "out"\n' + tail)
+    res = run_campaign(tmp_path / "c.toml", device="cpu", executor="local", progress=False,
+                       output=tmp_path / "out")
+    (row,) = [r for r in res.rows if r["status"] == "ok"]
+    return row, Path(res.output_dir)
+
+
 def test_the_campaign_measures_and_reports_a_short_crossing(tmp_path):
     """pair_crossing.toml's measure and report end to end on a cheap form of its scene (42-vertex
     capsules, 300 steps, one run): the row holds the offsets of the run's own run.h5 (the start's
     Delta x_0 = 2 x 0.9 / R, R the 42-vertex mesh's volume-equivalent radius), and the report writes
     its table and figure."""
-    base = (ROOT / "scenes" / "two_capsules_shear_bead.toml").read_text().replace("n_vertices = 162", "n_vertices = 42")
-    (tmp_path / "two.toml").write_text(base)
-    (tmp_path / "c.toml").write_text(
-        '[campaign]\nname = "pc"\nmeasure = "measure_pair_crossing"\nreport = "pair_crossing_report"\n'
-        'base = "two.toml"\noutput = "out"\n[sweep]\n"run.steps" = [300]\n"output.every" = [30]\n'
-        '"particles.0.center" = [[0.9, -6.0, 0.0]]\n"particles.1.center" = [[-0.9, 6.0, 0.0]]\nmode = "zip"\n')
-    res = run_campaign(tmp_path / "c.toml", device="cpu", executor="local", progress=False,
-                       output=tmp_path / "out")
-    (row,) = [r for r in res.rows if r["status"] == "ok"]
+    row, out = _run_small(tmp_path, "two_capsules_shear_bead.toml",
+                          '[sweep]\n"run.steps" = [300]\n"output.every" = [30]\n'
+                          '"particles.0.center" = [[0.9, -6.0, 0.0]]\n"particles.1.center" = [[-0.9, 6.0, 0.0]]\n'
+                          'mode = "zip"\n')
     assert row["records"] == 11 and 1.0 < row["R"] < 1.66  # inside the icosphere's circumradius
     assert row["dx0_over_R"] == pytest.approx(1.8 / row["R"], rel=1e-9)
     assert row["Ca"] == pytest.approx(1.0 * 0.003 * row["R"] / 0.1, rel=1e-12)
     assert np.isnan(row["dx_mirror_over_R"])  # 300 steps: still approaching
-    out = Path(res.output_dir)
     assert (out / "pair_crossing.csv").is_file() and (out / "pair_crossing.png").is_file()
 
 
@@ -123,11 +132,6 @@ def test_the_lbm_campaign_expands_to_the_two_stiffnesses_of_one_no_contact_start
         assert sc["flow"]["gammadot"] * sc["domain"]["d"] <= 0.08 + 1e-12
 
 
-def _icosphere_radius(n_vertices: int) -> float:
-    # build_capsule's R = b sqrt((N - 2) sqrt(3) / (8 pi)) at b = 1
-    return float(np.sqrt((n_vertices - 2) * np.sqrt(3.0) / (8.0 * np.pi)))
-
-
 def test_the_lbm_campaigns_cuda_profile_is_the_cpu_one_at_twice_the_resolution():
     """The cuda profile doubles every length in lattice spacings (R 3.32 -> 6.64, N 162 -> 642 at
     edge 1) and keeps every dimensionless group of the cpu profile: Re = gammadot R^2 / nu, Ca =
@@ -138,7 +142,7 @@ def test_the_lbm_campaigns_cuda_profile_is_the_cpu_one_at_twice_the_resolution()
 
     def groups(sc):
         p0, p1 = sc["particles"]
-        R, G, gd = _icosphere_radius(p0["n_vertices"]), p0["shear_modulus"], sc["flow"]["gammadot"]
+        R, G, gd = capsule_radius(p0["n_vertices"], p0["edge_length"]), p0["shear_modulus"], sc["flow"]["gammadot"]
         return np.array([gd * R * R / nu, nu * gd * R / G, p0["bending"] / (G * R * R), p0["volume_modulus"] * R / G,
                          sc["repulsion"]["strength"] / G, *(np.subtract(p0["center"], p1["center"]) / R),
                          sc["domain"]["d"] / R, sc["domain"]["length_y"] / R, sc["domain"]["length_z"] / R,
@@ -157,21 +161,14 @@ def test_the_lbm_campaign_measures_two_particles_of_a_tiny_run(tmp_path):
     a 16 x 24 x 12 lattice, 100 steps): the row holds the offsets of both particles' centre-of-mass
     series in the LBM run's run.h5 (Delta x_0 = 3 / R, Delta y closing at the shear's relative
     speed), Ca from the LBM's eta = 1/6, and the report writes its table and figure."""
-    base = (ROOT / "scenes" / "two_capsules_shear_lbm_wide.toml").read_text().replace("n_vertices = 162", "n_vertices = 42")
-    (tmp_path / "two.toml").write_text(base)
-    (tmp_path / "c.toml").write_text(
-        '[campaign]\nname = "pc"\nmeasure = "measure_pair_crossing"\nreport = "pair_crossing_report"\n'
-        'base = "two.toml"\noutput = "out"\n[[variant]]\nname = "tiny"\n"run.steps" = 100\n"output.every" = 20\n'
-        '"output.fields_every" = 100\n"domain.d" = 8\n"domain.length_y" = 24\n"domain.length_z" = 12\n'
-        '"particles.0.center" = [1.5, 9.0, 6.0]\n"particles.1.center" = [-1.5, 15.0, 6.0]\n')
-    res = run_campaign(tmp_path / "c.toml", device="cpu", executor="local", progress=False,
-                       output=tmp_path / "out")
-    (row,) = [r for r in res.rows if r["status"] == "ok"]
+    row, out = _run_small(tmp_path, "two_capsules_shear_lbm_wide.toml",
+                          '[[variant]]\nname = "tiny"\n"run.steps" = 100\n"output.every" = 20\n'
+                          '"output.fields_every" = 100\n"domain.d" = 8\n"domain.length_y" = 24\n"domain.length_z" = 12\n'
+                          '"particles.0.center" = [1.5, 9.0, 6.0]\n"particles.1.center" = [-1.5, 15.0, 6.0]\n')
     assert row["records"] == 6 and 1.0 < row["R"] < 1.66
     assert row["dx0_over_R"] == pytest.approx(3.0 / row["R"], rel=1e-9)
     # both series move: the pair closes in along the flow by about gammadot Delta x t = 0.6
     assert row["dy_end_over_R"] * row["R"] + 6.0 == pytest.approx(0.002 * 3.0 * 100, rel=0.1)
     assert row["Ca"] == pytest.approx((1 / 6) * 0.002 * row["R"] / 0.01107, rel=1e-12)
     assert np.isnan(row["dx_mirror_over_R"])  # 100 steps: still approaching
-    out = Path(res.output_dir)
     assert (out / "pair_crossing.csv").is_file() and (out / "pair_crossing.png").is_file()

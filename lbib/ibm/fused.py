@@ -1232,32 +1232,29 @@ class FusedStep:
             launches.append(k3("bulk"))  # last: :meth:`issue` runs it on the main stream
         return launches
 
-    def issue(self, launches: list, s_in=None) -> None:
-        """Run one step's recorded launches (:meth:`plan`), after :meth:`pre_launch` of ``s_in``
-        (when given): in order; or, overlapped, the bulk (the last launch) on the device's current
-        stream and :meth:`pre_launch` and the others on the side stream beside it, forked from and
-        joined into the current stream (on the CPU: bulk first, then the rest). The bulk reads
-        nothing :meth:`pre_launch` writes, so the force terms K1/K2 do not evaluate (a group's
+    def issue(self, launches: list, s_in) -> None:
+        """Run one step's recorded launches (:meth:`plan`) of the input state ``s_in``, after its
+        :meth:`pre_launch`: in order; or, overlapped, the bulk (the last launch) on the device's
+        current stream and :meth:`pre_launch` and the others on the side stream beside it, forked
+        from and joined into the current stream (on the CPU: bulk first, then the rest). The bulk
+        reads nothing :meth:`pre_launch` writes, so the force terms K1/K2 do not evaluate (a group's
         interactions and members, one launch per term) are the chain's, not a wait before the bulk."""
         if not self.overlap:
-            if s_in is not None:
-                self.pre_launch(s_in)
+            self.pre_launch(s_in)
             for launch in launches:
                 launch.launch()
             return
         *chain, bulk = launches
         if self.side is None:
             bulk.launch()
-            if s_in is not None:
-                self.pre_launch(s_in)
+            self.pre_launch(s_in)
             for launch in chain:
                 launch.launch()
             return
         main = wp.get_stream(self.solver.device)
         self.side.wait_stream(main)  # fork: the chain starts once the previous step is done
-        if s_in is not None and not self.native:
-            with wp.ScopedStream(self.side, sync_enter=False):
-                self.pre_launch(s_in)
+        with wp.ScopedStream(self.side, sync_enter=False):
+            self.pre_launch(s_in)
         for launch in chain:
             launch.launch(stream=self.side)
         bulk.launch()

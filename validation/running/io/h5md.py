@@ -84,9 +84,8 @@ class H5MDWriter:
         self._tmp = temporary_sibling(self.path)
         self.file = h5py.File(self._tmp, "w")
         self._buffers: dict = {}
-        self._groups: dict = {}
         self._shapes: dict = {}
-        self._datasets: dict = {}  # key -> its (step, time, value) datasets
+        self._datasets: dict = {}  # element key -> its (step, time, value) datasets
         h = self.file.create_group("h5md")
         h.attrs["version"] = np.array([1, 1], dtype=np.int32)
         h.create_group("author").attrs["name"] = author or default_author()
@@ -109,14 +108,13 @@ class H5MDWriter:
 
     # ----------------------------------------------------------------------------------------------
     def _element(self, group: str, name: str, value: np.ndarray, unit: str) -> str:
-        """The key ``<group>/<name>`` of its element (created on first use; the group is kept in a
-        dict by that key after that: h5py lookups, and even a group's ``.name``, cost microseconds to
-        tens of microseconds each)."""
+        """The key ``<group>/<name>`` of its element (created on first use; its datasets are kept in
+        a dict by that key after that: h5py lookups, and even a group's ``.name``, cost microseconds
+        to tens of microseconds each)."""
         key = f"{group}/{name}"
-        if key in self._groups:
+        if key in self._datasets:
             return key
         g = self.file.require_group(group).create_group(name)
-        self._groups[key] = g
         self._shapes[key] = value.shape
         g.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(256,))
         g.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(256,))
