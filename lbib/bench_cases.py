@@ -91,8 +91,13 @@ CASES = {
     "capsule642": ParticleCase("capsule642", COMPARISON_SHAPE, "capsule", 642, 1),
     "rbc2562": ParticleCase("rbc2562", COMPARISON_SHAPE, "rbc", 2562, 1),
     "capsules10x642": ParticleCase("capsules10x642", COMPARISON_SHAPE, "capsule", 642, 10),
+    # the growth of the step with the count (with capsule642 and capsules10x642)
+    "capsules2x642": ParticleCase("capsules2x642", COMPARISON_SHAPE, "capsule", 642, 2),
+    "capsules5x642": ParticleCase("capsules5x642", COMPARISON_SHAPE, "capsule", 642, 5),
 }
-"""The named cases of ``--particles`` (module docstring)."""
+"""The named cases of ``--particles`` (module docstring); ``capsules2x642`` and ``capsules5x642``
+place 2 and 5 comparison capsules as ``capsules10x642`` places ten, so that ``capsule642``,
+``capsules2x642``, ``capsules5x642``, ``capsules10x642`` give the step's growth with the count."""
 
 
 def get_case(name: str) -> ParticleCase:

@@ -10,8 +10,10 @@ One box per particle (``P`` boxes for the ``P`` members of a group, one for a si
 of one static size: ``B_a = min(ceil(max_extent) + 2 + 2 MARGIN, n_a)`` nodes per axis
 (:func:`box_size`, ``max_extent`` sized for the largest member). Box ``m`` starts at
 ``cmin_a - MARGIN`` for the integer bounding box ``cmin`` of member ``m``'s vertices
-(:func:`box_lo`), kept with the others in one int32 array of ``BBOX_SIZE * P`` entries, member ``m``
-at ``[BBOX_SIZE m, BBOX_SIZE (m + 1))``. Lattice units (node-index units).
+(:func:`box_lo`), kept with the others in one int32 array of ``BBOX_SIZE * bbox_slots(P)`` entries,
+member ``m`` at ``[BBOX_SIZE m, BBOX_SIZE (m + 1))``; with several particles one more slot, ``P``, holds
+the bounding box of all their vertices (:func:`bbox_slots`), which lets the fluid's bulk launch
+settle most nodes with one test instead of one per particle. Lattice units (node-index units).
 """
 from __future__ import annotations
 
@@ -26,6 +28,23 @@ the widest delta kernel)."""
 BBOX_SIZE = 6
 """Entries of one particle's integer bounding box: ``ceil`` of the minima (x, y, z), then ``floor``
 of the maxima."""
+
+
+def bbox_slots(boxes: int) -> int:
+    """Bounding boxes held per state for ``boxes`` particles: one per particle, plus with several
+    particles their union at slot ``boxes`` (the minimum over members of each minimum, the maximum
+    of each maximum); one particle's box is its own union."""
+    return int(boxes) + 1 if int(boxes) > 1 else 1
+
+
+@wp.func
+def bbox_particles(bbox: wp.array(dtype=wp.int32)):
+    """The particles whose boxes ``bbox`` holds (:func:`bbox_slots` inverted: the slots, less the
+    union's where there are several)."""
+    p = bbox.shape[0] // BBOX_SIZE
+    if p > 1:
+        p = p - 1
+    return p
 
 
 def default_extent(radius: float) -> float:

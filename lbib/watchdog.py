@@ -44,7 +44,7 @@ import warp as wp
 from bead_model.particles.watchdog import eval_particle_watch
 from bead_model.watch import MAX, SUM, reduce_watch, watch_init, watch_threads
 
-from .box import BBOX_SIZE, MARGIN
+from .box import BBOX_SIZE, MARGIN, bbox_particles
 from .lattice import density_shift, half_force_momentum, momentum
 from .storage import get_storage
 
@@ -92,7 +92,7 @@ def _fluid_watch_kernel(forcing: bool, storage: str, access: tuple):
                 values[slot, col + 2] = wp.max(values[slot, col + 2], wp.float64(overflow[0]))
             if bbox.shape[0] >= BBOX_SIZE:
                 worst = int(-(1 << 30))
-                for pm in range(bbox.shape[0] // BBOX_SIZE):  # every particle against its box
+                for pm in range(bbox_particles(bbox)):  # every particle against its box (not the union)
                     for a in range(3):
                         lim = box[a] - 2 * MARGIN
                         if box[a] >= n[a]:

@@ -18,7 +18,7 @@ import warp as wp
 
 from bead_model.batched.group import build_group
 from bead_model.particles.model import build_capsule, build_membrane
-from lbib.box import BBOX_SIZE
+from lbib.box import BBOX_SIZE, bbox_slots
 from lbib.coupled import IBMSolver
 from lbib.fluid import FluidModel, FluidSolver
 from lbib.ibm import fused
@@ -83,16 +83,18 @@ def _sizes(ibm) -> list:
 
 def _exact(ibm, positions: np.ndarray) -> np.ndarray:
     """Per particle ``(ceil min, ceil min, ceil min, floor max, floor max, floor max)`` of the node-index
-    positions, flattened as the ``bbox`` buffer holds them."""
+    positions, flattened as the ``bbox`` buffer holds them; with several particles, the same of all
+    their vertices last (the union's slot)."""
     rel = positions - np.array(ibm.geometry.origin)
     out = []
-    for part in np.split(rel, np.cumsum(_sizes(ibm))[:-1]):
+    parts = np.split(rel, np.cumsum(_sizes(ibm))[:-1])
+    for part in parts + ([rel] if len(parts) > 1 else []):
         out += list(np.ceil(part.min(axis=0))) + list(np.floor(part.max(axis=0)))
     return np.array(out, dtype=np.int64)
 
 
 def _reset(ibm, bbox: wp.array) -> None:
-    bbox.assign(np.tile(np.array([RESET] * 3 + [-RESET] * 3, dtype=np.int32), len(ibm.members)))
+    bbox.assign(np.tile(np.array([RESET] * 3 + [-RESET] * 3, dtype=np.int32), bbox_slots(len(ibm.members))))
 
 
 @pytest.mark.parametrize("bbox_reduce", BBOX_REDUCES)
@@ -114,7 +116,7 @@ def test_the_step_writes_each_particles_exact_bounding_box(device, case, bbox_re
         a, b = b, a
     ibm.check(a)
     assert np.abs(a.positions.numpy() - x0).max() > 0.01
-    boxes = a.bbox.numpy().reshape(-1, BBOX_SIZE)
+    boxes = a.bbox.numpy().reshape(-1, BBOX_SIZE)[:len(ibm.members)]
     assert len({tuple(bb) for bb in boxes}) == len(boxes)
 
 

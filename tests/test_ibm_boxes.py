@@ -18,6 +18,7 @@ from lbib.ibm.fused import OVERFLOW_BOX, OVERFLOW_MOTION, FusedStep
 from lbib.lattice import CX, CY, CZ
 from lbib.launch import LaunchConfig
 from lbib.watchdog import FLUID_COLUMNS, eval_fluid_watch, ibm_watch_arrays
+from region_fixtures import solver_region_mask
 
 F_G = (0.0, -2e-3, 4e-4)
 LONG = (16, 36, 16)  # long along y: two boxes of 15 nodes fit side by side
@@ -76,7 +77,7 @@ def _box_ranges(ibm, state) -> list:
     """Per particle, the set of lattice nodes (i, j, k) of its box for ``state``'s bounding boxes."""
     g, box = ibm.geometry, ibm._fused.box
     n = (g.nx, g.ny, g.nz)
-    bb = ibm._fused.bbox(state).numpy().reshape(-1, BBOX_SIZE)
+    bb = ibm._fused.bbox(state).numpy().reshape(-1, BBOX_SIZE)[:len(ibm.members)]  # not the union
     out = []
     for cmin in bb[:, :3]:
         axes = []
@@ -137,26 +138,27 @@ def test_overlapped_group_step_on_cuda_equals_the_serial_step(case):
         np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * max(1.0, np.abs(y).max()))
 
 
-def test_bulk_and_region_launches_cover_two_overlapping_regions_once():
-    """Capsules close together across the y seam: the bulk launch leaves exactly the union of the two
-    regions (the nodes outside both are its), and the region launch writes every node of both."""
-    ibm, a, b = _solver("close_walls_interior_seam", overlap=True)
+@pytest.mark.parametrize("early", [True, False])
+@pytest.mark.parametrize("case", ["close_walls_interior_seam", "close_periodic_surface", "far_periodic_surface"])
+def test_bulk_and_region_launches_cover_the_regions_once(case, early):
+    """Two capsules, close together (regions overlapping, across the y seam) or far apart: the bulk
+    launch, with its union pre-test and either form of the region test, leaves exactly the union of
+    the two regions (numpy's masks; the nodes outside both are its), and the region launch writes
+    every node of both."""
+    ibm, a, b = _solver(case, overlap=True, bulk_early_exit=early)
     st = ibm._fused
     st.refresh(a)
     k1, k2, region, _, bulk = st.plan(a, b, True)
     boxes = _box_ranges(ibm, a)
-    assert boxes[0] & boxes[1]
+    assert bool(boxes[0] & boxes[1]) == case.startswith("close")
     b.fluid.f.fill_(float("nan"))
     bulk.launch()
     g = ibm.geometry
     untouched = np.isnan(b.fluid.f.numpy()).all(axis=0).reshape(g.nx, g.ny, g.nz)
-    assert 0 < untouched.sum() < untouched.size
-    # every box node near its particle (the core: its bounding box and the kernel's support) is
-    # a region node, whichever particle's
-    bb = a.bbox.numpy().reshape(-1, BBOX_SIZE)
-    for lo, hi in zip(bb[:, :3], bb[:, 3:]):
-        idx = [np.arange(lo[ax] - 2, hi[ax] + 3) % n for ax, n in enumerate((g.nx, g.ny, g.nz))]
-        assert untouched[np.ix_(*idx)].all()
+    bb = a.bbox.numpy()
+    want = solver_region_mask(ibm, bb, 0) | solver_region_mask(ibm, bb, 1)
+    assert 0 < want.sum() < want.size
+    assert np.array_equal(untouched, want)
     for launch in (k1, k2, region):
         launch.launch()
     assert np.isfinite(b.fluid.f.numpy()).all()

@@ -9,8 +9,9 @@ import warp as wp
 
 from lbib.bench import comparison_scene
 from lbib.coupled import IBMSolver
-from lbib.ibm.fused import MARGIN, OVERFLOW_MOTION
+from lbib.ibm.fused import OVERFLOW_MOTION
 from lbib.launch import LaunchConfig
+from region_fixtures import solver_region_mask
 
 SHAPE = (24, 20, 22)
 # capsule centres: mid-channel; near the wall at x = -d and across the periodic y and z ends
@@ -45,27 +46,6 @@ def _scene(mode, device, overlap, centre=None, early=None):
     return s, a, b
 
 
-def _region_mask(s, bbox):
-    """Boolean (nx, ny, nz) mask of the particle's region (lbib.fluid.IBM_PARTS), by numpy."""
-    g, box = s.geometry, s._fused.box
-    n = (g.nx, g.ny, g.nz)
-    axes = []
-    for a in range(3):
-        bounded = a == 0 and g.x_bounded
-        ext = int(bbox[a + 3]) - int(bbox[a]) + 1
-        r = min(max(ext + 2 * MARGIN + 2, 0), box[a] + 2) if box[a] + 2 < n[a] else n[a]
-        on = np.zeros(n[a], dtype=bool)
-        if r >= n[a]:
-            on[:] = True
-        else:
-            lo = bbox[a] - MARGIN if box[a] < n[a] else (0 if bounded else bbox[a])
-            idx = np.arange(lo - 1, lo - 1 + r)
-            idx = idx[(idx >= 0) & (idx < n[a])] if bounded else idx % n[a]
-            on[idx] = True
-        axes.append(on)
-    return axes[0][:, None, None] & axes[1][None, :, None] & axes[2][None, None, :]
-
-
 @pytest.mark.parametrize("early", [True, False])
 @pytest.mark.parametrize("where", sorted(CENTRES) + ["periodic"])
 def test_bulk_and_region_launches_partition_the_lattice(where, early):
@@ -75,7 +55,7 @@ def test_bulk_and_region_launches_partition_the_lattice(where, early):
     st.refresh(a)
     launches = st.plan(a, b, True)
     k1, k2, region, _, bulk = launches
-    mask = _region_mask(s, a.bbox.numpy())
+    mask = solver_region_mask(s, a.bbox.numpy())
     assert 0 < mask.sum() < mask.size  # the region is a proper part of this lattice
     b.fluid.f.fill_(float("nan"))
     bulk.launch()
@@ -110,7 +90,7 @@ def test_the_region_follows_the_particle_not_the_box_capacity():
     bb = a.bbox.numpy()
     ext = bb[3:] - bb[:3] + 1
     assert s._fused.box == (30, 30, 30) and list(ext) == [14, 14, 14]
-    mask = _region_mask(s, bb)
+    mask = solver_region_mask(s, bb)
     assert mask.sum() == 20 ** 3
     b.fluid.f.fill_(float("nan"))
     launches = s._fused.plan(a, b, True)

@@ -132,7 +132,7 @@ def test_particle_cases_refuse_bad_input():
 
 def test_full_particle_cases_geometry():
     """The full cases as built: the cell's mesh has mean edge 1 lattice spacing (R = 11.31) and no
-    edge beyond the 4-point kernel's reach; the ten capsules' centres are at least 2 R + 4 apart,
+    edge beyond the 4-point kernel's reach; the two, five and ten capsules' centres are at least 2 R + 4 apart,
     every vertex at least 4 nodes from the walls, and the IBM keeps one box per capsule (the
     solver's default 3 R + 4: no max_extent passed)."""
     import numpy as np
@@ -145,9 +145,11 @@ def test_full_particle_cases_geometry():
     length = edge_lengths(x, tri)[1]
     assert np.mean(length) == pytest.approx(1.0, rel=1e-12) and radius == pytest.approx(11.312, abs=1e-3)
     assert length.max() < max_membrane_edge("peskin")
-    group, pos = bench_cases.build_case(bench_cases.get_case("capsules10x642"), None, "cpu")
-    centers = pos.reshape(10, 642, 3).mean(axis=1)
-    r = group.members[0].radius
-    gaps = np.linalg.norm(centers[:, None] - centers[None], axis=-1)[np.triu_indices(10, 1)]
-    assert gaps.min() >= 2 * r + 4 - 1e-9
-    assert np.abs(pos[:, 0]).max() <= 60 - 4  # walls at x = +-60
+    for name, count in (("capsules2x642", 2), ("capsules5x642", 5), ("capsules10x642", 10)):
+        group, pos = bench_cases.build_case(bench_cases.get_case(name), None, "cpu")
+        assert len(group.members) == count
+        centers = pos.reshape(count, 642, 3).mean(axis=1)
+        r = group.members[0].radius
+        gaps = np.linalg.norm(centers[:, None] - centers[None], axis=-1)[np.triu_indices(count, 1)]
+        assert gaps.min() >= 2 * r + 4 - 1e-9
+        assert np.abs(pos[:, 0]).max() <= 60 - 4  # walls at x = +-60

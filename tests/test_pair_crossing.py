@@ -135,8 +135,8 @@ def test_the_lbm_campaign_expands_to_the_two_stiffnesses_of_one_no_contact_start
 def test_the_lbm_campaigns_cuda_profile_is_the_cpu_one_at_twice_the_resolution():
     """The cuda profile doubles every length in lattice spacings (R 3.32 -> 6.64, N 162 -> 642 at
     edge 1) and keeps every dimensionless group of the cpu profile: Re = gammadot R^2 / nu, Ca =
-    eta gammadot R / G_s, kappa / (G_s R^2), k_v R / G_s, eps / G_s, the start and the box in units
-    of R, and the shear strain gammadot t of the run."""
+    eta gammadot R / G_s, kappa / (G_s R^2), k_v R / G_s, eps / G_s, the repulsion's cutoff, the
+    start and the box in units of R, and the shear strain gammadot t of the run."""
     camp = load_campaign(ROOT / "campaigns" / "pair_crossing_lbm.toml")
     nu = 1.0 / 6.0  # tau = 1
 
@@ -144,7 +144,8 @@ def test_the_lbm_campaigns_cuda_profile_is_the_cpu_one_at_twice_the_resolution()
         p0, p1 = sc["particles"]
         R, G, gd = capsule_radius(p0["n_vertices"], p0["edge_length"]), p0["shear_modulus"], sc["flow"]["gammadot"]
         return np.array([gd * R * R / nu, nu * gd * R / G, p0["bending"] / (G * R * R), p0["volume_modulus"] * R / G,
-                         sc["repulsion"]["strength"] / G, *(np.subtract(p0["center"], p1["center"]) / R),
+                         sc["repulsion"]["strength"] / G, sc["repulsion"]["range"] / R,
+                         *(np.subtract(p0["center"], p1["center"]) / R),
                          sc["domain"]["d"] / R, sc["domain"]["length_y"] / R, sc["domain"]["length_z"] / R,
                          gd * sc["run"]["steps"], p1["shear_modulus"] / G])
 

@@ -39,7 +39,7 @@ from ..lattice import CX, CY, CZ, MIRROR_X, OPP, W_DEN, density_shift, equilibri
 from ..storage import get_storage, static_accessors
 from .indexing import exact_quotient
 from .region import (IBM_BOX_INTERIOR, IBM_NONE, IBM_PARTS, PART_ALL, PART_BULK, PART_REGION, ibm_region_lo,
-                     ibm_region_size, region_test)
+                     ibm_region_size, region_test, union_test)
 
 
 def _accessors(storage: str, access: tuple, static_ncell: int):
@@ -372,7 +372,9 @@ def collide_operator(collision: str, forcing: bool, dense_field: bool, box_field
 def bulk_skip_operator(part: int, x_periodic: bool, boxes: int = 1):
     """``skip(i, j, k, nx, ny, nz, inv_nz, inv_ny, inv_nx, box, bbox) -> int``: 1 where a bulk launch
     must not store the node because it lies in a particle's region (:data:`IBM_PARTS`; of any of
-    the ``boxes`` particles), else 0; always 0 for the other parts. The kernel calls it after the
+    the ``boxes`` particles), else 0; always 0 for the other parts. With several particles the
+    union of their boxes (:func:`lbib.fluid.region.union_test`, slot ``boxes`` of ``bbox``) is tested
+    first, and a node outside it needs no test of a region. The kernel calls it after the
     collision, so that on CUDA the bounding-box loads do not delay the pull (their values are not
     live across the collision), or, in its ``early_exit`` form (the CPU's, whose threads run one
     after the other), before the pull, returning at once at a region's node."""
@@ -386,14 +388,19 @@ def bulk_skip_operator(part: int, x_periodic: bool, boxes: int = 1):
         return store_all
 
     in_region = region_test(x_periodic)
+    in_union = union_test(x_periodic)
 
     @wp.func
     def in_any_region(i: int, j: int, k: int, nx: int, ny: int, nz: int, inv_nz: wp.float64, inv_ny: wp.float64,
                       inv_nx: wp.float64, box: wp.vec3i, bbox: wp.array(dtype=wp.int32)):
         r = int(0)
-        for m in range(wp.static(boxes)):
-            if r == 0:  # the first region holding the node settles it
-                r = in_region(bbox, m, i, j, k, nx, ny, nz, inv_nz, inv_ny, inv_nx, box)
+        near = int(1)
+        if wp.static(boxes > 1):  # outside the union's nodes (most of the lattice) no region needs a test
+            near = in_union(bbox, wp.static(boxes), i, j, k, nx, ny, nz, inv_nz, inv_ny, inv_nx, box)
+        if near != 0:
+            for m in range(wp.static(boxes)):
+                if r == 0:  # the first region holding the node settles it
+                    r = in_region(bbox, m, i, j, k, nx, ny, nz, inv_nz, inv_ny, inv_nx, box)
         return r
 
     return in_any_region

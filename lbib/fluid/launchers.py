@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ..box import BOXINFO_SIZE
+from ..box import BBOX_SIZE, BOXINFO_SIZE, bbox_slots
 from ..launch import LaunchConfig, check_max_blocks, check_sweep
 from .indexing import division_factor
 from .kernels import init_kernel, macroscopic_kernel, stream_collide_kernel
@@ -185,8 +185,9 @@ def record_ibm_stream_collide(
             or "region" (the regions' nodes: ``boxes * prod(min(B_a + 2, n_a))`` threads, the
             largest region per box, of which those beyond this step's region or at a node owned by a
             lower-index region return); see :data:`IBM_PARTS`.
-        bbox: for "bulk" and "region", the input state's integer bounding boxes (int32 (6 boxes,)
-            device array, :attr:`lbib.coupled.IBMState.bbox`), which fix the regions.
+        bbox: for "bulk" and "region", the input state's integer bounding boxes (int32
+            ``(6 bbox_slots(boxes),)`` device array, :func:`lbib.box.bbox_slots`: with several
+            particles their union last; :attr:`lbib.coupled.IBMState.bbox`), which fix the regions.
         launch: this launch's configuration (:class:`lbib.launch.LaunchConfig`: its fluid knobs, with
             ``pdl`` selecting the kernel form that may run behind a programmatic graph edge and, for
             the bulk, ``bulk_early_exit`` the form that returns at a region's node before its pull;
@@ -202,8 +203,9 @@ def record_ibm_stream_collide(
         raise ValueError(f"record_ibm_stream_collide: boxes must be an int >= 1, got boxes={boxes!r}")
     boxes = int(boxes)
     ip = IBM_PARTS.index(part)
-    if ip != PART_ALL and (bbox is None or bbox.shape != (6 * boxes,) or bbox.dtype != wp.int32):
-        raise ValueError(f"record_ibm_stream_collide: part={part!r} needs the state's ({6 * boxes},) int32 bbox, "
+    size = BBOX_SIZE * bbox_slots(boxes)
+    if ip != PART_ALL and (bbox is None or bbox.shape != (size,) or bbox.dtype != wp.int32):
+        raise ValueError(f"record_ibm_stream_collide: part={part!r} needs the state's ({size},) int32 bbox, "
                          f"got {bbox!r}")
     nb = int(np.prod(box))
     for name, arr in (("box_force", box_force), ("u_box", u_box)):

@@ -99,3 +99,47 @@ def region_test(x_periodic: bool):
 
     return in_region
 
+
+
+@functools.lru_cache(maxsize=None)
+def union_test(x_periodic: bool):
+    """``in_union(bbox, u, i, j, k, nx, ny, nz, inv_nz, inv_ny, inv_nx, box) -> int``: 0 where node
+    (i, j, k) lies in no particle's region for certain, from the union bounding box at slot ``u``
+    (:func:`lbib.box.bbox_slots`); 1 where it may lie in one. Per axis the union's nodes
+    ``[cmin_a - MARGIN - 1, fmax_a + MARGIN + 1]`` (wrapped on a periodic axis; the whole axis where
+    they are ``n_a`` or more, or where the regions themselves cover it, ``box_a + 2 >= n_a``) hold
+    every member's region, whose nodes are ``[cmin_a - MARGIN - 1, ...)`` of at most
+    ``ext_a + 2 MARGIN + 2`` (:func:`ibm_region_lo`, :func:`ibm_region_size`): so a node outside
+    them is in none."""
+
+    @wp.func
+    def axis_in(v: int, bbox: wp.array(dtype=wp.int32), o: int, n: int, b: int, periodic: int, inv_n: wp.float64):
+        r = int(1)
+        if b + 2 < n:
+            size = bbox[o + 3] - bbox[o] + 1 + 2 * MARGIN + 2
+            if size < n:
+                lo = bbox[o] - MARGIN - 1
+                if periodic != 0:
+                    lo = floor_mod(lo, n, inv_n)
+                d = v - lo
+                if periodic != 0:
+                    d = wp.where(d < 0, d + n, d)
+                if d < 0 or d >= size:
+                    r = 0
+        return r
+
+    @wp.func
+    def in_union(bbox: wp.array(dtype=wp.int32), u: int, i: int, j: int, k: int, nx: int, ny: int, nz: int,
+                 inv_nz: wp.float64, inv_ny: wp.float64, inv_nx: wp.float64, box: wp.vec3i):
+        xp = int(0)
+        if wp.static(x_periodic):
+            xp = 1
+        o = BBOX_SIZE * u
+        r = axis_in(i, bbox, o, nx, box[0], xp, inv_nx)
+        if r != 0:
+            r = axis_in(j, bbox, o + 1, ny, box[1], 1, inv_ny)
+        if r != 0:
+            r = axis_in(k, bbox, o + 2, nz, box[2], 1, inv_nz)
+        return r
+
+    return in_union

@@ -105,7 +105,7 @@ from bead_model.particles.membrane import NeoHookeanMembrane
 from bead_model.particles.skalak import SkalakMembrane
 from bead_model.particles.terms import TERMS
 
-from ..box import BBOX_SIZE, BOXINFO_SIZE, MARGIN, box_lo, box_size
+from ..box import BBOX_SIZE, BOXINFO_SIZE, MARGIN, bbox_slots, box_lo, box_size
 from ..fluid import record_ibm_stream_collide
 from ..graph_priority import grid_dependency_wait, grid_launch_dependents
 from ..launch import bbox_reduce_for, check_bbox_reduce
@@ -242,16 +242,35 @@ def vertex_bounds(p: wp.vec3d, valid: int):
 
 
 @wp.func
+def bounds_add(bbox: wp.array(dtype=wp.int32), m: int, r: _BOUNDS):
+    """Add the bounds ``r`` into slot ``m``'s bounding box with six atomics."""
+    o = wp.static(BBOX_SIZE) * m
+    for a in range(3):
+        wp.atomic_min(bbox, o + a, r[a])
+        wp.atomic_max(bbox, o + a + 3, -r[a + 3])
+
+
+@wp.func
+def block_bounds(b: _BOUNDS):
+    """The block's minimum of the bounds ``b``, on every thread (every thread of the block must
+    call it: the extraction synchronises the block)."""
+    red = wp.tile_reduce(wp.min, wp.tile(b, preserve_type=True))
+    return red[0]
+
+
+@wp.func
 def block_bounds_add(bbox: wp.array(dtype=wp.int32), m: int, b: _BOUNDS, lane: int):
     """Add the block's minimum of the bounds ``b`` into particle ``m``'s bounding box with six
     atomics from lane 0 (every thread of the block must call it)."""
-    red = wp.tile_reduce(wp.min, wp.tile(b, preserve_type=True))
-    r = red[0]  # on every thread: the extraction synchronises the block
+    r = block_bounds(b)
     if lane == 0:
-        o = wp.static(BBOX_SIZE) * m
-        for a in range(3):
-            wp.atomic_min(bbox, o + a, r[a])
-            wp.atomic_max(bbox, o + a + 3, -r[a + 3])
+        bounds_add(bbox, m, r)
+
+
+@wp.func
+def union_slot(bbox: wp.array(dtype=wp.int32)):
+    """Several particles: the slot of their union bounding box, the last (:func:`lbib.box.bbox_slots`)."""
+    return bbox.shape[0] // wp.static(BBOX_SIZE) - 1
 
 
 @wp.func
@@ -270,7 +289,8 @@ def block_bbox_add(bbox: wp.array(dtype=wp.int32), vmember: wp.array(dtype=wp.in
     """Several particles, ``bbox_reduce="block"``: reduce the node-index positions ``p`` of the
     block's vertices into their particles' integer bounding boxes (``bbox[6 m : 6 m + 6]``:
     ``min ceil p_a``, then ``max floor p_a``) with one atomic min and max per axis, per block and
-    per particle present in the block.
+    per particle present in the block, and their union into the union's slot
+    (:func:`lbib.box.bbox_slots`) with six atomics per block.
 
     Every thread of the block must call it (``lane`` = thread index in the block) with the same
     ``first`` and ``last``, the block's first and last vertex (``first > last``: a block without a
@@ -290,11 +310,17 @@ def block_bbox_add(bbox: wp.array(dtype=wp.int32), vmember: wp.array(dtype=wp.in
     if first <= last:
         m0 = vmember[first]
         m1 = vmember[last]
+    u = _BOUNDS(_SENT, _SENT, _SENT, _SENT, _SENT, _SENT)
     for m in range(m0, m1 + 1):
         b = _BOUNDS(_SENT, _SENT, _SENT, _SENT, _SENT, _SENT)
         if mv == m:
             b = mine
-        block_bounds_add(bbox, m, b, lane)
+        r = block_bounds(b)
+        if lane == 0:
+            bounds_add(bbox, m, r)
+            u = wp.min(u, r)
+    if lane == 0 and m0 <= m1:
+        bounds_add(bbox, union_slot(bbox), u)  # the union of the particles present in the block
 
 
 # ------------------------------------------------------------------------------------------------
@@ -307,7 +333,7 @@ def _refresh_kernel(bbox: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.floa
                     toggles: wp.array(dtype=wp.int32), gvol: wp.array(dtype=Any), garea: wp.array(dtype=Any),
                     boxes: int):
     t = wp.tid()
-    if t < 3 * boxes:
+    if t < bbox.shape[0] // 2:  # every slot, the union's included
         m = t // 3
         o = BBOX_SIZE * m + t - 3 * m
         bbox[o] = _SENT
@@ -349,6 +375,8 @@ def bbox_kernel(multi: bool = False, bbox_reduce: str = "atomic"):
             if wp.static(multi):
                 m = vmember[v]
             bbox_add(bbox, m, positions[v] - origin)
+            if wp.static(multi):
+                bbox_add(bbox, union_slot(bbox), positions[v] - origin)
         else:
             lane = v % wp.block_dim()
             p = wp.vec3d()
@@ -397,6 +425,15 @@ def reset_and_check_box(bbox_in: wp.array(dtype=wp.int32), bbox_out: wp.array(dt
             lim = n[a]
         if ext > lim:
             overflow[0] = wp.static(OVERFLOW_BOX)
+
+
+@wp.func
+def reset_union(bbox_out: wp.array(dtype=wp.int32)):
+    """K1's thread 0, several particles: reset the next step's union bounding box to the sentinels."""
+    o = union_slot(bbox_out) * wp.static(BBOX_SIZE)
+    for a in range(3):
+        bbox_out[o + a] = _SENT
+        bbox_out[o + a + 3] = -_SENT
 
 
 @functools.lru_cache(maxsize=None)
@@ -469,6 +506,8 @@ def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: boo
                 nbx = boxes
             for m in range(nbx):  # every particle fits its box
                 reset_and_check_box(bbox_in, bbox_out, overflow, m, n, box)
+            if wp.static(multi):
+                reset_union(bbox_out)
             count[0] = 0
         tm = int(-1)  # the triangle's particle (multi; -1: this thread holds no triangle)
         if t < n_tri:
@@ -928,6 +967,8 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False, multi: bool = 
                 lead = 1
             else:
                 bbox_add(bbox_out, mv, xn - origin)  # the next step's integer bounding box
+                if wp.static(multi):
+                    bbox_add(bbox_out, union_slot(bbox_out), xn - origin)
         if wp.static(block):
             # the next step's integer bounding box, reduced over the block's vertices (whole blocks on
             # CUDA: move_threads)
@@ -1128,13 +1169,15 @@ class FusedStep:
 
     # ---- per-state integer bounding boxes ----------------------------------------------------
     def bbox(self, state) -> wp.array:
-        """The state's ``(6 boxes,)`` int32 bounding boxes, one per particle
-        (:attr:`lbib.coupled.IBMState.bbox`), allocated on first use."""
+        """The state's ``(6 S,)`` int32 bounding boxes, one per particle and with several their union
+        (``S = bbox_slots(boxes)``, :func:`lbib.box.bbox_slots`; :attr:`lbib.coupled.IBMState.bbox`),
+        allocated on first use."""
+        size = BBOX_SIZE * bbox_slots(self.boxes)
         if state.bbox is None:
-            state.bbox = wp.zeros(BBOX_SIZE * self.boxes, dtype=wp.int32, device=self.solver.device)
-        elif state.bbox.shape != (BBOX_SIZE * self.boxes,):
+            state.bbox = wp.zeros(size, dtype=wp.int32, device=self.solver.device)
+        elif state.bbox.shape != (size,):
             raise ValueError(f"FusedStep.bbox: the state's bbox has shape {state.bbox.shape}, this solver's "
-                             f"{self.boxes} box(es) need ({BBOX_SIZE * self.boxes},)")
+                             f"{self.boxes} box(es) need ({size},)")
         return state.bbox
 
     def scratch_arrays(self) -> dict:
@@ -1153,7 +1196,7 @@ class FusedStep:
         s = self.solver
         d = s.device
         bb = self.bbox(state)
-        n = max(3 * self.boxes, s.particle.n_vertices, self.boxes * self.nbox)
+        n = max(3 * bbox_slots(self.boxes), s.particle.n_vertices, self.boxes * self.nbox)
         wp.launch(_refresh_kernel, dim=n, inputs=[bb, self.sums, self.count, self.boxinfo, self.acc,
                                                   self.box_force, self.toggles, self.gvol, self.garea, self.boxes],
                   device=d)

@@ -14,7 +14,8 @@ Layout (format ``softmigration-checkpoint``, version :data:`VERSION`)::
         fluid/force             (ncell, 3) force density of the last step (IBM runs)
         ibm/positions           (N, 3) float64 vertex positions
         ibm/velocities          (N, 3) float64 interpolated velocities U^{n-1} (the AB2 history)
-        ibm/bbox                (6 P,) int32 integer bounding box of each particle's positions (fused step)
+        ibm/bbox                (6 S,) int32 integer bounding box of each particle's positions, and with several
+                                particles their union (S = lbib.box.bbox_slots(P); fused step)
         ibm/fused/boxinfo       (5 P, 4) int32 per box: origin, previous origin, unwrapped origin,
                                 previous bounding box (lbib.box.BOXINFO_SIZE)
         ibm/fused/box_force     (P B, 3) box-local force density of the P boxes (zero between steps)

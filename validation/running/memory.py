@@ -51,7 +51,7 @@ import warp as wp
 from bead_model.mobility import MOBILITIES
 from bead_model.particles.watchdog import PARTICLE_COLUMNS
 from bead_model.watch import WATCH_SLOTS
-from lbib.box import BBOX_SIZE, BOXINFO_SIZE, box_size, default_extent
+from lbib.box import BBOX_SIZE, BOXINFO_SIZE, bbox_slots, box_size, default_extent
 from lbib.fluid import PRECISIONS
 from lbib.lattice import Q
 from lbib.storage import BYTES_PER_POPULATION, get_storage
@@ -337,14 +337,14 @@ def ibm_items(scene: Scene, shape: tuple, it: int, out: Parts) -> None:
                   + 3 * (_I32 + _VEC4D)  # fused stencils (3 per vertex)
                   + (_VEC3D if vol else 0) + (_VEC3D if area else 0))  # constraint gradients
     # bounding boxes, sums, box info [, each vertex's particle]
-    small = 2 * BBOX_SIZE * P * _I32 + 2 * _F64 + BOXINFO_SIZE * P * _VEC4I + (v * _I32 if P > 1 else 0)
+    small = 2 * BBOX_SIZE * bbox_slots(P) * _I32 + 2 * _F64 + BOXINFO_SIZE * P * _VEC4I + (v * _I32 if P > 1 else 0)
     if interior:  # the marker: triangles, its box's bounds, origins, count, overflow
         small += f * _VEC3I + 6 * _F64 + 3 * P * _I32 + 2 * _I32
     else:
         small += 2 * _I32 + 3 * P * _I32  # count, overflow, box origins
     out.add("IBM vertex buffers", v * per_vertex + small, "device", "always", f"{v} vertices, both states", vfix)
     out.add("watchdog (particle)", _watch_bytes(c, fluid=True, parts=len(entries)), "device", "always", "triangle data, watch buffer")
-    good = 2 * v * _VEC3D + BBOX_SIZE * P * _I32 + BOXINFO_SIZE * P * _VEC4I + P * nbox * 3 * it + _I32
+    good = 2 * v * _VEC3D + BBOX_SIZE * bbox_slots(P) * _I32 + BOXINFO_SIZE * P * _VEC4I + P * nbox * 3 * it + _I32
     out.add("last good state (particle)", good, "device", "running", "positions, velocities, IBM box", vfix)
 
 
