@@ -308,6 +308,30 @@ def test_study_refuses_unknown_names(capsys):
     assert "nope" in capsys.readouterr().err
 
 
+def test_the_accuracy_study_holds_the_projects_accuracy_campaigns():
+    """The registry points at the project's campaigns/accuracy/: its six campaign files, each a valid
+    campaign."""
+    root = Path(study.__file__).resolve().parents[2]
+    files = study.study_campaigns("accuracy")
+    assert files == sorted((root / "campaigns" / "accuracy").glob("*.toml"))
+    assert [f.stem for f in files] == ["comparison_bead", "comparison_lbm", "sediment_resolution",
+                                       "sediment_settings", "shear_resolution", "shear_settings"]
+    for f in files:
+        load_campaign(f)
+
+
+def test_a_study_without_campaigns_is_refused_and_leaves_the_docs(tmp_path, monkeypatch, capsys):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    monkeypatch.setitem(study.STUDIES, "empty", empty)
+    docs = tmp_path / "accuracy.md"
+    docs.write_text("# Accuracy\n\nhand-written text stays\n")
+    assert study.main(["empty", "--device", "cpu", "--out", str(tmp_path / "out"), "--docs", str(docs)]) == 2
+    assert "no campaign files" in capsys.readouterr().err
+    assert docs.read_text() == "# Accuracy\n\nhand-written text stays\n"
+    assert not (tmp_path / "out").exists()
+
+
 def test_lbib_command_has_study_and_separate(capsys):
     """``lbib study`` and ``lbib separate`` are subcommands of the one command line, and refuse bad
     input with exit code 2 and a message naming it."""

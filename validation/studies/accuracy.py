@@ -73,7 +73,7 @@ from .probes import MemoryProbe, StepTimer
 __all__ = ["STUDIES", "measure_accuracy", "measure_sedimentation", "accuracy_report", "settings_table",
            "add_targets", "pareto_points", "pareto_figure", "replot", "run_study", "recommend", "main"]
 
-_ROOT = Path(__file__).resolve().parents[1]
+_ROOT = Path(__file__).resolve().parents[2]  # the project: validation/studies/accuracy.py -> ..
 
 #: the one registry of studies: name -> directory of its campaign files
 STUDIES = {"accuracy": _ROOT / "campaigns" / "accuracy"}
@@ -670,6 +670,8 @@ def study_campaigns(name: str, only: list[str] | None = None) -> list[Path]:
     if name not in STUDIES:
         raise ValueError(f"study {name!r} unknown (known: {', '.join(STUDIES)})")
     files = sorted(STUDIES[name].glob("*.toml"))
+    if not files:  # a study of nothing would write an empty table over the docs' section
+        raise ValueError(f"study {name!r}: no campaign files (*.toml) in {STUDIES[name]}")
     if only:
         stems = {f.stem for f in files}
         bad = [o for o in only if o not in stems]
