@@ -181,6 +181,24 @@ def test_batched_watch_equals_each_members_own_watch():
         eval_particle_watch(model, wp.array(np.concatenate(xs[:2]), dtype=wp.vec3d), batch.values, 0, members=3)
 
 
+def test_the_batch_benchmark_steps_with_the_integrator_and_pair_precision_asked_for():
+    """bench_batch's --integrator and --pair-precision reach the batched solver: the Euler, float32-pair
+    batch is that solver, and one of its steps moves each member as the float64 Heun batch's first
+    stage does to float32 round-off (an Euler step is Heun's predictor)."""
+    from bead_model.bench_batch import _batch
+    se, ae, be = _batch(42, 2, "cpu", "euler", "float32")
+    sh, ah, bh = _batch(42, 2, "cpu")
+    assert (se.integrator, se.mobility.pair_precision) == ("euler", "float32")
+    assert (sh.integrator, sh.mobility.pair_precision) == ("heun", "float64")
+    x0 = ae.member_positions()
+    se.step(ae, be)
+    sh.velocity(ah.positions, sh._k1)  # the predictor's velocities at x0
+    pred = x0 + 0.1 * sh._k1.numpy().reshape(x0.shape)  # dt = 0.1, the benchmark's
+    got = be.member_positions()
+    assert np.abs(got - x0).max() > 1e-6
+    np.testing.assert_allclose(got, pred, rtol=0, atol=1e-5 * np.abs(pred - x0).max())
+
+
 def test_kernel_profile_refuses_the_cpu():
     """The per-kernel profile reads CUDA activity timers: on the CPU it names the device and stops."""
     from bead_model.bench_batch import kernel_profile
