@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from bead_model.particles.mesh import capsule_radius
-from validation.analysis.pair_crossing import crossing_offsets
+from validation.analysis.pair_crossing import closest_vertex_gap, crossing_offsets
 from validation.campaigns import hooks, load_campaign, run_campaign
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -172,4 +172,24 @@ def test_the_lbm_campaign_measures_two_particles_of_a_tiny_run(tmp_path):
     assert row["dy_end_over_R"] * row["R"] + 6.0 == pytest.approx(0.002 * 3.0 * 100, rel=0.1)
     assert row["Ca"] == pytest.approx((1 / 6) * 0.002 * row["R"] / 0.01107, rel=1e-12)
     assert np.isnan(row["dx_mirror_over_R"])  # 100 steps: still approaching
+    # the membranes' closest vertices: at least the centres' gap less the capsules' extent, never
+    # within the repulsion's cutoff in a start this far apart (0.75, the scene's)
+    assert row["repulsion_range"] == 0.75
+    assert 0.75 < row["min_vertex_gap"] < np.hypot(3.0, 6.0)
     assert (out / "pair_crossing.csv").is_file() and (out / "pair_crossing.png").is_file()
+
+
+def test_the_closest_vertex_gap_of_two_point_sets_over_records():
+    """Two square grids of vertices facing each other across x: the gap of their facing planes at
+    each record, smallest at the record where they come closest; a record count mismatch is refused."""
+    g = np.stack(np.meshgrid(np.arange(4.0), np.arange(3.0), indexing="ij"), axis=-1).reshape(-1, 2)
+    plane = np.concatenate([np.zeros((len(g), 1)), g], axis=1)  # x = 0
+    back = plane - np.array([1.0, 0.0, 0.0])  # a second layer behind, never the closest
+    x0 = np.concatenate([plane, back])
+    gaps = [2.5, 0.8, 1.7]
+    x1 = np.stack([x0 * np.array([-1.0, 1.0, 1.0]) + np.array([d, 0.3, 0.0]) for d in gaps])
+    x0s = np.repeat(x0[None], 3, axis=0)
+    assert closest_vertex_gap(x0s, x1) == pytest.approx(np.hypot(0.8, 0.3), rel=1e-12)
+    assert closest_vertex_gap(x0s[:1], x1[:1]) == pytest.approx(np.hypot(2.5, 0.3), rel=1e-12)
+    with pytest.raises(ValueError, match="same T"):
+        closest_vertex_gap(x0s[:2], x1)

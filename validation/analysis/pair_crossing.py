@@ -22,6 +22,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 from matplotlib.figure import Figure  # no pyplot: no backend is chosen for the caller
+from scipy.spatial import cKDTree
 
 from bead_model.particles.geometry import volume_equivalent_radius
 from bead_model.particles.shape import batch_volume_moments
@@ -32,7 +33,21 @@ from .vm import campaign_run_scene, run_campaign_scene
 
 #: the fields of a run's row that the report's table keeps, in order
 RECORD_FIELDS = ("Ca", "R", "dx0_over_R", "dx_mirror_over_R", "asymmetry_over_R", "dx_end_over_R",
-                 "shift_over_R", "dy_end_over_R", "min_gap_over_R")
+                 "shift_over_R", "dy_end_over_R", "min_gap_over_R", "min_vertex_gap", "repulsion_range")
+
+
+def closest_vertex_gap(x0: np.ndarray, x1: np.ndarray) -> float:
+    """The smallest distance between a vertex of one particle and a vertex of the other over the
+    records: ``x0`` (T, N0, 3) and ``x1`` (T, N1, 3) float64 vertex positions [L] at the same T
+    records; returns min over t, i, j of |x0[t, i] - x1[t, j]| [L] (no periodic images: the pair's
+    own encounter). Where it stays at or above the membrane repulsion's cutoff the repulsion never
+    acted at a record."""
+    x0, x1 = np.asarray(x0, dtype=np.float64), np.asarray(x1, dtype=np.float64)
+    if x0.ndim != 3 or x1.ndim != 3 or x0.shape[0] != x1.shape[0] or x0.shape[0] == 0 \
+            or x0.shape[2] != 3 or x1.shape[2] != 3:
+        raise ValueError(f"closest_vertex_gap needs (T, N, 3) positions of both particles at the same T > 0 "
+                         f"records, got {x0.shape} and {x1.shape}")
+    return float(min(cKDTree(a).query(b, k=1)[0].min() for a, b in zip(x0, x1)))
 
 
 def crossing_offsets(c0, c1, R: float) -> dict:
@@ -91,16 +106,21 @@ def summarize_pair_crossing(h5_path: Path, scene, wall_seconds: float | None = N
     """:func:`crossing_offsets` of a finished run from its ``run.h5`` (particles 0 and 1), with ``R``
     [L] particle 0's volume-equivalent radius (3 V / (4 pi))^(1/3) at the first record and
     ``Ca = eta gammadot R / G_s`` (G_s particle 0's ``shear_modulus``, eta the fluid's dynamic
-    viscosity, ``solver.viscosity()``)."""
+    viscosity, ``solver.viscosity()``), the closest vertex gap of the two particles over the records
+    ``min_vertex_gap`` [L] (:func:`closest_vertex_gap`) beside the repulsion's cutoff
+    ``repulsion_range`` [L] (NaN without a repulsion)."""
     c0, c1 = _centres(h5_path)
     with h5py.File(h5_path, "r") as f:
-        x = f["particles/particle_0/position/value"][:1]
+        x0 = f["particles/particle_0/position/value"][:]
+        x1 = f["particles/particle_1/position/value"][:]
         tri = f["connectivity/particle_0_triangles"][:]
-    V, _, _ = batch_volume_moments(x, tri)
+    V, _, _ = batch_volume_moments(x0[:1], tri)
     R = float(volume_equivalent_radius(V[0]))
     out = crossing_offsets(c0, c1, R)
     ca = float(scene.solver.viscosity()) * float(scene.flow.gammadot) * R / float(scene.particles[0].shear_modulus)
-    out |= {"R": R, "Ca": ca, "records": len(c0)}
+    rep = getattr(scene, "repulsion", None)
+    out |= {"R": R, "Ca": ca, "records": len(c0), "min_vertex_gap": closest_vertex_gap(x0, x1),
+            "repulsion_range": float(rep.range) if rep is not None else math.nan}
     if wall_seconds is not None:
         out["sim_seconds"] = float(wall_seconds)
     return out
@@ -140,8 +160,9 @@ def pair_crossing_report(campaign, result, device: str, stream=None) -> dict:
     specs = {s.run_id: s for s in campaign.expand(device, result.output_dir)}
     rows = [r for r in result.rows if r.get("status") == "ok" and r["run_id"] in specs]
     records = [{"label": r["label"], **{k: r.get(k, math.nan) for k in RECORD_FIELDS}} for r in rows]
+    lengths = ("R", "min_vertex_gap", "repulsion_range")
     write_records(out_dir / "pair_crossing", records,
-                  units={"label": "", "R": "L", **{k: "1" for k in RECORD_FIELDS if k != "R"}})
+                  units={"label": "", **{k: "L" if k in lengths else "1" for k in RECORD_FIELDS}})
     fig = Figure(figsize=(6.4, 4.4), constrained_layout=True)
     ax = fig.subplots()
     for k, r in enumerate(rows):
