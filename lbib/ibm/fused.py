@@ -364,7 +364,8 @@ def bbox_kernel(multi: bool = False, bbox_reduce: str = "atomic"):
     ``origin``), as :attr:`lbib.launch.LaunchConfig.bbox_reduce` says: "atomic", one thread per
     vertex and six atomics each (:func:`bbox_add`; launch size ``n_vert``); "block", whole blocks of
     :data:`BLOCK` threads (:func:`block_dim_round`), reduced per block and particle. ``multi``: several
-    particles (``vmember`` (N,) each vertex's particle); else one, member 0 (``vmember`` unused)."""
+    particles (``vmember`` (N,) each vertex's particle), each vertex also into the union's slot, the
+    last (:func:`lbib.box.bbox_slots`); else one, member 0 (``vmember`` unused)."""
     block = check_bbox_reduce(bbox_reduce) == "block"
 
     def bbox(positions: wp.array(dtype=wp.vec3d), origin: wp.vec3d, bbox: wp.array(dtype=wp.int32),
@@ -849,8 +850,9 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False, multi: bool = 
     other lanes the identity; launch size :func:`move_threads`, whole blocks). ``multi``, several
     particles (``boxes`` > 1, ``vmember`` each vertex's particle): a vertex interpolates from its own
     particle's box (which holds u at all its nodes, whichever box's region updated them) and reduces
-    into its particle's bounding box; thread 0 zeroes every particle's K1 sums (``sums`` ``(2 P,)``);
-    else one particle, box 0 (``vmember`` and ``boxes`` unused)."""
+    into its particle's bounding box and into the union's slot (:func:`lbib.box.bbox_slots`); thread
+    0 zeroes every particle's K1 sums (``sums`` ``(2 P,)``); else one particle, box 0 (``vmember``
+    and ``boxes`` unused)."""
     block = check_bbox_reduce(bbox_reduce) == "block"
     width = KERNEL_WIDTHS[kid]
     tpv = width if split else 1
