@@ -132,11 +132,12 @@ def test_the_lbm_campaign_expands_to_the_two_stiffnesses_of_one_no_contact_start
         assert sc["flow"]["gammadot"] * sc["domain"]["d"] <= 0.08 + 1e-12
 
 
-def test_the_lbm_campaigns_cuda_profile_is_the_cpu_one_at_twice_the_resolution():
-    """The cuda profile doubles every length in lattice spacings (R 3.32 -> 6.64, N 162 -> 642 at
-    edge 1) and keeps every dimensionless group of the cpu profile: Re = gammadot R^2 / nu, Ca =
-    eta gammadot R / G_s, kappa / (G_s R^2), k_v R / G_s, eps / G_s, the repulsion's cutoff, the
-    start and the box in units of R, and the shear strain gammadot t of the run."""
+def test_the_lbm_campaigns_cuda_profile_is_the_cpu_one_at_two_and_four_times_the_resolution():
+    """The cuda profile is the resolution series: every length in lattice spacings x 2 and x 4 (R 3.32
+    -> 6.64 -> 13.28, N 162 -> 642 -> 2562 at edge 1), every dimensionless group of the cpu profile
+    kept: Re = gammadot R^2 / nu, Ca = eta gammadot R / G_s, kappa / (G_s R^2), k_v R / G_s,
+    eps / G_s, the repulsion's cutoff, the start and the box in units of R, and the shear strain
+    gammadot t of the run."""
     camp = load_campaign(ROOT / "campaigns" / "pair_crossing_lbm.toml")
     nu = 1.0 / 6.0  # tau = 1
 
@@ -150,11 +151,16 @@ def test_the_lbm_campaigns_cuda_profile_is_the_cpu_one_at_twice_the_resolution()
                          gd * sc["run"]["steps"], p1["shear_modulus"] / G])
 
     cpu = {s.variant: s.scene for s in camp.expand("cpu")}
-    cuda = {s.variant: s.scene for s in camp.expand("cuda:0")}
-    assert sorted(cuda) == sorted(cpu)
-    for name in cpu:
-        assert cuda[name]["particles"][0]["n_vertices"] == 642 and cuda[name]["domain"]["d"] == 2 * cpu[name]["domain"]["d"]
-        np.testing.assert_allclose(groups(cuda[name]), groups(cpu[name]), rtol=2e-3)
+    cuda = [(s.variant, s.scene) for s in camp.expand("cuda:0")]
+    assert sorted({v for v, _ in cuda}) == sorted(cpu) and len(cuda) == 2 * len(cpu)
+    seen = set()
+    for name, sc in cuda:
+        p0 = sc["particles"][0]
+        s = sc["domain"]["d"] / cpu[name]["domain"]["d"]
+        assert (s, p0["n_vertices"], p0["edge_length"]) in ((2.0, 642, 1.0), (4.0, 2562, 1.0))
+        seen.add((name, s))
+        np.testing.assert_allclose(groups(sc), groups(cpu[name]), rtol=1e-9)
+    assert len(seen) == 4
 
 
 def test_the_lbm_campaign_measures_two_particles_of_a_tiny_run(tmp_path):

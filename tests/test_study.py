@@ -400,3 +400,29 @@ def test_measure_accuracy_reports_the_batch_means_error_of_D(tmp_path):
     assert out["D_mean"] == pytest.approx(m, rel=1e-12) and out["D_mean_se"] == pytest.approx(se, rel=1e-12)
     assert 0 < out["D_mean_se"] < out["D_mean"]
     assert out["D_ratio_se"] == pytest.approx(out["D_mean_se"] / (25 / 12 * abs(out["Ca_local"])))
+
+
+@pytest.mark.parametrize("s", [2.0, 4.0])
+def test_scale_keeps_the_groups_of_a_scene_of_two_particles(s):
+    """``scale`` on the LBM pair-crossing scene ([[particles]], [repulsion]): each particle's Ca,
+    reduced bending and volume stiffness, the repulsion's eps / G_s and r_c / R, the start and the box
+    in units of R, Re and the strain stay; the particles' tables are scaled alike."""
+    import tomllib
+
+    data = tomllib.loads((SCENES / "two_capsules_shear_lbm_wide.toml").read_text())
+    base = scene_from_dict(copy.deepcopy(data))
+    scaled = copy.deepcopy(data)
+    scale_scene(scaled, s)
+    sc = scene_from_dict(scaled)
+
+    def groups(x):
+        p0, p1 = x.particles
+        R, G, gd = p0.radius(), p0.shear_modulus, x.flow.gammadot
+        eta, nu = x.solver.viscosity(), x.solver.viscosity() / x.solver.rho0
+        return [gd * R * R / nu, eta * gd * R / G, p0.bending / (G * R * R), p0.volume_modulus * R / G,
+                x.repulsion.strength / G, x.repulsion.range / R, *(np.subtract(p0.center, p1.center) / R),
+                x.domain.d / R, x.domain.length_y / R, x.domain.length_z / R, gd * x.run.steps,
+                p1.shear_modulus / G, p1.bending / p0.bending, p1.center[1] / R]
+
+    np.testing.assert_allclose(groups(sc), groups(base), rtol=1e-12)
+    assert sc.particles[0].radius() == pytest.approx(s * base.particles[0].radius(), rel=1e-12)

@@ -15,6 +15,7 @@ capillary number (on G_s)   Ca = eta gammadot R / G_s          G_s / s
 reduced bending             kappa / (G_s R^2)                  kappa x s
 reduced volume stiffness    k_v R / G_s  (E_V = k_v dV^2/2V0)  k_v / s^2
 reduced area stiffness      k_a / G_s    (E_A = k_a dA^2/2A0)  k_a / s
+membrane repulsion          eps / G_s, r_c / R                 eps / s, r_c x s
 sedimentation number        F_g / (eta gammadot R^2)           F_g unchanged
                             F_g / (G_s R)                      (same)
 strain of the run           gammadot t                         steps x s^2
@@ -26,7 +27,9 @@ half-integer (2 d nodes between the walls), so choose s with s L integral for ex
 radius (s^3 more nodes, s^2 more steps: a cost ~ s^5). The membrane mesh is *not* changed: the
 edge length grows with s, so choose ``particle.n_vertices`` with the scale to keep the vertex
 spacing below about one lattice unit (e.g. N = 162 at s = 1, 642 at s = 2, 2562 at s = 4 for
-b = 1 at s = 1). Bead-model scenes have no lattice and are refused.
+b = 1 at s = 1). A scene of several particles (``[[particles]]``) has each particle scaled as
+``[particle]`` is, and its ``[repulsion]`` (strength eps, cutoff r_c) as the table says. Bead-model
+scenes have no lattice and are refused.
 """
 from __future__ import annotations
 
@@ -38,9 +41,8 @@ from .solvers import SOLVERS
 
 __all__ = ["scale_scene", "LENGTH_KEYS"]
 
-#: scene paths that are lengths [lattice units]: multiplied by s
-LENGTH_KEYS = ("domain.d", "domain.length_x", "domain.length_y", "domain.length_z", "particle.edge_length",
-               "particle.bond_length", "particle.equivalent_radius")
+#: the domain's lengths [lattice units]: multiplied by s (a particle's: :data:`_PARTICLE_POWERS`)
+LENGTH_KEYS = ("domain.d", "domain.length_x", "domain.length_y", "domain.length_z")
 
 
 def _get(tree: dict, path: str):
@@ -66,12 +68,28 @@ def _number(path: str, value) -> float:
     return float(value)
 
 
+#: per particle: key -> factor exponent of s (lengths 1, the centre 1, moduli as the table says)
+_PARTICLE_POWERS = {"edge_length": 1, "bond_length": 1, "equivalent_radius": 1, "volume": 3, "shear_modulus": -1,
+                    "bending": 1, "volume_modulus": -2, "area_modulus": -1, "spring_k": -1}
+
+
+def _scale_particle(p: dict, s: float, where: str) -> None:
+    """One particle's table ``p`` (a ``[particle]`` or one of ``[[particles]]``, at ``where``) in
+    place: its lengths and centre x s, its moduli as the module docstring's table says."""
+    for key, power in _PARTICLE_POWERS.items():
+        if key in p and p[key] is not None:
+            p[key] = _number(f"{where}.{key}", p[key]) * s ** power
+    if p.get("center") is not None:
+        p["center"] = [_number(f"{where}.center", x) * s for x in p["center"]]
+
+
 def scale_scene(scene: dict, s: Any) -> None:
     """Scale the LBM scene dict ``scene`` in place by the resolution factor ``s`` (> 0) at fixed
     physics (module docstring's table): lengths (a cell's ``equivalent_radius`` too, its
     ``volume`` x s^3) and the particle centre x s; ``flow.u0`` / s;
     ``flow.gammadot`` / s^2; ``particle.shear_modulus`` / s, ``bending`` x s, ``volume_modulus`` /
-    s^2, ``area_modulus`` / s (ring: ``spring_k`` / s); ``run.steps``, ``output.every`` and
+    s^2, ``area_modulus`` / s (ring: ``spring_k`` / s), the same for every table of ``particles``;
+    ``repulsion.strength`` / s and ``repulsion.range`` x s; ``run.steps``, ``output.every`` and
     ``output.fields_every`` x s^2 (rounded up to integers). Keys absent from the dict are filled
     from the scene defaults only where the scaling needs them (``domain.d``).
 
@@ -88,10 +106,15 @@ def scale_scene(scene: dict, s: Any) -> None:
 
     if _get(scene, "domain.d") is None:
         _set(scene, "domain.d", float(Domain.model_fields["d"].default))
-    cell = _get(scene, "particle.mesh") is not None or _get(scene, "particle.shape") not in (None, "sphere")
-    if cell and _get(scene, "particle.equivalent_radius") is None and _get(scene, "particle.volume") is None:
-        raise ValueError("scale needs the size of a mesh or Evans-Fung cell as a key: give particle.equivalent_radius "
-                         "or particle.volume")
+    tables = [("particle", scene.get("particle"))] + [(f"particles.{k}", p) for k, p in
+                                                        enumerate(scene.get("particles") or [])]
+    for where, p in tables:  # every particle checked before any key changes
+        if not isinstance(p, dict):
+            continue
+        cell = p.get("mesh") is not None or p.get("shape") not in (None, "sphere")
+        if cell and p.get("equivalent_radius") is None and p.get("volume") is None:
+            raise ValueError(f"scale needs the size of a mesh or Evans-Fung cell as a key: give "
+                             f"{where}.equivalent_radius or {where}.volume")
     for path in LENGTH_KEYS:
         v = _get(scene, path)
         if v is None:
@@ -102,12 +125,10 @@ def scale_scene(scene: dict, s: Any) -> None:
         elif path == "domain.d":
             v = max(0.5, round(2.0 * v) / 2.0)  # 2 d nodes between the walls
         _set(scene, path, v)
-    c = _get(scene, "particle.center")
-    if c is not None:
-        _set(scene, "particle.center", [_number("particle.center", x) * s for x in c])
-    factors = {"flow.u0": 1 / s, "flow.gammadot": 1 / s**2,
-               "particle.shear_modulus": 1 / s, "particle.bending": s, "particle.volume_modulus": 1 / s**2,
-               "particle.area_modulus": 1 / s, "particle.spring_k": 1 / s, "particle.volume": s**3}
+    for where, p in tables:
+        if isinstance(p, dict):
+            _scale_particle(p, s, where)
+    factors = {"flow.u0": 1 / s, "flow.gammadot": 1 / s**2, "repulsion.strength": 1 / s, "repulsion.range": s}
     for path, f in factors.items():
         v = _get(scene, path)
         if v is not None:
