@@ -40,7 +40,7 @@ def bbox_slots(boxes: int) -> int:
 @wp.func
 def bbox_particles(bbox: wp.array(dtype=wp.int32)):
     """The particles whose boxes ``bbox`` holds (:func:`bbox_slots` inverted: the slots, less the
-    union's where there are several)."""
+    union's where there are several); with several particles also the union's slot, the last."""
     p = bbox.shape[0] // BBOX_SIZE
     if p > 1:
         p = p - 1

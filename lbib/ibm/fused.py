@@ -105,7 +105,7 @@ from bead_model.particles.membrane import NeoHookeanMembrane
 from bead_model.particles.skalak import SkalakMembrane
 from bead_model.particles.terms import TERMS
 
-from ..box import BBOX_SIZE, BOXINFO_SIZE, MARGIN, bbox_slots, box_lo, box_size
+from ..box import BBOX_SIZE, BOXINFO_SIZE, MARGIN, bbox_particles, bbox_slots, box_lo, box_size
 from ..fluid import record_ibm_stream_collide
 from ..graph_priority import grid_dependency_wait, grid_launch_dependents
 from ..launch import bbox_reduce_for, check_bbox_reduce
@@ -268,12 +268,6 @@ def block_bounds_add(bbox: wp.array(dtype=wp.int32), m: int, b: _BOUNDS, lane: i
 
 
 @wp.func
-def union_slot(bbox: wp.array(dtype=wp.int32)):
-    """Several particles: the slot of their union bounding box, the last (:func:`lbib.box.bbox_slots`)."""
-    return bbox.shape[0] // wp.static(BBOX_SIZE) - 1
-
-
-@wp.func
 def block_bbox_add_one(bbox: wp.array(dtype=wp.int32), p: wp.vec3d, valid: int, lane: int):
     """One particle, ``bbox_reduce="block"``: reduce the node-index positions ``p`` of the block's
     vertices (thread ``lane`` holds one if ``valid``; idle lanes contribute the identity) into the
@@ -320,7 +314,7 @@ def block_bbox_add(bbox: wp.array(dtype=wp.int32), vmember: wp.array(dtype=wp.in
             bounds_add(bbox, m, r)
             u = wp.min(u, r)
     if lane == 0 and m0 <= m1:
-        bounds_add(bbox, union_slot(bbox), u)  # the union of the particles present in the block
+        bounds_add(bbox, bbox_particles(bbox), u)  # the union of the particles present in the block
 
 
 # ------------------------------------------------------------------------------------------------
@@ -377,7 +371,7 @@ def bbox_kernel(multi: bool = False, bbox_reduce: str = "atomic"):
                 m = vmember[v]
             bbox_add(bbox, m, positions[v] - origin)
             if wp.static(multi):
-                bbox_add(bbox, union_slot(bbox), positions[v] - origin)
+                bbox_add(bbox, bbox_particles(bbox), positions[v] - origin)
         else:
             lane = v % wp.block_dim()
             p = wp.vec3d()
@@ -431,7 +425,7 @@ def reset_and_check_box(bbox_in: wp.array(dtype=wp.int32), bbox_out: wp.array(dt
 @wp.func
 def reset_union(bbox_out: wp.array(dtype=wp.int32)):
     """K1's thread 0, several particles: reset the next step's union bounding box to the sentinels."""
-    o = union_slot(bbox_out) * wp.static(BBOX_SIZE)
+    o = bbox_particles(bbox_out) * wp.static(BBOX_SIZE)
     for a in range(3):
         bbox_out[o + a] = _SENT
         bbox_out[o + a + 3] = -_SENT
@@ -970,7 +964,7 @@ def move_kernel(kid: int, split: bool = False, pdl: bool = False, multi: bool = 
             else:
                 bbox_add(bbox_out, mv, xn - origin)  # the next step's integer bounding box
                 if wp.static(multi):
-                    bbox_add(bbox_out, union_slot(bbox_out), xn - origin)
+                    bbox_add(bbox_out, bbox_particles(bbox_out), xn - origin)
         if wp.static(block):
             # the next step's integer bounding box, reduced over the block's vertices (whole blocks on
             # CUDA: move_threads)
