@@ -100,7 +100,6 @@ def region_test(x_periodic: bool):
     return in_region
 
 
-
 @functools.lru_cache(maxsize=None)
 def union_test(x_periodic: bool):
     """``in_union(bbox, u, i, j, k, nx, ny, nz, inv_nz, inv_ny, inv_nx, box) -> int``: 0 where node
@@ -113,16 +112,16 @@ def union_test(x_periodic: bool):
     them is in none."""
 
     @wp.func
-    def axis_in(v: int, bbox: wp.array(dtype=wp.int32), o: int, n: int, b: int, periodic: int, inv_n: wp.float64):
+    def axis_in(v: int, bbox: wp.array(dtype=wp.int32), u: int, a: int, n: int, b: int, bounded: int,
+                inv_n: wp.float64):
+        # the union's first node is a region's (ibm_region_lo of slot u); its size is not clamped to b + 2
         r = int(1)
         if b + 2 < n:
+            o = BBOX_SIZE * u + a
             size = bbox[o + 3] - bbox[o] + 1 + 2 * MARGIN + 2
             if size < n:
-                lo = bbox[o] - MARGIN - 1
-                if periodic != 0:
-                    lo = floor_mod(lo, n, inv_n)
-                d = v - lo
-                if periodic != 0:
+                d = v - ibm_region_lo(bbox, u, a, n, b, bounded, inv_n)
+                if bounded == 0:
                     d = wp.where(d < 0, d + n, d)
                 if d < 0 or d >= size:
                     r = 0
@@ -131,15 +130,14 @@ def union_test(x_periodic: bool):
     @wp.func
     def in_union(bbox: wp.array(dtype=wp.int32), u: int, i: int, j: int, k: int, nx: int, ny: int, nz: int,
                  inv_nz: wp.float64, inv_ny: wp.float64, inv_nx: wp.float64, box: wp.vec3i):
-        xp = int(0)
+        xb = int(1)
         if wp.static(x_periodic):
-            xp = 1
-        o = BBOX_SIZE * u
-        r = axis_in(i, bbox, o, nx, box[0], xp, inv_nx)
+            xb = 0
+        r = axis_in(i, bbox, u, 0, nx, box[0], xb, inv_nx)
         if r != 0:
-            r = axis_in(j, bbox, o + 1, ny, box[1], 1, inv_ny)
+            r = axis_in(j, bbox, u, 1, ny, box[1], 0, inv_ny)
         if r != 0:
-            r = axis_in(k, bbox, o + 2, nz, box[2], 1, inv_nz)
+            r = axis_in(k, bbox, u, 2, nz, box[2], 0, inv_nz)
         return r
 
     return in_union

@@ -405,30 +405,30 @@ def k1_threads(n_tri: int, n_hinge: int, n_vert: int, interior: bool) -> int:
 
 
 @wp.func
+def reset_slot(bbox: wp.array(dtype=wp.int32), m: int):
+    """Reset slot ``m`` of ``bbox`` (a particle's bounding box, or the union's) to the sentinels:
+    minima from +:data:`_SENT`, maxima from -:data:`_SENT`."""
+    o = wp.static(BBOX_SIZE) * m
+    for a in range(3):
+        bbox[o + a] = _SENT
+        bbox[o + a + 3] = -_SENT
+
+
+@wp.func
 def reset_and_check_box(bbox_in: wp.array(dtype=wp.int32), bbox_out: wp.array(dtype=wp.int32),
                         overflow: wp.array(dtype=wp.int32), m: int, n: wp.vec3i, box: wp.vec3i):
     """K1's thread 0, per particle ``m``: reset the next step's bounding box ``bbox_out`` to the
     sentinels and raise ``overflow`` = :data:`OVERFLOW_BOX` if this step's ``bbox_in`` outgrew the
     box (its extent beyond ``box - 2 MARGIN`` nodes, or beyond ``n`` where the box spans the axis)."""
+    reset_slot(bbox_out, m)
     for a in range(3):
         o = wp.static(BBOX_SIZE) * m + a
-        bbox_out[o] = _SENT
-        bbox_out[o + 3] = -_SENT
         ext = bbox_in[o + 3] - bbox_in[o] + 1
         lim = box[a] - 2 * MARGIN
         if box[a] >= n[a]:
             lim = n[a]
         if ext > lim:
             overflow[0] = wp.static(OVERFLOW_BOX)
-
-
-@wp.func
-def reset_union(bbox_out: wp.array(dtype=wp.int32)):
-    """K1's thread 0, several particles: reset the next step's union bounding box to the sentinels."""
-    o = bbox_particles(bbox_out) * wp.static(BBOX_SIZE)
-    for a in range(3):
-        bbox_out[o + a] = _SENT
-        bbox_out[o + a + 3] = -_SENT
 
 
 @functools.lru_cache(maxsize=None)
@@ -502,7 +502,7 @@ def prep_kernel(law: str | None, dih: bool, vol: bool, area: bool, interior: boo
             for m in range(nbx):  # every particle fits its box
                 reset_and_check_box(bbox_in, bbox_out, overflow, m, n, box)
             if wp.static(multi):
-                reset_union(bbox_out)
+                reset_slot(bbox_out, bbox_particles(bbox_out))  # the union's slot, after the particles'
             count[0] = 0
         tm = int(-1)  # the triangle's particle (multi; -1: this thread holds no triangle)
         if t < n_tri:
