@@ -43,7 +43,7 @@ def _count(run_dir: Path) -> None:
 
 def measure_ok(scene: dict, run_dir: Path, device: str) -> dict:
     """x_c, F_g, steps, d and value = x_c * F_g + steps / d; writes a partial file first and a
-    complete one last (a killed run leaves the partial one behind)."""
+    complete one last (a killed run leaves the partial one behind; it names the process that ran it)."""
     _count(run_dir)
     (run_dir / "partial.txt").write_text("started\n")
     x_c = float(scene["particle"]["center"][0])
@@ -52,7 +52,7 @@ def measure_ok(scene: dict, run_dir: Path, device: str) -> dict:
     d = float(scene.get("domain", {}).get("d", 60.0))
     time.sleep(float(os.environ.get("CAMPAIGN_FIXTURE_SLEEP", "0")))
     (run_dir / "partial.txt").unlink()
-    (run_dir / "measured.json").write_text(json.dumps({"x_c": x_c}))
+    (run_dir / "measured.json").write_text(json.dumps({"x_c": x_c, "pid": os.getpid()}))
     return {"x_c": x_c, "F_g": F_g, "steps": steps, "value": x_c * F_g + steps / d,
             "kind": scene["particle"]["kind"], "moved": x_c != 0.0}
 

@@ -178,6 +178,24 @@ def test_default_executor_shares_a_gpu_between_two_processes():
     assert default_executor("cpu", executor="local", workers=4) == ("local", 4)
 
 
+def test_one_task_runs_in_this_process_unless_an_executor_is_named(tmp_path):
+    """What is to run is one task (one run here): with no executor named it runs in this process,
+    recorded as "local"; naming "processes" keeps a worker; two runs go to worker processes."""
+    def pids(out):
+        return {json.loads(p.read_text())["pid"] for p in Path(out).glob("runs/*/measured.json")}
+
+    one = write_campaign(tmp_path, "[sweep]\nx_over_d = [0.5]\n", name="one", filename="one.toml")
+    res = run(one, executor=None, output=tmp_path / "one_default")
+    assert res.n_done == 1 and pids(res.output_dir) == {os.getpid()}
+    assert json.loads((res.output_dir / "history.json").read_text())[-1]["executor"] == "local"
+    named = run(one, executor="processes", workers=1, output=tmp_path / "one_named")
+    assert named.n_done == 1 and os.getpid() not in pids(named.output_dir)
+    two = write_campaign(tmp_path, "[sweep]\nx_over_d = [0.25, 0.5]\n", name="two", filename="two.toml")
+    res2 = run(two, executor=None, workers=1, output=tmp_path / "two_default")
+    assert res2.n_done == 2 and os.getpid() not in pids(res2.output_dir)
+    assert json.loads((res2.output_dir / "history.json").read_text())[-1]["executor"] == "processes"
+
+
 # --------------------------------------------------------------------------------------------------
 # refusals before anything runs
 def _head(measure="campaign_fixtures:measure_ok", base="scenes/ring.toml", extra=""):

@@ -5,8 +5,10 @@ import json
 import tomllib
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
+import warp as wp
 
 from validation.running.batch import run_batch
 from validation.campaigns import load_campaign, load_table, run_campaign
@@ -14,6 +16,7 @@ from validation.campaigns.batching import batch_key, batch_size, plan_tasks
 from validation.campaigns.cli import main
 from validation.campaigns.run import busy_workers, overhead_seconds
 from validation.running.runner import SimulationDiverged, run
+from validation.running.sims.bead_batch import BatchedBeadSimulation
 from validation.running.scene import SceneError, scene_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -58,6 +61,73 @@ def test_diverging_member_stops_alone(tmp_path):
     assert isinstance(res[2], SceneError) and "solver.dt" in str(res[2])
     single = run(good, "cpu")
     assert np.array_equal(single.center_of_mass, res[0].center_of_mass)
+
+
+def test_stepping_ahead_changes_nothing(tmp_path):
+    """Queuing the steps to the next event before the host reads the current one (``ahead``, the
+    default) gives bitwise the trajectories, the divergence step and cause, and the last good state
+    of reading each event before stepping on; the diverging member's record stops at the same step
+    although steps past it were queued."""
+    good = scene_from_dict(_scene(0.05, -0.01, 30.0, 0.2))
+    bad = scene_from_dict(_scene(0.05, -0.01, 20.0, 40.0, stability_check="off"))
+    out = {}
+    for ahead in (True, False):
+        dirs = [tmp_path / f"{ahead}" / n for n in ("good", "bad")]
+        out[ahead] = (run_batch([good, bad], "cpu", out_dirs=dirs, ahead=ahead), dirs)
+    (on, dirs_on), (off, dirs_off) = out[True], out[False]
+    for name in on[0]._FIELDS:
+        assert np.array_equal(getattr(on[0], name), getattr(off[0], name), equal_nan=True), name
+    assert isinstance(on[1], SimulationDiverged) and isinstance(off[1], SimulationDiverged)
+    assert (on[1].step, on[1].cause) == (off[1].step, off[1].cause)
+    with h5py.File(dirs_on[1] / "last_good_state.h5") as a, h5py.File(dirs_off[1] / "last_good_state.h5") as b:
+        names = []
+        a.visit(lambda n: names.append(n) if isinstance(a[n], h5py.Dataset) else None)
+        assert names
+        for n in names:
+            assert np.array_equal(a[n][()], b[n][()]), n
+
+
+def test_frame_holds_its_step_while_the_state_runs_ahead():
+    """After ``advance(k)`` and ``launch_ahead(m)`` the members still read step k (positions, time,
+    observables) though the live state is at k + m; a later ``advance(m)`` takes no step twice: the
+    frame then equals a batch advanced k + m steps at once."""
+    scenes = [scene_from_dict(_scene(0.05, -0.01, 30.0, 0.2)), scene_from_dict(_scene(-0.1, -0.001, 6.0, 0.1))]
+    a, b = BatchedBeadSimulation(scenes, "cpu"), BatchedBeadSimulation(scenes, "cpu")
+    a.advance(6)
+    x6, t6 = a.host_positions().copy(), [m.time for m in a.members]
+    a.launch_ahead(10)
+    assert a.step == 6 and a.a.step == 16
+    assert np.array_equal(a.host_positions(), x6) and [m.time for m in a.members] == t6
+    assert np.array_equal(a.members[1].positions(), x6[1])
+    a.advance(10)
+    b.advance(16)
+    assert a.step == b.step == 16
+    assert np.array_equal(a.host_positions(), b.host_positions())
+    assert [m.time for m in a.members] == [m.time for m in b.members]
+    assert not np.array_equal(a.host_positions(), x6)
+
+
+@pytest.mark.gpu
+def test_cuda_frame_and_ahead():
+    """On cuda:0: the frame holds its step while queued steps run (its host copy is of step k, not
+    of the live state), and stepping ahead gives each member's recorded trajectory to round-off
+    (the pair sums' atomics add in another order from run to run)."""
+    if not wp.is_cuda_available():
+        pytest.skip("no CUDA device")
+    scenes = [scene_from_dict(_scene(0.05, -0.01, 30.0, 0.2)), scene_from_dict(_scene(-0.1, -0.001, 6.0, 0.1))]
+    a, b = BatchedBeadSimulation(scenes, "cuda:0"), BatchedBeadSimulation(scenes, "cuda:0")
+    a.advance(6)
+    a.launch_ahead(40)
+    b.advance(6)
+    assert a.step == 6 and a.a.step == 46
+    np.testing.assert_allclose(a.host_positions(), b.host_positions(), rtol=0, atol=1e-12)
+    a.advance(40)
+    b.advance(40)
+    np.testing.assert_allclose(a.host_positions(), b.host_positions(), rtol=0, atol=1e-12)
+    on, off = run_batch(scenes, "cuda:0", ahead=True), run_batch(scenes, "cuda:0", ahead=False)
+    for x, y in zip(on, off):
+        np.testing.assert_allclose(x.center_of_mass, y.center_of_mass, rtol=0, atol=1e-11)
+        assert np.array_equal(x.step, y.step)
 
 
 def _campaign(tmp_path, name="batched"):

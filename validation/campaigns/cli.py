@@ -38,7 +38,7 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", help="campaign TOML file")
     p.add_argument("--device", default="auto", help="auto (default), cpu, cuda or cuda:N")
     p.add_argument("--executor", choices=list(EXECUTORS),
-                   help="default: processes (dask with --scheduler)")
+                   help="default: processes (dask with --scheduler; this process when all that runs is one run or one batch)")
     p.add_argument("--workers", type=int,
                    help=f"worker processes (processes, dask LocalCluster); default: all cores on the cpu, "
                         f"{GPU_WORKERS} sharing the GPU on cuda")

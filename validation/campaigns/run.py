@@ -226,7 +226,8 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     campaign_or_path : a :class:`Campaign` or the path of a campaign file.
     device : "auto" (cuda:0 when Warp sees a GPU, else cpu), "cpu", "cuda" or "cuda:N".
     executor : a name in :data:`EXECUTORS`; default "processes", "dask" when ``scheduler`` is given
-        (:func:`default_executor`).
+        (:func:`default_executor`), and "local" (this process) when what is to run is one task (one
+        run or one batch) and no scheduler is given.
     workers : worker processes for "processes" and a dask LocalCluster (default: os.cpu_count() on
         the cpu, :data:`GPU_WORKERS` sharing the card on cuda).
     scheduler : dask scheduler address ("tcp://host:port"); None: a LocalCluster.
@@ -259,6 +260,7 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     campaign = (campaign_or_path if isinstance(campaign_or_path, Campaign)
                 else load_campaign(campaign_or_path, plugins=plugins, overrides=overrides))
     device = campaign_device(device)
+    executor_named = executor is not None
     executor, workers = default_executor(device_kind(device), executor, workers, scheduler)
     if executor not in EXECUTORS:
         raise CampaignError([("executor", executor, f"unknown executor (known: {', '.join(EXECUTORS)})")],
@@ -294,6 +296,11 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
             else:
                 records[s.run_id] = rec
                 n_skipped += 1
+        tasks = plan_tasks(todo, members) if todo else []
+        if len(tasks) == 1 and executor == "processes" and not executor_named:
+            # one task (one run, or one batch): a worker process would only add its start (the
+            # imports and the device's context, seconds) with nothing to run beside it
+            executor, ex = "local", EXECUTORS["local"](workers=workers, scheduler=scheduler)
         print(f"campaign {campaign.name}: {len(specs)} run(s) on {device}, {n_skipped} already done, "
               f"{len(todo)} to run ({executor}) -> {out}")
         for line in damaged:
@@ -311,7 +318,6 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
         stepping = 0.0
         t_run = t_table = time.perf_counter()
         if todo:
-            tasks = plan_tasks(todo, members)
             n_batched = [len(t) for t in tasks if isinstance(t, list)]
             if n_batched:
                 print(f"{sum(n_batched)} bead run(s) in {len(n_batched)} batch(es) of {min(n_batched)}-{max(n_batched)} "

@@ -10,6 +10,11 @@ its ``last_good_state.h5``, its writers keep what they wrote, its result is the
 first step (its preflight: mobility positivity, time-step limit) gets its
 :class:`~validation.running.scene.SceneError` as result and is left out of the batch.
 
+The members read a frame, a copy of the state at the event's step
+(:class:`~validation.running.sims.bead_batch.BatchFrame`). The steps to the next event are queued
+before the host reads it, so on CUDA the device steps while the host records, checks and writes;
+a member stopped at an event has the steps already queued for it discarded.
+
 Each member's :class:`~validation.running.runner.Trajectory` is its single run's: bitwise on the CPU (the
 positions are, and the observables are the same host functions of them), to round-off on CUDA.
 ``Trajectory.wall_seconds`` of a member is its share of the batch's stepping loop (the loop's wall
@@ -40,7 +45,8 @@ def _refused(scenes: list[Scene], device) -> dict[int, Exception]:
 
 
 def run_batch(scenes: list[Scene], device: str | None = None, out_dirs: list | None = None,
-              operations=None, record_every: int | None = None, progress: bool = False) -> list:
+              operations=None, record_every: int | None = None, progress: bool = False,
+              ahead: bool = True) -> list:
     """Run bead scenes together; returns, per scene in order, its :class:`Trajectory` or the
     exception that ended it (:class:`SimulationDiverged`, :class:`SceneError`).
 
@@ -55,6 +61,10 @@ def run_batch(scenes: list[Scene], device: str | None = None, out_dirs: list | N
         run after its recorder.
     record_every : recording cadence (default ``output.every``).
     progress : one line per 10 % of the steps on stderr.
+    ahead : queue each stretch of steps to the next event before the host reads the current one
+        (:meth:`~validation.running.sims.bead_batch.BatchedBeadSimulation.launch_ahead`), so that on
+        CUDA the recording overlaps the stepping. It changes no result (every member's trajectory is
+        the same bits either way); False reads each event's state before the next steps are queued.
     """
     if not scenes:
         return []
@@ -102,14 +112,23 @@ def run_batch(scenes: list[Scene], device: str | None = None, out_dirs: list | N
             active.discard(k)
             batch.deactivate(member_of[k])
 
+    def next_target(step: int) -> int:
+        events = [e for k in active for e in (op.next_event(step) for op in [checkers[k]] + opss[k])
+                  if e is not None]
+        return min(min(events, default=n_steps), n_steps)
+
+    if ahead:  # the device takes the steps to the first event while the host visits step 0
+        batch.launch_ahead(next_target(0))
     for k in live:
         visit(k, [op for op in opss[k] if op.due(0, n_steps)], True)
     next_report = 0.1
     while batch.step < n_steps and active:
-        events = [e for k in active for e in (op.next_event(batch.step) for op in [checkers[k]] + opss[k])
-                  if e is not None]
-        target = min(min(events, default=n_steps), n_steps)
+        target = next_target(batch.step)
         batch.advance(target - batch.step)
+        if ahead and target < n_steps:
+            # queue the steps to the next event before the host reads this one: the records,
+            # checks and writers of `target` then run while the device steps
+            batch.launch_ahead(next_target(target) - target)
         for k in sorted(active):
             due = [op for op in opss[k] if op.due(batch.step, n_steps)]
             if due or checkers[k].due(batch.step, n_steps):

@@ -83,42 +83,76 @@ class BatchedBeadSimulation:
         # one watch array for all members: a check of the batch is one launch and one copy
         self._pwatch = ParticleWatchModel(particles[0])
         self._watch = WatchBuffer(device, [("particle", PARTICLE_COLUMNS)], members=len(scenes))
+        self._frame = BatchFrame(self.a.positions, self._watch.values)
+        self._capture()
         self.members = [MemberSimulation(self, k, s, p) for k, (s, p) in enumerate(zip(scenes, particles))]
 
     @property
     def step(self) -> int:
-        return self.a.step
+        """The step of the frame the members read (the live state may be ahead: :meth:`launch_ahead`)."""
+        return self._frame.step
+
+    def frame_time(self, k: int) -> float:
+        """Member ``k``'s simulated time at the frame's step."""
+        return float(self._frame.time[k])
+
+    def _launch(self, target: int) -> None:
+        # steps from the live state's step up to target; asynchronous on CUDA (graphs), no host reads
+        if target > self.a.step:
+            cur = self.solver.advance(self.a, self.b, target - self.a.step)
+            if cur is self.b:
+                self.a, self.b = self.b, self.a
+
+    def _capture(self) -> None:
+        self._watch.reset()
+        self._frame.capture(self.a, lambda pos: eval_particle_watch(
+            self._pwatch, pos, self._watch.values, self._watch.col("particle"), members=self.solver.n_members))
 
     def advance(self, n: int) -> None:
-        """``n`` steps of every active member (CUDA graphs on the GPU); no host reads."""
-        cur = self.solver.advance(self.a, self.b, n)
-        if cur is self.b:
-            self.a, self.b = self.b, self.a
+        """Move the frame ``n`` steps on: the live state is stepped to the frame's step + ``n``
+        (the steps :meth:`launch_ahead` queued already are not taken again), then copied into the
+        frame (positions, the watch reduction of them, and their host copy on the way). On CUDA
+        nothing here waits for the device; the first host read of the frame does."""
+        if n < 0:
+            raise ValueError(f"n must be >= 0, got {n}")
+        self._launch(self.step + int(n))
+        self._capture()
+
+    def launch_ahead(self, n: int) -> None:
+        """Queue the live state's steps up to the frame's step + ``n`` and return at once, leaving the
+        frame where it is: on CUDA the device steps while the host reads the frame (records, checks,
+        writers). The members' trajectories are unchanged by it (the same launches, in the same
+        order); a member stopped while these steps run has its later steps discarded."""
+        self._launch(self.step + int(n))
 
     def deactivate(self, k: int) -> None:
-        """Stop member ``k`` (it diverged or failed): its positions stay, the others run on."""
+        """Stop member ``k`` (it diverged or failed): none of its kernels runs from the steps queued
+        after this on; the others run on."""
         self.solver.deactivate([k])
 
+    @property
+    def frame_positions(self) -> wp.array:
+        """The frame's ``(B N,)`` vec3d positions on the device (a copy of the live state at
+        :attr:`step`; it stays until the next :meth:`advance`)."""
+        return self._frame.positions
+
     def host_positions(self) -> np.ndarray:
-        """``(B, N, 3)`` float64 of the current step, one device-to-host copy per step however many
+        """``(B, N, 3)`` float64 of the frame's step, one device-to-host copy per frame however many
         members ask."""
         if self._host[0] != self.step:
-            self._host = (self.step, self.a.member_positions())
+            self._host = (self.step, self.a.member_positions(self._frame.host_positions()))
         return self._host[1]
 
     def host_watch(self) -> list[dict]:
-        """The particle watch columns (``PARTICLE_COLUMNS`` reduced) of every member at the current
-        step: one launch over all members and one device-to-host copy, however many members are
-        checked at this step (a stopped member's entry is computed but not read)."""
+        """The particle watch columns (``PARTICLE_COLUMNS`` reduced) of every member at the frame's
+        step: reduced on the device when the frame was taken (one launch for all members) and copied
+        with its positions (a stopped member's entry is computed but not read)."""
         if self._watched[0] != self.step:
-            self._watch.reset()
-            eval_particle_watch(self._pwatch, self.a.positions, self._watch.values, self._watch.col("particle"),
-                                members=self.solver.n_members)
-            self._watched = (self.step, [w["particle"] for w in self._watch.read_members()])
+            self._watched = (self.step, [w["particle"] for w in self._watch.read_members(self._frame.host_watch())])
         return self._watched[1]
 
     def host_observables(self) -> list[dict]:
-        """The observables of the current step (:func:`validation.running.sims.particle.batch_observables`),
+        """The observables of the frame's step (:func:`validation.running.sims.particle.batch_observables`),
         computed once per step for all active members together (None for a stopped member: it is
         read no more)."""
         if self._obs[0] != self.step:
@@ -132,15 +166,65 @@ class BatchedBeadSimulation:
         return self._obs[1]
 
     def host_point_data(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(B, N, 3)`` velocities (flow + M F) and forces at the current positions, evaluated once
-        per step for the whole batch."""
+        """``(B, N, 3)`` velocities (flow + M F) and forces at the frame's positions, evaluated once
+        per step for the whole batch (queued after any :meth:`launch_ahead` steps, whose scratch
+        arrays it reuses: each step computes its forces afresh)."""
         if self._vel[0] != self.step:
-            vel = wp.zeros_like(self.a.positions)
-            self.solver.velocity(self.a.positions, vel)
+            vel = wp.zeros_like(self._frame.positions)
+            self.solver.velocity(self._frame.positions, vel)
             n = self.solver.n_members
             self._vel = (self.step, (vel.numpy().astype(np.float64).reshape(n, -1, 3),
                                      self.solver.forces.numpy().astype(np.float64).reshape(n, -1, 3)))
         return self._vel[1]
+
+
+class BatchFrame:
+    """The state a batch's members read between two advances: a device copy of the live positions
+    (``positions``, ``(B N,)`` vec3d), their watch reduction (into the batch's watch array), the
+    step and each member's time, and on CUDA their host copies in page-locked memory, queued behind
+    the copy and waited for at the first host read. The live state can then step on (the device
+    works while the host records) without the members' view of this step changing."""
+
+    def __init__(self, positions: wp.array, watch_values: wp.array):
+        dev = positions.device
+        self.positions = wp.empty_like(positions)
+        self._watch = watch_values
+        self.step, self.time = 0, np.zeros(0)
+        self._event = None
+        if dev.is_cuda:
+            # page-locked host buffers: the device-to-host copies are then asynchronous
+            self._host_pos = wp.empty(positions.shape, dtype=positions.dtype, device="cpu", pinned=True)
+            self._host_watch = wp.empty(watch_values.shape, dtype=watch_values.dtype, device="cpu", pinned=True)
+            self._event = wp.Event(dev)
+
+    def capture(self, state, reduce_watch) -> None:
+        """Copy ``state`` (a :class:`bead_model.batched.BatchedBeadState`) into the frame and run
+        ``reduce_watch(positions)`` on the copy; on CUDA queue the two host copies and an event."""
+        wp.copy(self.positions, state.positions)
+        reduce_watch(self.positions)
+        self.step, self.time = state.step, state.time.copy()
+        if self._event is not None:
+            wp.copy(self._host_pos, self.positions)
+            wp.copy(self._host_watch, self._watch)
+            wp.record_event(self._event)
+
+    def _wait(self) -> None:
+        if self._event is not None:
+            wp.synchronize_event(self._event)
+
+    def host_positions(self) -> np.ndarray:
+        """``(B N, 3)`` float64, a fresh host array of the frame's positions."""
+        if self._event is None:
+            return self.positions.numpy()
+        self._wait()
+        return np.array(self._host_pos.numpy())
+
+    def host_watch(self) -> np.ndarray:
+        """The watch array's values of the frame (``(B S, M)`` float64, a fresh host array)."""
+        if self._event is None:
+            return self._watch.numpy()
+        self._wait()
+        return np.array(self._host_watch.numpy())
 
 
 class MemberSimulation(StateMixin):
@@ -163,15 +247,15 @@ class MemberSimulation(StateMixin):
 
     @property
     def step(self) -> int:
-        return self.batch.a.step
+        return self.batch.step
 
     @property
     def time(self) -> float:
-        return float(self.batch.a.time[self.k])
+        return self.batch.frame_time(self.k)
 
     def _view(self) -> wp.array:
         n = self.batch.solver.n
-        return self.batch.a.positions[self.k * n:(self.k + 1) * n]
+        return self.batch.frame_positions[self.k * n:(self.k + 1) * n]
 
     def positions(self) -> np.ndarray:
         """(N, 3) float64 bead positions of this member, paper frame."""
@@ -203,12 +287,13 @@ class MemberSimulation(StateMixin):
         return judge_beads(self.last_watch, self.batch._pwatch.volume0, self.batch.mobility, self.limits)
 
     def state_arrays(self) -> dict:
-        """``bead/positions``: this member's ``(N,)`` vec3d (a view into the batch's state)."""
+        """``bead/positions``: this member's ``(N,)`` vec3d (a view into the batch's frame, the copy
+        of the state at :attr:`step`)."""
         return {"bead/positions": self._view()}
 
     def mark_good(self) -> None:
-        """Keep a device copy of this member's positions as its last good state (the batch's state
-        pair swaps, so the copy is of the current view, not a reference to it)."""
+        """Keep a device copy of this member's positions as its last good state (the frame is
+        overwritten at the next advance, so the copy is of the current view, not a reference to it)."""
         good = getattr(self, "_good", None)
         view = self._view()
         if good is None:

@@ -86,9 +86,11 @@ class WatchBuffer:
         """``{part: {column: value}}`` of member 0 (the single simulation)."""
         return self.read_members()[0]
 
-    def read_members(self) -> list[dict]:
-        """One ``{part: {column: value}}`` per member, from one device -> host copy."""
-        host = self.values.numpy()  # the check's one device -> host copy
+    def read_members(self, host: np.ndarray | None = None) -> list[dict]:
+        """One ``{part: {column: value}}`` per member, from one device -> host copy (or from ``host``,
+        a host copy of ``values`` taken earlier)."""
+        if host is None:
+            host = self.values.numpy()  # the check's one device -> host copy
         rows = host.shape[0] // self.members
         return [self._reduce(host[m * rows:(m + 1) * rows]) for m in range(self.members)]
 
