@@ -96,14 +96,14 @@ class _Timer:
 
     def start(self):
         if self.dev.is_cuda:
-            wp.record_event(self.e0)
+            self.dev.stream.record_event(self.e0)  # the timed device's stream, not the default's
         else:
             _sync(self.dev)
             self.t0 = time.perf_counter()
 
     def stop(self) -> float:
         if self.dev.is_cuda:
-            wp.record_event(self.e1)
+            self.dev.stream.record_event(self.e1)
             return wp.get_event_elapsed_time(self.e0, self.e1, synchronize=True) / 1e3
         _sync(self.dev)
         return time.perf_counter() - self.t0

@@ -59,6 +59,21 @@ def test_the_coarsest_scales_are_dropped_until_the_series_is_asymptotic():
     assert fit.f_inf == pytest.approx(0.9, rel=1e-6) and fit.p == pytest.approx(1.2, rel=1e-5)
 
 
+def test_a_weighted_fit_drops_a_coarse_scale_its_errors_cannot_explain():
+    """The H100 shear series's shape: D falls 1.052, 1.025, 0.989, 0.955, 0.938 with errors of
+    1e-3 to 1e-4. The five-point fit finds a valid-looking order (about 0.5) but a chi^2 hundreds of
+    times its degrees of freedom: s = 1 is off the power law of the finer four. The fit drops it and
+    gives the law through s >= 1.5 back."""
+    f = 0.9 + 0.2 * SCALES ** -1.2
+    f[0] = 1.052
+    se = np.array([1.1e-3, 6e-4, 3.6e-4, 2.6e-4, 1.0e-4])
+    fit = fit_resolution(SCALES, f, se)
+    assert fit.weighted and fit.scales == (1.5, 2.0, 3.0, 4.0)
+    assert fit.f_inf == pytest.approx(0.9, rel=1e-6) and fit.p == pytest.approx(1.2, rel=1e-5)
+    # the same points with errors 100 x larger explain the offset of s = 1: all five are kept
+    assert fit_resolution(SCALES, f, 100 * se).scales == tuple(SCALES)
+
+
 def test_no_fit_outside_the_asymptotic_range_and_refusals():
     # increments that grow with resolution: no order, no limit
     assert fit_resolution([1.0, 1.5, 2.0], [1.05, 1.03, 0.989]) is None

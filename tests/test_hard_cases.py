@@ -36,17 +36,20 @@ def test_lbm_at_small_tau_and_the_speed_limit_stays_bounded(tau, collision, devi
     assert np.all(np.isfinite(u)) and np.max(np.abs(u)) < 1.05 * MAX_LATTICE_SPEED
 
 
+#: a capsule at Ca = 5.5 (G = 5e-4 in gammadot = 5e-3) in a 20^3 channel: it outgrows its IBM box
+HUGE_CA_CAPSULE = {"domain": {"walls": "two", "d": 10, "length_y": 20, "length_z": 20},
+                   "flow": {"kind": "shear", "gammadot": 0.005},
+                   "particle": {"kind": "capsule", "n_vertices": 162, "shear_modulus": 0.0005, "bending": 0.0005,
+                                "volume_modulus": 0.01, "center": [0.0, 10.0, 10.0]},
+                   "solver": {"kind": "lbm", "tau": 1.0}, "run": {"steps": 3000, "check_every": 250},
+                   "output": {"every": 250}, "device": "cpu"}
+
+
 def test_lbm_capsule_at_huge_ca_stops_with_the_force_box_named(tmp_path, device):
     """Ca = 5.5 (G = 5e-4 in gammadot = 5e-3): the capsule stretches past its IBM box; the
     watchdog stops the run at a check with that cause and the last good state saved."""
-    data = {"domain": {"walls": "two", "d": 10, "length_y": 20, "length_z": 20},
-            "flow": {"kind": "shear", "gammadot": 0.005},
-            "particle": {"kind": "capsule", "n_vertices": 162, "shear_modulus": 0.0005, "bending": 0.0005,
-                         "volume_modulus": 0.01, "center": [0.0, 10.0, 10.0]},
-            "solver": {"kind": "lbm", "tau": 1.0}, "run": {"steps": 3000, "check_every": 250},
-            "output": {"every": 250}, "device": "cpu"}
     with pytest.raises(SimulationDiverged, match="force box") as exc:
-        run(scene_from_dict(data), device=device, out_dir=tmp_path)
+        run(scene_from_dict(HUGE_CA_CAPSULE), device=device, out_dir=tmp_path)
     good = read_checkpoint(exc.value.saved)
     assert np.all(np.isfinite(good.arrays["ibm/positions"])) and good.step < exc.value.step
 

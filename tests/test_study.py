@@ -213,19 +213,37 @@ def test_pareto_figure_draws_the_target_as_a_band_and_clips_nothing(tmp_path):
 
 
 def test_replot_of_the_stored_h100_study(tmp_path):
-    """The H100 resolution series stored in docs/bench redraws against its extrapolated values:
-    R_h/R over all five scales, D over s >= 1.5 (s = 1 lies before the asymptotic range), every
-    point (the finest scales too) with a non-zero error and a bar; hollow (no stored D/R_h error)."""
+    """The H100 resolution series stored in docs/bench redraws against its targets: D over s >= 1.5
+    (s = 1 misfits the power law far beyond its error), R_h/R against the theory (no power law fits
+    its precise values; the limit of the IBM's radius excess is R_h = R); every point carries its
+    stored measurement error and a bar."""
     table = Path(__file__).resolve().parents[1] / "docs" / "bench" / "study_h100" / "accuracy.csv"
     res = study.replot(table, tmp_path)
     t = {(r["benchmark"], r["observable"]): r for r in res["targets"]}
-    assert t["sediment", "Rh_ratio"]["scales"] == "1, 1.5, 2, 3, 4"
-    assert t["shear", "D_ratio"]["scales"] == "1.5, 2, 3, 4"
-    assert t["sediment", "Rh_ratio"]["value"] == pytest.approx(1.008, abs=1e-3)
-    assert t["shear", "D_ratio"]["value"] == pytest.approx(0.899, abs=1e-3)
+    assert t["shear", "D_ratio"]["scales"] == "1.5, 2, 3, 4" and t["shear", "D_ratio"]["source"] == "extrapolated"
+    assert t["shear", "D_ratio"]["value"] == pytest.approx(0.896, abs=1e-3)
+    assert t["sediment", "Rh_ratio"]["source"] == "theory" and t["sediment", "Rh_ratio"]["value"] == 1.0
     assert res["device"] == "cuda:0" and len(res["points"]) == 10
     for p in res["points"]:
-        assert p["kind"] == "point" and p["y"] > 0 and p["err_se"] > 0 and not p["measured_se"]
+        assert p["kind"] == "point" and p["y"] > 0 and p["err_se"] > 0 and p["measured_se"]
+
+
+def test_replot_into_a_page_redraws_its_tables_and_keeps_the_measurement_line(tmp_path, capsys):
+    """``lbib study accuracy --replot TABLE --docs PAGE`` rewrites the device section's tables with
+    the recomputed targets (the D target of the stored H100 table over s >= 1.5) and keeps the
+    section's line naming where and when the runs were measured; the text around it is untouched."""
+    table = Path(__file__).resolve().parents[1] / "docs" / "bench" / "study_h100" / "accuracy.csv"
+    page = tmp_path / "docs" / "accuracy.md"
+    page.parent.mkdir()
+    page.write_text("# Accuracy\n\nbefore\n\n<!-- study:cuda:begin -->\nMeasured on **X** (`cuda:0`), "
+                    "then.\n\nold tables\n<!-- study:cuda:end -->\n\nafter\n")
+    assert study.main(["accuracy", "--replot", str(table), "--docs", str(page), "--out", str(tmp_path / "o")]) == 0
+    text = page.read_text()
+    assert text.startswith("# Accuracy\n\nbefore\n") and text.endswith("\nafter\n")
+    section = text[text.index("<!-- study:cuda:begin -->"):text.index("<!-- study:cuda:end -->")]
+    assert "Measured on **X** (`cuda:0`), then." in section and "old tables" not in section
+    assert "| shear | D_ratio | extrapolated | 0.8964 |" in section and "| sediment | Rh_ratio | theory | 1 |" in section
+    assert (page.parent / "figures" / "accuracy_pareto_cuda.png").is_file()
 
 
 def test_step_timer_medians_blocks_after_the_first():

@@ -20,11 +20,16 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import OptimizeWarning, curve_fit
+from scipy.special import gammaincc
 
 __all__ = ["ResolutionFit", "fit_resolution", "relative_error"]
 
 #: the fitted order must lie in this open range for the series to count as asymptotic
 ORDER_RANGE = (0.3, 10.0)
+#: a weighted fit whose chi^2 is less probable than this, for its degrees of freedom, misfits beyond
+#: what the points' errors allow: the power law does not hold over those scales (the coarsest lies
+#: before the asymptotic range), so that scale is dropped as for a fit with no valid order
+CHI2_PROBABILITY_MIN = 1e-3
 
 
 @dataclass(frozen=True)
@@ -59,9 +64,6 @@ def _model(s, f_inf, c, p):
 
 def _fit_once(s: np.ndarray, f: np.ndarray, se: np.ndarray | None) -> ResolutionFit | None:
     """The best valid fit over a few starting orders, or None."""
-    # scipy.optimize takes about a second to import, and every ``lbib`` command imports this module
-    # (through validation.studies.accuracy): imported on the first fit only
-
     best = None
     span = float(np.ptp(f)) or abs(float(f[-1])) or 1.0
     for p0 in (1.0, 2.0, 3.0):
@@ -101,8 +103,9 @@ def fit_resolution(scales, values, se=None) -> ResolutionFit | None:
 
     Returns:
         The :class:`ResolutionFit` of the finest points that form an asymptotic series (order
-        0.3 < p < 10 and f_inf within twice the values' spread of the finest value), dropping the
-        coarsest scale while three or more remain; None when no such fit exists (fewer than three
+        0.3 < p < 10, f_inf within twice the values' spread of the finest value, and, weighted, a
+        chi^2 at least :data:`CHI2_PROBABILITY_MIN` probable), dropping the coarsest scale while
+        three or more remain; None when no such fit exists (fewer than three
         points, or a series not yet in its asymptotic range).
 
     Raises:
@@ -128,9 +131,16 @@ def fit_resolution(scales, values, se=None) -> ResolutionFit | None:
         if ee is not None and not np.all(np.isfinite(ee) & (ee > 0)):
             ee = None
         fit = _fit_once(s[first:], f[first:], ee)
-        if fit is not None:
+        if fit is not None and not _misfit(fit):
             return fit
     return None
+
+
+def _misfit(fit: ResolutionFit) -> bool:
+    """Whether a weighted fit's chi^2 (``dof`` > 0) is less probable than
+    :data:`CHI2_PROBABILITY_MIN`: P(chi^2_dof >= chi2) = Q(dof / 2, chi2 / 2), the regularised upper
+    incomplete gamma function."""
+    return fit.weighted and fit.dof > 0 and float(gammaincc(fit.dof / 2.0, fit.chi2 / 2.0)) < CHI2_PROBABILITY_MIN
 
 
 def relative_error(value: float, value_se: float, ref: float, ref_se: float) -> tuple[float, float]:

@@ -286,6 +286,9 @@ def lbm_items(scene: Scene, cuda: bool, steps: int, out: "Parts") -> None:
     good = Q * n * bpp + (3 * n * it if p is not None else 0)
     out.add("last good state (watchdog copy)", good, "device", "running",
             "the populations" + (" and the force field" if p is not None else "") + ", one copy", fix)
+    if cuda:  # the run loop's frame (validation.running.sims.frame): the state staged at each event
+        out.add("frame: staged state", good, "device", "running",
+                "a second copy, the candidate last good state while the next steps run", fix)
     fields = (1, 3) + ((3,) if p is not None else ())  # rho, u[, force]
     field_bytes = [k * it * n for k in fields]
     if cuda:
@@ -301,15 +304,19 @@ def lbm_items(scene: Scene, cuda: bool, steps: int, out: "Parts") -> None:
     if cuda and scene.output.checkpoint_every:
         out.add("checkpoint (host copy)", good, "host", "checkpoint", "the state copied to the host", fix)
     if p is not None:
-        ibm_items(scene, (nx, ny, nz), it, out)
+        ibm_items(scene, (nx, ny, nz), it, out, frame=cuda)
     else:
         out.add("watchdog", 2 * WATCH_SLOTS * len(FLUID_COLUMNS) * _F64, "device", "always", "watch buffer")
+        if cuda:
+            out.add("frame: watch buffer", 2 * WATCH_SLOTS * len(FLUID_COLUMNS) * _F64, "device", "running",
+                    "the frame's own watch buffer")
 
 
-def ibm_items(scene: Scene, shape: tuple, it: int, out: Parts) -> None:
+def ibm_items(scene: Scene, shape: tuple, it: int, out: Parts, frame: bool = False) -> None:
     """The IBM's items (:mod:`lbib.coupled`, :mod:`lbib.ibm.fused`) of the LBM particle into ``out``:
     the capsule in the lattice (:class:`lbib.coupled.IBMSolver`, fused step, default max_extent), or
-    several side by side, one box each of the size the largest needs (3 R + 4)."""
+    several side by side, one box each of the size the largest needs (3 R + 4); ``frame``: with the
+    run loop's frame (CUDA: its staged particle state, positions and watch buffer)."""
     ef, entries = scene.external_force, scene.particle_entries()
     each = [_particle_counts(q) for _, q in entries]
     c = {k: sum(ci[k] for ci in each) for k in each[0]}  # all particles' vertices side by side
@@ -346,6 +353,10 @@ def ibm_items(scene: Scene, shape: tuple, it: int, out: Parts) -> None:
     out.add("watchdog (particle)", _watch_bytes(c, fluid=True, parts=len(entries)), "device", "always", "triangle data, watch buffer")
     good = 2 * v * _VEC3D + BBOX_SIZE * bbox_slots(P) * _I32 + BOXINFO_SIZE * P * _VEC4I + P * nbox * 3 * it + _I32
     out.add("last good state (particle)", good, "device", "running", "positions, velocities, IBM box", vfix)
+    if frame:
+        cols = len(entries) * len(PARTICLE_COLUMNS) + len(FLUID_COLUMNS)
+        out.add("frame: staged particle state", good + v * _VEC3D + 2 * WATCH_SLOTS * cols * _F64, "device",
+                "running", "the staged state, a copy of the positions, the frame's watch buffer", vfix)
 
 
 def bead_items(scene: Scene, cuda: bool, steps: int, out: "Parts") -> None:

@@ -254,6 +254,13 @@ class Operation:
             return self.at_end
         return bool(self.period) and step % self.period == 0
 
+    def reads_frame(self, sim, step: int, last: int) -> bool:
+        """Whether this operation, due at ``step``, reads only what a frame holds
+        (:class:`validation.running.sims.frame.FrameView`: step, time, positions, observables and
+        what does not change with the step), so that the run may queue the next steps before it
+        runs. Default False: it reads the live state (the whole state, fields, point data)."""
+        return False
+
     def attach(self, sim, ctx) -> None:
         pass
 
@@ -292,6 +299,9 @@ class Recorder(Operation):
 
     def __init__(self, period: int):
         self.period = int(period)
+
+    def reads_frame(self, sim, step, last):
+        return True
 
     def __call__(self, sim, ctx) -> None:
         ctx.trajectory.append(sim.step, sim.time, ctx.observables(sim))
@@ -447,10 +457,17 @@ class FileOutput(Operation):
         scene.setdefault("run", {})["steps"] = int(ctx.steps)
         return scene
 
+    def _with_fields(self, sim, step: int, last: int) -> bool:
+        return sim.has_fields and (step == last or bool(self.fields_every and step % self.fields_every == 0)
+                                   or (step == 0 and self.fields_every is not None))
+
+    def reads_frame(self, sim, step, last):
+        # HDF5 positions and observables only: VTK and XDMF read point data, fields the lattice
+        return self.pvd is None and not self.xdmf and not self._with_fields(sim, step, last)
+
     def __call__(self, sim, ctx):
         step, last = sim.step, ctx.steps
-        with_fields = sim.has_fields and (step == last or bool(self.fields_every and step % self.fields_every == 0)
-                                          or (step == 0 and self.fields_every is not None))
+        with_fields = self._with_fields(sim, step, last)
         if self.h5 is not None:
             if sim.has_particle:
                 pos = sim.positions()
@@ -528,6 +545,9 @@ class Progress(Operation):
         if self.enabled and _isatty(self.stream):
             self.bar = tqdm(total=ctx.steps, desc=self.label, unit="step", dynamic_ncols=True, file=self.stream)
 
+    def reads_frame(self, sim, step, last):
+        return True
+
     def __call__(self, sim, ctx):
         now = _time.perf_counter()
         self._marks.append((sim.step, now))
@@ -603,7 +623,7 @@ def restart_scene(scene: Scene | None, restart) -> tuple[Scene, object]:
 
 def run(scene: Scene | None, device: str | None = None, steps: int | None = None, operations=(),
         out_dir: str | Path | None = None, record_every: int | None = None,
-        progress: bool = False, restart: str | Path | None = None) -> Trajectory:
+        progress: bool = False, restart: str | Path | None = None, ahead: bool | None = None) -> Trajectory:
     """Run ``scene`` and return its :class:`Trajectory`.
 
     Parameters
@@ -615,7 +635,13 @@ def run(scene: Scene | None, device: str | None = None, steps: int | None = None
     last good state (None: nowhere); record_every : recording cadence of the trajectory (default
     ``scene.output.every``); progress : a progress bar with the wall-time estimate; restart : an
     HDF5 checkpoint (:class:`Checkpoint`, ``last_good_state.h5``) to continue from: the state, step
-    and time are restored and the run goes on to ``steps`` (the trajectory then starts there).
+    and time are restored and the run goes on to ``steps`` (the trajectory then starts there);
+    ahead : at an event step whose operations read only a frame (:meth:`Operation.reads_frame`),
+    take the simulation's frame (``capture_frame``, :mod:`validation.running.sims.frame`) and queue
+    the steps to the next event before the checks and records of this one, so that on a GPU the
+    device steps while the host records. The same trajectory, divergence step and last good state
+    either way (bitwise on the CPU); the frame holds a second copy of the state. Default (None): on
+    CUDA, for a simulation that has ``capture_frame`` (the LBM).
 
     Raises :class:`SimulationDiverged` (with the last good state saved when ``out_dir`` is given),
     :class:`validation.running.scene.SceneError` for parameters refused at assembly (before any step) and
@@ -627,6 +653,9 @@ def run(scene: Scene | None, device: str | None = None, steps: int | None = None
     dev = resolve_device(device or scene.device)
     n_steps = int(steps or scene.run.steps)
     sim = assemble(scene, dev)  # refuses bad parameters before any step or file
+    if ahead is None:
+        ahead = dev.startswith("cuda")
+    ahead = bool(ahead) and hasattr(sim, "capture_frame")
     if ck is not None:
         sim.load_state(ck.arrays, ck.step, ck.time)
     traj = Trajectory(scene=scene.resolved() | {"device": dev}, device=dev, effects=scene.effects(),
@@ -649,15 +678,27 @@ def run(scene: Scene | None, device: str | None = None, steps: int | None = None
         for op in ops:
             if op.due(0, n_steps):
                 op(sim, ctx)
-        while sim.step < n_steps:
-            events = [e for e in (op.next_event(sim.step) for op in [checker] + ops) if e is not None]
-            target = min(min(events, default=n_steps), n_steps)
-            sim.advance(target - sim.step)
-            due = [op for op in ops if op.due(sim.step, n_steps)]
-            if due or checker.due(sim.step, n_steps):
-                checker(sim, ctx)  # before any output: nothing non-finite is ever written
+
+        def next_target(step: int) -> int:
+            events = [e for e in (op.next_event(step) for op in [checker] + ops) if e is not None]
+            return min(min(events, default=n_steps), n_steps)
+
+        step = sim.step
+        while step < n_steps:
+            step = next_target(step)
+            if sim.step < step:  # (the steps may be queued already: below)
+                sim.advance(step - sim.step)
+            due = [op for op in ops if op.due(step, n_steps)]
+            if not (due or checker.due(step, n_steps)):
+                continue
+            view = sim
+            if ahead and step < n_steps and all(op.reads_frame(sim, step, n_steps) for op in due):
+                # the operations read this step's frame while the device takes the steps to the next event
+                view = sim.capture_frame()
+                sim.advance(next_target(step) - step)
+            checker(view, ctx)  # before any output: nothing non-finite is ever written
             for op in due:
-                op(sim, ctx)
+                op(view, ctx)
     except SimulationDiverged:
         for op in attached:
             op.abort(sim, ctx, diverged=True)

@@ -645,7 +645,8 @@ def replot(table: str | Path, out: str | Path, device_label: str | None = None) 
     the measurements recorded ``D_ratio_se``/``Rh_ratio_se`` gets the targets' errors alone for
     those, drawn hollow), ``pareto.png``/``.pdf`` written into ``out``. ``device_label``: the
     title's device (default: the table's device column). Returns :func:`pareto_figure`'s dict with
-    ``targets`` (:func:`add_targets`' rows) and ``device`` (the table's device)."""
+    ``targets`` (:func:`add_targets`' rows), ``device`` (the table's device) and ``settings`` (the
+    rows read back, with their errors against the recomputed targets)."""
     with open(table, newline="") as fh:
         rows = [{k: _cell(k, v) for k, v in r.items() if v != ""} for r in csv.DictReader(fh)]
     if not rows:
@@ -661,7 +662,7 @@ def replot(table: str | Path, out: str | Path, device_label: str | None = None) 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     fig = pareto_figure(out, rows, device_label or f"{device} (from {table})")
-    return fig | {"targets": targets, "device": device}
+    return fig | {"targets": targets, "device": device, "settings": rows}
 
 
 def study_campaigns(name: str, only: list[str] | None = None) -> list[Path]:
@@ -727,13 +728,19 @@ def run_study(name: str = "accuracy", device: str = "auto", out: str | Path = "o
 
 
 def study_markdown(name, settings, rec, dname, device, wall, files, run_seconds=math.nan, targets=None) -> str:
-    """The study's tables as Markdown (settings; the targets of the errors in the figure with the
-    resolution fits, ``targets`` from :func:`add_targets`; recommendations)."""
-    lines = [f"Measured on **{dname}** (`{device}`), {time.strftime('%Y-%m-%d')}: {len(settings)} settings; "
-             f"the runs' wall times add up to {run_seconds / 60:.1f} min (this invocation {wall / 60:.1f} min; "
-             f"finished runs are not redone); command: `python3 -m validation study {name} "
-             f"--device {device}`; campaigns: {', '.join(f.stem for f in files)}.", "",
-             format_settings(settings), ""]
+    """The study's tables as Markdown: a line naming the device, the date, the time and the command,
+    then :func:`study_tables`."""
+    head = (f"Measured on **{dname}** (`{device}`), {time.strftime('%Y-%m-%d')}: {len(settings)} settings; "
+            f"the runs' wall times add up to {run_seconds / 60:.1f} min (this invocation {wall / 60:.1f} min; "
+            f"finished runs are not redone); command: `python3 -m validation study {name} "
+            f"--device {device}`; campaigns: {', '.join(f.stem for f in files)}.")
+    return head + "\n\n" + study_tables(settings, rec, targets)
+
+
+def study_tables(settings, rec, targets=None) -> str:
+    """The settings' table, the targets of the errors in the figure with the resolution fits
+    (``targets`` from :func:`add_targets`) and the recommendations, as Markdown."""
+    lines = [format_settings(settings), ""]
     if targets:
         lines += ["Targets of the errors in the figure: the extrapolated value of the benchmark's resolution "
                   "series (fit f(s) = f_inf + C s^-p over the finest scales that form an asymptotic series; "
@@ -809,8 +816,9 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--retry-failed", action="store_true", help="rerun the runs recorded as failed")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--replot", metavar="TABLE", default=None,
-                   help="run nothing: redraw the Pareto figure from a stored accuracy.csv into --out (with --docs "
-                        "also to docs/figures/accuracy_pareto_<device kind>.png)")
+                   help="run nothing: redraw the Pareto figure from a stored accuracy.csv into --out, its targets "
+                        "recomputed (with --docs also the tables of that page's device section and "
+                        "docs/figures/accuracy_pareto_<device kind>.png)")
 
 
 def _cmd_study(args) -> int:
@@ -845,8 +853,26 @@ def _cmd_replot(args) -> int:
         print(f"  {t['benchmark']} {t['observable']}: {t['source']} {_fmt(t['value'], '.4g')} "
               f"+- {_fmt(t['se'], '.2g')} (p = {_fmt(t['p'], '.2f')}, scales {t['scales'] or '-'})")
     if args.docs:
-        print(f"copied to {docs_figure(Path(args.docs), device_kind(device), res['png'])}")
+        kind = device_kind(device)
+        page = Path(args.docs)
+        write_docs_section(page, kind, replot_markdown(page, kind, args.replot, res), res["png"])
+        print(f"tables and figure of {page}'s {kind} section redrawn (docs/figures/accuracy_pareto_{kind}.png)")
     return 0
+
+
+def replot_markdown(page: Path, kind: str, table, res: dict) -> str:
+    """The Markdown of a redrawn section: the measurement line of the page's section ``kind`` as it
+    stands (where, when, how long the runs took), else one naming ``table``; then the tables of
+    :func:`study_tables` with the targets recomputed by :func:`replot` (``res``, its result)."""
+    head = f"Redrawn from the stored table `{table}`."
+    begin = f"<!-- study:{kind}:begin -->"
+    text = page.read_text() if page.exists() else ""
+    if begin in text:
+        first = text[text.index(begin) + len(begin):].lstrip("\n").split("\n", 1)[0]
+        if first.startswith("Measured on"):
+            head = first
+    settings = res["settings"]
+    return head + "\n\n" + study_tables(settings, recommend(settings), res["targets"])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -56,7 +56,10 @@ def write_vti(path: str | Path, fields: dict[str, np.ndarray], origin, spacing=1
         else:
             raise ValueError(f"write_vti: field {name!r} has shape {a.shape}; expected (nx,ny,nz) or (nx,ny,nz,3)")
     with atomic_path(path) as tmp:
-        grid.save(str(tmp), binary=True)
+        # LZ4, not VTK's default zlib: a 120 x 100 x 100 lattice's rho, u and force are written 4 to
+        # 10 x faster (0.19 s against 0.86 s for noisy fields), for files up to 30 % larger; ParaView
+        # reads both
+        grid.save(str(tmp), binary=True, compression="lz4")
     return Path(path)
 
 

@@ -90,7 +90,11 @@ class Simulation(Protocol):
         """Remember the current state as the last good one (device copies, no host read)."""
 
     def save_last_good(self, path) -> object:
-        """Write the last good state to ``path`` as an HDF5 checkpoint; returns the path."""
+        """Write the last good state to ``path`` as an HDF5 checkpoint; returns the path.
+
+        Optional: ``capture_frame()`` (the LBM), a :class:`validation.running.sims.frame.FrameView`
+        of this step that the run loop's operations read while the next steps are queued
+        (:func:`validation.running.runner.run`, ``ahead``)."""
 
 
 def built_effects(sim: Simulation) -> list[str]:

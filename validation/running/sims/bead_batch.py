@@ -19,6 +19,7 @@ from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel, 
 
 from ..scene import Scene
 from .bead import BeadSimulation, bead_effects, build_mobility, judge_beads, preflight_once
+from .frame import HostCopies
 from .observables import batch_observables, with_units
 from .particle import build_particle, cells_of, particle_parts, reference_volume
 from .state import StateMixin
@@ -182,20 +183,14 @@ class BatchFrame:
     """The state a batch's members read between two advances: a device copy of the live positions
     (``positions``, ``(B N,)`` vec3d), their watch reduction (into the batch's watch array), the
     step and each member's time, and on CUDA their host copies in page-locked memory, queued behind
-    the copy and waited for at the first host read. The live state can then step on (the device
-    works while the host records) without the members' view of this step changing."""
+    the copy and waited for at the first host read (:class:`validation.running.sims.frame.HostCopies`).
+    The live state can then step on (the device works while the host records) without the members'
+    view of this step changing."""
 
     def __init__(self, positions: wp.array, watch_values: wp.array):
-        dev = positions.device
         self.positions = wp.empty_like(positions)
-        self._watch = watch_values
         self.step, self.time = 0, np.zeros(0)
-        self._event = None
-        if dev.is_cuda:
-            # page-locked host buffers: the device-to-host copies are then asynchronous
-            self._host_pos = wp.empty(positions.shape, dtype=positions.dtype, device="cpu", pinned=True)
-            self._host_watch = wp.empty(watch_values.shape, dtype=watch_values.dtype, device="cpu", pinned=True)
-            self._event = wp.Event(dev)
+        self._host = HostCopies([self.positions, watch_values])
 
     def capture(self, state, reduce_watch) -> None:
         """Copy ``state`` (a :class:`bead_model.batched.BatchedBeadState`) into the frame and run
@@ -203,28 +198,15 @@ class BatchFrame:
         wp.copy(self.positions, state.positions)
         reduce_watch(self.positions)
         self.step, self.time = state.step, state.time.copy()
-        if self._event is not None:
-            wp.copy(self._host_pos, self.positions)
-            wp.copy(self._host_watch, self._watch)
-            wp.record_event(self._event)
-
-    def _wait(self) -> None:
-        if self._event is not None:
-            wp.synchronize_event(self._event)
+        self._host.queue()
 
     def host_positions(self) -> np.ndarray:
         """``(B N, 3)`` float64, a fresh host array of the frame's positions."""
-        if self._event is None:
-            return self.positions.numpy()
-        self._wait()
-        return np.array(self._host_pos.numpy())
+        return self._host.get(0)
 
     def host_watch(self) -> np.ndarray:
         """The watch array's values of the frame (``(B S, M)`` float64, a fresh host array)."""
-        if self._event is None:
-            return self._watch.numpy()
-        self._wait()
-        return np.array(self._host_watch.numpy())
+        return self._host.get(1)
 
 
 class MemberSimulation(StateMixin):

@@ -20,6 +20,7 @@ Lattice units throughout (dx = dt = 1). Mapping of the scene onto the solvers:
 from __future__ import annotations
 
 import numpy as np
+import warp as wp
 
 from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel
 from lbib.collision import get_collision
@@ -30,6 +31,7 @@ from lbib.watchdog import FLUID_COLUMNS, eval_lbm_watch
 
 from ..effects import effect
 from ..scene import Scene, SceneError
+from .frame import FrameView, HostCopies
 from .particle import (build_particles, initial_positions, particle_effects, particle_parts, parts_observables,
                        reference_volume, stepped_particle)
 from .state import StateMixin
@@ -176,10 +178,14 @@ class LBMSimulation(StateMixin):
         return np.asarray(self.fluid_model.origin, dtype=np.float64) - 0.5
 
     def observables(self) -> dict:
-        out = {"mass": (self.fluid.total_mass(self._fluid_state()), "rho0 dx^3")}
+        return self._observables(self.fluid.total_mass(self._fluid_state()), self.positions)
+
+    def _observables(self, mass: float, positions) -> dict:
+        # positions: a callable giving the (N, 3) host positions (not called without a particle)
+        out = {"mass": (mass, "rho0 dx^3")}
         if self.ibm is None:
             return out
-        out.update(parts_observables(self.positions(), self.particle, self.models, self.parts, self._v0, self.units))
+        out.update(parts_observables(positions(), self.particle, self.models, self.parts, self._v0, self.units))
         return out
 
     def point_data(self) -> dict:
@@ -206,7 +212,11 @@ class LBMSimulation(StateMixin):
         (finiteness, max |u|, the IBM box), one over each membrane (finiteness, triangles, volume;
         of several, each named by its part), one small copy. Returns (ok, cause); the reduced values
         are kept in ``last_watch`` (``fluid`` and each part's columns by its name)."""
-        w = self._watch
+        self._reduce_watch(self._watch)
+        return self._judge(self._watch.read())
+
+    def _reduce_watch(self, w: WatchBuffer) -> None:
+        # the check's device reductions of the live state into w (no host read)
         w.reset()
         if self.ibm is None:
             eval_lbm_watch(self.fluid_model, self._fluid_state(), w.values, w.col("fluid"))
@@ -215,7 +225,30 @@ class LBMSimulation(StateMixin):
             eval_lbm_watch(self.fluid_model, self._fluid_state(), w.values, w.col("fluid"), self.ibm, self.a,
                            parts=[(pw, None if one else part.vertices, w.col(part.name))
                                   for pw, part in zip(self._pwatches, self.parts)])
-        v = self.last_watch = w.read()
+
+    def capture_frame(self) -> FrameView:
+        """The frame of this step (:mod:`validation.running.sims.frame`): the watchdog's reductions
+        into a second watch buffer, the vertex positions and the whole state (the candidate last
+        good state, :meth:`stage_good`) copied on the device, the small host copies queued behind an
+        event; no host read. Steps taken after it leave the returned view's step as it was: its
+        positions, observables (the mass from the watch's own lattice sum, the sum
+        :meth:`lbib.fluid.FluidSolver.total_mass` takes) and check are those of this step, and its
+        ``mark_good`` makes this step's state the last good one."""
+        if getattr(self, "_frame", None) is None:
+            self._frame_watch = WatchBuffer(self.device, self._watch.parts)
+            self._frame_pos = wp.empty_like(self.a.positions) if self.ibm is not None else None
+            self._frame = HostCopies([self._frame_watch.values]
+                                     + ([self._frame_pos] if self._frame_pos is not None else []))
+        self._reduce_watch(self._frame_watch)
+        if self._frame_pos is not None:
+            wp.copy(self._frame_pos, self.a.positions)
+        self.stage_good()
+        self._frame.queue()
+        return FrameView(self, self.step, self.time, _LBMFrameReader(self, self.step, self.time))
+
+    def _judge(self, v: dict) -> tuple[bool, str]:
+        # the verdict on reduced watch values v ({part: {column: value}}), kept in last_watch
+        self.last_watch = v
         fl, fails = v["fluid"], []
         if fl["nonfinite_cells"] > 0:
             fails.append(("populations_finite", f"non-finite lattice populations ({int(fl['nonfinite_cells'])} cells)"))
@@ -279,3 +312,36 @@ class LBMSimulation(StateMixin):
         if m.force_field:
             eff.append(effect("fluid_force_field"))
         return eff
+
+
+class _LBMFrameReader:
+    """What a :class:`validation.running.sims.frame.FrameView` of an LBM run reads: the host copies
+    of :meth:`LBMSimulation.capture_frame` (watch values, then positions), reduced and judged by the
+    simulation's own code, read once per frame however many operations ask."""
+
+    def __init__(self, sim: LBMSimulation, step: int, time: float):
+        self.sim, self.step, self.time = sim, step, time
+        self._watch = self._pos = None
+
+    def watch(self) -> dict:
+        if self._watch is None:
+            fw = self.sim._frame_watch
+            self._watch = fw.read_members(self.sim._frame.get(0))[0]
+        return self._watch
+
+    def positions(self) -> np.ndarray:
+        if self.sim.ibm is None:
+            return np.zeros((0, 3))
+        if self._pos is None:
+            self._pos = self.sim._frame.get(1).astype(np.float64)
+        return self._pos
+
+    def observables(self) -> dict:
+        mass = float(self.sim.fluid_model.ncell + self.watch()["fluid"]["density_shift_sum"])
+        return self.sim._observables(mass, self.positions)
+
+    def check(self) -> tuple[bool, str]:
+        return self.sim._judge(self.watch())
+
+    def mark_good(self) -> None:
+        self.sim.promote_good(self.step, self.time)

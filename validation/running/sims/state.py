@@ -51,13 +51,31 @@ class StateMixin:
     def mark_good(self) -> None:
         """Keep a device copy of the whole current state as the last good one (device copies only,
         no host synchronisation)."""
-        live = self.state_arrays()
-        good = getattr(self, "_good", None)
-        if good is None or set(good) != set(live):
-            good = self._good = {k: wp.empty_like(a) for k, a in live.items()}
-        for k, a in live.items():
-            wp.copy(good[k], a)
+        self._copy_state("_good")
         self._good_counters = (self.step, self.time)
+
+    def _copy_state(self, attr: str) -> None:
+        # device copies of the whole live state into the dict of buffers self.<attr> (made on first use)
+        live = self.state_arrays()
+        buf = getattr(self, attr, None)
+        if buf is None or set(buf) != set(live):
+            buf = {k: wp.empty_like(a) for k, a in live.items()}
+            setattr(self, attr, buf)
+        for k, a in live.items():
+            wp.copy(buf[k], a)
+
+    def stage_good(self) -> None:
+        """Copy the whole current state (device copies, in stream order) into a second set of
+        buffers, the candidate for the last good state: the frame's (:mod:`.frame`) state, which
+        :meth:`promote_good` makes the last good one once the frame's check has passed. Until then
+        the last good state is the previous one, whatever the steps queued after this do."""
+        self._copy_state("_staged")
+
+    def promote_good(self, step: int, time: float) -> None:
+        """The staged state (:meth:`stage_good`, of ``step`` / ``time``) becomes the last good one;
+        the buffers of the previous last good state are the next candidate's (no copy)."""
+        self._good, self._staged = self._staged, getattr(self, "_good", None)
+        self._good_counters = (int(step), float(time))
 
     def save_last_good(self, path) -> Path:
         """Write the last good state (:meth:`mark_good`) as an HDF5 checkpoint. Returns the path."""

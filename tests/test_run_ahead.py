@@ -1,0 +1,119 @@
+"""Stepping ahead in a single run (validation.running.runner.run(ahead=...), validation.running.sims.frame):
+an LBM run whose records, checks and HDF5 writes read a frame of their step while the next steps
+are queued gives the same bits as reading the live state (every observable of run.h5, the mass
+included, the trajectory, the divergence step, its cause and the last good state), on the CPU;
+on CUDA to round-off. A frame keeps its step while the simulation steps on, and refuses what only
+the live state holds."""
+import copy
+
+import h5py
+import numpy as np
+import pytest
+import warp as wp
+
+from test_hard_cases import HUGE_CA_CAPSULE
+from validation.running.checkpoint import read_checkpoint
+from validation.running.runner import FileOutput, SimulationDiverged, run
+from validation.running.scene import scene_from_dict
+from validation.running.solvers import assemble
+
+CAPSULE = {"domain": {"walls": "two", "d": 8, "length_y": 16, "length_z": 16},
+           "flow": {"kind": "shear", "gammadot": 0.004},
+           "particle": {"kind": "capsule", "n_vertices": 42, "shear_modulus": 0.01, "bending": 0.001,
+                        "volume_modulus": 0.01, "center": [0.0, 8.0, 8.0]},
+           "external_force": {"F_g": -1e-4}, "solver": {"kind": "lbm", "tau": 0.8},
+           "run": {"steps": 200, "check_every": 30}, "output": {"every": 20}, "device": "cpu"}
+
+
+def _h5_observables(path) -> dict:
+    out = {}
+    with h5py.File(path, "r") as f:
+        f["observables"].visititems(lambda name, obj: out.__setitem__(name, obj[()])
+                                    if isinstance(obj, h5py.Dataset) else None)
+        out["positions"] = f["particles/particle/position/value"][()]
+    return out
+
+
+def _run_both(tmp_path, scene, device="cpu", fields_every=None):
+    res = {}
+    for ahead in (True, False):
+        out = tmp_path / f"ahead_{ahead}"
+        traj = run(scene, device=device, ahead=ahead,
+                   operations=[FileOutput(out, ["hdf5"], scene.output.every, fields_every)])
+        res[ahead] = (traj, _h5_observables(out / "run.h5"))
+    return res
+
+
+def test_lbm_run_ahead_records_the_same_bits(tmp_path):
+    """Records every 20 steps, checks every 30 (events at both), fields at 100: the frame path at the
+    record and check steps, the live path at the field steps; every dataset of run.h5 (mass,
+    centre of mass, deformation, volume, positions, the fields) is the same bits either way."""
+    res = _run_both(tmp_path, scene_from_dict(CAPSULE), fields_every=100)
+    (ta, ha), (tb, hb) = res[True], res[False]
+    assert sorted(ha) == sorted(hb) and "mass/value" in ha and "fluid/u/value" in ha
+    for name in ha:
+        assert np.array_equal(ha[name], hb[name], equal_nan=True), name
+    for name in ta._FIELDS:
+        assert np.array_equal(getattr(ta, name), getattr(tb, name), equal_nan=True), name
+    assert list(ta.step) == list(range(0, 201, 20))
+    # the recorded mass is the lattice's: 16 x 16 x 16 nodes at rho = 1, to round-off
+    assert abs(ha["mass/value"][-1] - 16 * 16 * 16) < 1e-6 * 16 ** 3
+
+
+def test_lbm_run_ahead_stops_at_the_same_step_with_the_same_last_good_state(tmp_path):
+    """The capsule at Ca = 5.5 outgrows its IBM box; with frames the run stops at the same check,
+    names the same cause and saves the same last good state (the previous check's, bitwise) as
+    without."""
+    errs = {}
+    for ahead in (True, False):
+        with pytest.raises(SimulationDiverged, match="force box") as exc:
+            run(scene_from_dict(HUGE_CA_CAPSULE), ahead=ahead, out_dir=tmp_path / str(ahead))
+        errs[ahead] = exc.value
+    a, b = errs[True], errs[False]
+    assert a.step == b.step and a.cause == b.cause
+    ga, gb = read_checkpoint(a.saved), read_checkpoint(b.saved)
+    assert ga.step == gb.step == a.step - 250
+    assert sorted(ga.arrays) == sorted(gb.arrays)
+    for name in ga.arrays:
+        assert np.array_equal(ga.arrays[name], gb.arrays[name]), name
+
+
+def test_a_frame_keeps_its_step_while_the_simulation_steps_on():
+    """The view of step 10 after 15 more steps: its positions, observables and check are step
+    10's (equal to a simulation stopped there); its mark_good makes step 10's state the last good
+    one; the live state's arrays, fields and point data are refused."""
+    scene = scene_from_dict(CAPSULE)
+    sim, ref = assemble(scene, "cpu"), assemble(scene, "cpu")
+    sim.advance(10)
+    ref.advance(10)
+    view = sim.capture_frame()
+    sim.advance(15)
+    assert view.step == 10 and sim.step == 25
+    assert np.array_equal(view.positions(), ref.positions())
+    assert not np.array_equal(sim.positions(), ref.positions())
+    want, got = ref.observables(), view.observables()
+    assert sorted(want) == sorted(got)
+    for name in want:
+        assert np.array_equal(np.asarray(want[name][0]), np.asarray(got[name][0]), equal_nan=True), name
+    assert view.check() == ref.check()
+    view.mark_good()
+    assert sim._good_counters == (10, 10.0)
+    for name, arr in ref.state_arrays().items():
+        assert np.array_equal(sim._good[name].numpy(), arr.numpy()), name
+    for live in (view.state_arrays, view.fields, view.point_data):
+        with pytest.raises(RuntimeError, match="live state"):
+            live()
+
+
+@pytest.mark.gpu
+def test_cuda_run_ahead_records_the_same_trajectory(tmp_path):
+    """On cuda:0 the frame path gives the live path's trajectory and run.h5 to round-off (the
+    lattice and pair sums' atomics add in another order from run to run)."""
+    if not wp.is_cuda_available():
+        pytest.skip("no CUDA device")
+    data = copy.deepcopy(CAPSULE) | {"device": "cuda:0"}
+    res = _run_both(tmp_path, scene_from_dict(data), device="cuda:0", fields_every=100)
+    (ta, ha), (tb, hb) = res[True], res[False]
+    for name in ha:
+        np.testing.assert_allclose(ha[name], hb[name], rtol=1e-9, atol=1e-12, err_msg=name)
+    np.testing.assert_allclose(ta.center_of_mass, tb.center_of_mass, rtol=0, atol=1e-9)
