@@ -5,6 +5,7 @@ included, the trajectory, the divergence step, its cause and the last good state
 on CUDA to round-off. A frame keeps its step while the simulation steps on, and refuses what only
 the live state holds."""
 import copy
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -14,7 +15,7 @@ import warp as wp
 from test_hard_cases import HUGE_CA_CAPSULE
 from validation.running.checkpoint import read_checkpoint
 from validation.running.runner import FileOutput, SimulationDiverged, run
-from validation.running.scene import scene_from_dict
+from validation.running.scene import load_scene, scene_from_dict
 from validation.running.solvers import assemble
 
 CAPSULE = {"domain": {"walls": "two", "d": 8, "length_y": 16, "length_z": 16},
@@ -26,11 +27,13 @@ CAPSULE = {"domain": {"walls": "two", "d": 8, "length_y": 16, "length_z": 16},
 
 
 def _h5_observables(path) -> dict:
+    """Every dataset under /observables and /particles of a run.h5, by path."""
     out = {}
     with h5py.File(path, "r") as f:
-        f["observables"].visititems(lambda name, obj: out.__setitem__(name, obj[()])
+        for group in ("observables", "particles"):
+            if group in f:
+                f[group].visititems(lambda name, obj, g=group: out.__setitem__(f"{g}/{name}", obj[()])
                                     if isinstance(obj, h5py.Dataset) else None)
-        out["positions"] = f["particles/particle/position/value"][()]
     return out
 
 
@@ -50,14 +53,34 @@ def test_lbm_run_ahead_records_the_same_bits(tmp_path):
     centre of mass, deformation, volume, positions, the fields) is the same bits either way."""
     res = _run_both(tmp_path, scene_from_dict(CAPSULE), fields_every=100)
     (ta, ha), (tb, hb) = res[True], res[False]
-    assert sorted(ha) == sorted(hb) and "mass/value" in ha and "fluid/u/value" in ha
+    assert sorted(ha) == sorted(hb) and "observables/mass/value" in ha and "observables/fluid/u/value" in ha
     for name in ha:
         assert np.array_equal(ha[name], hb[name], equal_nan=True), name
     for name in ta._FIELDS:
         assert np.array_equal(getattr(ta, name), getattr(tb, name), equal_nan=True), name
     assert list(ta.step) == list(range(0, 201, 20))
     # the recorded mass is the lattice's: 16 x 16 x 16 nodes at rho = 1, to round-off
-    assert abs(ha["mass/value"][-1] - 16 * 16 * 16) < 1e-6 * 16 ** 3
+    assert "particles/particle/position/value" in ha
+    assert abs(ha["observables/mass/value"][-1] - 16 * 16 * 16) < 1e-6 * 16 ** 3
+
+
+def test_two_capsules_and_a_bare_fluid_run_ahead_record_the_same_bits(tmp_path):
+    """Several particles (each its own watch columns and positions in the frame) and no particle
+    (the mass alone): every dataset of run.h5 the same bits with and without frames."""
+    two = load_scene(Path(__file__).parents[1] / "scenes" / "two_capsules_shear_lbm.toml")
+    two = two.model_copy(update={"output": two.output.model_copy(update={"every": 20}), "device": "cpu",
+                                 "run": two.run.model_copy(update={"steps": 120})})
+    fluid = scene_from_dict({"domain": {"walls": "two", "d": 6, "length_y": 4, "length_z": 4},
+                             "flow": {"kind": "poiseuille", "u0": 0.01},
+                             "solver": {"kind": "lbm", "tau": 0.9, "init": "equilibrium"},
+                             "run": {"steps": 100, "check_every": 30}, "output": {"every": 20}, "device": "cpu"})
+    for name, scene in (("two", two), ("fluid", fluid)):
+        res = _run_both(tmp_path / name, scene)
+        ha, hb = res[True][1], res[False][1]
+        assert sorted(ha) == sorted(hb) and "observables/mass/value" in ha
+        for key in ha:
+            assert np.array_equal(ha[key], hb[key], equal_nan=True), (name, key)
+    assert "particles/particle_1/position/value" in _h5_observables(tmp_path / "two" / "ahead_True" / "run.h5")
 
 
 def test_lbm_run_ahead_stops_at_the_same_step_with_the_same_last_good_state(tmp_path):
