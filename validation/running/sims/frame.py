@@ -1,13 +1,14 @@
 """The frame of a run: what its operations read at one step while the device takes the next steps.
 
 A run records, checks and writes at its event steps. Reading the live state there makes the device
-wait for the host: on a GPU the steps of a 60,000-step LBM run then cost 10-15 % more than its
+wait for the host: on an H100 the steps of a 60,000-step LBM run then cost 12-18 % more than its
 kernels. A simulation that offers :meth:`capture_frame` instead copies, on the device and in stream
 order, what the operations read at step k (the particles' positions, the watchdog's reductions, the
 state that becomes the last good one when the check passes) and queues the host copies of the small
 parts behind an event; the run loop then queues the steps to the next event and the operations read
-the :class:`FrameView`, which waits for that event only. The results are the same bits: the same
-kernels run on the same states in the same order, only the host reads move.
+the :class:`FrameView`, which waits for that event only. The same kernels run on the same states in
+the same order, only the host reads move: the same bits on the CPU, and on CUDA the same results to
+the round-off its atomic sums vary by from run to run.
 
 :class:`HostCopies` is the host half (page-locked buffers on CUDA, plain copies on the CPU), shared
 with the batched bead model's frame (:mod:`validation.running.sims.bead_batch`).
