@@ -198,8 +198,8 @@ def test_cuda_estimate_splits_device_and_host():
     n = 24 * 40 * 40
     needs = est.needs()
     assert set(needs) == {"device", "host"}
-    # populations, rho and u, last good, watch buffer; the run loop's frame: the staged state, its watch buffer
-    assert needs["device"] == (152 + 16 + 76) * n + 2560 + 76 * n + 2560
+    # populations, rho and u, last good, watch buffer; the run loop's frame: the staged state
+    assert needs["device"] == (152 + 16 + 76) * n + 2560 + 76 * n
     assert needs["host"] >= (16 + 28) * n  # fields copied to the host, VTK's copies
 
 

@@ -13,17 +13,14 @@ import pytest
 import warp as wp
 
 from test_hard_cases import HUGE_CA_CAPSULE
+from test_watchdog import LBM_CAPSULE
 from validation.running.checkpoint import read_checkpoint
 from validation.running.runner import FileOutput, SimulationDiverged, run
 from validation.running.scene import load_scene, scene_from_dict
 from validation.running.solvers import assemble
 
-CAPSULE = {"domain": {"walls": "two", "d": 8, "length_y": 16, "length_z": 16},
-           "flow": {"kind": "shear", "gammadot": 0.004},
-           "particle": {"kind": "capsule", "n_vertices": 42, "shear_modulus": 0.01, "bending": 0.001,
-                        "volume_modulus": 0.01, "center": [0.0, 8.0, 8.0]},
-           "external_force": {"F_g": -1e-4}, "solver": {"kind": "lbm", "tau": 0.8},
-           "run": {"steps": 200, "check_every": 30}, "output": {"every": 20}, "device": "cpu"}
+#: the watchdog tests' LBM capsule in shear, run longer: records every 20 steps, checks every 30
+CAPSULE = LBM_CAPSULE | {"run": {"steps": 200, "check_every": 30}, "output": {"every": 20}}
 
 
 def _h5_observables(path) -> dict:

@@ -307,16 +307,13 @@ def lbm_items(scene: Scene, cuda: bool, steps: int, out: "Parts") -> None:
         ibm_items(scene, (nx, ny, nz), it, out, frame=cuda)
     else:
         out.add("watchdog", 2 * WATCH_SLOTS * len(FLUID_COLUMNS) * _F64, "device", "always", "watch buffer")
-        if cuda:
-            out.add("frame: watch buffer", 2 * WATCH_SLOTS * len(FLUID_COLUMNS) * _F64, "device", "running",
-                    "the frame's own watch buffer")
 
 
 def ibm_items(scene: Scene, shape: tuple, it: int, out: Parts, frame: bool = False) -> None:
     """The IBM's items (:mod:`lbib.coupled`, :mod:`lbib.ibm.fused`) of the LBM particle into ``out``:
     the capsule in the lattice (:class:`lbib.coupled.IBMSolver`, fused step, default max_extent), or
     several side by side, one box each of the size the largest needs (3 R + 4); ``frame``: with the
-    run loop's frame (CUDA: its staged particle state, positions and watch buffer)."""
+    run loop's frame (CUDA: its staged particle state and positions)."""
     ef, entries = scene.external_force, scene.particle_entries()
     each = [_particle_counts(q) for _, q in entries]
     c = {k: sum(ci[k] for ci in each) for k in each[0]}  # all particles' vertices side by side
@@ -354,9 +351,8 @@ def ibm_items(scene: Scene, shape: tuple, it: int, out: Parts, frame: bool = Fal
     good = 2 * v * _VEC3D + BBOX_SIZE * bbox_slots(P) * _I32 + BOXINFO_SIZE * P * _VEC4I + P * nbox * 3 * it + _I32
     out.add("last good state (particle)", good, "device", "running", "positions, velocities, IBM box", vfix)
     if frame:
-        cols = len(entries) * len(PARTICLE_COLUMNS) + len(FLUID_COLUMNS)
-        out.add("frame: staged particle state", good + v * _VEC3D + 2 * WATCH_SLOTS * cols * _F64, "device",
-                "running", "the staged state, a copy of the positions, the frame's watch buffer", vfix)
+        out.add("frame: staged particle state", good + v * _VEC3D, "device", "running",
+                "the staged state and a copy of the positions", vfix)
 
 
 def bead_items(scene: Scene, cuda: bool, steps: int, out: "Parts") -> None:

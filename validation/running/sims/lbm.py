@@ -212,11 +212,12 @@ class LBMSimulation(StateMixin):
         (finiteness, max |u|, the IBM box), one over each membrane (finiteness, triangles, volume;
         of several, each named by its part), one small copy. Returns (ok, cause); the reduced values
         are kept in ``last_watch`` (``fluid`` and each part's columns by its name)."""
-        self._reduce_watch(self._watch)
+        self._reduce_watch()
         return self._judge(self._watch.read())
 
-    def _reduce_watch(self, w: WatchBuffer) -> None:
-        # the check's device reductions of the live state into w (no host read)
+    def _reduce_watch(self) -> None:
+        # the check's device reductions of the live state into the watch buffer (no host read)
+        w = self._watch
         w.reset()
         if self.ibm is None:
             eval_lbm_watch(self.fluid_model, self._fluid_state(), w.values, w.col("fluid"))
@@ -228,18 +229,17 @@ class LBMSimulation(StateMixin):
 
     def capture_frame(self) -> FrameView:
         """The frame of this step (:mod:`validation.running.sims.frame`): the watchdog's reductions
-        into a second watch buffer, the vertex positions and the whole state (the candidate last
+        into the watch buffer (no live check reads it before the frame's), the vertex positions and the whole state (the candidate last
         good state, :meth:`stage_good`) copied on the device, the small host copies queued behind an
         event; no host read. Steps taken after it leave the returned view's step as it was: its
         positions, observables (the mass from the watch's own lattice sum, the sum
         :meth:`lbib.fluid.FluidSolver.total_mass` takes) and check are those of this step, and its
         ``mark_good`` makes this step's state the last good one."""
         if getattr(self, "_frame", None) is None:
-            self._frame_watch = WatchBuffer(self.device, self._watch.parts)
             self._frame_pos = wp.empty_like(self.a.positions) if self.ibm is not None else None
-            self._frame = HostCopies([self._frame_watch.values]
+            self._frame = HostCopies([self._watch.values]
                                      + ([self._frame_pos] if self._frame_pos is not None else []))
-        self._reduce_watch(self._frame_watch)
+        self._reduce_watch()
         if self._frame_pos is not None:
             wp.copy(self._frame_pos, self.a.positions)
         self.stage_good()
@@ -325,8 +325,7 @@ class _LBMFrameReader:
 
     def watch(self) -> dict:
         if self._watch is None:
-            fw = self.sim._frame_watch
-            self._watch = fw.read_members(self.sim._frame.get(0))[0]
+            self._watch = self.sim._watch.read_members(self.sim._frame.get(0))[0]
         return self._watch
 
     def positions(self) -> np.ndarray:
