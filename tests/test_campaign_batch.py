@@ -47,6 +47,21 @@ def test_batched_trajectories_equal_single_runs():
     assert not np.array_equal(batched[0].center_of_mass, batched[1].center_of_mass)
 
 
+def test_members_that_differ_in_flow_or_position_share_one_built_particle():
+    """Members whose particle differs only in its centre (and whose force is the same) share one
+    built model, the others get their own; each member still equals its single run bitwise."""
+    decl = [_scene(0.05, -0.01, 30.0), _scene(-0.1, -0.01, 6.0), _scene(0.05, -0.001, 30.0),
+            _scene(0.05, -0.01, -20.0)]
+    decl[3]["particle"]["shear_modulus"] *= 2.0
+    scenes = [scene_from_dict(d) for d in decl]
+    batch = BatchedBeadSimulation(scenes, "cpu")
+    models = [m.particle for m in batch.members]
+    assert models[0] is models[1]
+    assert models[2] is not models[0] and models[3] is not models[0] and models[3] is not models[2]
+    for sc, b in zip(scenes, run_batch(scenes, "cpu")):
+        assert np.array_equal(run(sc, "cpu").center_of_mass, b.center_of_mass)
+
+
 def test_diverging_member_stops_alone(tmp_path):
     """A member with a time step far above its explicit limit (stability check off) blows up; it
     ends with SimulationDiverged and its last good state on disk, the others equal their single

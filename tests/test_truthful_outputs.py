@@ -238,10 +238,17 @@ def test_author_comes_from_the_environment_else_the_login_name(tmp_path, monkeyp
 
 
 def _datasets_without_unit(path):
-    missing = []
+    """The dataset paths without a unit attribute, and every dataset path: each name a dataset has,
+    so the step and time that elements of one clock share (hard links) are listed under each."""
+    missing, n = [], []
 
-    def visit(name, obj):
-        if isinstance(obj, h5py.Dataset):
+    def walk(group, prefix):
+        for key, obj in group.items():
+            name = f"{prefix}{key}"
+            if isinstance(obj, h5py.Group):
+                walk(obj, name + "/")
+                continue
+            n.append(name)
             unit = obj.attrs.get("unit")
             if isinstance(unit, bytes):
                 unit = unit.decode()
@@ -249,9 +256,7 @@ def _datasets_without_unit(path):
                 missing.append(name)
 
     with h5py.File(path) as f:
-        f.visititems(visit)
-        n = []
-        f.visititems(lambda name, obj: n.append(name) if isinstance(obj, h5py.Dataset) else None)
+        walk(f, "")
     return missing, n
 
 

@@ -109,6 +109,50 @@ def test_h5md_layout_units_and_parameters(tmp_path):
         assert list(f["particles/ring/box"].attrs["boundary"]) == ["none"] * 3
 
 
+@pytest.mark.parametrize("buffer_bytes", [1 << 18, 40])
+def test_h5md_elements_of_one_clock_share_one_step_and_time(tmp_path, monkeypatch, buffer_bytes):
+    """Elements on one clock: their step and time are one pair of datasets (hard links), holding
+    every step once, whether the blocks are written at the close or many times on the way (a
+    40-byte buffer); an element that joins the clock late, and one on no clock, keep their own; a
+    sample at another step than the clock's raises."""
+    monkeypatch.setattr(H5MDWriter, "BUFFER_BYTES", buffer_bytes)
+    w = H5MDWriter(tmp_path / "run.h5", units={"time": "t", "length": "l"})
+    rng = np.random.default_rng(3)
+    pos, e, late, own = [], [], [], []
+    for s in range(11):
+        pos.append(rng.random((4, 3)))
+        e.append(float(s) ** 2)
+        w.append_particles("p", 5 * s, 0.5 * s, pos[-1], clock="records")
+        w.append_observable("e", 5 * s, 0.5 * s, e[-1], clock="records")
+        if s >= 2:
+            late.append(-float(s))
+            w.append_observable("late", 5 * s, 0.5 * s, late[-1], clock="records")
+        if s % 2 == 0:
+            own.append(float(s))
+            w.append_observable("own", 5 * s, 0.5 * s, own[-1])
+    w.close()
+    bad = H5MDWriter(tmp_path / "bad.h5")
+    bad.append_observable("a", 0, 0.0, 1.0, clock="records")
+    bad.append_observable("b", 0, 0.0, 1.0, clock="records")
+    bad.append_observable("a", 10, 1.0, 1.0, clock="records")  # the clock's second sample: step 10
+    with pytest.raises(ValueError, match="observables/b: sample 1 at step 20.*clock 'records' is at step 10"):
+        bad.append_observable("b", 20, 2.0, 1.0, clock="records")
+    bad.abort()
+    with h5py.File(tmp_path / "run.h5", "r") as f:
+        p, o = f["particles/p/position"], f["observables"]
+        assert o["e/step"] == p["step"] and o["e/time"] == p["time"]  # the same dataset objects
+        assert o["late/step"] != p["step"] and o["own/step"] != p["step"]
+        np.testing.assert_array_equal(p["step"][:], 5 * np.arange(11))
+        np.testing.assert_allclose(p["time"][:], 0.5 * np.arange(11))
+        np.testing.assert_allclose(p["value"][:], np.stack(pos))
+        np.testing.assert_array_equal(o["e/value"][:], e)
+        np.testing.assert_array_equal(o["late/step"][:], 5 * np.arange(2, 11))
+        np.testing.assert_array_equal(o["late/value"][:], late)
+        np.testing.assert_array_equal(o["own/step"][:], 5 * np.arange(0, 11, 2))
+        np.testing.assert_array_equal(o["own/value"][:], own)
+        assert p["time"].attrs["unit"] == "t" and o["e/time"].attrs["unit"] == "t"
+
+
 def test_h5md_interrupted_run_leaves_no_final_file(tmp_path):
     with pytest.raises(RuntimeError):
         with H5MDWriter(tmp_path / "run.h5") as w:

@@ -472,9 +472,9 @@ class FileOutput(Operation):
             if sim.has_particle:
                 pos = sim.positions()
                 for part in sim.particle_parts():
-                    self.h5.append_particles(part.name, step, sim.time, pos[part.vertices])
+                    self.h5.append_particles(part.name, step, sim.time, pos[part.vertices], clock="records")
             for name, (value, unit) in ctx.observables(sim).items():
-                self.h5.append_observable(name, step, sim.time, value, unit)
+                self.h5.append_observable(name, step, sim.time, value, unit, clock="records")
         if (self.pvd is not None or self.xdmf) and sim.has_particle:
             pos, pdata = vtk_positions(sim), sim.point_data()
             if self.pvd is not None:
@@ -489,7 +489,8 @@ class FileOutput(Operation):
                 self.pvd.add(sim.time, path, part=_fluid_part(sim))
             if self.h5 is not None:
                 for name, arr in fl["arrays"].items():
-                    self.h5.append_observable(f"fluid/{name}", step, sim.time, arr, fl["units"].get(name, ""))
+                    self.h5.append_observable(f"fluid/{name}", step, sim.time, arr, fl["units"].get(name, ""),
+                                              clock="fields")
 
     def close(self, sim, ctx):
         self.h5_path = self.h5.close() if self.h5 is not None else None

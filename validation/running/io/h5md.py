@@ -14,6 +14,12 @@ Layout written here::
     /parameters                 scene (JSON of the resolved scene), effects (list of str), any
                                 extra entries (JSON; e.g. a campaign run's overrides), attrs
 
+Elements appended with the same ``clock`` (a writer's regular records: the positions and the
+observables; the fluid fields at their own steps) are sampled at the same steps, and H5MD 1.1 lets
+their ``step`` and ``time`` be hard links to one pair of datasets: the first element of a clock
+owns the pair, the others link to it, so a record writes one step and one time however many
+elements it holds.
+
 Every dataset carries a ``unit`` attribute: the unit table's names for lengths, times, velocities
 and forces, ``"1"`` for a dimensionless quantity, a step count, an index and a text (JSON) entry.
 
@@ -59,6 +65,43 @@ def _unit(unit: str | None) -> str:
     return unit if unit else DIMENSIONLESS
 
 
+class _Clock:
+    """The steps and times that the elements of one clock share: their datasets (owned by the
+    clock's first element, hard-linked from the others), every step sampled so far (to check each
+    element's samples against), and the samples not yet written."""
+
+    def __init__(self, name: str, step_ds, time_ds):
+        self.name, self.step_ds, self.time_ds = name, step_ds, time_ds
+        self.steps: list[int] = []
+        self._times: list[float] = []
+        self._written = 0
+
+    def sample(self, key: str, i: int, step: int, time: float) -> None:
+        """Element ``key``'s sample number ``i`` is at ``step``: the clock's next sample, or one
+        it holds already at that index (else ValueError)."""
+        if i == len(self.steps):
+            self.steps.append(int(step))
+            self._times.append(float(time))
+        elif i > len(self.steps) or self.steps[i] != step:
+            have = self.steps[i] if i < len(self.steps) else None
+            raise ValueError(f"/{key}: sample {i} at step {step}, but clock {self.name!r} is at step {have} there: "
+                             "the elements of one clock are sampled at the same steps")
+
+    def buffered(self) -> int:
+        return len(self.steps) - self._written
+
+    def write(self) -> None:
+        """Write the steps and times sampled since the last write."""
+        n, k = self._written, len(self.steps)
+        if k == n:
+            return
+        for ds in (self.step_ds, self.time_ds):
+            ds.resize(k, axis=0)
+        self.step_ds[n:] = np.asarray(self.steps[n:], dtype=np.int64)
+        self.time_ds[n:] = np.asarray(self._times, dtype=np.float64)
+        self._times, self._written = [], k
+
+
 class H5MDWriter:
     """Append-only H5MD writer for one run.
 
@@ -86,6 +129,8 @@ class H5MDWriter:
         self._buffers: dict = {}
         self._shapes: dict = {}
         self._datasets: dict = {}  # element key -> its (step, time, value) datasets
+        self._clocks: dict = {}  # clock name -> _Clock
+        self._on_clock: dict = {}  # element key -> (its clock, the samples it has appended)
         h = self.file.create_group("h5md")
         h.attrs["version"] = np.array([1, 1], dtype=np.int32)
         h.create_group("author").attrs["name"] = author or default_author()
@@ -107,23 +152,33 @@ class H5MDWriter:
             ds.attrs["unit"] = DIMENSIONLESS
 
     # ----------------------------------------------------------------------------------------------
-    def _element(self, group: str, name: str, value: np.ndarray, unit: str) -> str:
+    def _element(self, group: str, name: str, value: np.ndarray, unit: str, step: int, clock: str | None) -> str:
         """The key ``<group>/<name>`` of its element (created on first use; its datasets are kept in
         a dict by that key after that: h5py lookups, and even a group's ``.name``, cost microseconds
-        to tens of microseconds each)."""
+        to tens of microseconds each). An element of ``clock`` links to the clock's step and time
+        when its first sample is the clock's first (step ``step``); the first element of a clock,
+        or one that joins it later, has its own."""
         key = f"{group}/{name}"
         if key in self._datasets:
             return key
         g = self.file.require_group(group).create_group(name)
         self._shapes[key] = value.shape
-        g.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(256,))
-        g.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(256,))
+        clk = self._clocks.get(clock) if clock is not None else None
+        if clk is not None and clk.steps == [step]:
+            g["step"], g["time"] = clk.step_ds, clk.time_ds  # hard links: one pair for the clock
+            self._on_clock[key] = [clk, 0]
+        else:
+            g.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(256,))
+            g.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(256,))
+            g["step"].attrs["unit"] = DIMENSIONLESS
+            g["time"].attrs["unit"] = _unit(self.units["time"])
+            if clock is not None and clock not in self._clocks:
+                clk = self._clocks[clock] = _Clock(clock, g["step"], g["time"])
+                self._on_clock[key] = [clk, 0]
         chunk = (1,) + value.shape if value.size > 256 else (64,) + value.shape
         v = g.create_dataset("value", shape=(0,) + value.shape, maxshape=(None,) + value.shape,
                              dtype=value.dtype, chunks=chunk)
         v.attrs["unit"] = _unit(unit)
-        g["step"].attrs["unit"] = DIMENSIONLESS
-        g["time"].attrs["unit"] = _unit(self.units["time"])
         self._datasets[key] = (g["step"], g["time"], v)
         return key
 
@@ -133,32 +188,47 @@ class H5MDWriter:
     def _append(self, key: str, step: int, time: float, value: np.ndarray) -> None:
         """Buffer one sample of the element ``key`` (:meth:`_element`); the block is written when
         it reaches :data:`BUFFER_BYTES` and at :meth:`flush` / :meth:`close` (a resize per block,
-        not per sample: per-sample resizes cost milliseconds each)."""
+        not per sample: per-sample resizes cost milliseconds each). The step and time of an element
+        on a clock go to the clock, once per sample index for all its elements; a sample at another
+        step than the clock's at that index raises ValueError (its elements would disagree)."""
         if self._shapes[key] != value.shape:
             raise ValueError(f"/{key}: value shape {value.shape} differs from {self._shapes[key]}")
         buf = self._buffers.get(key)
         if buf is None:
             buf = self._buffers[key] = (self._datasets[key], [], [], [])
-        buf[1].append(step)
-        buf[2].append(time)
+        on = self._on_clock.get(key)
+        if on is None:
+            buf[1].append(step)
+            buf[2].append(time)
+        else:
+            clk, i = on
+            clk.sample(key, i, step, time)
+            on[1] = i + 1
+            if clk.buffered() * 16 >= self.BUFFER_BYTES:
+                clk.write()
         buf[3].append(np.array(value, copy=True))
         if len(buf[3]) * max(1, value.nbytes) >= self.BUFFER_BYTES:
             self._write(key)
 
     def _write(self, name: str) -> None:
         (step_ds, time_ds, value_ds), steps, times, values = self._buffers.pop(name)
-        if not steps:
+        if not values:
             return
-        n, k = step_ds.shape[0], len(steps)
-        for ds in (step_ds, time_ds, value_ds):
-            ds.resize(n + k, axis=0)
+        n = value_ds.shape[0]
+        value_ds.resize(n + len(values), axis=0)
+        value_ds[n:] = np.stack(values)
+        if name in self._on_clock:  # its step and time are the clock's
+            return
+        for ds in (step_ds, time_ds):
+            ds.resize(n + len(steps), axis=0)
         step_ds[n:] = np.asarray(steps, dtype=np.int64)
         time_ds[n:] = np.asarray(times, dtype=np.float64)
-        value_ds[n:] = np.stack(values)
 
     def _write_all(self) -> None:
         for name in list(self._buffers):
             self._write(name)
+        for clk in self._clocks.values():
+            clk.write()
 
     def set_box(self, name: str, edges, boundary) -> None:
         """``/particles/<name>/box``: ``edges`` (3,) box lengths [length] (NaN along an unbounded
@@ -171,16 +241,18 @@ class H5MDWriter:
             ds.attrs["unit"] = _unit(self.units["length"])
 
     def append_particles(self, name: str, step: int, time: float, position,
-                         velocity=None, force=None) -> None:
+                         velocity=None, force=None, clock: str | None = None) -> None:
         """Append one frame of particle data: ``position`` (N, 3) float64 [length], optionally
-        ``velocity`` (N, 3) [length/time] and ``force`` (N, 3) [force]."""
+        ``velocity`` (N, 3) [length/time] and ``force`` (N, 3) [force]; ``clock``: the name of the
+        sampling they share with other elements (one step and time for all, see the module's
+        docstring), or None (their own)."""
         u = self.units
         for key, arr, unit in (("position", position, u["length"]), ("velocity", velocity, u["velocity"]),
                                ("force", force, u["force"])):
             if arr is None:
                 continue
             arr = np.asarray(arr)
-            self._append(self._element(f"particles/{name}", key, arr, unit), step, time, arr)
+            self._append(self._element(f"particles/{name}", key, arr, unit, step, clock), step, time, arr)
 
     def set_connectivity(self, name: str, cells, particles_group: str) -> None:
         """``/connectivity/<name>``: static (F, 3) triangles or (B, 2) bonds of ``particles_group``."""
@@ -189,11 +261,12 @@ class H5MDWriter:
         ds.attrs["particles_group"] = particles_group
         ds.attrs["unit"] = DIMENSIONLESS  # vertex indices
 
-    def append_observable(self, name: str, step: int, time: float, value, unit: str = DIMENSIONLESS) -> None:
+    def append_observable(self, name: str, step: int, time: float, value, unit: str = DIMENSIONLESS,
+                          clock: str | None = None) -> None:
         """Append one sample of ``/observables/<name>`` (scalar or array of fixed shape); ``unit``
-        "1" (or empty) for a dimensionless quantity."""
+        "1" (or empty) for a dimensionless quantity; ``clock`` as for :meth:`append_particles`."""
         value = np.asarray(value)
-        self._append(self._element("observables", name, value, unit), step, time, value)
+        self._append(self._element("observables", name, value, unit, step, clock), step, time, value)
 
     def flush(self) -> None:
         """Write every buffered sample and flush the (temporary) file."""

@@ -21,7 +21,7 @@ from ..scene import Scene
 from .bead import BeadSimulation, bead_effects, build_mobility, judge_beads, preflight_once
 from .frame import HostCopies
 from .observables import batch_observables, with_units
-from .particle import build_particle, cells_of, particle_parts, reference_volume
+from .particle import build_shared_particles, cells_of, particle_parts, reference_volume
 from .state import StateMixin
 from .watchdog import WatchBuffer, WatchdogLimits
 
@@ -66,7 +66,7 @@ class BatchedBeadSimulation:
         self.mobility = build_mobility(scenes[0])
         for s in scenes:
             preflight_once(s, device)
-        particles = [build_particle(s, device) for s in scenes]
+        particles = build_shared_particles(scenes, device)  # one build per distinct particle
         flows = None
         if scenes[0].flow.kind == "poiseuille":
             flows = [PoiseuilleFlow(u0=s.flow.u0, d=s.domain.d) for s in scenes]

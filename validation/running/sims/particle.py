@@ -14,6 +14,7 @@ with its own observables (:func:`parts_observables`) and effects (:func:`particl
 """
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,6 +75,24 @@ def build_particle(scene: Scene, device: str, dtype=wp.float64, with_external_fo
     the Evans-Fung shape, a membrane about the scene's checked reference mesh
     (:meth:`validation.running.scene.Capsule.reference_mesh`, :func:`bead_model.particles.build_membrane`)."""
     return _build(scene.particle, scene, device, dtype, with_external_force)
+
+
+def build_shared_particles(scenes: list[Scene], device: str, dtype=wp.float64) -> list:
+    """:func:`build_particle` of each scene, built once per distinct declaration: scenes whose
+    ``[particle]`` differs only in its ``center`` and whose ``[external_force]`` is the same get the
+    same :class:`bead_model.particles.ParticleModel` object (a model holds its reference geometry
+    and parameters, which nothing changes after the build; its positions are the caller's). What
+    a batch of members that differ in their flow or position builds once instead of once each.
+    Returns one model per scene, in order."""
+    built, out = {}, []
+    for s in scenes:
+        key = json.dumps([s.particle.model_dump(mode="json", exclude={"center"}),
+                          s.external_force.model_dump(mode="json") if s.external_force is not None else None],
+                         sort_keys=True, default=str)
+        if key not in built:
+            built[key] = build_particle(s, device, dtype)
+        out.append(built[key])
+    return out
 
 
 def build_particles(scene: Scene, device: str, dtype=wp.float64, with_external_force: bool = True) -> list:
