@@ -86,20 +86,22 @@ def test_stepping_ahead_changes_nothing(tmp_path):
     good = scene_from_dict(_scene(0.05, -0.01, 30.0, 0.2))
     bad = scene_from_dict(_scene(0.05, -0.01, 20.0, 40.0, stability_check="off"))
     out = {}
-    for ahead in (True, False):
+    for ahead in (True, False, 1, 3):
         dirs = [tmp_path / f"{ahead}" / n for n in ("good", "bad")]
         out[ahead] = (run_batch([good, bad], "cpu", out_dirs=dirs, ahead=ahead), dirs)
-    (on, dirs_on), (off, dirs_off) = out[True], out[False]
-    for name in on[0]._FIELDS:
-        assert np.array_equal(getattr(on[0], name), getattr(off[0], name), equal_nan=True), name
-    assert isinstance(on[1], SimulationDiverged) and isinstance(off[1], SimulationDiverged)
-    assert (on[1].step, on[1].cause) == (off[1].step, off[1].cause)
-    with h5py.File(dirs_on[1] / "last_good_state.h5") as a, h5py.File(dirs_off[1] / "last_good_state.h5") as b:
-        names = []
-        a.visit(lambda n: names.append(n) if isinstance(a[n], h5py.Dataset) else None)
-        assert names
-        for n in names:
-            assert np.array_equal(a[n][()], b[n][()]), n
+    off, dirs_off = out[False]
+    for ahead in (True, 1, 3):
+        on, dirs_on = out[ahead]
+        for name in on[0]._FIELDS:
+            assert np.array_equal(getattr(on[0], name), getattr(off[0], name), equal_nan=True), (ahead, name)
+        assert isinstance(on[1], SimulationDiverged) and isinstance(off[1], SimulationDiverged)
+        assert (on[1].step, on[1].cause) == (off[1].step, off[1].cause)
+        with h5py.File(dirs_on[1] / "last_good_state.h5") as a, h5py.File(dirs_off[1] / "last_good_state.h5") as b:
+            names = []
+            a.visit(lambda n: names.append(n) if isinstance(a[n], h5py.Dataset) else None)
+            assert names
+            for n in names:
+                assert np.array_equal(a[n][()], b[n][()]), (ahead, n)
 
 
 def test_frame_holds_its_step_while_the_state_runs_ahead():
@@ -122,6 +124,41 @@ def test_frame_holds_its_step_while_the_state_runs_ahead():
     assert not np.array_equal(a.host_positions(), x6)
 
 
+def test_frames_captured_ahead_hold_their_steps():
+    """Frames queued ahead (``queue_frame``) hold the positions of their own steps while the members
+    still read theirs, ``advance`` takes them without stepping again, each equal to a batch
+    advanced to that step at once; a frame the live state has passed cannot be made, and a batch
+    whose frames are all in use refuses another."""
+    scenes = [scene_from_dict(_scene(0.05, -0.01, 30.0, 0.2)), scene_from_dict(_scene(-0.1, -0.001, 6.0, 0.1))]
+    a, ref = BatchedBeadSimulation(scenes, "cpu", frames=3), BatchedBeadSimulation(scenes, "cpu")
+    a.advance(6)
+    x6 = a.host_positions().copy()
+    a.queue_frame(10)
+    a.queue_frame(4)
+    assert a.queued_steps == [16, 20] and a.a.step == 20 and a.free_frames == 0
+    with pytest.raises(RuntimeError, match="frames are in use"):
+        a.queue_frame(1)
+    assert a.step == 6 and np.array_equal(a.host_positions(), x6)
+    for n, step in ((10, 16), (4, 20)):
+        a.advance(n)
+        ref.advance(step - ref.step)
+        assert a.step == step and a.a.step == 20
+        assert np.array_equal(a.host_positions(), ref.host_positions())
+        assert [m.time for m in a.members] == [m.time for m in ref.members]
+        assert a.host_watch() == ref.host_watch()
+    b = BatchedBeadSimulation(scenes, "cpu", frames=3)
+    b.queue_frame(10)
+    b.queue_frame(10)
+    b.advance(20)  # the frame at 10 is dropped, the one at 20 read
+    ref.advance(0)
+    assert b.step == 20 and b.queued_steps == [] and np.array_equal(b.host_positions(), ref.host_positions())
+    b.queue_frame(5)
+    with pytest.raises(ValueError, match="no frame at step 22"):
+        b.advance(2)
+    with pytest.raises(ValueError, match="frames must be an int >= 1"):
+        BatchedBeadSimulation(scenes, "cpu", frames=0)
+
+
 @pytest.mark.gpu
 def test_cuda_frame_and_ahead():
     """On cuda:0: the frame holds its step while queued steps run (its host copy is of step k, not
@@ -139,6 +176,16 @@ def test_cuda_frame_and_ahead():
     a.advance(40)
     b.advance(40)
     np.testing.assert_allclose(a.host_positions(), b.host_positions(), rtol=0, atol=1e-12)
+    c = BatchedBeadSimulation(scenes, "cuda:0", frames=3)
+    c.queue_frame(6)
+    c.queue_frame(40)
+    assert c.step == 0 and c.queued_steps == [6, 46]
+    d = BatchedBeadSimulation(scenes, "cuda:0")
+    d.advance(6)
+    c.advance(6)  # the frame captured ahead at 6, read while the device took the steps to 46
+    np.testing.assert_allclose(c.host_positions(), d.host_positions(), rtol=0, atol=1e-12)
+    c.advance(40)
+    np.testing.assert_allclose(c.host_positions(), b.host_positions(), rtol=0, atol=1e-12)
     on, off = run_batch(scenes, "cuda:0", ahead=True), run_batch(scenes, "cuda:0", ahead=False)
     for x, y in zip(on, off):
         np.testing.assert_allclose(x.center_of_mass, y.center_of_mass, rtol=0, atol=1e-11)

@@ -11,9 +11,11 @@ first step (its preflight: mobility positivity, time-step limit) gets its
 :class:`~validation.running.scene.SceneError` as result and is left out of the batch.
 
 The members read a frame, a copy of the state at the event's step
-(:class:`~validation.running.sims.bead_batch.BatchFrame`). The steps to the next event are queued
-before the host reads it, so on CUDA the device steps while the host records, checks and writes;
-a member stopped at an event has the steps already queued for it discarded.
+(:class:`~validation.running.sims.bead_batch.BatchFrame`). Frames of the next events (up to
+:data:`~validation.running.sims.bead_batch.FRAMES_AHEAD`) are captured before the host reads the
+current one, so on CUDA the device steps while the host records, checks and writes, and a slow event
+on the host (the members' files created before the first record) does not leave it idle; a member
+stopped at an event has the steps already queued for it discarded.
 
 Each member's :class:`~validation.running.runner.Trajectory` is its single run's: bitwise on the CPU (the
 positions are, and the observables are the same host functions of them), to round-off on CUDA.
@@ -26,10 +28,12 @@ import sys
 import time as _time
 from pathlib import Path
 
+import warp as wp
+
 from .devices import resolve_device
 from .runner import Checker, Recorder, RunContext, SimulationDiverged, Trajectory
 from .scene import Scene, SceneError
-from .sims.bead_batch import BatchedBeadSimulation, preflight_once
+from .sims.bead_batch import BatchedBeadSimulation, frames_ahead, preflight_once
 
 
 def _refused(scenes: list[Scene], device) -> dict[int, Exception]:
@@ -46,7 +50,7 @@ def _refused(scenes: list[Scene], device) -> dict[int, Exception]:
 
 def run_batch(scenes: list[Scene], device: str | None = None, out_dirs: list | None = None,
               operations=None, record_every: int | None = None, progress: bool = False,
-              ahead: bool = True) -> list:
+              ahead: bool | int = True) -> list:
     """Run bead scenes together; returns, per scene in order, its :class:`Trajectory` or the
     exception that ended it (:class:`SimulationDiverged`, :class:`SceneError`).
 
@@ -61,10 +65,12 @@ def run_batch(scenes: list[Scene], device: str | None = None, out_dirs: list | N
         run after its recorder.
     record_every : recording cadence (default ``output.every``).
     progress : one line per 10 % of the steps on stderr.
-    ahead : queue each stretch of steps to the next event before the host reads the current one
-        (:meth:`~validation.running.sims.bead_batch.BatchedBeadSimulation.launch_ahead`), so that on
-        CUDA the recording overlaps the stepping. It changes no result (every member's trajectory is
-        the same bits either way); False reads each event's state before the next steps are queued.
+    ahead : capture the frames of the next events before the host reads the current one
+        (:meth:`~validation.running.sims.bead_batch.BatchedBeadSimulation.queue_frame`), so that on
+        CUDA the recording overlaps the stepping: True as many as
+        :func:`~validation.running.sims.bead_batch.frames_ahead` allows, an int that many. It changes
+        no result (every member's trajectory is the same bits either way); False reads each event's
+        state before the next steps are queued.
     """
     if not scenes:
         return []
@@ -81,8 +87,9 @@ def run_batch(scenes: list[Scene], device: str | None = None, out_dirs: list | N
     live = [k for k in range(len(scenes)) if results[k] is None]
     if not live:
         return results
-    batch = BatchedBeadSimulation([scenes[k] for k in live], dev)
     n_steps = int(s0.run.steps)
+    depth = frames_ahead(len(live), scenes[live[0]].particle.vertex_count(), ahead)
+    batch = BatchedBeadSimulation([scenes[k] for k in live], dev, frames=depth + 1)
     every = record_every or s0.output.every
     views, ctxs, opss, checkers = {}, {}, {}, {}
     for m, k in enumerate(live):
@@ -93,11 +100,8 @@ def run_batch(scenes: list[Scene], device: str | None = None, out_dirs: list | N
         views[k], ctxs[k] = view, RunContext(sc, traj, n_steps, out)
         opss[k] = [Recorder(every)] + list(operations(k) if operations else [])
         checkers[k] = Checker(sc.check_every())
-        for op in opss[k]:
-            op.attach(view, ctxs[k])
     member_of = {k: m for m, k in enumerate(live)}
     active = set(live)
-    t0 = _time.perf_counter()
 
     def visit(k, due_ops, check_now):
         try:
@@ -117,18 +121,36 @@ def run_batch(scenes: list[Scene], device: str | None = None, out_dirs: list | N
                   if e is not None]
         return min(min(events, default=n_steps), n_steps)
 
-    if ahead:  # the device takes the steps to the first event while the host visits step 0
-        batch.launch_ahead(next_target(0))
+    def fill() -> None:
+        # capture the frames of the next events before the host reads this one: its records,
+        # checks and writers then run while the device steps
+        while batch.free_frames:
+            last = (batch.queued_steps or [batch.step])[-1]
+            if last >= n_steps:
+                return
+            batch.queue_frame(next_target(last) - last)
+
+    def attach() -> None:
+        for k in live:
+            for op in opss[k]:
+                op.attach(views[k], ctxs[k])
+
+    overlap = wp.get_device(dev).is_cuda
+    if not overlap:  # a CPU launch returns when its steps are done: nothing to overlap them with
+        attach()
+    # the loop's clock starts with the first steps queued; on CUDA the members' writers are created
+    # while the device takes the first events' steps
+    t0 = _time.perf_counter()
+    fill()
+    if overlap:
+        attach()
     for k in live:
         visit(k, [op for op in opss[k] if op.due(0, n_steps)], True)
     next_report = 0.1
     while batch.step < n_steps and active:
         target = next_target(batch.step)
         batch.advance(target - batch.step)
-        if ahead and target < n_steps:
-            # queue the steps to the next event before the host reads this one: the records,
-            # checks and writers of `target` then run while the device steps
-            batch.launch_ahead(next_target(target) - target)
+        fill()
         for k in sorted(active):
             due = [op for op in opss[k] if op.due(batch.step, n_steps)]
             if due or checkers[k].due(batch.step, n_steps):

@@ -10,6 +10,8 @@ the initial position. Units: the scenes' own (bead model).
 """
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 import warp as wp
 
@@ -50,6 +52,29 @@ def batch_problems(scenes: list[Scene]) -> list[str]:
     return out
 
 
+#: frames a batch captures ahead of the one its members read (``run_batch(ahead=True)``): the device
+#: runs up to that many events ahead of the host, so a slow event on the host (the members' files
+#: created before the first record, a block of H5MD writes for every member at once) does not leave
+#: it idle; a performance knob, with the frames' memory capped by :data:`FRAME_RING_BYTES`
+FRAMES_AHEAD = 8
+#: the most device memory the frames ahead may take (the host holds as much, page-locked, on CUDA)
+FRAME_RING_BYTES = 64 << 20
+
+
+def frames_ahead(n_members: int, n_vertices: int, ahead) -> int:
+    """How many frames a batch of ``n_members`` particles of ``n_vertices`` beads captures ahead:
+    ``ahead`` False (or 0) none, True :data:`FRAMES_AHEAD` within :data:`FRAME_RING_BYTES` (at
+    least one), an int that many. Raises ValueError for a negative int or another type."""
+    if isinstance(ahead, bool):
+        if not ahead:
+            return 0
+        per_frame = 24 * int(n_members) * int(n_vertices)
+        return max(1, min(FRAMES_AHEAD, FRAME_RING_BYTES // max(per_frame, 1)))
+    if not isinstance(ahead, int) or ahead < 0:
+        raise ValueError(f"ahead must be True, False or an int >= 0, got ahead={ahead!r}")
+    return ahead
+
+
 class BatchedBeadSimulation:
     """The bead scenes ``scenes`` (:func:`batch_problems` empty) on one device as one batched solver.
 
@@ -58,7 +83,7 @@ class BatchedBeadSimulation:
     (:func:`preflight_once`) fails: build the batch from the members that pass
     (:func:`validation.running.batch.run_batch` does)."""
 
-    def __init__(self, scenes: list[Scene], device: str):
+    def __init__(self, scenes: list[Scene], device: str, frames: int = 1):
         problems = batch_problems(scenes)
         if problems:
             raise ValueError("these scenes cannot share one batch: " + "; ".join(problems))
@@ -83,9 +108,12 @@ class BatchedBeadSimulation:
         self._watched = (None, None)
         # one watch array for all members: a check of the batch is one launch and one copy
         self._pwatch = ParticleWatchModel(particles[0])
-        self._watch = WatchBuffer(device, [("particle", PARTICLE_COLUMNS)], members=len(scenes))
-        self._frame = BatchFrame(self.a.positions, self._watch.values)
-        self._capture()
+        if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
+            raise ValueError(f"frames must be an int >= 1, got frames={frames!r}")
+        self._free = [BatchFrame(self.a.positions, WatchBuffer(device, [("particle", PARTICLE_COLUMNS)],
+                                                               members=len(scenes))) for _ in range(frames)]
+        self._ahead: deque = deque()  # frames captured ahead of the members' one, oldest first
+        self._frame = self._capture()
         self.members = [MemberSimulation(self, k, s, p) for k, (s, p) in enumerate(zip(scenes, particles))]
 
     @property
@@ -104,26 +132,70 @@ class BatchedBeadSimulation:
             if cur is self.b:
                 self.a, self.b = self.b, self.a
 
-    def _capture(self) -> None:
-        self._watch.reset()
-        self._frame.capture(self.a, lambda pos: eval_particle_watch(
-            self._pwatch, pos, self._watch.values, self._watch.col("particle"), members=self.solver.n_members))
+    def _capture(self) -> "BatchFrame":
+        # the live state into a free frame (positions, their watch reduction, the host copies queued)
+        frame = self._free.pop()
+        frame.capture(self.a, lambda pos, values: eval_particle_watch(
+            self._pwatch, pos, values, frame.watch.col("particle"), members=self.solver.n_members))
+        return frame
 
     def advance(self, n: int) -> None:
-        """Move the frame ``n`` steps on: the live state is stepped to the frame's step + ``n``
-        (the steps :meth:`launch_ahead` queued already are not taken again), then copied into the
-        frame (positions, the watch reduction of them, and their host copy on the way). On CUDA
-        nothing here waits for the device; the first host read of the frame does."""
+        """Move the frame ``n`` steps on. A frame captured ahead at that step (:meth:`queue_frame`)
+        becomes the members' one (frames ahead of it stay, those before it are dropped); otherwise
+        the live state is stepped there (the steps queued already are not taken again) and copied
+        into a frame (positions, the watch reduction of them, and their host copy on the way). On
+        CUDA nothing here waits for the device; the first host read of the frame does. Raises
+        ValueError for ``n < 0``, or for a step the live state has passed with no frame there."""
         if n < 0:
             raise ValueError(f"n must be >= 0, got {n}")
-        self._launch(self.step + int(n))
-        self._capture()
+        target = self.step + int(n)
+        if n == 0:
+            return
+        while self._ahead and self._ahead[0].step < target:
+            self._free.append(self._ahead.popleft())
+        if self._ahead and self._ahead[0].step == target:
+            self._free.append(self._frame)
+            self._frame = self._ahead.popleft()
+            return
+        if target < self.a.step:
+            raise ValueError(f"no frame at step {target}, and the live state is at step {self.a.step} already")
+        self._launch(target)
+        # the members are done with their frame: it may take the copy (queued after their reads of it)
+        self._free.append(self._frame)
+        self._frame = self._capture()
+
+    def queue_frame(self, n: int) -> None:
+        """Capture a frame ``n`` steps past the newest one (the members' frame or the last queued)
+        and return at once: the live state is stepped there and copied into a free frame, which
+        :meth:`advance` to that step takes without a step or a copy more. On CUDA the device then
+        steps through the frames queued while the host reads the members' one (records, checks,
+        writers): as many frames can be queued as the batch has besides the members' one. The
+        trajectories are unchanged (the same launches in the same order; a frame is a copy); a
+        member stopped while they run has its later steps discarded. Raises RuntimeError when no
+        frame is free, ValueError for ``n < 1``."""
+        if n < 1:
+            raise ValueError(f"n must be >= 1, got {n}")
+        if not self._free:  # before any step is taken
+            raise RuntimeError(f"all {len(self._ahead) + 1} frames are in use: read one (advance) before "
+                               "capturing another")
+        last = self._ahead[-1].step if self._ahead else self.step
+        self._launch(last + int(n))
+        self._ahead.append(self._capture())
+
+    @property
+    def queued_steps(self) -> list[int]:
+        """The steps of the frames captured ahead (:meth:`queue_frame`), oldest first."""
+        return [f.step for f in self._ahead]
+
+    @property
+    def free_frames(self) -> int:
+        """How many more frames :meth:`queue_frame` can capture now."""
+        return len(self._free)
 
     def launch_ahead(self, n: int) -> None:
         """Queue the live state's steps up to the frame's step + ``n`` and return at once, leaving the
-        frame where it is: on CUDA the device steps while the host reads the frame (records, checks,
-        writers). The members' trajectories are unchanged by it (the same launches, in the same
-        order); a member stopped while these steps run has its later steps discarded."""
+        frame where it is (no frame captured there: a later :meth:`advance` copies it). The members'
+        trajectories are unchanged by it (the same launches, in the same order)."""
         self._launch(self.step + int(n))
 
     def deactivate(self, k: int) -> None:
@@ -149,7 +221,8 @@ class BatchedBeadSimulation:
         step: reduced on the device when the frame was taken (one launch for all members) and copied
         with its positions (a stopped member's entry is computed but not read)."""
         if self._watched[0] != self.step:
-            self._watched = (self.step, [w["particle"] for w in self._watch.read_members(self._frame.host_watch())])
+            frame = self._frame
+            self._watched = (self.step, [w["particle"] for w in frame.watch.read_members(frame.host_watch())])
         return self._watched[1]
 
     def host_observables(self) -> list[dict]:
@@ -181,22 +254,27 @@ class BatchedBeadSimulation:
 
 class BatchFrame:
     """The state a batch's members read between two advances: a device copy of the live positions
-    (``positions``, ``(B N,)`` vec3d), their watch reduction (into the batch's watch array), the
-    step and each member's time, and on CUDA their host copies in page-locked memory, queued behind
-    the copy and waited for at the first host read (:class:`validation.running.sims.frame.HostCopies`).
-    The live state can then step on (the device works while the host records) without the members'
-    view of this step changing."""
+    (``positions``, ``(B N,)`` vec3d), their watch reduction (into its own ``watch``, a
+    :class:`validation.running.sims.watchdog.WatchBuffer` of the members), the step and each
+    member's time, and on CUDA their host copies in page-locked memory, queued behind the copy and
+    waited for at the first host read (:class:`validation.running.sims.frame.HostCopies`). The live
+    state can then step on (the device works while the host records) without the members' view of
+    this step changing; a batch holds several, to capture frames ahead of the one being read.
+    Memory: B N 24 bytes of positions and the watch array, on the device and (CUDA) pinned on the host."""
 
-    def __init__(self, positions: wp.array, watch_values: wp.array):
+    def __init__(self, positions: wp.array, watch):
         self.positions = wp.empty_like(positions)
+        self.watch = watch
         self.step, self.time = 0, np.zeros(0)
-        self._host = HostCopies([self.positions, watch_values])
+        self._host = HostCopies([self.positions, watch.values])
 
     def capture(self, state, reduce_watch) -> None:
         """Copy ``state`` (a :class:`bead_model.batched.BatchedBeadState`) into the frame and run
-        ``reduce_watch(positions)`` on the copy; on CUDA queue the two host copies and an event."""
+        ``reduce_watch(positions, watch_values)`` on the copy (into the reset watch array); on CUDA
+        queue the two host copies and an event."""
         wp.copy(self.positions, state.positions)
-        reduce_watch(self.positions)
+        self.watch.reset()
+        reduce_watch(self.positions, self.watch.values)
         self.step, self.time = state.step, state.time.copy()
         self._host.queue()
 
