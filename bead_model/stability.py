@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-__all__ = ["explicit_step_limit", "smallest_mobility_eigenvalue"]
+__all__ = ["explicit_step_limit", "smallest_eigenvalues", "smallest_mobility_eigenvalue", "step_limits"]
 
 
 def explicit_step_limit(mobility, particle, positions: np.ndarray, iterations: int = 100,
@@ -39,34 +39,53 @@ def explicit_step_limit(mobility, particle, positions: np.ndarray, iterations: i
     uw = wp.zeros(n, dtype=wp.vec3d, device=dev)
 
     def forces(x):
-        xw.assign(x)
+        xw.assign(x[0])
         particle.compute_forces(xw, fw)
-        return fw.numpy().copy()
+        return fw.numpy().copy()[None]
 
-    def k_and_mk(v):
-        eps = 1e-6 / np.sqrt(np.mean(v * v))
-        kv = -(forces(x0 + eps * v) - forces(x0 - eps * v)) / (2.0 * eps)
-        xw.assign(x0)
-        fw.assign(kv)
+    def mobility_product(x, f):
+        xw.assign(x[0])
+        fw.assign(f[0])
         mobility.velocities(xw, fw, uw)
-        return kv, uw.numpy().copy()
+        return uw.numpy().copy()[None]
 
+    return float(step_limits(forces, mobility_product, x0[None], iterations, tol)[0])
+
+
+def step_limits(forces, mobility_product, positions: np.ndarray, iterations: int = 100,
+                tol: float = 1e-5) -> np.ndarray:
+    """:func:`explicit_step_limit` of B shapes at once, from batched host callables:
+    ``forces(X) -> F`` and ``mobility_product(X, F) -> U``, each ``(B, N, 3)`` float64 (member b's
+    F or U from its own X and F only; one set of launches for all, e.g. a batch's terms and its
+    mobility's member-major product). ``positions`` ``(B, N, 3)``. Each member iterates as the
+    single function does (its own start vector, Rayleigh quotient and stopping test; a member that
+    has stopped keeps its estimate while the others go on), so a product that is bitwise each
+    member's single one gives bitwise the single limits. Returns ``(B,)`` float64 [time]."""
+    x0 = np.asarray(positions, dtype=np.float64)
+    b, n = x0.shape[0], x0.shape[1]
     # M K is similar to the symmetric M^1/2 K M^1/2 (M symmetric positive definite, K a Hessian):
     # its eigenvalues are real, and the Rayleigh quotient in the K inner product,
     # (K v).(M K v) / (v.K v), is accurate to the square of the eigenvector's error (the plain
     # quotient v.(M K v) / v.v is not a Rayleigh quotient of M K, and stopped 2 % short)
-    v = np.random.default_rng(12345).standard_normal((n, 3))
-    lam = 0.0
+    v = [np.random.default_rng(12345).standard_normal((n, 3)) for _ in range(b)]
+    lam = np.zeros(b)
+    done = np.zeros(b, dtype=bool)
     for _ in range(iterations):
-        kv, w = k_and_mk(v)
-        vkv = float(np.sum(v * kv))
-        new = float(np.sum(kv * w) / vkv) if vkv > 0 else float(np.sum(w * v) / np.sum(v * v))
-        v = w / np.linalg.norm(w)
-        if abs(new - lam) <= tol * abs(new):
-            lam = new
+        eps = [1e-6 / np.sqrt(np.mean(vk * vk)) for vk in v]
+        up = forces(np.stack([x0[k] + eps[k] * v[k] for k in range(b)]))
+        down = forces(np.stack([x0[k] - eps[k] * v[k] for k in range(b)]))
+        kv = [-(up[k] - down[k]) / (2.0 * eps[k]) for k in range(b)]
+        w = mobility_product(x0, np.stack(kv))
+        for k in np.flatnonzero(~done):
+            vkv = float(np.sum(v[k] * kv[k]))
+            new = float(np.sum(kv[k] * w[k]) / vkv) if vkv > 0 else float(np.sum(w[k] * v[k]) / np.sum(v[k] * v[k]))
+            v[k] = w[k] / np.linalg.norm(w[k])
+            if abs(new - lam[k]) <= tol * abs(new):
+                done[k] = True
+            lam[k] = new
+        if done.all():
             break
-        lam = new
-    return 2.0 / lam if lam > 0 else float("inf")
+    return np.array([2.0 / x if x > 0 else float("inf") for x in lam])
 
 
 def smallest_mobility_eigenvalue(mobility, positions: np.ndarray, iterations: int = 80, device="cpu") -> float:
@@ -79,8 +98,6 @@ def smallest_mobility_eigenvalue(mobility, positions: np.ndarray, iterations: in
     ``device``: where the products run (Warp device or its name, default the CPU).
     """
     x = np.asarray(positions, dtype=np.float64)
-    n = 3 * len(x)
-    k = min(int(iterations), n)
     dev = wp.get_device(device)
     xw = wp.array(x, dtype=wp.vec3d, device=dev)
     fw = wp.zeros(len(x), dtype=wp.vec3d, device=dev)
@@ -89,26 +106,45 @@ def smallest_mobility_eigenvalue(mobility, positions: np.ndarray, iterations: in
     def matvec(v):
         fw.assign(v.reshape(-1, 3))
         mobility.velocities(xw, fw, vw)
-        return vw.numpy().reshape(-1)
+        return vw.numpy().reshape(1, -1)
 
-    rng = np.random.default_rng(12345)
-    basis = np.zeros((k, n))
-    alpha, beta = np.zeros(k), np.zeros(k)
-    q = rng.standard_normal(n)
-    q /= np.linalg.norm(q)
-    lam_old = np.inf
+    return float(smallest_eigenvalues(matvec, 1, 3 * len(x), iterations)[0])
+
+
+def smallest_eigenvalues(matvec, members: int, n: int, iterations: int = 80) -> np.ndarray:
+    """:func:`smallest_mobility_eigenvalue` of ``members`` symmetric n x n matrices at once, from a
+    batched host product ``matvec(V) -> W`` (``(members, n)`` float64 each; member b's W from its
+    own V only, e.g. a batch's member-major mobility product). Each member runs the single Lanczos
+    (its own start vector, basis, Ritz value and stopping test; a member that has stopped keeps its
+    value while the others go on), so bitwise products give bitwise the single values. Returns
+    ``(members,)`` float64."""
+    b, k = int(members), min(int(iterations), int(n))
+    basis = np.zeros((b, k, n))
+    alpha, beta = np.zeros((b, k)), np.zeros((b, k))
+    q = []
+    for _ in range(b):
+        qk = np.random.default_rng(12345).standard_normal(n)
+        q.append(qk / np.linalg.norm(qk))
+    lam_old, lam = np.full(b, np.inf), np.zeros(b)
+    done = np.zeros(b, dtype=bool)
     for j in range(k):
-        basis[j] = q
-        w = matvec(q)
-        alpha[j] = q @ w
-        for _ in range(2):  # full re-orthogonalisation, twice ("twice is enough")
-            w = w - basis[: j + 1].T @ (basis[: j + 1] @ w)
-        beta[j] = np.linalg.norm(w)
-        t = np.diag(alpha[: j + 1]) + np.diag(beta[:j], 1) + np.diag(beta[:j], -1)
-        lam = float(np.linalg.eigvalsh(t)[0])
-        # converged Ritz value, or an invariant subspace: stop before round-off pollutes the basis
-        if abs(lam - lam_old) <= 1e-10 * abs(alpha[0]) or beta[j] <= 1e-10 * abs(alpha[0]):
+        for m in np.flatnonzero(~done):
+            basis[m, j] = q[m]
+        w_all = matvec(np.stack(q))
+        for m in np.flatnonzero(~done):
+            w = w_all[m]
+            alpha[m, j] = q[m] @ w
+            for _ in range(2):  # full re-orthogonalisation, twice ("twice is enough")
+                w = w - basis[m, : j + 1].T @ (basis[m, : j + 1] @ w)
+            beta[m, j] = np.linalg.norm(w)
+            t = np.diag(alpha[m, : j + 1]) + np.diag(beta[m, :j], 1) + np.diag(beta[m, :j], -1)
+            lam[m] = float(np.linalg.eigvalsh(t)[0])
+            # converged Ritz value, or an invariant subspace: stop before round-off pollutes the basis
+            if abs(lam[m] - lam_old[m]) <= 1e-10 * abs(alpha[m, 0]) or beta[m, j] <= 1e-10 * abs(alpha[m, 0]):
+                done[m] = True
+                continue
+            lam_old[m] = lam[m]
+            q[m] = w / beta[m, j]
+        if done.all():
             break
-        lam_old = lam
-        q = w / beta[j]
     return lam

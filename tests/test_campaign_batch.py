@@ -10,13 +10,17 @@ import numpy as np
 import pytest
 import warp as wp
 
+from bead_model.stability import explicit_step_limit, smallest_mobility_eigenvalue
 from validation.running.batch import run_batch
 from validation.campaigns import load_campaign, load_table, run_campaign
 from validation.campaigns.batching import batch_key, batch_size, plan_tasks
 from validation.campaigns.cli import main
 from validation.campaigns.run import busy_workers, overhead_seconds
 from validation.running.runner import SimulationDiverged, run
+from validation.running.sims.bead import (_PREFLIGHT, batched_preflight_values, build_mobility, preflight_key,
+                                          preflight_many)
 from validation.running.sims.bead_batch import BatchedBeadSimulation
+from validation.running.sims.particle import build_particles, initial_positions
 from validation.running.scene import SceneError, scene_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -315,3 +319,27 @@ def test_overhead_counts_only_the_workers_that_had_a_task():
     assert busy_workers("local", 8, 5) == 1
     assert overhead_seconds(43.4, 35.3, busy_workers("processes", 2, 1)) == pytest.approx(8.1)
     assert overhead_seconds(10.0, 25.0, 2) == 0.0  # stepping shares that overlap never go negative
+
+
+def test_batched_preflight_equals_each_members_own_checks():
+    """The preflight of a batch's distinct scenes, batched (one product per iteration for all):
+    each member's smallest mobility eigenvalue and explicit step limit are bitwise its single
+    check's on the CPU (members at other positions and with another modulus); a member whose dt
+    is above its limit is refused with its own SceneError, the others pass."""
+    decl = [_scene(0.05, -0.01, 30.0, 0.2), _scene(0.05, -0.01, -40.0, 0.2), _scene(0.05, -0.01, 10.0, 0.2),
+            _scene(0.05, -0.01, 20.0, 40.0, stability_check="refuse")]
+    decl[2]["particle"]["shear_modulus"] *= 3.0
+    scenes = [scene_from_dict(d) for d in decl]
+    lam, limits = batched_preflight_values(scenes, "cpu")
+    assert sorted(limits) == [0, 1, 2, 3]
+    for k, sc in enumerate(scenes):
+        p = build_particles(sc, "cpu", with_external_force=False)[0]
+        x = initial_positions(sc, p)
+        assert lam[k] == smallest_mobility_eigenvalue(build_mobility(sc), x)
+        assert limits[k] == explicit_step_limit(build_mobility(sc), p, x)
+    assert limits[2] != limits[0] and lam[1] != lam[0]
+    for sc in scenes:
+        _PREFLIGHT.pop(preflight_key(sc), None)
+    refused = preflight_many(scenes, "cpu")
+    assert list(refused) == [3] and "solver.dt" in str(refused[3])
+    assert all(preflight_key(sc) in _PREFLIGHT for sc in scenes)

@@ -33,19 +33,15 @@ import warp as wp
 from .devices import resolve_device
 from .runner import Checker, Recorder, RunContext, SimulationDiverged, Trajectory
 from .scene import Scene, SceneError
-from .sims.bead_batch import BatchedBeadSimulation, frames_ahead, preflight_once
+from .sims.bead import preflight_many
+from .sims.bead_batch import BatchedBeadSimulation, frames_ahead
 
 
 def _refused(scenes: list[Scene], device) -> dict[int, Exception]:
     """Members whose preflight fails (index -> the SceneError), checked as a single run does
-    before its first step, on the batch's ``device`` (:func:`validation.running.sims.bead.preflight_once`)."""
-    out = {}
-    for k, sc in enumerate(scenes):
-        try:
-            preflight_once(sc, device)
-        except SceneError as exc:
-            out[k] = exc
-    return out
+    before its first step, on the batch's ``device``, the distinct ones together
+    (:func:`validation.running.sims.bead.preflight_many`)."""
+    return preflight_many(scenes, device)
 
 
 def run_batch(scenes: list[Scene], device: str | None = None, out_dirs: list | None = None,

@@ -125,7 +125,10 @@ class H5MDWriter:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._tmp = temporary_sibling(self.path)
-        self.file = h5py.File(self._tmp, "w")
+        # no chunk cache: each block is written once and never read back, and a cache would hold
+        # the dirty chunks until the file closes (about 4 ms a run's file at the close, against a
+        # little more work per block while the device steps)
+        self.file = h5py.File(self._tmp, "w", rdcc_nbytes=0)
         self._buffers: dict = {}
         self._shapes: dict = {}
         self._datasets: dict = {}  # element key -> its (step, time, value) datasets

@@ -23,7 +23,9 @@ from bead_model.mobility import MOBILITIES, channel_walls, lower_wall, make_mobi
 from bead_model.particles.repulsion import contact_partners, repulsion_step_limit
 from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel, eval_particle_watch
 from bead_model.solver import BeadSolver
-from bead_model.stability import explicit_step_limit, smallest_mobility_eigenvalue
+from bead_model.batched import batched_terms
+from bead_model.stability import (explicit_step_limit, smallest_eigenvalues, smallest_mobility_eigenvalue,
+                                   step_limits)
 
 from ..effects import effect
 from ..scene import Scene, SceneError
@@ -224,22 +226,33 @@ def preflight(scene: Scene, device="cpu") -> None:
     preflight_once(scene, device)
 
 
+def mobility_signature(mobility) -> tuple:
+    """What makes two mobilities the same product: kind, bead radius, viscosity, pair precision and walls."""
+    return (type(mobility).__name__, float(mobility.a), float(mobility.eta), mobility.pair_precision,
+            tuple((float(w.position), int(w.fluid_side)) for w in mobility.walls))
+
+
 #: preflight verdicts already reached in this process, by the key of what they depend on
 _PREFLIGHT: dict = {}
+
+
+def preflight_key(scene: Scene) -> str:
+    """What a scene's preflight verdict depends on: its particles (their centres included), the
+    repulsion, the solver and the domain, as JSON; members of a sweep that differ only in their
+    flow or force share it."""
+    return json.dumps([[p.model_dump(mode="json") for _, p in scene.particle_entries()],
+                       scene.repulsion.model_dump(mode="json") if scene.repulsion is not None else None,
+                       scene.solver.model_dump(mode="json"), scene.domain.model_dump(mode="json")],
+                      sort_keys=True, default=str)
 
 
 def preflight_once(scene: Scene, device="cpu") -> None:
     """The single run's checks before its first step (positive mobility, explicit time-step limit,
     as :func:`validation.running.sims.bead.preflight`), their O(N^2) products on ``device`` (the
     run's: on a GPU a distinct scene costs tens of milliseconds instead of about 2 s of CPU for
-    N = 642), reached once per distinct (particles, repulsion, solver, domain, positions) in this
-    process: members of a sweep that differ only in their flow or force share the verdict (on any
-    device: the verdicts differ only at round-off). Raises the check's
-    :class:`validation.running.scene.SceneError`."""
-    key = json.dumps([[p.model_dump(mode="json") for _, p in scene.particle_entries()],
-                      scene.repulsion.model_dump(mode="json") if scene.repulsion is not None else None,
-                      scene.solver.model_dump(mode="json"), scene.domain.model_dump(mode="json")],
-                     sort_keys=True, default=str)
+    N = 642), reached once per distinct :func:`preflight_key` in this process (on any device: the
+    verdicts differ only at round-off). Raises the check's :class:`validation.running.scene.SceneError`."""
+    key = preflight_key(scene)
     if key not in _PREFLIGHT:
         mobility = build_mobility(scene)
         particle = stepped_particle(scene, build_particles(scene, device, with_external_force=False))
@@ -251,6 +264,92 @@ def preflight_once(scene: Scene, device="cpu") -> None:
             _PREFLIGHT[key] = exc
     if _PREFLIGHT[key] is not None:
         raise _PREFLIGHT[key]
+
+
+def preflight_many(scenes: list[Scene], device="cpu") -> dict[int, SceneError]:
+    """:func:`preflight_once` of each scene, returned as ``{index: its SceneError}`` for the refused
+    ones. The distinct scenes not yet checked in this process are checked together when they are
+    one-particle scenes of one mesh and one mobility without a repulsion (a batch's members,
+    :func:`validation.running.sims.bead_batch.batch_problems`): each iteration of the two checks is
+    one batched product for all of them (:func:`bead_model.stability.smallest_eigenvalues`,
+    :func:`bead_model.stability.step_limits`: the batched terms and the mobility's member-major
+    product), each member's values bitwise its single check's on the CPU. Others are checked one by
+    one."""
+    todo: dict[str, Scene] = {}
+    for s in scenes:
+        key = preflight_key(s)
+        if key not in _PREFLIGHT:
+            todo.setdefault(key, s)
+    group = list(todo.values())
+    if len(group) > 1 and all(s.particle is not None and s.repulsion is None for s in group):
+        try:
+            _preflight_together(list(todo), group, device)
+        except ValueError:  # not one mesh, terms or mobility: one by one below
+            pass
+    out = {}
+    for k, s in enumerate(scenes):
+        try:
+            preflight_once(s, device)
+        except SceneError as exc:
+            out[k] = exc
+    return out
+
+
+def batched_preflight_values(scenes: list[Scene], device="cpu") -> tuple[np.ndarray, dict[int, float]]:
+    """The preflight's two numbers for several one-particle scenes of one mesh, one term list and
+    one mobility (ValueError otherwise), every iteration one batched product for all of them: the
+    smallest mobility eigenvalue of each initial shape (``(B,)`` float64,
+    :func:`bead_model.stability.smallest_eigenvalues`) and, for each scene whose
+    ``solver.stability_check`` is not "off", index -> its explicit step limit [time]
+    (:func:`bead_model.stability.step_limits`), the external force left out as in the single check.
+    On the CPU each value is bitwise :func:`check_positive_mobility`'s and :func:`check_time_step`'s."""
+    mobility = build_mobility(scenes[0])
+    if any(mobility_signature(build_mobility(s)) != mobility_signature(mobility) for s in scenes):
+        raise ValueError("the scenes' mobilities differ")
+    if any(s.particle is None or s.repulsion is not None for s in scenes):
+        raise ValueError("batched preflight values are for one-particle scenes without a repulsion")
+    particles = [build_particles(s, device, with_external_force=False)[0] for s in scenes]
+    terms = batched_terms(particles, device)  # ValueError unless one mesh and one term list
+    b, n = len(scenes), particles[0].n_vertices
+    dev = wp.get_device(device)
+    active = wp.array(np.ones(b, dtype=np.int32), dtype=wp.int32, device=dev)
+    xw = wp.zeros(b * n, dtype=wp.vec3d, device=dev)
+    fw = wp.zeros(b * n, dtype=wp.vec3d, device=dev)
+    uw = wp.zeros(b * n, dtype=wp.vec3d, device=dev)
+
+    def forces(x):
+        xw.assign(x.reshape(-1, 3))
+        fw.zero_()
+        for t in terms:
+            t.eval_forces(xw, fw, active)
+        return fw.numpy().reshape(b, n, 3).copy()
+
+    def mobility_product(x, f):
+        xw.assign(x.reshape(-1, 3))
+        fw.assign(f.reshape(-1, 3))
+        mobility.velocities(xw, fw, uw, members=b, active=active)
+        return uw.numpy().reshape(b, n, 3).copy()
+
+    x0 = np.stack([initial_positions(s, p) for s, p in zip(scenes, particles)])
+    lam = smallest_eigenvalues(lambda v: mobility_product(x0, v.reshape(b, n, 3)).reshape(b, -1), b, 3 * n)
+    timed = [k for k, s in enumerate(scenes) if s.solver.stability_check != "off"]
+    if not timed:
+        return lam, {}
+    limits = step_limits(forces, mobility_product, x0)  # the untimed members ride along unread
+    return lam, {k: float(limits[k]) for k in timed}
+
+
+def _preflight_together(keys: list[str], scenes: list[Scene], device) -> None:
+    # preflight_once's verdicts for several one-particle scenes from their batched values
+    lam, limits = batched_preflight_values(scenes, device)
+    for k, (key, s) in enumerate(zip(keys, scenes)):
+        try:
+            mobility_verdict(s, float(lam[k]))
+            if k in limits:
+                step_verdict(s, limits[k], None)
+            _PREFLIGHT[key] = None
+        except SceneError as exc:
+            _PREFLIGHT[key] = exc
 
 
 def repulsion_limit(scene: Scene, particle) -> tuple[float, int] | None:
@@ -272,11 +371,19 @@ def check_time_step(scene: Scene, mobility, particle) -> None:
     time step exceeds :func:`explicit_step_limit` at the initial shape (of all particles together,
     ``particle`` the stepped one, without the external force; the products run on its device) or,
     with a ``[repulsion]``, its contacts' limit (:func:`repulsion_limit`)."""
+    if scene.solver.stability_check == "off":
+        return
+    limit = explicit_step_limit(mobility, particle, initial_positions(scene, particle))
+    step_verdict(scene, limit, repulsion_limit(scene, particle))
+
+
+def step_verdict(scene: Scene, limit: float, contacts: tuple[float, int] | None) -> None:
+    """:func:`check_time_step`'s verdict from the explicit step limit ``limit`` [time] and the
+    repulsion's ``(limit, z)`` (:func:`repulsion_limit`, None without one): nothing, a warning on
+    stderr, or SceneError on ``solver.dt``, as ``solver.stability_check`` says."""
     mode = scene.solver.stability_check
     if mode == "off":
         return
-    limit = explicit_step_limit(mobility, particle, initial_positions(scene, particle))
-    contacts = repulsion_limit(scene, particle)
     dt = scene.solver.dt
     if dt <= limit and (contacts is None or dt <= contacts[0]):
         return
@@ -300,8 +407,14 @@ def check_positive_mobility(scene: Scene, mobility, particle) -> None:
     positive definite: beads too large for their spacing make the Oseen tensor indefinite, and the
     inflation mode then grows without bound (seen with the paper's capsule, N = 642, b = 1,
     a = 0.4: smallest eigenvalue -0.034)."""
-    key, p = scene.particle_entries()[0]
     lam = smallest_mobility_eigenvalue(mobility, initial_positions(scene, particle), device=particle.device)
+    mobility_verdict(scene, lam)
+
+
+def mobility_verdict(scene: Scene, lam: float) -> None:
+    """:func:`check_positive_mobility`'s verdict from the smallest mobility eigenvalue ``lam``:
+    SceneError on the bead radius when ``lam <= 0``."""
+    key, p = scene.particle_entries()[0]
     if lam <= 0.0:
         raise SceneError([(f"{key}.bead_radius", p.bead_radius,
                            f"the {scene.resolved_mobility()} mobility of the initial shape is not positive "

@@ -20,17 +20,12 @@ from bead_model.flows import PoiseuilleFlow, ShearFlow
 from bead_model.particles.watchdog import PARTICLE_COLUMNS, ParticleWatchModel, eval_particle_watch
 
 from ..scene import Scene
-from .bead import BeadSimulation, bead_effects, build_mobility, judge_beads, preflight_once
+from .bead import BeadSimulation, bead_effects, build_mobility, judge_beads, mobility_signature, preflight_many
 from .frame import HostCopies
 from .observables import batch_observables, with_units
 from .particle import build_shared_particles, cells_of, particle_parts, reference_volume
 from .state import StateMixin
 from .watchdog import WatchBuffer, WatchdogLimits
-
-
-def _mobility_signature(mobility) -> tuple:
-    return (type(mobility).__name__, float(mobility.a), float(mobility.eta), mobility.pair_precision,
-            tuple((float(w.position), int(w.fluid_side)) for w in mobility.walls))
 
 
 def batch_problems(scenes: list[Scene]) -> list[str]:
@@ -46,7 +41,7 @@ def batch_problems(scenes: list[Scene]) -> list[str]:
             out.append(f"member {k}: integrator {s.solver.integrator!r}, member 0 {s0.solver.integrator!r}")
         if s.flow.kind != s0.flow.kind:
             out.append(f"member {k}: flow {s.flow.kind!r}, member 0 {s0.flow.kind!r}")
-        if _mobility_signature(build_mobility(s)) != _mobility_signature(build_mobility(s0)):
+        if mobility_signature(build_mobility(s)) != mobility_signature(build_mobility(s0)):
             out.append(f"member {k}: another mobility ({s.resolved_mobility()}, a = {s.particle.bead_radius}, "
                        f"walls {s.domain.walls}, pair_precision {s.solver.pair_precision!r})")
     return out
@@ -80,7 +75,7 @@ class BatchedBeadSimulation:
 
     Attributes: ``members`` (one :class:`MemberSimulation` per scene), ``solver``, ``step`` (shared),
     ``device``. Raises :class:`validation.running.scene.SceneError` for a member whose preflight
-    (:func:`preflight_once`) fails: build the batch from the members that pass
+    (:func:`validation.running.sims.bead.preflight_many`) fails: build the batch from the members that pass
     (:func:`validation.running.batch.run_batch` does)."""
 
     def __init__(self, scenes: list[Scene], device: str, frames: int = 1):
@@ -89,8 +84,9 @@ class BatchedBeadSimulation:
             raise ValueError("these scenes cannot share one batch: " + "; ".join(problems))
         self.scenes, self.device = list(scenes), device
         self.mobility = build_mobility(scenes[0])
-        for s in scenes:
-            preflight_once(s, device)
+        refused = preflight_many(scenes, device)  # the distinct scenes' checks together
+        if refused:
+            raise refused[min(refused)]
         particles = build_shared_particles(scenes, device)  # one build per distinct particle
         flows = None
         if scenes[0].flow.kind == "poiseuille":
