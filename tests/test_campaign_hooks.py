@@ -256,13 +256,21 @@ def test_entry_points_of_installed_packages(tmp_path, monkeypatch):
         load_campaign(write_campaign(tmp_path, SWEEP, measure="fixture_report", filename="wrong.toml"))
 
 
-def test_run_ids_and_old_hook_names_survive_the_move_into_sub_packages():
+def test_run_ids_and_old_hook_names_survive_the_move_into_sub_packages(tmp_path):
     """A run's id hashes its measure by the name it was first registered under: the ids of a
     campaign are those computed before validation was split into sub-packages (hard-coded here
     from that code), whether the file names the measure by its new or its former target, so an
-    output folder made before resumes. The former targets still resolve."""
+    output folder made before resumes. The former targets still resolve. (The main job's bead runs
+    have since stepped with Euler, a scene of their own: its file as it was then, with Heun, keeps
+    the old id.)"""
+    text = (ROOT / "campaigns" / "comparison_quick.toml").read_text()
+    assert '"solver.integrator" = "euler"\n' in text
+    then = tmp_path / "comparison_quick.toml"
+    then.write_text(text.replace('"solver.integrator" = "euler"\n', "").replace('"../scenes/', f'"{ROOT}/scenes/'))
+    old = load_campaign(then).expand("cpu")
+    assert (old[-1].label, old[-1].run_id) == ("bead_blake-x_over_d=0.6-force_sign=1", "62785826eb09116f")
     specs = load_campaign(ROOT / "campaigns" / "comparison_quick.toml").expand("cpu")
-    assert (specs[-1].label, specs[-1].run_id) == ("bead_blake-x_over_d=0.6-force_sign=1", "62785826eb09116f")
+    assert specs[-1].run_id != old[-1].run_id  # another scene, another id
     # the main job's first LBM run as it was then (BGK at tau = 2) is collision_probe's BGK run at
     # tau = 2; the main job's runs now use TRT, which is collision_probe's TRT run: the id hashes
     # the scene and the measure, not the campaign or the label
