@@ -109,14 +109,14 @@ def test_stepping_ahead_changes_nothing(tmp_path):
 
 
 def test_frame_holds_its_step_while_the_state_runs_ahead():
-    """After ``advance(k)`` and ``launch_ahead(m)`` the members still read step k (positions, time,
+    """After ``advance(k)`` and ``queue_frame(m)`` the members still read step k (positions, time,
     observables) though the live state is at k + m; a later ``advance(m)`` takes no step twice: the
     frame then equals a batch advanced k + m steps at once."""
     scenes = [scene_from_dict(_scene(0.05, -0.01, 30.0, 0.2)), scene_from_dict(_scene(-0.1, -0.001, 6.0, 0.1))]
-    a, b = BatchedBeadSimulation(scenes, "cpu"), BatchedBeadSimulation(scenes, "cpu")
+    a, b = BatchedBeadSimulation(scenes, "cpu", frames=2), BatchedBeadSimulation(scenes, "cpu")
     a.advance(6)
     x6, t6 = a.host_positions().copy(), [m.time for m in a.members]
-    a.launch_ahead(10)
+    a.queue_frame(10)
     assert a.step == 6 and a.a.step == 16
     assert np.array_equal(a.host_positions(), x6) and [m.time for m in a.members] == t6
     assert np.array_equal(a.members[1].positions(), x6[1])
@@ -171,9 +171,9 @@ def test_cuda_frame_and_ahead():
     if not wp.is_cuda_available():
         pytest.skip("no CUDA device")
     scenes = [scene_from_dict(_scene(0.05, -0.01, 30.0, 0.2)), scene_from_dict(_scene(-0.1, -0.001, 6.0, 0.1))]
-    a, b = BatchedBeadSimulation(scenes, "cuda:0"), BatchedBeadSimulation(scenes, "cuda:0")
+    a, b = BatchedBeadSimulation(scenes, "cuda:0", frames=2), BatchedBeadSimulation(scenes, "cuda:0")
     a.advance(6)
-    a.launch_ahead(40)
+    a.queue_frame(40)
     b.advance(6)
     assert a.step == 6 and a.a.step == 46
     np.testing.assert_allclose(a.host_positions(), b.host_positions(), rtol=0, atol=1e-12)

@@ -37,13 +37,6 @@ from .sims.bead import preflight_many
 from .sims.bead_batch import BatchedBeadSimulation, frames_ahead
 
 
-def _refused(scenes: list[Scene], device) -> dict[int, Exception]:
-    """Members whose preflight fails (index -> the SceneError), checked as a single run does
-    before its first step, on the batch's ``device``, the distinct ones together
-    (:func:`validation.running.sims.bead.preflight_many`)."""
-    return preflight_many(scenes, device)
-
-
 def run_batch(scenes: list[Scene], device: str | None = None, out_dirs: list | None = None,
               operations=None, record_every: int | None = None, progress: bool = False,
               ahead: bool | int = True) -> list:
@@ -78,7 +71,8 @@ def run_batch(scenes: list[Scene], device: str | None = None, out_dirs: list | N
                              f"{(s0.run.steps, s0.output.every, s0.check_every())}; a batch steps in lockstep")
     dev = resolve_device(device or s0.device)
     results: list = [None] * len(scenes)
-    for k, exc in _refused(scenes, dev).items():
+    # members refused as a single run is before its first step, the distinct scenes checked together
+    for k, exc in preflight_many(scenes, dev).items():
         results[k] = exc
     live = [k for k in range(len(scenes)) if results[k] is None]
     if not live:

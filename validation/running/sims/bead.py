@@ -29,8 +29,8 @@ from bead_model.stability import (explicit_step_limit, smallest_eigenvalues, sma
 
 from ..effects import effect
 from ..scene import Scene, SceneError
-from .particle import (build_particles, initial_positions, particle_effects, particle_parts, parts_observables,
-                       reference_volume, stepped_particle)
+from .particle import (build_particles, build_shared_particles, initial_positions, particle_effects, particle_parts,
+                       parts_observables, reference_volume, stepped_particle)
 from .state import StateMixin
 from .watchdog import WatchBuffer, WatchdogLimits, format_failures, particle_failures
 
@@ -280,11 +280,10 @@ def preflight_many(scenes: list[Scene], device="cpu") -> dict[int, SceneError]:
         key = preflight_key(s)
         if key not in _PREFLIGHT:
             todo.setdefault(key, s)
-    group = list(todo.values())
-    if len(group) > 1 and all(s.particle is not None and s.repulsion is None for s in group):
+    if len(todo) > 1:
         try:
-            _preflight_together(list(todo), group, device)
-        except ValueError:  # not one mesh, terms or mobility: one by one below
+            _preflight_together(list(todo), list(todo.values()), device)
+        except ValueError:  # not one-particle scenes of one mesh, terms and mobility: one by one below
             pass
     out = {}
     for k, s in enumerate(scenes):
@@ -308,7 +307,7 @@ def batched_preflight_values(scenes: list[Scene], device="cpu") -> tuple[np.ndar
         raise ValueError("the scenes' mobilities differ")
     if any(s.particle is None or s.repulsion is not None for s in scenes):
         raise ValueError("batched preflight values are for one-particle scenes without a repulsion")
-    particles = [build_particles(s, device, with_external_force=False)[0] for s in scenes]
+    particles = build_shared_particles(scenes, device, with_external_force=False)
     terms = batched_terms(particles, device)  # ValueError unless one mesh and one term list
     b, n = len(scenes), particles[0].n_vertices
     dev = wp.get_device(device)

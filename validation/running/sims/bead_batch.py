@@ -114,7 +114,7 @@ class BatchedBeadSimulation:
 
     @property
     def step(self) -> int:
-        """The step of the frame the members read (the live state may be ahead: :meth:`launch_ahead`)."""
+        """The step of the frame the members read (the live state may be ahead: :meth:`queue_frame`)."""
         return self._frame.step
 
     def frame_time(self, k: int) -> float:
@@ -144,9 +144,9 @@ class BatchedBeadSimulation:
         ValueError for ``n < 0``, or for a step the live state has passed with no frame there."""
         if n < 0:
             raise ValueError(f"n must be >= 0, got {n}")
-        target = self.step + int(n)
         if n == 0:
             return
+        target = self.step + int(n)
         while self._ahead and self._ahead[0].step < target:
             self._free.append(self._ahead.popleft())
         if self._ahead and self._ahead[0].step == target:
@@ -187,12 +187,6 @@ class BatchedBeadSimulation:
     def free_frames(self) -> int:
         """How many more frames :meth:`queue_frame` can capture now."""
         return len(self._free)
-
-    def launch_ahead(self, n: int) -> None:
-        """Queue the live state's steps up to the frame's step + ``n`` and return at once, leaving the
-        frame where it is (no frame captured there: a later :meth:`advance` copies it). The members'
-        trajectories are unchanged by it (the same launches, in the same order)."""
-        self._launch(self.step + int(n))
 
     def deactivate(self, k: int) -> None:
         """Stop member ``k`` (it diverged or failed): none of its kernels runs from the steps queued
@@ -237,7 +231,7 @@ class BatchedBeadSimulation:
 
     def host_point_data(self) -> tuple[np.ndarray, np.ndarray]:
         """``(B, N, 3)`` velocities (flow + M F) and forces at the frame's positions, evaluated once
-        per step for the whole batch (queued after any :meth:`launch_ahead` steps, whose scratch
+        per step for the whole batch (queued after any steps :meth:`queue_frame` queued, whose scratch
         arrays it reuses: each step computes its forces afresh)."""
         if self._vel[0] != self.step:
             vel = wp.zeros_like(self._frame.positions)

@@ -77,7 +77,8 @@ def build_particle(scene: Scene, device: str, dtype=wp.float64, with_external_fo
     return _build(scene.particle, scene, device, dtype, with_external_force)
 
 
-def build_shared_particles(scenes: list[Scene], device: str, dtype=wp.float64) -> list:
+def build_shared_particles(scenes: list[Scene], device: str, dtype=wp.float64,
+                           with_external_force: bool = True) -> list:
     """:func:`build_particle` of each scene, built once per distinct declaration: scenes whose
     ``[particle]`` differs only in its ``center`` and whose ``[external_force]`` is the same get the
     same :class:`bead_model.particles.ParticleModel` object (a model holds its reference geometry
@@ -90,7 +91,7 @@ def build_shared_particles(scenes: list[Scene], device: str, dtype=wp.float64) -
                           s.external_force.model_dump(mode="json") if s.external_force is not None else None],
                          sort_keys=True, default=str)
         if key not in built:
-            built[key] = build_particle(s, device, dtype)
+            built[key] = build_particle(s, device, dtype, with_external_force)
         out.append(built[key])
     return out
 
