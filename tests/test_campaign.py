@@ -19,7 +19,7 @@ import pytest
 from campaign_fixtures import PLUGINS, comparable, executions, write_bead_scene, write_campaign
 from validation.campaigns.run import report_campaign
 from validation.campaigns.spec import parse_override
-from validation.campaigns import (DERIVED_KEYS, EXECUTORS, GPU_WORKERS, CampaignError, default_executor, ExecutorUnavailable, add_cli,
+from validation.campaigns import (DERIVED_KEYS, EXECUTORS, GPU_WORKERS, CampaignError, default_executor, in_process, ExecutorUnavailable, add_cli,
                                   load_campaign, load_table, load_units, main, run_campaign, set_path)
 from validation.running.scene import SceneError
 
@@ -165,8 +165,9 @@ def test_set_path_and_registries():
 
 
 def test_default_executor_shares_a_gpu_between_two_processes():
-    """Without --executor/--workers a campaign runs in processes: all cores on the cpu (the
-    executor's default), GPU_WORKERS = 2 sharing the card on cuda; what the user names is kept;
+    """Without --executor/--workers a campaign's pool is processes (unless in_process then runs its
+    tasks here): all cores on the cpu (the executor's default), GPU_WORKERS = 2 sharing the card on
+    cuda; what the user names is kept;
     a scheduler means dask, and a remote scheduler keeps its own workers."""
     assert GPU_WORKERS == 2
     assert default_executor("cpu") == ("processes", None)
@@ -176,6 +177,20 @@ def test_default_executor_shares_a_gpu_between_two_processes():
     assert default_executor("cuda", executor="dask") == ("dask", 2)  # a LocalCluster on the card
     assert default_executor("cuda", scheduler="tcp://h:1") == ("dask", None)
     assert default_executor("cpu", executor="local", workers=4) == ("local", 4)
+
+
+def test_what_runs_in_this_process():
+    """With no executor named: one task runs in this process on any device; on cuda without a
+    workers count, single runs and at most one batch do too (a second process only time-slices a
+    busy card); two batches, a workers count or a named executor keep the worker processes."""
+    run_a, run_b, batch_1, batch_2 = "a", "b", ["c", "d"], ["e", "f"]
+    assert in_process("cpu", [batch_1], False, False) and in_process("cuda", [run_a], False, True)
+    assert not in_process("cpu", [run_a, run_b], False, False)
+    assert not in_process("cpu", [run_a, batch_1], False, False)
+    assert in_process("cuda", [run_a, run_b, batch_1], False, False)
+    assert not in_process("cuda", [batch_1, batch_2], False, False)
+    assert not in_process("cuda", [run_a, run_b], False, True)
+    assert not in_process("cuda", [run_a], True, False) and not in_process("cuda", [run_a, run_b], True, False)
 
 
 def test_one_task_runs_in_this_process_unless_an_executor_is_named(tmp_path):

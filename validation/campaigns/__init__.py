@@ -26,7 +26,7 @@ import what the measure needs (``device="auto"`` imports Warp when it is resolve
 """
 from .cli import add_cli, main
 from .executors import (EXECUTORS, GPU_WORKERS, RESULT_FILE, DaskExecutor, Executor, LocalExecutor,
-                        ProcessExecutor, default_executor, execute_run, read_result, result_problem)
+                        ProcessExecutor, default_executor, execute_run, in_process, read_result, result_problem)
 from .lock import LOCK_FILE, OutputFolderInUse, output_folder_lock
 from .run import CampaignInterrupted, CampaignResult, device_name, report_campaign, run_campaign
 from .spec import (DERIVED_KEYS, DERIVED_UNITS, DEVICE_KINDS, MAX_LABEL_IN_PATH, NAME_PATTERN, Campaign, CampaignError,
@@ -39,7 +39,7 @@ __all__ = [
     "Campaign", "CampaignError", "CampaignInterrupted", "CampaignResult", "DERIVED_KEYS", "DERIVED_UNITS", "DEVICE_KINDS", "DaskExecutor", "EXECUTORS",
     "Executor", "ExecutorUnavailable", "GPU_WORKERS", "LEADING_COLUMNS", "LocalExecutor", "MAX_LABEL_IN_PATH",
     "NAME_PATTERN", "ProcessExecutor", "RESERVED_FIELDS", "RESULT_FILE", "RunSpec", "TRAILING_COLUMNS",
-    "Variant", "add_cli", "build_table", "canonical_json", "column_units", "load_units", "default_executor", "device_kind", "device_name",
+    "Variant", "add_cli", "build_table", "canonical_json", "column_units", "load_units", "default_executor", "device_kind", "in_process", "device_name",
     "execute_run", "LOCK_FILE", "OutputFolderInUse", "output_folder_lock", "load_campaign", "load_table", "main", "pydantic_problems", "read_result", "campaign_device", "result_problem",
     "report_campaign", "run_campaign", "set_path", "write_records",
 ]

@@ -38,10 +38,11 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", help="campaign TOML file")
     p.add_argument("--device", default="auto", help="auto (default), cpu, cuda or cuda:N")
     p.add_argument("--executor", choices=list(EXECUTORS),
-                   help="default: processes (dask with --scheduler; this process when all that runs is one run or one batch)")
+                   help="default: processes (dask with --scheduler); this process when all that runs is one run or one "
+                        "batch, or on cuda without --workers single runs and at most one batch")
     p.add_argument("--workers", type=int,
                    help=f"worker processes (processes, dask LocalCluster); default: all cores on the cpu, "
-                        f"{GPU_WORKERS} sharing the GPU on cuda")
+                        f"{GPU_WORKERS} sharing the GPU on cuda where processes run")
     p.add_argument("--scheduler", help="dask scheduler address tcp://host:port (default: a LocalCluster)")
     p.add_argument("--out", help="output directory (default: the file's campaign.output)")
     p.add_argument("--retry-failed", action="store_true", help="rerun the runs recorded as failed")

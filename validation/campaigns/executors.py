@@ -497,15 +497,17 @@ EXECUTORS: dict[str, type[Executor]] = {
 
 
 GPU_WORKERS = 2
-"""Worker processes that share one GPU by default (each with its own CUDA context). The comparison
-campaign's runs are too small to fill an H100 one at a time: with 2 processes the 30 runs of
-campaigns/comparison_quick.toml took 3.8 min instead of 4.8 min (same card, same call;
-docs/performance.md)."""
+"""Worker processes that share one GPU when a campaign runs in processes there without a
+``workers`` count: two or more bead batches (:func:`in_process`), each holding a few hundred
+members whose records are host work; the other process's batch keeps the card busy meanwhile.
+Two processes time-slice the card (each its own CUDA context): they gain nothing on runs that
+already keep it busy, such as the LBM runs of campaigns/comparison_quick.toml (docs/performance.md)."""
 
 
 def default_executor(kind: str, executor: str | None = None, workers: int | None = None,
                      scheduler: str | None = None) -> tuple[str, int | None]:
-    """The executor name and worker count a campaign uses when they are not given.
+    """The executor name and worker count a campaign uses when they are not given (before its
+    tasks are known: :func:`in_process` may then still run them in this process).
 
     ``kind``: "cpu" or "cuda" (:func:`device_kind` of the resolved device). Executor: "dask" when a
     ``scheduler`` is given, else "processes". Workers: ``workers`` if given; on cuda
@@ -516,3 +518,22 @@ def default_executor(kind: str, executor: str | None = None, workers: int | None
     if workers is None and kind == "cuda" and executor != "local" and not scheduler:
         workers = GPU_WORKERS
     return executor, workers
+
+
+def in_process(kind: str, tasks: list, executor_named: bool, workers_named: bool) -> bool:
+    """Whether a campaign whose executor was not named runs its ``tasks`` (specs, or lists of specs
+    run as batches) in this process rather than in worker processes.
+
+    Yes for one task: a worker would add only its start (imports, the device's context: seconds).
+    On cuda, with no ``workers`` count given, also for any number of single runs and at most one
+    batch: every run there keeps the card busy while its records are taken (the frames of
+    :mod:`validation.running.sims`), so a second process on the card only time-slices it, and its
+    start is paid. The main job on one H200 took 83.5 / 84.3 s in this process against 87.4-91.6 s
+    with one worker process and 91.9 s with two (docs/performance.md). Two or more batches keep
+    :data:`GPU_WORKERS` processes: a batch's host work grows with its members."""
+    if executor_named:
+        return False
+    if len(tasks) == 1:
+        return True
+    n_batches = sum(isinstance(t, list) for t in tasks)
+    return kind == "cuda" and not workers_named and n_batches <= 1

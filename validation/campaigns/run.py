@@ -23,7 +23,7 @@ from tqdm import tqdm
 from ..running.io.atomic import storage_full, storage_full_message, write_text_atomic
 from ..running.runner import check_output_folder
 from .batching import batch_size, plan_tasks
-from .executors import EXECUTORS, _traceback_tail, default_executor, remeasure_record, result_problem
+from .executors import EXECUTORS, _traceback_tail, default_executor, in_process, remeasure_record, result_problem
 from .lock import output_folder_lock
 from .spec import Campaign, CampaignError, RunSpec, _import_measure, campaign_device, device_kind, load_campaign
 from .tables import _csv_text, _write_h5, build_table, column_units
@@ -226,8 +226,9 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     campaign_or_path : a :class:`Campaign` or the path of a campaign file.
     device : "auto" (cuda:0 when Warp sees a GPU, else cpu), "cpu", "cuda" or "cuda:N".
     executor : a name in :data:`EXECUTORS`; default "processes", "dask" when ``scheduler`` is given
-        (:func:`default_executor`), and "local" (this process) when what is to run is one task (one
-        run or one batch) and no scheduler is given.
+        (:func:`default_executor`), and "local" (this process) where :func:`.executors.in_process`
+        says so: one task (one run or one batch), or on cuda without ``workers`` single runs and at
+        most one batch.
     workers : worker processes for "processes" and a dask LocalCluster (default: os.cpu_count() on
         the cpu, :data:`GPU_WORKERS` sharing the card on cuda).
     scheduler : dask scheduler address ("tcp://host:port"); None: a LocalCluster.
@@ -260,7 +261,7 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
     campaign = (campaign_or_path if isinstance(campaign_or_path, Campaign)
                 else load_campaign(campaign_or_path, plugins=plugins, overrides=overrides))
     device = campaign_device(device)
-    executor_named = executor is not None
+    executor_named, workers_named = executor is not None, workers is not None
     executor, workers = default_executor(device_kind(device), executor, workers, scheduler)
     if executor not in EXECUTORS:
         raise CampaignError([("executor", executor, f"unknown executor (known: {', '.join(EXECUTORS)})")],
@@ -297,9 +298,7 @@ def run_campaign(campaign_or_path: Campaign | str | Path, device: str = "auto", 
                 records[s.run_id] = rec
                 n_skipped += 1
         tasks = plan_tasks(todo, members) if todo else []
-        if len(tasks) == 1 and executor == "processes" and not executor_named:
-            # one task (one run, or one batch): a worker process would only add its start (the
-            # imports and the device's context, seconds) with nothing to run beside it
+        if executor == "processes" and in_process(device_kind(device), tasks, executor_named, workers_named):
             executor, ex = "local", EXECUTORS["local"](workers=workers, scheduler=scheduler)
         print(f"campaign {campaign.name}: {len(specs)} run(s) on {device}, {n_skipped} already done, "
               f"{len(todo)} to run ({executor}) -> {out}")
