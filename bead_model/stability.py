@@ -67,7 +67,8 @@ def step_limits(forces, mobility_product, positions: np.ndarray, iterations: int
     # its eigenvalues are real, and the Rayleigh quotient in the K inner product,
     # (K v).(M K v) / (v.K v), is accurate to the square of the eigenvector's error (the plain
     # quotient v.(M K v) / v.v is not a Rayleigh quotient of M K, and stopped 2 % short)
-    v = [np.random.default_rng(12345).standard_normal((n, 3)) for _ in range(b)]
+    v0 = np.random.default_rng(12345).standard_normal((n, 3))
+    v = [v0.copy() for _ in range(b)]
     lam = np.zeros(b)
     done = np.zeros(b, dtype=bool)
     for _ in range(iterations):
@@ -121,10 +122,9 @@ def smallest_eigenvalues(matvec, members: int, n: int, iterations: int = 80) -> 
     b, k = int(members), min(int(iterations), int(n))
     basis = np.zeros((b, k, n))
     alpha, beta = np.zeros((b, k)), np.zeros((b, k))
-    q = []
-    for _ in range(b):
-        qk = np.random.default_rng(12345).standard_normal(n)
-        q.append(qk / np.linalg.norm(qk))
+    q0 = np.random.default_rng(12345).standard_normal(n)
+    q0 = q0 / np.linalg.norm(q0)
+    q = [q0.copy() for _ in range(b)]
     lam_old, lam = np.full(b, np.inf), np.zeros(b)
     done = np.zeros(b, dtype=bool)
     for j in range(k):

@@ -20,7 +20,7 @@ from validation.running.runner import SimulationDiverged, run
 from validation.running.sims.bead import (_PREFLIGHT, batched_preflight_values, build_mobility, preflight_key,
                                           preflight_many)
 from validation.running.sims.bead_batch import BatchedBeadSimulation
-from validation.running.sims.particle import build_particles, initial_positions
+from validation.running.sims.particle import build_particles, build_shared_particles, initial_positions
 from validation.running.scene import SceneError, scene_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,6 +62,9 @@ def test_members_that_differ_in_flow_or_position_share_one_built_particle():
     models = [m.particle for m in batch.members]
     assert models[0] is models[1]
     assert models[2] is not models[0] and models[3] is not models[0] and models[3] is not models[2]
+    # without the surface force term (the preflight's build) the members differing in F_g share too
+    free = build_shared_particles(scenes, "cpu", with_external_force=False)
+    assert free[0] is free[1] is free[2] and free[3] is not free[0]
     for sc, b in zip(scenes, run_batch(scenes, "cpu")):
         assert np.array_equal(run(sc, "cpu").center_of_mass, b.center_of_mass)
 

@@ -80,16 +80,16 @@ def build_particle(scene: Scene, device: str, dtype=wp.float64, with_external_fo
 def build_shared_particles(scenes: list[Scene], device: str, dtype=wp.float64,
                            with_external_force: bool = True) -> list:
     """:func:`build_particle` of each scene, built once per distinct declaration: scenes whose
-    ``[particle]`` differs only in its ``center`` and whose ``[external_force]`` is the same get the
-    same :class:`bead_model.particles.ParticleModel` object (a model holds its reference geometry
+    ``[particle]`` differs only in its ``center`` and whose surface force term is the same (none
+    without ``with_external_force``) get the same :class:`bead_model.particles.ParticleModel` object (a model holds its reference geometry
     and parameters, which nothing changes after the build; its positions are the caller's). What
     a batch of members that differ in their flow or position builds once instead of once each.
     Returns one model per scene, in order."""
     built, out = {}, []
     for s in scenes:
+        # the force only where the build makes it a term: without it, members differing in F_g share
         key = json.dumps([s.particle.model_dump(mode="json", exclude={"center"}),
-                          s.external_force.model_dump(mode="json") if s.external_force is not None else None],
-                         sort_keys=True, default=str)
+                          _surface_force(s, with_external_force)], sort_keys=True, default=str)
         if key not in built:
             built[key] = build_particle(s, device, dtype, with_external_force)
         out.append(built[key])
@@ -127,11 +127,16 @@ def initial_positions(scene: Scene, particle) -> np.ndarray:
     return particle.reference_positions + np.asarray(centers[0], dtype=np.float64)
 
 
-def _build(p, scene: Scene, device: str, dtype, with_external_force: bool):
+def _surface_force(scene: Scene, with_external_force: bool) -> tuple | None:
+    # the total F_g e_y the particle model carries as a term (surface force), or None
     ef = scene.external_force
-    fext = None
     if with_external_force and ef is not None and ef.apply == "surface":
-        fext = (0.0, float(ef.F_g), 0.0)
+        return (0.0, float(ef.F_g), 0.0)
+    return None
+
+
+def _build(p, scene: Scene, device: str, dtype, with_external_force: bool):
+    fext = _surface_force(scene, with_external_force)
     if p.kind == "ring":
         return build_ring(n_beads=p.n_beads, bond_length=p.bond_length, spring_k=p.spring_k,
                           bending=p.bending, external_force=fext, dtype=dtype, device=device)
